@@ -1,0 +1,702 @@
+//! AEDAT 4 (iniVation dv) files: events, APS frames and IMU samples.
+//!
+//! Layout: the line `#!AER-DAT4.0\r\n`; a little-endian u32 length and an `IOHE`
+//! flatbuffer (compression, position of the file data table, an XML description of the
+//! streams); then packets, each `i32 stream id, u32 size` followed by `size` bytes: a
+//! size-prefixed flatbuffer (`EVTS`, `FRME`, `IMUS`, `TRIG`, ...) compressed as the header
+//! says (none, an LZ4 frame, or a zstd frame). Reading stops at the file data table, or
+//! at the end of the file when there is none. Packets of streams we do not decode
+//! (triggers, a second camera) are skipped without decompressing them.
+
+mod schema;
+
+use crate::atomic::temp_sibling;
+use crate::buffer::{DEFAULT_CHUNK, EventBuffer, EventSource};
+use crate::error::{Error, Location, Result};
+use crate::types::{Frame, ImuSample, Resolution};
+use flatbuffers::FlatBufferBuilder;
+use ndarray::Array2;
+use schema::{EventPacket, EventStruct, FrameTable, ImuPacket, ImuTable, IoHeader};
+use std::fs::File;
+use std::io::{BufReader, BufWriter, Read, Write};
+use std::path::{Path, PathBuf};
+
+const MAGIC: &[u8] = b"#!AER-DAT4.0\r\n";
+
+/// Packet compression of an AEDAT 4 file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Compression {
+    None,
+    Lz4,
+    Zstd,
+}
+
+/// What one stream of the file carries, from the header's XML description.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StreamInfo {
+    pub id: i32,
+    /// Flatbuffer identifier: `EVTS`, `FRME`, `IMUS`, `TRIG`, ...
+    pub kind: String,
+    pub name: String,
+    pub resolution: Option<Resolution>,
+}
+
+/// One decoded packet.
+#[derive(Debug, Clone)]
+pub enum Packet {
+    Events(EventBuffer),
+    Frame(Frame),
+    Imu(Vec<ImuSample>),
+    /// A packet of a stream this reader does not decode.
+    Skipped {
+        stream: i32,
+    },
+}
+
+/// Streaming AEDAT 4 reader: one packet at a time, so memory stays bounded.
+#[derive(Debug)]
+pub struct AedatReader {
+    path: PathBuf,
+    file: BufReader<File>,
+    pos: u64,
+    end: Option<u64>,
+    compression: Compression,
+    streams: Vec<StreamInfo>,
+    events_id: Option<i32>,
+    frames_id: Option<i32>,
+    imu_id: Option<i32>,
+    resolution: Option<Resolution>,
+    prev_t: Option<i64>,
+    n_events: u64,
+    raw: Vec<u8>,
+    pending: EventBuffer,
+    pending_pos: usize,
+    chunk: usize,
+}
+
+fn xml_attr<'a>(node: roxmltree::Node<'a, 'a>, key: &str) -> Option<&'a str> {
+    node.children()
+        .find(|c| c.has_tag_name("attr") && c.attribute("key") == Some(key))
+        .and_then(|c| c.text())
+}
+
+fn parse_streams(path: &Path, xml: &str) -> Result<Vec<StreamInfo>> {
+    let bad = |r: String| Error::corrupt(path, Location::Byte(MAGIC.len() as u64 + 4), r);
+    let doc = roxmltree::Document::parse(xml).map_err(|e| bad(format!("header XML: {e}")))?;
+    let out_info = doc
+        .descendants()
+        .find(|n| n.has_tag_name("node") && n.attribute("name") == Some("outInfo"))
+        .ok_or_else(|| bad("header XML has no outInfo node".into()))?;
+    let mut streams = Vec::new();
+    for node in out_info.children().filter(|n| n.has_tag_name("node")) {
+        let id: i32 = node
+            .attribute("name")
+            .and_then(|s| s.parse().ok())
+            .ok_or_else(|| bad("stream node without a numeric name".into()))?;
+        let kind = xml_attr(node, "typeIdentifier")
+            .ok_or_else(|| bad(format!("stream {id} has no typeIdentifier")))?
+            .to_string();
+        let name = xml_attr(node, "originalOutputName")
+            .unwrap_or("")
+            .to_string();
+        let info = node
+            .children()
+            .find(|c| c.has_tag_name("node") && c.attribute("name") == Some("info"));
+        let dim = |k: &str| {
+            info.and_then(|i| xml_attr(i, k))
+                .and_then(|s| s.trim().parse::<u16>().ok())
+        };
+        let resolution = match (dim("sizeX"), dim("sizeY")) {
+            (Some(w), Some(h)) => Some(Resolution::new(w, h)),
+            _ => None,
+        };
+        streams.push(StreamInfo {
+            id,
+            kind,
+            name,
+            resolution,
+        });
+    }
+    if streams.is_empty() {
+        return Err(bad("header XML describes no stream".into()));
+    }
+    Ok(streams)
+}
+
+impl AedatReader {
+    pub fn open(path: &Path) -> Result<Self> {
+        let f = File::open(path).map_err(|e| Error::io(path, e))?;
+        let file_len = f.metadata().map_err(|e| Error::io(path, e))?.len();
+        let mut file = BufReader::with_capacity(1 << 20, f);
+        let mut magic = [0u8; 14];
+        file.read_exact(&mut magic).map_err(|_| {
+            Error::corrupt(
+                path,
+                Location::Byte(0),
+                "shorter than the AEDAT 4 magic line",
+            )
+        })?;
+        if magic != MAGIC {
+            return Err(Error::corrupt(
+                path,
+                Location::Byte(0),
+                "not an AEDAT 4 file (bad magic line)",
+            ));
+        }
+        let mut len = [0u8; 4];
+        file.read_exact(&mut len).map_err(|_| {
+            Error::corrupt(
+                path,
+                Location::Byte(14),
+                "truncated before the header length",
+            )
+        })?;
+        let len = u32::from_le_bytes(len) as u64;
+        if 18 + len > file_len {
+            return Err(Error::corrupt(
+                path,
+                Location::Byte(14),
+                format!("header length {len} runs past the end of the file ({file_len} bytes)"),
+            ));
+        }
+        // The length word and the header form one size-prefixed flatbuffer; dv aligns
+        // the header's fields relative to the length word, so keep it in the buffer.
+        let mut hdr = vec![0u8; 4 + len as usize];
+        hdr[..4].copy_from_slice(&(len as u32).to_le_bytes());
+        file.read_exact(&mut hdr[4..])
+            .map_err(|e| Error::io(path, e))?;
+        let bad_hdr = |r: String| Error::corrupt(path, Location::Byte(18), r);
+        if !flatbuffers::buffer_has_identifier(&hdr, "IOHE", true) {
+            return Err(bad_hdr("header is not an IOHE flatbuffer".into()));
+        }
+        let ioh = flatbuffers::size_prefixed_root::<IoHeader<'_>>(&hdr)
+            .map_err(|e| bad_hdr(format!("header: {e}")))?;
+        let compression = match ioh.compression() {
+            0 => Compression::None,
+            1 | 2 => Compression::Lz4,
+            3 | 4 => Compression::Zstd,
+            c => return Err(bad_hdr(format!("unknown compression code {c}"))),
+        };
+        let fdp = ioh.file_data_position();
+        let end = (fdp >= 0).then_some(fdp as u64);
+        let streams = parse_streams(path, ioh.description().unwrap_or(""))?;
+        let first = |k: &str| streams.iter().filter(|s| s.kind == k).map(|s| s.id).min();
+        let events_id = first("EVTS");
+        let frames_id = first("FRME");
+        let imu_id = first("IMUS");
+        let resolution = streams
+            .iter()
+            .find(|s| Some(s.id) == events_id)
+            .and_then(|s| s.resolution)
+            .or_else(|| streams.iter().find_map(|s| s.resolution));
+        Ok(AedatReader {
+            path: path.to_path_buf(),
+            file,
+            pos: 18 + len,
+            end,
+            compression,
+            streams,
+            events_id,
+            frames_id,
+            imu_id,
+            resolution,
+            prev_t: None,
+            n_events: 0,
+            raw: Vec::new(),
+            pending: EventBuffer::new(),
+            pending_pos: 0,
+            chunk: DEFAULT_CHUNK,
+        })
+    }
+
+    pub fn with_chunk_size(mut self, n: usize) -> Self {
+        self.chunk = n.max(1);
+        self
+    }
+
+    pub fn streams(&self) -> &[StreamInfo] {
+        &self.streams
+    }
+
+    pub fn compression(&self) -> Compression {
+        self.compression
+    }
+
+    /// Reads the next packet header; `None` at the end of the packet area.
+    fn next_header(&mut self) -> Result<Option<(i32, u32, u64)>> {
+        if self.end == Some(self.pos) {
+            return Ok(None);
+        }
+        let at = self.pos;
+        let mut h = [0u8; 8];
+        let mut got = 0;
+        while got < 8 {
+            let n = self
+                .file
+                .read(&mut h[got..])
+                .map_err(|e| Error::io(&self.path, e))?;
+            if n == 0 {
+                break;
+            }
+            got += n;
+        }
+        if got == 0 && self.end.is_none() {
+            return Ok(None);
+        }
+        if got < 8 {
+            return Err(Error::corrupt(
+                &self.path,
+                Location::Byte(at),
+                "truncated packet header",
+            ));
+        }
+        let id = i32::from_le_bytes([h[0], h[1], h[2], h[3]]);
+        let size = u32::from_le_bytes([h[4], h[5], h[6], h[7]]);
+        self.pos += 8;
+        if let Some(end) = self.end
+            && self.pos + size as u64 > end
+        {
+            return Err(Error::corrupt(
+                &self.path,
+                Location::Byte(at),
+                format!("packet of {size} bytes runs past the file data table at {end}"),
+            ));
+        }
+        Ok(Some((id, size, at)))
+    }
+
+    fn read_payload(&mut self, size: u32, at: u64) -> Result<Vec<u8>> {
+        self.raw.resize(size as usize, 0);
+        self.file.read_exact(&mut self.raw).map_err(|_| {
+            Error::corrupt(
+                &self.path,
+                Location::Byte(at),
+                format!("truncated packet (needs {size} bytes)"),
+            )
+        })?;
+        self.pos += size as u64;
+        let bad = |e: std::io::Error| {
+            Error::corrupt(
+                &self.path,
+                Location::Byte(at),
+                format!("decompression: {e}"),
+            )
+        };
+        Ok(match self.compression {
+            Compression::None => self.raw.clone(),
+            Compression::Lz4 => {
+                let mut out = Vec::with_capacity(self.raw.len() * 3);
+                lz4_flex::frame::FrameDecoder::new(&self.raw[..])
+                    .read_to_end(&mut out)
+                    .map_err(bad)?;
+                out
+            }
+            Compression::Zstd => zstd::stream::decode_all(&self.raw[..]).map_err(bad)?,
+        })
+    }
+
+    fn skip_payload(&mut self, size: u32, at: u64) -> Result<()> {
+        self.file
+            .seek_relative(size as i64)
+            .map_err(|e| Error::io(&self.path, e))?;
+        self.pos += size as u64;
+        let len = self
+            .file
+            .get_ref()
+            .metadata()
+            .map_err(|e| Error::io(&self.path, e))?
+            .len();
+        if self.pos > len {
+            return Err(Error::corrupt(
+                &self.path,
+                Location::Byte(at),
+                "truncated packet",
+            ));
+        }
+        Ok(())
+    }
+
+    /// Reads the next packet; `decode_aux` false skips frames and IMU without decoding.
+    fn packet(&mut self, decode_aux: bool) -> Result<Option<Packet>> {
+        let Some((id, size, at)) = self.next_header()? else {
+            return Ok(None);
+        };
+        let wanted = Some(id) == self.events_id
+            || (decode_aux && (Some(id) == self.frames_id || Some(id) == self.imu_id));
+        if !wanted {
+            self.skip_payload(size, at)?;
+            return Ok(Some(Packet::Skipped { stream: id }));
+        }
+        let buf = self.read_payload(size, at)?;
+        let bad = |r: String| Error::corrupt(&self.path, Location::Byte(at), r);
+        let check_id = |ident: &str| {
+            if flatbuffers::buffer_has_identifier(&buf, ident, true) {
+                Ok(())
+            } else {
+                Err(bad(format!(
+                    "packet of stream {id} is not a {ident} flatbuffer"
+                )))
+            }
+        };
+        if Some(id) == self.events_id {
+            check_id("EVTS")?;
+            let p = flatbuffers::size_prefixed_root::<EventPacket<'_>>(&buf)
+                .map_err(|e| bad(e.to_string()))?;
+            let bytes = p.element_bytes();
+            let n = bytes.len() / 16;
+            let mut out = EventBuffer::with_capacity(n);
+            let res = self.resolution;
+            let mut prev = self.prev_t.unwrap_or(i64::MIN);
+            for (k, e) in bytes.chunks_exact(16).enumerate() {
+                let t = i64::from_le_bytes([e[0], e[1], e[2], e[3], e[4], e[5], e[6], e[7]]);
+                let x = i16::from_le_bytes([e[8], e[9]]);
+                let y = i16::from_le_bytes([e[10], e[11]]);
+                let idx = self.n_events + k as u64;
+                let inside = match res {
+                    Some(r) => r.contains(x as i64, y as i64),
+                    None => x >= 0 && y >= 0,
+                };
+                if !inside {
+                    let r = res.unwrap_or(Resolution::new(u16::MAX, u16::MAX));
+                    return Err(Error::OutOfBounds {
+                        path: self.path.clone(),
+                        at: Location::Event(idx),
+                        x: x as i64,
+                        y: y as i64,
+                        width: r.width,
+                        height: r.height,
+                    });
+                }
+                if t < prev {
+                    return Err(Error::Unordered {
+                        path: self.path.clone(),
+                        at: Location::Event(idx),
+                        prev,
+                        t,
+                    });
+                }
+                prev = t;
+                out.t.push(t);
+                out.x.push(x as u16);
+                out.y.push(y as u16);
+                out.on.push(e[12] != 0);
+            }
+            self.n_events += n as u64;
+            if n > 0 {
+                self.prev_t = Some(prev);
+            }
+            return Ok(Some(Packet::Events(out)));
+        }
+        if Some(id) == self.frames_id {
+            check_id("FRME")?;
+            let f = flatbuffers::size_prefixed_root::<FrameTable<'_>>(&buf)
+                .map_err(|e| bad(e.to_string()))?;
+            let (w, h) = (f.width().max(0) as usize, f.height().max(0) as usize);
+            let ch = match f.format() {
+                0 => 1,
+                16 => 3,
+                24 => 4,
+                other => return Err(bad(format!("unknown frame format {other}"))),
+            };
+            let px = f.pixels();
+            if px.len() != w * h * ch {
+                return Err(bad(format!(
+                    "frame of {w} x {h} x {ch} needs {} pixels bytes, has {}",
+                    w * h * ch,
+                    px.len()
+                )));
+            }
+            let gray: Vec<u8> = if ch == 1 {
+                px.to_vec()
+            } else {
+                // BGR(A) to luma, ITU-R BT.601 weights.
+                px.chunks_exact(ch)
+                    .map(|c| {
+                        (0.114 * c[0] as f32 + 0.587 * c[1] as f32 + 0.299 * c[2] as f32).round()
+                            as u8
+                    })
+                    .collect()
+            };
+            let image = Array2::from_shape_vec((h, w), gray).map_err(|e| bad(e.to_string()))?;
+            let (eb, ee) = (f.exposure_begin_t(), f.exposure_end_t());
+            let _ = (f.offset_x(), f.offset_y());
+            return Ok(Some(Packet::Frame(Frame {
+                t: f.t(),
+                exposure: (ee > eb || eb != 0).then_some((eb, ee)),
+                image,
+            })));
+        }
+        check_id("IMUS")?;
+        let p = flatbuffers::size_prefixed_root::<ImuPacket<'_>>(&buf)
+            .map_err(|e| bad(e.to_string()))?;
+        let mut out = Vec::new();
+        if let Some(el) = p.elements() {
+            for s in el.iter() {
+                out.push(ImuSample {
+                    t: s.t(),
+                    accel: ImuTable::VT_ACC.map(|vt| s.f(vt)),
+                    gyro: ImuTable::VT_GYRO.map(|vt| s.f(vt)),
+                });
+            }
+        }
+        Ok(Some(Packet::Imu(out)))
+    }
+
+    /// The next packet of any stream, decoded where this reader knows the stream.
+    pub fn next_packet(&mut self) -> Result<Option<Packet>> {
+        self.packet(true)
+    }
+}
+
+impl EventSource for AedatReader {
+    fn resolution(&self) -> Option<Resolution> {
+        self.resolution
+    }
+
+    fn read_chunk(&mut self, out: &mut EventBuffer) -> Result<usize> {
+        out.clear();
+        while out.len() < self.chunk {
+            if self.pending_pos < self.pending.len() {
+                let take = (self.chunk - out.len()).min(self.pending.len() - self.pending_pos);
+                let r = self.pending_pos..self.pending_pos + take;
+                if let Some(s) = self.pending.get_range(r) {
+                    out.extend_from_slice(s);
+                }
+                self.pending_pos += take;
+                continue;
+            }
+            match self.packet(false)? {
+                None => break,
+                Some(Packet::Events(b)) => {
+                    self.pending = b;
+                    self.pending_pos = 0;
+                }
+                Some(_) => {}
+            }
+        }
+        Ok(out.len())
+    }
+}
+
+/// Writes AEDAT 4 files: stream 0 events, 1 frames, 2 IMU. The file appears atomically
+/// at [`AedatWriter::finish`]; a writer dropped before that leaves nothing behind.
+#[derive(Debug)]
+pub struct AedatWriter {
+    target: PathBuf,
+    tmp: PathBuf,
+    w: Option<BufWriter<File>>,
+    compression: Compression,
+}
+
+/// Events per packet written by [`AedatWriter::write_events`].
+pub const EVENTS_PER_PACKET: usize = 4096;
+
+impl AedatWriter {
+    pub fn create(path: &Path, resolution: Resolution, compression: Compression) -> Result<Self> {
+        let tmp = temp_sibling(path);
+        let f = File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+        let mut w = BufWriter::with_capacity(1 << 20, f);
+        let (sx, sy) = (resolution.width, resolution.height);
+        let comp = match compression {
+            Compression::None => "NONE",
+            Compression::Lz4 => "LZ4",
+            Compression::Zstd => "ZSTD",
+        };
+        let stream = |id: u32, name: &str, kind: &str, size: bool| {
+            let dims = if size {
+                format!(
+                    "<attr key=\"sizeX\" type=\"int\">{sx}</attr><attr key=\"sizeY\" type=\"int\">{sy}</attr>"
+                )
+            } else {
+                String::new()
+            };
+            format!(
+                "<node name=\"{id}\" path=\"/outInfo/{id}/\"><attr key=\"compression\" type=\"string\">{comp}</attr>\
+                 <attr key=\"originalModuleName\" type=\"string\">spikeflow</attr>\
+                 <attr key=\"originalOutputName\" type=\"string\">{name}</attr>\
+                 <attr key=\"typeIdentifier\" type=\"string\">{kind}</attr>\
+                 <node name=\"info\" path=\"/outInfo/{id}/info/\">{dims}</node></node>"
+            )
+        };
+        let xml = format!(
+            "<dv version=\"2.0\"><node name=\"outInfo\" path=\"/outInfo/\">{}{}{}</node></dv>",
+            stream(0, "events", "EVTS", true),
+            stream(1, "frames", "FRME", true),
+            stream(2, "imu", "IMUS", false)
+        );
+        let mut fbb = FlatBufferBuilder::new();
+        let desc = fbb.create_string(&xml);
+        let start = fbb.start_table();
+        let code = match compression {
+            Compression::None => 0i32,
+            Compression::Lz4 => 1,
+            Compression::Zstd => 3,
+        };
+        fbb.push_slot::<i32>(IoHeader::VT_COMPRESSION, code, 0);
+        fbb.push_slot::<i64>(IoHeader::VT_FILE_DATA_POSITION, -1, 0);
+        fbb.push_slot_always(IoHeader::VT_DESCRIPTION, desc);
+        let root = fbb.end_table(start);
+        fbb.finish_size_prefixed(root, Some("IOHE"));
+        let io = |e| Error::io(&tmp, e);
+        w.write_all(MAGIC).map_err(io)?;
+        w.write_all(fbb.finished_data()).map_err(io)?;
+        Ok(AedatWriter {
+            target: path.to_path_buf(),
+            tmp,
+            w: Some(w),
+            compression,
+        })
+    }
+
+    fn packet(&mut self, stream: i32, data: &[u8]) -> Result<()> {
+        let payload = match self.compression {
+            Compression::None => data.to_vec(),
+            Compression::Lz4 => {
+                let mut enc = lz4_flex::frame::FrameEncoder::new(Vec::new());
+                enc.write_all(data).map_err(|e| Error::io(&self.tmp, e))?;
+                enc.finish()
+                    .map_err(|e| Error::io(&self.tmp, std::io::Error::other(e)))?
+            }
+            Compression::Zstd => {
+                zstd::bulk::compress(data, 3).map_err(|e| Error::io(&self.tmp, e))?
+            }
+        };
+        let w = self
+            .w
+            .as_mut()
+            .ok_or_else(|| Error::InvalidArgument("AEDAT writer already finished".into()))?;
+        let io = |e| Error::io(&self.tmp, e);
+        w.write_all(&stream.to_le_bytes()).map_err(io)?;
+        w.write_all(&(payload.len() as u32).to_le_bytes())
+            .map_err(io)?;
+        w.write_all(&payload).map_err(io)
+    }
+
+    /// Writes events in packets of [`EVENTS_PER_PACKET`].
+    pub fn write_events(&mut self, events: crate::EventSlice<'_>) -> Result<()> {
+        let mut i = 0;
+        while i < events.len() {
+            let j = (i + EVENTS_PER_PACKET).min(events.len());
+            let structs: Vec<EventStruct> = (i..j)
+                .map(|k| {
+                    EventStruct::new(
+                        events.t[k],
+                        events.x[k] as i16,
+                        events.y[k] as i16,
+                        events.on[k],
+                    )
+                })
+                .collect();
+            let mut fbb = FlatBufferBuilder::with_capacity(16 * structs.len() + 64);
+            let v = fbb.create_vector(&structs);
+            let start = fbb.start_table();
+            fbb.push_slot_always(EventPacket::VT_ELEMENTS, v);
+            let root = fbb.end_table(start);
+            fbb.finish_size_prefixed(root, Some("EVTS"));
+            let data = fbb.finished_data().to_vec();
+            self.packet(0, &data)?;
+            i = j;
+        }
+        Ok(())
+    }
+
+    /// Writes one gray frame.
+    pub fn write_frame(&mut self, f: &Frame) -> Result<()> {
+        let (h, w) = f.image.dim();
+        let px: Vec<u8> = f.image.iter().copied().collect();
+        let mut fbb = FlatBufferBuilder::with_capacity(px.len() + 128);
+        let pixels = fbb.create_vector(&px);
+        let (eb, ee) = f.exposure.unwrap_or((0, 0));
+        let start = fbb.start_table();
+        fbb.push_slot::<i64>(FrameTable::VT_T, f.t, 0);
+        fbb.push_slot::<i64>(FrameTable::VT_BEGIN_T, eb, 0);
+        fbb.push_slot::<i64>(FrameTable::VT_END_T, ee, 0);
+        fbb.push_slot::<i64>(FrameTable::VT_EXPOSURE_BEGIN_T, eb, 0);
+        fbb.push_slot::<i64>(FrameTable::VT_EXPOSURE_END_T, ee, 0);
+        fbb.push_slot::<i16>(FrameTable::VT_WIDTH, w as i16, 0);
+        fbb.push_slot::<i16>(FrameTable::VT_HEIGHT, h as i16, 0);
+        fbb.push_slot_always(FrameTable::VT_PIXELS, pixels);
+        let root = fbb.end_table(start);
+        fbb.finish_size_prefixed(root, Some("FRME"));
+        let data = fbb.finished_data().to_vec();
+        self.packet(1, &data)
+    }
+
+    /// Writes IMU samples as one packet.
+    pub fn write_imu(&mut self, samples: &[ImuSample]) -> Result<()> {
+        let mut fbb = FlatBufferBuilder::with_capacity(64 * samples.len() + 64);
+        let mut offs = Vec::with_capacity(samples.len());
+        for s in samples {
+            let start = fbb.start_table();
+            fbb.push_slot::<i64>(ImuTable::VT_T, s.t, 0);
+            for (vt, v) in ImuTable::VT_ACC.iter().zip(s.accel) {
+                fbb.push_slot::<f32>(*vt, v, 0.0);
+            }
+            for (vt, v) in ImuTable::VT_GYRO.iter().zip(s.gyro) {
+                fbb.push_slot::<f32>(*vt, v, 0.0);
+            }
+            offs.push(fbb.end_table(start));
+        }
+        let v = fbb.create_vector(&offs);
+        let start = fbb.start_table();
+        fbb.push_slot_always(ImuPacket::VT_ELEMENTS, v);
+        let root = fbb.end_table(start);
+        fbb.finish_size_prefixed(root, Some("IMUS"));
+        let data = fbb.finished_data().to_vec();
+        self.packet(2, &data)
+    }
+
+    /// Flushes and renames the file into place.
+    pub fn finish(mut self) -> Result<()> {
+        let w = self
+            .w
+            .take()
+            .ok_or_else(|| Error::InvalidArgument("AEDAT writer already finished".into()))?;
+        let f = w
+            .into_inner()
+            .map_err(|e| Error::io(&self.tmp, e.into_error()))?;
+        f.sync_all().map_err(|e| Error::io(&self.tmp, e))?;
+        std::fs::rename(&self.tmp, &self.target).map_err(|e| Error::io(&self.target, e))
+    }
+}
+
+impl Drop for AedatWriter {
+    fn drop(&mut self) {
+        if self.w.is_some() {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
+}
+
+/// Writes a whole recording as one AEDAT 4 file, packets interleaved in time order.
+pub fn write_aedat(
+    path: &Path,
+    resolution: Resolution,
+    compression: Compression,
+    events: &EventBuffer,
+    frames: &[Frame],
+    imu: &[ImuSample],
+) -> Result<()> {
+    let mut w = AedatWriter::create(path, resolution, compression)?;
+    let all = events.as_slice();
+    let mut ev_i = 0usize;
+    let mut imu_i = 0usize;
+    // Interleave: before each frame, the events and IMU samples that precede it.
+    for f in frames.iter().map(Some).chain(std::iter::once(None)) {
+        let until = f.map_or(i64::MAX, |f| f.t);
+        let ev_j = ev_i + all.t[ev_i..].partition_point(|&t| t < until);
+        if let Some(s) = all.get_range(ev_i..ev_j) {
+            w.write_events(s)?;
+        }
+        ev_i = ev_j;
+        let imu_j = imu_i + imu[imu_i..].partition_point(|s| s.t < until);
+        if imu_j > imu_i {
+            w.write_imu(&imu[imu_i..imu_j])?;
+        }
+        imu_i = imu_j;
+        if let Some(f) = f {
+            w.write_frame(f)?;
+        }
+    }
+    w.finish()
+}

@@ -1,0 +1,20 @@
+//! # dvs-events
+//!
+//! Event-camera data for spikeflow: address events (`t` in µs, `x`, `y`, polarity) in
+//! struct-of-arrays buffers with borrowed slices, gray frames, IMU samples and dense
+//! flow fields; streaming readers and writers for the RPG Event Camera Dataset text
+//! layout, AEDAT 4 and (feature `hdf5`) MVSEC; and the event representations the papers use.
+
+pub mod aedat;
+mod atomic;
+mod buffer;
+mod error;
+pub mod png;
+pub mod rpg;
+mod text;
+mod types;
+
+pub use atomic::{AtomicDir, temp_sibling, write_file};
+pub use buffer::{DEFAULT_CHUNK, EventBuffer, EventSlice, EventSource, TimeOrder};
+pub use error::{Error, Location, Result};
+pub use types::{Event, FlowField, Frame, ImuSample, Polarity, Resolution};
