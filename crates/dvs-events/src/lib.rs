@@ -9,12 +9,22 @@ pub mod aedat;
 mod atomic;
 mod buffer;
 mod error;
+pub mod gt_npz;
+#[cfg(feature = "hdf5")]
+pub mod mvsec;
 pub mod png;
+mod recording;
+pub mod repr;
 pub mod rpg;
+pub mod synthetic;
 mod text;
 mod types;
 
 pub use atomic::{AtomicDir, temp_sibling, write_file};
 pub use buffer::{DEFAULT_CHUNK, EventBuffer, EventSlice, EventSource, TimeOrder};
 pub use error::{Error, Location, Result};
+pub use ndarray;
+pub use recording::{
+    Format, OpenOptions, Recording, RecordingInfo, detect, ground_truth_path, inspect,
+};
 pub use types::{Event, FlowField, Frame, ImuSample, Polarity, Resolution};

@@ -31,6 +31,7 @@ pub struct RpgReader {
     line: u64,
     prev_t: Option<i64>,
     chunk: usize,
+    check_order: bool,
     resolution: Option<Resolution>,
     frames: Vec<(i64, PathBuf)>,
 }
@@ -65,6 +66,7 @@ impl RpgReader {
             line: 0,
             prev_t: None,
             chunk: DEFAULT_CHUNK,
+            check_order: true,
             resolution,
             frames,
         })
@@ -73,6 +75,12 @@ impl RpgReader {
     /// Sets the number of events per chunk (at least 1).
     pub fn with_chunk_size(mut self, n: usize) -> Self {
         self.chunk = n.max(1);
+        self
+    }
+
+    /// Accepts decreasing timestamps (for loads that sort afterwards).
+    pub fn allow_unordered(mut self) -> Self {
+        self.check_order = false;
         self
     }
 
@@ -192,6 +200,7 @@ impl RpgReader {
             });
         }
         if let Some(prev) = self.prev_t
+            && self.check_order
             && t < prev
         {
             return Err(Error::Unordered {

@@ -1,1 +1,208 @@
-fn main() {}
+//! `spikeflow`: the command-line front of the workspace. Parses arguments, moves files,
+//! reports; the algorithms live in the library crates.
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand, ValueEnum};
+use dvs_events::aedat::{Compression, write_aedat};
+use dvs_events::repr::{self, HighPassFilter, LeakyIntegrator, SpikeMode, VoxelTime};
+use dvs_events::{Recording, Resolution, png, rpg, synthetic};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Parser)]
+#[command(
+    name = "spikeflow",
+    version,
+    about = "Event-camera optical flow with spiking networks"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum OutFormat {
+    Rpg,
+    Aedat4,
+    Mvsec,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Print a recording's resolution, duration, event count and rate, frames, IMU, GT.
+    Info {
+        /// An RPG directory, an AEDAT 4 file or an MVSEC `_data.hdf5` file.
+        path: PathBuf,
+    },
+    /// Convert a recording to another format.
+    Convert {
+        input: PathBuf,
+        #[arg(long, value_enum)]
+        to: OutFormat,
+        output: PathBuf,
+        /// Sort decreasing timestamps instead of rejecting them.
+        #[arg(long)]
+        sort: bool,
+    },
+    /// Run the embedded demo: no downloads, no data from outside the repository.
+    Demo {
+        #[arg(long, default_value = "spikeflow-demo")]
+        out: PathBuf,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
+}
+
+fn main() -> Result<()> {
+    match Cli::parse().cmd {
+        Cmd::Info { path } => {
+            let info = dvs_events::inspect(&path)?;
+            println!("{}", path.display());
+            println!("{info}");
+        }
+        Cmd::Convert {
+            input,
+            to,
+            output,
+            sort,
+        } => {
+            let opts = dvs_events::OpenOptions {
+                order: if sort {
+                    dvs_events::TimeOrder::Sort
+                } else {
+                    dvs_events::TimeOrder::Error
+                },
+                ..Default::default()
+            };
+            let rec = Recording::open_with(&input, &opts)?;
+            write(&rec, to, &output)?;
+            println!(
+                "wrote {} ({} events, {} frames)",
+                output.display(),
+                rec.events.len(),
+                rec.frames.len()
+            );
+        }
+        Cmd::Demo { out, seed } => demo(&out, seed)?,
+    }
+    Ok(())
+}
+
+fn write(rec: &Recording, to: OutFormat, out: &Path) -> Result<()> {
+    match to {
+        OutFormat::Rpg => rpg::write_rpg(out, &rec.events, &rec.frames, &rec.imu)?,
+        OutFormat::Aedat4 => write_aedat(
+            out,
+            rec.resolution,
+            Compression::Lz4,
+            &rec.events,
+            &rec.frames,
+            &rec.imu,
+        )?,
+        #[cfg(feature = "hdf5")]
+        OutFormat::Mvsec => dvs_events::mvsec::write_mvsec_data(
+            out,
+            dvs_events::mvsec::Camera::Left,
+            rec.resolution,
+            &rec.events,
+            &rec.frames,
+            &rec.imu,
+        )?,
+        #[cfg(not(feature = "hdf5"))]
+        OutFormat::Mvsec => bail!("MVSEC output needs spikeflow built with `--features hdf5`"),
+    }
+    if !rec.flow.is_empty() && matches!(to, OutFormat::Rpg) {
+        dvs_events::gt_npz::write_gt_npz(&out.join("flow_gt.npz"), &rec.flow)?;
+    }
+    Ok(())
+}
+
+/// The data-layer demo: a synthetic stream written in every format, read back and
+/// checked, summarised, and drawn in each representation.
+fn demo(out: &Path, seed: u64) -> Result<()> {
+    let t0 = Instant::now();
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let res = Resolution::DAVIS346;
+    println!("[1/4] generating 1 s of moving bars at {res} (seed {seed})");
+    let s = synthetic::moving_bars(res, 1_000_000, 0.2, 40_000, seed);
+    println!("      {} events, {} frames", s.events.len(), s.frames.len());
+
+    println!("[2/4] writing and re-reading each format");
+    let rpg_dir = out.join("bars-rpg");
+    rpg::write_rpg(&rpg_dir, &s.events, &s.frames, &[])?;
+    let aedat = out.join("bars.aedat4");
+    write_aedat(&aedat, res, Compression::Lz4, &s.events, &s.frames, &[])?;
+    let mut paths = vec![rpg_dir, aedat];
+    #[cfg(feature = "hdf5")]
+    {
+        let p = out.join("bars_data.hdf5");
+        dvs_events::mvsec::write_mvsec_data(
+            &p,
+            dvs_events::mvsec::Camera::Left,
+            res,
+            &s.events,
+            &s.frames,
+            &[],
+        )?;
+        paths.push(p);
+    }
+    for p in &paths {
+        let rec = Recording::open(p)?;
+        if rec.events != s.events || rec.frames.len() != s.frames.len() {
+            bail!("{}: read back differs from what was written", p.display());
+        }
+        println!(
+            "      {}: {} identical events, {} frames",
+            rec.format,
+            rec.events.len(),
+            rec.frames.len()
+        );
+    }
+    paths.truncate(1);
+    let info = dvs_events::inspect(&paths[0])?;
+    println!("{info}");
+
+    println!("[3/4] building representations of the window 200-250 ms");
+    let (a, b) = (200_000, 250_000);
+    let w = s.events.time_range(a, b);
+    let spikes = repr::spike_tensor(
+        w,
+        res,
+        a,
+        repr::bins_for(a, b, 1000),
+        1000,
+        SpikeMode::Binary,
+    )?;
+    let counts = repr::count_image(w, res)?;
+    let voxel = repr::voxel_grid(w, res, 5, VoxelTime::Window { t0: a, t1: b })?;
+    let mut hpf = HighPassFilter::new(res, 20.0, 0);
+    hpf.update(s.events.time_range(0, b))?;
+    let mut leaky = LeakyIntegrator::new(res, 0.9)?;
+    leaky.update(s.events.time_range(0, b))?;
+    let vf = repr::virtual_frame(w, res)?;
+    println!(
+        "      spike tensor {:?} with {} spikes ({:.3} % active)",
+        spikes.dim(),
+        spikes.sum(),
+        100.0 * spikes.sum() / spikes.len() as f32
+    );
+
+    println!("[4/4] writing pictures to {}", out.display());
+    png::save_polarity(&out.join("counts.png"), counts.view())?;
+    png::save_signed_gray(
+        &out.join("voxel-bin2.png"),
+        voxel.index_axis(ndarray_axis0(), 2),
+    )?;
+    png::save_signed_gray(&out.join("high-pass.png"), hpf.image_at(b).view())?;
+    png::save_signed_gray(&out.join("leaky.png"), leaky.image().view())?;
+    png::save_magnitude_gray(&out.join("virtual-frame.png"), vf.view())?;
+    if let Some(f) = s.frames.iter().find(|f| f.t >= a) {
+        png::save_gray8(&out.join("aps-frame.png"), &f.image)?;
+    }
+    println!("done in {:.1} s", t0.elapsed().as_secs_f64());
+    Ok(())
+}
+
+fn ndarray_axis0() -> dvs_events::ndarray::Axis {
+    dvs_events::ndarray::Axis(0)
+}

@@ -67,6 +67,7 @@ pub struct AedatReader {
     imu_id: Option<i32>,
     resolution: Option<Resolution>,
     prev_t: Option<i64>,
+    check_order: bool,
     n_events: u64,
     raw: Vec<u8>,
     pending: EventBuffer,
@@ -201,6 +202,7 @@ impl AedatReader {
             imu_id,
             resolution,
             prev_t: None,
+            check_order: true,
             n_events: 0,
             raw: Vec::new(),
             pending: EventBuffer::new(),
@@ -211,6 +213,12 @@ impl AedatReader {
 
     pub fn with_chunk_size(mut self, n: usize) -> Self {
         self.chunk = n.max(1);
+        self
+    }
+
+    /// Accepts decreasing timestamps (for loads that sort afterwards).
+    pub fn allow_unordered(mut self) -> Self {
+        self.check_order = false;
         self
     }
 
@@ -367,7 +375,7 @@ impl AedatReader {
                         height: r.height,
                     });
                 }
-                if t < prev {
+                if self.check_order && t < prev {
                     return Err(Error::Unordered {
                         path: self.path.clone(),
                         at: Location::Event(idx),

@@ -1,0 +1,355 @@
+//! A whole recording (events, frames, IMU, optional ground-truth flow), format detection,
+//! and a streaming summary for `spikeflow info`.
+
+use crate::aedat::{AedatReader, Packet};
+use crate::buffer::{EventBuffer, EventSource, TimeOrder};
+use crate::error::{Error, Result};
+use crate::gt_npz::{GtOptions, read_gt_npz};
+use crate::rpg::RpgReader;
+use crate::types::{FlowField, Frame, ImuSample, Resolution};
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+/// File formats the readers know.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    /// RPG Event Camera Dataset directory (`events.txt`, `images.txt`, ...).
+    Rpg,
+    /// iniVation AEDAT 4 file.
+    Aedat4,
+    /// MVSEC `<seq>_data.hdf5` (feature `hdf5`).
+    Mvsec,
+}
+
+impl std::fmt::Display for Format {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Format::Rpg => "RPG text directory",
+            Format::Aedat4 => "AEDAT 4",
+            Format::Mvsec => "MVSEC HDF5",
+        })
+    }
+}
+
+/// Detects the format of `path` from its content (a directory with `events.txt`, the
+/// AEDAT 4 magic line, or the HDF5 signature).
+pub fn detect(path: &Path) -> Result<Format> {
+    if path.is_dir() {
+        if path.join("events.txt").is_file() {
+            return Ok(Format::Rpg);
+        }
+        return Err(Error::Unsupported {
+            path: path.to_path_buf(),
+            reason: "a directory without events.txt (expected the RPG layout)".into(),
+        });
+    }
+    let mut head = [0u8; 14];
+    let mut f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let n = f.read(&mut head).map_err(|e| Error::io(path, e))?;
+    if head[..n].starts_with(b"#!AER-DAT4") {
+        return Ok(Format::Aedat4);
+    }
+    if head[..n].starts_with(b"\x89HDF\r\n\x1a\n") {
+        return Ok(Format::Mvsec);
+    }
+    if head[..n].starts_with(b"#!AER-DAT") {
+        return Err(Error::Unsupported {
+            path: path.to_path_buf(),
+            reason: "AEDAT 2/3 files are not supported; convert to AEDAT 4".into(),
+        });
+    }
+    Err(Error::Unsupported {
+        path: path.to_path_buf(),
+        reason: "unknown format (expected an RPG directory, AEDAT 4 or MVSEC HDF5)".into(),
+    })
+}
+
+/// Options of [`Recording::open_with`].
+#[derive(Debug, Clone, Default)]
+pub struct OpenOptions {
+    pub order: TimeOrder,
+    /// Sensor size for formats that do not store it (RPG without images).
+    pub resolution: Option<Resolution>,
+    pub gt: GtOptions,
+}
+
+/// Everything a recording holds, in memory.
+#[derive(Debug, Clone)]
+pub struct Recording {
+    pub path: PathBuf,
+    pub format: Format,
+    pub resolution: Resolution,
+    pub events: EventBuffer,
+    pub frames: Vec<Frame>,
+    pub imu: Vec<ImuSample>,
+    /// Ground-truth flow, empty when the recording has none.
+    pub flow: Vec<FlowField>,
+}
+
+/// The ground-truth file beside a recording, if any: `flow_gt.npz` in an RPG directory;
+/// `<seq>_gt.hdf5` or `<seq>_gt_flow_dist.npz` beside an MVSEC `<seq>_data.hdf5`.
+pub fn ground_truth_path(path: &Path, format: Format) -> Option<PathBuf> {
+    match format {
+        Format::Rpg => Some(path.join("flow_gt.npz")).filter(|p| p.is_file()),
+        Format::Aedat4 => None,
+        Format::Mvsec => {
+            let name = path.file_name()?.to_str()?;
+            let seq = name.strip_suffix("_data.hdf5")?;
+            [format!("{seq}_gt.hdf5"), format!("{seq}_gt_flow_dist.npz")]
+                .into_iter()
+                .map(|n| path.with_file_name(n))
+                .find(|p| p.is_file())
+        }
+    }
+}
+
+fn read_gt(path: &Path, opts: GtOptions) -> Result<Vec<FlowField>> {
+    if path.extension().is_some_and(|e| e == "npz") {
+        return read_gt_npz(path, opts);
+    }
+    #[cfg(feature = "hdf5")]
+    {
+        crate::mvsec::read_gt_hdf5(path, crate::mvsec::Camera::Left, opts)
+    }
+    #[cfg(not(feature = "hdf5"))]
+    {
+        Err(no_hdf5(path))
+    }
+}
+
+#[cfg(not(feature = "hdf5"))]
+fn no_hdf5(path: &Path) -> Error {
+    Error::Unsupported {
+        path: path.to_path_buf(),
+        reason: "MVSEC HDF5 needs spikeflow built with the `hdf5` feature".into(),
+    }
+}
+
+fn resolution_or_extent(
+    path: &Path,
+    r: Option<Resolution>,
+    ev: &EventBuffer,
+) -> Result<Resolution> {
+    if let Some(r) = r {
+        return Ok(r);
+    }
+    let s = ev.as_slice();
+    match (s.x.iter().max(), s.y.iter().max()) {
+        (Some(&x), Some(&y)) if x < u16::MAX && y < u16::MAX => Ok(Resolution::new(x + 1, y + 1)),
+        _ => Err(Error::Missing {
+            path: path.to_path_buf(),
+            what: "the sensor size (no images, no events; pass a resolution)".into(),
+        }),
+    }
+}
+
+impl Recording {
+    /// Loads a recording with the default options (decreasing timestamps are an error).
+    pub fn open(path: &Path) -> Result<Self> {
+        Self::open_with(path, &OpenOptions::default())
+    }
+
+    /// Loads a recording into memory. For files larger than memory use the streaming
+    /// readers ([`RpgReader`], [`AedatReader`], `MvsecReader`) directly.
+    pub fn open_with(path: &Path, opts: &OpenOptions) -> Result<Self> {
+        let format = detect(path)?;
+        let sort = opts.order == TimeOrder::Sort;
+        let (resolution, mut events, frames, imu) = match format {
+            Format::Rpg => {
+                let mut r = RpgReader::open(path, opts.resolution)?;
+                if sort {
+                    r = r.allow_unordered();
+                }
+                let ev = r.read_all()?;
+                let res = resolution_or_extent(path, r.resolution(), &ev)?;
+                (res, ev, r.load_frames()?, r.load_imu()?)
+            }
+            Format::Aedat4 => {
+                let mut r = AedatReader::open(path)?;
+                if sort {
+                    r = r.allow_unordered();
+                }
+                let (mut ev, mut frames, mut imu) = (EventBuffer::new(), Vec::new(), Vec::new());
+                while let Some(p) = r.next_packet()? {
+                    match p {
+                        Packet::Events(b) => ev.extend_from_slice(b.as_slice()),
+                        Packet::Frame(f) => frames.push(f),
+                        Packet::Imu(s) => imu.extend(s),
+                        Packet::Skipped { .. } => {}
+                    }
+                }
+                let res = resolution_or_extent(path, opts.resolution.or(r.resolution()), &ev)?;
+                (res, ev, frames, imu)
+            }
+            #[cfg(feature = "hdf5")]
+            Format::Mvsec => {
+                let mut r = crate::mvsec::MvsecReader::open(path, crate::mvsec::Camera::Left)?;
+                if sort {
+                    r = r.allow_unordered();
+                }
+                let ev = r.read_all()?;
+                let res = r.resolution().unwrap_or(Resolution::DAVIS346);
+                (res, ev, r.load_frames()?, r.load_imu()?)
+            }
+            #[cfg(not(feature = "hdf5"))]
+            Format::Mvsec => return Err(no_hdf5(path)),
+        };
+        if sort {
+            events.sort_by_time();
+        }
+        let flow = match ground_truth_path(path, format) {
+            Some(p) => read_gt(&p, opts.gt)?,
+            None => Vec::new(),
+        };
+        Ok(Recording {
+            path: path.to_path_buf(),
+            format,
+            resolution,
+            events,
+            frames,
+            imu,
+            flow,
+        })
+    }
+}
+
+/// A summary of a recording, computed in one streaming pass over its events.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordingInfo {
+    pub format: Format,
+    pub resolution: Option<Resolution>,
+    pub n_events: u64,
+    pub n_on: u64,
+    /// First and last event timestamps (µs).
+    pub event_span: Option<(i64, i64)>,
+    pub frame_times: Vec<i64>,
+    pub n_imu: usize,
+    /// Ground-truth flow file, when one is beside the recording.
+    pub ground_truth: Option<PathBuf>,
+}
+
+impl RecordingInfo {
+    /// Event time span in seconds.
+    pub fn duration_s(&self) -> f64 {
+        self.event_span.map_or(0.0, |(a, b)| (b - a) as f64 * 1e-6)
+    }
+    pub fn event_rate(&self) -> f64 {
+        let d = self.duration_s();
+        if d > 0.0 {
+            self.n_events as f64 / d
+        } else {
+            0.0
+        }
+    }
+    pub fn on_share(&self) -> f64 {
+        if self.n_events > 0 {
+            self.n_on as f64 / self.n_events as f64
+        } else {
+            0.0
+        }
+    }
+    /// Mean frame rate over the frames' span.
+    pub fn frame_rate(&self) -> f64 {
+        match (self.frame_times.first(), self.frame_times.last()) {
+            (Some(a), Some(b)) if b > a => {
+                (self.frame_times.len() - 1) as f64 / ((b - a) as f64 * 1e-6)
+            }
+            _ => 0.0,
+        }
+    }
+}
+
+impl std::fmt::Display for RecordingInfo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let res = self
+            .resolution
+            .map_or("unknown".to_string(), |r| r.to_string());
+        writeln!(f, "format        {}", self.format)?;
+        writeln!(f, "resolution    {res}")?;
+        writeln!(f, "duration      {:.6} s", self.duration_s())?;
+        writeln!(f, "events        {}", self.n_events)?;
+        writeln!(f, "event rate    {:.0} events/s", self.event_rate())?;
+        writeln!(
+            f,
+            "ON / OFF      {:.1} % / {:.1} %",
+            100.0 * self.on_share(),
+            100.0 * (1.0 - self.on_share())
+        )?;
+        writeln!(
+            f,
+            "frames        {} ({:.2} Hz)",
+            self.frame_times.len(),
+            self.frame_rate()
+        )?;
+        writeln!(f, "IMU samples   {}", self.n_imu)?;
+        match &self.ground_truth {
+            Some(p) => write!(f, "ground truth  yes ({})", p.display()),
+            None => write!(f, "ground truth  no"),
+        }
+    }
+}
+
+impl RecordingInfo {
+    fn add_events(&mut self, s: crate::EventSlice<'_>) {
+        self.n_events += s.len() as u64;
+        self.n_on += s.count_on() as u64;
+        if let Some((a, b)) = s.time_span() {
+            self.event_span = Some(self.event_span.map_or((a, b), |(a0, _)| (a0, b)));
+        }
+    }
+}
+
+fn count_stream(src: &mut dyn EventSource, info: &mut RecordingInfo) -> Result<()> {
+    let mut buf = EventBuffer::new();
+    while src.read_chunk(&mut buf)? > 0 {
+        info.add_events(buf.as_slice());
+    }
+    Ok(())
+}
+
+/// Summarises a recording in one streaming pass (bounded memory).
+pub fn inspect(path: &Path) -> Result<RecordingInfo> {
+    let format = detect(path)?;
+    let mut info = RecordingInfo {
+        format,
+        resolution: None,
+        n_events: 0,
+        n_on: 0,
+        event_span: None,
+        frame_times: Vec::new(),
+        n_imu: 0,
+        ground_truth: ground_truth_path(path, format),
+    };
+    match format {
+        Format::Rpg => {
+            let mut r = RpgReader::open(path, None)?;
+            info.resolution = r.resolution();
+            info.frame_times = r.frame_list().iter().map(|f| f.0).collect();
+            info.n_imu = r.load_imu()?.len();
+            count_stream(&mut r, &mut info)?;
+        }
+        Format::Aedat4 => {
+            let mut r = AedatReader::open(path)?;
+            info.resolution = r.resolution();
+            while let Some(p) = r.next_packet()? {
+                match p {
+                    Packet::Events(b) => info.add_events(b.as_slice()),
+                    Packet::Frame(f) => info.frame_times.push(f.t),
+                    Packet::Imu(s) => info.n_imu += s.len(),
+                    Packet::Skipped { .. } => {}
+                }
+            }
+        }
+        #[cfg(feature = "hdf5")]
+        Format::Mvsec => {
+            let mut r = crate::mvsec::MvsecReader::open(path, crate::mvsec::Camera::Left)?;
+            info.resolution = r.resolution();
+            info.frame_times = r.frame_timestamps()?;
+            info.n_imu = r.load_imu()?.len();
+            count_stream(&mut r, &mut info)?;
+        }
+        #[cfg(not(feature = "hdf5"))]
+        Format::Mvsec => return Err(no_hdf5(path)),
+    }
+    Ok(info)
+}

@@ -1,0 +1,427 @@
+//! Event representations used by the papers, each a pure function of a slice of events.
+//!
+//! | function | shape | what |
+//! |---|---|---|
+//! | [`spike_tensor`] | `[T, 2, H, W]` | ON/OFF spikes in bins of `bin_us` (1 ms in the SNN paper, section 2.1) |
+//! | [`count_image`] | `[2, H, W]` | events per pixel, ON and OFF |
+//! | [`timestamp_image`] | `[2, H, W]` | time of the latest ON / OFF event, scaled to [0, 1] over the window |
+//! | [`ev_flownet_image`] | `[4, H, W]` | EV-FlowNet's input: the two above stacked |
+//! | [`voxel_grid`] | `[B, H, W]` | the thesis's eq. (2.6), temporal bilinear weights |
+//! | [`virtual_frame`] | `[H, W]` | the slicing paper's eq. (3)/(5): events accumulated per pixel |
+//! | [`HighPassFilter`] | `[H, W]` | the thesis's eq. (4.1) |
+//! | [`LeakyIntegrator`] | `[H, W]` | the thesis's eq. (4.2) |
+//!
+//! Channel 0 is ON and channel 1 is OFF throughout. Time bins are half-open,
+//! `[t0 + k·bin, t0 + (k+1)·bin)`, so an event exactly on a bin edge belongs to the later bin.
+//! Every function returns an error naming the event when a coordinate is off the sensor.
+
+use crate::buffer::EventSlice;
+use crate::error::{Error, Result};
+use crate::types::Resolution;
+use ndarray::{Array2, Array3, Array4};
+
+fn off_sensor(s: &EventSlice<'_>, i: usize, res: Resolution) -> Error {
+    Error::InvalidArgument(format!(
+        "event {} at ({}, {}) lies outside the {res} sensor",
+        s.start + i,
+        s.x[i],
+        s.y[i]
+    ))
+}
+
+/// Number of `bin_us` bins needed to cover `[t0, t1)` (at least 1).
+pub fn bins_for(t0: i64, t1: i64, bin_us: i64) -> usize {
+    if bin_us <= 0 || t1 <= t0 {
+        return 1;
+    }
+    (((t1 - t0) + bin_us - 1) / bin_us) as usize
+}
+
+/// What a spike-tensor cell holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum SpikeMode {
+    /// 1 if the pixel had at least one event of that polarity in the bin (a spike).
+    #[default]
+    Binary,
+    /// The number of such events.
+    Count,
+}
+
+/// ON/OFF spike tensor `[n_bins, 2, H, W]` of the events in `[t0, t0 + n_bins·bin_us)`;
+/// events outside that window are ignored. Events must be in time order (as buffers are).
+pub fn spike_tensor(
+    events: EventSlice<'_>,
+    res: Resolution,
+    t0: i64,
+    n_bins: usize,
+    bin_us: i64,
+    mode: SpikeMode,
+) -> Result<Array4<f32>> {
+    if bin_us <= 0 || n_bins == 0 {
+        return Err(Error::InvalidArgument(format!(
+            "spike tensor needs bin_us > 0 and n_bins > 0, got {bin_us} and {n_bins}"
+        )));
+    }
+    let (w, h) = (res.width as usize, res.height as usize);
+    let plane = w * h;
+    let mut out = vec![0f32; n_bins * 2 * plane];
+    let t_end = t0.saturating_add(bin_us.saturating_mul(n_bins as i64));
+    let start = events.t.partition_point(|&t| t < t0);
+    let (mut bin, mut edge_lo, mut edge_hi) = (0usize, t0, t0 + bin_us);
+    for i in start..events.len() {
+        let t = events.t[i];
+        if t >= t_end {
+            break;
+        }
+        let (x, y) = (events.x[i] as usize, events.y[i] as usize);
+        if x >= w || y >= h {
+            return Err(off_sensor(&events, i, res));
+        }
+        if t >= edge_hi || t < edge_lo {
+            bin = ((t - t0) / bin_us) as usize;
+            edge_lo = t0 + bin as i64 * bin_us;
+            edge_hi = edge_lo + bin_us;
+        }
+        let c = usize::from(!events.on[i]);
+        let k = (bin * 2 + c) * plane + y * w + x;
+        match mode {
+            SpikeMode::Binary => out[k] = 1.0,
+            SpikeMode::Count => out[k] += 1.0,
+        }
+    }
+    Array4::from_shape_vec((n_bins, 2, h, w), out)
+        .map_err(|e| Error::InvalidArgument(e.to_string()))
+}
+
+/// Events per pixel, `[2, H, W]`.
+pub fn count_image(events: EventSlice<'_>, res: Resolution) -> Result<Array3<f32>> {
+    let (w, h) = (res.width as usize, res.height as usize);
+    let mut out = Array3::<f32>::zeros((2, h, w));
+    let o = out
+        .as_slice_mut()
+        .ok_or_else(|| Error::InvalidArgument("layout".into()))?;
+    for i in 0..events.len() {
+        let (x, y) = (events.x[i] as usize, events.y[i] as usize);
+        if x >= w || y >= h {
+            return Err(off_sensor(&events, i, res));
+        }
+        o[usize::from(!events.on[i]) * w * h + y * w + x] += 1.0;
+    }
+    Ok(out)
+}
+
+/// Latest-event time per pixel and polarity, `(t - t0) / (t1 - t0)`, 0 where no event.
+pub fn timestamp_image(
+    events: EventSlice<'_>,
+    res: Resolution,
+    t0: i64,
+    t1: i64,
+) -> Result<Array3<f32>> {
+    if t1 <= t0 {
+        return Err(Error::InvalidArgument(format!("empty window [{t0}, {t1})")));
+    }
+    let (w, h) = (res.width as usize, res.height as usize);
+    let mut out = Array3::<f32>::zeros((2, h, w));
+    let o = out
+        .as_slice_mut()
+        .ok_or_else(|| Error::InvalidArgument("layout".into()))?;
+    let span = (t1 - t0) as f64;
+    for i in 0..events.len() {
+        let (x, y) = (events.x[i] as usize, events.y[i] as usize);
+        if x >= w || y >= h {
+            return Err(off_sensor(&events, i, res));
+        }
+        let v = ((events.t[i] - t0) as f64 / span).clamp(0.0, 1.0) as f32;
+        let k = usize::from(!events.on[i]) * w * h + y * w + x;
+        o[k] = o[k].max(v);
+    }
+    Ok(out)
+}
+
+/// EV-FlowNet's four-channel input `[4, H, W]`: ON count, OFF count, ON latest time, OFF
+/// latest time (times scaled over `[t0, t1]`).
+pub fn ev_flownet_image(
+    events: EventSlice<'_>,
+    res: Resolution,
+    t0: i64,
+    t1: i64,
+) -> Result<Array3<f32>> {
+    let c = count_image(events, res)?;
+    let t = timestamp_image(events, res, t0, t1)?;
+    ndarray::concatenate(ndarray::Axis(0), &[c.view(), t.view()])
+        .map_err(|e| Error::InvalidArgument(e.to_string()))
+}
+
+/// How [`voxel_grid`] maps time onto `[0, B - 1]`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum VoxelTime {
+    /// First event to 0, last event to B - 1: eq. (2.6) with its denominator read as the
+    /// span of the events, as in Zhu et al.'s code.
+    #[default]
+    EventSpan,
+    /// The window `[t0, t1]` to `[0, B - 1]`, so grids of adjacent windows line up.
+    Window { t0: i64, t1: i64 },
+}
+
+/// Voxel grid `[bins, H, W]` (thesis eq. 2.6): `V(x, y, b) = Σ p_i max(0, 1 - |b - t*_i|)`,
+/// `t*_i = (B - 1)(t_i - t_first) / (t_last - t_first)`, `p_i = ±1`. With integer pixel
+/// coordinates the spatial kernels select the event's own pixel. A zero time span puts
+/// every event in bin 0.
+pub fn voxel_grid(
+    events: EventSlice<'_>,
+    res: Resolution,
+    bins: usize,
+    time: VoxelTime,
+) -> Result<Array3<f32>> {
+    if bins == 0 {
+        return Err(Error::InvalidArgument(
+            "voxel grid needs at least one bin".into(),
+        ));
+    }
+    let (w, h) = (res.width as usize, res.height as usize);
+    let plane = w * h;
+    let mut out = vec![0f32; bins * plane];
+    let (ta, tb) = match time {
+        VoxelTime::EventSpan => events.time_span().unwrap_or((0, 0)),
+        VoxelTime::Window { t0, t1 } => (t0, t1),
+    };
+    let scale = if tb > ta {
+        (bins - 1) as f64 / (tb - ta) as f64
+    } else {
+        0.0
+    };
+    for i in 0..events.len() {
+        let (x, y) = (events.x[i] as usize, events.y[i] as usize);
+        if x >= w || y >= h {
+            return Err(off_sensor(&events, i, res));
+        }
+        let ts = ((events.t[i] - ta) as f64 * scale).clamp(0.0, (bins - 1) as f64);
+        let lo = ts.floor() as usize;
+        let frac = (ts - lo as f64) as f32;
+        let p = if events.on[i] { 1.0 } else { -1.0 };
+        let px = y * w + x;
+        out[lo * plane + px] += p * (1.0 - frac);
+        if frac > 0.0 && lo + 1 < bins {
+            out[(lo + 1) * plane + px] += p * frac;
+        }
+    }
+    Array3::from_shape_vec((bins, h, w), out).map_err(|e| Error::InvalidArgument(e.to_string()))
+}
+
+/// The slicing paper's virtual frame (eq. 3 and 5): the number of events at each pixel.
+pub fn virtual_frame(events: EventSlice<'_>, res: Resolution) -> Result<Array2<f32>> {
+    let (w, h) = (res.width as usize, res.height as usize);
+    let mut out = Array2::<f32>::zeros((h, w));
+    let o = out
+        .as_slice_mut()
+        .ok_or_else(|| Error::InvalidArgument("layout".into()))?;
+    for i in 0..events.len() {
+        let (x, y) = (events.x[i] as usize, events.y[i] as usize);
+        if x >= w || y >= h {
+            return Err(off_sensor(&events, i, res));
+        }
+        o[y * w + x] += 1.0;
+    }
+    Ok(out)
+}
+
+/// High-pass filter reconstruction (thesis eq. 4.1, after Scheerlinck et al.):
+/// at each event, `L ← exp(-α Δt) L + p` with `Δt` the time since the pixel's previous
+/// event (or since the filter's start) and `p = ±contrast`. Stateful, so it runs over a
+/// stream chunk by chunk.
+#[derive(Debug, Clone)]
+pub struct HighPassFilter {
+    res: Resolution,
+    /// Cut-off frequency α in rad/s.
+    pub alpha: f64,
+    /// Value added per event (the contrast threshold; 1 in eq. 4.1).
+    pub contrast: f32,
+    state: Vec<f32>,
+    last: Vec<i64>,
+}
+
+impl HighPassFilter {
+    pub fn new(res: Resolution, alpha: f64, t_start: i64) -> Self {
+        HighPassFilter {
+            res,
+            alpha,
+            contrast: 1.0,
+            state: vec![0.0; res.pixels()],
+            last: vec![t_start; res.pixels()],
+        }
+    }
+    /// Feeds events in time order.
+    pub fn update(&mut self, events: EventSlice<'_>) -> Result<()> {
+        let w = self.res.width as usize;
+        for i in 0..events.len() {
+            if events.x[i] >= self.res.width || events.y[i] >= self.res.height {
+                return Err(off_sensor(&events, i, self.res));
+            }
+            let k = events.y[i] as usize * w + events.x[i] as usize;
+            let dt = (events.t[i] - self.last[k]).max(0) as f64 * 1e-6;
+            let p = if events.on[i] {
+                self.contrast
+            } else {
+                -self.contrast
+            };
+            self.state[k] = ((-self.alpha * dt).exp() as f32) * self.state[k] + p;
+            self.last[k] = events.t[i];
+        }
+        Ok(())
+    }
+    /// The reconstruction at time `t`: every pixel decayed from its last event to `t`.
+    pub fn image_at(&self, t: i64) -> Array2<f32> {
+        let (w, h) = (self.res.width as usize, self.res.height as usize);
+        Array2::from_shape_fn((h, w), |(y, x)| {
+            let k = y * w + x;
+            let dt = (t - self.last[k]).max(0) as f64 * 1e-6;
+            ((-self.alpha * dt).exp() as f32) * self.state[k]
+        })
+    }
+}
+
+/// Leaky integrator reconstruction (thesis eq. 4.2): at each event of a pixel,
+/// `L ← β L + p`, `β ∈ [0, 1]`, `p = ±1`; β = 1 integrates directly.
+#[derive(Debug, Clone)]
+pub struct LeakyIntegrator {
+    res: Resolution,
+    pub beta: f32,
+    state: Vec<f32>,
+}
+
+impl LeakyIntegrator {
+    pub fn new(res: Resolution, beta: f32) -> Result<Self> {
+        if !(0.0..=1.0).contains(&beta) {
+            return Err(Error::InvalidArgument(format!(
+                "leak β must be in [0, 1], got {beta}"
+            )));
+        }
+        Ok(LeakyIntegrator {
+            res,
+            beta,
+            state: vec![0.0; res.pixels()],
+        })
+    }
+    pub fn update(&mut self, events: EventSlice<'_>) -> Result<()> {
+        let w = self.res.width as usize;
+        for i in 0..events.len() {
+            if events.x[i] >= self.res.width || events.y[i] >= self.res.height {
+                return Err(off_sensor(&events, i, self.res));
+            }
+            let k = events.y[i] as usize * w + events.x[i] as usize;
+            self.state[k] = self.beta * self.state[k] + if events.on[i] { 1.0 } else { -1.0 };
+        }
+        Ok(())
+    }
+    pub fn image(&self) -> Array2<f32> {
+        let (w, h) = (self.res.width as usize, self.res.height as usize);
+        Array2::from_shape_fn((h, w), |(y, x)| self.state[y * w + x])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Event, EventBuffer, Polarity};
+
+    fn buf(ev: &[(i64, u16, u16, bool)]) -> EventBuffer {
+        ev.iter()
+            .map(|&(t, x, y, on)| Event {
+                t,
+                x,
+                y,
+                polarity: Polarity::from_bool(on),
+            })
+            .collect()
+    }
+    const R: Resolution = Resolution::new(3, 2);
+
+    #[test]
+    fn spike_bins_are_half_open_at_exact_millisecond_edges() {
+        // t0 = 1000: bins [1000, 2000), [2000, 3000), [3000, 4000).
+        let b = buf(&[
+            (999, 0, 0, true),   // before the window: ignored
+            (1000, 0, 0, true),  // bin 0
+            (1999, 1, 0, false), // bin 0, OFF
+            (2000, 2, 1, true),  // exactly on the edge: bin 1
+            (2000, 2, 1, true),  // same pixel again: still one spike, two counts
+            (3999, 0, 1, true),  // bin 2
+            (4000, 0, 1, true),  // end of window: ignored
+        ]);
+        let s = spike_tensor(b.as_slice(), R, 1000, 3, 1000, SpikeMode::Binary).unwrap();
+        assert_eq!(s.dim(), (3, 2, 2, 3));
+        assert_eq!(s.sum(), 4.0);
+        assert_eq!(s[[0, 0, 0, 0]], 1.0);
+        assert_eq!(s[[0, 1, 0, 1]], 1.0);
+        assert_eq!(s[[1, 0, 1, 2]], 1.0);
+        assert_eq!(s[[2, 0, 1, 0]], 1.0);
+        let c = spike_tensor(b.as_slice(), R, 1000, 3, 1000, SpikeMode::Count).unwrap();
+        assert_eq!(c[[1, 0, 1, 2]], 2.0);
+        assert_eq!(bins_for(1000, 4000, 1000), 3);
+        assert_eq!(bins_for(1000, 4001, 1000), 4);
+    }
+
+    #[test]
+    fn voxel_weights_interpolate_linearly_in_time() {
+        // Span 0..400 over B = 3 bins: t* = 2 t / 400.
+        let b = buf(&[
+            (0, 0, 0, true),
+            (100, 1, 0, true),
+            (300, 1, 0, false),
+            (400, 2, 1, true),
+        ]);
+        let v = voxel_grid(b.as_slice(), R, 3, VoxelTime::EventSpan).unwrap();
+        assert_eq!(v[[0, 0, 0]], 1.0);
+        // t* = 0.5 (ON): 0.5 to bins 0 and 1; t* = 1.5 (OFF): -0.5 to bins 1 and 2.
+        assert!((v[[0, 0, 1]] - 0.5).abs() < 1e-6);
+        assert!((v[[1, 0, 1]] - 0.0).abs() < 1e-6);
+        assert!((v[[2, 0, 1]] + 0.5).abs() < 1e-6);
+        assert_eq!(v[[2, 1, 2]], 1.0);
+        // Every event's weights sum to its polarity.
+        assert!((v.sum() - 2.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn high_pass_decays_with_alpha() {
+        let mut f = HighPassFilter::new(R, 10.0, 0);
+        let b = buf(&[(0, 0, 0, true), (100_000, 0, 0, true)]);
+        f.update(b.as_slice()).unwrap();
+        // After 0.1 s at α = 10: 1·e^-1 + 1.
+        let l = 1.0 + (-1.0f32).exp();
+        assert!((f.image_at(100_000)[[0, 0]] - l).abs() < 1e-6);
+        assert!((f.image_at(200_000)[[0, 0]] - l * (-1.0f32).exp()).abs() < 1e-6);
+        assert_eq!(f.image_at(0)[[1, 1]], 0.0);
+    }
+
+    #[test]
+    fn leaky_integrator_and_frames() {
+        let b = buf(&[
+            (0, 0, 0, true),
+            (5, 0, 0, true),
+            (9, 0, 0, false),
+            (9, 2, 1, true),
+        ]);
+        let mut l = LeakyIntegrator::new(R, 0.5).unwrap();
+        l.update(b.as_slice()).unwrap();
+        // ((1·0.5) + 1)·0.5 - 1 = -0.25
+        assert!((l.image()[[0, 0]] + 0.25).abs() < 1e-6);
+        assert!(LeakyIntegrator::new(R, 1.5).is_err());
+        let vf = virtual_frame(b.as_slice(), R).unwrap();
+        assert_eq!(vf[[0, 0]], 3.0);
+        let ev = ev_flownet_image(b.as_slice(), R, 0, 10).unwrap();
+        assert_eq!(ev.dim(), (4, 2, 3));
+        assert_eq!(ev[[0, 0, 0]], 2.0);
+        assert_eq!(ev[[1, 0, 0]], 1.0);
+        assert!((ev[[2, 0, 0]] - 0.5).abs() < 1e-6);
+        assert!((ev[[3, 0, 0]] - 0.9).abs() < 1e-6);
+    }
+
+    #[test]
+    fn off_sensor_events_are_errors() {
+        let b = buf(&[(0, 3, 0, true)]);
+        let e = count_image(b.as_slice(), R).unwrap_err().to_string();
+        assert!(e.contains("event 0") && e.contains("(3, 0)"), "{e}");
+        assert!(voxel_grid(b.as_slice(), R, 2, VoxelTime::EventSpan).is_err());
+        assert!(spike_tensor(b.as_slice(), R, 0, 1, 1000, SpikeMode::Binary).is_err());
+    }
+}

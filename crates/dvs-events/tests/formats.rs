@@ -1,0 +1,373 @@
+//! Writer → reader round trips for every format (property tests on random streams), and
+//! one test per reader error: each must be an `Err` naming the file and the place.
+
+use dvs_events::aedat::{AedatReader, Compression, write_aedat};
+use dvs_events::gt_npz::{GtOptions, read_gt_npz, write_gt_npz};
+use dvs_events::rpg::{RpgReader, write_rpg};
+use dvs_events::{
+    Error, Event, EventBuffer, EventSource, FlowField, Frame, ImuSample, Location, OpenOptions,
+    Polarity, Recording, Resolution, TimeOrder,
+};
+use ndarray::Array2;
+use proptest::prelude::*;
+use std::path::Path;
+
+const RES: Resolution = Resolution::new(40, 30);
+
+fn stream() -> impl Strategy<Value = EventBuffer> {
+    (
+        proptest::collection::vec((0i64..5_000, 0u16..40, 0u16..30, any::<bool>()), 0..600),
+        -2_000_000i64..1_600_000_000_000_000,
+    )
+        .prop_map(|(mut v, base)| {
+            let mut t = base;
+            v.iter_mut().for_each(|e| {
+                t += e.0 % 50; // non-decreasing, with repeats
+                e.0 = t;
+            });
+            v.into_iter()
+                .map(|(t, x, y, on)| Event {
+                    t,
+                    x,
+                    y,
+                    polarity: Polarity::from_bool(on),
+                })
+                .collect()
+        })
+}
+
+fn frames(n: usize, t0: i64) -> Vec<Frame> {
+    (0..n)
+        .map(|i| Frame {
+            t: t0 + i as i64 * 40_000,
+            exposure: None,
+            image: Array2::from_shape_fn((30, 40), |(y, x)| ((x * 7 + y * 3 + i) % 256) as u8),
+        })
+        .collect()
+}
+
+fn imu(n: usize, t0: i64) -> Vec<ImuSample> {
+    (0..n)
+        .map(|i| ImuSample {
+            t: t0 + i as i64 * 1000,
+            accel: [0.5, -1.0, i as f32 * 0.25],
+            gyro: [1.5, 0.0, -2.0],
+        })
+        .collect()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    #[test]
+    fn rpg_round_trip(ev in stream(), chunk in 1usize..300) {
+        let d = tempfile::tempdir().unwrap();
+        let dir = d.path().join("rec");
+        let t0 = ev.timestamps().first().copied().unwrap_or(0);
+        let (fr, im) = (frames(3, t0), imu(5, t0));
+        write_rpg(&dir, &ev, &fr, &im).unwrap();
+        let mut r = RpgReader::open(&dir, None).unwrap().with_chunk_size(chunk);
+        prop_assert_eq!(r.resolution(), Some(RES));
+        prop_assert_eq!(r.read_all().unwrap(), ev.clone());
+        prop_assert_eq!(r.load_frames().unwrap(), fr);
+        prop_assert_eq!(r.load_imu().unwrap(), im);
+    }
+
+    #[test]
+    fn aedat_round_trip(ev in stream(), chunk in 1usize..5000, c in 0usize..3) {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("rec.aedat4");
+        let comp = [Compression::None, Compression::Lz4, Compression::Zstd][c];
+        let t0 = ev.timestamps().first().copied().unwrap_or(0);
+        let (fr, im) = (frames(2, t0 + 1), imu(7, t0));
+        write_aedat(&p, RES, comp, &ev, &fr, &im).unwrap();
+        let mut r = AedatReader::open(&p).unwrap().with_chunk_size(chunk);
+        prop_assert_eq!(r.compression(), comp);
+        prop_assert_eq!(r.read_all().unwrap(), ev.clone());
+        let rec = Recording::open(&p).unwrap();
+        prop_assert_eq!(rec.resolution, RES);
+        prop_assert_eq!(rec.frames, fr);
+        prop_assert_eq!(rec.imu, im);
+        prop_assert_eq!(rec.events, ev);
+    }
+}
+
+#[test]
+fn npz_ground_truth_round_trip_and_first_frame_rule() {
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("seq_gt_flow_dist.npz");
+    let flows: Vec<FlowField> = (0..3)
+        .map(|i| FlowField {
+            t0: 1_000_000 + i * 50_000,
+            t1: 1_050_000 + i * 50_000,
+            u: Array2::from_elem((4, 5), i as f32 + 0.5),
+            v: Array2::from_elem((4, 5), -(i as f32)),
+        })
+        .collect();
+    write_gt_npz(&p, &flows).unwrap();
+    let raw = read_gt_npz(
+        &p,
+        GtOptions {
+            replace_first: false,
+        },
+    )
+    .unwrap();
+    assert_eq!(raw, flows);
+    let mvsec_rule = read_gt_npz(&p, GtOptions::default()).unwrap();
+    assert_eq!(mvsec_rule[0].u, flows[1].u);
+    assert_eq!(mvsec_rule[0].t0, flows[0].t0);
+}
+
+fn write(dir: &Path, name: &str, text: &str) {
+    std::fs::write(dir.join(name), text).unwrap();
+}
+
+fn rpg_err(events: &str) -> Error {
+    let d = tempfile::tempdir().unwrap();
+    write(d.path(), "events.txt", events);
+    let mut r = RpgReader::open(d.path(), Some(RES)).unwrap();
+    r.read_all().unwrap_err()
+}
+
+#[test]
+fn rpg_bad_input_names_file_and_line() {
+    let e = rpg_err("0.1 1 1 1\n0.2 40 1 0\n");
+    assert!(
+        matches!(
+            e,
+            Error::OutOfBounds {
+                at: Location::Line(2),
+                x: 40,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(e.to_string().contains("events.txt, line 2"), "{e}");
+    let e = rpg_err("0.2 1 1 1\n0.1 1 1 1\n");
+    assert!(
+        matches!(
+            e,
+            Error::Unordered {
+                at: Location::Line(2),
+                prev: 200_000,
+                t: 100_000,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    let e = rpg_err("0.1 1 1 1\nnan 1 1 1\n");
+    assert!(
+        matches!(
+            e,
+            Error::Parse {
+                at: Location::Line(2),
+                ..
+            }
+        ),
+        "{e}"
+    );
+    let e = rpg_err("0.1 1 1 2\n");
+    assert!(e.to_string().contains("polarity"), "{e}");
+    let e = rpg_err("0.1 1 1\n");
+    assert!(
+        matches!(
+            e,
+            Error::Parse {
+                at: Location::Line(1),
+                ..
+            }
+        ),
+        "{e}"
+    );
+    let e = rpg_err("0.1 -3 1 1\n");
+    assert!(matches!(e, Error::OutOfBounds { x: -3, .. }), "{e}");
+    let e = rpg_err("0.1 1 1 1 7\n");
+    assert!(e.to_string().contains("after polarity"), "{e}");
+    // -1/+1 polarity, comments, blank lines, CRLF and a missing final newline are fine.
+    let d = tempfile::tempdir().unwrap();
+    write(
+        d.path(),
+        "events.txt",
+        "# t x y p\n0.1 1 1 -1\r\n\n0.2 2 2 +1\n0.3 3 3 1",
+    );
+    let ev = RpgReader::open(d.path(), Some(RES))
+        .unwrap()
+        .read_all()
+        .unwrap();
+    assert_eq!(ev.as_slice().on, &[false, true, true]);
+    assert_eq!(ev.timestamps(), &[100_000, 200_000, 300_000]);
+    // Missing events.txt names the file.
+    let d = tempfile::tempdir().unwrap();
+    let e = RpgReader::open(d.path(), None).unwrap_err();
+    assert!(e.to_string().contains("events.txt"), "{e}");
+    // A broken IMU line.
+    let d = tempfile::tempdir().unwrap();
+    write(d.path(), "events.txt", "");
+    write(d.path(), "imu.txt", "0.1 1 2 3 4 5 6\n0.2 1 2 inf 4 5 6\n");
+    let e = RpgReader::open(d.path(), Some(RES))
+        .unwrap()
+        .load_imu()
+        .unwrap_err();
+    assert!(e.to_string().contains("imu.txt, line 2"), "{e}");
+}
+
+#[test]
+fn sort_policy_is_explicit() {
+    let d = tempfile::tempdir().unwrap();
+    write(d.path(), "events.txt", "0.3 1 1 1\n0.1 2 1 0\n0.2 3 1 1\n");
+    assert!(matches!(
+        Recording::open(d.path()),
+        Err(Error::Unordered { .. })
+    ));
+    let opts = OpenOptions {
+        order: TimeOrder::Sort,
+        resolution: Some(RES),
+        ..Default::default()
+    };
+    let r = Recording::open_with(d.path(), &opts).unwrap();
+    assert_eq!(r.events.timestamps(), &[100_000, 200_000, 300_000]);
+    assert_eq!(r.events.as_slice().x, &[2, 3, 1]);
+}
+
+fn good_aedat(dir: &Path) -> Vec<u8> {
+    let p = dir.join("ok.aedat4");
+    let ev: EventBuffer = (0..5000)
+        .map(|i| Event {
+            t: i,
+            x: (i % 40) as u16,
+            y: (i % 30) as u16,
+            polarity: Polarity::On,
+        })
+        .collect();
+    write_aedat(&p, RES, Compression::Lz4, &ev, &frames(1, 10), &[]).unwrap();
+    std::fs::read(p).unwrap()
+}
+
+fn aedat_err(dir: &Path, bytes: &[u8]) -> Error {
+    let p = dir.join("bad.aedat4");
+    std::fs::write(&p, bytes).unwrap();
+    match AedatReader::open(&p) {
+        Err(e) => e,
+        Ok(mut r) => loop {
+            match r.next_packet() {
+                Err(e) => break e,
+                Ok(None) => panic!("corrupt file read without error"),
+                Ok(Some(_)) => {}
+            }
+        },
+    }
+}
+
+#[test]
+fn aedat_bad_input_names_file_and_offset() {
+    let d = tempfile::tempdir().unwrap();
+    let good = good_aedat(d.path());
+    // Wrong magic.
+    let mut b = good.clone();
+    b[3] = b'X';
+    let e = aedat_err(d.path(), &b);
+    assert!(
+        matches!(
+            e,
+            Error::Corrupt {
+                at: Location::Byte(0),
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(e.to_string().contains("bad.aedat4"), "{e}");
+    // Truncated in the middle of a packet.
+    let e = aedat_err(d.path(), &good[..good.len() - 100]);
+    assert!(
+        matches!(e, Error::Corrupt { .. }) && e.to_string().contains("truncated"),
+        "{e}"
+    );
+    // Truncated inside the header.
+    let e = aedat_err(d.path(), &good[..40]);
+    assert!(
+        matches!(
+            e,
+            Error::Corrupt {
+                at: Location::Byte(14),
+                ..
+            }
+        ),
+        "{e}"
+    );
+    // A flipped byte inside the first packet's compressed payload.
+    let hdr_len = u32::from_le_bytes([good[14], good[15], good[16], good[17]]) as usize;
+    let first = 18 + hdr_len;
+    let mut b = good.clone();
+    for k in 0..16 {
+        b[first + 8 + 20 + k] ^= 0x5A;
+    }
+    let e = aedat_err(d.path(), &b);
+    assert!(
+        matches!(e, Error::Corrupt { at: Location::Byte(o), .. } if o == first as u64),
+        "{e}"
+    );
+    // Not AEDAT at all.
+    let e = aedat_err(d.path(), b"hello");
+    assert!(matches!(e, Error::Corrupt { .. }), "{e}");
+}
+
+#[test]
+fn aedat_rejects_events_off_the_sensor_and_out_of_order() {
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("a.aedat4");
+    let ev: EventBuffer = [(5, 1), (3, 2)]
+        .into_iter()
+        .map(|(t, x)| Event {
+            t,
+            x,
+            y: 0,
+            polarity: Polarity::Off,
+        })
+        .collect();
+    write_aedat(&p, RES, Compression::None, &ev, &[], &[]).unwrap();
+    let e = AedatReader::open(&p).unwrap().read_all().unwrap_err();
+    assert!(
+        matches!(
+            e,
+            Error::Unordered {
+                at: Location::Event(1),
+                ..
+            }
+        ),
+        "{e}"
+    );
+    let ev: EventBuffer = [Event {
+        t: 0,
+        x: 45,
+        y: 0,
+        polarity: Polarity::On,
+    }]
+    .into_iter()
+    .collect();
+    write_aedat(&p, RES, Compression::Zstd, &ev, &[], &[]).unwrap();
+    let e = AedatReader::open(&p).unwrap().read_all().unwrap_err();
+    assert!(
+        matches!(
+            e,
+            Error::OutOfBounds {
+                x: 45,
+                width: 40,
+                ..
+            }
+        ),
+        "{e}"
+    );
+}
+
+#[test]
+fn detect_rejects_unknown_files_by_name() {
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("x.bin");
+    std::fs::write(&p, b"\x00\x01").unwrap();
+    let e = dvs_events::detect(&p).unwrap_err().to_string();
+    assert!(e.contains("x.bin") && e.contains("unknown format"), "{e}");
+    assert!(dvs_events::detect(d.path()).is_err());
+}
