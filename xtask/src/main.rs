@@ -1,1 +1,72 @@
-fn main() {}
+//! `cargo xtask`: project automation. Each subcommand is a function.
+
+mod fetch;
+mod manifest;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(name = "xtask")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// List the datasets of datasets.toml and whether their files are present.
+    Datasets {
+        #[arg(long)]
+        dir: Option<PathBuf>,
+    },
+    /// Download datasets listed in datasets.toml (resumable, verified).
+    Fetch {
+        /// Dataset names from datasets.toml, e.g. indoor_flying1 outdoor_day2.
+        #[arg(required = true)]
+        names: Vec<String>,
+        /// Where to put the files (default: `defaults.dir` of datasets.toml).
+        #[arg(long)]
+        dir: Option<PathBuf>,
+    },
+}
+
+fn repo_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn main() -> Result<()> {
+    match Cli::parse().cmd {
+        Cmd::Datasets { dir } => {
+            let root = repo_root();
+            let m = manifest::Manifest::load(&root.join("datasets.toml"))?;
+            let dir = dir.unwrap_or_else(|| root.join(m.defaults.dir.as_deref().unwrap_or("data")));
+            for d in &m.datasets {
+                let place = match &d.path {
+                    Some(p) if root.join(p).exists() => format!("local {p}"),
+                    Some(p) => format!("missing {p}"),
+                    None => {
+                        let have = d.files.iter().filter(|f| dir.join(&f.name).exists()).count();
+                        format!("{have}/{} files in {}", d.files.len(), dir.display())
+                    }
+                };
+                let range = d.gt_range.map_or(String::new(), |[a, b]| format!(" GT [{a}, {b})"));
+                let rows = d.score_rows.map_or(String::new(), |r| format!(" top {r} rows"));
+                println!(
+                    "{:<24} {:<8} {:<6} {place}{range}{rows}",
+                    d.name,
+                    d.kind,
+                    d.role.as_deref().unwrap_or("-")
+                );
+            }
+            Ok(())
+        }
+        Cmd::Fetch { names, dir } => {
+            let root = repo_root();
+            let m = manifest::Manifest::load(&root.join("datasets.toml"))?;
+            let dir = dir.unwrap_or_else(|| root.join(m.defaults.dir.as_deref().unwrap_or("data")));
+            fetch::fetch(&m, &names, &dir)
+        }
+    }
+}

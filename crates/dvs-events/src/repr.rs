@@ -49,6 +49,8 @@ pub enum SpikeMode {
 
 /// ON/OFF spike tensor `[n_bins, 2, H, W]` of the events in `[t0, t0 + n_bins·bin_us)`;
 /// events outside that window are ignored. Events must be in time order (as buffers are).
+/// Allocates a new tensor; loops over many slices should reuse one with
+/// [`spike_tensor_into`] and [`spike_tensor_clear`].
 pub fn spike_tensor(
     events: EventSlice<'_>,
     res: Resolution,
@@ -57,14 +59,61 @@ pub fn spike_tensor(
     bin_us: i64,
     mode: SpikeMode,
 ) -> Result<Array4<f32>> {
-    if bin_us <= 0 || n_bins == 0 {
+    if n_bins == 0 {
+        return Err(Error::InvalidArgument(
+            "spike tensor needs n_bins > 0".into(),
+        ));
+    }
+    let mut out = Array4::<f32>::zeros((n_bins, 2, res.height as usize, res.width as usize));
+    spike_tensor_into(&mut out, events, t0, bin_us, mode)?;
+    Ok(out)
+}
+
+/// Writes the spikes of `events` into `out` (`[T, 2, H, W]`, expected zero where the
+/// events land), the bins starting at `t0`. The sensor size is `out`'s.
+pub fn spike_tensor_into(
+    out: &mut Array4<f32>,
+    events: EventSlice<'_>,
+    t0: i64,
+    bin_us: i64,
+    mode: SpikeMode,
+) -> Result<()> {
+    spike_cells(out, events, t0, bin_us, |c| match mode {
+        SpikeMode::Binary => *c = 1.0,
+        SpikeMode::Count => *c += 1.0,
+    })
+}
+
+/// Zeroes the cells of `out` that `events` set: cost proportional to the events, not to
+/// the tensor, so one buffer serves every slice.
+pub fn spike_tensor_clear(
+    out: &mut Array4<f32>,
+    events: EventSlice<'_>,
+    t0: i64,
+    bin_us: i64,
+) -> Result<()> {
+    spike_cells(out, events, t0, bin_us, |c| *c = 0.0)
+}
+
+fn spike_cells(
+    out: &mut Array4<f32>,
+    events: EventSlice<'_>,
+    t0: i64,
+    bin_us: i64,
+    mut cell: impl FnMut(&mut f32),
+) -> Result<()> {
+    let (n_bins, c2, h, w) = out.dim();
+    if bin_us <= 0 || n_bins == 0 || c2 != 2 {
         return Err(Error::InvalidArgument(format!(
-            "spike tensor needs bin_us > 0 and n_bins > 0, got {bin_us} and {n_bins}"
+            "spike tensor needs bin_us > 0 and shape [T > 0, 2, H, W], got {bin_us} us and {:?}",
+            out.dim()
         )));
     }
-    let (w, h) = (res.width as usize, res.height as usize);
+    let res = Resolution::new(w as u16, h as u16);
     let plane = w * h;
-    let mut out = vec![0f32; n_bins * 2 * plane];
+    let o = out
+        .as_slice_mut()
+        .ok_or_else(|| Error::InvalidArgument("spike tensor must be contiguous".into()))?;
     let t_end = t0.saturating_add(bin_us.saturating_mul(n_bins as i64));
     let start = events.t.partition_point(|&t| t < t0);
     let (mut bin, mut edge_lo, mut edge_hi) = (0usize, t0, t0 + bin_us);
@@ -83,14 +132,9 @@ pub fn spike_tensor(
             edge_hi = edge_lo + bin_us;
         }
         let c = usize::from(!events.on[i]);
-        let k = (bin * 2 + c) * plane + y * w + x;
-        match mode {
-            SpikeMode::Binary => out[k] = 1.0,
-            SpikeMode::Count => out[k] += 1.0,
-        }
+        cell(&mut o[(bin * 2 + c) * plane + y * w + x]);
     }
-    Array4::from_shape_vec((n_bins, 2, h, w), out)
-        .map_err(|e| Error::InvalidArgument(e.to_string()))
+    Ok(())
 }
 
 /// Events per pixel, `[2, H, W]`.
@@ -355,8 +399,13 @@ mod tests {
         assert_eq!(s[[0, 1, 0, 1]], 1.0);
         assert_eq!(s[[1, 0, 1, 2]], 1.0);
         assert_eq!(s[[2, 0, 1, 0]], 1.0);
-        let c = spike_tensor(b.as_slice(), R, 1000, 3, 1000, SpikeMode::Count).unwrap();
+        let mut c = spike_tensor(b.as_slice(), R, 1000, 3, 1000, SpikeMode::Count).unwrap();
         assert_eq!(c[[1, 0, 1, 2]], 2.0);
+        // Clearing the same events leaves a zero tensor, ready for the next slice.
+        spike_tensor_clear(&mut c, b.as_slice(), 1000, 1000).unwrap();
+        assert_eq!(c.sum(), 0.0);
+        spike_tensor_into(&mut c, b.as_slice(), 1000, 1000, SpikeMode::Binary).unwrap();
+        assert_eq!(c, s);
         assert_eq!(bins_for(1000, 4000, 1000), 3);
         assert_eq!(bins_for(1000, 4001, 1000), 4);
     }

@@ -1,5 +1,6 @@
 //! Writer → reader round trips for every format (property tests on random streams), and
 //! one test per reader error: each must be an `Err` naming the file and the place.
+#![allow(clippy::unwrap_used)] // test helpers fail loudly
 
 use dvs_events::aedat::{AedatReader, Compression, write_aedat};
 use dvs_events::gt_npz::{GtOptions, read_gt_npz, write_gt_npz};

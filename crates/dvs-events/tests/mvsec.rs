@@ -1,5 +1,6 @@
 //! MVSEC HDF5 layout: round trips and malformed files (feature `hdf5`).
 #![cfg(feature = "hdf5")]
+#![allow(clippy::unwrap_used)] // test helpers fail loudly
 
 use dvs_events::gt_npz::GtOptions;
 use dvs_events::mvsec::{Camera, MvsecReader, hdf5, read_gt_hdf5, write_gt_hdf5, write_mvsec_data};

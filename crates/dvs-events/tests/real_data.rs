@@ -1,5 +1,6 @@
 //! Golden tests on the real DAVIS346 recording in `../shared/data` (skipped, with a
 //! printed reason, when that folder is absent).
+#![allow(clippy::unwrap_used)] // test helpers fail loudly
 
 use dvs_events::aedat::{AedatReader, Packet};
 use dvs_events::rpg::RpgReader;

@@ -1,0 +1,119 @@
+//! The `spikeflow` binary end to end.
+#![allow(clippy::unwrap_used)] // test helpers fail loudly
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_spikeflow"))
+}
+
+fn shared() -> Option<PathBuf> {
+    let d = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data");
+    if d.join("davis346-street").is_dir() {
+        Some(d)
+    } else {
+        eprintln!("SKIPPED: real data not found at {}", d.display());
+        None
+    }
+}
+
+#[test]
+fn info_reports_the_real_recording() {
+    let Some(d) = shared() else { return };
+    let out = bin()
+        .arg("info")
+        .arg(d.join("davis346-street"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = String::from_utf8(out.stdout).unwrap();
+    assert!(s.contains("resolution    346 x 260"), "{s}");
+    assert!(s.contains("events        78830"), "{s}");
+    assert!(s.contains("frames        59 "), "{s}");
+    assert!(s.contains("IMU samples   2363"), "{s}");
+    assert!(s.contains("ground truth  no"), "{s}");
+
+    let out = bin()
+        .arg("info")
+        .arg(d.join("davis346-street-1200ms.aedat4"))
+        .output()
+        .unwrap();
+    let s = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        s.contains("AEDAT 4")
+            && s.contains("events        41309")
+            && s.contains("frames        31 "),
+        "{s}"
+    );
+}
+
+#[test]
+fn info_on_a_bad_path_fails_with_a_message() {
+    let out = bin()
+        .args(["info", "/nonexistent/rec.aedat4"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/rec.aedat4"));
+}
+
+#[test]
+fn demo_runs_and_writes_pictures() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = bin()
+        .args(["demo", "--out"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for f in [
+        "counts.png",
+        "voxel-bin2.png",
+        "high-pass.png",
+        "leaky.png",
+        "virtual-frame.png",
+        "aps-frame.png",
+    ] {
+        let p = dir.path().join(f);
+        let (w, h) = image_size(&p);
+        assert_eq!((w, h), (346, 260), "{f}");
+    }
+    assert!(dir.path().join("bars.aedat4").is_file());
+}
+
+/// Width and height from a PNG's IHDR chunk.
+fn image_size(p: &std::path::Path) -> (u32, u32) {
+    let b = std::fs::read(p).expect("reading PNG");
+    assert_eq!(&b[..8], b"\x89PNG\r\n\x1a\n");
+    let be = |i: usize| u32::from_be_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]]);
+    (be(16), be(20))
+}
+
+#[test]
+fn convert_rpg_to_aedat_keeps_every_event() {
+    let Some(d) = shared() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("street.aedat4");
+    let st = bin()
+        .arg("convert")
+        .arg(d.join("davis346-street"))
+        .args(["--to", "aedat4"])
+        .arg(&out)
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let a = dvs_events::Recording::open(&out).unwrap();
+    let r = dvs_events::Recording::open(&d.join("davis346-street")).unwrap();
+    assert_eq!(a.events, r.events);
+    assert_eq!(a.frames, r.frames);
+    assert_eq!(a.imu, r.imu);
+}
