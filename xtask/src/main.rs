@@ -47,12 +47,20 @@ fn main() -> Result<()> {
                     Some(p) if root.join(p).exists() => format!("local {p}"),
                     Some(p) => format!("missing {p}"),
                     None => {
-                        let have = d.files.iter().filter(|f| dir.join(&f.name).exists()).count();
+                        let have = d
+                            .files
+                            .iter()
+                            .filter(|f| dir.join(&f.name).exists())
+                            .count();
                         format!("{have}/{} files in {}", d.files.len(), dir.display())
                     }
                 };
-                let range = d.gt_range.map_or(String::new(), |[a, b]| format!(" GT [{a}, {b})"));
-                let rows = d.score_rows.map_or(String::new(), |r| format!(" top {r} rows"));
+                let range = d
+                    .gt_range
+                    .map_or(String::new(), |[a, b]| format!(" GT [{a}, {b})"));
+                let rows = d
+                    .score_rows
+                    .map_or(String::new(), |r| format!(" top {r} rows"));
                 println!(
                     "{:<24} {:<8} {:<6} {place}{range}{rows}",
                     d.name,
