@@ -124,6 +124,41 @@ fn main() {
             ours,
             Some(("raw HDF5 read of (N,4) f64", refr)),
         );
+        // The same rows read by 2^18-row hyperslabs instead of the default 2^16.
+        let big_slabs = median_s(5, || {
+            read_all(
+                &mut MvsecReader::open(&f, Camera::Left)
+                    .expect("open")
+                    .with_chunk_size(1 << 18),
+            )
+        });
+        report(
+            "MVSEC HDF5, generated, 2^18-row hyperslabs",
+            n,
+            big_slabs,
+            Some(("raw HDF5 read", refr)),
+        );
+        // Reference split: the hyperslab reads alone, without conversion.
+        let slabs_only = median_s(5, || {
+            let file = hdf5::File::open(&f).expect("open");
+            let d = file.dataset("davis/left/events").expect("events");
+            let total = d.shape()[0];
+            let mut k = 0;
+            let mut sum = 0usize;
+            while k < total {
+                let e = (k + (1 << 16)).min(total);
+                let a: ndarray::Array2<f64> = d.read_slice_2d(ndarray::s![k..e, ..]).expect("slab");
+                sum += a.len();
+                k = e;
+            }
+            sum
+        });
+        report(
+            "  hyperslab reads alone (2^16 rows)",
+            n,
+            slabs_only,
+            Some(("raw HDF5 read", refr)),
+        );
     }
     #[cfg(not(feature = "hdf5"))]
     println!("SKIPPED MVSEC row: build with --features hdf5");

@@ -63,6 +63,15 @@ fn expect_shape(path: &Path, name: &str, got: &[usize], ok: bool, expected: &str
     }
 }
 
+/// Rounds to the nearest integer (halves away from zero) with plain conversions: `f64::round`
+/// is a libm call on the baseline x86-64 target, and this sits in the per-event loop.
+#[inline]
+fn round_i64(v: f64) -> i64 {
+    let r = v as i64;
+    let d = v - r as f64;
+    r + i64::from(d >= 0.5) - i64::from(d <= -0.5)
+}
+
 fn seconds_to_us(path: &Path, row: usize, t: f64, what: &'static str) -> Result<i64> {
     if !t.is_finite() {
         return Err(Error::NonFinite {
@@ -71,7 +80,7 @@ fn seconds_to_us(path: &Path, row: usize, t: f64, what: &'static str) -> Result<
             what,
         });
     }
-    Ok((t * 1e6).round() as i64)
+    Ok(round_i64(t * 1e6))
 }
 
 /// Streaming reader of an MVSEC data file.
@@ -247,6 +256,43 @@ impl MvsecReader {
     }
 }
 
+impl MvsecReader {
+    /// The precise error for an event row that failed the fast checks.
+    fn row_error(&self, row: usize, r: &[f64], prev: i64) -> Error {
+        let at = Location::Row(row as u64);
+        let (x, y, t, p) = (r[0], r[1], r[2], r[3]);
+        if !(x.is_finite() && y.is_finite() && t.is_finite() && p.is_finite()) {
+            return Error::NonFinite {
+                path: self.path.clone(),
+                at,
+                what: "event field",
+            };
+        }
+        if x != (x as i64) as f64 || y != (y as i64) as f64 {
+            return Error::parse(&self.path, at, format!("non-integer pixel ({x}, {y})"));
+        }
+        if !self.resolution.contains(x as i64, y as i64) {
+            return Error::OutOfBounds {
+                path: self.path.clone(),
+                at,
+                x: x as i64,
+                y: y as i64,
+                width: self.resolution.width,
+                height: self.resolution.height,
+            };
+        }
+        if !(p == 1.0 || p == -1.0 || p == 0.0) {
+            return Error::parse(&self.path, at, format!("polarity {p} is not ±1 or 0/1"));
+        }
+        Error::Unordered {
+            path: self.path.clone(),
+            at,
+            prev,
+            t: round_i64(t * 1e6),
+        }
+    }
+}
+
 impl EventSource for MvsecReader {
     fn resolution(&self) -> Option<Resolution> {
         Some(self.resolution)
@@ -262,61 +308,44 @@ impl EventSource for MvsecReader {
             .events
             .read_slice_2d(s![self.next..end, ..])
             .map_err(h5(&self.path))?;
-        let res = self.resolution;
+        let flat = rows
+            .as_slice()
+            .ok_or_else(|| Error::InvalidArgument("HDF5 hyperslab is not contiguous".into()))?;
+        let n = flat.len() / 4;
+        out.t.resize(n, 0);
+        out.x.resize(n, 0);
+        out.y.resize(n, 0);
+        out.on.resize(n, false);
+        let (w, h) = (self.resolution.width as i64, self.resolution.height as i64);
         let mut prev = self.prev_t.unwrap_or(i64::MIN);
-        for (k, r) in rows.rows().into_iter().enumerate() {
-            let row = self.next + k;
-            let at = Location::Row(row as u64);
+        let mut bad = None;
+        // Fast path: every check is a comparison (a NaN fails the integer round trip).
+        for (k, r) in flat.chunks_exact(4).enumerate() {
             let (x, y, t, p) = (r[0], r[1], r[2], r[3]);
-            if !(x.is_finite() && y.is_finite() && t.is_finite() && p.is_finite()) {
-                return Err(Error::NonFinite {
-                    path: self.path.clone(),
-                    at,
-                    what: "event field",
-                });
+            let (xi, yi) = (x as i64, y as i64);
+            let tu = round_i64(t * 1e6);
+            let ok = (xi as f64 == x)
+                & (yi as f64 == y)
+                & (xi >= 0)
+                & (yi >= 0)
+                & (xi < w)
+                & (yi < h)
+                & ((p == 1.0) | (p == -1.0) | (p == 0.0))
+                & t.is_finite()
+                & (!self.check_order | (tu >= prev));
+            if !ok {
+                bad = Some(k);
+                break;
             }
-            if x.fract() != 0.0 || y.fract() != 0.0 {
-                return Err(Error::parse(
-                    &self.path,
-                    at,
-                    format!("non-integer pixel ({x}, {y})"),
-                ));
-            }
-            if !res.contains(x as i64, y as i64) {
-                return Err(Error::OutOfBounds {
-                    path: self.path.clone(),
-                    at,
-                    x: x as i64,
-                    y: y as i64,
-                    width: res.width,
-                    height: res.height,
-                });
-            }
-            let on = if p == 1.0 {
-                true
-            } else if p == -1.0 || p == 0.0 {
-                false
-            } else {
-                return Err(Error::parse(
-                    &self.path,
-                    at,
-                    format!("polarity {p} is not ±1 or 0/1"),
-                ));
-            };
-            let t = (t * 1e6).round() as i64;
-            if self.check_order && t < prev {
-                return Err(Error::Unordered {
-                    path: self.path.clone(),
-                    at,
-                    prev,
-                    t,
-                });
-            }
-            prev = t;
-            out.t.push(t);
-            out.x.push(x as u16);
-            out.y.push(y as u16);
-            out.on.push(on);
+            prev = tu;
+            out.t[k] = tu;
+            out.x[k] = xi as u16;
+            out.y[k] = yi as u16;
+            out.on[k] = p == 1.0;
+        }
+        if let Some(k) = bad {
+            let r = &flat[4 * k..4 * k + 4];
+            return Err(self.row_error(self.next + k, r, prev));
         }
         self.prev_t = Some(prev);
         self.next = end;
@@ -473,4 +502,25 @@ pub fn write_gt_hdf5(path: &Path, camera: Camera, flows: &[FlowField]) -> Result
             .create("flow_dist_ts")?;
         Ok(())
     })
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn round_matches_f64_round() {
+        for v in [
+            0.0,
+            0.49999,
+            0.5,
+            1.5,
+            2.5,
+            -0.5,
+            -1.4999,
+            -2.5,
+            1.506e15 + 0.5,
+            123456.7,
+        ] {
+            assert_eq!(super::round_i64(v), v.round() as i64, "{v}");
+        }
+    }
 }

@@ -240,7 +240,7 @@ pub fn voxel_grid(
             return Err(off_sensor(&events, i, res));
         }
         let ts = ((events.t[i] - ta) as f64 * scale).clamp(0.0, (bins - 1) as f64);
-        let lo = ts.floor() as usize;
+        let lo = ts as usize; // ts >= 0: truncation is floor, without a libm call
         let frac = (ts - lo as f64) as f32;
         let p = if events.on[i] { 1.0 } else { -1.0 };
         let px = y * w + x;
