@@ -1,0 +1,129 @@
+//! Writing a simulation in the formats the `dvs-events` readers open, with its ground
+//! truth (MVSEC's `flow_dist` conventions: displacement between consecutive APS frames for
+//! dt = 1, across four frame gaps for dt = 4; NaN where invalid), the scene and the sensor
+//! configuration as TOML, so a recording says how it was made.
+
+use crate::Simulation;
+use crate::error::{Error, Result};
+use dvs_events::aedat::{Compression, write_aedat};
+use dvs_events::gt_npz::write_gt_npz;
+use dvs_events::{AtomicDir, rpg::write_rpg, write_file};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// Output layout.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OutFormat {
+    /// RPG directory; GT as `flow_gt.npz` (dt = 1) and `flow_gt_dt4.npz` inside it.
+    Rpg,
+    /// A directory with `events.aedat4` and the same GT files.
+    Aedat4,
+    /// A directory with `<name>_data.hdf5`, `<name>_gt.hdf5` (dt = 1) and
+    /// `<name>_gt_flow_dist_dt4.npz` (feature `hdf5`).
+    Mvsec,
+}
+
+fn text(dir: &Path, name: &str, s: &str) -> Result<()> {
+    Ok(write_file(&dir.join(name), |w| w.write_all(s.as_bytes()))?)
+}
+
+/// Writes `sim` to `path` (a directory, replaced atomically). Returns the path a reader
+/// should open: the directory for RPG, the file inside it otherwise.
+pub fn write(sim: &Simulation, path: &Path, format: OutFormat) -> Result<PathBuf> {
+    let dir = AtomicDir::create(path)?;
+    let root = dir.path().to_path_buf();
+    let res = sim.resolution();
+    let dt1 = sim.frame_flows(1);
+    let dt4 = sim.frame_flows(4);
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "sim".into());
+    let open = match format {
+        OutFormat::Rpg => {
+            // Written in the temporary directory's own child, then the whole tree renamed.
+            let inner = root.join("rec");
+            write_rpg(&inner, &sim.events, &sim.frames, &sim.imu)?;
+            for e in std::fs::read_dir(&inner).map_err(|e| dvs_events::Error::Io {
+                path: inner.clone(),
+                source: e,
+            })? {
+                let e = e.map_err(|e| dvs_events::Error::Io {
+                    path: inner.clone(),
+                    source: e,
+                })?;
+                std::fs::rename(e.path(), root.join(e.file_name())).map_err(|err| {
+                    dvs_events::Error::Io {
+                        path: e.path(),
+                        source: err,
+                    }
+                })?;
+            }
+            std::fs::remove_dir(&inner).map_err(|e| dvs_events::Error::Io {
+                path: inner.clone(),
+                source: e,
+            })?;
+            write_gt_npz(&root.join("flow_gt.npz"), &dt1)?;
+            path.to_path_buf()
+        }
+        OutFormat::Aedat4 => {
+            write_aedat(
+                &root.join("events.aedat4"),
+                res,
+                Compression::Lz4,
+                &sim.events,
+                &sim.frames,
+                &sim.imu,
+            )?;
+            write_gt_npz(&root.join("flow_gt.npz"), &dt1)?;
+            path.join("events.aedat4")
+        }
+        OutFormat::Mvsec => {
+            #[cfg(feature = "hdf5")]
+            {
+                use dvs_events::mvsec::{Camera, write_gt_hdf5, write_mvsec_data};
+                write_mvsec_data(
+                    &root.join(format!("{name}_data.hdf5")),
+                    Camera::Left,
+                    res,
+                    &sim.events,
+                    &sim.frames,
+                    &sim.imu,
+                )?;
+                write_gt_hdf5(&root.join(format!("{name}_gt.hdf5")), Camera::Left, &dt1)?;
+                path.join(format!("{name}_data.hdf5"))
+            }
+            #[cfg(not(feature = "hdf5"))]
+            {
+                return Err(Error::Config(
+                    "MVSEC output needs the `hdf5` feature".into(),
+                ));
+            }
+        }
+    };
+    let dt4_name = if format == OutFormat::Mvsec {
+        format!("{name}_gt_flow_dist_dt4.npz")
+    } else {
+        "flow_gt_dt4.npz".into()
+    };
+    write_gt_npz(&root.join(dt4_name), &dt4)?;
+    text(&root, "scene.toml", &sim.renderer.scene.to_toml()?)?;
+    text(
+        &root,
+        "sensor.toml",
+        &toml::to_string(&sim.config).map_err(|e| Error::Toml(e.to_string()))?,
+    )?;
+    text(
+        &root,
+        "simulation.toml",
+        &format!(
+            "duration_s = {}\nevents = {}\nframes = {}\nsteps = {}\n",
+            sim.duration,
+            sim.events.len(),
+            sim.frames.len(),
+            sim.steps
+        ),
+    )?;
+    dir.commit()?;
+    Ok(open)
+}
