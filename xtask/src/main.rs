@@ -2,6 +2,7 @@
 
 mod fetch;
 mod manifest;
+mod suite;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -18,6 +19,13 @@ struct Cli {
 enum Cmd {
     /// List the datasets of datasets.toml and whether their files are present.
     Datasets {
+        #[arg(long)]
+        dir: Option<PathBuf>,
+    },
+    /// Generate synthetic suites of datasets.toml with the simulator (RPG layout + GT).
+    Suite {
+        #[arg(required = true)]
+        names: Vec<String>,
         #[arg(long)]
         dir: Option<PathBuf>,
     },
@@ -67,6 +75,16 @@ fn main() -> Result<()> {
                     d.kind,
                     d.role.as_deref().unwrap_or("-")
                 );
+            }
+            Ok(())
+        }
+        Cmd::Suite { names, dir } => {
+            let root = repo_root();
+            let m = manifest::Manifest::load(&root.join("datasets.toml"))?;
+            let dir = dir.unwrap_or_else(|| root.join(m.defaults.dir.as_deref().unwrap_or("data")));
+            for n in &names {
+                let p = suite::generate(m.get(n)?, &dir)?;
+                println!("{n}: {}", p.display());
             }
             Ok(())
         }

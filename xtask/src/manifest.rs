@@ -31,6 +31,17 @@ pub struct Dataset {
     pub gt_range: Option<[u32; 2]>,
     #[serde(default)]
     pub score_rows: Option<u32>,
+    /// Synthetic suites: simulator preset, seed, seconds and size.
+    #[serde(default)]
+    pub preset: Option<String>,
+    #[serde(default)]
+    pub seed: Option<u64>,
+    #[serde(default)]
+    pub duration: Option<f64>,
+    #[serde(default)]
+    pub width: Option<u16>,
+    #[serde(default)]
+    pub height: Option<u16>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -88,5 +99,19 @@ mod tests {
         assert_eq!(m.get("indoor_flying1").unwrap().gt_range, Some([60, 1340]));
         assert_eq!(m.get("outdoor_day1").unwrap().score_rows, Some(190));
         assert!(m.get("nope").is_err());
+        for d in m.datasets.iter().filter(|d| d.kind == "synthetic") {
+            let p = d.preset.as_deref().unwrap();
+            assert!(dvs_sim::presets::PRESETS.contains(&p), "{}: {p}", d.name);
+            assert!(
+                d.seed.is_some()
+                    && d.duration.unwrap() > 0.0
+                    && d.width.is_some()
+                    && d.height.is_some()
+            );
+        }
+        assert_eq!(
+            m.get("sim-outdoor_day2").unwrap().role.as_deref(),
+            Some("train")
+        );
     }
 }

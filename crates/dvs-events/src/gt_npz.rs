@@ -1,6 +1,9 @@
 //! Ground-truth flow as MVSEC's `<seq>_gt_flow_dist.npz`: keys `timestamps` (N,) seconds,
-//! `x_flow_dist` and `y_flow_dist` (N, H, W) pixel displacements over one GT interval.
-//! The simulator writes the same file (`flow_gt.npz`) beside its RPG-layout recordings.
+//! `x_flow_dist` and `y_flow_dist` (N, H, W) pixel displacements over one GT interval,
+//! which ends at the next timestamp. Our writer adds `end_timestamps` (N,), the end of
+//! each interval, so that flows over longer gaps (dt = 4) keep their span; the reader uses
+//! it when present and MVSEC's tools ignore it. The simulator writes these files beside
+//! its recordings.
 
 use crate::atomic::temp_sibling;
 use crate::error::{Error, Location, Result};
@@ -29,6 +32,7 @@ impl Default for GtOptions {
 pub(crate) fn flows_from_arrays(
     path: &Path,
     ts: &[f64],
+    ends: Option<&[f64]>,
     u: &Array3<f32>,
     v: &Array3<f32>,
     opts: GtOptions,
@@ -64,10 +68,29 @@ pub(crate) fn flows_from_arrays(
         }
         us.push(t);
     }
+    if let Some(e) = ends
+        && e.len() != n
+    {
+        return Err(Error::Shape {
+            path: path.to_path_buf(),
+            dataset: "end_timestamps".into(),
+            expected: format!("({n},) like timestamps"),
+            got: vec![e.len()],
+        });
+    }
     let mut out = Vec::with_capacity(n);
     for i in 0..n {
         let t0 = us[i];
-        let t1 = if i + 1 < n {
+        let t1 = if let Some(e) = ends {
+            if !e[i].is_finite() {
+                return Err(Error::NonFinite {
+                    path: path.to_path_buf(),
+                    at: Location::Row(i as u64),
+                    what: "GT end timestamp",
+                });
+            }
+            (e[i] * 1e6).round() as i64
+        } else if i + 1 < n {
             us[i + 1]
         } else if n >= 2 {
             t0 + (us[n - 1] - us[n - 2])
@@ -130,6 +153,14 @@ pub fn read_gt_npz(path: &Path, opts: GtOptions) -> Result<Vec<FlowField>> {
         }
     }
     let ts: Array1<f64> = npz.by_name("timestamps").map_err(|e| npz_err(path, e))?;
+    let ends: Option<Array1<f64>> = if has("end_timestamps") {
+        Some(
+            npz.by_name("end_timestamps")
+                .map_err(|e| npz_err(path, e))?,
+        )
+    } else {
+        None
+    };
     let read3 = |npz: &mut NpzReader<std::fs::File>, k: &str| -> Result<Array3<f32>> {
         if let Ok(a) = npz.by_name::<ndarray::OwnedRepr<f32>, ndarray::Ix3>(k) {
             return Ok(a);
@@ -142,7 +173,8 @@ pub fn read_gt_npz(path: &Path, opts: GtOptions) -> Result<Vec<FlowField>> {
     let u = read3(&mut npz, "x_flow_dist")?;
     let v = read3(&mut npz, "y_flow_dist")?;
     let ts = ts.to_vec();
-    flows_from_arrays(path, &ts, &u, &v, opts)
+    let ends = ends.map(|e| e.to_vec());
+    flows_from_arrays(path, &ts, ends.as_deref(), &u, &v, opts)
 }
 
 /// Writes flow fields as a `*_gt_flow_dist.npz` file (float32 flow, float64 seconds), atomically.
@@ -153,6 +185,9 @@ pub fn write_gt_npz(path: &Path, flows: &[FlowField]) -> Result<()> {
         let f = std::fs::File::create(&tmp).map_err(|e| e.to_string())?;
         let mut npz = NpzWriter::new_compressed(f);
         npz.add_array("timestamps", &ts)
+            .map_err(|e| e.to_string())?;
+        let ends: Array1<f64> = flows.iter().map(|f| f.t1 as f64 * 1e-6).collect();
+        npz.add_array("end_timestamps", &ends)
             .map_err(|e| e.to_string())?;
         npz.add_array("x_flow_dist", &u)
             .map_err(|e| e.to_string())?;

@@ -388,7 +388,7 @@ pub fn read_gt_hdf5(path: &Path, camera: Camera, opts: GtOptions) -> Result<Vec<
         v.slice_mut(s![i, .., ..])
             .assign(&f.slice(s![1, .., ..]).mapv(|x| x as f32));
     }
-    flows_from_arrays(path, &ts, &u, &v, opts)
+    flows_from_arrays(path, &ts, None, &u, &v, opts)
 }
 
 fn atomic_h5<F>(path: &Path, fill: F) -> Result<()>

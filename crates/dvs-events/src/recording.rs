@@ -86,12 +86,13 @@ pub struct Recording {
     pub flow: Vec<FlowField>,
 }
 
-/// The ground-truth file beside a recording, if any: `flow_gt.npz` in an RPG directory;
-/// `<seq>_gt.hdf5` or `<seq>_gt_flow_dist.npz` beside an MVSEC `<seq>_data.hdf5`.
+/// The ground-truth file beside a recording, if any: `flow_gt.npz` in an RPG directory or
+/// beside an AEDAT 4 file; `<seq>_gt.hdf5` or `<seq>_gt_flow_dist.npz` beside an MVSEC
+/// `<seq>_data.hdf5`.
 pub fn ground_truth_path(path: &Path, format: Format) -> Option<PathBuf> {
     match format {
         Format::Rpg => Some(path.join("flow_gt.npz")).filter(|p| p.is_file()),
-        Format::Aedat4 => None,
+        Format::Aedat4 => Some(path.with_file_name("flow_gt.npz")).filter(|p| p.is_file()),
         Format::Mvsec => {
             let name = path.file_name()?.to_str()?;
             let seq = name.strip_suffix("_data.hdf5")?;
@@ -197,8 +198,16 @@ impl Recording {
         if sort {
             events.sort_by_time();
         }
+        // MVSEC's reader rule (GT frame 0 replaced by frame 1) is for MVSEC's files only.
+        let gt_opts = if format == Format::Mvsec {
+            opts.gt
+        } else {
+            GtOptions {
+                replace_first: false,
+            }
+        };
         let flow = match ground_truth_path(path, format) {
-            Some(p) => read_gt(&p, opts.gt)?,
+            Some(p) => read_gt(&p, gt_opts)?,
             None => Vec::new(),
         };
         Ok(Recording {

@@ -138,7 +138,7 @@ pub fn preset(name: &str, width: u16, height: u16, seed: u64) -> Result<Scene> {
                 let len = u * rng.random_range(0.25..0.45);
                 let slow = u * rng.random_range(0.2..0.5);
                 let fast = slow * rng.random_range(3.0..6.0);
-                let enter = rng.random_range(0.0..0.8);
+                let enter = rng.random_range(-1.2..0.8);
                 let x0 = if dir > 0.0 { -len / 2.0 } else { w + len / 2.0 };
                 scene.objects.push(Object {
                     shape: Shape::Rectangle {
@@ -152,7 +152,7 @@ pub fn preset(name: &str, width: u16, height: u16, seed: u64) -> Result<Scene> {
                         scale: 1.0,
                         segments: vec![
                             seg(
-                                enter + rng.random_range(0.3..0.8),
+                                (enter + rng.random_range(0.3..0.8)).max(0.05),
                                 [dir * slow, 0.0],
                                 0.0,
                                 0.0,

@@ -199,6 +199,33 @@ impl Renderer {
         });
     }
 
+    /// Renders row by row and hands each finished row to `f` (row index, the row's
+    /// intensities, to be transformed in place); returns the largest value `f` returned.
+    /// Lets the pixel model take its log and step size in the same pass as the render.
+    pub fn render_rows<F>(&self, t: f64, out: &mut [f32], f: F) -> f32
+    where
+        F: Fn(usize, &mut [f32]) -> f32 + Sync,
+    {
+        let cam = self.camera(t);
+        let placed = self.placed(t, &cam);
+        let to_world = self.image_to_world(&cam);
+        let w = self.scene.width as usize;
+        out.par_chunks_mut(w)
+            .enumerate()
+            .map(|(y, row)| {
+                for (x, v) in row.iter_mut().enumerate() {
+                    *v = self.shade(
+                        &placed,
+                        &to_world,
+                        [x as f64 + 0.5, y as f64 + 0.5],
+                        y * w + x,
+                    );
+                }
+                f(y, row)
+            })
+            .reduce(|| 0.0, f32::max)
+    }
+
     /// The intensity image at `t`, shape (H, W).
     pub fn render(&self, t: f64) -> Array2<f32> {
         let (w, h) = (self.scene.width as usize, self.scene.height as usize);

@@ -70,7 +70,7 @@ impl Default for SensorConfig {
             bandwidth_hz: None,
             max_log_step: 0.5,
             min_step_us: 20.0,
-            max_step_us: 1000.0,
+            max_step_us: 5000.0,
             log_eps: 1.0,
             frame_rate_hz: 30.0,
             exposure_us: 5000.0,
@@ -202,9 +202,9 @@ pub fn simulate(
         .map(|_| rng.random_range(0..n))
         .collect();
 
-    let mut img = vec![0f32; n];
-    r.render_into(0.0, &mut img);
-    let mut prev: Vec<f32> = img.iter().map(|&i| log_i(i, cfg.log_eps)).collect();
+    let mut prev = vec![0f32; n];
+    r.render_into(0.0, &mut prev);
+    prev.iter_mut().for_each(|v| *v = log_i(*v, cfg.log_eps));
     let mut reference = prev.clone();
     if cfg.random_initial_reference {
         for (r, c) in reference.iter_mut().zip(&c_on) {
@@ -225,24 +225,24 @@ pub fn simulate(
     let mut steps = 0usize;
     while t < duration {
         let step = dt.min(duration - t);
-        r.render_into(t + step, &mut img);
         let a = tau.map_or(1.0, |tau| (1.0 - (-step / tau).exp()) as f32);
-        // One row-parallel pass: log intensity through the optional low-pass, and the
-        // largest change of any pixel (which decides whether the step was small enough).
+        // Render, take the log (through the optional low-pass) and the largest change of
+        // any pixel in one row-parallel pass; the change decides whether the step was small
+        // enough.
         let eps = cfg.log_eps;
-        let max_d = cur
-            .par_chunks_mut(w)
-            .zip(img.par_chunks(w))
-            .zip(prev.par_chunks(w))
-            .map(|((c, i), p)| {
-                let mut m = 0f32;
-                for k in 0..c.len() {
-                    c[k] = p[k] + a * (log_i(i[k], eps) - p[k]);
-                    m = m.max((c[k] - p[k]).abs());
+        let prev_ref = &prev;
+        let max_d = r.render_rows(t + step, &mut cur, |y, row| {
+            let p = &prev_ref[y * w..(y + 1) * w];
+            let mut m = 0f32;
+            for (c, &pk) in row.iter_mut().zip(p) {
+                *c = pk + a * (log_i(*c, eps) - pk);
+                let d = (*c - pk).abs();
+                if d > m {
+                    m = d;
                 }
-                m
-            })
-            .reduce(|| 0.0, f32::max) as f64;
+            }
+            m
+        }) as f64;
         if max_d > 2.0 * cfg.max_log_step && step > dt_min * 1.0001 {
             dt = (step * 0.5).max(dt_min);
             continue;

@@ -44,6 +44,31 @@ enum Cmd {
         #[arg(long)]
         sort: bool,
     },
+    /// Simulate an event camera on a scene preset (or a scene TOML) with exact ground truth.
+    Simulate {
+        /// One of: shapes, street, indoor-flying, driving, speed-change.
+        #[arg(long, default_value = "shapes")]
+        preset: String,
+        /// A scene TOML instead of a preset.
+        #[arg(long)]
+        scene: Option<PathBuf>,
+        /// A sensor TOML (fields of dvs_sim::SensorConfig; missing ones take defaults).
+        #[arg(long)]
+        sensor: Option<PathBuf>,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Seconds of sensor time.
+        #[arg(long, default_value_t = 2.0)]
+        duration: f64,
+        #[arg(long, default_value_t = 346)]
+        width: u16,
+        #[arg(long, default_value_t = 260)]
+        height: u16,
+        #[arg(long, value_enum, default_value = "rpg")]
+        format: OutFormat,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Run the embedded demo: no downloads, no data from outside the repository.
     Demo {
         #[arg(long, default_value = "spikeflow-demo")]
@@ -84,6 +109,62 @@ fn main() -> Result<()> {
             );
         }
         Cmd::Demo { out, seed } => demo(&out, seed)?,
+        Cmd::Simulate {
+            preset,
+            scene,
+            sensor,
+            seed,
+            duration,
+            width,
+            height,
+            format,
+            out,
+        } => {
+            let scene = match scene {
+                Some(p) => dvs_sim::Scene::from_toml(
+                    &std::fs::read_to_string(&p)
+                        .with_context(|| format!("reading {}", p.display()))?,
+                )?,
+                None => dvs_sim::presets::preset(&preset, width, height, seed)?,
+            };
+            let mut cfg: dvs_sim::SensorConfig = match sensor {
+                Some(p) => toml::from_str(
+                    &std::fs::read_to_string(&p)
+                        .with_context(|| format!("reading {}", p.display()))?,
+                )
+                .with_context(|| format!("parsing {}", p.display()))?,
+                None => dvs_sim::SensorConfig::default(),
+            };
+            cfg.seed = seed;
+            let bar = indicatif::ProgressBar::new(1000);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "simulating {bar:40} {percent:>3}% {elapsed} eta {eta}",
+                )
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            );
+            let t0 = Instant::now();
+            let sim = dvs_sim::Simulation::run_with_progress(scene, &cfg, duration, |f| {
+                bar.set_position((f * 1000.0) as u64)
+            })?;
+            bar.finish_and_clear();
+            let fmt = match format {
+                OutFormat::Rpg => dvs_sim::output::OutFormat::Rpg,
+                OutFormat::Aedat4 => dvs_sim::output::OutFormat::Aedat4,
+                OutFormat::Mvsec => dvs_sim::output::OutFormat::Mvsec,
+            };
+            let open = dvs_sim::output::write(&sim, &out, fmt)?;
+            let secs = t0.elapsed().as_secs_f64();
+            println!(
+                "{} events, {} frames, {} IMU samples in {:.1} s ({:.2} M events/s); open {}",
+                sim.events.len(),
+                sim.frames.len(),
+                sim.imu.len(),
+                secs,
+                sim.events.len() as f64 / secs / 1e6,
+                open.display()
+            );
+        }
     }
     Ok(())
 }
