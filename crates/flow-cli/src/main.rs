@@ -27,8 +27,53 @@ enum OutFormat {
     Mvsec,
 }
 
+#[derive(Clone, Copy, ValueEnum)]
+enum SliceMethod {
+    Adaptive,
+    ConstantTime,
+    ConstantCount,
+    AreaEventNumber,
+    Atsltd,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum HashChoice {
+    /// The slicing paper: highest-frequency 8 x 8 block at full resolution.
+    Paper,
+    /// Classic pHash: lowest frequencies of a 32 x 32 grid.
+    Phash,
+}
+
 #[derive(Subcommand)]
 enum Cmd {
+    /// Cut a recording into slices; writes slices.csv (and virtual frames with --png).
+    Slice {
+        path: PathBuf,
+        #[arg(long, value_enum, default_value = "adaptive")]
+        method: SliceMethod,
+        /// constant-time: interval in µs.
+        #[arg(long, default_value_t = 10_000)]
+        interval_us: i64,
+        /// constant-count: events per slice.
+        #[arg(long, default_value_t = 5_000)]
+        count: usize,
+        /// area-event-number: block side and events per block.
+        #[arg(long, default_value_t = 32)]
+        area: usize,
+        #[arg(long, default_value_t = 700)]
+        area_k: u32,
+        /// adaptive / atsltd: similarity samples per confidence interval.
+        #[arg(long, default_value_t = 10)]
+        samples: usize,
+        /// adaptive: the hash reading.
+        #[arg(long, value_enum, default_value = "paper")]
+        hash: HashChoice,
+        /// Write each slice's virtual frame as a PNG (at most this many).
+        #[arg(long)]
+        png: Option<usize>,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Print a recording's resolution, duration, event count and rate, frames, IMU, GT.
     Info {
         /// An RPG directory, an AEDAT 4 file or an MVSEC `_data.hdf5` file.
@@ -109,6 +154,100 @@ fn main() -> Result<()> {
             );
         }
         Cmd::Demo { out, seed } => demo(&out, seed)?,
+        Cmd::Slice {
+            path,
+            method,
+            interval_us,
+            count,
+            area,
+            area_k,
+            samples,
+            hash,
+            png: png_max,
+            out,
+        } => {
+            use adaptive_slice as asl;
+            let rec = Recording::open(&path)?;
+            let res = rec.resolution;
+            let mut slicer: Box<dyn asl::Slicer> = match method {
+                SliceMethod::ConstantTime => Box::new(asl::ConstantTime::new(interval_us)?),
+                SliceMethod::ConstantCount => Box::new(asl::ConstantCount::new(count)?),
+                SliceMethod::AreaEventNumber => {
+                    Box::new(asl::AreaEventNumber::new(res, area, area_k)?)
+                }
+                SliceMethod::Atsltd => Box::new(asl::Atsltd::new(
+                    res,
+                    asl::AtsltdConfig {
+                        samples,
+                        ..Default::default()
+                    },
+                )?),
+                SliceMethod::Adaptive => {
+                    let hash = match hash {
+                        HashChoice::Paper => asl::dct::HashConfig::default(),
+                        HashChoice::Phash => asl::dct::HashConfig {
+                            block: asl::dct::Block::Lowest,
+                            grid: Some(32),
+                        },
+                    };
+                    Box::new(asl::Adaptive::new(
+                        res,
+                        asl::AdaptiveConfig {
+                            samples,
+                            hash,
+                            ..Default::default()
+                        },
+                    )?)
+                }
+            };
+            let t0 = Instant::now();
+            let slices = asl::slice_all(slicer.as_mut(), rec.events.as_slice())?;
+            let secs = t0.elapsed().as_secs_f64();
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            let mut csv = String::from("index,start,end,t0_us,t1_us,events\n");
+            for (i, s) in slices.iter().enumerate() {
+                csv.push_str(&format!(
+                    "{i},{},{},{},{},{}\n",
+                    s.start,
+                    s.end,
+                    s.t0,
+                    s.t1,
+                    s.len()
+                ));
+            }
+            dvs_events::write_file(&out.join("slices.csv"), |w| {
+                std::io::Write::write_all(w, csv.as_bytes())
+            })?;
+            if let Some(k) = png_max {
+                for (i, s) in slices.iter().take(k).enumerate() {
+                    if let Some(ev) = rec.events.get_range(s.start..s.end) {
+                        let vf = repr::virtual_frame(ev, res)?;
+                        png::save_magnitude_gray(
+                            &out.join(format!("slice_{i:06}.png")),
+                            vf.view(),
+                        )?;
+                    }
+                }
+            }
+            let durs: Vec<f64> = slices
+                .iter()
+                .map(|s| s.duration_us() as f64 / 1000.0)
+                .collect();
+            let mean = durs.iter().sum::<f64>() / durs.len().max(1) as f64;
+            let sd = (durs.iter().map(|d| (d - mean).powi(2)).sum::<f64>()
+                / durs.len().max(1) as f64)
+                .sqrt();
+            println!(
+                "{}: {} slices of {} events, duration {:.2} ± {:.2} ms, {:.1} M events/s; wrote {}",
+                slicer.name(),
+                slices.len(),
+                rec.events.len(),
+                mean,
+                sd,
+                rec.events.len() as f64 / secs.max(1e-9) / 1e6,
+                out.join("slices.csv").display()
+            );
+        }
         Cmd::Simulate {
             preset,
             scene,

@@ -1,0 +1,102 @@
+//! # adaptive-slice
+//!
+//! Streaming slicers of event streams: push chunks of events, receive the slices they
+//! complete (index and time ranges into the stream), flush at the end. Slices tile the
+//! stream: every event is in exactly one slice, in order. Memory is bounded by the
+//! longest slice, whatever the stream's length.
+//!
+//! - [`ConstantTime`], [`ConstantCount`], [`AreaEventNumber`] (Liu & Delbruck; a slice
+//!   ends when any 32 x 32 block reaches `k` events): the baselines;
+//! - [`Atsltd`]: a confidence interval on frame entropy, fixed once (after Chen et al. 2019);
+//! - [`Adaptive`]: the slicing paper (Zhang et al. 2022): Algorithm 1 (reference frame by
+//!   local plane fits and past-event removal, eq. 7-9), Algorithm 3 (DCT hash similarity,
+//!   eq. 10-12, kept up to date per event) and Algorithm 2 (confidence interval, eq. 13-16);
+//! - [`quality`]: the paper's entropy-difference metric against APS frames, and
+//!   precision / recall / F1 against a simulator's edge map.
+//!
+//! ```
+//! use adaptive_slice::{ConstantCount, Slicer};
+//! let ev = dvs_events::synthetic::moving_bars(dvs_events::Resolution::new(64, 48), 100_000, 0.0, 40_000, 1).events;
+//! let mut s = ConstantCount::new(500).unwrap();
+//! let mut out = Vec::new();
+//! s.push(ev.as_slice(), &mut out).unwrap();
+//! s.flush(&mut out).unwrap();
+//! assert_eq!(out.iter().map(|s| s.len()).sum::<usize>(), ev.len());
+//! ```
+
+mod adaptive;
+mod basic;
+pub mod dct;
+mod error;
+pub mod quality;
+
+pub use adaptive::{Adaptive, AdaptiveConfig, Atsltd, AtsltdConfig, ZValue};
+pub use basic::{AreaEventNumber, ConstantCount, ConstantTime};
+pub use error::{Error, Result};
+
+use dvs_events::EventSlice;
+
+/// A slice: events `start..end` of the stream (global indices) and its time range
+/// `[t0, t1)` in microseconds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Slice {
+    pub start: usize,
+    pub end: usize,
+    pub t0: i64,
+    pub t1: i64,
+}
+
+impl Slice {
+    pub fn len(&self) -> usize {
+        self.end - self.start
+    }
+    pub fn is_empty(&self) -> bool {
+        self.end == self.start
+    }
+    pub fn duration_us(&self) -> i64 {
+        self.t1 - self.t0
+    }
+}
+
+/// A streaming slicer.
+pub trait Slicer {
+    /// Feeds the next events of the stream (in time order, continuing the previous chunk)
+    /// and appends the slices they complete to `out`.
+    fn push(&mut self, events: EventSlice<'_>, out: &mut Vec<Slice>) -> Result<()>;
+    /// Ends the stream: appends the last, unfinished slice if it holds events.
+    fn flush(&mut self, out: &mut Vec<Slice>) -> Result<()>;
+    /// The method's name as the CLI and tables print it.
+    fn name(&self) -> &'static str;
+}
+
+/// Slices a whole buffer in one call.
+pub fn slice_all(slicer: &mut dyn Slicer, events: EventSlice<'_>) -> Result<Vec<Slice>> {
+    let mut out = Vec::new();
+    slicer.push(events, &mut out)?;
+    slicer.flush(&mut out)?;
+    Ok(out)
+}
+
+/// Tracks stream position and time order for a slicer.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Cursor {
+    pub seen: usize,
+    pub last_t: Option<i64>,
+}
+
+impl Cursor {
+    #[inline]
+    pub fn check(&mut self, t: i64) -> Result<()> {
+        if let Some(p) = self.last_t
+            && t < p
+        {
+            return Err(Error::Unordered {
+                index: self.seen,
+                prev: p,
+                t,
+            });
+        }
+        self.last_t = Some(t);
+        Ok(())
+    }
+}

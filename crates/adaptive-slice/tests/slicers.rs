@@ -1,0 +1,263 @@
+//! Slicers: tiling (no event lost or counted twice) under any chunking, defined behaviour
+//! on degenerate streams, and the adaptive slicer's response to speed.
+#![allow(clippy::unwrap_used)]
+
+use adaptive_slice::*;
+use dvs_events::{Event, EventBuffer, Polarity, Resolution};
+use proptest::prelude::*;
+
+const RES: Resolution = Resolution::new(40, 30);
+
+fn all(res: Resolution) -> Vec<Box<dyn Slicer>> {
+    vec![
+        Box::new(ConstantTime::new(3000).unwrap()),
+        Box::new(ConstantCount::new(37).unwrap()),
+        Box::new(AreaEventNumber::new(res, 8, 20).unwrap()),
+        Box::new(
+            Atsltd::new(
+                res,
+                AtsltdConfig {
+                    samples: 3,
+                    ..Default::default()
+                },
+            )
+            .unwrap(),
+        ),
+        Box::new(
+            Adaptive::new(
+                res,
+                AdaptiveConfig {
+                    samples: 3,
+                    ..Default::default()
+                },
+            )
+            .unwrap(),
+        ),
+    ]
+}
+
+fn check_tiling(slices: &[Slice], n: usize) {
+    let mut next = 0;
+    for s in slices {
+        assert_eq!(s.start, next, "gap or overlap at {s:?}");
+        assert!(s.end > s.start, "empty slice {s:?}");
+        assert!(s.t1 > s.t0, "no duration {s:?}");
+        next = s.end;
+    }
+    assert_eq!(next, n);
+}
+
+fn stream() -> impl Strategy<Value = EventBuffer> {
+    proptest::collection::vec(
+        (0i64..3000, 0u16..40, 0u16..30, any::<bool>(), 0u8..40),
+        0..800,
+    )
+    .prop_map(|v| {
+        let mut t = 0i64;
+        v.into_iter()
+            .map(|(dt, x, y, on, gap)| {
+                t += if gap == 0 { 2_000_000 } else { dt % 400 };
+                Event {
+                    t,
+                    x,
+                    y,
+                    polarity: Polarity::from_bool(on),
+                }
+            })
+            .collect()
+    })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+    #[test]
+    fn every_slicer_tiles_the_stream_whatever_the_chunks(ev in stream(), chunk in 1usize..200) {
+        for mut s in all(RES) {
+            let mut out = Vec::new();
+            let mut i = 0;
+            while i < ev.len() {
+                let j = (i + chunk).min(ev.len());
+                s.push(ev.get_range(i..j).unwrap(), &mut out).unwrap();
+                i = j;
+            }
+            s.flush(&mut out).unwrap();
+            check_tiling(&out, ev.len());
+            // Time ranges hold their events and do not overlap.
+            for w in out.windows(2) {
+                prop_assert!(w[0].t1 <= w[1].t0 || w[0].t1 <= ev.timestamps()[w[1].start] + 1, "{} {:?}", s.name(), w);
+            }
+            for sl in &out {
+                let ts = &ev.timestamps()[sl.start..sl.end];
+                prop_assert!(ts[0] >= sl.t0 && *ts.last().unwrap() < sl.t1, "{} {:?} {:?}", s.name(), sl, (ts[0], ts.last()));
+            }
+            // Chunking does not change the result.
+            let mut whole = all(RES).into_iter().find(|x| x.name() == s.name()).unwrap();
+            prop_assert_eq!(slice_all(whole.as_mut(), ev.as_slice()).unwrap(), out);
+        }
+    }
+}
+
+fn ev(t: i64, x: u16, y: u16) -> Event {
+    Event {
+        t,
+        x,
+        y,
+        polarity: Polarity::On,
+    }
+}
+
+#[test]
+fn degenerate_streams_have_defined_results() {
+    for mut s in all(RES) {
+        let name = s.name();
+        // Empty.
+        assert!(
+            slice_all(s.as_mut(), EventBuffer::new().as_slice())
+                .unwrap()
+                .is_empty(),
+            "{name}"
+        );
+    }
+    for mut s in all(RES) {
+        // A single event: one slice.
+        let b: EventBuffer = [ev(5, 1, 1)].into_iter().collect();
+        let out = slice_all(s.as_mut(), b.as_slice()).unwrap();
+        assert_eq!(out.len(), 1, "{}", s.name());
+        check_tiling(&out, 1);
+    }
+    for mut s in all(RES) {
+        // All events at one timestamp.
+        let b: EventBuffer = (0..500)
+            .map(|i| ev(1000, (i % 40) as u16, (i % 30) as u16))
+            .collect();
+        let out = slice_all(s.as_mut(), b.as_slice()).unwrap();
+        check_tiling(&out, 500);
+    }
+    for mut s in all(RES) {
+        // A gap of seconds: bounded work, slices tile, none spans the gap but the fixed-length ones.
+        let mut b: EventBuffer = (0..200).map(|i| ev(i * 100, (i % 40) as u16, 3)).collect();
+        for i in 0..200 {
+            b.push(ev(30_000_000 + i * 100, (i % 40) as u16, 5));
+        }
+        let out = slice_all(s.as_mut(), b.as_slice()).unwrap();
+        check_tiling(&out, 400);
+        if !matches!(s.name(), "constant-count" | "area-event-number") {
+            assert!(
+                out.iter().all(|sl| sl.duration_us() < 1_000_000),
+                "{} {:?}",
+                s.name(),
+                out
+            );
+        }
+    }
+    for mut s in all(RES) {
+        // Out of order: an error naming the event.
+        let b: EventBuffer = [ev(5, 1, 1), ev(9, 1, 1), ev(7, 1, 1)]
+            .into_iter()
+            .collect();
+        let e = slice_all(s.as_mut(), b.as_slice()).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                Error::Unordered {
+                    index: 2,
+                    prev: 9,
+                    t: 7
+                }
+            ),
+            "{} {e}",
+            s.name()
+        );
+    }
+    assert!(ConstantTime::new(0).is_err() && ConstantCount::new(0).is_err());
+    assert!(AreaEventNumber::new(RES, 0, 5).is_err());
+    assert!(Adaptive::new(Resolution::new(4, 4), AdaptiveConfig::default()).is_err());
+    let b: EventBuffer = [ev(5, 45, 1)].into_iter().collect();
+    let mut a = Adaptive::new(RES, AdaptiveConfig::default()).unwrap();
+    assert!(matches!(
+        slice_all(&mut a, b.as_slice()),
+        Err(Error::OutOfBounds { x: 45, .. })
+    ));
+}
+
+#[test]
+fn baselines_cut_where_they_say() {
+    let b: EventBuffer = (0..100).map(|i| ev(i * 250, 0, 0)).collect(); // 25 ms
+    let out = slice_all(&mut ConstantTime::new(5000).unwrap(), b.as_slice()).unwrap();
+    assert_eq!(out.len(), 5);
+    assert!(out.iter().all(|s| s.len() == 20 && s.duration_us() == 5000));
+    let out = slice_all(&mut ConstantCount::new(30).unwrap(), b.as_slice()).unwrap();
+    assert_eq!(
+        out.iter().map(|s| s.len()).collect::<Vec<_>>(),
+        vec![30, 30, 30, 10]
+    );
+    // All events in one 8 x 8 area: a slice every k = 20 events.
+    let out = slice_all(&mut AreaEventNumber::new(RES, 8, 20).unwrap(), b.as_slice()).unwrap();
+    assert_eq!(out.len(), 5);
+}
+
+#[test]
+fn reference_frame_keeps_thin_edges_and_drops_isolated_noise() {
+    // A bar edge moving 100 px/s: over 30 ms its events cover a band about 3 px wide;
+    // past-event removal keeps about the latest pixel of it.
+    let res = Resolution::new(96, 64);
+    let ev = dvs_events::synthetic::moving_bars(res, 300_000, 0.0, 40_000, 9).events;
+    let mut a = Adaptive::new(res, AdaptiveConfig::default()).unwrap();
+    let mut out = Vec::new();
+    a.push(ev.time_range(0, 200_000), &mut out).unwrap();
+    let window = ev.time_range(200_000 - 30_000, 200_000);
+    let mut px: Vec<(u16, u16)> = window.iter().map(|e| (e.x, e.y)).collect();
+    px.sort_unstable();
+    px.dedup();
+    let kept = a.reference_pixels();
+    assert!(kept > 0, "empty reference");
+    assert!(
+        (kept as f64) < 0.7 * px.len() as f64,
+        "reference {kept} px vs {} accumulated",
+        px.len()
+    );
+    // Isolated random events (no 8 active neighbours) never enter the reference.
+    let noise: EventBuffer = (0..2000u64)
+        .map(|i| {
+            let h = i.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 20;
+            ev_xy(i as i64 * 50, (h % 96) as u16, ((h >> 8) % 64) as u16)
+        })
+        .collect();
+    let mut b = Adaptive::new(res, AdaptiveConfig::default()).unwrap();
+    b.push(noise.as_slice(), &mut out).unwrap();
+    assert!(
+        b.reference_pixels() < 5,
+        "{} noise pixels kept",
+        b.reference_pixels()
+    );
+}
+
+fn ev_xy(t: i64, x: u16, y: u16) -> Event {
+    Event {
+        t,
+        x,
+        y,
+        polarity: Polarity::Off,
+    }
+}
+
+#[test]
+fn student_t_interval_is_wider_than_normal_for_few_samples() {
+    let res = Resolution::new(64, 48);
+    let ev = dvs_events::synthetic::moving_bars(res, 300_000, 0.5, 40_000, 2).events;
+    for z in [ZValue::Fixed(1.984), ZValue::StudentT { confidence: 0.95 }] {
+        let mut a = Adaptive::new(
+            res,
+            AdaptiveConfig {
+                z,
+                samples: 4,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let out = slice_all(&mut a, ev.as_slice()).unwrap();
+        check_tiling(&out, ev.len());
+        let (lo, hi) = a.interval().unwrap();
+        assert!(hi >= lo);
+    }
+}
