@@ -1,5 +1,6 @@
 //! `cargo xtask`: project automation. Each subcommand is a function.
 
+mod ablation;
 mod fetch;
 mod manifest;
 mod suite;
@@ -28,6 +29,17 @@ enum Cmd {
         names: Vec<String>,
         #[arg(long)]
         dir: Option<PathBuf>,
+    },
+    /// The slicing ablation; `--quality` is the slice-quality half (the SNN half comes
+    /// with the network).
+    AblationSlicing {
+        #[arg(long)]
+        quality: bool,
+        /// One simulated second per recording instead of three.
+        #[arg(long)]
+        quick: bool,
+        #[arg(long, default_value = "target/ablation-slicing")]
+        out: PathBuf,
     },
     /// Download datasets listed in datasets.toml (resumable, verified).
     Fetch {
@@ -87,6 +99,24 @@ fn main() -> Result<()> {
                 println!("{n}: {}", p.display());
             }
             Ok(())
+        }
+        Cmd::AblationSlicing {
+            quality,
+            quick,
+            out,
+        } => {
+            if !quality {
+                anyhow::bail!(
+                    "only --quality exists yet: the network half of the ablation needs flow-net"
+                );
+            }
+            let root = repo_root();
+            let out = if out.is_absolute() {
+                out
+            } else {
+                root.join(out)
+            };
+            ablation::run(&root, &out, quick).map(|_| ())
         }
         Cmd::Fetch { names, dir } => {
             let root = repo_root();

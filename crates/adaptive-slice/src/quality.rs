@@ -1,11 +1,14 @@
 //! Slice quality.
 //!
-//! *Entropy difference* (slicing paper section 3.2): the slice's virtual frame and the
-//! edges of the APS frame nearest in time, each as an 8-bit image, their information
-//! entropies, and the absolute difference. The paper does not fix the normalisation; here
-//! each image is scaled so its largest value is 255 (the virtual frame from event counts,
-//! the edge image from the Sobel gradient magnitude), entropy is taken over the 256-bin
-//! histogram of all pixels in bits and divided by 8, so it lies in [0, 1].
+//! *Entropy difference* (slicing paper section 3.2): the slice's virtual frame (event
+//! counts) and the edges of the APS frame nearest in time (Sobel gradient magnitude),
+//! their information entropies, and the absolute difference. The paper does not fix the
+//! normalisation. Here an image is read as a distribution over its pixels,
+//! `p(x, y) = I(x, y) / Σ I`, and its entropy `-Σ p log2 p` is divided by `log2` of the
+//! pixel count, so it lies in [0, 1] (1: intensity spread evenly over the frame). A
+//! 256-bin gray-level histogram, the other common reading, was tried first and dropped: on
+//! sparse event frames against dense edge images it measures little but their sparsity
+//! (every slicer scored within 0.001 of every other on the real recording).
 //!
 //! *Precision / recall / F1* against a simulator's sharp edge map at the slice's end: a
 //! slice pixel with an event is correct if an edge pixel lies within `tolerance` pixels
@@ -32,19 +35,21 @@ pub fn entropy_of_histogram(hist: &[u32; 256]) -> f64 {
     h / 8.0
 }
 
-/// Normalised entropy of a non-negative image scaled so its maximum is 255.
+/// Normalised spatial entropy of a non-negative image (see the module documentation).
 pub fn image_entropy(img: &Array2<f32>) -> f64 {
-    let m = img.iter().fold(0f32, |a, &b| a.max(b));
-    let mut hist = [0u32; 256];
-    for &v in img {
-        let q = if m > 0.0 {
-            (255.0 * v / m).round() as usize
-        } else {
-            0
-        };
-        hist[q.min(255)] += 1;
+    let total: f64 = img.iter().map(|&v| v.max(0.0) as f64).sum();
+    if total <= 0.0 || img.len() < 2 {
+        return 0.0;
     }
-    entropy_of_histogram(&hist)
+    let h: f64 = img
+        .iter()
+        .filter(|&&v| v > 0.0)
+        .map(|&v| {
+            let p = v as f64 / total;
+            -p * p.log2()
+        })
+        .sum();
+    h / (img.len() as f64).log2()
 }
 
 /// Sobel gradient magnitude of an 8-bit frame.
@@ -168,4 +173,53 @@ pub fn edge_score(
         recall,
         f1,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn entropies_of_known_images() {
+        // One bright pixel: no uncertainty. Uniform: the maximum, 1.
+        let mut a = Array2::<f32>::zeros((4, 4));
+        a[[1, 2]] = 5.0;
+        assert_eq!(image_entropy(&a), 0.0);
+        assert!((image_entropy(&Array2::from_elem((4, 4), 3.0)) - 1.0).abs() < 1e-12);
+        // Two equal pixels of 16: 1 bit of log2(16) = 4 bits.
+        a[[3, 3]] = 5.0;
+        assert!((image_entropy(&a) - 0.25).abs() < 1e-12);
+        let mut h = [0u32; 256];
+        h[0] = 1;
+        h[255] = 1;
+        assert!((entropy_of_histogram(&h) - 1.0 / 8.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn edge_score_counts_with_tolerance() {
+        use dvs_events::{Event, Polarity};
+        let mut edges = Array2::from_elem((5, 5), false);
+        edges[[2, 1]] = true;
+        edges[[2, 3]] = true;
+        let ev: EventBuffer = [(2u16, 2u16), (0, 4)]
+            .into_iter()
+            .map(|(x, y)| Event {
+                t: 0,
+                x,
+                y,
+                polarity: Polarity::On,
+            })
+            .collect();
+        let s = Slice {
+            start: 0,
+            end: 2,
+            t0: 0,
+            t1: 1,
+        };
+        let sc = edge_score(&ev, &s, &edges, 1).unwrap();
+        // (2, 2) is next to both edge pixels; (0, 4) is near none.
+        assert_eq!(sc.precision, 0.5);
+        assert_eq!(sc.recall, 1.0);
+        assert!((sc.f1 - 2.0 / 3.0).abs() < 1e-12);
+    }
 }

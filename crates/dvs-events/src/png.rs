@@ -22,6 +22,18 @@ fn encode(path: &Path, w: u32, h: u32, data: &[u8], color: image::ExtendedColorT
     write_file(path, |f| std::io::Write::write_all(f, &bytes))
 }
 
+/// Saves an 8-bit RGB image (`data` row-major, 3 bytes a pixel).
+pub fn save_rgb(path: &Path, width: u32, height: u32, data: &[u8]) -> Result<()> {
+    if data.len() != width as usize * height as usize * 3 {
+        return Err(Error::InvalidArgument(format!(
+            "RGB image of {width} x {height} needs {} bytes, got {}",
+            width as usize * height as usize * 3,
+            data.len()
+        )));
+    }
+    encode(path, width, height, data, image::ExtendedColorType::Rgb8)
+}
+
 /// Saves an 8-bit gray image of shape (height, width).
 pub fn save_gray8(path: &Path, img: &Array2<u8>) -> Result<()> {
     let (h, w) = img.dim();
