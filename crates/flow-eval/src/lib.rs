@@ -1,0 +1,23 @@
+//! # flow-eval
+//!
+//! Evaluation of optical flow exactly as the field computes it on MVSEC:
+//!
+//! - [`metrics`]: average end-point error (SNN paper eq. 18), %outlier (EE above 3 px and
+//!   above 5 % of |GT|), the 1 / 3 / 5 px accuracies (thesis section 4.4; 3 px is
+//!   EV-FlowNet's printed "%AEE"), per window and as the mean over windows;
+//! - [`gt`]: ground truth for a window, EV-FlowNet's `estimate_corresponding_gt_flow` for
+//!   dt = 1 and dt = 4;
+//! - [`protocol`]: crop, event mask, valid GT, outdoor rows, skipped windows — every option
+//!   explicit and stated in reports;
+//! - [`energy`]: the SNN paper's Table 2 (activity, accumulates vs multiply-accumulates by
+//!   eq. 21, energy at 0.9 / 4.6 pJ);
+//! - [`colour`]: flow and error pictures.
+
+pub mod colour;
+pub mod energy;
+mod error;
+pub mod gt;
+pub mod metrics;
+pub mod protocol;
+
+pub use error::{Error, Result};
