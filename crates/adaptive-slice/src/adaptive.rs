@@ -409,16 +409,7 @@ impl Slicer for Adaptive {
     fn push(&mut self, ev: EventSlice<'_>, out: &mut Vec<Slice>) -> Result<()> {
         for i in 0..ev.len() {
             let (t, x, y) = (ev.t[i], ev.x[i], ev.y[i]);
-            self.cursor.check(t)?;
-            if x >= self.res.width || y >= self.res.height {
-                return Err(Error::OutOfBounds {
-                    index: self.cursor.seen,
-                    x,
-                    y,
-                    width: self.res.width,
-                    height: self.res.height,
-                });
-            }
+            self.cursor.check_event(t, x, y, self.res)?;
             if !self.started {
                 self.started = true;
                 self.begin(t);
@@ -551,16 +542,7 @@ impl Slicer for Atsltd {
     fn push(&mut self, ev: EventSlice<'_>, out: &mut Vec<Slice>) -> Result<()> {
         for i in 0..ev.len() {
             let (t, x, y) = (ev.t[i], ev.x[i], ev.y[i]);
-            self.cursor.check(t)?;
-            if x >= self.res.width || y >= self.res.height {
-                return Err(Error::OutOfBounds {
-                    index: self.cursor.seen,
-                    x,
-                    y,
-                    width: self.res.width,
-                    height: self.res.height,
-                });
-            }
+            self.cursor.check_event(t, x, y, self.res)?;
             if !self.started {
                 self.started = true;
                 self.t_s = t;

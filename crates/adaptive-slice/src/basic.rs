@@ -172,16 +172,7 @@ impl Slicer for AreaEventNumber {
     fn push(&mut self, ev: EventSlice<'_>, out: &mut Vec<Slice>) -> Result<()> {
         for i in 0..ev.len() {
             let (t, x, y) = (ev.t[i], ev.x[i], ev.y[i]);
-            self.cur.check(t)?;
-            if x >= self.res.width || y >= self.res.height {
-                return Err(Error::OutOfBounds {
-                    index: self.cur.seen,
-                    x,
-                    y,
-                    width: self.res.width,
-                    height: self.res.height,
-                });
-            }
+            self.cur.check_event(t, x, y, self.res)?;
             if self.cur.seen == self.start {
                 self.t0 = t;
             }

@@ -85,6 +85,28 @@ pub(crate) struct Cursor {
 }
 
 impl Cursor {
+    /// Checks time order and that `(x, y)` is on a sensor of `res`.
+    #[inline]
+    pub fn check_event(
+        &mut self,
+        t: i64,
+        x: u16,
+        y: u16,
+        res: dvs_events::Resolution,
+    ) -> Result<()> {
+        self.check(t)?;
+        if x >= res.width || y >= res.height {
+            return Err(Error::OutOfBounds {
+                index: self.seen,
+                x,
+                y,
+                width: res.width,
+                height: res.height,
+            });
+        }
+        Ok(())
+    }
+
     #[inline]
     pub fn check(&mut self, t: i64) -> Result<()> {
         if let Some(p) = self.last_t
