@@ -1,0 +1,241 @@
+//! Event-driven convolution: with a binary spike map as input, each spike adds its weight
+//! column to the outputs it reaches, so the cost is proportional to the number of spikes
+//! (one accumulate per synapse reached — the SNN operations of the energy analysis)
+//! instead of to the input size. The output is channel-last (`[H_out, W_out, C_out]`) so
+//! that the per-spike inner loop over output channels is contiguous; [`dense_conv`] is
+//! the plain reference, channel-first, that it is tested and benchmarked against.
+
+use crate::error::{Error, Result};
+
+/// A 2-D convolution's shape (square kernel, equal stride and padding on both axes).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ConvShape {
+    pub c_in: usize,
+    pub c_out: usize,
+    pub k: usize,
+    pub stride: usize,
+    pub pad: usize,
+    pub h_in: usize,
+    pub w_in: usize,
+}
+
+impl ConvShape {
+    pub fn h_out(&self) -> usize {
+        (self.h_in + 2 * self.pad - self.k) / self.stride + 1
+    }
+    pub fn w_out(&self) -> usize {
+        (self.w_in + 2 * self.pad - self.k) / self.stride + 1
+    }
+    pub fn validate(&self) -> Result<()> {
+        if self.c_in == 0 || self.c_out == 0 || self.k == 0 || self.stride == 0 {
+            return Err(Error::Shape(format!(
+                "convolution {self:?} has a zero dimension"
+            )));
+        }
+        if self.h_in + 2 * self.pad < self.k || self.w_in + 2 * self.pad < self.k {
+            return Err(Error::Shape(format!(
+                "kernel larger than the padded input in {self:?}"
+            )));
+        }
+        Ok(())
+    }
+    fn weights(&self) -> usize {
+        self.c_out * self.c_in * self.k * self.k
+    }
+}
+
+fn check_len(what: &str, got: usize, want: usize) -> Result<()> {
+    if got == want {
+        Ok(())
+    } else {
+        Err(Error::Shape(format!(
+            "{what}: {got} values, expected {want}"
+        )))
+    }
+}
+
+/// Dense direct convolution: `w` is `[C_out, C_in, K, K]`, `x` is `[C_in, H, W]`, `out`
+/// is `[C_out, H_out, W_out]` (overwritten).
+pub fn dense_conv(s: &ConvShape, w: &[f32], x: &[f32], out: &mut [f32]) -> Result<()> {
+    s.validate()?;
+    let (ho, wo) = (s.h_out(), s.w_out());
+    check_len("weights", w.len(), s.weights())?;
+    check_len("input", x.len(), s.c_in * s.h_in * s.w_in)?;
+    check_len("output", out.len(), s.c_out * ho * wo)?;
+    out.iter_mut().for_each(|v| *v = 0.0);
+    for co in 0..s.c_out {
+        let o = &mut out[co * ho * wo..(co + 1) * ho * wo];
+        for ci in 0..s.c_in {
+            let xi = &x[ci * s.h_in * s.w_in..(ci + 1) * s.h_in * s.w_in];
+            for ky in 0..s.k {
+                for kx in 0..s.k {
+                    let wv = w[((co * s.c_in + ci) * s.k + ky) * s.k + kx];
+                    if wv == 0.0 {
+                        continue;
+                    }
+                    for oy in 0..ho {
+                        let iy = (oy * s.stride + ky) as isize - s.pad as isize;
+                        if iy < 0 || iy >= s.h_in as isize {
+                            continue;
+                        }
+                        let row = &xi[iy as usize * s.w_in..(iy as usize + 1) * s.w_in];
+                        let orow = &mut o[oy * wo..(oy + 1) * wo];
+                        for (ox, ov) in orow.iter_mut().enumerate() {
+                            let ix = (ox * s.stride + kx) as isize - s.pad as isize;
+                            if ix >= 0 && ix < s.w_in as isize {
+                                *ov += wv * row[ix as usize];
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Flat indices (`c * H * W + y * W + x`) of the non-zero entries of a spike map.
+pub fn active(x: &[f32]) -> Vec<u32> {
+    x.iter()
+        .enumerate()
+        .filter(|(_, v)| **v != 0.0)
+        .map(|(i, _)| i as u32)
+        .collect()
+}
+
+/// The event-driven convolution with its weights stored `[C_in, K, K, C_out]`.
+#[derive(Debug, Clone)]
+pub struct SparseConv {
+    pub shape: ConvShape,
+    wt: Vec<f32>,
+}
+
+impl SparseConv {
+    /// From weights `[C_out, C_in, K, K]`.
+    pub fn new(shape: ConvShape, w: &[f32]) -> Result<Self> {
+        shape.validate()?;
+        check_len("weights", w.len(), shape.weights())?;
+        let (ci_n, co_n, k) = (shape.c_in, shape.c_out, shape.k);
+        let mut wt = vec![0f32; w.len()];
+        for co in 0..co_n {
+            for ci in 0..ci_n {
+                for t in 0..k * k {
+                    wt[(ci * k * k + t) * co_n + co] = w[(co * ci_n + ci) * k * k + t];
+                }
+            }
+        }
+        Ok(SparseConv { shape, wt })
+    }
+
+    /// Adds the contributions of the binary input spikes `spikes` (flat `[C_in, H, W]`
+    /// indices) to `out` (`[H_out, W_out, C_out]`, not cleared). Returns the accumulates done.
+    pub fn scatter(&self, spikes: &[u32], out: &mut [f32]) -> Result<u64> {
+        let s = &self.shape;
+        let (ho, wo, co) = (s.h_out(), s.w_out(), s.c_out);
+        check_len("output", out.len(), ho * wo * co)?;
+        let plane = s.h_in * s.w_in;
+        let mut ops = 0u64;
+        for &idx in spikes {
+            let idx = idx as usize;
+            if idx >= s.c_in * plane {
+                return Err(Error::Shape(format!(
+                    "spike index {idx} outside [{}, {}, {}]",
+                    s.c_in, s.h_in, s.w_in
+                )));
+            }
+            let (c, y, x) = (idx / plane, (idx % plane) / s.w_in, idx % s.w_in);
+            for ky in 0..s.k {
+                let ny = (y + s.pad) as isize - ky as isize;
+                if ny < 0 || !(ny as usize).is_multiple_of(s.stride) {
+                    continue;
+                }
+                let oy = ny as usize / s.stride;
+                if oy >= ho {
+                    continue;
+                }
+                for kx in 0..s.k {
+                    let nx = (x + s.pad) as isize - kx as isize;
+                    if nx < 0 || !(nx as usize).is_multiple_of(s.stride) {
+                        continue;
+                    }
+                    let ox = nx as usize / s.stride;
+                    if ox >= wo {
+                        continue;
+                    }
+                    let wcol = &self.wt[((c * s.k + ky) * s.k + kx) * co..][..co];
+                    let o = &mut out[(oy * wo + ox) * co..][..co];
+                    for (a, b) in o.iter_mut().zip(wcol) {
+                        *a += *b;
+                    }
+                    ops += co as u64;
+                }
+            }
+        }
+        Ok(ops)
+    }
+}
+
+/// A spiking convolution layer run event-driven: scatter the input spikes, then the LIF
+/// update of every output neuron (channel-last state).
+#[derive(Debug, Clone)]
+pub struct SpikingConv {
+    pub conv: SparseConv,
+    pub lif: crate::Lif,
+    u: Vec<f32>,
+    o: Vec<f32>,
+    x: Vec<f32>,
+    /// Accumulates performed so far.
+    pub ops: u64,
+}
+
+impl SpikingConv {
+    pub fn new(conv: SparseConv, lif: crate::Lif) -> Self {
+        let n = conv.shape.h_out() * conv.shape.w_out() * conv.shape.c_out;
+        SpikingConv {
+            conv,
+            lif,
+            u: vec![0.0; n],
+            o: vec![0.0; n],
+            x: vec![0.0; n],
+            ops: 0,
+        }
+    }
+    pub fn reset(&mut self) {
+        self.u.iter_mut().for_each(|v| *v = 0.0);
+        self.o.iter_mut().for_each(|v| *v = 0.0);
+    }
+    /// One time step: input spikes (flat `[C_in, H, W]`) to output spikes (flat
+    /// `[C_out, H_out, W_out]`, sorted).
+    pub fn step(&mut self, spikes: &[u32]) -> Result<Vec<u32>> {
+        self.x.iter_mut().for_each(|v| *v = 0.0);
+        self.ops += self.conv.scatter(spikes, &mut self.x)?;
+        let s = &self.conv.shape;
+        let (hw, co) = (s.h_out() * s.w_out(), s.c_out);
+        let mut out = Vec::new();
+        for p in 0..hw {
+            for c in 0..co {
+                let k = p * co + c;
+                let (u, o) = self.lif.step(self.u[k], self.o[k], self.x[k]);
+                self.u[k] = u;
+                self.o[k] = o;
+                if o > 0.0 {
+                    out.push((c * hw + p) as u32);
+                }
+            }
+        }
+        out.sort_unstable();
+        Ok(out)
+    }
+    /// Membranes, channel-first `[C_out, H_out, W_out]`.
+    pub fn membranes(&self) -> Vec<f32> {
+        let s = &self.conv.shape;
+        let (hw, co) = (s.h_out() * s.w_out(), s.c_out);
+        let mut m = vec![0f32; hw * co];
+        for p in 0..hw {
+            for c in 0..co {
+                m[c * hw + p] = self.u[p * co + c];
+            }
+        }
+        m
+    }
+}

@@ -1,0 +1,121 @@
+//! LIF parameters, the three reset forms, and surrogate gradients.
+//!
+//! - [`Reset::Paper`], the SNN paper's eq. (8)-(9): `u_t = u_{t-1} f(o_{t-1}) + x_t`,
+//!   `f(o) = τ exp(-o / τ)`: the membrane decays by `τ` without a spike and by
+//!   `τ e^{-1/τ}` after one.
+//! - [`Reset::Hard`], the STBP reference code: `u_t = τ u_{t-1} (1 - o_{t-1}) + x_t`.
+//! - [`Reset::Soft`]: `u_t = τ (u_{t-1} - V_th o_{t-1}) + x_t` (subtract the threshold).
+//!
+//! In every form `o_t = 1[u_t > V_th]` (V_th = 0.75 in the paper).
+//!
+//! Surrogates for `∂o/∂u` (eq. 16-17): the paper's rectangle `(1/a) 1[|u - V_th| < a/2]`
+//! (STBP code: height 1, width 2·lens with lens = 0.5, i.e. `a = 1`), or a fast sigmoid
+//! `1 / (1 + k |u - V_th|)²`.
+
+use serde::{Deserialize, Serialize};
+
+/// How the membrane is reset after a spike.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Reset {
+    #[default]
+    Paper,
+    Hard,
+    Soft,
+}
+
+/// Surrogate of the spike function's derivative.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum Surrogate {
+    /// The paper's eq. (16): `(1/a) 1[|u - V_th| < a/2]`.
+    Rectangle { width: f32 },
+    /// `1 / (1 + k |u - V_th|)²`.
+    FastSigmoid { slope: f32 },
+}
+
+impl Default for Surrogate {
+    fn default() -> Self {
+        Surrogate::Rectangle { width: 1.0 }
+    }
+}
+
+impl Surrogate {
+    /// `∂o/∂u` at membrane `u` for threshold `v_th`.
+    #[inline]
+    pub fn grad(self, u: f32, v_th: f32) -> f32 {
+        match self {
+            Surrogate::Rectangle { width } => {
+                if (u - v_th).abs() < width / 2.0 {
+                    1.0 / width
+                } else {
+                    0.0
+                }
+            }
+            Surrogate::FastSigmoid { slope } => {
+                let d = 1.0 + slope * (u - v_th).abs();
+                1.0 / (d * d)
+            }
+        }
+    }
+}
+
+/// Neuron parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Lif {
+    pub v_th: f32,
+    /// Decay τ (0 < τ ≤ 1 for a leak).
+    pub tau: f32,
+    pub reset: Reset,
+    pub surrogate: Surrogate,
+}
+
+impl Default for Lif {
+    fn default() -> Self {
+        Lif {
+            v_th: 0.75,
+            tau: 0.5,
+            reset: Reset::Paper,
+            surrogate: Surrogate::default(),
+        }
+    }
+}
+
+impl Lif {
+    /// The factor and offset of the previous membrane: `u_t = g(o_{t-1}) u_{t-1} - h(o_{t-1}) + x_t`.
+    #[inline]
+    pub fn carry(&self, u_prev: f32, o_prev: f32) -> f32 {
+        match self.reset {
+            Reset::Paper => u_prev * self.tau * (-o_prev / self.tau).exp(),
+            Reset::Hard => self.tau * u_prev * (1.0 - o_prev),
+            Reset::Soft => self.tau * (u_prev - self.v_th * o_prev),
+        }
+    }
+    /// One step: new membrane and spike.
+    #[inline]
+    pub fn step(&self, u_prev: f32, o_prev: f32, x: f32) -> (f32, f32) {
+        let u = self.carry(u_prev, o_prev) + x;
+        (u, if u > self.v_th { 1.0 } else { 0.0 })
+    }
+
+    /// Runs `n` neurons over `t` steps of input `x` (time-major, `x[s * n + i]`), from rest.
+    /// Returns membranes and spikes in the same layout.
+    pub fn run(&self, x: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
+        let mut u = vec![0f32; x.len()];
+        let mut o = vec![0f32; x.len()];
+        if n == 0 {
+            return (u, o);
+        }
+        let (mut up, mut op) = (vec![0f32; n], vec![0f32; n]);
+        for (s, xs) in x.chunks(n).enumerate() {
+            for i in 0..xs.len() {
+                let (a, b) = self.step(up[i], op[i], xs[i]);
+                up[i] = a;
+                op[i] = b;
+                u[s * n + i] = a;
+                o[s * n + i] = b;
+            }
+        }
+        (u, o)
+    }
+}

@@ -1,0 +1,170 @@
+//! LIF dynamics against hand-computed cases for each reset mode, surrogate values, and
+//! the event-driven convolution against the dense one.
+#![allow(clippy::unwrap_used)]
+
+use lif_core::conv::{ConvShape, SparseConv, SpikingConv, active, dense_conv};
+use lif_core::stats::LayerStats;
+use lif_core::{Lif, Reset, Surrogate};
+use proptest::prelude::*;
+
+fn close(a: &[f32], b: &[f32]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-5)
+}
+
+#[test]
+fn two_neurons_three_steps_by_hand() {
+    // Neuron 0 gets 0.6 each step, neuron 1 gets 1.0, 0.0, 0.5. τ = 0.5, V_th = 0.75.
+    let x = [0.6, 1.0, 0.6, 0.0, 0.6, 0.5];
+    let e = (-1.0f32 / 0.5).exp(); // f(1) / τ = e^{-1/τ}
+    // Paper, eq. (8)-(9): u_t = u_{t-1} τ e^{-o/τ} + x_t.
+    let p = Lif {
+        reset: Reset::Paper,
+        ..Lif::default()
+    };
+    let (u, o) = p.run(&x, 2);
+    let u2_1 = 1.0 * 0.5 * e + 0.0;
+    let u1_0 = 0.6 * 0.5 + 0.6; // 0.9: spikes at step 1
+    let u2_0 = u1_0 * 0.5 * e + 0.6;
+    let u3_1 = u2_1 * 0.5 + 0.5;
+    assert!(close(&u, &[0.6, 1.0, u1_0, u2_1, u2_0, u3_1]), "{u:?}");
+    assert_eq!(o, vec![0.0, 1.0, 1.0, 0.0, 0.0, 0.0]);
+    // Hard reset (STBP code): u_t = τ u_{t-1} (1 - o_{t-1}) + x_t.
+    let h = Lif {
+        reset: Reset::Hard,
+        ..Lif::default()
+    };
+    let (u, o) = h.run(&x, 2);
+    assert!(close(&u, &[0.6, 1.0, 0.9, 0.0, 0.6, 0.5]), "{u:?}");
+    assert_eq!(o, vec![0.0, 1.0, 1.0, 0.0, 0.0, 0.0]);
+    // Soft reset: u_t = τ (u_{t-1} - V_th o_{t-1}) + x_t.
+    let s = Lif {
+        reset: Reset::Soft,
+        ..Lif::default()
+    };
+    let (u, _) = s.run(&x, 2);
+    assert!(close(&u, &[0.6, 1.0, 0.9, 0.125, 0.675, 0.5625]), "{u:?}");
+}
+
+#[test]
+fn surrogates() {
+    let r = Surrogate::Rectangle { width: 0.5 };
+    assert_eq!(r.grad(0.75, 0.75), 2.0);
+    assert_eq!(r.grad(0.99, 0.75), 2.0);
+    assert_eq!(r.grad(1.01, 0.75), 0.0);
+    assert_eq!(Surrogate::default().grad(0.3, 0.75), 1.0); // STBP: width 1, height 1
+    let f = Surrogate::FastSigmoid { slope: 2.0 };
+    assert_eq!(f.grad(0.75, 0.75), 1.0);
+    assert!((f.grad(1.25, 0.75) - 0.25).abs() < 1e-6);
+}
+
+#[test]
+fn spike_statistics() {
+    let mut s = LayerStats::new("enc1", 4);
+    s.record(0, &[1.0, 0.0, 0.0, 0.0]);
+    s.record(0, &[1.0, 1.0, 0.0, 0.0]);
+    s.record(1, &[0.0, 0.0, 0.0, 0.0]);
+    assert_eq!(s.rate_at(0), 3.0 / 8.0);
+    assert_eq!(s.rate_at(1), 0.0);
+    assert_eq!(s.rate(), 3.0 / 12.0);
+}
+
+fn lcg(seed: &mut u64) -> f32 {
+    *seed = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    ((*seed >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(40))]
+    #[test]
+    fn sparse_conv_equals_dense(c_in in 1usize..4, c_out in 1usize..5, k in 1usize..4, stride in 1usize..3,
+                                pad in 0usize..2, h in 4usize..11, w in 4usize..11, density in 0.0f64..0.5, seed in any::<u64>()) {
+        let s = ConvShape { c_in, c_out, k, stride, pad, h_in: h, w_in: w };
+        prop_assume!(s.validate().is_ok());
+        let mut sd = seed;
+        let wts: Vec<f32> = (0..c_out * c_in * k * k).map(|_| lcg(&mut sd)).collect();
+        let x: Vec<f32> = (0..c_in * h * w).map(|_| if (lcg(&mut sd) as f64 + 1.0) / 2.0 < density { 1.0 } else { 0.0 }).collect();
+        let (ho, wo) = (s.h_out(), s.w_out());
+        let mut dense = vec![0f32; c_out * ho * wo];
+        dense_conv(&s, &wts, &x, &mut dense).unwrap();
+        let sc = SparseConv::new(s, &wts).unwrap();
+        let mut hwc = vec![0f32; ho * wo * c_out];
+        let ops = sc.scatter(&active(&x), &mut hwc).unwrap();
+        for c in 0..c_out {
+            for p in 0..ho * wo {
+                prop_assert!((dense[c * ho * wo + p] - hwc[p * c_out + c]).abs() < 1e-4);
+            }
+        }
+        prop_assert!(ops <= (active(&x).len() * k * k * c_out) as u64);
+    }
+}
+
+#[test]
+fn event_driven_layer_matches_dense_dynamics_over_time() {
+    let s = ConvShape {
+        c_in: 2,
+        c_out: 8,
+        k: 3,
+        stride: 2,
+        pad: 1,
+        h_in: 32,
+        w_in: 32,
+    };
+    let mut sd = 7u64;
+    let wts: Vec<f32> = (0..8 * 2 * 9).map(|_| 0.8 * lcg(&mut sd)).collect();
+    let lif = Lif::default();
+    let mut layer = SpikingConv::new(SparseConv::new(s, &wts).unwrap(), lif);
+    let n = 8 * s.h_out() * s.w_out();
+    let (mut u, mut o) = (vec![0f32; n], vec![0f32; n]);
+    let mut total_spikes = 0;
+    for _ in 0..12 {
+        let x: Vec<f32> = (0..2 * 32 * 32)
+            .map(|_| if lcg(&mut sd) > 0.8 { 1.0 } else { 0.0 })
+            .collect();
+        let mut cur = vec![0f32; n];
+        dense_conv(&s, &wts, &x, &mut cur).unwrap();
+        let mut dense_spikes = Vec::new();
+        for i in 0..n {
+            let (a, b) = lif.step(u[i], o[i], cur[i]);
+            u[i] = a;
+            o[i] = b;
+            if b > 0.0 {
+                dense_spikes.push(i as u32);
+            }
+        }
+        let sparse_spikes = layer.step(&active(&x)).unwrap();
+        total_spikes += sparse_spikes.len();
+        assert_eq!(sparse_spikes, dense_spikes);
+        assert!(close(&layer.membranes(), &u));
+    }
+    assert!(total_spikes > 50, "the test needs spikes: {total_spikes}");
+    assert!(layer.ops > 0);
+}
+
+#[test]
+fn bad_shapes_are_errors() {
+    let s = ConvShape {
+        c_in: 1,
+        c_out: 1,
+        k: 5,
+        stride: 1,
+        pad: 0,
+        h_in: 3,
+        w_in: 3,
+    };
+    assert!(s.validate().is_err());
+    let s = ConvShape {
+        c_in: 1,
+        c_out: 1,
+        k: 3,
+        stride: 1,
+        pad: 1,
+        h_in: 3,
+        w_in: 3,
+    };
+    assert!(SparseConv::new(s, &[0.0; 4]).is_err());
+    let sc = SparseConv::new(s, &[0.0; 9]).unwrap();
+    assert!(sc.scatter(&[9], &mut [0.0; 9]).is_err());
+    assert!(sc.scatter(&[0], &mut [0.0; 8]).is_err());
+}
