@@ -1,0 +1,175 @@
+//! 2-D convolution, `x [N, C, H, W]` with `w [C_out, C, K, K]` to `[N, C_out, H_out, W_out]`,
+//! no bias (spiking layers have none). Time is folded into `N` by the caller, so one call
+//! is one large product per sample: im2col, then a faer matrix product. Backward:
+//! `dW = Σ_n dY_n cols_nᵀ`, `dX_n = col2im(Wᵀ dY_n)`; columns are rebuilt from the saved
+//! input rather than kept.
+
+use super::Op;
+use crate::error::{Error, Result};
+use crate::tape::{Tape, Var};
+use crate::tensor::Tensor;
+use faer::{Accum, MatMut, MatRef, Par};
+
+/// Stride and zero padding (equal on both axes).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Conv2dSpec {
+    pub stride: usize,
+    pub pad: usize,
+}
+
+#[derive(Debug)]
+pub(crate) struct Saved {
+    spec: Conv2dSpec,
+}
+
+struct Dims {
+    n: usize,
+    c: usize,
+    h: usize,
+    w: usize,
+    co: usize,
+    k: usize,
+    ho: usize,
+    wo: usize,
+}
+
+fn dims(x: &Tensor, w: &Tensor, s: Conv2dSpec) -> Result<Dims> {
+    let (xs, ws) = (x.shape(), w.shape());
+    let bad = |what: &str, got: &[usize]| Error::ShapeMismatch {
+        op: "conv2d",
+        expected: what.into(),
+        got: got.to_vec(),
+    };
+    if xs.len() != 4 {
+        return Err(bad("input [N, C, H, W]", xs));
+    }
+    if ws.len() != 4 || ws[1] != xs[1] || ws[2] != ws[3] {
+        return Err(bad(&format!("weights [C_out, {}, K, K]", xs[1]), ws));
+    }
+    let k = ws[2];
+    if s.stride == 0 || xs[2] + 2 * s.pad < k || xs[3] + 2 * s.pad < k {
+        return Err(bad(
+            "a kernel that fits the padded input and stride > 0",
+            xs,
+        ));
+    }
+    Ok(Dims {
+        n: xs[0],
+        c: xs[1],
+        h: xs[2],
+        w: xs[3],
+        co: ws[0],
+        k,
+        ho: (xs[2] + 2 * s.pad - k) / s.stride + 1,
+        wo: (xs[3] + 2 * s.pad - k) / s.stride + 1,
+    })
+}
+
+/// Columns `[C K K, H_out W_out]` of sample `xn` (`[C, H, W]`).
+fn im2col(d: &Dims, s: Conv2dSpec, xn: &[f32], cols: &mut [f32]) {
+    let hw = d.ho * d.wo;
+    for ci in 0..d.c {
+        for ky in 0..d.k {
+            for kx in 0..d.k {
+                let row = &mut cols[((ci * d.k + ky) * d.k + kx) * hw..][..hw];
+                for oy in 0..d.ho {
+                    let iy = (oy * s.stride + ky) as isize - s.pad as isize;
+                    for ox in 0..d.wo {
+                        let ix = (ox * s.stride + kx) as isize - s.pad as isize;
+                        row[oy * d.wo + ox] =
+                            if iy >= 0 && ix >= 0 && (iy as usize) < d.h && (ix as usize) < d.w {
+                                xn[(ci * d.h + iy as usize) * d.w + ix as usize]
+                            } else {
+                                0.0
+                            };
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Adds columns back into an input-shaped gradient (the adjoint of [`im2col`]).
+fn col2im(d: &Dims, s: Conv2dSpec, cols: &[f32], gx: &mut [f32]) {
+    let hw = d.ho * d.wo;
+    for ci in 0..d.c {
+        for ky in 0..d.k {
+            for kx in 0..d.k {
+                let row = &cols[((ci * d.k + ky) * d.k + kx) * hw..][..hw];
+                for oy in 0..d.ho {
+                    let iy = (oy * s.stride + ky) as isize - s.pad as isize;
+                    if iy < 0 || iy as usize >= d.h {
+                        continue;
+                    }
+                    for ox in 0..d.wo {
+                        let ix = (ox * s.stride + kx) as isize - s.pad as isize;
+                        if ix >= 0 && (ix as usize) < d.w {
+                            gx[(ci * d.h + iy as usize) * d.w + ix as usize] += row[oy * d.wo + ox];
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+impl Tape {
+    /// Convolution of `x [N, C, H, W]` by `w [C_out, C, K, K]`.
+    pub fn conv2d(&mut self, x: Var, w: Var, spec: Conv2dSpec) -> Result<Var> {
+        let (xt, wt) = (self.value(x), self.value(w));
+        let d = dims(xt, wt, spec)?;
+        let (hw, ckk) = (d.ho * d.wo, d.c * d.k * d.k);
+        let mut out = vec![0f32; d.n * d.co * hw];
+        let mut cols = vec![0f32; ckk * hw];
+        let a = MatRef::from_row_major_slice(wt.data(), d.co, ckk);
+        for n in 0..d.n {
+            im2col(
+                &d,
+                spec,
+                &xt.data()[n * d.c * d.h * d.w..][..d.c * d.h * d.w],
+                &mut cols,
+            );
+            let b = MatRef::from_row_major_slice(&cols, ckk, hw);
+            let c =
+                MatMut::from_row_major_slice_mut(&mut out[n * d.co * hw..][..d.co * hw], d.co, hw);
+            faer::linalg::matmul::matmul(c, Accum::Replace, a, b, 1.0f32, Par::Seq);
+        }
+        let v = Tensor::new(&[d.n, d.co, d.ho, d.wo], out)?;
+        Ok(self.push(v, Op::Conv2d(Saved { spec }), vec![x.0, w.0]))
+    }
+}
+
+pub(super) fn backward(s: &Saved, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Option<Tensor>>> {
+    let (xt, wt) = (p[0], p[1]);
+    let d = dims(xt, wt, s.spec)?;
+    let (hw, ckk) = (d.ho * d.wo, d.c * d.k * d.k);
+    let mut gw = vec![0f32; d.co * ckk];
+    let mut gx = vec![0f32; xt.len()];
+    let mut cols = vec![0f32; ckk * hw];
+    let mut gcols = vec![0f32; ckk * hw];
+    let wm = MatRef::from_row_major_slice(wt.data(), d.co, ckk);
+    for n in 0..d.n {
+        let gy = MatRef::from_row_major_slice(&g.data()[n * d.co * hw..][..d.co * hw], d.co, hw);
+        im2col(
+            &d,
+            s.spec,
+            &xt.data()[n * d.c * d.h * d.w..][..d.c * d.h * d.w],
+            &mut cols,
+        );
+        let cm = MatRef::from_row_major_slice(&cols, ckk, hw);
+        let gwm = MatMut::from_row_major_slice_mut(&mut gw, d.co, ckk);
+        faer::linalg::matmul::matmul(gwm, Accum::Add, gy, cm.transpose(), 1.0f32, Par::Seq);
+        let gc = MatMut::from_row_major_slice_mut(&mut gcols, ckk, hw);
+        faer::linalg::matmul::matmul(gc, Accum::Replace, wm.transpose(), gy, 1.0f32, Par::Seq);
+        col2im(
+            &d,
+            s.spec,
+            &gcols,
+            &mut gx[n * d.c * d.h * d.w..][..d.c * d.h * d.w],
+        );
+    }
+    Ok(vec![
+        Some(Tensor::new(xt.shape(), gx)?),
+        Some(Tensor::new(wt.shape(), gw)?),
+    ])
+}

@@ -1,0 +1,77 @@
+//! Elementwise add, sub, mul, scale and ReLU (same shapes; no broadcasting).
+
+use super::Op;
+use crate::error::{Error, Result};
+use crate::tape::{Tape, Var};
+use crate::tensor::Tensor;
+
+fn zip(a: &Tensor, b: &Tensor, op: &'static str, f: impl Fn(f32, f32) -> f32) -> Result<Tensor> {
+    if a.shape() != b.shape() {
+        return Err(Error::ShapeMismatch {
+            op,
+            expected: format!("{:?}", a.shape()),
+            got: b.shape().to_vec(),
+        });
+    }
+    Tensor::new(
+        a.shape(),
+        a.data()
+            .iter()
+            .zip(b.data())
+            .map(|(x, y)| f(*x, *y))
+            .collect(),
+    )
+}
+
+fn map(a: &Tensor, f: impl Fn(f32) -> f32) -> Tensor {
+    let mut t = a.clone();
+    t.data_mut().iter_mut().for_each(|v| *v = f(*v));
+    t
+}
+
+impl Tape {
+    pub fn add(&mut self, a: Var, b: Var) -> Result<Var> {
+        let v = zip(self.value(a), self.value(b), "add", |x, y| x + y)?;
+        Ok(self.push(v, Op::Add, vec![a.0, b.0]))
+    }
+    pub fn sub(&mut self, a: Var, b: Var) -> Result<Var> {
+        let v = zip(self.value(a), self.value(b), "sub", |x, y| x - y)?;
+        Ok(self.push(v, Op::Sub, vec![a.0, b.0]))
+    }
+    pub fn mul(&mut self, a: Var, b: Var) -> Result<Var> {
+        let v = zip(self.value(a), self.value(b), "mul", |x, y| x * y)?;
+        Ok(self.push(v, Op::Mul, vec![a.0, b.0]))
+    }
+    pub fn scale(&mut self, a: Var, s: f32) -> Var {
+        let v = map(self.value(a), |x| x * s);
+        self.push(v, Op::Scale(s), vec![a.0])
+    }
+    pub fn relu(&mut self, a: Var) -> Var {
+        let v = map(self.value(a), |x| x.max(0.0));
+        self.push(v, Op::Relu, vec![a.0])
+    }
+}
+
+pub(super) fn backward(
+    op: &Op,
+    g: &Tensor,
+    p: &[&Tensor],
+    out: &Tensor,
+) -> Result<Vec<Option<Tensor>>> {
+    Ok(match op {
+        Op::Add => vec![Some(g.clone()), Some(g.clone())],
+        Op::Sub => vec![Some(g.clone()), Some(map(g, |x| -x))],
+        Op::Mul => vec![
+            Some(zip(g, p[1], "mul", |a, b| a * b)?),
+            Some(zip(g, p[0], "mul", |a, b| a * b)?),
+        ],
+        Op::Scale(s) => vec![Some(map(g, |x| x * s))],
+        Op::Relu => vec![Some(zip(
+            g,
+            out,
+            "relu",
+            |a, o| if o > 0.0 { a } else { 0.0 },
+        )?)],
+        _ => vec![],
+    })
+}

@@ -1,0 +1,70 @@
+//! The fused multi-step LIF op (SNN paper eq. 8-9 forward, STBP eq. 14-15 backward).
+//!
+//! Input `x [T, ...]` (time-major), output spikes `o [T, ...]`. Forward over all T in one
+//! call: `u_t = g(u_{t-1}, o_{t-1}) + x_t`, `o_t = 1[u_t > V_th]`, with `g` the reset form
+//! of [`lif_core::Reset`]. Backward in reverse time, through the spatial path (`∂L/∂o_t`
+//! from the next layer) and the membrane's temporal path (`∂L/∂u_{t+1}`):
+//!
+//! `∂L/∂u_t = (∂L/∂o_t + ∂L/∂u_{t+1} ∂g/∂o_t) σ'(u_t) + ∂L/∂u_{t+1} ∂g/∂u_t`, `∂L/∂x_t = ∂L/∂u_t`,
+//!
+//! with `σ'` the surrogate of eq. (16)-(17). The reset path is not detached (as in the
+//! STBP code). Saved for backward: the membranes and spikes, nothing else.
+
+use super::Op;
+use crate::error::{Error, Result};
+use crate::tape::{Tape, Var};
+use crate::tensor::Tensor;
+use lif_core::{Lif, Reset};
+
+#[derive(Debug)]
+pub(crate) struct Saved {
+    lif: Lif,
+    u: Vec<f32>,
+    o: Vec<f32>,
+    t: usize,
+}
+
+impl Tape {
+    /// Runs LIF neurons over the leading (time) axis of `x`.
+    pub fn lif(&mut self, x: Var, lif: Lif) -> Result<Var> {
+        let xt = self.value(x);
+        let t = *xt.shape().first().ok_or_else(|| Error::ShapeMismatch {
+            op: "lif",
+            expected: "[T, ...]".into(),
+            got: vec![],
+        })?;
+        let n = xt.len().checked_div(t).unwrap_or(0);
+        let (u, o) = lif.run(xt.data(), n);
+        let out = Tensor::new(xt.shape(), o.clone())?;
+        Ok(self.push(out, Op::Lif(Saved { lif, u, o, t }), vec![x.0]))
+    }
+}
+
+pub(super) fn backward(s: &Saved, g: &Tensor) -> Result<Vec<Option<Tensor>>> {
+    let n = s.u.len().checked_div(s.t).unwrap_or(0);
+    let lif = &s.lif;
+    let tau = lif.tau;
+    let mut gx = vec![0f32; s.u.len()];
+    let mut gu_next = vec![0f32; n];
+    for t in (0..s.t).rev() {
+        for (i, gnext_slot) in gu_next.iter_mut().enumerate() {
+            let k = t * n + i;
+            let (u, o) = (s.u[k], s.o[k]);
+            // Partial derivatives of g(u_t, o_t), the carry into u_{t+1}.
+            let (dg_du, dg_do) = match lif.reset {
+                Reset::Paper => {
+                    let e = (-o / tau).exp();
+                    (tau * e, -u * e)
+                }
+                Reset::Hard => (tau * (1.0 - o), -tau * u),
+                Reset::Soft => (tau, -tau * lif.v_th),
+            };
+            let gnext = if t + 1 < s.t { *gnext_slot } else { 0.0 };
+            let go = g.data()[k] + gnext * dg_do;
+            let gu = go * lif.surrogate.grad(u, lif.v_th) + gnext * dg_du;
+            gx[k] = gu;
+            *gnext_slot = gu;
+        }
+    }
+    Ok(vec![Some(Tensor::new(g.shape(), gx)?)])
+}

@@ -1,0 +1,47 @@
+//! The differentiable operations; each module holds its forward (a method on [`Tape`]),
+//! its backward and its tests.
+
+mod conv2d;
+mod elementwise;
+mod lif;
+mod reduce;
+
+pub use conv2d::Conv2dSpec;
+
+use crate::error::Result;
+use crate::tensor::Tensor;
+
+/// What a node computed, with what its backward needs.
+#[derive(Debug)]
+pub(crate) enum Op {
+    Leaf,
+    Add,
+    Sub,
+    Mul,
+    Scale(f32),
+    Relu,
+    Sum,
+    Mean,
+    Conv2d(conv2d::Saved),
+    Lif(lif::Saved),
+}
+
+impl Op {
+    /// Gradients for the parents, given the output gradient `g`.
+    pub(crate) fn backward(
+        &self,
+        g: &Tensor,
+        parents: &[&Tensor],
+        out: &Tensor,
+    ) -> Result<Vec<Option<Tensor>>> {
+        match self {
+            Op::Leaf => Ok(vec![]),
+            Op::Add | Op::Sub | Op::Mul | Op::Scale(_) | Op::Relu => {
+                elementwise::backward(self, g, parents, out)
+            }
+            Op::Sum | Op::Mean => reduce::backward(self, g, parents),
+            Op::Conv2d(s) => conv2d::backward(s, g, parents),
+            Op::Lif(s) => lif::backward(s, g),
+        }
+    }
+}
