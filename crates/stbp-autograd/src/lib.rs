@@ -4,9 +4,11 @@
 //! paper section 2.5). Values are f32 [`Tensor`]s; a [`Tape`] records operations in
 //! creation order and `backward` is one reverse scan that keeps gradients only for nodes
 //! leading to a parameter and frees each as soon as it is used; [`Tape::no_grad`] records
-//! nothing for inference. Operations: add, sub, mul, scale, ReLU, sum, mean, `conv2d`
-//! (im2col + faer product, time folded into the batch) and the fused multi-step `lif`
-//! whose backward is STBP's (eq. 14-15) with the surrogate of eq. (16)-(17).
+//! nothing for inference. Operations: add, sub, mul, scale, add_scalar, powf, ReLU, sum,
+//! mean, concat along channels, nearest x2 upsampling, `warp` (bilinear sampling at
+//! flowed positions, the photometric loss's eq. 11), `conv2d` (im2col + faer product, time
+//! folded into the batch) and the fused multi-step `lif` whose backward is STBP's
+//! (eq. 14-15) with the surrogate of eq. (16)-(17).
 //!
 //! ```
 //! use stbp_autograd::{Tape, Tensor};

@@ -199,3 +199,62 @@ fn tape_semantics() {
     assert!(tape.add(a, c).is_err(), "shape mismatch");
     assert!(Tensor::new(&[2, 2], vec![0.0; 3]).is_err());
 }
+
+#[test]
+fn concat_upsample_pow_and_warp_gradients() {
+    let mut s = 5;
+    let a = Tensor::new(&[2, 1, 3, 3], rand_vec(18, &mut s)).unwrap();
+    let b = Tensor::new(&[2, 2, 3, 3], rand_vec(36, &mut s)).unwrap();
+    fd_check(vec![a.clone(), b], |t, v| {
+        let c = t.concat_channels(v[0], v[1]).unwrap();
+        let u = t.upsample2(c).unwrap();
+        let q = t.mul(u, u).unwrap();
+        // Charbonnier: (x² + η²)^0.45, η² large enough for central differences with a
+        // 0.01 step to resolve its curvature (the formula is the same for η = 1e-3).
+        let e = t.add_scalar(q, 0.1);
+        let p = t.powf(e, 0.45).unwrap();
+        t.sum(p)
+    });
+    // Warp: gradients in the image and in the flow. Bilinear interpolation has kinks at
+    // integer positions, so the flows keep fractional offsets in [0.3, 0.7], away from them.
+    let img = Tensor::new(&[1, 2, 6, 7], rand_vec(84, &mut s)).unwrap();
+    let flow = Tensor::new(
+        &[1, 2, 6, 7],
+        rand_vec(84, &mut s).iter().map(|v| 0.5 + 0.2 * v).collect(),
+    )
+    .unwrap();
+    fd_check(vec![img, flow], |t, v| {
+        let w = t.warp(v[0], v[1]).unwrap();
+        let q = t.mul(w, w).unwrap();
+        t.sum(q)
+    });
+}
+
+#[test]
+fn warp_samples_a_known_shift_and_masks_outside() {
+    // A linear ramp I(x, y) = x + 10 y shifted by (0.25, 0.5) reads x + 0.25 + 10 (y + 0.5).
+    let (h, w) = (4usize, 5usize);
+    let img = Tensor::new(
+        &[1, 1, h, w],
+        (0..h * w)
+            .map(|i| (i % w) as f32 + 10.0 * (i / w) as f32)
+            .collect(),
+    )
+    .unwrap();
+    let mut fl = vec![0.25f32; h * w];
+    fl.extend(vec![0.5f32; h * w]);
+    let mut tape = Tape::no_grad();
+    let (iv, fv) = (
+        tape.leaf(img, false),
+        tape.leaf(Tensor::new(&[1, 2, h, w], fl).unwrap(), false),
+    );
+    let out = tape.warp(iv, fv).unwrap();
+    let mask = tape.warp_mask(fv).unwrap();
+    let (o, m) = (tape.value(out).data(), mask.data());
+    assert!((o[w + 1] - (1.25 + 15.0)).abs() < 1e-5);
+    // The last column and row sample outside: 0 and masked.
+    assert_eq!((o[w - 1], m[w - 1]), (0.0, 0.0));
+    assert_eq!(m[(h - 1) * w], 0.0);
+    assert_eq!(m[0], 1.0);
+    assert!(tape.powf(iv, 0.5).is_err(), "powf of a non-positive value");
+}

@@ -46,6 +46,23 @@ impl Tape {
         let v = map(self.value(a), |x| x * s);
         self.push(v, Op::Scale(s), vec![a.0])
     }
+    /// `a + c` elementwise.
+    pub fn add_scalar(&mut self, a: Var, c: f32) -> Var {
+        let v = map(self.value(a), |x| x + c);
+        self.push(v, Op::AddScalar, vec![a.0])
+    }
+    /// `a^r` elementwise, for positive `a` (the Charbonnier penalty `(x² + η²)^r`).
+    pub fn powf(&mut self, a: Var, r: f32) -> Result<Var> {
+        if let Some(bad) = self.value(a).data().iter().find(|v| **v <= 0.0) {
+            return Err(Error::ShapeMismatch {
+                op: "powf",
+                expected: "positive values".into(),
+                got: vec![bad.to_bits() as usize],
+            });
+        }
+        let v = map(self.value(a), |x| x.powf(r));
+        Ok(self.push(v, Op::Powf(r), vec![a.0]))
+    }
     pub fn relu(&mut self, a: Var) -> Var {
         let v = map(self.value(a), |x| x.max(0.0));
         self.push(v, Op::Relu, vec![a.0])
@@ -66,6 +83,8 @@ pub(super) fn backward(
             Some(zip(g, p[0], "mul", |a, b| a * b)?),
         ],
         Op::Scale(s) => vec![Some(map(g, |x| x * s))],
+        Op::AddScalar => vec![Some(g.clone())],
+        Op::Powf(r) => vec![Some(zip(g, p[0], "powf", |a, x| a * r * x.powf(r - 1.0))?)],
         Op::Relu => vec![Some(zip(
             g,
             out,

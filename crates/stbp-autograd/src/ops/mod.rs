@@ -5,6 +5,8 @@ mod conv2d;
 mod elementwise;
 mod lif;
 mod reduce;
+mod shape_ops;
+mod warp;
 
 pub use conv2d::Conv2dSpec;
 
@@ -19,7 +21,12 @@ pub(crate) enum Op {
     Sub,
     Mul,
     Scale(f32),
+    AddScalar,
+    Powf(f32),
     Relu,
+    Concat { c1: usize },
+    Upsample2,
+    Warp,
     Sum,
     Mean,
     Conv2d(conv2d::Saved),
@@ -36,9 +43,11 @@ impl Op {
     ) -> Result<Vec<Option<Tensor>>> {
         match self {
             Op::Leaf => Ok(vec![]),
-            Op::Add | Op::Sub | Op::Mul | Op::Scale(_) | Op::Relu => {
+            Op::Add | Op::Sub | Op::Mul | Op::Scale(_) | Op::AddScalar | Op::Powf(_) | Op::Relu => {
                 elementwise::backward(self, g, parents, out)
             }
+            Op::Concat { .. } | Op::Upsample2 => shape_ops::backward(self, g, parents),
+            Op::Warp => warp::backward(g, parents),
             Op::Sum | Op::Mean => reduce::backward(self, g, parents),
             Op::Conv2d(s) => conv2d::backward(s, g, parents),
             Op::Lif(s) => lif::backward(s, g),
