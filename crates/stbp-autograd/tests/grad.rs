@@ -258,3 +258,45 @@ fn warp_samples_a_known_shift_and_masks_outside() {
     assert_eq!(m[0], 1.0);
     assert!(tape.powf(iv, 0.5).is_err(), "powf of a non-positive value");
 }
+
+#[test]
+fn abs_and_differences() {
+    let mut s = 13;
+    // Values away from 0 so |·| has no kink within the finite-difference step.
+    let a = Tensor::new(
+        &[1, 2, 4, 5],
+        rand_vec(40, &mut s)
+            .iter()
+            .map(|v| if *v >= 0.0 { v + 0.1 } else { v - 0.1 })
+            .collect(),
+    )
+    .unwrap();
+    for axis in [2, 3] {
+        fd_check(vec![a.clone()], |t, v| {
+            let d = t.diff(v[0], axis).unwrap();
+            let q = t.mul(d, d).unwrap();
+            let e = t.add_scalar(q, 0.5);
+            let r = t.abs(e);
+            t.sum(r)
+        });
+    }
+    let mut tape = Tape::no_grad();
+    let x = tape.leaf(
+        Tensor::new(&[1, 1, 2, 3], vec![1.0, 4.0, 9.0, 0.0, 1.0, 3.0]).unwrap(),
+        false,
+    );
+    let dx = tape.diff(x, 3).unwrap();
+    let dy = tape.diff(x, 2).unwrap();
+    assert_eq!(tape.value(dx).data(), &[3.0, 5.0, 1.0, 2.0]);
+    assert_eq!(tape.value(dy).data(), &[-1.0, -3.0, -6.0]);
+    assert!(tape.diff(x, 1).is_err());
+    // |x|: the sign of x is the gradient.
+    let mut tape = Tape::new();
+    let x = tape.leaf(Tensor::new(&[3], vec![-2.0, 3.0, 0.0]).unwrap(), true);
+    let a = tape.abs(x);
+    let l = tape.sum(a);
+    assert_eq!(
+        tape.backward(l).unwrap().get(x).unwrap().data(),
+        &[-1.0, 1.0, 0.0]
+    );
+}

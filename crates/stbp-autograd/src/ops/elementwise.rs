@@ -63,6 +63,11 @@ impl Tape {
         let v = map(self.value(a), |x| x.powf(r));
         Ok(self.push(v, Op::Powf(r), vec![a.0]))
     }
+    /// `|a|` elementwise (subgradient 0 at 0).
+    pub fn abs(&mut self, a: Var) -> Var {
+        let v = map(self.value(a), f32::abs);
+        self.push(v, Op::Abs, vec![a.0])
+    }
     pub fn relu(&mut self, a: Var) -> Var {
         let v = map(self.value(a), |x| x.max(0.0));
         self.push(v, Op::Relu, vec![a.0])
@@ -84,6 +89,15 @@ pub(super) fn backward(
         ],
         Op::Scale(s) => vec![Some(map(g, |x| x * s))],
         Op::AddScalar => vec![Some(g.clone())],
+        Op::Abs => vec![Some(zip(g, p[0], "abs", |a, x| {
+            if x > 0.0 {
+                a
+            } else if x < 0.0 {
+                -a
+            } else {
+                0.0
+            }
+        })?)],
         Op::Powf(r) => vec![Some(zip(g, p[0], "powf", |a, x| a * r * x.powf(r - 1.0))?)],
         Op::Relu => vec![Some(zip(
             g,

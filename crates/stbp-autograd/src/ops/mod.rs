@@ -22,6 +22,8 @@ pub(crate) enum Op {
     Mul,
     Scale(f32),
     AddScalar,
+    Abs,
+    Diff { axis: usize },
     Powf(f32),
     Relu,
     Concat { c1: usize },
@@ -43,10 +45,17 @@ impl Op {
     ) -> Result<Vec<Option<Tensor>>> {
         match self {
             Op::Leaf => Ok(vec![]),
-            Op::Add | Op::Sub | Op::Mul | Op::Scale(_) | Op::AddScalar | Op::Powf(_) | Op::Relu => {
-                elementwise::backward(self, g, parents, out)
+            Op::Add
+            | Op::Sub
+            | Op::Mul
+            | Op::Scale(_)
+            | Op::AddScalar
+            | Op::Abs
+            | Op::Powf(_)
+            | Op::Relu => elementwise::backward(self, g, parents, out),
+            Op::Concat { .. } | Op::Upsample2 | Op::Diff { .. } => {
+                shape_ops::backward(self, g, parents)
             }
-            Op::Concat { .. } | Op::Upsample2 => shape_ops::backward(self, g, parents),
             Op::Warp => warp::backward(g, parents),
             Op::Sum | Op::Mean => reduce::backward(self, g, parents),
             Op::Conv2d(s) => conv2d::backward(s, g, parents),

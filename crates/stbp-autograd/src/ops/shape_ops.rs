@@ -41,6 +41,32 @@ impl Tape {
         Ok(self.push(v, Op::Concat { c1 }, vec![a.0, b.0]))
     }
 
+    /// Forward difference along H (`axis` 2) or W (`axis` 3) of `[N, C, H, W]`:
+    /// `a[.., i + 1, ..] - a[.., i, ..]`, one shorter along that axis.
+    pub fn diff(&mut self, a: Var, axis: usize) -> Result<Var> {
+        let [n, c, h, w] = nchw(self.value(a), "diff")?;
+        if !(axis == 2 && h >= 2 || axis == 3 && w >= 2) {
+            return Err(Error::ShapeMismatch {
+                op: "diff",
+                expected: "axis 2 or 3 of length >= 2".into(),
+                got: vec![n, c, h, w],
+            });
+        }
+        let d = self.value(a).data();
+        let (ho, wo) = if axis == 2 { (h - 1, w) } else { (h, w - 1) };
+        let mut out = Vec::with_capacity(n * c * ho * wo);
+        for p in 0..n * c {
+            for y in 0..ho {
+                for x in 0..wo {
+                    let (ny, nx) = if axis == 2 { (y + 1, x) } else { (y, x + 1) };
+                    out.push(d[(p * h + ny) * w + nx] - d[(p * h + y) * w + x]);
+                }
+            }
+        }
+        let v = Tensor::new(&[n, c, ho, wo], out)?;
+        Ok(self.push(v, Op::Diff { axis }, vec![a.0]))
+    }
+
     /// Nearest-neighbour upsampling by 2: `[N, C, H, W]` to `[N, C, 2H, 2W]`.
     pub fn upsample2(&mut self, a: Var) -> Result<Var> {
         let [n, c, h, w] = nchw(self.value(a), "upsample2")?;
@@ -73,6 +99,22 @@ pub(super) fn backward(op: &Op, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Option<
                 Some(Tensor::new(p[0].shape(), ga)?),
                 Some(Tensor::new(p[1].shape(), gb)?),
             ])
+        }
+        Op::Diff { axis } => {
+            let [n, c, h, w] = nchw(p[0], "diff")?;
+            let (ho, wo) = if *axis == 2 { (h - 1, w) } else { (h, w - 1) };
+            let mut ga = vec![0f32; n * c * h * w];
+            for q in 0..n * c {
+                for y in 0..ho {
+                    for x in 0..wo {
+                        let gv = g.data()[(q * ho + y) * wo + x];
+                        let (ny, nx) = if *axis == 2 { (y + 1, x) } else { (y, x + 1) };
+                        ga[(q * h + ny) * w + nx] += gv;
+                        ga[(q * h + y) * w + x] -= gv;
+                    }
+                }
+            }
+            Ok(vec![Some(Tensor::new(p[0].shape(), ga)?)])
         }
         _ => {
             let [n, c, h, w] = nchw(p[0], "upsample2")?;

@@ -1,0 +1,195 @@
+//! The loss against known flows, its gradient against finite differences, and flow
+//! composition against analytic translations and rotations.
+#![allow(clippy::unwrap_used)]
+
+use flow_losses::*;
+use stbp_autograd::{Tape, Tensor};
+
+const H: usize = 24;
+const W: usize = 28;
+
+/// A smooth pattern: a sum of sines, so bilinear sampling is accurate at sub-pixel shifts.
+fn pattern(dx: f32, dy: f32) -> Tensor {
+    let v = (0..H * W)
+        .map(|i| {
+            let (x, y) = ((i % W) as f32 - dx, (i / W) as f32 - dy);
+            0.5 + 0.25 * (0.31 * x).sin() * (0.23 * y).cos() + 0.15 * (0.17 * x + 0.11 * y).sin()
+        })
+        .collect();
+    Tensor::new(&[1, 1, H, W], v).unwrap()
+}
+
+fn flow_field(f: impl Fn(f32, f32) -> (f32, f32)) -> Tensor {
+    let mut v = vec![0f32; 2 * H * W];
+    for y in 0..H {
+        for x in 0..W {
+            let (u, w) = f(x as f32, y as f32);
+            v[y * W + x] = u;
+            v[H * W + y * W + x] = w;
+        }
+    }
+    Tensor::new(&[1, 2, H, W], v).unwrap()
+}
+
+fn photo(dx: f32, dy: f32, u: f32, v: f32, cfg: &LossConfig) -> f32 {
+    let mut t = Tape::no_grad();
+    let (i0, i1) = (
+        constant(&mut t, pattern(0.0, 0.0)),
+        constant(&mut t, pattern(dx, dy)),
+    );
+    let f = constant(&mut t, flow_field(|_, _| (u, v)));
+    let p = photometric(&mut t, i0, i1, f, cfg).unwrap();
+    t.value(p).data()[0]
+}
+
+#[test]
+fn photometric_loss_is_lowest_at_the_true_sub_pixel_flow() {
+    // Frame 1 is frame 0 moved by (1.3, -0.6): I1(x + d) = I0(x).
+    let cfg = LossConfig {
+        reduction: PhotometricReduction::MeanValid,
+        ..LossConfig::default()
+    };
+    let at_truth = photo(1.3, -0.6, 1.3, -0.6, &cfg);
+    let zero = photo(1.3, -0.6, 0.0, 0.0, &cfg);
+    let off = photo(1.3, -0.6, 1.8, -0.1, &cfg);
+    assert!(at_truth < 0.02, "loss at the true flow {at_truth}");
+    assert!(
+        zero > 3.0 * at_truth && off > 3.0 * at_truth,
+        "truth {at_truth}, zero {zero}, off {off}"
+    );
+    // The paper's sum form orders the same way.
+    let s = LossConfig::default();
+    assert!(photo(1.3, -0.6, 1.3, -0.6, &s) < photo(1.3, -0.6, 0.0, 0.0, &s));
+}
+
+#[test]
+fn total_loss_gradient_matches_finite_differences() {
+    let cfg = LossConfig {
+        eta: 0.1,
+        ..LossConfig::default()
+    }; // η large enough for FD at this step
+    let flow0 = flow_field(|x, y| (0.4 + 0.01 * x, 0.35 + 0.005 * y));
+    let eval = |f: &Tensor| -> f64 {
+        let mut t = Tape::no_grad();
+        let (i0, i1) = (
+            constant(&mut t, pattern(0.0, 0.0)),
+            constant(&mut t, pattern(1.0, 0.5)),
+        );
+        let fv = t.leaf(f.clone(), false);
+        let l = total(&mut t, i0, i1, fv, &cfg).unwrap();
+        t.value(l.total).data()[0] as f64
+    };
+    let mut t = Tape::new();
+    let (i0, i1) = (
+        constant(&mut t, pattern(0.0, 0.0)),
+        constant(&mut t, pattern(1.0, 0.5)),
+    );
+    let fv = t.leaf(flow0.clone(), true);
+    let l = total(&mut t, i0, i1, fv, &cfg).unwrap();
+    let g = t.backward(l.total).unwrap();
+    let g = g.get(fv).unwrap();
+    for i in (0..flow0.len()).step_by(37) {
+        let eps = 1e-2f32;
+        let (mut p, mut m) = (flow0.clone(), flow0.clone());
+        p.data_mut()[i] += eps;
+        m.data_mut()[i] -= eps;
+        let fd = (eval(&p) - eval(&m)) / (2.0 * eps as f64);
+        let an = g.data()[i] as f64;
+        assert!(
+            (fd - an).abs() <= 3e-2 * (1.0 + fd.abs()),
+            "flow[{i}]: finite difference {fd} vs backward {an}"
+        );
+    }
+}
+
+#[test]
+fn smoothness_is_zero_for_constant_flow_and_counts_edges() {
+    let mut t = Tape::no_grad();
+    let c = constant(&mut t, flow_field(|_, _| (2.0, -1.0)));
+    let s = smoothness(&mut t, c, Smoothness::FirstOrder).unwrap();
+    assert_eq!(t.value(s).data()[0], 0.0);
+    // u jumps by 1 across a vertical line: H differences of 1, over H W pixels.
+    let e = constant(
+        &mut t,
+        flow_field(|x, _| (if x < 10.0 { 0.0 } else { 1.0 }, 0.0)),
+    );
+    let s = smoothness(&mut t, e, Smoothness::FirstOrder).unwrap();
+    assert!((t.value(s).data()[0] - H as f32 / (H * W) as f32).abs() < 1e-6);
+    // A linear ramp has no second-order variation.
+    let r = constant(&mut t, flow_field(|x, y| (0.1 * x, 0.2 * y)));
+    let s2 = smoothness(&mut t, r, Smoothness::SecondOrder).unwrap();
+    assert!(t.value(s2).data()[0].abs() < 1e-5);
+}
+
+#[test]
+fn composing_translations_sums_them_and_rotations_add_angles() {
+    let mut t = Tape::no_grad();
+    let a = constant(&mut t, flow_field(|_, _| (1.25, -0.5)));
+    let b = constant(&mut t, flow_field(|_, _| (0.5, 2.0)));
+    let c = compose(&mut t, &[a, b]).unwrap().unwrap();
+    let v = t.value(c).data();
+    // Interior pixel: (1.75, 1.5).
+    let k = 10 * W + 10;
+    assert!((v[k] - 1.75).abs() < 1e-5 && (v[H * W + k] - 1.5).abs() < 1e-5);
+    // Rotations about the centre: flow of R(θ) is R(θ) p - p; composing θ1 then θ2 is θ1 + θ2.
+    let (cx, cy) = (W as f32 / 2.0, H as f32 / 2.0);
+    let rot = |th: f32| {
+        move |x: f32, y: f32| {
+            let (dx, dy) = (x - cx, y - cy);
+            let (s, co) = th.sin_cos();
+            (co * dx - s * dy - dx, s * dx + co * dy - dy)
+        }
+    };
+    let r1 = constant(&mut t, flow_field(rot(0.05)));
+    let r2 = constant(&mut t, flow_field(rot(0.08)));
+    let rc = compose(&mut t, &[r1, r2]).unwrap().unwrap();
+    let want = flow_field(rot(0.13));
+    let got = t.value(rc).data();
+    let mut worst = 0f32;
+    for y in 4..H - 4 {
+        for x in 4..W - 4 {
+            for ch in 0..2 {
+                let k = ch * H * W + y * W + x;
+                worst = worst.max((got[k] - want.data()[k]).abs());
+            }
+        }
+    }
+    assert!(worst < 1e-3, "composed rotation differs by {worst} px");
+    assert!(compose(&mut t, &[]).unwrap().is_none());
+}
+
+#[test]
+fn multiscale_weights_each_scale() {
+    let (i0, i1) = (pattern(0.0, 0.0), pattern(1.0, 0.0));
+    let d = downsample(&i0, 2).unwrap();
+    assert_eq!(d.shape(), &[1, 1, H / 2, W / 2]);
+    assert!(
+        (d.data()[0] - (i0.data()[0] + i0.data()[1] + i0.data()[W] + i0.data()[W + 1]) / 4.0).abs()
+            < 1e-6
+    );
+    assert!(downsample(&i0, 5).is_err());
+    let cfg = LossConfig::default();
+    let mut t = Tape::no_grad();
+    let full = constant(&mut t, flow_field(|_, _| (1.0, 0.0)));
+    let half = constant(
+        &mut t,
+        Tensor::new(
+            &[1, 2, H / 2, W / 2],
+            [vec![0.5f32; H * W / 4], vec![0.0; H * W / 4]].concat(),
+        )
+        .unwrap(),
+    );
+    let both = multiscale(&mut t, &i0, &i1, &[(full, 1.0), (half, 0.5)], &cfg)
+        .unwrap()
+        .unwrap();
+    let only_full = multiscale(&mut t, &i0, &i1, &[(full, 1.0)], &cfg)
+        .unwrap()
+        .unwrap();
+    let (a0, b0) = (
+        constant(&mut t, downsample(&i0, 2).unwrap()),
+        constant(&mut t, downsample(&i1, 2).unwrap()),
+    );
+    let half_alone = total(&mut t, a0, b0, half, &cfg).unwrap().total;
+    let want = t.value(only_full).data()[0] + 0.5 * t.value(half_alone).data()[0];
+    assert!((t.value(both).data()[0] - want).abs() < 1e-4 * want.abs().max(1.0));
+}
