@@ -14,6 +14,11 @@ pub enum Error {
     NotScalar(Vec<usize>),
     #[error("{0} was recorded in no-grad mode, or on another tape")]
     NotOnTape(String),
+    #[error("{path}: {reason}")]
+    Checkpoint {
+        path: std::path::PathBuf,
+        reason: String,
+    },
 }
 
 pub type Result<T, E = Error> = std::result::Result<T, E>;

@@ -22,10 +22,12 @@
 
 mod error;
 pub mod ops;
+pub mod param;
 mod tape;
 mod tensor;
 
 pub use error::{Error, Result};
 pub use ops::Conv2dSpec;
+pub use param::{Adam, Init, Params, load_checkpoint, save_checkpoint};
 pub use tape::{Grads, Tape, Var};
 pub use tensor::Tensor;
