@@ -300,3 +300,31 @@ fn abs_and_differences() {
         &[-1.0, 1.0, 0.0]
     );
 }
+
+#[test]
+fn tanh_leaky_relu_and_time_slices() {
+    let mut s = 17;
+    let a = Tensor::new(
+        &[4, 3],
+        rand_vec(12, &mut s)
+            .iter()
+            .map(|v| if *v >= 0.0 { v + 0.05 } else { v - 0.05 })
+            .collect(),
+    )
+    .unwrap();
+    fd_check(vec![a.clone()], |t, v| {
+        let x = t.tanh(v[0]);
+        let y = t.leaky_relu(v[0], 0.1);
+        let z = t.mul(x, y).unwrap();
+        let w = t.slice_t(z, 1, 3).unwrap();
+        let q = t.mul(w, w).unwrap();
+        t.sum(q)
+    });
+    let mut tape = Tape::no_grad();
+    let x = tape.leaf(a, false);
+    let a24 = tape.slice_t(x, 2, 4).unwrap();
+    assert_eq!(tape.value(a24).data(), &tape.value(x).data()[6..12]);
+    let sl = tape.slice_t(x, 3, 4).unwrap();
+    assert_eq!(tape.value(sl).shape(), &[1, 3]);
+    assert!(tape.slice_t(x, 3, 5).is_err());
+}

@@ -68,6 +68,15 @@ impl Tape {
         let v = map(self.value(a), f32::abs);
         self.push(v, Op::Abs, vec![a.0])
     }
+    pub fn tanh(&mut self, a: Var) -> Var {
+        let v = map(self.value(a), f32::tanh);
+        self.push(v, Op::Tanh, vec![a.0])
+    }
+    /// `max(x, slope x)` for `0 <= slope < 1`.
+    pub fn leaky_relu(&mut self, a: Var, slope: f32) -> Var {
+        let v = map(self.value(a), |x| if x > 0.0 { x } else { slope * x });
+        self.push(v, Op::LeakyRelu(slope), vec![a.0])
+    }
     pub fn relu(&mut self, a: Var) -> Var {
         let v = map(self.value(a), |x| x.max(0.0));
         self.push(v, Op::Relu, vec![a.0])
@@ -89,6 +98,10 @@ pub(super) fn backward(
         ],
         Op::Scale(s) => vec![Some(map(g, |x| x * s))],
         Op::AddScalar => vec![Some(g.clone())],
+        Op::Tanh => vec![Some(zip(g, out, "tanh", |a, y| a * (1.0 - y * y))?)],
+        Op::LeakyRelu(s) => vec![Some(zip(g, p[0], "leaky_relu", |a, x| {
+            if x > 0.0 { a } else { s * a }
+        })?)],
         Op::Abs => vec![Some(zip(g, p[0], "abs", |a, x| {
             if x > 0.0 {
                 a

@@ -53,7 +53,7 @@ pub(super) fn backward(s: &Saved, g: &Tensor) -> Result<Vec<Option<Tensor>>> {
             // Partial derivatives of g(u_t, o_t), the carry into u_{t+1}.
             let (dg_du, dg_do) = match lif.reset {
                 Reset::Paper => {
-                    let e = (-o / tau).exp();
+                    let e = if o == 0.0 { 1.0 } else { (-o / tau).exp() };
                     (tau * e, -u * e)
                 }
                 Reset::Hard => (tau * (1.0 - o), -tau * u),

@@ -23,6 +23,9 @@ pub(crate) enum Op {
     Scale(f32),
     AddScalar,
     Abs,
+    Tanh,
+    LeakyRelu(f32),
+    SliceT { start: usize },
     Diff { axis: usize },
     Powf(f32),
     Relu,
@@ -51,9 +54,11 @@ impl Op {
             | Op::Scale(_)
             | Op::AddScalar
             | Op::Abs
+            | Op::Tanh
+            | Op::LeakyRelu(_)
             | Op::Powf(_)
             | Op::Relu => elementwise::backward(self, g, parents, out),
-            Op::Concat { .. } | Op::Upsample2 | Op::Diff { .. } => {
+            Op::Concat { .. } | Op::Upsample2 | Op::Diff { .. } | Op::SliceT { .. } => {
                 shape_ops::backward(self, g, parents)
             }
             Op::Warp => warp::backward(g, parents),

@@ -67,6 +67,24 @@ impl Tape {
         Ok(self.push(v, Op::Diff { axis }, vec![a.0]))
     }
 
+    /// Steps `start..end` of the leading (time) axis of `a [T, ...]`.
+    pub fn slice_t(&mut self, a: Var, start: usize, end: usize) -> Result<Var> {
+        let t = self.value(a);
+        let steps = *t.shape().first().unwrap_or(&0);
+        if start >= end || end > steps {
+            return Err(Error::ShapeMismatch {
+                op: "slice_t",
+                expected: format!("0 <= start < end <= {steps}, got {start}..{end}"),
+                got: t.shape().to_vec(),
+            });
+        }
+        let per = t.len() / steps;
+        let mut shape = t.shape().to_vec();
+        shape[0] = end - start;
+        let v = Tensor::new(&shape, t.data()[start * per..end * per].to_vec())?;
+        Ok(self.push(v, Op::SliceT { start }, vec![a.0]))
+    }
+
     /// Nearest-neighbour upsampling by 2: `[N, C, H, W]` to `[N, C, 2H, 2W]`.
     pub fn upsample2(&mut self, a: Var) -> Result<Var> {
         let [n, c, h, w] = nchw(self.value(a), "upsample2")?;
@@ -99,6 +117,12 @@ pub(super) fn backward(op: &Op, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Option<
                 Some(Tensor::new(p[0].shape(), ga)?),
                 Some(Tensor::new(p[1].shape(), gb)?),
             ])
+        }
+        Op::SliceT { start } => {
+            let per = p[0].len() / p[0].shape()[0].max(1);
+            let mut ga = vec![0f32; p[0].len()];
+            ga[start * per..start * per + g.len()].copy_from_slice(g.data());
+            Ok(vec![Some(Tensor::new(p[0].shape(), ga)?)])
         }
         Op::Diff { axis } => {
             let [n, c, h, w] = nchw(p[0], "diff")?;
