@@ -29,6 +29,16 @@ fn off_sensor(s: &EventSlice<'_>, i: usize, res: Resolution) -> Error {
     ))
 }
 
+/// Row-major pixel index of event `i`, or the error naming it when it is off the sensor.
+#[inline]
+fn pixel(events: &EventSlice<'_>, i: usize, res: Resolution) -> Result<usize> {
+    let (x, y) = (events.x[i], events.y[i]);
+    if x >= res.width || y >= res.height {
+        return Err(off_sensor(events, i, res));
+    }
+    Ok(y as usize * res.width as usize + x as usize)
+}
+
 /// Number of `bin_us` bins needed to cover `[t0, t1)` (at least 1).
 pub fn bins_for(t0: i64, t1: i64, bin_us: i64) -> usize {
     if bin_us <= 0 || t1 <= t0 {
@@ -122,17 +132,14 @@ fn spike_cells(
         if t >= t_end {
             break;
         }
-        let (x, y) = (events.x[i] as usize, events.y[i] as usize);
-        if x >= w || y >= h {
-            return Err(off_sensor(&events, i, res));
-        }
+        let px = pixel(&events, i, res)?;
         if t >= edge_hi || t < edge_lo {
             bin = ((t - t0) / bin_us) as usize;
             edge_lo = t0 + bin as i64 * bin_us;
             edge_hi = edge_lo + bin_us;
         }
         let c = usize::from(!events.on[i]);
-        cell(&mut o[(bin * 2 + c) * plane + y * w + x]);
+        cell(&mut o[(bin * 2 + c) * plane + px]);
     }
     Ok(())
 }
@@ -145,11 +152,8 @@ pub fn count_image(events: EventSlice<'_>, res: Resolution) -> Result<Array3<f32
         .as_slice_mut()
         .ok_or_else(|| Error::InvalidArgument("layout".into()))?;
     for i in 0..events.len() {
-        let (x, y) = (events.x[i] as usize, events.y[i] as usize);
-        if x >= w || y >= h {
-            return Err(off_sensor(&events, i, res));
-        }
-        o[usize::from(!events.on[i]) * w * h + y * w + x] += 1.0;
+        let px = pixel(&events, i, res)?;
+        o[usize::from(!events.on[i]) * w * h + px] += 1.0;
     }
     Ok(out)
 }
@@ -171,12 +175,9 @@ pub fn timestamp_image(
         .ok_or_else(|| Error::InvalidArgument("layout".into()))?;
     let span = (t1 - t0) as f64;
     for i in 0..events.len() {
-        let (x, y) = (events.x[i] as usize, events.y[i] as usize);
-        if x >= w || y >= h {
-            return Err(off_sensor(&events, i, res));
-        }
+        let px = pixel(&events, i, res)?;
         let v = ((events.t[i] - t0) as f64 / span).clamp(0.0, 1.0) as f32;
-        let k = usize::from(!events.on[i]) * w * h + y * w + x;
+        let k = usize::from(!events.on[i]) * w * h + px;
         o[k] = o[k].max(v);
     }
     Ok(out)
@@ -235,15 +236,11 @@ pub fn voxel_grid(
         0.0
     };
     for i in 0..events.len() {
-        let (x, y) = (events.x[i] as usize, events.y[i] as usize);
-        if x >= w || y >= h {
-            return Err(off_sensor(&events, i, res));
-        }
+        let px = pixel(&events, i, res)?;
         let ts = ((events.t[i] - ta) as f64 * scale).clamp(0.0, (bins - 1) as f64);
         let lo = ts as usize; // ts >= 0: truncation is floor, without a libm call
         let frac = (ts - lo as f64) as f32;
         let p = if events.on[i] { 1.0 } else { -1.0 };
-        let px = y * w + x;
         out[lo * plane + px] += p * (1.0 - frac);
         if frac > 0.0 && lo + 1 < bins {
             out[(lo + 1) * plane + px] += p * frac;
@@ -260,11 +257,8 @@ pub fn virtual_frame(events: EventSlice<'_>, res: Resolution) -> Result<Array2<f
         .as_slice_mut()
         .ok_or_else(|| Error::InvalidArgument("layout".into()))?;
     for i in 0..events.len() {
-        let (x, y) = (events.x[i] as usize, events.y[i] as usize);
-        if x >= w || y >= h {
-            return Err(off_sensor(&events, i, res));
-        }
-        o[y * w + x] += 1.0;
+        let px = pixel(&events, i, res)?;
+        o[px] += 1.0;
     }
     Ok(out)
 }
@@ -296,12 +290,8 @@ impl HighPassFilter {
     }
     /// Feeds events in time order.
     pub fn update(&mut self, events: EventSlice<'_>) -> Result<()> {
-        let w = self.res.width as usize;
         for i in 0..events.len() {
-            if events.x[i] >= self.res.width || events.y[i] >= self.res.height {
-                return Err(off_sensor(&events, i, self.res));
-            }
-            let k = events.y[i] as usize * w + events.x[i] as usize;
+            let k = pixel(&events, i, self.res)?;
             let dt = (events.t[i] - self.last[k]).max(0) as f64 * 1e-6;
             let p = if events.on[i] {
                 self.contrast
@@ -347,12 +337,8 @@ impl LeakyIntegrator {
         })
     }
     pub fn update(&mut self, events: EventSlice<'_>) -> Result<()> {
-        let w = self.res.width as usize;
         for i in 0..events.len() {
-            if events.x[i] >= self.res.width || events.y[i] >= self.res.height {
-                return Err(off_sensor(&events, i, self.res));
-            }
-            let k = events.y[i] as usize * w + events.x[i] as usize;
+            let k = pixel(&events, i, self.res)?;
             self.state[k] = self.beta * self.state[k] + if events.on[i] { 1.0 } else { -1.0 };
         }
         Ok(())
