@@ -42,24 +42,26 @@ fn main() {
         let spec = Conv2dSpec { stride, pad: 1 };
         let ho = (hw + 2 - 3) / stride + 1;
         let flop = 2.0 * (n * co * c * 9 * ho * ho) as f64;
-        let fwd = median(3, || {
-            let mut t = Tape::no_grad();
-            let (xv, wv) = (t.leaf(x.clone(), false), t.leaf(w.clone(), false));
-            let _ = t.conv2d(xv, wv, spec).map(|y| t.value(y).len());
-        });
-        let both = median(3, || {
-            let mut t = Tape::new();
-            let (xv, wv) = (t.leaf(x.clone(), true), t.leaf(w.clone(), true));
-            if let Ok(y) = t.conv2d(xv, wv, spec) {
-                let l = t.sum(y);
-                let _ = t.backward(l);
-            }
-        });
-        println!(
-            "conv2d {name:<28} N={n}: forward {:>6.1} GFLOP/s, forward+backward {:>6.1} GFLOP/s (3x the forward FLOP)",
-            flop / fwd / 1e9,
-            3.0 * flop / both / 1e9
-        );
+        for threads in [1usize, 2] {
+            let fwd = median(3, || {
+                let mut t = Tape::no_grad().with_threads(threads);
+                let (xv, wv) = (t.leaf(x.clone(), false), t.leaf(w.clone(), false));
+                let _ = t.conv2d(xv, wv, spec).map(|y| t.value(y).len());
+            });
+            let both = median(3, || {
+                let mut t = Tape::new().with_threads(threads);
+                let (xv, wv) = (t.leaf(x.clone(), true), t.leaf(w.clone(), true));
+                if let Ok(y) = t.conv2d(xv, wv, spec) {
+                    let l = t.sum(y);
+                    let _ = t.backward(l);
+                }
+            });
+            println!(
+                "conv2d {name:<28} N={n}, {threads} thread(s): forward {:>6.1} GFLOP/s, forward+backward {:>6.1} GFLOP/s (3x the forward FLOP)",
+                flop / fwd / 1e9,
+                3.0 * flop / both / 1e9
+            );
+        }
     }
     let (steps, neurons) = (10usize, 32 * 128 * 128);
     let x = Tensor::new(

@@ -25,6 +25,8 @@ pub(crate) struct Node {
 pub struct Tape {
     pub(crate) nodes: Vec<Node>,
     no_grad: bool,
+    /// The thread budget: ops run on this pool (none: the caller's thread only).
+    pool: Option<std::sync::Arc<rayon::ThreadPool>>,
 }
 
 /// Gradients of the leaves that required them, by variable.
@@ -44,9 +46,31 @@ impl Tape {
     /// A tape that records no backward information (inference).
     pub fn no_grad() -> Self {
         Tape {
-            nodes: Vec::new(),
             no_grad: true,
+            ..Tape::default()
         }
+    }
+    /// Runs the ops of this tape on `threads` threads. Results do not depend on the
+    /// number: work is split by sample and reduced in a fixed order.
+    pub fn with_threads(mut self, threads: usize) -> Self {
+        self.pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads.max(1))
+            .build()
+            .ok()
+            .map(std::sync::Arc::new);
+        self
+    }
+    /// Runs `f` inside the tape's pool (or on this thread without one).
+    pub(crate) fn run<R: Send>(&self, f: impl FnOnce() -> R + Send) -> R {
+        match &self.pool {
+            Some(p) => p.install(f),
+            None => f(),
+        }
+    }
+    pub(crate) fn parallel(&self) -> bool {
+        self.pool
+            .as_ref()
+            .is_some_and(|p| p.current_num_threads() > 1)
     }
     pub fn len(&self) -> usize {
         self.nodes.len()
@@ -108,7 +132,10 @@ impl Tape {
             }
             let parent_vals: Vec<&Tensor> =
                 node.parents.iter().map(|&p| &self.nodes[p].value).collect();
-            let pg = node.op.backward(&g, &parent_vals, &node.value)?;
+            let par = self.parallel();
+            let pg = self.run(|| {
+                crate::ops::with_parallel(par, || node.op.backward(&g, &parent_vals, &node.value))
+            })?;
             for (&p, gp) in node.parents.iter().zip(pg) {
                 if let Some(gp) = gp
                     && self.nodes[p].requires_grad

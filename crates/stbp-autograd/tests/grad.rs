@@ -328,3 +328,34 @@ fn tanh_leaky_relu_and_time_slices() {
     assert_eq!(tape.value(sl).shape(), &[1, 3]);
     assert!(tape.slice_t(x, 3, 5).is_err());
 }
+
+#[test]
+fn results_do_not_depend_on_the_thread_count() {
+    let mut s = 31;
+    let x = Tensor::new(&[6, 3, 12, 12], rand_vec(6 * 3 * 144, &mut s)).unwrap();
+    let w = Tensor::new(&[8, 3, 3, 3], rand_vec(8 * 27, &mut s)).unwrap();
+    let run = |tape: Tape| {
+        let mut tape = tape;
+        let (xv, wv) = (tape.leaf(x.clone(), true), tape.leaf(w.clone(), true));
+        let y = tape
+            .conv2d(xv, wv, Conv2dSpec { stride: 2, pad: 1 })
+            .unwrap();
+        let o = tape.lif(y, Lif::default()).unwrap();
+        let q = tape.mul(y, y).unwrap();
+        let a = tape.sum(o);
+        let b = tape.sum(q);
+        let l = tape.add(a, b).unwrap();
+        let out = tape.value(y).data().to_vec();
+        let g = tape.backward(l).unwrap();
+        let bits = |t: &Tensor| t.data().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        (
+            bits(&Tensor::new(&[out.len()], out).unwrap()),
+            bits(g.get(xv).unwrap()),
+            bits(g.get(wv).unwrap()),
+        )
+    };
+    let serial = run(Tape::new());
+    assert_eq!(run(Tape::new().with_threads(1)), serial);
+    assert_eq!(run(Tape::new().with_threads(2)), serial);
+    assert_eq!(run(Tape::new().with_threads(3)), serial);
+}

@@ -9,6 +9,7 @@ use crate::error::{Error, Result};
 use crate::tape::{Tape, Var};
 use crate::tensor::Tensor;
 use faer::{Accum, MatMut, MatRef, Par};
+use rayon::prelude::*;
 
 /// Stride and zero padding (equal on both axes).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -120,20 +121,29 @@ impl Tape {
         let d = dims(xt, wt, spec)?;
         let (hw, ckk) = (d.ho * d.wo, d.c * d.k * d.k);
         let mut out = vec![0f32; d.n * d.co * hw];
-        let mut cols = vec![0f32; ckk * hw];
-        let a = MatRef::from_row_major_slice(wt.data(), d.co, ckk);
-        for n in 0..d.n {
+        let par = self.parallel();
+        // One sample per task: each writes its own output block (no reduction), so the
+        // result does not depend on the thread count.
+        let sample = |(n, o): (usize, &mut [f32])| {
+            let mut cols = vec![0f32; ckk * hw];
             im2col(
                 &d,
                 spec,
                 &xt.data()[n * d.c * d.h * d.w..][..d.c * d.h * d.w],
                 &mut cols,
             );
+            let a = MatRef::from_row_major_slice(wt.data(), d.co, ckk);
             let b = MatRef::from_row_major_slice(&cols, ckk, hw);
-            let c =
-                MatMut::from_row_major_slice_mut(&mut out[n * d.co * hw..][..d.co * hw], d.co, hw);
+            let c = MatMut::from_row_major_slice_mut(o, d.co, hw);
             faer::linalg::matmul::matmul(c, Accum::Replace, a, b, 1.0f32, Par::Seq);
-        }
+        };
+        self.run(|| {
+            if par {
+                out.par_chunks_mut(d.co * hw).enumerate().for_each(sample);
+            } else {
+                out.chunks_mut(d.co * hw).enumerate().for_each(sample);
+            }
+        });
         let v = Tensor::new(&[d.n, d.co, d.ho, d.wo], out)?;
         Ok(self.push(v, Op::Conv2d(Saved { spec }), vec![x.0, w.0]))
     }
@@ -143,30 +153,39 @@ pub(super) fn backward(s: &Saved, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Optio
     let (xt, wt) = (p[0], p[1]);
     let d = dims(xt, wt, s.spec)?;
     let (hw, ckk) = (d.ho * d.wo, d.c * d.k * d.k);
-    let mut gw = vec![0f32; d.co * ckk];
+    let per_x = d.c * d.h * d.w;
     let mut gx = vec![0f32; xt.len()];
-    let mut cols = vec![0f32; ckk * hw];
-    let mut gcols = vec![0f32; ckk * hw];
-    let wm = MatRef::from_row_major_slice(wt.data(), d.co, ckk);
-    for n in 0..d.n {
+    // Per sample: its input gradient (own block) and its weight gradient, the latter
+    // summed afterwards in sample order, so the result does not depend on the thread count.
+    let sample = |(n, gxn): (usize, &mut [f32])| -> Vec<f32> {
+        let mut cols = vec![0f32; ckk * hw];
+        let mut gcols = vec![0f32; ckk * hw];
+        let mut gwn = vec![0f32; d.co * ckk];
+        let wm = MatRef::from_row_major_slice(wt.data(), d.co, ckk);
         let gy = MatRef::from_row_major_slice(&g.data()[n * d.co * hw..][..d.co * hw], d.co, hw);
-        im2col(
-            &d,
-            s.spec,
-            &xt.data()[n * d.c * d.h * d.w..][..d.c * d.h * d.w],
-            &mut cols,
-        );
+        im2col(&d, s.spec, &xt.data()[n * per_x..][..per_x], &mut cols);
         let cm = MatRef::from_row_major_slice(&cols, ckk, hw);
-        let gwm = MatMut::from_row_major_slice_mut(&mut gw, d.co, ckk);
-        faer::linalg::matmul::matmul(gwm, Accum::Add, gy, cm.transpose(), 1.0f32, Par::Seq);
+        let gwm = MatMut::from_row_major_slice_mut(&mut gwn, d.co, ckk);
+        faer::linalg::matmul::matmul(gwm, Accum::Replace, gy, cm.transpose(), 1.0f32, Par::Seq);
         let gc = MatMut::from_row_major_slice_mut(&mut gcols, ckk, hw);
         faer::linalg::matmul::matmul(gc, Accum::Replace, wm.transpose(), gy, 1.0f32, Par::Seq);
-        col2im(
-            &d,
-            s.spec,
-            &gcols,
-            &mut gx[n * d.c * d.h * d.w..][..d.c * d.h * d.w],
-        );
+        col2im(&d, s.spec, &gcols, gxn);
+        gwn
+    };
+    let parts: Vec<Vec<f32>> = if super::parallel() {
+        gx.par_chunks_mut(per_x.max(1))
+            .enumerate()
+            .map(sample)
+            .collect()
+    } else {
+        gx.chunks_mut(per_x.max(1))
+            .enumerate()
+            .map(sample)
+            .collect()
+    };
+    let mut gw = vec![0f32; d.co * ckk];
+    for part in &parts {
+        gw.iter_mut().zip(part).for_each(|(a, b)| *a += b);
     }
     Ok(vec![
         Some(Tensor::new(xt.shape(), gx)?),

@@ -13,6 +13,22 @@ pub use conv2d::Conv2dSpec;
 use crate::error::Result;
 use crate::tensor::Tensor;
 
+thread_local! {
+    static PARALLEL: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Runs `f` with the ops' parallel mode set (kernels split work by sample when it is on).
+pub(crate) fn with_parallel<R>(on: bool, f: impl FnOnce() -> R) -> R {
+    let old = PARALLEL.with(|p| p.replace(on));
+    let r = f();
+    PARALLEL.with(|p| p.set(old));
+    r
+}
+
+pub(crate) fn parallel() -> bool {
+    PARALLEL.with(|p| p.get())
+}
+
 /// What a node computed, with what its backward needs.
 #[derive(Debug)]
 pub(crate) enum Op {
