@@ -43,7 +43,8 @@ pub enum ZValue {
 }
 
 impl ZValue {
-    fn value(self, n: usize) -> f64 {
+    /// The critical value for an interval from `n` samples.
+    pub fn value(self, n: usize) -> f64 {
         match self {
             ZValue::Fixed(z) => z,
             ZValue::StudentT { confidence } => {

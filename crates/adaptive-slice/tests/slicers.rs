@@ -242,10 +242,23 @@ fn ev_xy(t: i64, x: u16, y: u16) -> Event {
 }
 
 #[test]
-fn student_t_interval_is_wider_than_normal_for_few_samples() {
+fn student_t_critical_values_follow_the_t_table_and_slicing_still_tiles() {
+    // Two-sided 95 %: t(3) = 3.182, t(9) = 2.262, t(120) = 1.980 (tables); the paper's 1.984
+    // is t at about 100 degrees of freedom.
+    let t = ZValue::StudentT { confidence: 0.95 };
+    for (n, want) in [(4usize, 3.182), (10, 2.262), (121, 1.980)] {
+        assert!(
+            (t.value(n) - want).abs() < 2e-3,
+            "n = {n}: {} vs {want}",
+            t.value(n)
+        );
+    }
+    assert_eq!(ZValue::Fixed(1.984).value(4), 1.984);
+    // With few samples the t interval is wider than the paper's fixed one.
+    assert!(t.value(4) > ZValue::Fixed(1.984).value(4));
     let res = Resolution::new(64, 48);
     let ev = dvs_events::synthetic::moving_bars(res, 300_000, 0.5, 40_000, 2).events;
-    for z in [ZValue::Fixed(1.984), ZValue::StudentT { confidence: 0.95 }] {
+    for z in [ZValue::Fixed(1.984), t] {
         let mut a = Adaptive::new(
             res,
             AdaptiveConfig {
@@ -258,6 +271,6 @@ fn student_t_interval_is_wider_than_normal_for_few_samples() {
         let out = slice_all(&mut a, ev.as_slice()).unwrap();
         check_tiling(&out, ev.len());
         let (lo, hi) = a.interval().unwrap();
-        assert!(hi >= lo);
+        assert!(hi > lo, "interval [{lo}, {hi}] is empty");
     }
 }
