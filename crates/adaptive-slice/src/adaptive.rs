@@ -111,6 +111,12 @@ impl Default for AdaptiveConfig {
 
 const NONE: i64 = i64::MIN;
 
+/// The first step boundary (from `t_s`, every `step`) after time `last`: where a flushed
+/// slice ends.
+fn step_after(t_s: i64, last: i64, step: i64) -> i64 {
+    t_s + ((last - t_s) / step + 1) * step
+}
+
 /// Algorithm 1's state: surface of active events, flows, kept events and the reference
 /// frame's DCT block.
 #[derive(Debug, Clone)]
@@ -425,7 +431,7 @@ impl Slicer for Adaptive {
     fn flush(&mut self, out: &mut Vec<Slice>) -> Result<()> {
         if !self.cur.is_empty() {
             let last = self.cur.last().map_or(self.t_s, |e| e.0);
-            let t1 = self.t_s + ((last - self.t_s) / self.cfg.step_us + 1) * self.cfg.step_us;
+            let t1 = step_after(self.t_s, last, self.cfg.step_us);
             out.push(Slice {
                 start: self.start,
                 end: self.start + self.cur.len(),
@@ -586,7 +592,7 @@ impl Slicer for Atsltd {
     fn flush(&mut self, out: &mut Vec<Slice>) -> Result<()> {
         if self.n_cur > 0 {
             let last = self.cursor.last_t.unwrap_or(self.t_s);
-            let t1 = self.t_s + ((last - self.t_s) / self.cfg.step_us + 1) * self.cfg.step_us;
+            let t1 = step_after(self.t_s, last, self.cfg.step_us);
             self.end(t1, out);
         }
         Ok(())

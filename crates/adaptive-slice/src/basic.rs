@@ -3,6 +3,18 @@
 use crate::{Cursor, Error, Result, Slice, Slicer};
 use dvs_events::{EventSlice, Resolution};
 
+/// Ends the slice of events `*start..cur.seen` that began at `t0`; its time range ends
+/// just after `t_last`. Shared by the count-based slicers.
+fn cut(out: &mut Vec<Slice>, start: &mut usize, cur: &Cursor, t0: i64, t_last: i64) {
+    out.push(Slice {
+        start: *start,
+        end: cur.seen,
+        t0,
+        t1: t_last + 1,
+    });
+    *start = cur.seen;
+}
+
 /// Slices of a fixed duration on a grid starting at the first event; windows with no
 /// event produce no slice (so slices tile the events, not every instant of a long gap).
 #[derive(Debug, Clone)]
@@ -103,26 +115,15 @@ impl Slicer for ConstantCount {
             }
             self.cur.seen += 1;
             if self.cur.seen - self.start == self.n {
-                out.push(Slice {
-                    start: self.start,
-                    end: self.cur.seen,
-                    t0: self.t0,
-                    t1: t + 1,
-                });
-                self.start = self.cur.seen;
+                cut(out, &mut self.start, &self.cur, self.t0, t);
             }
         }
         Ok(())
     }
     fn flush(&mut self, out: &mut Vec<Slice>) -> Result<()> {
         if self.cur.seen > self.start {
-            out.push(Slice {
-                start: self.start,
-                end: self.cur.seen,
-                t0: self.t0,
-                t1: self.cur.last_t.unwrap_or(self.t0) + 1,
-            });
-            self.start = self.cur.seen;
+            let last = self.cur.last_t.unwrap_or(self.t0);
+            cut(out, &mut self.start, &self.cur, self.t0, last);
         }
         Ok(())
     }
@@ -180,13 +181,7 @@ impl Slicer for AreaEventNumber {
             let b = (y as usize / self.block) * self.bw + x as usize / self.block;
             self.counts[b] += 1;
             if self.counts[b] >= self.k {
-                out.push(Slice {
-                    start: self.start,
-                    end: self.cur.seen,
-                    t0: self.t0,
-                    t1: t + 1,
-                });
-                self.start = self.cur.seen;
+                cut(out, &mut self.start, &self.cur, self.t0, t);
                 self.counts.iter_mut().for_each(|c| *c = 0);
             }
         }
@@ -194,13 +189,8 @@ impl Slicer for AreaEventNumber {
     }
     fn flush(&mut self, out: &mut Vec<Slice>) -> Result<()> {
         if self.cur.seen > self.start {
-            out.push(Slice {
-                start: self.start,
-                end: self.cur.seen,
-                t0: self.t0,
-                t1: self.cur.last_t.unwrap_or(self.t0) + 1,
-            });
-            self.start = self.cur.seen;
+            let last = self.cur.last_t.unwrap_or(self.t0);
+            cut(out, &mut self.start, &self.cur, self.t0, last);
             self.counts.iter_mut().for_each(|c| *c = 0);
         }
         Ok(())

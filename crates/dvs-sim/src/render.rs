@@ -183,20 +183,7 @@ impl Renderer {
     /// Renders the intensity image at `t` seconds into `out` (row-major, H x W), in parallel
     /// over rows on the current rayon pool.
     pub fn render_into(&self, t: f64, out: &mut [f32]) {
-        let cam = self.camera(t);
-        let placed = self.placed(t, &cam);
-        let to_world = self.image_to_world(&cam);
-        let w = self.scene.width as usize;
-        out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-            for (x, v) in row.iter_mut().enumerate() {
-                *v = self.shade(
-                    &placed,
-                    &to_world,
-                    [x as f64 + 0.5, y as f64 + 0.5],
-                    y * w + x,
-                );
-            }
-        });
+        self.render_rows(t, out, |_, _| 0.0);
     }
 
     /// Renders row by row and hands each finished row to `f` (row index, the row's

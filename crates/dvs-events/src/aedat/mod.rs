@@ -58,6 +58,7 @@ pub enum Packet {
 pub struct AedatReader {
     path: PathBuf,
     file: BufReader<File>,
+    file_len: u64,
     pos: u64,
     end: Option<u64>,
     compression: Compression,
@@ -193,6 +194,7 @@ impl AedatReader {
         Ok(AedatReader {
             path: path.to_path_buf(),
             file,
+            file_len,
             pos: 18 + len,
             end,
             compression,
@@ -308,13 +310,7 @@ impl AedatReader {
             .seek_relative(size as i64)
             .map_err(|e| Error::io(&self.path, e))?;
         self.pos += size as u64;
-        let len = self
-            .file
-            .get_ref()
-            .metadata()
-            .map_err(|e| Error::io(&self.path, e))?
-            .len();
-        if self.pos > len {
+        if self.pos > self.file_len {
             return Err(Error::corrupt(
                 &self.path,
                 Location::Byte(at),
