@@ -19,6 +19,8 @@ pub enum Format {
     Aedat4,
     /// MVSEC `<seq>_data.hdf5` (feature `hdf5`).
     Mvsec,
+    /// A whole recording in one `.npz` ([`crate::npz_rec`]).
+    Npz,
 }
 
 impl std::fmt::Display for Format {
@@ -27,6 +29,7 @@ impl std::fmt::Display for Format {
             Format::Rpg => "RPG text directory",
             Format::Aedat4 => "AEDAT 4",
             Format::Mvsec => "MVSEC HDF5",
+            Format::Npz => "npz recording",
         })
     }
 }
@@ -51,6 +54,9 @@ pub fn detect(path: &Path) -> Result<Format> {
     }
     if head[..n].starts_with(b"\x89HDF\r\n\x1a\n") {
         return Ok(Format::Mvsec);
+    }
+    if head[..n].starts_with(b"PK\x03\x04") && crate::npz_rec::is_npz_recording(path) {
+        return Ok(Format::Npz);
     }
     if head[..n].starts_with(b"#!AER-DAT") {
         return Err(Error::Unsupported {
@@ -92,7 +98,9 @@ pub struct Recording {
 pub fn ground_truth_path(path: &Path, format: Format) -> Option<PathBuf> {
     match format {
         Format::Rpg => Some(path.join("flow_gt.npz")).filter(|p| p.is_file()),
-        Format::Aedat4 => Some(path.with_file_name("flow_gt.npz")).filter(|p| p.is_file()),
+        Format::Aedat4 | Format::Npz => {
+            Some(path.with_file_name("flow_gt.npz")).filter(|p| p.is_file() && p != path)
+        }
         Format::Mvsec => {
             let name = path.file_name()?.to_str()?;
             let seq = name.strip_suffix("_data.hdf5")?;
@@ -181,6 +189,10 @@ impl Recording {
                 }
                 let res = resolution_or_extent(path, opts.resolution.or(r.resolution()), &ev)?;
                 (res, ev, frames, imu)
+            }
+            Format::Npz => {
+                let r = crate::npz_rec::read_npz_recording_with(path, !sort)?;
+                (r.resolution, r.events, r.frames, r.imu)
             }
             #[cfg(feature = "hdf5")]
             Format::Mvsec => {
@@ -348,6 +360,13 @@ pub fn inspect(path: &Path) -> Result<RecordingInfo> {
                     Packet::Skipped { .. } => {}
                 }
             }
+        }
+        Format::Npz => {
+            let r = crate::npz_rec::read_npz_recording(path)?;
+            info.resolution = Some(r.resolution);
+            info.frame_times = r.frames.iter().map(|f| f.t).collect();
+            info.n_imu = r.imu.len();
+            info.add_events(r.events.as_slice());
         }
         #[cfg(feature = "hdf5")]
         Format::Mvsec => {

@@ -93,6 +93,88 @@ proptest! {
     }
 }
 
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(16))]
+
+    #[test]
+    fn npz_recording_round_trip(ev in stream()) {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("rec.npz");
+        let t0 = ev.timestamps().first().copied().unwrap_or(0);
+        let (fr, im) = (frames(2, t0), imu(4, t0));
+        dvs_events::npz_rec::write_npz_recording(&p, RES, &ev, &fr, &im).unwrap();
+        prop_assert_eq!(dvs_events::detect(&p).unwrap(), dvs_events::Format::Npz);
+        let rec = Recording::open(&p).unwrap();
+        prop_assert_eq!(rec.resolution, RES);
+        prop_assert_eq!(rec.events, ev);
+        prop_assert_eq!(rec.frames, fr);
+        prop_assert_eq!(rec.imu, im);
+    }
+}
+
+#[test]
+fn npz_recording_bad_input_names_file_and_array() {
+    use ndarray::Array1;
+    use ndarray_npy::NpzWriter;
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("bad.npz");
+    let write = |t: Vec<i64>, x: Vec<u16>, p_: Vec<u8>| {
+        let mut z = NpzWriter::new(std::fs::File::create(&p).unwrap());
+        z.add_array("resolution", &Array1::from(vec![40u16, 30]))
+            .unwrap();
+        z.add_array("t", &Array1::from(t)).unwrap();
+        z.add_array("x", &Array1::from(x.clone())).unwrap();
+        z.add_array("y", &Array1::from(vec![0u16; x.len()]))
+            .unwrap();
+        z.add_array("p", &Array1::from(p_)).unwrap();
+        z.finish().unwrap();
+    };
+    let read = || dvs_events::npz_rec::read_npz_recording(&p).unwrap_err();
+    write(vec![1, 2], vec![1], vec![0, 1]);
+    let e = read();
+    assert!(
+        matches!(&e, Error::Shape { dataset, .. } if dataset == "x"),
+        "{e}"
+    );
+    assert!(e.to_string().contains("bad.npz"), "{e}");
+    write(vec![1, 2], vec![1, 41], vec![0, 1]);
+    assert!(matches!(
+        read(),
+        Error::OutOfBounds {
+            at: Location::Event(1),
+            x: 41,
+            ..
+        }
+    ));
+    write(vec![5, 2], vec![1, 2], vec![0, 1]);
+    assert!(matches!(
+        read(),
+        Error::Unordered {
+            at: Location::Event(1),
+            ..
+        }
+    ));
+    write(vec![1, 2], vec![1, 2], vec![0, 3]);
+    assert!(matches!(
+        read(),
+        Error::Parse {
+            at: Location::Event(1),
+            ..
+        }
+    ));
+    // frames missing from the layout.
+    write(vec![1, 2], vec![1, 2], vec![0, 1]);
+    let e = read();
+    assert!(
+        matches!(&e, Error::Missing { what, .. } if what.contains("frames")),
+        "{e}"
+    );
+    // A zip that is no npz recording is not detected as one.
+    let g = d.path().join("gt.npz");
+    dvs_events::gt_npz::write_gt_npz(&g, &[]).unwrap();
+    assert!(dvs_events::detect(&g).is_err());
+}
+
 #[test]
 fn npz_ground_truth_round_trip_and_first_frame_rule() {
     let d = tempfile::tempdir().unwrap();

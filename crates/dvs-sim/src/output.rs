@@ -18,6 +18,8 @@ pub enum OutFormat {
     Rpg,
     /// A directory with `events.aedat4` and the same GT files.
     Aedat4,
+    /// A directory with `events.npz` (see `dvs_events::npz_rec`) and the same GT files.
+    Npz,
     /// A directory with `<name>_data.hdf5`, `<name>_gt.hdf5` (dt = 1) and
     /// `<name>_gt_flow_dist_dt4.npz` (feature `hdf5`).
     Mvsec,
@@ -77,6 +79,17 @@ pub fn write(sim: &Simulation, path: &Path, format: OutFormat) -> Result<PathBuf
             )?;
             write_gt_npz(&root.join("flow_gt.npz"), &dt1)?;
             path.join("events.aedat4")
+        }
+        OutFormat::Npz => {
+            dvs_events::npz_rec::write_npz_recording(
+                &root.join("events.npz"),
+                res,
+                &sim.events,
+                &sim.frames,
+                &sim.imu,
+            )?;
+            write_gt_npz(&root.join("flow_gt.npz"), &dt1)?;
+            path.join("events.npz")
         }
         OutFormat::Mvsec => {
             #[cfg(feature = "hdf5")]

@@ -43,7 +43,7 @@ fn run(seed: u64) -> Simulation {
 #[test]
 fn same_seed_gives_byte_identical_files() {
     let d = tempfile::tempdir().unwrap();
-    for fmt in [OutFormat::Rpg, OutFormat::Aedat4] {
+    for fmt in [OutFormat::Rpg, OutFormat::Aedat4, OutFormat::Npz] {
         write(&run(5), &d.path().join("a"), fmt).unwrap();
         write(&run(5), &d.path().join("b"), fmt).unwrap();
         let (a, b) = (files(&d.path().join("a")), files(&d.path().join("b")));
@@ -58,7 +58,7 @@ fn same_seed_gives_byte_identical_files() {
 fn written_recordings_open_with_their_ground_truth() {
     let sim = run(2);
     let d = tempfile::tempdir().unwrap();
-    for fmt in [OutFormat::Rpg, OutFormat::Aedat4] {
+    for fmt in [OutFormat::Rpg, OutFormat::Aedat4, OutFormat::Npz] {
         let p = write(&sim, &d.path().join(format!("{fmt:?}")), fmt).unwrap();
         let rec = Recording::open(&p).unwrap();
         assert_eq!(rec.events, sim.events);

@@ -24,6 +24,7 @@ struct Cli {
 enum OutFormat {
     Rpg,
     Aedat4,
+    Npz,
     Mvsec,
 }
 
@@ -290,6 +291,7 @@ fn main() -> Result<()> {
             let fmt = match format {
                 OutFormat::Rpg => dvs_sim::output::OutFormat::Rpg,
                 OutFormat::Aedat4 => dvs_sim::output::OutFormat::Aedat4,
+                OutFormat::Npz => dvs_sim::output::OutFormat::Npz,
                 OutFormat::Mvsec => dvs_sim::output::OutFormat::Mvsec,
             };
             let open = dvs_sim::output::write(&sim, &out, fmt)?;
@@ -311,6 +313,13 @@ fn main() -> Result<()> {
 fn write(rec: &Recording, to: OutFormat, out: &Path) -> Result<()> {
     match to {
         OutFormat::Rpg => rpg::write_rpg(out, &rec.events, &rec.frames, &rec.imu)?,
+        OutFormat::Npz => dvs_events::npz_rec::write_npz_recording(
+            out,
+            rec.resolution,
+            &rec.events,
+            &rec.frames,
+            &rec.imu,
+        )?,
         OutFormat::Aedat4 => write_aedat(
             out,
             rec.resolution,
