@@ -5,9 +5,9 @@
 //! creation order and `backward` is one reverse scan that keeps gradients only for nodes
 //! leading to a parameter and frees each as soon as it is used; [`Tape::no_grad`] records
 //! nothing for inference. Operations: add, sub, mul, scale, add_scalar, powf, ReLU, sum,
-//! mean, concat along channels, nearest x2 upsampling, `warp` (bilinear sampling at
+//! mean, concat along channels, nearest x2 and bilinear upsampling, `warp` (bilinear sampling at
 //! flowed positions, the photometric loss's eq. 11), `conv2d` (im2col + faer product, time
-//! folded into the batch) and the fused multi-step `lif` whose backward is STBP's
+//! folded into the batch), its adjoint `conv_transpose2d` and the fused multi-step `lif` whose backward is STBP's
 //! (eq. 14-15) with the surrogate of eq. (16)-(17).
 //!
 //! ```
@@ -27,7 +27,7 @@ mod tape;
 mod tensor;
 
 pub use error::{Error, Result};
-pub use ops::Conv2dSpec;
+pub use ops::{Conv2dSpec, ConvTransposeSpec};
 pub use param::{Adam, Init, Params, load_checkpoint, save_checkpoint};
 pub use tape::{Grads, Tape, Var};
 pub use tensor::Tensor;

@@ -359,3 +359,137 @@ fn results_do_not_depend_on_the_thread_count() {
     assert_eq!(run(Tape::new().with_threads(2)), serial);
     assert_eq!(run(Tape::new().with_threads(3)), serial);
 }
+
+/// Transposed convolution written as its definition: every input pixel scatters its
+/// weighted kernel into the output at `stride * i - pad + k`.
+fn naive_conv_transpose(x: &Tensor, w: &Tensor, stride: usize, pad: usize, op: usize) -> Vec<f32> {
+    let [n, ci, h, wd] = [x.shape()[0], x.shape()[1], x.shape()[2], x.shape()[3]];
+    let [co, k] = [w.shape()[1], w.shape()[2]];
+    let ho = (h - 1) * stride + k + op - 2 * pad;
+    let wo = (wd - 1) * stride + k + op - 2 * pad;
+    let mut out = vec![0f32; n * co * ho * wo];
+    for b in 0..n {
+        for i in 0..ci {
+            for y in 0..h {
+                for xx in 0..wd {
+                    let v = x.data()[((b * ci + i) * h + y) * wd + xx];
+                    for o in 0..co {
+                        for ky in 0..k {
+                            for kx in 0..k {
+                                let oy = (y * stride + ky) as isize - pad as isize;
+                                let ox = (xx * stride + kx) as isize - pad as isize;
+                                if oy >= 0 && ox >= 0 && (oy as usize) < ho && (ox as usize) < wo {
+                                    out[((b * co + o) * ho + oy as usize) * wo + ox as usize] +=
+                                        v * w.data()[((i * co + o) * k + ky) * k + kx];
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(16))]
+    #[test]
+    fn conv_transpose2d_is_its_definition_and_the_adjoint_of_conv2d(
+        n in 1usize..3, c in 1usize..3, co in 1usize..3, k in 1usize..5, stride in 1usize..3,
+        pad in 0usize..2, h in 2usize..5, seed in any::<u64>()) {
+        let op = if stride > 1 { seed as usize % stride } else { 0 };
+        prop_assume!((h - 1) * stride + k + op > 2 * pad);
+        let mut s = seed;
+        let x = Tensor::new(&[n, c, h, h], rand_vec(n * c * h * h, &mut s)).unwrap();
+        let w = Tensor::new(&[c, co, k, k], rand_vec(c * co * k * k, &mut s)).unwrap();
+        let spec = stbp_autograd::ConvTransposeSpec { stride, pad, output_pad: op };
+        let mut tape = Tape::new();
+        let (xv, wv) = (tape.leaf(x.clone(), false), tape.leaf(w.clone(), false));
+        let y = tape.conv_transpose2d(xv, wv, spec).unwrap();
+        let want = naive_conv_transpose(&x, &w, stride, pad, op);
+        prop_assert_eq!(tape.value(y).len(), want.len());
+        for (a, b) in tape.value(y).data().iter().zip(&want) {
+            prop_assert!((a - b).abs() < 1e-4, "{} vs {}", a, b);
+        }
+        // Adjoint: <conv2d(z, w), x> = <z, conv_transpose2d(x, w)> for any z of the output's
+        // shape, where conv2d reads w [C_in, C_out, K, K] as [C_out', C_in', K, K].
+        let yshape = tape.value(y).shape().to_vec();
+        let z = Tensor::new(&yshape, rand_vec(yshape.iter().product(), &mut s)).unwrap();
+        let zv = tape.leaf(z.clone(), false);
+        let cz = tape.conv2d(zv, wv, Conv2dSpec { stride, pad }).unwrap();
+        let lhs: f64 = tape.value(cz).data().iter().zip(x.data()).map(|(a, b)| (a * b) as f64).sum();
+        let rhs: f64 = z.data().iter().zip(tape.value(y).data()).map(|(a, b)| (a * b) as f64).sum();
+        prop_assert!((lhs - rhs).abs() < 1e-3 * (1.0 + lhs.abs()), "{} vs {}", lhs, rhs);
+        fd_check(vec![x, w], |t, v| {
+            let y = t.conv_transpose2d(v[0], v[1], spec).unwrap();
+            let q = t.mul(y, y).unwrap();
+            t.sum(q)
+        });
+    }
+}
+
+#[test]
+fn bilinear_upsampling_values_and_gradients() {
+    // A 1 x 2 ramp [0, 1] upsampled by 2 with half-pixel centres: sources -0.25 (clamped
+    // to 0), 0.25, 0.75, 1.25 (clamped to the last pixel) read 0, 0.25, 0.75, 1.
+    let mut tape = Tape::new();
+    let a = tape.leaf(Tensor::new(&[1, 1, 1, 2], vec![0.0, 1.0]).unwrap(), false);
+    let u = tape.upsample_bilinear(a, 2).unwrap();
+    assert_eq!(tape.value(u).shape(), &[1, 1, 2, 4]);
+    assert_eq!(
+        tape.value(u).data(),
+        &[0.0, 0.25, 0.75, 1.0, 0.0, 0.25, 0.75, 1.0]
+    );
+    // Factor 1 is the identity; factor 0 is refused.
+    let id = tape.upsample_bilinear(a, 1).unwrap();
+    assert_eq!(tape.value(id).data(), &[0.0, 1.0]);
+    assert!(tape.upsample_bilinear(a, 0).is_err());
+    let mut s = 17;
+    for f in [2, 3, 4] {
+        let x = Tensor::new(&[2, 2, 3, 4], rand_vec(48, &mut s)).unwrap();
+        fd_check(vec![x], |t, v| {
+            let u = t.upsample_bilinear(v[0], f).unwrap();
+            let q = t.mul(u, u).unwrap();
+            t.sum(q)
+        });
+    }
+}
+
+#[test]
+fn reshape_and_lif_over_folded_time() {
+    let mut s = 23;
+    let x = Tensor::new(&[2, 3, 4], rand_vec(24, &mut s)).unwrap();
+    fd_check(vec![x.clone()], |t, v| {
+        let r = t.reshape(v[0], &[4, 6]).unwrap();
+        let r4 = t.reshape(r, &[1, 1, 4, 6]).unwrap();
+        let d = t.diff(r4, 3).unwrap();
+        let q = t.mul(d, d).unwrap();
+        t.sum(q)
+    });
+    let mut t = Tape::new();
+    let v = t.leaf(x.clone(), false);
+    assert!(t.reshape(v, &[5, 5]).is_err());
+    // lif_steps on [T N, C, H, W] is lif on [T, N C H W]: same spikes, same gradients.
+    let x = Tensor::new(
+        &[3 * 2, 2, 2, 2],
+        rand_vec(48, &mut s).iter().map(|v| v + 0.6).collect(),
+    )
+    .unwrap();
+    let lif = Lif::default();
+    let mut a = Tape::new();
+    let xa = a.leaf(x.clone(), true);
+    let oa = a.lif_steps(xa, lif, 3).unwrap();
+    assert_eq!(a.value(oa).shape(), &[6, 2, 2, 2]);
+    let la = a.sum(oa);
+    let ga = a.backward(la).unwrap();
+    let mut b = Tape::new();
+    let xb = b.leaf(x.reshape(&[3, 16]).unwrap(), true);
+    let ob = b.lif(xb, lif).unwrap();
+    let lb = b.sum(ob);
+    let gb = b.backward(lb).unwrap();
+    assert_eq!(a.value(oa).data(), b.value(ob).data());
+    assert!(a.value(oa).data().contains(&1.0));
+    assert_eq!(ga.get(xa).unwrap().data(), gb.get(xb).unwrap().data());
+    assert!(a.lif_steps(xa, lif, 4).is_err());
+}

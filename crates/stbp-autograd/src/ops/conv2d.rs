@@ -9,7 +9,6 @@ use crate::error::{Error, Result};
 use crate::tape::{Tape, Var};
 use crate::tensor::Tensor;
 use faer::{Accum, MatMut, MatRef, Par};
-use rayon::prelude::*;
 
 /// Stride and zero padding (equal on both axes).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -23,15 +22,15 @@ pub(crate) struct Saved {
     spec: Conv2dSpec,
 }
 
-struct Dims {
-    n: usize,
-    c: usize,
-    h: usize,
-    w: usize,
-    co: usize,
-    k: usize,
-    ho: usize,
-    wo: usize,
+pub(super) struct Dims {
+    pub n: usize,
+    pub c: usize,
+    pub h: usize,
+    pub w: usize,
+    pub co: usize,
+    pub k: usize,
+    pub ho: usize,
+    pub wo: usize,
 }
 
 fn dims(x: &Tensor, w: &Tensor, s: Conv2dSpec) -> Result<Dims> {
@@ -66,23 +65,43 @@ fn dims(x: &Tensor, w: &Tensor, s: Conv2dSpec) -> Result<Dims> {
     })
 }
 
+/// The output columns `ox` whose input column `ox * stride + kx - pad` lies in `0..w`.
+#[inline]
+fn valid_range(d: &Dims, s: Conv2dSpec, kx: usize) -> std::ops::Range<usize> {
+    let lo = (s.pad.saturating_sub(kx)).div_ceil(s.stride);
+    let hi = if d.w + s.pad > kx {
+        ((d.w - 1 + s.pad - kx) / s.stride + 1).min(d.wo)
+    } else {
+        0
+    };
+    lo..hi.max(lo)
+}
+
 /// Columns `[C K K, H_out W_out]` of sample `xn` (`[C, H, W]`).
-fn im2col(d: &Dims, s: Conv2dSpec, xn: &[f32], cols: &mut [f32]) {
+pub(super) fn im2col(d: &Dims, s: Conv2dSpec, xn: &[f32], cols: &mut [f32]) {
     let hw = d.ho * d.wo;
     for ci in 0..d.c {
         for ky in 0..d.k {
             for kx in 0..d.k {
                 let row = &mut cols[((ci * d.k + ky) * d.k + kx) * hw..][..hw];
+                let r = valid_range(d, s, kx);
                 for oy in 0..d.ho {
+                    let out = &mut row[oy * d.wo..][..d.wo];
                     let iy = (oy * s.stride + ky) as isize - s.pad as isize;
-                    for ox in 0..d.wo {
-                        let ix = (ox * s.stride + kx) as isize - s.pad as isize;
-                        row[oy * d.wo + ox] =
-                            if iy >= 0 && ix >= 0 && (iy as usize) < d.h && (ix as usize) < d.w {
-                                xn[(ci * d.h + iy as usize) * d.w + ix as usize]
-                            } else {
-                                0.0
-                            };
+                    if iy < 0 || iy as usize >= d.h || r.is_empty() {
+                        out.fill(0.0);
+                        continue;
+                    }
+                    let src = &xn[(ci * d.h + iy as usize) * d.w..][..d.w];
+                    out[..r.start].fill(0.0);
+                    out[r.end..].fill(0.0);
+                    let x0 = r.start * s.stride + kx - s.pad;
+                    if s.stride == 1 {
+                        out[r.clone()].copy_from_slice(&src[x0..x0 + r.len()]);
+                    } else {
+                        for (o, ix) in out[r.clone()].iter_mut().zip((x0..).step_by(s.stride)) {
+                            *o = src[ix];
+                        }
                     }
                 }
             }
@@ -91,21 +110,32 @@ fn im2col(d: &Dims, s: Conv2dSpec, xn: &[f32], cols: &mut [f32]) {
 }
 
 /// Adds columns back into an input-shaped gradient (the adjoint of [`im2col`]).
-fn col2im(d: &Dims, s: Conv2dSpec, cols: &[f32], gx: &mut [f32]) {
+pub(super) fn col2im(d: &Dims, s: Conv2dSpec, cols: &[f32], gx: &mut [f32]) {
     let hw = d.ho * d.wo;
     for ci in 0..d.c {
         for ky in 0..d.k {
             for kx in 0..d.k {
                 let row = &cols[((ci * d.k + ky) * d.k + kx) * hw..][..hw];
+                let r = valid_range(d, s, kx);
+                if r.is_empty() {
+                    continue;
+                }
+                let x0 = r.start * s.stride + kx - s.pad;
                 for oy in 0..d.ho {
                     let iy = (oy * s.stride + ky) as isize - s.pad as isize;
                     if iy < 0 || iy as usize >= d.h {
                         continue;
                     }
-                    for ox in 0..d.wo {
-                        let ix = (ox * s.stride + kx) as isize - s.pad as isize;
-                        if ix >= 0 && (ix as usize) < d.w {
-                            gx[(ci * d.h + iy as usize) * d.w + ix as usize] += row[oy * d.wo + ox];
+                    let dst = &mut gx[(ci * d.h + iy as usize) * d.w..][..d.w];
+                    let src = &row[oy * d.wo..][r.clone()];
+                    if s.stride == 1 {
+                        dst[x0..x0 + r.len()]
+                            .iter_mut()
+                            .zip(src)
+                            .for_each(|(a, b)| *a += b);
+                    } else {
+                        for (v, ix) in src.iter().zip((x0..).step_by(s.stride)) {
+                            dst[ix] += v;
                         }
                     }
                 }
@@ -124,26 +154,19 @@ impl Tape {
         let par = self.parallel();
         // One sample per task: each writes its own output block (no reduction), so the
         // result does not depend on the thread count.
-        let sample = |(n, o): (usize, &mut [f32])| {
-            let mut cols = vec![0f32; ckk * hw];
+        let sample = |cols: &mut [f32], n: usize, o: &mut [f32]| {
             im2col(
                 &d,
                 spec,
                 &xt.data()[n * d.c * d.h * d.w..][..d.c * d.h * d.w],
-                &mut cols,
+                cols,
             );
             let a = MatRef::from_row_major_slice(wt.data(), d.co, ckk);
-            let b = MatRef::from_row_major_slice(&cols, ckk, hw);
+            let b = MatRef::from_row_major_slice(cols, ckk, hw);
             let c = MatMut::from_row_major_slice_mut(o, d.co, hw);
             faer::linalg::matmul::matmul(c, Accum::Replace, a, b, 1.0f32, Par::Seq);
         };
-        self.run(|| {
-            if par {
-                out.par_chunks_mut(d.co * hw).enumerate().for_each(sample);
-            } else {
-                out.chunks_mut(d.co * hw).enumerate().for_each(sample);
-            }
-        });
+        self.run(|| super::per_sample(par, &mut out, d.co * hw, ckk * hw, sample));
         let v = Tensor::new(&[d.n, d.co, d.ho, d.wo], out)?;
         Ok(self.push(v, Op::Conv2d(Saved { spec }), vec![x.0, w.0]))
     }
@@ -157,32 +180,21 @@ pub(super) fn backward(s: &Saved, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Optio
     let mut gx = vec![0f32; xt.len()];
     // Per sample: its input gradient (own block) and its weight gradient, the latter
     // summed afterwards in sample order, so the result does not depend on the thread count.
-    let sample = |(n, gxn): (usize, &mut [f32])| -> Vec<f32> {
-        let mut cols = vec![0f32; ckk * hw];
-        let mut gcols = vec![0f32; ckk * hw];
+    let sample = |scratch: &mut [f32], n: usize, gxn: &mut [f32]| -> Vec<f32> {
+        let (cols, gcols) = scratch.split_at_mut(ckk * hw);
         let mut gwn = vec![0f32; d.co * ckk];
         let wm = MatRef::from_row_major_slice(wt.data(), d.co, ckk);
         let gy = MatRef::from_row_major_slice(&g.data()[n * d.co * hw..][..d.co * hw], d.co, hw);
-        im2col(&d, s.spec, &xt.data()[n * per_x..][..per_x], &mut cols);
-        let cm = MatRef::from_row_major_slice(&cols, ckk, hw);
+        im2col(&d, s.spec, &xt.data()[n * per_x..][..per_x], cols);
+        let cm = MatRef::from_row_major_slice(cols, ckk, hw);
         let gwm = MatMut::from_row_major_slice_mut(&mut gwn, d.co, ckk);
         faer::linalg::matmul::matmul(gwm, Accum::Replace, gy, cm.transpose(), 1.0f32, Par::Seq);
-        let gc = MatMut::from_row_major_slice_mut(&mut gcols, ckk, hw);
+        let gc = MatMut::from_row_major_slice_mut(gcols, ckk, hw);
         faer::linalg::matmul::matmul(gc, Accum::Replace, wm.transpose(), gy, 1.0f32, Par::Seq);
-        col2im(&d, s.spec, &gcols, gxn);
+        col2im(&d, s.spec, gcols, gxn);
         gwn
     };
-    let parts: Vec<Vec<f32>> = if super::parallel() {
-        gx.par_chunks_mut(per_x.max(1))
-            .enumerate()
-            .map(sample)
-            .collect()
-    } else {
-        gx.chunks_mut(per_x.max(1))
-            .enumerate()
-            .map(sample)
-            .collect()
-    };
+    let parts = super::per_sample(super::parallel(), &mut gx, per_x, 2 * ckk * hw, sample);
     let mut gw = vec![0f32; d.co * ckk];
     for part in &parts {
         gw.iter_mut().zip(part).for_each(|(a, b)| *a += b);

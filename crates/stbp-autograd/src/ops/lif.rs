@@ -8,7 +8,7 @@
 //! `∂L/∂u_t = (∂L/∂o_t + ∂L/∂u_{t+1} ∂g/∂o_t) σ'(u_t) + ∂L/∂u_{t+1} ∂g/∂u_t`, `∂L/∂x_t = ∂L/∂u_t`,
 //!
 //! with `σ'` the surrogate of eq. (16)-(17). The reset path is not detached (as in the
-//! STBP code). Saved for backward: the membranes and spikes, nothing else.
+//! STBP code). Saved for backward: the membranes; the spikes are the op's output.
 
 use super::Op;
 use crate::error::{Error, Result};
@@ -20,27 +20,47 @@ use lif_core::{Lif, Reset};
 pub(crate) struct Saved {
     lif: Lif,
     u: Vec<f32>,
-    o: Vec<f32>,
     t: usize,
 }
 
 impl Tape {
     /// Runs LIF neurons over the leading (time) axis of `x`.
     pub fn lif(&mut self, x: Var, lif: Lif) -> Result<Var> {
+        let t = *self
+            .value(x)
+            .shape()
+            .first()
+            .ok_or_else(|| Error::ShapeMismatch {
+                op: "lif",
+                expected: "[T, ...]".into(),
+                got: vec![],
+            })?;
+        self.lif_steps(x, lif, t)
+    }
+
+    /// Runs LIF neurons over `steps` time steps of `x`, whose leading axis holds time
+    /// outermost (`[T N, C, H, W]` as conv layers see it, time folded into the batch).
+    /// The output keeps `x`'s shape; nothing is copied to unfold time.
+    pub fn lif_steps(&mut self, x: Var, lif: Lif, steps: usize) -> Result<Var> {
         let xt = self.value(x);
-        let t = *xt.shape().first().ok_or_else(|| Error::ShapeMismatch {
-            op: "lif",
-            expected: "[T, ...]".into(),
-            got: vec![],
-        })?;
-        let n = xt.len().checked_div(t).unwrap_or(0);
+        let lead = xt.shape().first().copied().unwrap_or(0);
+        if steps == 0 || lead % steps != 0 {
+            return Err(Error::ShapeMismatch {
+                op: "lif",
+                expected: format!("a leading axis that is a multiple of {steps} time steps"),
+                got: xt.shape().to_vec(),
+            });
+        }
+        let t = steps;
+        let n = xt.len() / t;
         let (u, o) = lif.run(xt.data(), n);
-        let out = Tensor::new(xt.shape(), o.clone())?;
-        Ok(self.push(out, Op::Lif(Saved { lif, u, o, t }), vec![x.0]))
+        let out = Tensor::new(xt.shape(), o)?;
+        Ok(self.push(out, Op::Lif(Saved { lif, u, t }), vec![x.0]))
     }
 }
 
-pub(super) fn backward(s: &Saved, g: &Tensor) -> Result<Vec<Option<Tensor>>> {
+/// `out` is the op's output, the spikes.
+pub(super) fn backward(s: &Saved, g: &Tensor, out: &Tensor) -> Result<Vec<Option<Tensor>>> {
     let n = s.u.len().checked_div(s.t).unwrap_or(0);
     let lif = &s.lif;
     let tau = lif.tau;
@@ -49,7 +69,7 @@ pub(super) fn backward(s: &Saved, g: &Tensor) -> Result<Vec<Option<Tensor>>> {
     for t in (0..s.t).rev() {
         for (i, gnext_slot) in gu_next.iter_mut().enumerate() {
             let k = t * n + i;
-            let (u, o) = (s.u[k], s.o[k]);
+            let (u, o) = (s.u[k], out.data()[k]);
             // Partial derivatives of g(u_t, o_t), the carry into u_{t+1}.
             let (dg_du, dg_do) = match lif.reset {
                 Reset::Paper => {

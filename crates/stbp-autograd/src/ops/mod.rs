@@ -2,12 +2,14 @@
 //! its backward and its tests.
 
 mod conv2d;
+mod conv_transpose2d;
 mod elementwise;
 mod lif;
 mod reduce;
 mod shape_ops;
 mod warp;
 
+pub use conv_transpose2d::ConvTransposeSpec;
 pub use conv2d::Conv2dSpec;
 
 use crate::error::Result;
@@ -29,6 +31,33 @@ pub(crate) fn parallel() -> bool {
     PARALLEL.with(|p| p.get())
 }
 
+/// Runs `f(scratch, n, block)` for each `chunk`-long block `n` of `data`, in parallel
+/// when `par` is on, with one reused `scratch` buffer of `scratch` floats per thread
+/// (fresh multi-megabyte buffers per sample cost page faults that serialise the threads).
+/// Results come back in block order.
+pub(crate) fn per_sample<T: Send>(
+    par: bool,
+    data: &mut [f32],
+    chunk: usize,
+    scratch: usize,
+    f: impl Fn(&mut [f32], usize, &mut [f32]) -> T + Sync + Send,
+) -> Vec<T> {
+    use rayon::prelude::*;
+    let chunk = chunk.max(1);
+    if par {
+        data.par_chunks_mut(chunk)
+            .enumerate()
+            .map_init(|| vec![0f32; scratch], |s, (n, b)| f(s, n, b))
+            .collect()
+    } else {
+        let mut s = vec![0f32; scratch];
+        data.chunks_mut(chunk)
+            .enumerate()
+            .map(|(n, b)| f(&mut s, n, b))
+            .collect()
+    }
+}
+
 /// What a node computed, with what its backward needs.
 #[derive(Debug)]
 pub(crate) enum Op {
@@ -47,10 +76,13 @@ pub(crate) enum Op {
     Relu,
     Concat { c1: usize },
     Upsample2,
+    Reshape,
     Warp,
     Sum,
     Mean,
     Conv2d(conv2d::Saved),
+    ConvTranspose2d(conv_transpose2d::Saved),
+    UpsampleBilinear { factor: usize },
     Lif(lif::Saved),
 }
 
@@ -74,13 +106,17 @@ impl Op {
             | Op::LeakyRelu(_)
             | Op::Powf(_)
             | Op::Relu => elementwise::backward(self, g, parents, out),
-            Op::Concat { .. } | Op::Upsample2 | Op::Diff { .. } | Op::SliceT { .. } => {
-                shape_ops::backward(self, g, parents)
-            }
+            Op::Concat { .. }
+            | Op::Upsample2
+            | Op::Reshape
+            | Op::UpsampleBilinear { .. }
+            | Op::Diff { .. }
+            | Op::SliceT { .. } => shape_ops::backward(self, g, parents),
             Op::Warp => warp::backward(g, parents),
             Op::Sum | Op::Mean => reduce::backward(self, g, parents),
             Op::Conv2d(s) => conv2d::backward(s, g, parents),
-            Op::Lif(s) => lif::backward(s, g),
+            Op::ConvTranspose2d(s) => conv_transpose2d::backward(s, g, parents),
+            Op::Lif(s) => lif::backward(s, g, out),
         }
     }
 }

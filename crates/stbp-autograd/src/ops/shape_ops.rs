@@ -1,5 +1,6 @@
-//! Concatenation along channels and nearest-neighbour x2 upsampling of `[N, C, H, W]`
-//! tensors (the decoder's skip connections and resolution steps).
+//! Concatenation along channels, nearest-neighbour x2 and bilinear upsampling of
+//! `[N, C, H, W]` tensors (the decoder's skip connections and resolution steps), forward
+//! differences and slices along time.
 
 use super::Op;
 use crate::error::{Error, Result};
@@ -67,6 +68,12 @@ impl Tape {
         Ok(self.push(v, Op::Diff { axis }, vec![a.0]))
     }
 
+    /// The same values under another shape with as many elements.
+    pub fn reshape(&mut self, a: Var, shape: &[usize]) -> Result<Var> {
+        let v = self.value(a).clone().reshape(shape)?;
+        Ok(self.push(v, Op::Reshape, vec![a.0]))
+    }
+
     /// Steps `start..end` of the leading (time) axis of `a [T, ...]`.
     pub fn slice_t(&mut self, a: Var, start: usize, end: usize) -> Result<Var> {
         let t = self.value(a);
@@ -102,8 +109,72 @@ impl Tape {
     }
 }
 
+/// Source taps of bilinear upsampling by `f` along an axis of length `n`, as PyTorch's
+/// `interpolate(mode="bilinear", align_corners=False)`: output `i` reads
+/// `src = max((i + 0.5) / f - 0.5, 0)` from `i0 = ⌊src⌋` and `min(i0 + 1, n - 1)`.
+fn bilinear_taps(n: usize, f: usize) -> Vec<(usize, usize, f32)> {
+    (0..n * f)
+        .map(|i| {
+            let src = ((i as f32 + 0.5) / f as f32 - 0.5).max(0.0);
+            let i0 = (src as usize).min(n - 1);
+            (i0, (i0 + 1).min(n - 1), src - i0 as f32)
+        })
+        .collect()
+}
+
+impl Tape {
+    /// Bilinear upsampling by an integer `factor`: `[N, C, H, W]` to `[N, C, fH, fW]`
+    /// (half-pixel centres, PyTorch's `align_corners=False`).
+    pub fn upsample_bilinear(&mut self, a: Var, factor: usize) -> Result<Var> {
+        let [n, c, h, w] = nchw(self.value(a), "upsample_bilinear")?;
+        if factor == 0 || h == 0 || w == 0 {
+            return Err(Error::ShapeMismatch {
+                op: "upsample_bilinear",
+                expected: "a factor >= 1 and a non-empty image".into(),
+                got: vec![n, c, h, w],
+            });
+        }
+        let (ty, tx) = (bilinear_taps(h, factor), bilinear_taps(w, factor));
+        let (ho, wo) = (h * factor, w * factor);
+        let src = self.value(a).data();
+        let mut out = vec![0f32; n * c * ho * wo];
+        for q in 0..n * c {
+            let s = &src[q * h * w..][..h * w];
+            for (y, &(y0, y1, ly)) in ty.iter().enumerate() {
+                for (x, &(x0, x1, lx)) in tx.iter().enumerate() {
+                    let top = s[y0 * w + x0] * (1.0 - lx) + s[y0 * w + x1] * lx;
+                    let bot = s[y1 * w + x0] * (1.0 - lx) + s[y1 * w + x1] * lx;
+                    out[(q * ho + y) * wo + x] = top * (1.0 - ly) + bot * ly;
+                }
+            }
+        }
+        let v = Tensor::new(&[n, c, ho, wo], out)?;
+        Ok(self.push(v, Op::UpsampleBilinear { factor }, vec![a.0]))
+    }
+}
+
 pub(super) fn backward(op: &Op, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Option<Tensor>>> {
     match op {
+        Op::Reshape => Ok(vec![Some(g.clone().reshape(p[0].shape())?)]),
+        Op::UpsampleBilinear { factor } => {
+            let [n, c, h, w] = nchw(p[0], "upsample_bilinear")?;
+            let (ty, tx) = (bilinear_taps(h, *factor), bilinear_taps(w, *factor));
+            let (ho, wo) = (h * factor, w * factor);
+            let mut ga = vec![0f32; n * c * h * w];
+            for q in 0..n * c {
+                let s = &mut ga[q * h * w..][..h * w];
+                for (y, &(y0, y1, ly)) in ty.iter().enumerate() {
+                    for (x, &(x0, x1, lx)) in tx.iter().enumerate() {
+                        let gv = g.data()[(q * ho + y) * wo + x];
+                        s[y0 * w + x0] += gv * (1.0 - ly) * (1.0 - lx);
+                        s[y0 * w + x1] += gv * (1.0 - ly) * lx;
+                        s[y1 * w + x0] += gv * ly * (1.0 - lx);
+                        s[y1 * w + x1] += gv * ly * lx;
+                    }
+                }
+            }
+            Ok(vec![Some(Tensor::new(p[0].shape(), ga)?)])
+        }
         Op::Concat { c1 } => {
             let [n, c, h, w] = nchw(g, "concat")?;
             let (pa, pb) = (c1 * h * w, (c - c1) * h * w);
