@@ -1,8 +1,8 @@
 //! `cargo xtask fetch`: streaming download with a progress bar, resume of a partial file
 //! by HTTP Range, size and sha256 checks where known, atomic rename on completion.
 
-use crate::manifest::{FileEntry, Manifest};
 use anyhow::{Context, Result, bail};
+use flow_net::datasets::{FileEntry, Manifest};
 use sha2::{Digest, Sha256};
 use std::fs::{File, OpenOptions};
 use std::io::{Read, Write};

@@ -2,8 +2,6 @@
 
 mod ablation;
 mod fetch;
-mod manifest;
-mod suite;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -60,7 +58,7 @@ fn main() -> Result<()> {
     match Cli::parse().cmd {
         Cmd::Datasets { dir } => {
             let root = repo_root();
-            let m = manifest::Manifest::load(&root.join("datasets.toml"))?;
+            let m = flow_net::datasets::Manifest::load(&root.join("datasets.toml"))?;
             let dir = dir.unwrap_or_else(|| root.join(m.defaults.dir.as_deref().unwrap_or("data")));
             for d in &m.datasets {
                 let place = match &d.path {
@@ -92,10 +90,10 @@ fn main() -> Result<()> {
         }
         Cmd::Suite { names, dir } => {
             let root = repo_root();
-            let m = manifest::Manifest::load(&root.join("datasets.toml"))?;
+            let m = flow_net::datasets::Manifest::load(&root.join("datasets.toml"))?;
             let dir = dir.unwrap_or_else(|| root.join(m.defaults.dir.as_deref().unwrap_or("data")));
             for n in &names {
-                let p = suite::generate(m.get(n)?, &dir)?;
+                let p = flow_net::datasets::generate(m.get(n)?, &dir)?;
                 println!("{n}: {}", p.display());
             }
             Ok(())
@@ -120,7 +118,7 @@ fn main() -> Result<()> {
         }
         Cmd::Fetch { names, dir } => {
             let root = repo_root();
-            let m = manifest::Manifest::load(&root.join("datasets.toml"))?;
+            let m = flow_net::datasets::Manifest::load(&root.join("datasets.toml"))?;
             let dir = dir.unwrap_or_else(|| root.join(m.defaults.dir.as_deref().unwrap_or("data")));
             fetch::fetch(&m, &names, &dir)
         }

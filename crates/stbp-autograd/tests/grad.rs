@@ -470,6 +470,16 @@ fn reshape_and_lif_over_folded_time() {
     let mut t = Tape::new();
     let v = t.leaf(x.clone(), false);
     assert!(t.reshape(v, &[5, 5]).is_err());
+    // sum_steps: [T N, ...] summed over T = 2 steps of N = 1.
+    let st = t.sum_steps(v, 2).unwrap();
+    assert_eq!(t.value(st).shape(), &[1, 3, 4]);
+    assert_eq!(t.value(st).data()[5], x.data()[5] + x.data()[17]);
+    assert!(t.sum_steps(v, 3).is_err());
+    fd_check(vec![x.clone()], |t, v| {
+        let s = t.sum_steps(v[0], 2).unwrap();
+        let q = t.mul(s, s).unwrap();
+        t.sum(q)
+    });
     // lif_steps on [T N, C, H, W] is lif on [T, N C H W]: same spikes, same gradients.
     let x = Tensor::new(
         &[3 * 2, 2, 2, 2],

@@ -77,6 +77,7 @@ pub(crate) enum Op {
     Concat { c1: usize },
     Upsample2,
     Reshape,
+    SumSteps,
     Warp,
     Sum,
     Mean,
@@ -109,6 +110,7 @@ impl Op {
             Op::Concat { .. }
             | Op::Upsample2
             | Op::Reshape
+            | Op::SumSteps
             | Op::UpsampleBilinear { .. }
             | Op::Diff { .. }
             | Op::SliceT { .. } => shape_ops::backward(self, g, parents),

@@ -68,6 +68,29 @@ impl Tape {
         Ok(self.push(v, Op::Diff { axis }, vec![a.0]))
     }
 
+    /// Sums `a [T N, ...]` (time outermost in the leading axis) over its `steps` time
+    /// steps to `[N, ...]`: what an integrating, non-spiking output layer accumulates.
+    pub fn sum_steps(&mut self, a: Var, steps: usize) -> Result<Var> {
+        let t = self.value(a);
+        let lead = t.shape().first().copied().unwrap_or(0);
+        if steps == 0 || lead % steps != 0 {
+            return Err(Error::ShapeMismatch {
+                op: "sum_steps",
+                expected: format!("a leading axis that is a multiple of {steps} time steps"),
+                got: t.shape().to_vec(),
+            });
+        }
+        let per = t.len() / steps;
+        let mut out = vec![0f32; per];
+        for chunk in t.data().chunks(per.max(1)) {
+            out.iter_mut().zip(chunk).for_each(|(o, v)| *o += v);
+        }
+        let mut shape = t.shape().to_vec();
+        shape[0] = lead / steps;
+        let v = Tensor::new(&shape, out)?;
+        Ok(self.push(v, Op::SumSteps, vec![a.0]))
+    }
+
     /// The same values under another shape with as many elements.
     pub fn reshape(&mut self, a: Var, shape: &[usize]) -> Result<Var> {
         let v = self.value(a).clone().reshape(shape)?;
@@ -156,6 +179,13 @@ impl Tape {
 pub(super) fn backward(op: &Op, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Option<Tensor>>> {
     match op {
         Op::Reshape => Ok(vec![Some(g.clone().reshape(p[0].shape())?)]),
+        Op::SumSteps => {
+            let mut ga = Vec::with_capacity(p[0].len());
+            while ga.len() < p[0].len() {
+                ga.extend_from_slice(g.data());
+            }
+            Ok(vec![Some(Tensor::new(p[0].shape(), ga)?)])
+        }
         Op::UpsampleBilinear { factor } => {
             let [n, c, h, w] = nchw(p[0], "upsample_bilinear")?;
             let (ty, tx) = (bilinear_taps(h, *factor), bilinear_taps(w, *factor));

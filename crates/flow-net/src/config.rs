@@ -1,0 +1,145 @@
+//! The network's configuration and its presets.
+
+use crate::error::{Error, Result};
+use lif_core::{Lif, Reset, Surrogate};
+use serde::{Deserialize, Serialize};
+
+/// Spiking network or its non-spiking twin of the same structure.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Kind {
+    /// The SNN paper's network: LIF neurons, spike-tensor input over 1 ms steps.
+    #[default]
+    Spiking,
+    /// The same layers with leaky-ReLU activations on the slice's event-count image
+    /// (one pass): the "CNN with the same network structure" of the energy comparison.
+    Analog,
+}
+
+/// The architecture: four encoder layers at 1, 1/2, 1/4, 1/8 resolution, four decoder
+/// layers at 1/8, 1/4, 1/2, 1 (nearest x2 upsampling, concatenated skip, conv), and a 1x1
+/// flow head with 2 channels at full resolution that integrates over time (no spikes).
+/// No biases anywhere, so empty time steps change nothing.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NetConfig {
+    pub kind: Kind,
+    /// Encoder widths at 1, 1/2, 1/4, 1/8; the decoder mirrors them.
+    pub widths: [usize; 4],
+    /// Kernel size of every conv but the head (odd).
+    pub kernel: usize,
+    /// Training input size (random crops), multiples of 8.
+    pub height: usize,
+    pub width: usize,
+    /// Neuron threshold, decay and reset (SNN paper eq. 8-9).
+    pub v_th: f32,
+    pub tau: f32,
+    pub reset: Reset,
+    /// Width `a` of the rectangle surrogate (eq. 16).
+    pub surrogate_width: f32,
+    /// Time step of the spike tensor, µs (1 ms in the paper).
+    pub bin_us: i64,
+    /// Longest slice in steps; longer slices are split.
+    pub max_steps: usize,
+    /// Negative slope of the analog twin's leaky ReLU.
+    pub leak: f32,
+    /// A fixed gain on the head's output (pixels per unit of integrated current).
+    pub flow_gain: f32,
+}
+
+impl NetConfig {
+    /// The paper-scale network at 256 x 256 (dense cost 6.99 x 10^9 MACs per step,
+    /// next to the paper's 7.89 x 10^9).
+    pub fn paper() -> Self {
+        NetConfig {
+            kind: Kind::Spiking,
+            widths: [32, 64, 128, 256],
+            kernel: 3,
+            height: 256,
+            width: 256,
+            v_th: 0.75,
+            tau: 0.5,
+            reset: Reset::Paper,
+            surrogate_width: 1.0,
+            bin_us: 1000,
+            max_steps: 40,
+            leak: 0.1,
+            flow_gain: 1.0,
+        }
+    }
+    /// A narrow network on 64 x 64 crops that trains in minutes on 2 cores.
+    pub fn small() -> Self {
+        NetConfig {
+            widths: [8, 16, 32, 32],
+            height: 64,
+            width: 64,
+            ..NetConfig::paper()
+        }
+    }
+    /// A preset by name: `paper` or `small`.
+    pub fn preset(name: &str) -> Result<Self> {
+        match name {
+            "paper" => Ok(NetConfig::paper()),
+            "small" => Ok(NetConfig::small()),
+            other => Err(Error::Config(format!(
+                "unknown preset `{other}` (known: paper, small)"
+            ))),
+        }
+    }
+    pub fn lif(&self) -> Lif {
+        Lif {
+            v_th: self.v_th,
+            tau: self.tau,
+            reset: self.reset,
+            surrogate: Surrogate::Rectangle {
+                width: self.surrogate_width,
+            },
+        }
+    }
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(Error::Config(m));
+        if self.widths.contains(&0) {
+            return bad(format!("widths {:?} must be > 0", self.widths));
+        }
+        if self.kernel == 0 || self.kernel.is_multiple_of(2) {
+            return bad(format!("kernel {} must be odd", self.kernel));
+        }
+        if self.height == 0
+            || self.width == 0
+            || !self.height.is_multiple_of(8)
+            || !self.width.is_multiple_of(8)
+        {
+            return bad(format!(
+                "input {}x{} must be non-empty multiples of 8",
+                self.height, self.width
+            ));
+        }
+        if self.bin_us <= 0 || self.max_steps == 0 {
+            return bad("bin_us and max_steps must be > 0".into());
+        }
+        if !(self.v_th > 0.0 && self.tau > 0.0 && self.surrogate_width > 0.0) {
+            return bad("v_th, tau and surrogate_width must be > 0".into());
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_are_valid_and_bad_configs_are_refused() {
+        NetConfig::paper().validate().unwrap();
+        NetConfig::small().validate().unwrap();
+        assert!(NetConfig::preset("huge").is_err());
+        let mut c = NetConfig::small();
+        c.height = 60;
+        assert!(c.validate().is_err());
+        c = NetConfig::small();
+        c.kernel = 2;
+        assert!(c.validate().is_err());
+        let text = toml::to_string(&NetConfig::small()).unwrap();
+        let back: NetConfig = toml::from_str(&text).unwrap();
+        assert_eq!(back, NetConfig::small());
+    }
+}

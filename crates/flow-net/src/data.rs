@@ -1,0 +1,465 @@
+//! Training and evaluation samples from a recording.
+//!
+//! A [`Sequence`] is a recording cropped to a size the network takes (multiples of 8;
+//! MVSEC's central 256 x 256 by the protocol), cut into one [`Sample`] per pair of gray
+//! frames `k`, `k + dt`: the slices that fall between them (adaptive by default, cut
+//! again at the frame times and at `max_steps`), each as binary ON/OFF spikes in
+//! `bin_us` steps stored sparsely, and the two frames. When several slices fall between
+//! two frames their flows are composed for the loss and the evaluation (section 3.1).
+
+use crate::error::{Error, Result};
+use adaptive_slice::{Adaptive, AdaptiveConfig, ConstantTime, Slicer, slice_all};
+use dvs_events::{Event, EventBuffer, FlowField, Recording, Resolution};
+use ndarray::{Array2, s};
+use serde::{Deserialize, Serialize};
+
+/// How the event stream is cut.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case", tag = "method")]
+pub enum Slicing {
+    /// The slicing paper's adaptive slicer (defaults of `AdaptiveConfig`).
+    #[default]
+    Adaptive,
+    /// Constant time slices of `dt_us`.
+    ConstantTime { dt_us: i64 },
+    /// One slice per frame interval (the SNN paper's "constant time interval, dt = 1").
+    PerFrame,
+}
+
+impl Slicing {
+    pub fn name(&self) -> String {
+        match self {
+            Slicing::Adaptive => "adaptive".into(),
+            Slicing::ConstantTime { dt_us } => format!("constant-time {} ms", *dt_us as f64 / 1e3),
+            Slicing::PerFrame => "per-frame".into(),
+        }
+    }
+}
+
+/// A rectangle of rows `r0..r1`, columns `c0..c1` of the sensor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Crop {
+    pub r0: usize,
+    pub r1: usize,
+    pub c0: usize,
+    pub c1: usize,
+}
+
+impl Crop {
+    /// The largest centred crop with both sides multiples of 8.
+    pub fn centred(res: Resolution) -> Self {
+        let (h, w) = (res.height as usize, res.width as usize);
+        let (ch, cw) = (h / 8 * 8, w / 8 * 8);
+        Crop {
+            r0: (h - ch) / 2,
+            r1: (h - ch) / 2 + ch,
+            c0: (w - cw) / 2,
+            c1: (w - cw) / 2 + cw,
+        }
+    }
+    /// MVSEC's central 256 x 256 (rows 2..258, cols 45..301).
+    pub const MVSEC: Crop = Crop {
+        r0: 2,
+        r1: 258,
+        c0: 45,
+        c1: 301,
+    };
+    pub fn height(&self) -> usize {
+        self.r1 - self.r0
+    }
+    pub fn width(&self) -> usize {
+        self.c1 - self.c0
+    }
+}
+
+/// How samples are made.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DataConfig {
+    pub slicing: Slicing,
+    pub bin_us: i64,
+    pub max_steps: usize,
+    /// Frames between the two frames of a sample (MVSEC's dt = 1 or 4).
+    pub dt_frames: usize,
+    /// Sensor crop; `None`: the largest centred multiple of 8.
+    pub crop: Option<Crop>,
+}
+
+impl Default for DataConfig {
+    fn default() -> Self {
+        DataConfig {
+            slicing: Slicing::Adaptive,
+            bin_us: 1000,
+            max_steps: 40,
+            dt_frames: 1,
+            crop: None,
+        }
+    }
+}
+
+/// One slice's spikes: flat `[steps, 2, H, W]` indices of the cells holding a spike.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SliceSpikes {
+    pub t0: i64,
+    pub t1: i64,
+    pub steps: usize,
+    pub active: Vec<u32>,
+}
+
+/// A frame pair and the slices between.
+#[derive(Debug, Clone)]
+pub struct Sample {
+    /// Index of the first frame.
+    pub frame: usize,
+    pub t0: i64,
+    pub t1: i64,
+    pub slices: Vec<SliceSpikes>,
+    /// Gray frames in [0, 1], `H x W`, row-major.
+    pub i0: Vec<f32>,
+    pub i1: Vec<f32>,
+    /// Events of the window (indices into the sequence's events).
+    pub events: std::ops::Range<usize>,
+}
+
+/// A cropped recording cut into samples.
+#[derive(Debug, Clone)]
+pub struct Sequence {
+    pub name: String,
+    pub height: usize,
+    pub width: usize,
+    pub config: DataConfig,
+    pub samples: Vec<Sample>,
+    /// Cropped events (coordinates relative to the crop).
+    pub events: EventBuffer,
+    /// Cropped ground truth (empty when the recording has none).
+    pub gt: Vec<FlowField>,
+}
+
+impl Sequence {
+    /// Cuts `rec` into samples.
+    pub fn from_recording(name: &str, rec: &Recording, cfg: DataConfig) -> Result<Self> {
+        if cfg.bin_us <= 0 || cfg.max_steps == 0 || cfg.dt_frames == 0 {
+            return Err(Error::Config(format!(
+                "data: bin_us, max_steps and dt_frames must be > 0, got {cfg:?}"
+            )));
+        }
+        let crop = cfg.crop.unwrap_or_else(|| Crop::centred(rec.resolution));
+        let (sh, sw) = (
+            rec.resolution.height as usize,
+            rec.resolution.width as usize,
+        );
+        if crop.r1 > sh
+            || crop.c1 > sw
+            || !crop.height().is_multiple_of(8)
+            || !crop.width().is_multiple_of(8)
+            || crop.height() == 0
+            || crop.width() == 0
+        {
+            return Err(Error::Config(format!(
+                "{}: crop {crop:?} must lie in the {sw}x{sh} sensor with sides multiples of 8",
+                rec.path.display()
+            )));
+        }
+        if rec.frames.len() < cfg.dt_frames + 1 {
+            return Err(Error::Data(format!(
+                "{}: {} gray frames, a sample needs {}",
+                rec.path.display(),
+                rec.frames.len(),
+                cfg.dt_frames + 1
+            )));
+        }
+        let (h, w) = (crop.height(), crop.width());
+        let mut events = EventBuffer::with_capacity(rec.events.len());
+        for e in rec.events.iter() {
+            let (x, y) = (e.x as usize, e.y as usize);
+            if (crop.r0..crop.r1).contains(&y) && (crop.c0..crop.c1).contains(&x) {
+                events.push(Event {
+                    x: (x - crop.c0) as u16,
+                    y: (y - crop.r0) as u16,
+                    ..e
+                });
+            }
+        }
+        let res = Resolution::new(w as u16, h as u16);
+        // Slice boundaries over the whole stream; the frame times cut them again.
+        let cuts: Vec<(i64, i64)> = match cfg.slicing {
+            Slicing::PerFrame => Vec::new(),
+            Slicing::Adaptive => {
+                let mut s = Adaptive::new(res, AdaptiveConfig::default())?;
+                slice_all(&mut s, events.as_slice())?
+                    .iter()
+                    .map(|s| (s.t0, s.t1))
+                    .collect()
+            }
+            Slicing::ConstantTime { dt_us } => {
+                let mut s = ConstantTime::new(dt_us)?;
+                slice_all(&mut s as &mut dyn Slicer, events.as_slice())?
+                    .iter()
+                    .map(|s| (s.t0, s.t1))
+                    .collect()
+            }
+        };
+        let frame = |i: usize| -> Vec<f32> {
+            rec.frames[i]
+                .image
+                .slice(s![crop.r0..crop.r1, crop.c0..crop.c1])
+                .iter()
+                .map(|&v| v as f32 / 255.0)
+                .collect()
+        };
+        let mut samples = Vec::new();
+        let mut cut = 0usize;
+        for k in 0..rec.frames.len() - cfg.dt_frames {
+            let (fa, fb) = (rec.frames[k].t, rec.frames[k + cfg.dt_frames].t);
+            if fb <= fa {
+                continue;
+            }
+            let mut pieces = Vec::new();
+            if cfg.slicing == Slicing::PerFrame {
+                pieces.push((fa, fb));
+            } else {
+                while cut < cuts.len() && cuts[cut].1 <= fa {
+                    cut += 1;
+                }
+                let mut j = cut;
+                while j < cuts.len() && cuts[j].0 < fb {
+                    let (a, b) = (cuts[j].0.max(fa), cuts[j].1.min(fb));
+                    if b > a {
+                        pieces.push((a, b));
+                    }
+                    j += 1;
+                }
+            }
+            let mut slices = Vec::new();
+            let longest = cfg.bin_us * cfg.max_steps as i64;
+            for (a, b) in pieces {
+                let mut t = a;
+                while t < b {
+                    let e = (t + longest).min(b);
+                    if let Some(s) = spikes(&events, t, e, h, w, cfg.bin_us) {
+                        slices.push(s);
+                    }
+                    t = e;
+                }
+            }
+            let win = events.time_range(fa, fb);
+            samples.push(Sample {
+                frame: k,
+                t0: fa,
+                t1: fb,
+                slices,
+                i0: frame(k),
+                i1: frame(k + cfg.dt_frames),
+                events: win.start..win.start + win.len(),
+            });
+        }
+        let gt = rec
+            .flow
+            .iter()
+            .map(|f| FlowField {
+                t0: f.t0,
+                t1: f.t1,
+                u: crop_arr(&f.u, crop),
+                v: crop_arr(&f.v, crop),
+            })
+            .filter(|f| f.u.dim() == (h, w))
+            .collect();
+        Ok(Sequence {
+            name: name.to_string(),
+            height: h,
+            width: w,
+            config: cfg,
+            samples,
+            events,
+            gt,
+        })
+    }
+
+    /// Slices per sample: mean and largest; and the mean slice duration in ms.
+    pub fn slice_stats(&self) -> (f64, usize, f64) {
+        let n: usize = self.samples.iter().map(|s| s.slices.len()).sum();
+        let most = self
+            .samples
+            .iter()
+            .map(|s| s.slices.len())
+            .max()
+            .unwrap_or(0);
+        let dur: i64 = self
+            .samples
+            .iter()
+            .flat_map(|s| s.slices.iter().map(|c| c.t1 - c.t0))
+            .sum();
+        (
+            n as f64 / self.samples.len().max(1) as f64,
+            most,
+            if n > 0 {
+                dur as f64 / n as f64 / 1e3
+            } else {
+                0.0
+            },
+        )
+    }
+}
+
+fn crop_arr(a: &Array2<f32>, c: Crop) -> Array2<f32> {
+    if a.nrows() >= c.r1 && a.ncols() >= c.c1 {
+        a.slice(s![c.r0..c.r1, c.c0..c.c1]).to_owned()
+    } else {
+        a.clone()
+    }
+}
+
+/// The spikes of `[a, b)` in `bin_us` steps, or `None` without events.
+fn spikes(
+    events: &EventBuffer,
+    a: i64,
+    b: i64,
+    h: usize,
+    w: usize,
+    bin_us: i64,
+) -> Option<SliceSpikes> {
+    let ev = events.time_range(a, b);
+    if ev.is_empty() {
+        return None;
+    }
+    let steps = dvs_events::repr::bins_for(a, b, bin_us);
+    let plane = h * w;
+    let mut active: Vec<u32> = (0..ev.len())
+        .map(|i| {
+            let bin = (((ev.t[i] - a) / bin_us) as usize).min(steps - 1);
+            let c = usize::from(!ev.on[i]);
+            ((bin * 2 + c) * plane + ev.y[i] as usize * w + ev.x[i] as usize) as u32
+        })
+        .collect();
+    active.sort_unstable();
+    active.dedup();
+    Some(SliceSpikes {
+        t0: a,
+        t1: b,
+        steps,
+        active,
+    })
+}
+
+/// A training view of a sample: a crop `size` at `(y0, x0)`, optionally flipped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct View {
+    pub y0: usize,
+    pub x0: usize,
+    pub h: usize,
+    pub w: usize,
+    pub flip_x: bool,
+    pub flip_y: bool,
+}
+
+impl View {
+    pub fn full(seq: &Sequence) -> Self {
+        View {
+            y0: 0,
+            x0: 0,
+            h: seq.height,
+            w: seq.width,
+            flip_x: false,
+            flip_y: false,
+        }
+    }
+    /// Maps a sequence pixel into the view, or `None` outside.
+    #[inline]
+    fn map(&self, y: usize, x: usize) -> Option<(usize, usize)> {
+        if y < self.y0 || x < self.x0 || y >= self.y0 + self.h || x >= self.x0 + self.w {
+            return None;
+        }
+        let (vy, vx) = (y - self.y0, x - self.x0);
+        Some((
+            if self.flip_y { self.h - 1 - vy } else { vy },
+            if self.flip_x { self.w - 1 - vx } else { vx },
+        ))
+    }
+    /// A frame seen through the view.
+    pub fn frame(&self, f: &[f32], seq_w: usize) -> Vec<f32> {
+        let mut out = vec![0f32; self.h * self.w];
+        for vy in 0..self.h {
+            for vx in 0..self.w {
+                let sy = self.y0 + if self.flip_y { self.h - 1 - vy } else { vy };
+                let sx = self.x0 + if self.flip_x { self.w - 1 - vx } else { vx };
+                out[vy * self.w + vx] = f[sy * seq_w + sx];
+            }
+        }
+        out
+    }
+    /// A slice's active cells in the view, as flat `[steps, 2, h, w]` indices, with
+    /// `shift` empty steps in front.
+    pub fn spikes(&self, s: &SliceSpikes, seq_h: usize, seq_w: usize, shift: usize) -> Vec<u32> {
+        let plane = seq_h * seq_w;
+        let vplane = self.h * self.w;
+        s.active
+            .iter()
+            .filter_map(|&a| {
+                let a = a as usize;
+                let (tc, p) = (a / plane, a % plane);
+                let (vy, vx) = self.map(p / seq_w, p % seq_w)?;
+                Some(((tc + 2 * shift) * vplane + vy * self.w + vx) as u32)
+            })
+            .collect()
+    }
+}
+
+/// One batch slot: the `j`-th slice of every sample, front-padded to a common length.
+#[derive(Debug, Clone)]
+pub struct SlotInput {
+    pub steps: usize,
+    /// `[steps B, 2, h, w]`, time outermost.
+    pub spikes: Vec<f32>,
+}
+
+/// Builds the network inputs of a batch: per slice position, the spike tensors of all
+/// samples (a sample with fewer slices gets an empty one, which yields zero flow and
+/// leaves the composition unchanged), and the frames `[B, 1, h, w]`.
+pub fn batch(seq_of: &[(&Sequence, &Sample, View)]) -> (Vec<SlotInput>, Vec<f32>, Vec<f32>) {
+    let b = seq_of.len();
+    let k = seq_of
+        .iter()
+        .map(|(_, s, _)| s.slices.len())
+        .max()
+        .unwrap_or(0);
+    let (h, w) = seq_of.first().map_or((0, 0), |(_, _, v)| (v.h, v.w));
+    let plane = 2 * h * w;
+    let mut slots = Vec::with_capacity(k);
+    for j in 0..k {
+        let steps = seq_of
+            .iter()
+            .filter_map(|(_, s, _)| s.slices.get(j).map(|c| c.steps))
+            .max()
+            .unwrap_or(1);
+        let mut data = vec![0f32; steps * b * plane];
+        for (bi, (seq, s, v)) in seq_of.iter().enumerate() {
+            let Some(c) = s.slices.get(j) else { continue };
+            for a in v.spikes(c, seq.height, seq.width, steps - c.steps) {
+                let a = a as usize;
+                let (t, rest) = (a / plane, a % plane);
+                data[(t * b + bi) * plane + rest] = 1.0;
+            }
+        }
+        slots.push(SlotInput {
+            steps,
+            spikes: data,
+        });
+    }
+    let mut i0 = Vec::with_capacity(b * h * w);
+    let mut i1 = Vec::with_capacity(b * h * w);
+    for (seq, s, v) in seq_of {
+        i0.extend(v.frame(&s.i0, seq.width));
+        i1.extend(v.frame(&s.i1, seq.width));
+    }
+    (slots, i0, i1)
+}
+
+/// A slot's spikes summed over time: the analog twin's `[B, 2, h, w]` count image.
+pub fn counts(slot: &SlotInput, b: usize) -> Vec<f32> {
+    let per = slot.spikes.len() / slot.steps.max(1);
+    let mut out = vec![0f32; per];
+    for chunk in slot.spikes.chunks(per.max(1)) {
+        out.iter_mut().zip(chunk).for_each(|(o, v)| *o += v);
+    }
+    debug_assert_eq!(per % b.max(1), 0);
+    out
+}

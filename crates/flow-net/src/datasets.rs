@@ -1,0 +1,236 @@
+//! `datasets.toml`: the project's datasets (MVSEC sequences, the real recordings, the
+//! simulator's suites), and opening one by name. A synthetic suite is simulated on first
+//! use and written under the data folder in the RPG layout with its ground truth.
+
+use crate::error::{Error, Result};
+use dvs_events::Recording;
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Deserialize, Default, Clone)]
+pub struct Defaults {
+    pub dir: Option<String>,
+}
+
+#[derive(Debug, Deserialize, Clone)]
+pub struct FileEntry {
+    pub name: String,
+    pub url: Option<String>,
+    pub size: Option<u64>,
+    pub sha256: Option<String>,
+}
+
+#[derive(Debug, Deserialize, Clone)]
+pub struct Dataset {
+    pub name: String,
+    pub kind: String,
+    #[serde(default)]
+    pub role: Option<String>,
+    #[serde(default)]
+    pub path: Option<String>,
+    #[serde(default)]
+    pub files: Vec<FileEntry>,
+    #[serde(default)]
+    pub gt_range: Option<[u32; 2]>,
+    #[serde(default)]
+    pub score_rows: Option<u32>,
+    /// Synthetic suites: simulator preset, seed, seconds and size.
+    #[serde(default)]
+    pub preset: Option<String>,
+    #[serde(default)]
+    pub seed: Option<u64>,
+    #[serde(default)]
+    pub duration: Option<f64>,
+    #[serde(default)]
+    pub width: Option<u16>,
+    #[serde(default)]
+    pub height: Option<u16>,
+}
+
+#[derive(Debug, Deserialize, Clone)]
+pub struct Manifest {
+    #[serde(default)]
+    pub defaults: Defaults,
+    #[serde(rename = "dataset", default)]
+    pub datasets: Vec<Dataset>,
+}
+
+impl Manifest {
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::file(path, e))?;
+        toml::from_str(&text).map_err(|e| Error::file(path, e))
+    }
+
+    /// The repository's `datasets.toml`.
+    pub fn repository() -> Result<Self> {
+        Self::load(&repo_root().join("datasets.toml"))
+    }
+
+    pub fn get(&self, name: &str) -> Result<&Dataset> {
+        self.datasets
+            .iter()
+            .find(|d| d.name == name)
+            .ok_or_else(|| {
+                let names: Vec<_> = self.datasets.iter().map(|d| d.name.as_str()).collect();
+                Error::Config(format!(
+                    "no dataset named `{name}` in datasets.toml (known: {})",
+                    names.join(", ")
+                ))
+            })
+    }
+
+    /// The data folder: `dir`, or `defaults.dir` relative to the repository.
+    pub fn data_dir(&self, dir: Option<&Path>) -> PathBuf {
+        dir.map(Path::to_path_buf)
+            .unwrap_or_else(|| repo_root().join(self.defaults.dir.as_deref().unwrap_or("data")))
+    }
+}
+
+/// The repository root (this crate lives in `crates/flow-net`).
+pub fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// Simulates a synthetic suite entry.
+pub fn simulate(d: &Dataset) -> Result<dvs_sim::Simulation> {
+    if d.kind != "synthetic" {
+        return Err(Error::Config(format!(
+            "{} is not a synthetic suite (kind = {})",
+            d.name, d.kind
+        )));
+    }
+    let need = |what: &str| Error::Config(format!("{}: missing `{what}` in datasets.toml", d.name));
+    let preset = d.preset.as_deref().ok_or_else(|| need("preset"))?;
+    let seed = d.seed.ok_or_else(|| need("seed"))?;
+    let duration = d.duration.ok_or_else(|| need("duration"))?;
+    let (w, h) = (d.width.unwrap_or(346), d.height.unwrap_or(260));
+    let scene = dvs_sim::presets::preset(preset, w, h, seed)?;
+    let cfg = dvs_sim::SensorConfig {
+        seed,
+        ..dvs_sim::SensorConfig::default()
+    };
+    let bar = indicatif::ProgressBar::new(1000);
+    bar.set_message(format!("simulating {}", d.name));
+    let sim = dvs_sim::Simulation::run_with_progress(scene, &cfg, duration, |f| {
+        bar.set_position((f * 1000.0) as u64)
+    })?;
+    bar.finish_and_clear();
+    Ok(sim)
+}
+
+/// Simulates `d` and writes it under `dir/<name>` in the RPG layout with its GT.
+pub fn generate(d: &Dataset, dir: &Path) -> Result<PathBuf> {
+    let sim = simulate(d)?;
+    std::fs::create_dir_all(dir).map_err(|e| Error::file(dir, e))?;
+    Ok(dvs_sim::output::write(
+        &sim,
+        &dir.join(&d.name),
+        dvs_sim::output::OutFormat::Rpg,
+    )?)
+}
+
+/// Where a dataset's recording is (or would be): the local path, the suite's folder, or
+/// MVSEC's `<name>_data.hdf5` in the data folder.
+pub fn recording_path(d: &Dataset, dir: &Path) -> PathBuf {
+    match (&d.path, d.kind.as_str()) {
+        (Some(p), _) => repo_root().join(p),
+        (None, "synthetic") => dir.join(&d.name),
+        _ => d
+            .files
+            .iter()
+            .find(|f| f.name.ends_with("_data.hdf5"))
+            .map_or_else(|| dir.join(&d.name), |f| dir.join(&f.name)),
+    }
+}
+
+/// Opens a dataset by name, simulating a synthetic suite first if it is not on disk.
+/// MVSEC sequences must have been fetched (`cargo xtask fetch NAME`) and need the
+/// `hdf5` feature.
+pub fn open(m: &Manifest, name: &str, dir: &Path) -> Result<Recording> {
+    let d = m.get(name)?;
+    let path = recording_path(d, dir);
+    if d.kind == "synthetic" && !path.exists() {
+        generate(d, dir)?;
+    }
+    if !path.exists() {
+        return Err(Error::file(
+            &path,
+            format!("dataset `{name}` is not here; `cargo xtask fetch {name}` downloads it"),
+        ));
+    }
+    Ok(Recording::open(&path)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_repository_manifest_parses_and_names_the_paper_sequences() {
+        let m = Manifest::repository().unwrap();
+        for s in [
+            "outdoor_day2",
+            "indoor_flying1",
+            "indoor_flying2",
+            "indoor_flying3",
+            "outdoor_day1",
+        ] {
+            let d = m.get(s).unwrap();
+            assert_eq!(d.kind, "mvsec");
+            assert!(
+                d.files
+                    .iter()
+                    .all(|f| f.url.as_deref().is_some_and(|u| u.ends_with(&f.name)))
+            );
+        }
+        assert_eq!(m.get("indoor_flying1").unwrap().gt_range, Some([60, 1340]));
+        assert_eq!(m.get("outdoor_day1").unwrap().score_rows, Some(190));
+        assert!(m.get("nope").is_err());
+        for d in m.datasets.iter().filter(|d| d.kind == "synthetic") {
+            let p = d.preset.as_deref().unwrap();
+            assert!(dvs_sim::presets::PRESETS.contains(&p), "{}: {p}", d.name);
+            assert!(
+                d.seed.is_some()
+                    && d.duration.unwrap() > 0.0
+                    && d.width.is_some()
+                    && d.height.is_some()
+            );
+        }
+        assert_eq!(
+            m.get("sim-outdoor_day2").unwrap().role.as_deref(),
+            Some("train")
+        );
+    }
+
+    #[test]
+    fn a_suite_entry_is_simulated_on_first_open_and_read_back() {
+        let m: Manifest = toml::from_str(
+            "[[dataset]]\nname = \"tiny\"\nkind = \"synthetic\"\npreset = \"shapes\"\nseed = 3\nduration = 0.2\nwidth = 48\nheight = 40\n",
+        )
+        .unwrap();
+        let d = tempfile::tempdir().unwrap();
+        let rec = open(&m, "tiny", d.path()).unwrap();
+        assert!(d.path().join("tiny").exists());
+        assert_eq!(rec.resolution, dvs_events::Resolution::new(48, 40));
+        assert!(!rec.events.is_empty());
+        assert_eq!(rec.flow.len(), rec.frames.len() - 1);
+        let again = open(&m, "tiny", d.path()).unwrap();
+        assert_eq!(again.events.len(), rec.events.len());
+        let bad: Manifest =
+            toml::from_str("[[dataset]]\nname = \"x\"\nkind = \"synthetic\"\n").unwrap();
+        assert!(
+            generate(bad.get("x").unwrap(), d.path())
+                .unwrap_err()
+                .to_string()
+                .contains("preset")
+        );
+        let missing: Manifest =
+            toml::from_str("[[dataset]]\nname = \"m\"\nkind = \"mvsec\"\n").unwrap();
+        assert!(
+            open(&missing, "m", d.path())
+                .unwrap_err()
+                .to_string()
+                .contains("xtask fetch")
+        );
+    }
+}

@@ -1,0 +1,322 @@
+//! Evaluation of a network on a [`Sequence`]: per frame pair, the flows of its slices
+//! (event-driven or dense) composed over the window and scored by `flow-eval`'s protocol
+//! against the ground truth (AEE, outliers, n-px accuracies; SNN paper Table 1), beside
+//! zero flow; the photometric error of the predicted vs zero flow on the frames (the check
+//! that needs no ground truth); spike activity per layer and the energy analysis
+//! (Table 2); inference time per slice.
+
+use crate::config::Kind;
+use crate::data::{Sample, Sequence};
+use crate::error::Result;
+use crate::event::EventNet;
+use crate::model::FlowNet;
+use dvs_events::FlowField;
+use flow_eval::energy::EnergyReport;
+use flow_eval::metrics::Aggregate;
+use flow_eval::protocol::{EvalConfig, Evaluator};
+use ndarray::Array2;
+use serde::{Deserialize, Serialize};
+use stbp_autograd::{Tape, Tensor};
+use std::time::Instant;
+
+/// Which inference path runs the spiking network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Engine {
+    /// Spike scattering, cost proportional to the spikes (the default).
+    #[default]
+    EventDriven,
+    /// The training tape's dense convolutions.
+    Dense,
+}
+
+/// Predicts composed flows for samples of one sequence size.
+#[derive(Debug)]
+pub struct Predictor<'a> {
+    pub net: &'a FlowNet,
+    pub engine: Engine,
+    event: Option<EventNet>,
+    h: usize,
+    w: usize,
+    /// Per layer: spikes entering it, summed over all slices run.
+    pub input_spikes: Vec<f64>,
+    pub output_spikes: Vec<f64>,
+    pub steps: u64,
+    pub slices: u64,
+    pub slice_seconds: f64,
+    pub slice_duration_us: i64,
+}
+
+impl<'a> Predictor<'a> {
+    pub fn new(net: &'a FlowNet, engine: Engine, h: usize, w: usize) -> Result<Self> {
+        let event = match (net.config.kind, engine) {
+            (Kind::Spiking, Engine::EventDriven) => Some(EventNet::new(net, h, w)?),
+            _ => None,
+        };
+        let n = net.layers().len();
+        Ok(Predictor {
+            net,
+            engine,
+            event,
+            h,
+            w,
+            input_spikes: vec![0.0; n],
+            output_spikes: vec![0.0; n - 1],
+            steps: 0,
+            slices: 0,
+            slice_seconds: 0.0,
+            slice_duration_us: 0,
+        })
+    }
+
+    /// Flow `[2, H, W]` of one slice (flat `[steps, 2, H, W]` spike indices).
+    pub fn slice(&mut self, active: &[u32], steps: usize, duration_us: i64) -> Result<Vec<f32>> {
+        let start = Instant::now();
+        let flow = match &mut self.event {
+            Some(ev) => {
+                let f = ev.run(active, steps)?;
+                for (a, b) in self.input_spikes.iter_mut().zip(&ev.input_spikes) {
+                    *a += *b as f64;
+                }
+                for (a, b) in self.output_spikes.iter_mut().zip(&ev.output_spikes) {
+                    *a += *b as f64;
+                }
+                f
+            }
+            None => {
+                let (h, w) = (self.h, self.w);
+                let mut dense = vec![0f32; steps * 2 * h * w];
+                for &a in active {
+                    if let Some(c) = dense.get_mut(a as usize) {
+                        *c = 1.0;
+                    }
+                }
+                let mut tape = Tape::no_grad();
+                let vars = self.net.params.bind(&mut tape);
+                let input = if self.net.config.kind == Kind::Spiking {
+                    Tensor::new(&[steps, 2, h, w], dense)?
+                } else {
+                    let mut c = vec![0f32; 2 * h * w];
+                    for chunk in dense.chunks(2 * h * w) {
+                        c.iter_mut().zip(chunk).for_each(|(a, b)| *a += b);
+                    }
+                    Tensor::new(&[1, 2, h, w], c)?
+                };
+                let x = tape.leaf(input, false);
+                let out = self.net.forward(&mut tape, &vars, x, steps)?;
+                for (a, b) in self.input_spikes.iter_mut().zip(&out.input_spikes) {
+                    *a += b;
+                }
+                for (a, b) in self.output_spikes.iter_mut().zip(&out.output_spikes) {
+                    *a += b;
+                }
+                tape.value(out.flow).data().to_vec()
+            }
+        };
+        self.slice_seconds += start.elapsed().as_secs_f64();
+        self.slices += 1;
+        self.steps += steps as u64;
+        self.slice_duration_us += duration_us;
+        Ok(flow)
+    }
+
+    /// The sample's slices' flows composed over its window, `[2, H, W]`.
+    pub fn sample(&mut self, s: &Sample) -> Result<Vec<f32>> {
+        let (h, w) = (self.h, self.w);
+        let mut flows = Vec::with_capacity(s.slices.len());
+        for c in &s.slices {
+            flows.push(self.slice(&c.active, c.steps, c.t1 - c.t0)?);
+        }
+        compose(&flows, h, w)
+    }
+
+    /// Spike activity per spiking layer: spikes per neuron per time step.
+    pub fn layer_activity(&self) -> Vec<(String, f64)> {
+        let steps = self.steps.max(1) as f64;
+        self.net
+            .layers()
+            .iter()
+            .zip(&self.output_spikes)
+            .map(|(l, s)| {
+                let neurons = (l.c_out * (self.h / l.scale) * (self.w / l.scale)) as f64;
+                (l.name.to_string(), s / (neurons * steps))
+            })
+            .collect()
+    }
+
+    /// Table 2 figures for the slices run so far (spiking networks).
+    pub fn energy(&self) -> Option<EnergyReport> {
+        if self.net.config.kind != Kind::Spiking || self.steps == 0 {
+            return None;
+        }
+        let per_step: Vec<f64> = self
+            .input_spikes
+            .iter()
+            .map(|s| s / self.steps as f64)
+            .collect();
+        Some(flow_eval::energy::energy(
+            &self.net.energy_layers(self.h, self.w),
+            &per_step,
+        ))
+    }
+}
+
+/// `f = f_1 + f_2 ∘ (id + f_1) + ...` of `[2, H, W]` flows (no gradient).
+pub fn compose(flows: &[Vec<f32>], h: usize, w: usize) -> Result<Vec<f32>> {
+    let mut tape = Tape::no_grad();
+    let vars = flows
+        .iter()
+        .map(|f| Ok(tape.leaf(Tensor::new(&[1, 2, h, w], f.clone())?, false)))
+        .collect::<Result<Vec<_>>>()?;
+    Ok(match flow_losses::compose(&mut tape, &vars)? {
+        Some(v) => tape.value(v).data().to_vec(),
+        None => vec![0.0; 2 * h * w],
+    })
+}
+
+/// Mean Charbonnier photometric error `ρ(I_0 - I_1(x + f))` over the pixels whose flowed
+/// position stays inside, for `flow` and for zero flow on the same pixels.
+pub fn photometric_errors(
+    i0: &[f32],
+    i1: &[f32],
+    flow: &[f32],
+    h: usize,
+    w: usize,
+) -> Result<(f64, f64)> {
+    let mut tape = Tape::no_grad();
+    let img = tape.leaf(Tensor::new(&[1, 1, h, w], i1.to_vec())?, false);
+    let f = tape.leaf(Tensor::new(&[1, 2, h, w], flow.to_vec())?, false);
+    let warped = tape.warp(img, f)?;
+    let mask = tape.warp_mask(f)?;
+    let rho = |d: f32| ((d * d + 1e-6) as f64).powf(0.45);
+    let (mut p, mut z, mut n) = (0.0, 0.0, 0usize);
+    for (k, m) in mask.data().iter().enumerate() {
+        if *m > 0.0 {
+            p += rho(i0[k] - tape.value(warped).data()[k]);
+            z += rho(i0[k] - i1[k]);
+            n += 1;
+        }
+    }
+    let n = n.max(1) as f64;
+    Ok((p / n, z / n))
+}
+
+/// Evaluation of one sequence.
+#[derive(Debug, Clone, Serialize)]
+pub struct SeqReport {
+    pub name: String,
+    pub kind: Kind,
+    pub engine: Engine,
+    pub slicing: String,
+    pub samples: usize,
+    pub protocol: String,
+    /// Against ground truth (absent without GT).
+    pub metrics: Option<Aggregate>,
+    pub zero_flow: Option<Aggregate>,
+    /// Mean photometric error with the predicted and with zero flow.
+    pub photometric: f64,
+    pub photometric_zero: f64,
+    pub layer_activity: Vec<(String, f64)>,
+    pub energy: Option<EnergyReport>,
+    pub slices: u64,
+    pub mean_steps: f64,
+    pub ms_per_slice: f64,
+    pub mean_slice_ms: f64,
+    pub seconds: f64,
+}
+
+/// Evaluates `net` on (at most `max_samples`, evenly spread) samples of `seq`.
+pub fn evaluate(
+    net: &FlowNet,
+    seq: &Sequence,
+    engine: Engine,
+    cfg: &EvalConfig,
+    max_samples: Option<usize>,
+    progress: bool,
+) -> Result<SeqReport> {
+    let start = Instant::now();
+    let (h, w) = (seq.height, seq.width);
+    let mut pred = Predictor::new(net, engine, h, w)?;
+    let mut ev = Evaluator::new(cfg.clone());
+    let mut zero = Evaluator::new(cfg.clone());
+    let total = seq.samples.len();
+    let take = max_samples.unwrap_or(total).min(total);
+    let chosen: Vec<usize> = if take == 0 {
+        Vec::new()
+    } else {
+        (0..take).map(|i| i * total / take).collect()
+    };
+    let bar = if progress {
+        indicatif::ProgressBar::new(chosen.len() as u64)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_message(format!("evaluating {}", seq.name));
+    let (mut photo, mut photo0, mut np) = (0.0, 0.0, 0usize);
+    let zeros = Array2::<f32>::zeros((h, w));
+    for &k in &chosen {
+        let s = &seq.samples[k];
+        let f = pred.sample(s)?;
+        let (p, z) = photometric_errors(&s.i0, &s.i1, &f, h, w)?;
+        photo += p;
+        photo0 += z;
+        np += 1;
+        if !seq.gt.is_empty() {
+            let u = Array2::from_shape_vec((h, w), f[..h * w].to_vec())
+                .map_err(|e| crate::Error::Data(e.to_string()))?;
+            let v = Array2::from_shape_vec((h, w), f[h * w..].to_vec())
+                .map_err(|e| crate::Error::Data(e.to_string()))?;
+            let events = seq
+                .events
+                .as_slice()
+                .get_range(s.events.clone())
+                .unwrap_or_else(|| dvs_events::EventSlice::empty());
+            let field = FlowField {
+                t0: s.t0,
+                t1: s.t1,
+                u,
+                v,
+            };
+            ev.add(&field, events, &seq.gt)?;
+            let zf = FlowField {
+                t0: s.t0,
+                t1: s.t1,
+                u: zeros.clone(),
+                v: zeros.clone(),
+            };
+            zero.add(&zf, events, &seq.gt)?;
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    Ok(SeqReport {
+        name: seq.name.clone(),
+        kind: net.config.kind,
+        engine,
+        slicing: seq.config.slicing.name(),
+        samples: np,
+        protocol: cfg.describe(),
+        metrics: ev.aggregate(),
+        zero_flow: zero.aggregate(),
+        photometric: photo / np.max(1) as f64,
+        photometric_zero: photo0 / np.max(1) as f64,
+        layer_activity: pred.layer_activity(),
+        energy: pred.energy(),
+        slices: pred.slices,
+        mean_steps: pred.steps as f64 / pred.slices.max(1) as f64,
+        ms_per_slice: pred.slice_seconds * 1e3 / pred.slices.max(1) as f64,
+        mean_slice_ms: pred.slice_duration_us as f64 / 1e3 / pred.slices.max(1) as f64,
+        seconds: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// The protocol for a sequence of datasets.toml: MVSEC's (crop already applied by the
+/// [`Sequence`], top 190 rows for outdoor), or every event pixel for the others.
+pub fn protocol_for(kind: &str, name: &str, dt_frames: usize) -> EvalConfig {
+    let mut c = EvalConfig::mvsec(name.starts_with("outdoor"), dt_frames);
+    c.crop = None;
+    if kind != "mvsec" {
+        c.top_rows = None;
+    }
+    c
+}

@@ -1,0 +1,192 @@
+//! Event-driven inference of a trained spiking network: every layer is a
+//! [`lif_core::conv::SpikingConv`] that scatters only the spikes it receives (cost
+//! proportional to the spikes, one accumulate per synapse reached), upsampling and skip
+//! concatenation act on spike index lists, and the head integrates its input current over
+//! the slice. Gives the same flow as the dense tape path (tested).
+
+use crate::config::Kind;
+use crate::error::{Error, Result};
+use crate::model::FlowNet;
+use lif_core::conv::{ConvShape, SparseConv, SpikingConv};
+
+/// A spiking network prepared for event-driven inference at one input size.
+#[derive(Debug, Clone)]
+pub struct EventNet {
+    layers: Vec<SpikingConv>,
+    head: SparseConv,
+    h: usize,
+    w: usize,
+    gain: f32,
+    /// Integrated head current, channel-last `[H, W, 2]`.
+    acc: Vec<f32>,
+    /// Per layer (enc0..dec3, head): spikes received and accumulates performed.
+    pub input_spikes: Vec<u64>,
+    pub accumulates: Vec<u64>,
+    /// Per spiking layer: spikes emitted.
+    pub output_spikes: Vec<u64>,
+    /// Time steps run since the last reset.
+    pub steps: u64,
+}
+
+/// Nearest x2 upsampling of spike indices of a `[C, h, w]` map into `[C, 2h, 2w]`.
+fn upsample_indices(spikes: &[u32], h: usize, w: usize, out: &mut Vec<u32>) {
+    let plane = h * w;
+    for &s in spikes {
+        let s = s as usize;
+        let (c, y, x) = (s / plane, (s % plane) / w, s % w);
+        for dy in 0..2 {
+            for dx in 0..2 {
+                out.push(((c * 2 * h + 2 * y + dy) * 2 * w + 2 * x + dx) as u32);
+            }
+        }
+    }
+}
+
+impl EventNet {
+    /// Prepares `net` (spiking) for `h` x `w` inputs (multiples of 8).
+    pub fn new(net: &FlowNet, h: usize, w: usize) -> Result<Self> {
+        if net.config.kind != Kind::Spiking {
+            return Err(Error::Config(
+                "event-driven inference needs a spiking network".into(),
+            ));
+        }
+        if h == 0 || w == 0 || !h.is_multiple_of(8) || !w.is_multiple_of(8) {
+            return Err(Error::Config(format!(
+                "input {h}x{w} must be non-empty multiples of 8"
+            )));
+        }
+        let lif = net.config.lif();
+        let specs = net.layers();
+        let mut layers = Vec::new();
+        let mut head = None;
+        for (i, l) in specs.iter().enumerate() {
+            let in_scale = if l.upsampled || l.stride == 1 {
+                l.scale
+            } else {
+                l.scale / l.stride
+            };
+            let shape = ConvShape {
+                c_in: l.c_in,
+                c_out: l.c_out,
+                k: l.k,
+                stride: l.stride,
+                pad: l.k / 2,
+                h_in: h / in_scale,
+                w_in: w / in_scale,
+            };
+            let conv = SparseConv::new(shape, net.params.get(i).data())?;
+            if l.name == "head" {
+                head = Some(conv);
+            } else {
+                layers.push(SpikingConv::new(conv, lif));
+            }
+        }
+        let head = head.ok_or_else(|| Error::Config("network without a head".into()))?;
+        let n = specs.len();
+        Ok(EventNet {
+            layers,
+            head,
+            h,
+            w,
+            gain: net.config.flow_gain,
+            acc: vec![0.0; h * w * 2],
+            input_spikes: vec![0; n],
+            accumulates: vec![0; n],
+            output_spikes: vec![0; n - 1],
+            steps: 0,
+        })
+    }
+
+    /// Back to rest: membranes, integrated flow and counters cleared.
+    pub fn reset(&mut self) {
+        self.layers.iter_mut().for_each(|l| {
+            l.reset();
+            l.ops = 0;
+        });
+        self.acc.iter_mut().for_each(|v| *v = 0.0);
+        for v in [
+            &mut self.input_spikes,
+            &mut self.accumulates,
+            &mut self.output_spikes,
+        ] {
+            v.iter_mut().for_each(|c| *c = 0);
+        }
+        self.steps = 0;
+    }
+
+    /// One time step with input spikes at flat `[2, H, W]` indices.
+    pub fn step(&mut self, input: &[u32]) -> Result<()> {
+        let (h, w) = (self.h, self.w);
+        let run = |me: &mut Self, i: usize, x: &[u32]| -> Result<Vec<u32>> {
+            me.input_spikes[i] += x.len() as u64;
+            let before = me.layers[i].ops;
+            let o = me.layers[i].step(x)?;
+            me.accumulates[i] += me.layers[i].ops - before;
+            me.output_spikes[i] += o.len() as u64;
+            Ok(o)
+        };
+        let e0 = run(self, 0, input)?;
+        let e1 = run(self, 1, &e0)?;
+        let e2 = run(self, 2, &e1)?;
+        let e3 = run(self, 3, &e2)?;
+        let mut d = run(self, 4, &e3)?;
+        let widths = [
+            self.layers[4].conv.shape.c_out,
+            self.layers[5].conv.shape.c_out,
+            self.layers[6].conv.shape.c_out,
+        ];
+        for (j, (i, skip, scale)) in [(5, &e2, 8), (6, &e1, 4), (7, &e0, 2)]
+            .into_iter()
+            .enumerate()
+        {
+            let (hs, ws) = (h / scale, w / scale);
+            let mut cat = Vec::with_capacity(4 * d.len() + skip.len());
+            upsample_indices(&d, hs, ws, &mut cat);
+            let offset = (widths[j] * 4 * hs * ws) as u32;
+            cat.extend(skip.iter().map(|s| s + offset));
+            d = run(self, i, &cat)?;
+        }
+        let last = self.input_spikes.len() - 1;
+        self.input_spikes[last] += d.len() as u64;
+        self.accumulates[last] += self.head.scatter(&d, &mut self.acc)?;
+        self.steps += 1;
+        Ok(())
+    }
+
+    /// Runs a slice's spikes: `active` are flat `[T, 2, H, W]` indices of `steps` steps
+    /// (any order). Resets first; returns the flow `[2, H, W]`.
+    pub fn run(&mut self, active: &[u32], steps: usize) -> Result<Vec<f32>> {
+        self.reset();
+        let per = (2 * self.h * self.w) as u32;
+        let mut by_step: Vec<Vec<u32>> = vec![Vec::new(); steps];
+        for &a in active {
+            let t = (a / per) as usize;
+            let slot = by_step.get_mut(t).ok_or_else(|| {
+                Error::Data(format!(
+                    "spike index {a} beyond {steps} steps of [2, {}, {}]",
+                    self.h, self.w
+                ))
+            })?;
+            slot.push(a % per);
+        }
+        for s in &mut by_step {
+            s.sort_unstable();
+            s.dedup();
+        }
+        for s in &by_step {
+            self.step(s)?;
+        }
+        Ok(self.flow())
+    }
+
+    /// The integrated flow `[2, H, W]` (channel-first) so far.
+    pub fn flow(&self) -> Vec<f32> {
+        let hw = self.h * self.w;
+        let mut f = vec![0f32; 2 * hw];
+        for p in 0..hw {
+            f[p] = self.acc[2 * p] * self.gain;
+            f[hw + p] = self.acc[2 * p + 1] * self.gain;
+        }
+        f
+    }
+}

@@ -1,0 +1,36 @@
+//! # flow-net
+//!
+//! The SNN paper's optical-flow network (Zhang et al. 2023, sections 2.1-2.5 and 3.1):
+//!
+//! - [`config`]: widths, kernel, neuron (eq. 8-9, V_th = 0.75) and surrogate (eq. 16)
+//!   settings, presets `paper` (256 x 256) and `small`;
+//! - [`model`]: four spiking encoder layers (1, 1/2, 1/4, 1/8), four spiking decoder
+//!   layers back up with skips, an integrating 2-channel flow head; no biases. The same
+//!   structure with leaky ReLU is the non-spiking twin;
+//! - [`event`]: event-driven inference (spike scattering) that agrees with the dense path;
+//! - [`data`]: samples of (slices' spike tensors, the bracketing gray frames, GT) from any
+//!   recording, sliced adaptively (slicing paper) or at constant time;
+//! - [`train`]: self-supervised training, eq. (10)-(13), with Adam, augmentation,
+//!   validation, checkpoints and exact resume;
+//! - [`eval`]: AEE / outliers / n-px accuracy (Table 1) and the energy analysis (Table 2).
+
+pub mod config;
+pub mod data;
+pub mod datasets;
+mod error;
+pub mod eval;
+pub mod event;
+pub mod model;
+pub mod plot;
+pub mod train;
+
+pub use config::{Kind, NetConfig};
+pub use error::{Error, Result};
+pub use event::EventNet;
+pub use model::FlowNet;
+
+/// Writes `bytes` to `path` atomically (temp file + rename).
+pub(crate) fn write_bytes(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
+    use std::io::Write;
+    Ok(dvs_events::write_file(path, |w| w.write_all(bytes))?)
+}

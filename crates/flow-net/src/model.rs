@@ -1,0 +1,257 @@
+//! The encoder-decoder (SNN paper section 2.3) on an `stbp-autograd` tape.
+//!
+//! Spiking form: input `[T N, 2, H, W]` (ON/OFF spikes, time outermost), each conv
+//! followed by the fused LIF op over T (eq. 8-9, STBP backward eq. 14-17); the head is a
+//! 1x1 conv of the decoder's spikes summed over T, i.e. a non-spiking neuron that
+//! integrates its input current over the slice. Analog twin: the same convs with leaky
+//! ReLU on the slice's count image `[N, 2, H, W]`.
+
+use crate::config::{Kind, NetConfig};
+use crate::error::{Error, Result};
+use stbp_autograd::{Conv2dSpec, Init, Params, Tape, Var};
+
+/// One conv layer of the network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LayerSpec {
+    pub name: &'static str,
+    pub c_in: usize,
+    pub c_out: usize,
+    pub k: usize,
+    pub stride: usize,
+    /// The output's resolution divisor (1, 2, 4 or 8).
+    pub scale: usize,
+    /// Whether the input is the previous layer upsampled x2 and concatenated with a skip.
+    pub upsampled: bool,
+}
+
+pub const LAYER_NAMES: [&str; 9] = [
+    "enc0", "enc1", "enc2", "enc3", "dec0", "dec1", "dec2", "dec3", "head",
+];
+
+/// The network: its configuration and its weights (`<layer>.weight`, PyTorch's layout).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FlowNet {
+    pub config: NetConfig,
+    pub params: Params,
+}
+
+/// What a forward pass gives.
+#[derive(Debug, Clone)]
+pub struct Output {
+    /// Flow `[N, 2, H, W]` in pixels over the slice.
+    pub flow: Var,
+    /// Per layer (as [`FlowNet::layers`]): spikes entering it, summed over steps and
+    /// samples (the analog twin: non-zero activations).
+    pub input_spikes: Vec<f64>,
+    /// Per spiking layer (all but the head): spikes it emitted, summed likewise.
+    pub output_spikes: Vec<f64>,
+    /// Steps times samples the sums cover.
+    pub step_samples: usize,
+}
+
+impl FlowNet {
+    /// A fresh network, weights drawn with `seed` (Kaiming; the head small).
+    pub fn new(config: NetConfig, seed: u64) -> Result<Self> {
+        config.validate()?;
+        let mut params = Params::new();
+        let layers = Self::layers_of(&config);
+        for (i, l) in layers.iter().enumerate() {
+            let init = if l.name == "head" {
+                Init::Kaiming
+            } else {
+                Init::SpikeFlowNet
+            };
+            params.add(
+                &format!("{}.weight", l.name),
+                &[l.c_out, l.c_in, l.k, l.k],
+                init,
+                seed.wrapping_mul(1000).wrapping_add(i as u64),
+            );
+        }
+        Ok(FlowNet { config, params })
+    }
+
+    /// A network from loaded weights, checked against the configuration.
+    pub fn from_params(config: NetConfig, params: Params) -> Result<Self> {
+        config.validate()?;
+        let layers = Self::layers_of(&config);
+        if params.len() != layers.len() {
+            return Err(Error::Config(format!(
+                "{} weight tensors for a network of {} layers",
+                params.len(),
+                layers.len()
+            )));
+        }
+        for (i, l) in layers.iter().enumerate() {
+            let want = [l.c_out, l.c_in, l.k, l.k];
+            if params.name(i) != format!("{}.weight", l.name) || params.get(i).shape() != want {
+                return Err(Error::Config(format!(
+                    "weight {i} is `{}` {:?}, the configuration wants `{}.weight` {want:?}",
+                    params.name(i),
+                    params.get(i).shape(),
+                    l.name
+                )));
+            }
+        }
+        Ok(FlowNet { config, params })
+    }
+
+    /// The layers in order: enc0..enc3, dec0..dec3, head.
+    pub fn layers(&self) -> Vec<LayerSpec> {
+        Self::layers_of(&self.config)
+    }
+
+    fn layers_of(c: &NetConfig) -> Vec<LayerSpec> {
+        let [w0, w1, w2, w3] = c.widths;
+        let k = c.kernel;
+        let l = |name, c_in, c_out, k, stride, scale, upsampled| LayerSpec {
+            name,
+            c_in,
+            c_out,
+            k,
+            stride,
+            scale,
+            upsampled,
+        };
+        vec![
+            l("enc0", 2, w0, k, 1, 1, false),
+            l("enc1", w0, w1, k, 2, 2, false),
+            l("enc2", w1, w2, k, 2, 4, false),
+            l("enc3", w2, w3, k, 2, 8, false),
+            l("dec0", w3, w3, k, 1, 8, false),
+            l("dec1", w3 + w2, w2, k, 1, 4, true),
+            l("dec2", w2 + w1, w1, k, 1, 2, true),
+            l("dec3", w1 + w0, w0, k, 1, 1, true),
+            l("head", w0, 2, 1, 1, 1, false),
+        ]
+    }
+
+    /// The layers' shapes for the energy analysis at an `h` x `w` input.
+    pub fn energy_layers(&self, h: usize, w: usize) -> Vec<flow_eval::energy::Layer> {
+        self.layers()
+            .iter()
+            .map(|l| flow_eval::energy::Layer {
+                c_in: l.c_in,
+                c_out: l.c_out,
+                k_h: l.k,
+                k_w: l.k,
+                stride: l.stride,
+                h_out: h / l.scale,
+                w_out: w / l.scale,
+            })
+            .collect()
+    }
+
+    /// Dense multiply-accumulates per time step at `h` x `w` (SNN paper eq. 21).
+    pub fn dense_macs(&self, h: usize, w: usize) -> u64 {
+        self.energy_layers(h, w).iter().map(|l| l.macs()).sum()
+    }
+
+    /// Forward pass. Spiking: `input` is `[steps N, 2, H, W]`; analog: `[N, 2, H, W]`
+    /// (`steps` ignored). `vars` are `self.params` bound on `tape`.
+    pub fn forward(
+        &self,
+        tape: &mut Tape,
+        vars: &[Var],
+        input: Var,
+        steps: usize,
+    ) -> Result<Output> {
+        let shape = tape.value(input).shape().to_vec();
+        let (h, w) = (shape.get(2).copied(), shape.get(3).copied());
+        let ok = shape.len() == 4
+            && shape[1] == 2
+            && h.is_some_and(|h| h > 0 && h % 8 == 0)
+            && w.is_some_and(|w| w > 0 && w % 8 == 0);
+        if !ok || vars.len() != LAYER_NAMES.len() {
+            return Err(Error::Config(format!(
+                "network input must be [T N, 2, H, W] with H, W multiples of 8 and {} weights, got {shape:?} and {} weights",
+                LAYER_NAMES.len(),
+                vars.len()
+            )));
+        }
+        let spiking = self.config.kind == Kind::Spiking;
+        let steps = if spiking { steps.max(1) } else { 1 };
+        if !shape[0].is_multiple_of(steps) {
+            return Err(Error::Config(format!(
+                "leading axis {} is not a multiple of {steps} steps",
+                shape[0]
+            )));
+        }
+        let layers = self.layers();
+        let lif = self.config.lif();
+        let leak = self.config.leak;
+        let mut input_spikes = Vec::with_capacity(layers.len());
+        let mut output_spikes = Vec::with_capacity(layers.len() - 1);
+        let count = |t: &Tape, v: Var| -> f64 {
+            t.value(v).data().iter().filter(|x| **x != 0.0).count() as f64
+        };
+        let mut layer = |t: &mut Tape, i: usize, x: Var| -> Result<Var> {
+            let l = layers[i];
+            input_spikes.push(count(t, x));
+            let y = t.conv2d(
+                x,
+                vars[i],
+                Conv2dSpec {
+                    stride: l.stride,
+                    pad: l.k / 2,
+                },
+            )?;
+            let o = if spiking {
+                t.lif_steps(y, lif, steps)?
+            } else {
+                t.leaky_relu(y, leak)
+            };
+            output_spikes.push(count(t, o));
+            Ok(o)
+        };
+        let e0 = layer(tape, 0, input)?;
+        let e1 = layer(tape, 1, e0)?;
+        let e2 = layer(tape, 2, e1)?;
+        let e3 = layer(tape, 3, e2)?;
+        let d0 = layer(tape, 4, e3)?;
+        let mut d = d0;
+        for (i, skip) in [(5, e2), (6, e1), (7, e0)] {
+            let up = tape.upsample2(d)?;
+            let cat = tape.concat_channels(up, skip)?;
+            d = layer(tape, i, cat)?;
+        }
+        input_spikes.push(count(tape, d));
+        let integrated = if spiking {
+            tape.sum_steps(d, steps)?
+        } else {
+            d
+        };
+        let raw = tape.conv2d(integrated, vars[8], Conv2dSpec { stride: 1, pad: 0 })?;
+        let flow = tape.scale(raw, self.config.flow_gain);
+        Ok(Output {
+            flow,
+            input_spikes,
+            output_spikes,
+            step_samples: shape[0],
+        })
+    }
+
+    /// Flow `[2, H, W]` of one slice's spike tensor `[T, 2, H, W]` (flat), dense, no grad.
+    pub fn predict_dense(
+        &self,
+        spikes: &[f32],
+        steps: usize,
+        h: usize,
+        w: usize,
+    ) -> Result<Vec<f32>> {
+        let mut tape = Tape::no_grad();
+        let vars = self.params.bind(&mut tape);
+        let input = if self.config.kind == Kind::Spiking {
+            stbp_autograd::Tensor::new(&[steps, 2, h, w], spikes.to_vec())?
+        } else {
+            let mut counts = vec![0f32; 2 * h * w];
+            for chunk in spikes.chunks(2 * h * w) {
+                counts.iter_mut().zip(chunk).for_each(|(c, s)| *c += s);
+            }
+            stbp_autograd::Tensor::new(&[1, 2, h, w], counts)?
+        };
+        let x = tape.leaf(input, false);
+        let out = self.forward(&mut tape, &vars, x, steps)?;
+        Ok(tape.value(out.flow).data().to_vec())
+    }
+}

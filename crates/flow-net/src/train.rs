@@ -1,0 +1,448 @@
+//! Self-supervised training (SNN paper section 2.4-2.5, eq. 10-13): the flows of a
+//! sample's slices are composed and scored by the photometric + λ smoothness loss on the
+//! two gray frames; Adam (lr 1e-3, batch 8, λ = 0.5 by default); seeded augmentation
+//! (random crops to the network's input size, horizontal and vertical flips); validation
+//! each epoch; an atomic checkpoint each epoch from which `resume` continues bit for bit
+//! (the shuffling and augmentation of epoch `e` are drawn from `seed` and `e` alone).
+
+use crate::config::{Kind, NetConfig};
+use crate::data::{DataConfig, Sequence, View, batch, counts};
+use crate::error::{Error, Result};
+use crate::model::FlowNet;
+use flow_losses::LossConfig;
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use stbp_autograd::{Adam, Tape, Tensor, Var};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Everything a training run depends on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    pub net: NetConfig,
+    pub data: DataConfig,
+    /// Dataset names (datasets.toml) to train and validate on.
+    pub train: Vec<String>,
+    pub val: Vec<String>,
+    pub epochs: usize,
+    pub batch: usize,
+    pub lr: f32,
+    pub lambda: f32,
+    pub weight_decay: f32,
+    pub seed: u64,
+    pub flips: bool,
+    /// At most this many batches per epoch (all samples when absent).
+    pub batches_per_epoch: Option<usize>,
+    /// At most this many validation samples.
+    pub val_samples: usize,
+    pub threads: usize,
+}
+
+impl TrainConfig {
+    /// The paper's optimisation settings around a network preset.
+    pub fn new(net: NetConfig) -> Self {
+        TrainConfig {
+            net,
+            data: DataConfig::default(),
+            train: vec!["sim-outdoor_day2".into()],
+            val: vec!["sim-outdoor_day1".into()],
+            epochs: 100,
+            batch: 8,
+            lr: 1e-3,
+            lambda: 0.5,
+            weight_decay: 0.0,
+            seed: 1,
+            flips: true,
+            batches_per_epoch: None,
+            val_samples: 64,
+            threads: 2,
+        }
+    }
+    pub fn loss(&self) -> LossConfig {
+        LossConfig {
+            lambda: self.lambda,
+            ..LossConfig::default()
+        }
+    }
+}
+
+/// One epoch's line of the training log.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EpochLog {
+    pub epoch: usize,
+    pub train_loss: f64,
+    pub train_photometric: f64,
+    pub train_smoothness: f64,
+    pub val_loss: f64,
+    pub samples: usize,
+    pub samples_per_s: f64,
+    pub seconds: f64,
+}
+
+/// A network, its optimizer and its history.
+#[derive(Debug, Clone)]
+pub struct Trainer {
+    pub config: TrainConfig,
+    pub net: FlowNet,
+    pub adam: Adam,
+    /// Epochs done.
+    pub epoch: usize,
+    pub log: Vec<EpochLog>,
+}
+
+/// Loss terms of one batch.
+#[derive(Debug, Clone, Copy)]
+pub struct BatchLoss {
+    pub total: f64,
+    pub photometric: f64,
+    pub smoothness: f64,
+}
+
+/// Runs the network on a batch and builds its loss on `tape`; returns the loss variable
+/// and the composed flow `[B, 2, h, w]` (or `None` when no sample has a slice).
+pub fn batch_loss(
+    net: &FlowNet,
+    tape: &mut Tape,
+    vars: &[Var],
+    items: &[(&Sequence, &crate::data::Sample, View)],
+    loss: &LossConfig,
+) -> Result<Option<(flow_losses::Loss, Var)>> {
+    let (slots, i0, i1) = batch(items);
+    let b = items.len();
+    let Some(v0) = items.first().map(|x| x.2) else {
+        return Ok(None);
+    };
+    let (h, w) = (v0.h, v0.w);
+    let mut flows = Vec::with_capacity(slots.len());
+    for slot in &slots {
+        let input = match net.config.kind {
+            Kind::Spiking => Tensor::new(&[slot.steps * b, 2, h, w], slot.spikes.clone())?,
+            Kind::Analog => Tensor::new(&[b, 2, h, w], counts(slot, b))?,
+        };
+        let x = tape.leaf(input, false);
+        flows.push(net.forward(tape, vars, x, slot.steps)?.flow);
+    }
+    let Some(flow) = flow_losses::compose(tape, &flows)? else {
+        return Ok(None);
+    };
+    let a = tape.leaf(Tensor::new(&[b, 1, h, w], i0)?, false);
+    let c = tape.leaf(Tensor::new(&[b, 1, h, w], i1)?, false);
+    Ok(Some((flow_losses::total(tape, a, c, flow, loss)?, flow)))
+}
+
+fn value(tape: &Tape, v: Var) -> f64 {
+    tape.value(v).data().first().copied().unwrap_or(0.0) as f64
+}
+
+/// The samples that have at least one slice, as (sequence, sample) indices.
+fn usable(seqs: &[Sequence]) -> Vec<(usize, usize)> {
+    seqs.iter()
+        .enumerate()
+        .flat_map(|(i, s)| {
+            s.samples
+                .iter()
+                .enumerate()
+                .filter(|(_, x)| !x.slices.is_empty())
+                .map(move |(j, _)| (i, j))
+        })
+        .collect()
+}
+
+/// A random view of the network's input size (the whole sample when it is smaller).
+fn random_view(seq: &Sequence, cfg: &TrainConfig, rng: &mut ChaCha8Rng) -> View {
+    let (h, w) = (cfg.net.height.min(seq.height), cfg.net.width.min(seq.width));
+    View {
+        y0: rng.random_range(0..=seq.height - h),
+        x0: rng.random_range(0..=seq.width - w),
+        h: h / 8 * 8,
+        w: w / 8 * 8,
+        flip_x: cfg.flips && rng.random::<bool>(),
+        flip_y: cfg.flips && rng.random::<bool>(),
+    }
+}
+
+/// The centred view of the network's input size (validation).
+fn centre_view(seq: &Sequence, cfg: &TrainConfig) -> View {
+    let (h, w) = (
+        cfg.net.height.min(seq.height) / 8 * 8,
+        cfg.net.width.min(seq.width) / 8 * 8,
+    );
+    View {
+        y0: (seq.height - h) / 2,
+        x0: (seq.width - w) / 2,
+        h,
+        w,
+        flip_x: false,
+        flip_y: false,
+    }
+}
+
+/// Paths of a run's outputs in `dir`.
+pub fn checkpoint_stem(dir: &Path) -> PathBuf {
+    dir.join("checkpoint")
+}
+
+impl Trainer {
+    pub fn new(config: TrainConfig) -> Result<Self> {
+        if config.batch == 0 || config.epochs == 0 {
+            return Err(Error::Config("batch and epochs must be > 0".into()));
+        }
+        let net = FlowNet::new(config.net.clone(), config.seed)?;
+        let mut adam = Adam::new(&net.params, config.lr);
+        adam.weight_decay = config.weight_decay;
+        Ok(Trainer {
+            config,
+            net,
+            adam,
+            epoch: 0,
+            log: Vec::new(),
+        })
+    }
+
+    /// Continues from the checkpoint at `stem` (written by [`Trainer::save`]).
+    pub fn resume(stem: &Path) -> Result<Self> {
+        let (params, adam, table) = stbp_autograd::load_checkpoint(stem)?;
+        let bad = |what: &str| Error::file(stem, format!("checkpoint TOML: {what}"));
+        let config: TrainConfig = table
+            .get("train")
+            .cloned()
+            .ok_or_else(|| bad("no [train] table"))?
+            .try_into()
+            .map_err(|e| bad(&format!("[train]: {e}")))?;
+        let epoch = table
+            .get("epoch")
+            .and_then(|v| v.as_integer())
+            .ok_or_else(|| bad("no `epoch`"))? as usize;
+        let log: Vec<EpochLog> = match table.get("log") {
+            Some(v) => v
+                .clone()
+                .try_into()
+                .map_err(|e| bad(&format!("log: {e}")))?,
+            None => Vec::new(),
+        };
+        let net = FlowNet::from_params(config.net.clone(), params)?;
+        Ok(Trainer {
+            config,
+            net,
+            adam,
+            epoch,
+            log,
+        })
+    }
+
+    /// Writes the checkpoint (weights, optimizer, configuration, epoch, log) atomically.
+    pub fn save(&self, stem: &Path) -> Result<()> {
+        let mut t = toml::Table::new();
+        let to = |v: &dyn erased::Ser| v.value();
+        t.insert("train".into(), to(&self.config)?);
+        t.insert("net".into(), to(&self.net.config)?);
+        t.insert("epoch".into(), toml::Value::Integer(self.epoch as i64));
+        t.insert("log".into(), to(&self.log)?);
+        if let Some(dir) = stem.parent() {
+            std::fs::create_dir_all(dir).map_err(|e| Error::file(dir, e))?;
+        }
+        Ok(stbp_autograd::save_checkpoint(
+            stem,
+            &self.net.params,
+            &self.adam,
+            &t,
+        )?)
+    }
+
+    /// One optimisation step on `items`.
+    pub fn step(
+        &mut self,
+        items: &[(&Sequence, &crate::data::Sample, View)],
+    ) -> Result<Option<BatchLoss>> {
+        let mut tape = Tape::new().with_threads(self.config.threads);
+        let vars = self.net.params.bind(&mut tape);
+        let Some((l, _)) = batch_loss(&self.net, &mut tape, &vars, items, &self.config.loss())?
+        else {
+            return Ok(None);
+        };
+        let out = BatchLoss {
+            total: value(&tape, l.total),
+            photometric: value(&tape, l.photometric),
+            smoothness: value(&tape, l.smoothness),
+        };
+        let grads = tape.backward(l.total)?;
+        self.adam.update(&mut self.net.params, &vars, &grads)?;
+        Ok(Some(out))
+    }
+
+    /// Mean loss over (at most `val_samples`) centred validation views, no gradients.
+    pub fn validate(&self, seqs: &[Sequence]) -> Result<f64> {
+        let idx = usable(seqs);
+        let take = idx.len().min(self.config.val_samples);
+        if take == 0 {
+            return Ok(f64::NAN);
+        }
+        let stride = idx.len() / take;
+        let chosen: Vec<_> = (0..take).map(|i| idx[i * stride]).collect();
+        let mut sum = 0.0;
+        let mut n = 0usize;
+        for chunk in chosen.chunks(self.config.batch) {
+            let items: Vec<_> = chunk
+                .iter()
+                .map(|&(i, j)| {
+                    (
+                        &seqs[i],
+                        &seqs[i].samples[j],
+                        centre_view(&seqs[i], &self.config),
+                    )
+                })
+                .collect();
+            let mut tape = Tape::no_grad().with_threads(self.config.threads);
+            let vars = self.net.params.bind(&mut tape);
+            if let Some((l, _)) =
+                batch_loss(&self.net, &mut tape, &vars, &items, &self.config.loss())?
+            {
+                sum += value(&tape, l.total) * items.len() as f64;
+                n += items.len();
+            }
+        }
+        Ok(sum / n.max(1) as f64)
+    }
+
+    /// Trains up to `config.epochs`, checkpointing into `dir` after each epoch and
+    /// writing `train_log.csv`, `train_log.json` and `loss.png` there.
+    pub fn train(
+        &mut self,
+        train: &[Sequence],
+        val: &[Sequence],
+        dir: &Path,
+        progress: bool,
+    ) -> Result<()> {
+        let idx = usable(train);
+        if idx.is_empty() {
+            return Err(Error::Data("no training sample has events".into()));
+        }
+        let b = self.config.batch;
+        while self.epoch < self.config.epochs {
+            let start = Instant::now();
+            let mut rng = ChaCha8Rng::seed_from_u64(
+                self.config.seed ^ (self.epoch as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+            );
+            let mut order = idx.clone();
+            order.shuffle(&mut rng);
+            let mut batches: Vec<&[(usize, usize)]> = order.chunks(b).collect();
+            if let Some(m) = self.config.batches_per_epoch {
+                batches.truncate(m);
+            }
+            let bar = if progress {
+                indicatif::ProgressBar::new(batches.len() as u64)
+            } else {
+                indicatif::ProgressBar::hidden()
+            };
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "epoch {prefix} [{bar:30}] {pos}/{len} {msg} ({eta})",
+                )
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            );
+            bar.set_prefix(format!("{}/{}", self.epoch + 1, self.config.epochs));
+            let (mut sum, mut photo, mut smooth, mut n) = (0.0, 0.0, 0.0, 0usize);
+            for chunk in batches {
+                let views: Vec<View> = chunk
+                    .iter()
+                    .map(|&(i, _)| random_view(&train[i], &self.config, &mut rng))
+                    .collect();
+                let items: Vec<_> = chunk
+                    .iter()
+                    .zip(&views)
+                    .map(|(&(i, j), v)| (&train[i], &train[i].samples[j], *v))
+                    .collect();
+                if let Some(l) = self.step(&items)? {
+                    let k = items.len() as f64;
+                    sum += l.total * k;
+                    photo += l.photometric * k;
+                    smooth += l.smoothness * k;
+                    n += items.len();
+                }
+                let secs = start.elapsed().as_secs_f64();
+                bar.set_message(format!(
+                    "loss {:.4}, {:.2} samples/s",
+                    sum / n.max(1) as f64,
+                    n as f64 / secs.max(1e-9)
+                ));
+                bar.inc(1);
+            }
+            bar.finish_and_clear();
+            let train_secs = start.elapsed().as_secs_f64();
+            let val_loss = self.validate(val)?;
+            let d = n.max(1) as f64;
+            self.epoch += 1;
+            let line = EpochLog {
+                epoch: self.epoch,
+                train_loss: sum / d,
+                train_photometric: photo / d,
+                train_smoothness: smooth / d,
+                val_loss,
+                samples: n,
+                samples_per_s: n as f64 / train_secs.max(1e-9),
+                seconds: start.elapsed().as_secs_f64(),
+            };
+            if progress {
+                eprintln!(
+                    "epoch {}: train loss {:.4} (photometric {:.4}, smoothness {:.4}), validation {:.4}, {:.2} samples/s",
+                    line.epoch,
+                    line.train_loss,
+                    line.train_photometric,
+                    line.train_smoothness,
+                    line.val_loss,
+                    line.samples_per_s
+                );
+            }
+            self.log.push(line);
+            self.save(&checkpoint_stem(dir))?;
+            self.write_log(dir)?;
+        }
+        Ok(())
+    }
+
+    /// `train_log.csv`, `train_log.json` and the loss curve `loss.png`, atomically.
+    pub fn write_log(&self, dir: &Path) -> Result<()> {
+        let mut csv = String::from(
+            "epoch,train_loss,train_photometric,train_smoothness,val_loss,samples,samples_per_s,seconds\n",
+        );
+        for l in &self.log {
+            csv += &format!(
+                "{},{},{},{},{},{},{},{}\n",
+                l.epoch,
+                l.train_loss,
+                l.train_photometric,
+                l.train_smoothness,
+                l.val_loss,
+                l.samples,
+                l.samples_per_s,
+                l.seconds
+            );
+        }
+        let p = dir.join("train_log.csv");
+        crate::write_bytes(&p, csv.as_bytes())?;
+        let p = dir.join("train_log.json");
+        let json = serde_json::to_vec_pretty(&self.log).map_err(|e| Error::file(&p, e))?;
+        crate::write_bytes(&p, &json)?;
+        let train: Vec<f64> = self.log.iter().map(|l| l.train_loss).collect();
+        let val: Vec<f64> = self.log.iter().map(|l| l.val_loss).collect();
+        crate::plot::curves(
+            &dir.join("loss.png"),
+            &[(&train, [200, 60, 40]), (&val, [40, 90, 200])],
+        )
+    }
+}
+
+/// Serialising any `Serialize` into a TOML value (the checkpoint's tables).
+mod erased {
+    use crate::error::{Error, Result};
+    pub trait Ser {
+        fn value(&self) -> Result<toml::Value>;
+    }
+    impl<T: serde::Serialize> Ser for T {
+        fn value(&self) -> Result<toml::Value> {
+            toml::Value::try_from(self).map_err(|e| Error::Config(format!("checkpoint: {e}")))
+        }
+    }
+}

@@ -1,0 +1,307 @@
+//! The network end to end on simulated data: architecture cost, padding invariance,
+//! dense vs event-driven agreement, data slicing, learning, and exact resume.
+#![allow(clippy::unwrap_used)]
+
+use dvs_events::{Recording, Resolution};
+use flow_net::data::{DataConfig, Sequence, Slicing, View};
+use flow_net::eval::{Engine, Predictor};
+use flow_net::train::{TrainConfig, Trainer};
+use flow_net::{FlowNet, Kind, NetConfig};
+use lif_core::Reset;
+
+fn tiny_net(kind: Kind) -> NetConfig {
+    NetConfig {
+        kind,
+        widths: [4, 6, 8, 8],
+        height: 32,
+        width: 32,
+        ..NetConfig::small()
+    }
+}
+
+fn recording(seed: u64, secs: f64) -> Recording {
+    let scene = dvs_sim::presets::preset("driving", 48, 40, seed).unwrap();
+    let cfg = dvs_sim::SensorConfig {
+        seed,
+        ..dvs_sim::SensorConfig::default()
+    };
+    let sim = dvs_sim::Simulation::run(scene, &cfg, secs).unwrap();
+    Recording {
+        path: format!("sim-{seed}").into(),
+        format: dvs_events::Format::Rpg,
+        resolution: sim.resolution(),
+        events: sim.events.clone(),
+        frames: sim.frames.clone(),
+        imu: Vec::new(),
+        flow: sim.frame_flows(1),
+    }
+}
+
+/// A random binary spike tensor `[steps, 2, h, w]` at density `p`.
+fn spikes(steps: usize, h: usize, w: usize, p: f64, seed: u64) -> Vec<f32> {
+    let mut s = seed;
+    (0..steps * 2 * h * w)
+        .map(|_| {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            if ((s >> 33) as f64 / (1u64 << 31) as f64) < p {
+                1.0
+            } else {
+                0.0
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn the_paper_preset_costs_what_the_worked_example_says() {
+    let net = FlowNet::new(NetConfig::paper(), 1).unwrap();
+    // 3x3 convs 2->32, 32->64, 64->128, 128->256, 256->256, 384->128, 192->64, 96->32 and
+    // a 1x1 32->2 head at 256 x 256 (PROTOCOL.md).
+    let px = |d: usize| (256 / d) * (256 / d);
+    let want = 9 * (2 * 32 * px(1) + 32 * 64 * px(2) + 64 * 128 * px(4) + 128 * 256 * px(8))
+        + 9 * (256 * 256 * px(8) + 384 * 128 * px(4) + 192 * 64 * px(2) + 96 * 32 * px(1))
+        + 32 * 2 * px(1);
+    assert_eq!(net.dense_macs(256, 256), want as u64);
+    assert!((net.dense_macs(256, 256) as f64 / 1e9 - 6.99).abs() < 0.01);
+}
+
+#[test]
+fn empty_steps_in_front_change_nothing() {
+    let mut cfg = tiny_net(Kind::Spiking);
+    cfg.v_th = 0.3;
+    let net = FlowNet::new(cfg, 3).unwrap();
+    let (h, w) = (16, 24);
+    let x = spikes(5, h, w, 0.2, 9);
+    let a = net.predict_dense(&x, 5, h, w).unwrap();
+    let mut padded = vec![0f32; 3 * 2 * h * w];
+    padded.extend_from_slice(&x);
+    let b = net.predict_dense(&padded, 8, h, w).unwrap();
+    assert!(
+        a.iter().any(|v| *v != 0.0),
+        "the network must produce some flow"
+    );
+    assert_eq!(a, b);
+}
+
+#[test]
+fn dense_and_event_driven_inference_agree() {
+    let (h, w) = (24, 32);
+    // Exactly, when every sum is exact: weights on a 1/64 grid, hard reset with τ = 0.5.
+    let mut cfg = tiny_net(Kind::Spiking);
+    cfg.reset = Reset::Hard;
+    cfg.v_th = 0.4;
+    let mut net = FlowNet::new(cfg, 5).unwrap();
+    let mut q = stbp_autograd::Params::new();
+    for i in 0..net.params.len() {
+        let t = net.params.get(i);
+        let data: Vec<f32> = t.data().iter().map(|v| (v * 64.0).round() / 64.0).collect();
+        q.insert(
+            net.params.name(i),
+            stbp_autograd::Tensor::new(t.shape(), data).unwrap(),
+        );
+    }
+    net = FlowNet::from_params(net.config.clone(), q).unwrap();
+    let x = spikes(6, h, w, 0.15, 2);
+    let active = lif_core::conv::active(&x);
+    let dense = net.predict_dense(&x, 6, h, w).unwrap();
+    let mut ev = flow_net::EventNet::new(&net, h, w).unwrap();
+    let sparse = ev.run(&active, 6).unwrap();
+    assert!(dense.iter().any(|v| *v != 0.0));
+    assert_eq!(dense, sparse);
+    assert!(
+        ev.output_spikes.iter().all(|&s| s > 0),
+        "{:?}",
+        ev.output_spikes
+    );
+    // Closely, with the paper's reset and unrounded weights.
+    let mut cfg = tiny_net(Kind::Spiking);
+    cfg.v_th = 0.4;
+    let net = FlowNet::new(cfg, 6).unwrap();
+    let dense = net.predict_dense(&x, 6, h, w).unwrap();
+    let sparse = flow_net::EventNet::new(&net, h, w)
+        .unwrap()
+        .run(&active, 6)
+        .unwrap();
+    let scale = dense
+        .iter()
+        .map(|v| v.abs())
+        .fold(0.0f32, f32::max)
+        .max(1e-6);
+    let off = dense
+        .iter()
+        .zip(&sparse)
+        .filter(|(a, b)| (*a - *b).abs() > 1e-3 * scale)
+        .count();
+    assert!(
+        off * 100 <= dense.len(),
+        "{off} of {} values differ",
+        dense.len()
+    );
+    // The predictor's two engines report the same spike counts for the energy table.
+    let mut pd = Predictor::new(&net, Engine::Dense, h, w).unwrap();
+    let mut pe = Predictor::new(&net, Engine::EventDriven, h, w).unwrap();
+    pd.slice(&active, 6, 6000).unwrap();
+    pe.slice(&active, 6, 6000).unwrap();
+    assert_eq!(pd.input_spikes[0], pe.input_spikes[0]);
+    assert_eq!(pd.input_spikes[0], active.len() as f64);
+    let (ed, ee) = (pd.energy().unwrap(), pe.energy().unwrap());
+    assert!(
+        (ed.snn_ops - ee.snn_ops).abs() <= 0.05 * ed.snn_ops,
+        "{ed:?} vs {ee:?}"
+    );
+    assert!(ed.cnn_ops > ed.snn_ops);
+}
+
+#[test]
+fn event_driven_inference_refuses_the_analog_twin_and_bad_sizes() {
+    let net = FlowNet::new(tiny_net(Kind::Analog), 1).unwrap();
+    assert!(flow_net::EventNet::new(&net, 32, 32).is_err());
+    let net = FlowNet::new(tiny_net(Kind::Spiking), 1).unwrap();
+    assert!(flow_net::EventNet::new(&net, 30, 32).is_err());
+    let mut ev = flow_net::EventNet::new(&net, 16, 16).unwrap();
+    assert!(ev.run(&[5 * 2 * 256], 5).is_err());
+    // The analog twin runs densely on counts.
+    let f = net
+        .predict_dense(&spikes(3, 16, 16, 0.1, 1), 3, 16, 16)
+        .unwrap();
+    assert_eq!(f.len(), 2 * 16 * 16);
+}
+
+#[test]
+fn sequences_cut_slices_inside_frame_windows() {
+    let rec = recording(11, 0.3);
+    let seq = Sequence::from_recording("t", &rec, DataConfig::default()).unwrap();
+    assert_eq!((seq.height, seq.width), (40, 48));
+    assert_eq!(seq.samples.len(), rec.frames.len() - 1);
+    assert_eq!(seq.gt.len(), rec.flow.len());
+    let mut n = 0;
+    for s in &seq.samples {
+        for c in &s.slices {
+            assert!(c.t0 >= s.t0 && c.t1 <= s.t1 && c.t1 > c.t0);
+            assert!(c.steps <= 40 && c.steps as i64 >= (c.t1 - c.t0) / 1000);
+            assert!(
+                c.active
+                    .iter()
+                    .all(|&a| (a as usize) < c.steps * 2 * 40 * 48)
+            );
+            assert!(c.active.windows(2).all(|w| w[0] < w[1]));
+            n += c.active.len();
+        }
+    }
+    assert!(n > 0);
+    let per_frame = Sequence::from_recording(
+        "t",
+        &rec,
+        DataConfig {
+            slicing: Slicing::PerFrame,
+            ..DataConfig::default()
+        },
+    )
+    .unwrap();
+    assert!(per_frame.samples.iter().all(|s| s.slices.len() <= 1));
+    assert!(seq.slice_stats().0 >= per_frame.slice_stats().0);
+    // A crop outside the sensor is refused.
+    let bad = DataConfig {
+        crop: Some(flow_net::data::Crop {
+            r0: 0,
+            r1: 48,
+            c0: 0,
+            c1: 48,
+        }),
+        ..DataConfig::default()
+    };
+    assert!(Sequence::from_recording("t", &rec, bad).is_err());
+    // A flipped view maps spikes and frames consistently.
+    let s = seq.samples.iter().find(|s| !s.slices.is_empty()).unwrap();
+    let v = View {
+        flip_x: true,
+        ..View::full(&seq)
+    };
+    let sp = v.spikes(&s.slices[0], 40, 48, 0);
+    assert_eq!(sp.len(), s.slices[0].active.len());
+    let f = v.frame(&s.i0, 48);
+    assert_eq!(f[0], s.i0[47]);
+    assert_eq!(Resolution::new(48, 40), rec.resolution);
+}
+
+fn train_config() -> TrainConfig {
+    let mut c = TrainConfig::new(tiny_net(Kind::Spiking));
+    c.net.v_th = 0.5;
+    c.epochs = 2;
+    c.batch = 2;
+    c.batches_per_epoch = Some(3);
+    c.val_samples = 2;
+    c.threads = 1;
+    c
+}
+
+#[test]
+fn training_resumes_bit_for_bit_and_writes_its_log() {
+    let rec = recording(12, 0.25);
+    let seqs = vec![Sequence::from_recording("t", &rec, DataConfig::default()).unwrap()];
+    let d = tempfile::tempdir().unwrap();
+    let mut straight = Trainer::new(train_config()).unwrap();
+    straight.train(&seqs, &seqs, d.path(), false).unwrap();
+    let mut first = Trainer::new(TrainConfig {
+        epochs: 1,
+        ..train_config()
+    })
+    .unwrap();
+    let d2 = tempfile::tempdir().unwrap();
+    first.train(&seqs, &seqs, d2.path(), false).unwrap();
+    let mut resumed = Trainer::resume(&flow_net::train::checkpoint_stem(d2.path())).unwrap();
+    assert_eq!(resumed.epoch, 1);
+    resumed.config.epochs = 2;
+    resumed.train(&seqs, &seqs, d2.path(), false).unwrap();
+    assert_eq!(resumed.net.params, straight.net.params);
+    assert_eq!(resumed.log.len(), 2);
+    assert_eq!(resumed.log[1].train_loss, straight.log[1].train_loss);
+    for f in [
+        "train_log.csv",
+        "train_log.json",
+        "loss.png",
+        "checkpoint.safetensors",
+        "checkpoint.toml",
+    ] {
+        assert!(d.path().join(f).exists(), "{f}");
+    }
+    let csv = std::fs::read_to_string(d.path().join("train_log.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 3);
+}
+
+#[test]
+fn training_lowers_the_loss_on_a_fixed_batch() {
+    let rec = recording(13, 0.25);
+    let seq = Sequence::from_recording("t", &rec, DataConfig::default()).unwrap();
+    for kind in [Kind::Spiking, Kind::Analog] {
+        let mut c = train_config();
+        c.net.kind = kind;
+        c.lr = 3e-3;
+        let mut t = Trainer::new(c).unwrap();
+        let items: Vec<_> = seq
+            .samples
+            .iter()
+            .filter(|s| !s.slices.is_empty())
+            .take(2)
+            .map(|s| {
+                (
+                    &seq,
+                    s,
+                    View {
+                        h: 32,
+                        w: 40,
+                        ..View::full(&seq)
+                    },
+                )
+            })
+            .collect();
+        let first = t.step(&items).unwrap().unwrap().total;
+        let mut last = first;
+        for _ in 0..15 {
+            last = t.step(&items).unwrap().unwrap().total;
+        }
+        assert!(last < first, "{kind:?}: loss {first} -> {last}");
+    }
+}
