@@ -2,10 +2,12 @@
 
 mod ablation;
 mod fetch;
+mod regress;
+mod repro;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(Parser)]
 #[command(name = "xtask")]
@@ -28,11 +30,33 @@ enum Cmd {
         #[arg(long)]
         dir: Option<PathBuf>,
     },
-    /// The slicing ablation; `--quality` is the slice-quality half (the SNN half comes
-    /// with the network).
+    /// Fixed-seed quick runs against tests/baselines/regress.json; --bless rewrites it.
+    Regress {
+        #[arg(long)]
+        bless: bool,
+    },
+    /// Train the shipped default network (configs/default.toml) into weights/default.*.
+    TrainDefault,
+    /// The SNN paper's Table 1 (and Table 2) on MVSEC if fetched, else on the simulator.
+    ReproduceTable1 {
+        /// A few minutes instead of the full budget.
+        #[arg(long)]
+        quick: bool,
+        /// Evaluate this checkpoint as the adaptive-slice SNN instead of training one.
+        #[arg(long)]
+        checkpoint: Option<PathBuf>,
+        #[arg(long, default_value = "target/reproduce-table1")]
+        out: PathBuf,
+    },
+    /// The slicing ablation: slice quality (slicing paper) and the network trained on
+    /// constant-time vs adaptive slices (SNN paper Table 3), one report.
     AblationSlicing {
+        /// Only the slice-quality half.
         #[arg(long)]
         quality: bool,
+        /// Only the network half.
+        #[arg(long)]
+        network: bool,
         /// One simulated second per recording instead of three.
         #[arg(long)]
         quick: bool,
@@ -48,6 +72,10 @@ enum Cmd {
         #[arg(long)]
         dir: Option<PathBuf>,
     },
+}
+
+fn absolute(root: &Path, p: PathBuf) -> PathBuf {
+    if p.is_absolute() { p } else { root.join(p) }
 }
 
 fn repo_root() -> PathBuf {
@@ -98,23 +126,45 @@ fn main() -> Result<()> {
             }
             Ok(())
         }
+        Cmd::TrainDefault => repro::train_default(&repo_root()),
+        Cmd::Regress { bless } => regress::run(&repo_root(), bless),
+        Cmd::ReproduceTable1 {
+            quick,
+            checkpoint,
+            out,
+        } => {
+            let root = repo_root();
+            repro::reproduce_table1(&root, &absolute(&root, out), quick, checkpoint).map(|_| ())
+        }
         Cmd::AblationSlicing {
             quality,
+            network,
             quick,
             out,
         } => {
-            if !quality {
-                anyhow::bail!(
-                    "only --quality exists yet: the network half of the ablation needs flow-net"
-                );
-            }
             let root = repo_root();
-            let out = if out.is_absolute() {
-                out
+            let out = absolute(&root, out);
+            let (q, n) = if quality || network {
+                (quality, network)
             } else {
-                root.join(out)
+                (true, true)
             };
-            ablation::run(&root, &out, quick).map(|_| ())
+            let mut parts = Vec::new();
+            if q {
+                parts.push(ablation::run(&root, &out, quick)?);
+            }
+            if n {
+                parts.push(repro::ablation_network(&root, &out, quick)?);
+            }
+            let mut report = String::from("# Slicing ablation\n\n");
+            for p in &parts {
+                report += &std::fs::read_to_string(p)?;
+                report += "\n";
+            }
+            let p = out.join("ablation.md");
+            dvs_events::write_file(&p, |w| std::io::Write::write_all(w, report.as_bytes()))?;
+            println!("report: {}", p.display());
+            Ok(())
         }
         Cmd::Fetch { names, dir } => {
             let root = repo_root();

@@ -1,6 +1,9 @@
 //! `spikeflow`: the command-line front of the workspace. Parses arguments, moves files,
 //! reports; the algorithms live in the library crates.
 
+mod demo;
+mod net;
+
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 use dvs_events::aedat::{Compression, write_aedat};
@@ -115,17 +118,35 @@ enum Cmd {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Train the flow network (self-supervised, on datasets.toml names).
+    Train(net::TrainArgs),
+    /// Evaluate a checkpoint: AEE, outliers, n-px accuracy vs ground truth (Table 1).
+    Eval(net::EvalArgs),
+    /// The energy analysis of a checkpoint on datasets (Table 2).
+    Energy(net::EvalArgs),
+    /// Flow per slice of a recording as .npy plus colour PNGs.
+    Infer(net::InferArgs),
     /// Run the embedded demo: no downloads, no data from outside the repository.
     Demo {
         #[arg(long, default_value = "spikeflow-demo")]
         out: PathBuf,
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Train a network for a short budget instead of loading the shipped weights.
+        #[arg(long)]
+        train: bool,
+        /// The older data-layer tour: formats round trip and event representations.
+        #[arg(long)]
+        formats: bool,
     },
 }
 
 fn main() -> Result<()> {
     match Cli::parse().cmd {
+        Cmd::Train(a) => net::train(a)?,
+        Cmd::Eval(a) => net::eval_cmd(a)?,
+        Cmd::Energy(a) => net::energy_cmd(a)?,
+        Cmd::Infer(a) => net::infer(a)?,
         Cmd::Info { path } => {
             let info = dvs_events::inspect(&path)?;
             println!("{}", path.display());
@@ -154,7 +175,18 @@ fn main() -> Result<()> {
                 rec.frames.len()
             );
         }
-        Cmd::Demo { out, seed } => demo(&out, seed)?,
+        Cmd::Demo {
+            out,
+            seed,
+            train,
+            formats,
+        } => {
+            if formats {
+                demo(&out, seed)?
+            } else {
+                demo::run(&out, seed, train)?
+            }
+        }
         Cmd::Slice {
             path,
             method,
@@ -348,6 +380,7 @@ fn write(rec: &Recording, to: OutFormat, out: &Path) -> Result<()> {
 
 /// The data-layer demo: a synthetic stream written in every format, read back and
 /// checked, summarised, and drawn in each representation.
+/// The data-layer tour (`demo --formats`).
 fn demo(out: &Path, seed: u64) -> Result<()> {
     let t0 = Instant::now();
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;

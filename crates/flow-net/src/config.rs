@@ -44,6 +44,15 @@ pub struct NetConfig {
     pub leak: f32,
     /// A fixed gain on the head's output (pixels per unit of integrated current).
     pub flow_gain: f32,
+    /// Factor on the initial weights of the spiking layers (Spike-FlowNet's
+    /// `N(0, sqrt(3 / fan_in))` times this): with sparse binary input a gain near 1
+    /// leaves the deep layers silent, so no surrogate gradient reaches them.
+    #[serde(default = "default_gain")]
+    pub init_gain: f32,
+}
+
+fn default_gain() -> f32 {
+    2.0
 }
 
 impl NetConfig {
@@ -64,6 +73,7 @@ impl NetConfig {
             max_steps: 40,
             leak: 0.1,
             flow_gain: 1.0,
+            init_gain: 2.0,
         }
     }
     /// A narrow network on 64 x 64 crops that trains in minutes on 2 cores.

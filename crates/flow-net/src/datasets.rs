@@ -161,6 +161,27 @@ pub fn open(m: &Manifest, name: &str, dir: &Path) -> Result<Recording> {
     Ok(Recording::open(&path)?)
 }
 
+/// Opens dataset `name` and cuts it into a [`crate::data::Sequence`] with `data`'s
+/// slicing; MVSEC sequences get the protocol's central 256 x 256 crop. Returns the
+/// sequence and its evaluation protocol.
+pub fn sequence(
+    m: &Manifest,
+    name: &str,
+    dir: &Path,
+    mut data: crate::data::DataConfig,
+) -> Result<(crate::data::Sequence, flow_eval::protocol::EvalConfig)> {
+    let d = m.get(name)?;
+    if d.kind == "mvsec" && data.crop.is_none() {
+        data.crop = Some(crate::data::Crop::MVSEC);
+    }
+    let rec = open(m, name, dir)?;
+    let seq = crate::data::Sequence::from_recording(name, &rec, data)?;
+    Ok((
+        seq,
+        crate::eval::protocol_for(&d.kind, name, data.dt_frames),
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

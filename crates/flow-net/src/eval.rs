@@ -225,27 +225,35 @@ pub struct SeqReport {
     pub seconds: f64,
 }
 
-/// Evaluates `net` on (at most `max_samples`, evenly spread) samples of `seq`.
-pub fn evaluate(
-    net: &FlowNet,
+/// Scores of one predictor on a sequence.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Scores {
+    pub samples: usize,
+    pub metrics: Option<Aggregate>,
+    pub zero_flow: Option<Aggregate>,
+    pub photometric: f64,
+    pub photometric_zero: f64,
+}
+
+/// The samples an evaluation of at most `max` samples uses: evenly spread, in order.
+pub fn chosen(seq: &Sequence, max: Option<usize>) -> Vec<usize> {
+    let total = seq.samples.len();
+    let take = max.unwrap_or(total).min(total);
+    (0..take).map(|i| i * total / take.max(1)).collect()
+}
+
+/// Scores `predict` (a flow `[2, H, W]` per sample, called in time order) on the
+/// samples `chosen` of `seq` against GT and zero flow.
+pub fn score(
     seq: &Sequence,
-    engine: Engine,
     cfg: &EvalConfig,
-    max_samples: Option<usize>,
+    chosen: &[usize],
     progress: bool,
-) -> Result<SeqReport> {
-    let start = Instant::now();
+    mut predict: impl FnMut(&Sample) -> Result<Vec<f32>>,
+) -> Result<Scores> {
     let (h, w) = (seq.height, seq.width);
-    let mut pred = Predictor::new(net, engine, h, w)?;
     let mut ev = Evaluator::new(cfg.clone());
     let mut zero = Evaluator::new(cfg.clone());
-    let total = seq.samples.len();
-    let take = max_samples.unwrap_or(total).min(total);
-    let chosen: Vec<usize> = if take == 0 {
-        Vec::new()
-    } else {
-        (0..take).map(|i| i * total / take).collect()
-    };
     let bar = if progress {
         indicatif::ProgressBar::new(chosen.len() as u64)
     } else {
@@ -254,18 +262,18 @@ pub fn evaluate(
     bar.set_message(format!("evaluating {}", seq.name));
     let (mut photo, mut photo0, mut np) = (0.0, 0.0, 0usize);
     let zeros = Array2::<f32>::zeros((h, w));
-    for &k in &chosen {
+    for &k in chosen {
         let s = &seq.samples[k];
-        let f = pred.sample(s)?;
+        let f = predict(s)?;
         let (p, z) = photometric_errors(&s.i0, &s.i1, &f, h, w)?;
         photo += p;
         photo0 += z;
         np += 1;
         if !seq.gt.is_empty() {
-            let u = Array2::from_shape_vec((h, w), f[..h * w].to_vec())
-                .map_err(|e| crate::Error::Data(e.to_string()))?;
-            let v = Array2::from_shape_vec((h, w), f[h * w..].to_vec())
-                .map_err(|e| crate::Error::Data(e.to_string()))?;
+            let plane = |c: usize| {
+                Array2::from_shape_vec((h, w), f[c * h * w..(c + 1) * h * w].to_vec())
+                    .map_err(|e| crate::Error::Data(e.to_string()))
+            };
             let events = seq
                 .events
                 .as_slice()
@@ -274,8 +282,8 @@ pub fn evaluate(
             let field = FlowField {
                 t0: s.t0,
                 t1: s.t1,
-                u,
-                v,
+                u: plane(0)?,
+                v: plane(1)?,
             };
             ev.add(&field, events, &seq.gt)?;
             let zf = FlowField {
@@ -289,17 +297,41 @@ pub fn evaluate(
         bar.inc(1);
     }
     bar.finish_and_clear();
+    let n = np.max(1) as f64;
+    Ok(Scores {
+        samples: np,
+        metrics: ev.aggregate(),
+        zero_flow: zero.aggregate(),
+        photometric: photo / n,
+        photometric_zero: photo0 / n,
+    })
+}
+
+/// Evaluates `net` on (at most `max_samples`, evenly spread) samples of `seq`.
+pub fn evaluate(
+    net: &FlowNet,
+    seq: &Sequence,
+    engine: Engine,
+    cfg: &EvalConfig,
+    max_samples: Option<usize>,
+    progress: bool,
+) -> Result<SeqReport> {
+    let start = Instant::now();
+    let mut pred = Predictor::new(net, engine, seq.height, seq.width)?;
+    let sc = score(seq, cfg, &chosen(seq, max_samples), progress, |s| {
+        pred.sample(s)
+    })?;
     Ok(SeqReport {
         name: seq.name.clone(),
         kind: net.config.kind,
         engine,
         slicing: seq.config.slicing.name(),
-        samples: np,
+        samples: sc.samples,
         protocol: cfg.describe(),
-        metrics: ev.aggregate(),
-        zero_flow: zero.aggregate(),
-        photometric: photo / np.max(1) as f64,
-        photometric_zero: photo0 / np.max(1) as f64,
+        metrics: sc.metrics,
+        zero_flow: sc.zero_flow,
+        photometric: sc.photometric,
+        photometric_zero: sc.photometric_zero,
         layer_activity: pred.layer_activity(),
         energy: pred.energy(),
         slices: pred.slices,
@@ -319,4 +351,67 @@ pub fn protocol_for(kind: &str, name: &str, dt_frames: usize) -> EvalConfig {
         c.top_rows = None;
     }
     c
+}
+
+fn pct(v: f64) -> String {
+    format!("{:.1}", 100.0 * v)
+}
+
+/// Table 1 as Markdown: per sequence, AEE / outliers / 1-px accuracy of the network and
+/// of zero flow, and the photometric errors.
+pub fn table1_markdown(reports: &[SeqReport]) -> String {
+    let mut s = String::from(
+        "| sequence | network | slicing | windows | AEE | outliers % | acc 1px % | zero-flow AEE | photometric (pred / zero) |\n|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in reports {
+        let (aee, out, a1, w) = r
+            .metrics
+            .map_or(("-".into(), "-".into(), "-".into(), 0), |m| {
+                (
+                    format!("{:.3}", m.aee),
+                    pct(m.outliers),
+                    pct(m.acc1),
+                    m.windows,
+                )
+            });
+        let z = r.zero_flow.map_or("-".into(), |m| format!("{:.3}", m.aee));
+        s += &format!(
+            "| {} | {:?} | {} | {w} | {aee} | {out} | {a1} | {z} | {:.4} / {:.4} |\n",
+            r.name, r.kind, r.slicing, r.photometric, r.photometric_zero
+        );
+    }
+    s
+}
+
+/// Table 2 as Markdown: spike activity, SNN accumulates, CNN multiply-accumulates per
+/// step and the energy, with the layer activities below.
+pub fn table2_markdown(reports: &[SeqReport]) -> String {
+    let mut s = String::from(
+        "| sequence | spike activity % | SNN ops / step | CNN ops / step | SNN energy (µJ / step) | CNN energy (µJ / step) | CNN / SNN |\n|---|---|---|---|---|---|---|\n",
+    );
+    for r in reports {
+        if let Some(e) = r.energy {
+            s += &format!(
+                "| {} | {:.3} | {:.3e} | {:.3e} | {:.3} | {:.3} | {:.1} |\n",
+                r.name,
+                100.0 * e.spike_activity,
+                e.snn_ops,
+                e.cnn_ops,
+                e.snn_energy_pj / 1e6,
+                e.cnn_energy_pj / 1e6,
+                e.benefit
+            );
+        }
+    }
+    if let Some(r) = reports.iter().find(|r| r.energy.is_some()) {
+        s += "\nSpike activity per layer (spikes per neuron per step, first sequence): ";
+        let parts: Vec<String> = r
+            .layer_activity
+            .iter()
+            .map(|(n, a)| format!("{n} {:.3} %", 100.0 * a))
+            .collect();
+        s += &parts.join(", ");
+        s += "\n";
+    }
+    s
 }

@@ -14,6 +14,7 @@
 //!   validation, checkpoints and exact resume;
 //! - [`eval`]: AEE / outliers / n-px accuracy (Table 1) and the energy analysis (Table 2).
 
+pub mod baseline;
 pub mod config;
 pub mod data;
 pub mod datasets;

@@ -50,7 +50,8 @@ pub struct Output {
 }
 
 impl FlowNet {
-    /// A fresh network, weights drawn with `seed` (Kaiming; the head small).
+    /// A fresh network, weights drawn with `seed`: Spike-FlowNet's initialiser times
+    /// `init_gain` for the hidden layers, a tenth of Kaiming for the head.
     pub fn new(config: NetConfig, seed: u64) -> Result<Self> {
         config.validate()?;
         let mut params = Params::new();
@@ -61,11 +62,25 @@ impl FlowNet {
             } else {
                 Init::SpikeFlowNet
             };
-            params.add(
-                &format!("{}.weight", l.name),
+            let mut p = Params::new();
+            p.add(
+                "w",
                 &[l.c_out, l.c_in, l.k, l.k],
                 init,
                 seed.wrapping_mul(1000).wrapping_add(i as u64),
+            );
+            // The head starts near zero flow: composed over a frame's slices, full-size
+            // initial flows would throw the photometric loss far from its basin.
+            let gain = if l.name == "head" {
+                0.1
+            } else {
+                config.init_gain
+            };
+            let t = p.get(0);
+            let scaled: Vec<f32> = t.data().iter().map(|v| v * gain).collect();
+            params.insert(
+                &format!("{}.weight", l.name),
+                stbp_autograd::Tensor::new(t.shape(), scaled)?,
             );
         }
         Ok(FlowNet { config, params })

@@ -14,6 +14,7 @@ use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+pub use stbp_autograd::param::checkpoint_paths;
 use stbp_autograd::{Adam, Tape, Tensor, Var};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -33,6 +34,10 @@ pub struct TrainConfig {
     pub weight_decay: f32,
     pub seed: u64,
     pub flips: bool,
+    /// Average the photometric penalty over valid pixels instead of the paper's sum
+    /// (which leaves the smoothness term, normalised by H W, almost without weight).
+    #[serde(default)]
+    pub photometric_mean: bool,
     /// At most this many batches per epoch (all samples when absent).
     pub batches_per_epoch: Option<usize>,
     /// At most this many validation samples.
@@ -55,6 +60,7 @@ impl TrainConfig {
             weight_decay: 0.0,
             seed: 1,
             flips: true,
+            photometric_mean: false,
             batches_per_epoch: None,
             val_samples: 64,
             threads: 2,
@@ -63,6 +69,11 @@ impl TrainConfig {
     pub fn loss(&self) -> LossConfig {
         LossConfig {
             lambda: self.lambda,
+            reduction: if self.photometric_mean {
+                flow_losses::PhotometricReduction::MeanValid
+            } else {
+                flow_losses::PhotometricReduction::Sum
+            },
             ..LossConfig::default()
         }
     }
@@ -90,6 +101,8 @@ pub struct Trainer {
     /// Epochs done.
     pub epoch: usize,
     pub log: Vec<EpochLog>,
+    /// Time per op over the training steps of this process (not saved).
+    pub profile: stbp_autograd::Profile,
 }
 
 /// Loss terms of one batch.
@@ -198,6 +211,7 @@ impl Trainer {
             adam,
             epoch: 0,
             log: Vec::new(),
+            profile: Default::default(),
         })
     }
 
@@ -229,6 +243,7 @@ impl Trainer {
             adam,
             epoch,
             log,
+            profile: Default::default(),
         })
     }
 
@@ -256,7 +271,7 @@ impl Trainer {
         &mut self,
         items: &[(&Sequence, &crate::data::Sample, View)],
     ) -> Result<Option<BatchLoss>> {
-        let mut tape = Tape::new().with_threads(self.config.threads);
+        let mut tape = Tape::new().with_threads(self.config.threads).with_profile();
         let vars = self.net.params.bind(&mut tape);
         let Some((l, _)) = batch_loss(&self.net, &mut tape, &vars, items, &self.config.loss())?
         else {
@@ -268,6 +283,9 @@ impl Trainer {
             smoothness: value(&tape, l.smoothness),
         };
         let grads = tape.backward(l.total)?;
+        if let Some(p) = tape.profile() {
+            self.profile.merge(p);
+        }
         self.adam.update(&mut self.net.params, &vars, &grads)?;
         Ok(Some(out))
     }
@@ -444,5 +462,22 @@ mod erased {
         fn value(&self) -> Result<toml::Value> {
             toml::Value::try_from(self).map_err(|e| Error::Config(format!("checkpoint: {e}")))
         }
+    }
+}
+
+/// The checkpoint stem for a path that is a run folder or a stem.
+pub fn resolve_checkpoint(path: &Path) -> PathBuf {
+    if path.is_dir() {
+        checkpoint_stem(path)
+    } else {
+        let s = path.to_string_lossy();
+        for ext in [".safetensors", ".toml", ".optim.safetensors"] {
+            if let Some(stem) = s.strip_suffix(ext)
+                && !stem.ends_with(".optim")
+            {
+                return PathBuf::from(stem);
+            }
+        }
+        path.to_path_buf()
     }
 }

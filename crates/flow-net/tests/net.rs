@@ -305,3 +305,27 @@ fn training_lowers_the_loss_on_a_fixed_batch() {
         assert!(last < first, "{kind:?}: loss {first} -> {last}");
     }
 }
+
+#[test]
+fn ground_truth_flow_explains_the_simulated_frames() {
+    // The self-supervised signal and the GT agree on conventions: warping the second
+    // frame by the GT flow brings it closer to the first than zero flow does.
+    let rec = recording(14, 0.4);
+    let seq = Sequence::from_recording("t", &rec, DataConfig::default()).unwrap();
+    let (h, w) = (seq.height, seq.width);
+    let (mut gt_err, mut zero_err) = (0.0, 0.0);
+    for s in &seq.samples {
+        let Ok((u, v)) = flow_eval::gt::gt_for_window(&seq.gt, s.t0, s.t1).unwrap() else {
+            continue;
+        };
+        let mut f: Vec<f32> = u.iter().chain(v.iter()).copied().collect();
+        f.iter_mut()
+            .filter(|x| !x.is_finite())
+            .for_each(|x| *x = 0.0);
+        let (p, z) = flow_net::eval::photometric_errors(&s.i0, &s.i1, &f, h, w).unwrap();
+        gt_err += p;
+        zero_err += z;
+    }
+    eprintln!("photometric error: GT flow {gt_err:.4}, zero flow {zero_err:.4}");
+    assert!(gt_err < 0.8 * zero_err, "GT {gt_err} vs zero {zero_err}");
+}

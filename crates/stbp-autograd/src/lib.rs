@@ -29,5 +29,5 @@ mod tensor;
 pub use error::{Error, Result};
 pub use ops::{Conv2dSpec, ConvTransposeSpec};
 pub use param::{Adam, Init, Params, load_checkpoint, save_checkpoint};
-pub use tape::{Grads, Tape, Var};
+pub use tape::{Grads, Profile, Tape, Var};
 pub use tensor::Tensor;

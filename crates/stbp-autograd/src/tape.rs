@@ -21,10 +21,71 @@ pub(crate) struct Node {
     pub requires_grad: bool,
 }
 
+/// Time spent per op, forward and backward: seconds and calls by op name.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Profile {
+    pub forward: std::collections::BTreeMap<&'static str, (f64, u64)>,
+    pub backward: std::collections::BTreeMap<&'static str, (f64, u64)>,
+}
+
+impl Profile {
+    /// Adds another profile's times to this one.
+    pub fn merge(&mut self, other: &Profile) {
+        for (mine, theirs) in [
+            (&mut self.forward, &other.forward),
+            (&mut self.backward, &other.backward),
+        ] {
+            for (k, (t, n)) in theirs {
+                let e = mine.entry(k).or_insert((0.0, 0));
+                e.0 += t;
+                e.1 += n;
+            }
+        }
+    }
+    pub fn total(&self) -> f64 {
+        self.forward
+            .values()
+            .chain(self.backward.values())
+            .map(|v| v.0)
+            .sum()
+    }
+    /// Rows of (op, forward s, backward s, share of the total), largest first.
+    pub fn rows(&self) -> Vec<(&'static str, f64, f64, f64)> {
+        let mut names: Vec<&'static str> = self
+            .forward
+            .keys()
+            .chain(self.backward.keys())
+            .copied()
+            .collect();
+        names.sort_unstable();
+        names.dedup();
+        let total = self.total().max(1e-12);
+        let mut rows: Vec<_> = names
+            .into_iter()
+            .map(|n| {
+                let f = self.forward.get(n).map_or(0.0, |v| v.0);
+                let b = self.backward.get(n).map_or(0.0, |v| v.0);
+                (n, f, b, (f + b) / total)
+            })
+            .collect();
+        rows.sort_by(|a, b| b.3.total_cmp(&a.3));
+        rows
+    }
+}
+
+#[derive(Debug)]
+struct Clock {
+    last: std::time::Instant,
+    profile: Profile,
+}
+
 #[derive(Debug, Default)]
 pub struct Tape {
     pub(crate) nodes: Vec<Node>,
     no_grad: bool,
+    /// With profiling on: the time of the last recorded node, and the times so far. Each
+    /// op's forward time is the time since the node before it was recorded.
+    clock: Option<Box<Clock>>,
     /// The thread budget: ops run on this pool (none: the caller's thread only).
     pool: Option<std::sync::Arc<rayon::ThreadPool>>,
 }
@@ -60,6 +121,27 @@ impl Tape {
             .map(std::sync::Arc::new);
         self
     }
+    /// Records the time each op takes (forward: since the previous node; backward: its
+    /// gradient computation); read it with [`Tape::profile`].
+    pub fn with_profile(mut self) -> Self {
+        self.clock = Some(Box::new(Clock {
+            last: std::time::Instant::now(),
+            profile: Profile::default(),
+        }));
+        self
+    }
+    pub fn profile(&self) -> Option<&Profile> {
+        self.clock.as_ref().map(|c| &c.profile)
+    }
+    fn tick(&mut self, name: &'static str) {
+        if let Some(c) = &mut self.clock {
+            let now = std::time::Instant::now();
+            let e = c.profile.forward.entry(name).or_insert((0.0, 0));
+            e.0 += (now - c.last).as_secs_f64();
+            e.1 += 1;
+            c.last = now;
+        }
+    }
     /// Runs `f` inside the tape's pool (or on this thread without one).
     pub(crate) fn run<R: Send>(&self, f: impl FnOnce() -> R + Send) -> R {
         match &self.pool {
@@ -80,6 +162,7 @@ impl Tape {
     }
     /// An input (`requires_grad` false) or a parameter (true).
     pub fn leaf(&mut self, value: Tensor, requires_grad: bool) -> Var {
+        self.tick("leaf");
         self.nodes.push(Node {
             value,
             op: Op::Leaf,
@@ -100,6 +183,7 @@ impl Tape {
     }
     /// Records a result; in no-grad mode the op's saved state is dropped.
     pub(crate) fn push(&mut self, value: Tensor, op: Op, parents: Vec<usize>) -> Var {
+        self.tick(op.name());
         let requires_grad = !self.no_grad && parents.iter().any(|&p| self.nodes[p].requires_grad);
         let op = if requires_grad { op } else { Op::Leaf };
         self.nodes.push(Node {
@@ -133,9 +217,16 @@ impl Tape {
             let parent_vals: Vec<&Tensor> =
                 node.parents.iter().map(|&p| &self.nodes[p].value).collect();
             let par = self.parallel();
+            let started = self.clock.is_some().then(std::time::Instant::now);
             let pg = self.run(|| {
                 crate::ops::with_parallel(par, || node.op.backward(&g, &parent_vals, &node.value))
             })?;
+            let name = node.op.name();
+            if let (Some(c), Some(t)) = (&mut self.clock, started) {
+                let e = c.profile.backward.entry(name).or_insert((0.0, 0));
+                e.0 += t.elapsed().as_secs_f64();
+                e.1 += 1;
+            }
             for (&p, gp) in node.parents.iter().zip(pg) {
                 if let Some(gp) = gp
                     && self.nodes[p].requires_grad

@@ -186,6 +186,18 @@ fn a_spiking_conv_layer_trains_its_weights_through_time() {
 
 #[test]
 fn tape_semantics() {
+    // A profiled tape names each op it ran, forward and backward.
+    let mut p = Tape::new().with_profile();
+    let a = p.leaf(Tensor::new(&[2], vec![1.0, -2.0]).unwrap(), true);
+    let r = p.relu(a);
+    let l = p.sum(r);
+    p.backward(l).unwrap();
+    let prof = p.profile().unwrap();
+    assert_eq!(prof.forward.get("relu").map(|v| v.1), Some(1));
+    assert_eq!(prof.backward.get("sum").map(|v| v.1), Some(1));
+    assert!(prof.rows().iter().any(|r| r.0 == "relu"));
+    assert!(Tape::new().profile().is_none());
+
     let mut tape = Tape::no_grad();
     let a = tape.leaf(Tensor::new(&[2], vec![1.0, 2.0]).unwrap(), true);
     let b = tape.mul(a, a).unwrap();

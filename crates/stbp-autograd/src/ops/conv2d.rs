@@ -20,6 +20,8 @@ pub struct Conv2dSpec {
 #[derive(Debug)]
 pub(crate) struct Saved {
     spec: Conv2dSpec,
+    /// Whether the input needs a gradient (not for the network's input spikes).
+    need_x: bool,
 }
 
 pub(super) struct Dims {
@@ -168,7 +170,8 @@ impl Tape {
         };
         self.run(|| super::per_sample(par, &mut out, d.co * hw, ckk * hw, sample));
         let v = Tensor::new(&[d.n, d.co, d.ho, d.wo], out)?;
-        Ok(self.push(v, Op::Conv2d(Saved { spec }), vec![x.0, w.0]))
+        let need_x = self.nodes[x.0].requires_grad;
+        Ok(self.push(v, Op::Conv2d(Saved { spec, need_x }), vec![x.0, w.0]))
     }
 }
 
@@ -177,7 +180,12 @@ pub(super) fn backward(s: &Saved, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Optio
     let d = dims(xt, wt, s.spec)?;
     let (hw, ckk) = (d.ho * d.wo, d.c * d.k * d.k);
     let per_x = d.c * d.h * d.w;
-    let mut gx = vec![0f32; xt.len()];
+    // Without an input gradient, one placeholder value per sample keeps the split.
+    let (mut gx, chunk) = if s.need_x {
+        (vec![0f32; xt.len()], per_x)
+    } else {
+        (vec![0f32; d.n], 1)
+    };
     // Per sample: its input gradient (own block) and its weight gradient, the latter
     // summed afterwards in sample order, so the result does not depend on the thread count.
     let sample = |scratch: &mut [f32], n: usize, gxn: &mut [f32]| -> Vec<f32> {
@@ -189,18 +197,22 @@ pub(super) fn backward(s: &Saved, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Optio
         let cm = MatRef::from_row_major_slice(cols, ckk, hw);
         let gwm = MatMut::from_row_major_slice_mut(&mut gwn, d.co, ckk);
         faer::linalg::matmul::matmul(gwm, Accum::Replace, gy, cm.transpose(), 1.0f32, Par::Seq);
-        let gc = MatMut::from_row_major_slice_mut(gcols, ckk, hw);
-        faer::linalg::matmul::matmul(gc, Accum::Replace, wm.transpose(), gy, 1.0f32, Par::Seq);
-        col2im(&d, s.spec, gcols, gxn);
+        if s.need_x {
+            let gc = MatMut::from_row_major_slice_mut(gcols, ckk, hw);
+            faer::linalg::matmul::matmul(gc, Accum::Replace, wm.transpose(), gy, 1.0f32, Par::Seq);
+            col2im(&d, s.spec, gcols, gxn);
+        }
         gwn
     };
-    let parts = super::per_sample(super::parallel(), &mut gx, per_x, 2 * ckk * hw, sample);
+    let parts = super::per_sample(super::parallel(), &mut gx, chunk, 2 * ckk * hw, sample);
     let mut gw = vec![0f32; d.co * ckk];
     for part in &parts {
         gw.iter_mut().zip(part).for_each(|(a, b)| *a += b);
     }
-    Ok(vec![
-        Some(Tensor::new(xt.shape(), gx)?),
-        Some(Tensor::new(wt.shape(), gw)?),
-    ])
+    let gx = if s.need_x {
+        Some(Tensor::new(xt.shape(), gx)?)
+    } else {
+        None
+    };
+    Ok(vec![gx, Some(Tensor::new(wt.shape(), gw)?)])
 }

@@ -62,14 +62,51 @@ impl Tape {
 /// `out` is the op's output, the spikes.
 pub(super) fn backward(s: &Saved, g: &Tensor, out: &Tensor) -> Result<Vec<Option<Tensor>>> {
     let n = s.u.len().checked_div(s.t).unwrap_or(0);
+    let mut gx = vec![0f32; s.u.len()];
+    // Neurons are independent: split them into blocks (in parallel when the tape has
+    // threads); each block runs its own reverse-time loop, so results do not depend on
+    // the split.
+    const BLOCK: usize = 4096;
+    let blocks: Vec<usize> = (0..n.div_ceil(BLOCK)).collect();
+    let run = |b: usize| -> Vec<f32> {
+        let (lo, hi) = (b * BLOCK, ((b + 1) * BLOCK).min(n));
+        let mut part = vec![0f32; (hi - lo) * s.t];
+        reverse_block(s, g.data(), out.data(), n, lo, hi, &mut part);
+        part
+    };
+    let parts: Vec<Vec<f32>> = if super::parallel() {
+        use rayon::prelude::*;
+        blocks.par_iter().map(|&b| run(b)).collect()
+    } else {
+        blocks.iter().map(|&b| run(b)).collect()
+    };
+    for (b, part) in parts.iter().enumerate() {
+        let (lo, hi) = (b * BLOCK, ((b + 1) * BLOCK).min(n));
+        for t in 0..s.t {
+            gx[t * n + lo..t * n + hi].copy_from_slice(&part[t * (hi - lo)..(t + 1) * (hi - lo)]);
+        }
+    }
+    Ok(vec![Some(Tensor::new(g.shape(), gx)?)])
+}
+
+/// STBP's reverse-time recursion for neurons `lo..hi`; `part` is `[T, hi - lo]`.
+fn reverse_block(
+    s: &Saved,
+    g: &[f32],
+    spikes: &[f32],
+    n: usize,
+    lo: usize,
+    hi: usize,
+    part: &mut [f32],
+) {
     let lif = &s.lif;
     let tau = lif.tau;
-    let mut gx = vec![0f32; s.u.len()];
-    let mut gu_next = vec![0f32; n];
+    let m = hi - lo;
+    let mut gu_next = vec![0f32; m];
     for t in (0..s.t).rev() {
-        for (i, gnext_slot) in gu_next.iter_mut().enumerate() {
-            let k = t * n + i;
-            let (u, o) = (s.u[k], out.data()[k]);
+        for (j, gnext_slot) in gu_next.iter_mut().enumerate() {
+            let k = t * n + lo + j;
+            let (u, o) = (s.u[k], spikes[k]);
             // Partial derivatives of g(u_t, o_t), the carry into u_{t+1}.
             let (dg_du, dg_do) = match lif.reset {
                 Reset::Paper => {
@@ -80,11 +117,10 @@ pub(super) fn backward(s: &Saved, g: &Tensor, out: &Tensor) -> Result<Vec<Option
                 Reset::Soft => (tau, -tau * lif.v_th),
             };
             let gnext = if t + 1 < s.t { *gnext_slot } else { 0.0 };
-            let go = g.data()[k] + gnext * dg_do;
+            let go = g[k] + gnext * dg_do;
             let gu = go * lif.surrogate.grad(u, lif.v_th) + gnext * dg_du;
-            gx[k] = gu;
+            part[t * m + j] = gu;
             *gnext_slot = gu;
         }
     }
-    Ok(vec![Some(Tensor::new(g.shape(), gx)?)])
 }

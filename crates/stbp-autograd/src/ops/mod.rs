@@ -88,6 +88,36 @@ pub(crate) enum Op {
 }
 
 impl Op {
+    /// The op's name in profiles.
+    pub(crate) fn name(&self) -> &'static str {
+        match self {
+            Op::Leaf => "leaf",
+            Op::Add => "add",
+            Op::Sub => "sub",
+            Op::Mul => "mul",
+            Op::Scale(..) => "scale",
+            Op::AddScalar => "add_scalar",
+            Op::Abs => "abs",
+            Op::Tanh => "tanh",
+            Op::LeakyRelu(..) => "leaky_relu",
+            Op::SliceT { .. } => "slice_t",
+            Op::Diff { .. } => "diff",
+            Op::Powf(..) => "powf",
+            Op::Relu => "relu",
+            Op::Concat { .. } => "concat",
+            Op::Upsample2 => "upsample2",
+            Op::Reshape => "reshape",
+            Op::SumSteps => "sum_steps",
+            Op::Warp => "warp",
+            Op::Sum => "sum",
+            Op::Mean => "mean",
+            Op::Conv2d(..) => "conv2d",
+            Op::ConvTranspose2d(..) => "conv_transpose2d",
+            Op::UpsampleBilinear { .. } => "upsample_bilinear",
+            Op::Lif(..) => "lif",
+        }
+    }
+
     /// Gradients for the parents, given the output gradient `g`.
     pub(crate) fn backward(
         &self,

@@ -1,0 +1,216 @@
+//! `spikeflow demo`, the README's main job: simulate a short test sequence, slice it
+//! adaptively, predict flow with the shipped weights (compiled into the binary) by
+//! event-driven inference, evaluate against the simulator's exact ground truth beside zero
+//! flow and a classical baseline, and write a report with pictures. `--train` trains a
+//! network for a short budget instead of loading the shipped one.
+
+use anyhow::{Context, Result};
+use dvs_events::{Recording, Resolution, png, repr};
+use flow_eval::colour::{error_to_gray, flow_to_rgb};
+use flow_net::baseline::{HpfLk, LkConfig};
+use flow_net::data::{DataConfig, Sequence};
+use flow_net::eval::{self, Engine};
+use flow_net::train::{TrainConfig, Trainer};
+use ndarray::Array2;
+use std::path::Path;
+use std::time::Instant;
+
+const WEIGHTS: &[u8] = include_bytes!("../../../weights/default.safetensors");
+const OPTIM: &[u8] = include_bytes!("../../../weights/default.optim.safetensors");
+const CONFIG: &[u8] = include_bytes!("../../../weights/default.toml");
+const TRAIN_CONFIG: &str = include_str!("../../../configs/default.toml");
+
+fn simulate(preset: &str, size: u16, seed: u64, secs: f64, name: &str) -> Result<Recording> {
+    let scene = dvs_sim::presets::preset(preset, size, size, seed)?;
+    let cfg = dvs_sim::SensorConfig {
+        seed,
+        ..dvs_sim::SensorConfig::default()
+    };
+    let bar = indicatif::ProgressBar::new(1000);
+    bar.set_message(format!("simulating {name}"));
+    let sim = dvs_sim::Simulation::run_with_progress(scene, &cfg, secs, |f| {
+        bar.set_position((f * 1000.0) as u64)
+    })?;
+    bar.finish_and_clear();
+    Ok(Recording {
+        path: name.into(),
+        format: dvs_events::Format::Rpg,
+        resolution: sim.resolution(),
+        events: sim.events.clone(),
+        frames: sim.frames.clone(),
+        imu: Vec::new(),
+        flow: sim.frame_flows(1),
+    })
+}
+
+fn plane(f: &[f32], c: usize, h: usize, w: usize) -> Result<Array2<f32>> {
+    Ok(Array2::from_shape_vec(
+        (h, w),
+        f[c * h * w..(c + 1) * h * w].to_vec(),
+    )?)
+}
+
+pub fn run(out: &Path, seed: u64, train: bool) -> Result<()> {
+    let t0 = Instant::now();
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    println!(
+        "[1/6] simulating 1.5 s of the indoor-flying scene at 128 x 128 (seed {seed}), exact ground truth"
+    );
+    let rec = simulate("indoor-flying", 128, 300 + seed, 1.5, "demo test sequence")?;
+    println!(
+        "      {} events, {} gray frames",
+        rec.events.len(),
+        rec.frames.len()
+    );
+
+    println!("[2/6] loading the network");
+    let wdir = out.join("weights");
+    let (net, cfg) = if train {
+        let mut cfg: TrainConfig = toml::from_str(TRAIN_CONFIG)?;
+        cfg.epochs = 3;
+        cfg.batches_per_epoch = Some(8);
+        let tr = simulate("driving", 128, 100 + seed, 4.0, "training sequence")?;
+        let seqs = vec![Sequence::from_recording("demo-train", &tr, cfg.data)?];
+        let mut t = Trainer::new(cfg.clone())?;
+        t.train(&seqs, &seqs, &out.join("train"), true)?;
+        println!(
+            "      trained {} epochs of {} batches in {:.0} s (checkpoint in {})",
+            cfg.epochs,
+            8,
+            t0.elapsed().as_secs_f64(),
+            out.join("train").display()
+        );
+        (t.net, cfg)
+    } else {
+        std::fs::create_dir_all(&wdir)?;
+        for (name, bytes) in [
+            ("default.safetensors", WEIGHTS),
+            ("default.optim.safetensors", OPTIM),
+            ("default.toml", CONFIG),
+        ] {
+            dvs_events::write_file(&wdir.join(name), |w| std::io::Write::write_all(w, bytes))?;
+        }
+        let t = Trainer::resume(&wdir.join("default")).context("loading the shipped weights")?;
+        println!(
+            "      shipped weights ({} epochs, `cargo xtask train-default`), {:?} network, widths {:?}",
+            t.epoch, t.net.config.kind, t.net.config.widths
+        );
+        (t.net, t.config)
+    };
+
+    println!("[3/6] slicing ({})", cfg.data.slicing.name());
+    let seq = Sequence::from_recording("demo", &rec, DataConfig { ..cfg.data })?;
+    let (per, most, ms) = seq.slice_stats();
+    println!(
+        "      {} frame pairs, {per:.1} slices each (at most {most}), mean slice {ms:.2} ms",
+        seq.samples.len()
+    );
+
+    println!("[4/6] event-driven inference and evaluation against the ground truth");
+    let protocol = eval::protocol_for("synthetic", "demo", 1);
+    let report = eval::evaluate(&net, &seq, Engine::EventDriven, &protocol, None, true)?;
+    let mut lk = HpfLk::new(&seq, LkConfig::default());
+    let lk_scores = eval::score(&seq, &protocol, &eval::chosen(&seq, None), false, |s| {
+        lk.predict(&seq, s)
+    })?;
+
+    println!("[5/6] pictures");
+    let (h, w) = (seq.height, seq.width);
+    let res = Resolution::new(w as u16, h as u16);
+    let k = seq.samples.len() / 2;
+    let s = &seq.samples[k];
+    let window = seq.events.time_range(s.t0, s.t1);
+    png::save_polarity(
+        &out.join("events.png"),
+        repr::count_image(window, res)?.view(),
+    )?;
+    png::save_gray8(&out.join("aps.png"), &rec.frames[s.frame].image)?;
+    for (i, c) in s.slices.iter().take(3).enumerate() {
+        let vf = repr::virtual_frame(seq.events.time_range(c.t0, c.t1), res)?;
+        png::save_magnitude_gray(&out.join(format!("slice-{i}.png")), vf.view())?;
+    }
+    let mut pred = eval::Predictor::new(&net, Engine::EventDriven, h, w)?;
+    let f = pred.sample(s)?;
+    let (pu, pv) = (plane(&f, 0, h, w)?, plane(&f, 1, h, w)?);
+    let (gu, gv) = flow_eval::gt::gt_for_window(&seq.gt, s.t0, s.t1)?
+        .map_err(|e| anyhow::anyhow!("no ground truth for the pictured window: {e:?}"))?;
+    let max = gu
+        .iter()
+        .zip(gv.iter())
+        .filter(|(a, b)| a.is_finite() && b.is_finite())
+        .map(|(a, b)| a.hypot(*b))
+        .fold(0.5f32, f32::max);
+    png::save_rgb(
+        &out.join("flow-predicted.png"),
+        w as u32,
+        h as u32,
+        &flow_to_rgb(&pu, &pv, max),
+    )?;
+    let gz = |a: &Array2<f32>| a.mapv(|x| if x.is_finite() { x } else { 0.0 });
+    png::save_rgb(
+        &out.join("flow-ground-truth.png"),
+        w as u32,
+        h as u32,
+        &flow_to_rgb(&gz(&gu), &gz(&gv), max),
+    )?;
+    let ee = Array2::from_shape_fn((h, w), |(y, x)| {
+        let (a, b) = (gu[[y, x]], gv[[y, x]]);
+        if a.is_finite() && b.is_finite() {
+            (pu[[y, x]] - a).hypot(pv[[y, x]] - b)
+        } else {
+            0.0
+        }
+    });
+    png::save_gray8(&out.join("error.png"), &error_to_gray(&ee, 2.0 * max))?;
+
+    println!("[6/6] report");
+    let fmt = |a: Option<flow_eval::metrics::Aggregate>| {
+        a.map_or("-".into(), |m| {
+            format!(
+                "{:.3} | {:.1} | {:.1}",
+                m.aee,
+                100.0 * m.outliers,
+                100.0 * m.acc1
+            )
+        })
+    };
+    let mut md = format!(
+        "# spikeflow demo\n\nA 1.5 s simulated indoor-flying sequence (128 x 128, seed {seed}), {} events, {} frame pairs; \
+         {} slicing: {per:.1} slices per frame pair, mean slice {ms:.2} ms. Network: {}. Wall time {:.1} s.\n\n\
+         ## Flow against the exact ground truth (dt = 1 frame, pixels with events)\n\n| method | AEE | outliers % | 1-px accuracy % |\n|---|---|---|---|\n\
+         | zero flow | {} |\n| HPF + Lucas-Kanade | {} |\n| SNN (event-driven) | {} |\n\n\
+         Photometric error (mean Charbonnier of I0 - warped I1): predicted {:.4}, zero flow {:.4}.\n\n\
+         Inference: {:.2} ms per slice of {:.2} ms on one core ({} slices).\n\n## Energy (SNN paper Table 2)\n\n{}\n\
+         Pictures: `events.png` (ON red, OFF blue, frame pair {k}), `aps.png`, `slice-*.png` (its first slices), \
+         `flow-predicted.png` and `flow-ground-truth.png` (same colour scale), `error.png` (end-point error).\n",
+        rec.events.len(),
+        seq.samples.len(),
+        seq.config.slicing.name(),
+        if train {
+            "trained here for 3 x 8 batches (--train)"
+        } else {
+            "the shipped weights (weights/default.*)"
+        },
+        t0.elapsed().as_secs_f64(),
+        fmt(report.zero_flow),
+        fmt(lk_scores.metrics),
+        fmt(report.metrics),
+        report.photometric,
+        report.photometric_zero,
+        report.ms_per_slice,
+        report.mean_slice_ms,
+        report.slices,
+        eval::table2_markdown(std::slice::from_ref(&report)),
+    );
+    md = md.replace("\n\n\n", "\n\n");
+    let p = out.join("report.md");
+    dvs_events::write_file(&p, |w| std::io::Write::write_all(w, md.as_bytes()))?;
+    print!("{md}");
+    println!(
+        "\nwrote {} and pictures in {} ({:.1} s)",
+        p.display(),
+        out.display(),
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(())
+}

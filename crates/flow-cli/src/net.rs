@@ -1,0 +1,368 @@
+//! `spikeflow train`, `eval`, `infer` and `energy`: the network commands.
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, ValueEnum};
+use flow_net::data::{DataConfig, Sequence, Slicing};
+use flow_net::datasets::{self, Manifest};
+use flow_net::eval::{self, Engine, Predictor, SeqReport};
+use flow_net::train::{TrainConfig, Trainer, checkpoint_stem, resolve_checkpoint};
+use flow_net::{FlowNet, Kind, NetConfig};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum SlicingArg {
+    Adaptive,
+    PerFrame,
+    ConstantTime,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum KindArg {
+    Spiking,
+    Analog,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum EngineArg {
+    EventDriven,
+    Dense,
+}
+
+#[derive(Args)]
+pub struct TrainArgs {
+    /// A TOML of flow_net::train::TrainConfig (overrides --preset).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Network preset: small or paper.
+    #[arg(long, default_value = "small")]
+    preset: String,
+    /// Training datasets (names in datasets.toml).
+    #[arg(long, num_args = 1..)]
+    data: Vec<String>,
+    /// Validation datasets.
+    #[arg(long, num_args = 1..)]
+    val: Vec<String>,
+    #[arg(long, value_enum)]
+    kind: Option<KindArg>,
+    #[arg(long, value_enum)]
+    slicing: Option<SlicingArg>,
+    /// constant-time slicing: interval in ms.
+    #[arg(long, default_value_t = 5.0)]
+    slice_ms: f64,
+    #[arg(long)]
+    epochs: Option<usize>,
+    #[arg(long)]
+    batches_per_epoch: Option<usize>,
+    #[arg(long)]
+    batch: Option<usize>,
+    #[arg(long)]
+    lr: Option<f32>,
+    #[arg(long)]
+    seed: Option<u64>,
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Weight of the smoothness term (the paper: 0.5).
+    #[arg(long)]
+    lambda: Option<f32>,
+    /// Photometric penalty averaged over valid pixels instead of summed (the paper).
+    #[arg(long)]
+    photometric_mean: bool,
+    /// Continue from the checkpoint in --out.
+    #[arg(long)]
+    resume: bool,
+    /// Where datasets live (default: datasets.toml's).
+    #[arg(long)]
+    data_dir: Option<PathBuf>,
+    #[arg(long, default_value = "runs/train")]
+    out: PathBuf,
+}
+
+fn slicing(s: SlicingArg, ms: f64) -> Slicing {
+    match s {
+        SlicingArg::Adaptive => Slicing::Adaptive,
+        SlicingArg::PerFrame => Slicing::PerFrame,
+        SlicingArg::ConstantTime => Slicing::ConstantTime {
+            dt_us: (ms * 1e3).round() as i64,
+        },
+    }
+}
+
+/// Loads `names` as sequences with `data`'s slicing.
+pub fn load(
+    m: &Manifest,
+    names: &[String],
+    dir: &Path,
+    data: DataConfig,
+) -> Result<Vec<(Sequence, flow_eval::protocol::EvalConfig)>> {
+    names
+        .iter()
+        .map(|n| {
+            let t = Instant::now();
+            let s = datasets::sequence(m, n, dir, data).with_context(|| format!("loading {n}"))?;
+            let (per, most, ms) = s.0.slice_stats();
+            eprintln!(
+                "{n}: {} samples of {}x{}, {per:.1} slices per sample (at most {most}), mean slice {ms:.2} ms, loaded in {:.1} s",
+                s.0.samples.len(),
+                s.0.width,
+                s.0.height,
+                t.elapsed().as_secs_f64()
+            );
+            Ok(s)
+        })
+        .collect()
+}
+
+pub fn train(a: TrainArgs) -> Result<()> {
+    let m = Manifest::repository()?;
+    let dir = m.data_dir(a.data_dir.as_deref());
+    let mut trainer = if a.resume {
+        let stem = checkpoint_stem(&a.out);
+        let mut t =
+            Trainer::resume(&stem).with_context(|| format!("resuming from {}", stem.display()))?;
+        if let Some(e) = a.epochs {
+            t.config.epochs = e;
+        }
+        eprintln!("resuming after epoch {} of {}", t.epoch, t.config.epochs);
+        t
+    } else {
+        let mut c = match &a.config {
+            Some(p) => {
+                let text = std::fs::read_to_string(p)
+                    .with_context(|| format!("reading {}", p.display()))?;
+                toml::from_str::<TrainConfig>(&text)
+                    .with_context(|| format!("parsing {}", p.display()))?
+            }
+            None => TrainConfig::new(NetConfig::preset(&a.preset)?),
+        };
+        if !a.data.is_empty() {
+            c.train = a.data.clone();
+        }
+        if !a.val.is_empty() {
+            c.val = a.val.clone();
+        }
+        if let Some(k) = a.kind {
+            c.net.kind = match k {
+                KindArg::Spiking => Kind::Spiking,
+                KindArg::Analog => Kind::Analog,
+            };
+        }
+        if let Some(s) = a.slicing {
+            c.data.slicing = slicing(s, a.slice_ms);
+        }
+        c.epochs = a.epochs.unwrap_or(c.epochs);
+        c.batches_per_epoch = a.batches_per_epoch.or(c.batches_per_epoch);
+        c.batch = a.batch.unwrap_or(c.batch);
+        c.lr = a.lr.unwrap_or(c.lr);
+        c.seed = a.seed.unwrap_or(c.seed);
+        c.threads = a.threads.unwrap_or(c.threads);
+        c.photometric_mean |= a.photometric_mean;
+        c.lambda = a.lambda.unwrap_or(c.lambda);
+        Trainer::new(c)?
+    };
+    let c = trainer.config.clone();
+    let train: Vec<Sequence> = load(&m, &c.train, &dir, c.data)?
+        .into_iter()
+        .map(|s| s.0)
+        .collect();
+    let val: Vec<Sequence> = load(&m, &c.val, &dir, c.data)?
+        .into_iter()
+        .map(|s| s.0)
+        .collect();
+    let net = &trainer.net;
+    eprintln!(
+        "{:?} network, widths {:?}, {} weights, {:.3e} dense MACs per step at {}x{}; training {} epochs, batch {}, lr {}",
+        c.net.kind,
+        c.net.widths,
+        net.params.count(),
+        net.dense_macs(c.net.height, c.net.width) as f64,
+        c.net.width,
+        c.net.height,
+        c.epochs,
+        c.batch,
+        c.lr
+    );
+    let t = Instant::now();
+    trainer.train(&train, &val, &a.out, true)?;
+    let total = trainer.profile.total();
+    if total > 0.0 {
+        eprintln!("time per op over the training steps ({total:.1} s on the tape):");
+        for (op, f, b, share) in trainer.profile.rows().iter().take(10) {
+            eprintln!(
+                "  {op:<18} forward {f:>8.2} s  backward {b:>8.2} s  {:>5.1} %",
+                100.0 * share
+            );
+        }
+    }
+    eprintln!(
+        "trained to epoch {} in {:.1} s; checkpoint {}",
+        trainer.epoch,
+        t.elapsed().as_secs_f64(),
+        checkpoint_stem(&a.out).display()
+    );
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct EvalArgs {
+    /// A run folder or checkpoint stem.
+    #[arg(long)]
+    checkpoint: PathBuf,
+    #[arg(long, num_args = 1.., required = true)]
+    data: Vec<String>,
+    /// Prediction window in gray frames (1 or 4).
+    #[arg(long, default_value_t = 1)]
+    dt: usize,
+    #[arg(long, value_enum, default_value = "event-driven")]
+    engine: EngineArg,
+    /// Slicing at evaluation (default: the checkpoint's).
+    #[arg(long, value_enum)]
+    slicing: Option<SlicingArg>,
+    #[arg(long, default_value_t = 5.0)]
+    slice_ms: f64,
+    /// At most this many frame pairs per sequence (evenly spread).
+    #[arg(long)]
+    max_samples: Option<usize>,
+    #[arg(long)]
+    data_dir: Option<PathBuf>,
+    /// Also write the reports as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+/// The network and training configuration of a checkpoint.
+pub fn load_checkpoint(path: &Path) -> Result<(FlowNet, TrainConfig)> {
+    let stem = resolve_checkpoint(path);
+    let t =
+        Trainer::resume(&stem).with_context(|| format!("loading checkpoint {}", stem.display()))?;
+    Ok((t.net, t.config))
+}
+
+pub fn evaluate(a: &EvalArgs) -> Result<Vec<SeqReport>> {
+    if !(a.dt == 1 || a.dt == 4) {
+        bail!("--dt must be 1 or 4, got {}", a.dt);
+    }
+    let (net, cfg) = load_checkpoint(&a.checkpoint)?;
+    let m = Manifest::repository()?;
+    let dir = m.data_dir(a.data_dir.as_deref());
+    let mut data = cfg.data;
+    data.dt_frames = a.dt;
+    if let Some(s) = a.slicing {
+        data.slicing = slicing(s, a.slice_ms);
+    }
+    let engine = match a.engine {
+        EngineArg::EventDriven => Engine::EventDriven,
+        EngineArg::Dense => Engine::Dense,
+    };
+    let engine = if net.config.kind == Kind::Analog {
+        Engine::Dense
+    } else {
+        engine
+    };
+    let mut out = Vec::new();
+    for (seq, protocol) in load(&m, &a.data, &dir, data)? {
+        out.push(eval::evaluate(
+            &net,
+            &seq,
+            engine,
+            &protocol,
+            a.max_samples,
+            true,
+        )?);
+    }
+    if let Some(p) = &a.json {
+        let json = serde_json::to_vec_pretty(&out)?;
+        dvs_events::write_file(p, |w| std::io::Write::write_all(w, &json))?;
+    }
+    Ok(out)
+}
+
+pub fn eval_cmd(a: EvalArgs) -> Result<()> {
+    let reports = evaluate(&a)?;
+    println!("{}", eval::table1_markdown(&reports));
+    for r in &reports {
+        println!(
+            "{}: {} slices, {:.1} steps each, {:.2} ms of inference per slice of {:.2} ms ({:?}), protocol: {}",
+            r.name, r.slices, r.mean_steps, r.ms_per_slice, r.mean_slice_ms, r.engine, r.protocol
+        );
+    }
+    Ok(())
+}
+
+pub fn energy_cmd(a: EvalArgs) -> Result<()> {
+    let reports = evaluate(&a)?;
+    println!("{}", eval::table2_markdown(&reports));
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct InferArgs {
+    #[arg(long)]
+    checkpoint: PathBuf,
+    /// A recording (RPG folder, AEDAT 4, MVSEC `_data.hdf5`, .npz) with gray frames.
+    recording: PathBuf,
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long, value_enum, default_value = "event-driven")]
+    engine: EngineArg,
+    /// At most this many slices.
+    #[arg(long)]
+    max_slices: Option<usize>,
+}
+
+pub fn infer(a: InferArgs) -> Result<()> {
+    let (net, cfg) = load_checkpoint(&a.checkpoint)?;
+    let rec = dvs_events::Recording::open(&a.recording)?;
+    let seq = Sequence::from_recording(&a.recording.to_string_lossy(), &rec, cfg.data)?;
+    let engine = match (a.engine, net.config.kind) {
+        (_, Kind::Analog) | (EngineArg::Dense, _) => Engine::Dense,
+        _ => Engine::EventDriven,
+    };
+    let (h, w) = (seq.height, seq.width);
+    let mut pred = Predictor::new(&net, engine, h, w)?;
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let slices: Vec<_> = seq.samples.iter().flat_map(|s| s.slices.iter()).collect();
+    let n = a.max_slices.unwrap_or(slices.len()).min(slices.len());
+    let bar = indicatif::ProgressBar::new(n as u64);
+    let mut index = String::from("slice,t0_us,t1_us,steps,spikes,file\n");
+    for (i, c) in slices.iter().take(n).enumerate() {
+        let f = pred.slice(&c.active, c.steps, c.t1 - c.t0)?;
+        let arr = ndarray::Array3::from_shape_vec((2, h, w), f)?;
+        let name = format!("flow_{i:05}");
+        let npy = a.out.join(format!("{name}.npy"));
+        let tmp = dvs_events::temp_sibling(&npy);
+        ndarray_npy::write_npy(&tmp, &arr).with_context(|| format!("writing {}", npy.display()))?;
+        std::fs::rename(&tmp, &npy)?;
+        let (u, v) = (
+            arr.index_axis(ndarray::Axis(0), 0).to_owned(),
+            arr.index_axis(ndarray::Axis(0), 1).to_owned(),
+        );
+        let max = u
+            .iter()
+            .zip(v.iter())
+            .map(|(a, b)| a.hypot(*b))
+            .fold(0.0f32, f32::max)
+            .max(1e-3);
+        let rgb = flow_eval::colour::flow_to_rgb(&u, &v, max);
+        dvs_events::png::save_rgb(&a.out.join(format!("{name}.png")), w as u32, h as u32, &rgb)?;
+        index += &format!(
+            "{i},{},{},{},{},{name}.npy\n",
+            c.t0,
+            c.t1,
+            c.steps,
+            c.active.len()
+        );
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let p = a.out.join("slices.csv");
+    dvs_events::write_file(&p, |w| std::io::Write::write_all(w, index.as_bytes()))?;
+    println!(
+        "{n} slices: flow as .npy [2, {h}, {w}] (u, v in pixels over the slice) and colour PNGs in {}; {:.2} ms per slice ({:?}) for slices of {:.2} ms on average",
+        a.out.display(),
+        pred.slice_seconds * 1e3 / pred.slices.max(1) as f64,
+        engine,
+        pred.slice_duration_us as f64 / 1e3 / pred.slices.max(1) as f64
+    );
+    Ok(())
+}

@@ -1,0 +1,188 @@
+//! A classical event-based baseline for Table 1: Lucas-Kanade (1981) between high-pass
+//! filter reconstructions (thesis eq. 4.1) of the event stream at the two frame times.
+//! Each reconstruction is smoothed by a 3 x 3 box; the flow solves the 2 x 2 normal
+//! equations of the brightness constancy over a `(2r + 1)²` window, refined by
+//! `iterations` warps of the second image, and is zero where the structure tensor's
+//! smaller eigenvalue is below `min_eig` (no texture: the aperture problem).
+
+use crate::data::{Sample, Sequence};
+use crate::error::Result;
+use dvs_events::Resolution;
+use dvs_events::repr::HighPassFilter;
+use stbp_autograd::{Tape, Tensor};
+
+/// Lucas-Kanade settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LkConfig {
+    /// High-pass cut-off α, rad/s.
+    pub alpha: f64,
+    pub radius: usize,
+    pub iterations: usize,
+    pub min_eig: f32,
+}
+
+impl Default for LkConfig {
+    fn default() -> Self {
+        LkConfig {
+            alpha: 10.0,
+            radius: 3,
+            iterations: 3,
+            min_eig: 1e-3,
+        }
+    }
+}
+
+fn box3(img: &[f32], h: usize, w: usize) -> Vec<f32> {
+    let mut out = vec![0f32; h * w];
+    for y in 0..h {
+        for x in 0..w {
+            let (mut s, mut n) = (0.0, 0.0);
+            for yy in y.saturating_sub(1)..(y + 2).min(h) {
+                for xx in x.saturating_sub(1)..(x + 2).min(w) {
+                    s += img[yy * w + xx];
+                    n += 1.0;
+                }
+            }
+            out[y * w + x] = s / n;
+        }
+    }
+    out
+}
+
+/// Dense Lucas-Kanade flow `[2, H, W]` from image `a` to image `b`.
+pub fn lucas_kanade(a: &[f32], b: &[f32], h: usize, w: usize, cfg: &LkConfig) -> Result<Vec<f32>> {
+    let (a, b) = (box3(a, h, w), box3(b, h, w));
+    let grad = |img: &[f32], y: usize, x: usize| -> (f32, f32) {
+        let at = |yy: usize, xx: usize| img[yy * w + xx];
+        let gx = (at(y, (x + 1).min(w - 1)) - at(y, x.saturating_sub(1))) / 2.0;
+        let gy = (at((y + 1).min(h - 1), x) - at(y.saturating_sub(1), x)) / 2.0;
+        (gx, gy)
+    };
+    let mut flow = vec![0f32; 2 * h * w];
+    let r = cfg.radius as isize;
+    for _ in 0..cfg.iterations.max(1) {
+        // b warped by the current flow, through the same bilinear sampler as the loss.
+        let mut tape = Tape::no_grad();
+        let bi = tape.leaf(Tensor::new(&[1, 1, h, w], b.clone())?, false);
+        let fi = tape.leaf(Tensor::new(&[1, 2, h, w], flow.clone())?, false);
+        let wv = tape.warp(bi, fi)?;
+        let warped = tape.value(wv).data().to_vec();
+        let mask = tape.warp_mask(fi)?;
+        let mut next = flow.clone();
+        for y in 0..h {
+            for x in 0..w {
+                let (mut sxx, mut sxy, mut syy, mut sxt, mut syt) = (0f32, 0f32, 0f32, 0f32, 0f32);
+                for dy in -r..=r {
+                    for dx in -r..=r {
+                        let (yy, xx) = (y as isize + dy, x as isize + dx);
+                        if yy < 0 || xx < 0 || yy >= h as isize || xx >= w as isize {
+                            continue;
+                        }
+                        let (yy, xx) = (yy as usize, xx as usize);
+                        let k = yy * w + xx;
+                        if mask.data()[k] == 0.0 {
+                            continue;
+                        }
+                        let (gx, gy) = grad(&a, yy, xx);
+                        let it = warped[k] - a[k];
+                        sxx += gx * gx;
+                        sxy += gx * gy;
+                        syy += gy * gy;
+                        sxt += gx * it;
+                        syt += gy * it;
+                    }
+                }
+                let tr = sxx + syy;
+                let det = sxx * syy - sxy * sxy;
+                let min_eig = tr / 2.0 - ((tr * tr / 4.0 - det).max(0.0)).sqrt();
+                if min_eig < cfg.min_eig || det.abs() < 1e-12 {
+                    continue;
+                }
+                let du = -(syy * sxt - sxy * syt) / det;
+                let dv = -(sxx * syt - sxy * sxt) / det;
+                let k = y * w + x;
+                next[k] += du.clamp(-2.0, 2.0);
+                next[h * w + k] += dv.clamp(-2.0, 2.0);
+            }
+        }
+        flow = next;
+    }
+    Ok(flow)
+}
+
+/// Runs the high-pass filter over a sequence's events and predicts each sample's flow.
+#[derive(Debug)]
+pub struct HpfLk {
+    filter: HighPassFilter,
+    fed: usize,
+    pub config: LkConfig,
+}
+
+impl HpfLk {
+    pub fn new(seq: &Sequence, config: LkConfig) -> Self {
+        let res = Resolution::new(seq.width as u16, seq.height as u16);
+        let t0 = seq.events.timestamps().first().copied().unwrap_or(0);
+        HpfLk {
+            filter: HighPassFilter::new(res, config.alpha, t0),
+            fed: 0,
+            config,
+        }
+    }
+    /// Flow `[2, H, W]` over `sample`'s window; samples must come in time order.
+    pub fn predict(&mut self, seq: &Sequence, sample: &Sample) -> Result<Vec<f32>> {
+        let ev = seq.events.as_slice();
+        let upto = |t: i64| ev.t.partition_point(|&x| x < t);
+        let (a_end, b_end) = (upto(sample.t0), upto(sample.t1));
+        if a_end > self.fed {
+            self.filter.update(
+                ev.get_range(self.fed..a_end)
+                    .unwrap_or_else(|| dvs_events::EventSlice::empty()),
+            )?;
+            self.fed = a_end;
+        }
+        let a = self.filter.image_at(sample.t0);
+        if b_end > self.fed {
+            self.filter.update(
+                ev.get_range(self.fed..b_end)
+                    .unwrap_or_else(|| dvs_events::EventSlice::empty()),
+            )?;
+            self.fed = b_end;
+        }
+        let b = self.filter.image_at(sample.t1);
+        let (a, b): (Vec<f32>, Vec<f32>) =
+            (a.iter().copied().collect(), b.iter().copied().collect());
+        lucas_kanade(&a, &b, seq.height, seq.width, &self.config)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lucas_kanade_recovers_a_subpixel_shift_of_a_smooth_pattern() {
+        let (h, w) = (32, 32);
+        let img = |dx: f32, dy: f32| -> Vec<f32> {
+            (0..h * w)
+                .map(|k| {
+                    let (y, x) = ((k / w) as f32 - dy, (k % w) as f32 - dx);
+                    (x * 0.35).sin() * (y * 0.3).cos()
+                })
+                .collect()
+        };
+        // b(x) = a(x - d): the pattern moved by d = (0.6, -0.4).
+        let (a, b) = (img(0.0, 0.0), img(0.6, -0.4));
+        let f = lucas_kanade(&a, &b, h, w, &LkConfig::default()).unwrap();
+        let k = 16 * w + 16;
+        assert!((f[k] - 0.6).abs() < 0.1, "u = {}", f[k]);
+        assert!((f[h * w + k] + 0.4).abs() < 0.1, "v = {}", f[h * w + k]);
+        // A flat image has no texture: zero flow.
+        let flat = vec![0.5f32; h * w];
+        assert!(
+            lucas_kanade(&flat, &flat, h, w, &LkConfig::default())
+                .unwrap()
+                .iter()
+                .all(|v| *v == 0.0)
+        );
+    }
+}

@@ -1,0 +1,197 @@
+//! `cargo xtask regress`: fixed-seed quick runs of simulation, slicing, a short training
+//! and an evaluation of the shipped weights, compared against `tests/baselines/
+//! regress.json` with the tolerances stated there; fails on a regression. `--bless`
+//! rewrites the baselines (deliberately, in a commit that says why).
+
+use anyhow::{Context, Result, bail};
+use flow_net::data::{DataConfig, Sequence};
+use flow_net::eval::{self, Engine};
+use flow_net::train::{TrainConfig, Trainer};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Baseline {
+    pub value: f64,
+    /// Allowed relative deviation.
+    pub rel_tol: f64,
+    pub what: String,
+}
+
+fn recording(preset: &str, size: u16, seed: u64, secs: f64) -> Result<dvs_events::Recording> {
+    let scene = dvs_sim::presets::preset(preset, size, size, seed)?;
+    let cfg = dvs_sim::SensorConfig {
+        seed,
+        ..dvs_sim::SensorConfig::default()
+    };
+    let sim = dvs_sim::Simulation::run(scene, &cfg, secs)?;
+    Ok(dvs_events::Recording {
+        path: format!("regress-{preset}").into(),
+        format: dvs_events::Format::Rpg,
+        resolution: sim.resolution(),
+        events: sim.events.clone(),
+        frames: sim.frames.clone(),
+        imu: Vec::new(),
+        flow: sim.frame_flows(1),
+    })
+}
+
+/// The measured values, by name, with their tolerance and meaning.
+pub fn measure(root: &Path) -> Result<BTreeMap<String, Baseline>> {
+    let mut m = BTreeMap::new();
+    let mut put = |k: &str, value: f64, rel_tol: f64, what: &str| {
+        m.insert(
+            k.to_string(),
+            Baseline {
+                value,
+                rel_tol,
+                what: what.into(),
+            },
+        );
+    };
+    // Simulation and slicing.
+    let rec = recording("indoor-flying", 64, 7, 0.5)?;
+    let on = rec.events.iter().filter(|e| e.polarity.is_on()).count();
+    put(
+        "sim.events",
+        rec.events.len() as f64,
+        0.02,
+        "events of 0.5 s of indoor-flying at 64 x 64, seed 7",
+    );
+    put(
+        "sim.on_share",
+        on as f64 / rec.events.len().max(1) as f64,
+        0.02,
+        "share of ON events",
+    );
+    let seq = Sequence::from_recording("regress", &rec, DataConfig::default())?;
+    let (per, _, ms) = seq.slice_stats();
+    put(
+        "slice.per_frame",
+        per,
+        0.05,
+        "adaptive slices per frame pair",
+    );
+    put(
+        "slice.mean_ms",
+        ms,
+        0.05,
+        "mean adaptive slice duration, ms",
+    );
+    // The shipped weights: their configuration is the committed one, and their accuracy.
+    let shipped =
+        Trainer::resume(&root.join("weights/default")).context("loading weights/default")?;
+    let committed = crate::repro::default_config(root)?;
+    if shipped.config != committed {
+        bail!(
+            "weights/default.* were not trained from configs/default.toml: run `cargo xtask train-default`"
+        );
+    }
+    let protocol = eval::protocol_for("synthetic", "regress", 1);
+    let r = eval::evaluate(
+        &shipped.net,
+        &seq,
+        Engine::EventDriven,
+        &protocol,
+        None,
+        false,
+    )?;
+    let aee = r.metrics.map_or(f64::NAN, |a| a.aee);
+    put(
+        "eval.aee",
+        aee,
+        0.03,
+        "AEE of the shipped weights on that sequence",
+    );
+    put(
+        "eval.zero_aee",
+        r.zero_flow.map_or(f64::NAN, |a| a.aee),
+        0.02,
+        "zero-flow AEE on it",
+    );
+    put(
+        "eval.activity",
+        r.energy.map_or(f64::NAN, |e| e.spike_activity),
+        0.05,
+        "spike activity",
+    );
+    // A short fixed-seed training of a tiny network.
+    let mut cfg: TrainConfig = committed.clone();
+    cfg.net.widths = [4, 6, 8, 8];
+    cfg.net.height = 32;
+    cfg.net.width = 32;
+    cfg.batch = 2;
+    cfg.epochs = 1;
+    cfg.batches_per_epoch = Some(4);
+    cfg.threads = 1;
+    let dir = tempfile_dir()?;
+    let mut t = Trainer::new(cfg)?;
+    t.train(
+        std::slice::from_ref(&seq),
+        std::slice::from_ref(&seq),
+        &dir,
+        false,
+    )?;
+    let _ = std::fs::remove_dir_all(&dir);
+    put(
+        "train.loss",
+        t.log[0].train_loss,
+        0.03,
+        "mean loss of 4 steps of a tiny network, seed 1",
+    );
+    put(
+        "train.val_loss",
+        t.log[0].val_loss,
+        0.03,
+        "its validation loss",
+    );
+    Ok(m)
+}
+
+fn tempfile_dir() -> Result<std::path::PathBuf> {
+    let d = std::env::temp_dir().join(format!("spikeflow-regress-{}", std::process::id()));
+    std::fs::create_dir_all(&d)?;
+    Ok(d)
+}
+
+pub fn run(root: &Path, bless: bool) -> Result<()> {
+    let path = root.join("tests/baselines/regress.json");
+    let now = measure(root)?;
+    if bless {
+        let json = serde_json::to_string_pretty(&now)?;
+        std::fs::create_dir_all(path.parent().unwrap_or(root))?;
+        dvs_events::write_file(&path, |w| std::io::Write::write_all(w, json.as_bytes()))?;
+        println!("blessed {} values into {}", now.len(), path.display());
+        return Ok(());
+    }
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("reading {} (create it with --bless)", path.display()))?;
+    let base: BTreeMap<String, Baseline> = serde_json::from_str(&text)?;
+    let mut bad = Vec::new();
+    for (k, b) in &base {
+        let Some(n) = now.get(k) else {
+            bad.push(format!("{k}: no longer measured"));
+            continue;
+        };
+        let dev = (n.value - b.value).abs() / b.value.abs().max(1e-12);
+        let ok = dev <= b.rel_tol || (n.value.is_nan() && b.value.is_nan());
+        println!(
+            "{} {k:<18} {:>12.5} (baseline {:>12.5}, {:+.2} %, tolerance {:.1} %)  {}",
+            if ok { "ok  " } else { "FAIL" },
+            n.value,
+            b.value,
+            100.0 * (n.value - b.value) / b.value.abs().max(1e-12),
+            100.0 * b.rel_tol,
+            b.what
+        );
+        if !ok {
+            bad.push(k.clone());
+        }
+    }
+    if !bad.is_empty() {
+        bail!("regression in {}", bad.join(", "));
+    }
+    println!("no regression ({} values)", base.len());
+    Ok(())
+}

@@ -1,0 +1,465 @@
+//! `cargo xtask train-default`, `reproduce-table1` and the network half of
+//! `ablation-slicing`: the SNN paper's Tables 1-3 on MVSEC when it is present, otherwise
+//! on the simulator's train/test suites (labelled synthetic).
+
+use anyhow::{Context, Result};
+use flow_net::baseline::{HpfLk, LkConfig};
+use flow_net::data::{Sequence, Slicing};
+use flow_net::datasets::{self, Manifest};
+use flow_net::eval::{self, Engine, SeqReport};
+use flow_net::train::{TrainConfig, Trainer, checkpoint_stem};
+use flow_net::{FlowNet, Kind};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// The Table 1 sequences: (train, tests). MVSEC's when all five are fetched and this
+/// build reads HDF5, else the simulator's stand-ins.
+pub fn sequences(m: &Manifest, dir: &Path) -> (bool, String, Vec<String>) {
+    let mvsec = [
+        "outdoor_day2",
+        "indoor_flying1",
+        "indoor_flying2",
+        "indoor_flying3",
+        "outdoor_day1",
+    ];
+    let present = cfg!(feature = "hdf5")
+        && mvsec.iter().all(|n| {
+            m.get(n)
+                .is_ok_and(|d| d.files.iter().all(|f| dir.join(&f.name).exists()))
+        });
+    let names: Vec<String> = if present {
+        mvsec.iter().map(|s| s.to_string()).collect()
+    } else {
+        mvsec.iter().map(|s| format!("sim-{s}")).collect()
+    };
+    (present, names[0].clone(), names[1..].to_vec())
+}
+
+pub fn commit(root: &Path) -> String {
+    std::process::Command::new("git")
+        .args(["rev-parse", "--short", "HEAD"])
+        .current_dir(root)
+        .output()
+        .ok()
+        .and_then(|o| String::from_utf8(o.stdout).ok())
+        .map(|s| s.trim().to_string())
+        .unwrap_or_default()
+}
+
+/// The committed default training configuration.
+pub fn default_config(root: &Path) -> Result<TrainConfig> {
+    let p = root.join("configs/default.toml");
+    let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+    toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))
+}
+
+/// Trains `cfg` into `dir`, or loads the finished checkpoint there when its
+/// configuration is the same.
+pub fn train_or_load(
+    cfg: &TrainConfig,
+    dir: &Path,
+    data_dir: &Path,
+    m: &Manifest,
+) -> Result<FlowNet> {
+    let stem = checkpoint_stem(dir);
+    if let Ok(t) = Trainer::resume(&stem)
+        && t.config == *cfg
+        && t.epoch >= cfg.epochs
+    {
+        println!("{}: finished checkpoint, not retrained", dir.display());
+        return Ok(t.net);
+    }
+    let load = |names: &[String]| -> Result<Vec<Sequence>> {
+        names
+            .iter()
+            .map(|n| Ok(datasets::sequence(m, n, data_dir, cfg.data)?.0))
+            .collect()
+    };
+    let (train, val) = (load(&cfg.train)?, load(&cfg.val)?);
+    let mut t = Trainer::new(cfg.clone())?;
+    let start = Instant::now();
+    t.train(&train, &val, dir, true)?;
+    println!(
+        "{}: {:?} network, {} slicing, {} epochs in {:.0} s",
+        dir.display(),
+        cfg.net.kind,
+        cfg.data.slicing.name(),
+        cfg.epochs,
+        start.elapsed().as_secs_f64()
+    );
+    Ok(t.net)
+}
+
+/// `cargo xtask train-default`: trains the shipped weights from `configs/default.toml`
+/// and copies the checkpoint to `weights/default.*`.
+pub fn train_default(root: &Path) -> Result<()> {
+    let m = Manifest::repository()?;
+    let cfg = default_config(root)?;
+    let run = root.join("runs/default");
+    train_or_load(&cfg, &run, &m.data_dir(None), &m)?;
+    let weights = root.join("weights");
+    std::fs::create_dir_all(&weights)?;
+    for (from, to) in flow_net::train::checkpoint_paths(&checkpoint_stem(&run))
+        .iter()
+        .zip(flow_net::train::checkpoint_paths(&weights.join("default")))
+    {
+        let bytes = std::fs::read(from).with_context(|| format!("reading {}", from.display()))?;
+        dvs_events::write_file(&to, |w| std::io::Write::write_all(w, &bytes))?;
+        println!("wrote {}", to.display());
+    }
+    Ok(())
+}
+
+/// One row of Table 1.
+#[derive(Debug, Serialize)]
+pub struct Row {
+    pub method: String,
+    pub sequence: String,
+    pub aee: Option<f64>,
+    pub outliers: Option<f64>,
+    pub acc1: Option<f64>,
+    pub photometric: f64,
+    pub windows: usize,
+}
+
+fn row(method: &str, r: &SeqReport) -> Row {
+    Row {
+        method: method.into(),
+        sequence: r.name.clone(),
+        aee: r.metrics.map(|m| m.aee),
+        outliers: r.metrics.map(|m| m.outliers),
+        acc1: r.metrics.map(|m| m.acc1),
+        photometric: r.photometric,
+        windows: r.metrics.map_or(0, |m| m.windows),
+    }
+}
+
+/// Evaluates a network on `tests` with its own slicing.
+pub fn eval_net(
+    net: &FlowNet,
+    slicing: Slicing,
+    cfg: &TrainConfig,
+    tests: &[String],
+    m: &Manifest,
+    dir: &Path,
+    max: Option<usize>,
+) -> Result<Vec<SeqReport>> {
+    let mut data = cfg.data;
+    data.slicing = slicing;
+    let engine = if net.config.kind == Kind::Spiking {
+        Engine::EventDriven
+    } else {
+        Engine::Dense
+    };
+    tests
+        .iter()
+        .map(|n| {
+            let (seq, protocol) = datasets::sequence(m, n, dir, data)?;
+            Ok(eval::evaluate(net, &seq, engine, &protocol, max, true)?)
+        })
+        .collect()
+}
+
+pub struct Budget {
+    pub epochs: usize,
+    pub batches: usize,
+    pub max_eval: Option<usize>,
+}
+
+/// The variants of the default configuration a reproduction trains.
+pub fn variant(base: &TrainConfig, kind: Kind, slicing: Slicing, b: &Budget) -> TrainConfig {
+    let mut c = base.clone();
+    c.net.kind = kind;
+    c.data.slicing = slicing;
+    c.epochs = b.epochs;
+    c.batches_per_epoch = Some(b.batches);
+    c
+}
+
+const PUBLISHED: [(&str, [f64; 4]); 5] = [
+    ("EV-FlowNet", [1.03, 1.72, 1.53, 0.49]),
+    ("Spike-FlowNet", [0.84, 1.28, 1.11, 0.49]),
+    ("Zhu et al. 2019", [0.58, 1.02, 0.87, 0.32]),
+    ("STRN-FlowNet", [0.57, 0.79, 0.72, 0.42]),
+    ("SNN paper", [0.76, 1.13, 0.95, 0.45]),
+];
+
+fn fmt(v: Option<f64>, d: usize) -> String {
+    v.map_or("-".into(), |x| format!("{x:.d$}"))
+}
+
+/// `cargo xtask reproduce-table1`.
+pub fn reproduce_table1(
+    root: &Path,
+    out: &Path,
+    quick: bool,
+    checkpoint: Option<PathBuf>,
+) -> Result<PathBuf> {
+    let start = Instant::now();
+    let m = Manifest::repository()?;
+    let dir = m.data_dir(None);
+    let (real, train_name, tests) = sequences(&m, &dir);
+    let mut base = default_config(root)?;
+    base.train = vec![train_name.clone()];
+    let budget = if quick {
+        Budget {
+            epochs: 3,
+            batches: 10,
+            max_eval: Some(40),
+        }
+    } else {
+        Budget {
+            epochs: base.epochs,
+            batches: base.batches_per_epoch.unwrap_or(25),
+            max_eval: None,
+        }
+    };
+    let runs = out.join("runs");
+    let mut rows = Vec::new();
+    let mut notes = Vec::new();
+    // Zero flow and the classical baseline.
+    let mut zero_done = false;
+    for n in &tests {
+        let (seq, protocol) = datasets::sequence(&m, n, &dir, base.data)?;
+        let chosen = eval::chosen(&seq, budget.max_eval);
+        let mut lk = HpfLk::new(&seq, LkConfig::default());
+        let sc = eval::score(&seq, &protocol, &chosen, true, |s| lk.predict(&seq, s))?;
+        rows.push(Row {
+            method: "zero flow".into(),
+            sequence: n.clone(),
+            aee: sc.zero_flow.map(|a| a.aee),
+            outliers: sc.zero_flow.map(|a| a.outliers),
+            acc1: sc.zero_flow.map(|a| a.acc1),
+            photometric: sc.photometric_zero,
+            windows: sc.zero_flow.map_or(0, |a| a.windows),
+        });
+        rows.push(Row {
+            method: "HPF + Lucas-Kanade".into(),
+            sequence: n.clone(),
+            aee: sc.metrics.map(|a| a.aee),
+            outliers: sc.metrics.map(|a| a.outliers),
+            acc1: sc.metrics.map(|a| a.acc1),
+            photometric: sc.photometric,
+            windows: sc.metrics.map_or(0, |a| a.windows),
+        });
+        zero_done = true;
+    }
+    debug_assert!(zero_done || tests.is_empty());
+    // The analog twin, the SNN on one slice per frame interval, the SNN on adaptive slices.
+    let twin = train_or_load(
+        &variant(&base, Kind::Analog, Slicing::PerFrame, &budget),
+        &runs.join("analog"),
+        &dir,
+        &m,
+    )?;
+    for r in eval_net(
+        &twin,
+        Slicing::PerFrame,
+        &base,
+        &tests,
+        &m,
+        &dir,
+        budget.max_eval,
+    )? {
+        rows.push(row("non-spiking twin (per-frame)", &r));
+    }
+    let pf_cfg = variant(&base, Kind::Spiking, Slicing::PerFrame, &budget);
+    let snn_pf = train_or_load(&pf_cfg, &runs.join("snn-per-frame"), &dir, &m)?;
+    for r in eval_net(
+        &snn_pf,
+        Slicing::PerFrame,
+        &base,
+        &tests,
+        &m,
+        &dir,
+        budget.max_eval,
+    )? {
+        rows.push(row("SNN, constant time (1 frame)", &r));
+    }
+    let (snn_ad, ad_label) = match &checkpoint {
+        Some(p) => {
+            let t = Trainer::resume(&flow_net::train::resolve_checkpoint(p))?;
+            (t.net, format!("checkpoint {}", p.display()))
+        }
+        None => {
+            let c = variant(&base, Kind::Spiking, Slicing::Adaptive, &budget);
+            (
+                train_or_load(&c, &runs.join("snn-adaptive"), &dir, &m)?,
+                "trained here".into(),
+            )
+        }
+    };
+    let ad_reports = eval_net(
+        &snn_ad,
+        Slicing::Adaptive,
+        &base,
+        &tests,
+        &m,
+        &dir,
+        budget.max_eval,
+    )?;
+    for r in &ad_reports {
+        rows.push(row("SNN, adaptive slices", r));
+    }
+    notes.push(format!("SNN adaptive: {ad_label}"));
+    std::fs::create_dir_all(out)?;
+    let label = if real {
+        "MVSEC"
+    } else {
+        "SYNTHETIC (simulator suites; not MVSEC)"
+    };
+    let mut md = format!(
+        "# Table 1 — {label}\n\nCommit {}, {} mode, seed {}, wall time {:.0} s. Trained on `{train_name}`; \
+         evaluated at dt = 1 frame on {}. Training: {} epochs of {} batches of {} (configs/default.toml otherwise). \
+         Protocol: {}. {}\n\n| method | {} |\n|---|{}\n",
+        commit(root),
+        if quick { "quick" } else { "full" },
+        base.seed,
+        start.elapsed().as_secs_f64(),
+        tests.join(", "),
+        budget.epochs,
+        budget.batches,
+        base.batch,
+        ad_reports
+            .first()
+            .map_or(String::new(), |r| r.protocol.clone()),
+        notes.join("; "),
+        tests
+            .iter()
+            .map(|t| format!("{t} AEE (outliers %)"))
+            .collect::<Vec<_>>()
+            .join(" | "),
+        "---|".repeat(tests.len())
+    );
+    let methods: Vec<String> = {
+        let mut v: Vec<String> = rows.iter().map(|r| r.method.clone()).collect();
+        v.dedup();
+        v
+    };
+    for meth in &methods {
+        md += &format!("| {meth} |");
+        for t in &tests {
+            let r = rows.iter().find(|r| &r.method == meth && &r.sequence == t);
+            md += &format!(
+                " {} ({}) |",
+                fmt(r.and_then(|r| r.aee), 3),
+                fmt(r.and_then(|r| r.outliers.map(|o| 100.0 * o)), 1)
+            );
+        }
+        md += "\n";
+    }
+    md += &format!(
+        "\nPublished (SNN paper Table 1, MVSEC, dt = 1, AEE; {}):\n\n| method | indoor_flying1 | indoor_flying2 | indoor_flying3 | outdoor_day1 |\n|---|---|---|---|---|\n",
+        if real {
+            "same sequences as above"
+        } else {
+            "a different dataset from the rows above: not comparable number for number"
+        }
+    );
+    for (name, v) in PUBLISHED {
+        md += &format!("| {name} | {} | {} | {} | {} |\n", v[0], v[1], v[2], v[3]);
+    }
+    md += "\n## Table 2 — energy (SNN, adaptive slices)\n\n";
+    md += &eval::table2_markdown(&ad_reports);
+    md += &format!(
+        "\nDense cost of the network at 256 x 256: {:.2e} MACs per step (the paper: 7.89e9); at the evaluated size: {:.2e}.\n",
+        FlowNet::new(
+            flow_net::NetConfig {
+                kind: Kind::Spiking,
+                ..snn_ad.config.clone()
+            },
+            0
+        )?
+        .dense_macs(256, 256) as f64,
+        ad_reports
+            .first()
+            .map_or(0.0, |r| r.energy.map_or(0.0, |e| e.cnn_ops)),
+    );
+    let md_path = out.join("table1.md");
+    dvs_events::write_file(&md_path, |w| std::io::Write::write_all(w, md.as_bytes()))?;
+    let json = serde_json::to_string_pretty(&serde_json::json!({
+        "dataset": label, "commit": commit(root), "quick": quick, "seed": base.seed,
+        "wall_time_s": start.elapsed().as_secs_f64(), "train": train_name, "tests": tests,
+        "config": base, "budget": {"epochs": budget.epochs, "batches_per_epoch": budget.batches},
+        "rows": rows, "snn_adaptive": ad_reports,
+    }))?;
+    dvs_events::write_file(&out.join("table1.json"), |w| {
+        std::io::Write::write_all(w, json.as_bytes())
+    })?;
+    print!("{md}");
+    Ok(md_path)
+}
+
+/// The network half of `ablation-slicing` (SNN paper Table 3): the same network and
+/// budget trained and evaluated on one slice per frame vs adaptive slices, on the test
+/// suites and on `speed-change`.
+pub fn ablation_network(root: &Path, out: &Path, quick: bool) -> Result<PathBuf> {
+    let start = Instant::now();
+    let m = Manifest::repository()?;
+    let dir = m.data_dir(None);
+    let (_, train_name, mut tests) = sequences(&m, &dir);
+    tests.push("sim-speed-change".into());
+    let mut base = default_config(root)?;
+    base.train = vec![train_name.clone()];
+    let budget = if quick {
+        Budget {
+            epochs: 3,
+            batches: 10,
+            max_eval: Some(40),
+        }
+    } else {
+        Budget {
+            epochs: base.epochs,
+            batches: base.batches_per_epoch.unwrap_or(25),
+            max_eval: None,
+        }
+    };
+    let mut md = format!(
+        "# Table 3 — slicing ablation (same network, same budget: {} epochs of {} batches)\n\nCommit {}, trained on `{train_name}`.\n\n| slicing | sequence | AEE | outliers % | photometric (pred / zero) | slices per sample window | mean slice ms |\n|---|---|---|---|---|---|---|\n",
+        budget.epochs,
+        budget.batches,
+        commit(root)
+    );
+    let mut all = Vec::new();
+    for (name, slicing) in [
+        ("constant time (1 frame)", Slicing::PerFrame),
+        ("adaptive", Slicing::Adaptive),
+    ] {
+        let dir_name = if slicing == Slicing::Adaptive {
+            "snn-adaptive"
+        } else {
+            "snn-per-frame"
+        };
+        let c = variant(&base, Kind::Spiking, slicing, &budget);
+        let net = train_or_load(&c, &out.join("runs").join(dir_name), &dir, &m)?;
+        for r in eval_net(&net, slicing, &base, &tests, &m, &dir, budget.max_eval)? {
+            md += &format!(
+                "| {name} | {} | {} | {} | {:.4} / {:.4} | {} | {:.2} |\n",
+                r.name,
+                fmt(r.metrics.map(|a| a.aee), 3),
+                fmt(r.metrics.map(|a| 100.0 * a.outliers), 1),
+                r.photometric,
+                r.photometric_zero,
+                r.slices as f64 / r.samples.max(1) as f64,
+                r.mean_slice_ms
+            );
+            all.push(r);
+        }
+    }
+    md += &format!(
+        "\nPublished (SNN paper Table 3, MVSEC AEE): constant time 0.78 / 1.14 / 0.96 / 0.51 vs adaptive 0.76 / 1.13 / 0.95 / 0.45. Wall time {:.0} s.\n",
+        start.elapsed().as_secs_f64()
+    );
+    std::fs::create_dir_all(out)?;
+    let p = out.join("slicing-network.md");
+    dvs_events::write_file(&p, |w| std::io::Write::write_all(w, md.as_bytes()))?;
+    let json = serde_json::to_string_pretty(
+        &serde_json::json!({"commit": commit(root), "quick": quick, "reports": all}),
+    )?;
+    dvs_events::write_file(&out.join("slicing-network.json"), |w| {
+        std::io::Write::write_all(w, json.as_bytes())
+    })?;
+    print!("{md}");
+    Ok(p)
+}
