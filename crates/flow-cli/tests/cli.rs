@@ -63,10 +63,45 @@ fn info_on_a_bad_path_fails_with_a_message() {
 }
 
 #[test]
-fn demo_runs_and_writes_pictures() {
+fn demo_runs_and_writes_its_report_and_pictures() {
     let dir = tempfile::tempdir().unwrap();
     let out = bin()
         .args(["demo", "--out"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report = std::fs::read_to_string(dir.path().join("report.md")).unwrap();
+    for row in [
+        "| zero flow |",
+        "| HPF + Lucas-Kanade |",
+        "| SNN (event-driven) |",
+        "spike activity",
+    ] {
+        assert!(report.contains(row), "report lacks {row}");
+    }
+    for f in [
+        "events.png",
+        "aps.png",
+        "slice-0.png",
+        "flow-predicted.png",
+        "flow-ground-truth.png",
+        "error.png",
+    ] {
+        assert_eq!(image_size(&dir.path().join(f)), (128, 128), "{f}");
+    }
+    assert!(dir.path().join("weights/default.safetensors").is_file());
+}
+
+#[test]
+fn demo_formats_tour_writes_pictures() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = bin()
+        .args(["demo", "--formats", "--out"])
         .arg(dir.path())
         .output()
         .unwrap();
