@@ -1,5 +1,6 @@
 //! End to end on the real DAVIS346 recording: every format carries it losslessly, and the
-//! SNN's spike tensor of a real slice agrees with a direct count of its events.
+//! SNN's spike tensor of a real slice agrees with a direct count of its events, and the
+//! shipped network runs on it.
 #![allow(clippy::unwrap_used)]
 
 use dvs_events::aedat::{Compression, write_aedat};
@@ -58,4 +59,43 @@ fn rpg_to_aedat_to_rpg_is_lossless_and_spikes_match_events() {
     assert_eq!(spikes.sum() as usize, distinct.len());
     let counts = spike_tensor(s, rec.resolution, t0, n_bins, 1000, SpikeMode::Count).unwrap();
     assert_eq!(counts.sum() as usize, s.len());
+}
+
+#[test]
+fn the_shipped_network_runs_on_the_real_recording() {
+    // The real DAVIS346 recording has no ground truth: what can be checked is that the
+    // pipeline (AEDAT frames, centred 344 x 256 crop, adaptive slices, event-driven
+    // inference) runs and gives finite flow and photometric errors for each frame pair.
+    let Some(d) = street() else { return };
+    let rec = dvs_events::Recording::open(
+        &d.with_extension("")
+            .with_file_name("davis346-street-1200ms.aedat4"),
+    )
+    .unwrap();
+    let t = flow_net::train::Trainer::resume(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../weights/default"),
+    )
+    .unwrap();
+    let seq = flow_net::data::Sequence::from_recording("street", &rec, t.config.data).unwrap();
+    assert_eq!((seq.height, seq.width), (256, 344));
+    assert!(seq.gt.is_empty());
+    let protocol = flow_net::eval::protocol_for("real", "street", 1);
+    let r = flow_net::eval::evaluate(
+        &t.net,
+        &seq,
+        flow_net::eval::Engine::EventDriven,
+        &protocol,
+        Some(4),
+        false,
+    )
+    .unwrap();
+    assert!(r.metrics.is_none());
+    assert_eq!(r.samples, 4);
+    assert!(r.slices > 0);
+    assert!(r.photometric.is_finite() && r.photometric > 0.0);
+    assert!(r.photometric_zero.is_finite() && r.photometric_zero > 0.0);
+    eprintln!(
+        "photometric error, predicted {:.4} vs zero flow {:.4}",
+        r.photometric, r.photometric_zero
+    );
 }

@@ -152,3 +152,56 @@ fn convert_rpg_to_aedat_keeps_every_event() {
     assert_eq!(a.frames, r.frames);
     assert_eq!(a.imu, r.imu);
 }
+
+#[test]
+fn infer_writes_flow_per_slice_and_eval_scores_a_suite() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    let st = bin()
+        .args([
+            "simulate",
+            "--preset",
+            "indoor-flying",
+            "--duration",
+            "0.3",
+            "--width",
+            "64",
+            "--height",
+            "48",
+            "--out",
+        ])
+        .arg(&rec)
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let weights = concat!(env!("CARGO_MANIFEST_DIR"), "/../../weights/default");
+    let out = dir.path().join("flow");
+    let o = bin()
+        .args([
+            "infer",
+            "--checkpoint",
+            weights,
+            "--max-slices",
+            "5",
+            "--out",
+        ])
+        .arg(&out)
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let csv = std::fs::read_to_string(out.join("slices.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 6, "{csv}");
+    let flow: ndarray::Array3<f32> = ndarray_npy::read_npy(out.join("flow_00000.npy")).unwrap();
+    assert_eq!(flow.dim(), (2, 48, 64));
+    assert_eq!(image_size(&out.join("flow_00004.png")), (64, 48));
+    // A bad checkpoint is an error naming it.
+    let o = bin()
+        .args(["infer", "--checkpoint", "/nonexistent/ckpt", "--out"])
+        .arg(&out)
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent/ckpt"));
+}

@@ -329,3 +329,46 @@ fn ground_truth_flow_explains_the_simulated_frames() {
     eprintln!("photometric error: GT flow {gt_err:.4}, zero flow {zero_err:.4}");
     assert!(gt_err < 0.8 * zero_err, "GT {gt_err} vs zero {zero_err}");
 }
+
+#[test]
+fn a_sample_in_a_batch_gets_the_flow_it_gets_alone() {
+    // Batching front-pads each slice position to the longest slice and gives samples with
+    // fewer slices empty ones; neither may change a sample's flow.
+    let rec = recording(15, 0.3);
+    let seq = Sequence::from_recording("t", &rec, DataConfig::default()).unwrap();
+    let mut with: Vec<_> = seq
+        .samples
+        .iter()
+        .filter(|s| !s.slices.is_empty())
+        .collect();
+    with.sort_by_key(|s| s.slices.len());
+    let (a, b) = (with[0], with[with.len() - 1]);
+    assert!(
+        a.slices.len() < b.slices.len()
+            || a.slices
+                .iter()
+                .map(|c| c.steps)
+                .ne(b.slices.iter().map(|c| c.steps))
+    );
+    let mut cfg = tiny_net(Kind::Spiking);
+    cfg.v_th = 0.4;
+    let net = FlowNet::new(cfg, 8).unwrap();
+    let view = View {
+        h: 40,
+        w: 48,
+        ..View::full(&seq)
+    };
+    let flow_of = |items: &[(&Sequence, &flow_net::data::Sample, View)]| {
+        let mut tape = stbp_autograd::Tape::no_grad();
+        let vars = net.params.bind(&mut tape);
+        let loss = flow_losses::LossConfig::default();
+        let (_, f) = flow_net::train::batch_loss(&net, &mut tape, &vars, items, &loss)
+            .unwrap()
+            .unwrap();
+        tape.value(f).data().to_vec()
+    };
+    let alone = flow_of(&[(&seq, a, view)]);
+    let together = flow_of(&[(&seq, a, view), (&seq, b, view)]);
+    assert!(alone.iter().any(|v| *v != 0.0));
+    assert_eq!(alone, together[..alone.len()].to_vec());
+}
