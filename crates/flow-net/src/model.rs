@@ -71,10 +71,10 @@ impl FlowNet {
             );
             // The head starts near zero flow: composed over a frame's slices, full-size
             // initial flows would throw the photometric loss far from its basin.
-            let gain = if l.name == "head" {
-                0.1
-            } else {
-                config.init_gain
+            let gain = match (l.name, config.kind) {
+                ("head", _) => 0.1,
+                (_, Kind::Spiking) => config.init_gain,
+                (_, Kind::Analog) => 1.0,
             };
             let t = p.get(0);
             let scaled: Vec<f32> = t.data().iter().map(|v| v * gain).collect();
