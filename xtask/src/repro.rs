@@ -332,11 +332,12 @@ pub fn reproduce_table1(
             .join(" | "),
         "---|".repeat(tests.len())
     );
-    let methods: Vec<String> = {
-        let mut v: Vec<String> = rows.iter().map(|r| r.method.clone()).collect();
-        v.dedup();
-        v
-    };
+    let mut methods: Vec<String> = Vec::new();
+    for r in &rows {
+        if !methods.contains(&r.method) {
+            methods.push(r.method.clone());
+        }
+    }
     for meth in &methods {
         md += &format!("| {meth} |");
         for t in &tests {
@@ -363,15 +364,10 @@ pub fn reproduce_table1(
     md += "\n## Table 2 — energy (SNN, adaptive slices)\n\n";
     md += &eval::table2_markdown(&ad_reports);
     md += &format!(
-        "\nDense cost of the network at 256 x 256: {:.2e} MACs per step (the paper: 7.89e9); at the evaluated size: {:.2e}.\n",
-        FlowNet::new(
-            flow_net::NetConfig {
-                kind: Kind::Spiking,
-                ..snn_ad.config.clone()
-            },
-            0
-        )?
-        .dense_macs(256, 256) as f64,
+        "\nDense cost per step of this network (widths {:?}) at 256 x 256: {:.2e} MACs; of the `paper` preset: {:.2e} (the paper: 7.89e9); of this network at the evaluated size: {:.2e}.\n",
+        snn_ad.config.widths,
+        snn_ad.dense_macs(256, 256) as f64,
+        FlowNet::new(flow_net::NetConfig::paper(), 0)?.dense_macs(256, 256) as f64,
         ad_reports
             .first()
             .map_or(0.0, |r| r.energy.map_or(0.0, |e| e.cnn_ops)),
