@@ -26,15 +26,7 @@ fn recording(preset: &str, size: u16, seed: u64, secs: f64) -> Result<dvs_events
         ..dvs_sim::SensorConfig::default()
     };
     let sim = dvs_sim::Simulation::run(scene, &cfg, secs)?;
-    Ok(dvs_events::Recording {
-        path: format!("regress-{preset}").into(),
-        format: dvs_events::Format::Rpg,
-        resolution: sim.resolution(),
-        events: sim.events.clone(),
-        frames: sim.frames.clone(),
-        imu: Vec::new(),
-        flow: sim.frame_flows(1),
-    })
+    Ok(sim.to_recording(&format!("regress-{preset}")))
 }
 
 /// The measured values, by name, with their tolerance and meaning.

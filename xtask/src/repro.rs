@@ -167,6 +167,26 @@ pub struct Budget {
     pub max_eval: Option<usize>,
 }
 
+impl Budget {
+    /// `--quick`: 3 epochs of 10 batches, 40 frame pairs scored per sequence; else the
+    /// default configuration's budget and every frame pair.
+    pub fn new(base: &TrainConfig, quick: bool) -> Self {
+        if quick {
+            Budget {
+                epochs: 3,
+                batches: 10,
+                max_eval: Some(40),
+            }
+        } else {
+            Budget {
+                epochs: base.epochs,
+                batches: base.batches_per_epoch.unwrap_or(25),
+                max_eval: None,
+            }
+        }
+    }
+}
+
 /// The variants of the default configuration a reproduction trains.
 pub fn variant(base: &TrainConfig, kind: Kind, slicing: Slicing, b: &Budget) -> TrainConfig {
     let mut c = base.clone();
@@ -202,19 +222,7 @@ pub fn reproduce_table1(
     let (real, train_name, tests) = sequences(&m, &dir);
     let mut base = default_config(root)?;
     base.train = vec![train_name.clone()];
-    let budget = if quick {
-        Budget {
-            epochs: 3,
-            batches: 10,
-            max_eval: Some(40),
-        }
-    } else {
-        Budget {
-            epochs: base.epochs,
-            batches: base.batches_per_epoch.unwrap_or(25),
-            max_eval: None,
-        }
-    };
+    let budget = Budget::new(&base, quick);
     let runs = out.join("runs");
     let mut rows = Vec::new();
     let mut notes = Vec::new();
@@ -398,19 +406,7 @@ pub fn ablation_network(root: &Path, out: &Path, quick: bool) -> Result<PathBuf>
     tests.push("sim-speed-change".into());
     let mut base = default_config(root)?;
     base.train = vec![train_name.clone()];
-    let budget = if quick {
-        Budget {
-            epochs: 3,
-            batches: 10,
-            max_eval: Some(40),
-        }
-    } else {
-        Budget {
-            epochs: base.epochs,
-            batches: base.batches_per_epoch.unwrap_or(25),
-            max_eval: None,
-        }
-    };
+    let budget = Budget::new(&base, quick);
     let mut md = format!(
         "# Table 3 — slicing ablation (same network, same budget: {} epochs of {} batches)\n\nCommit {}, trained on `{train_name}`.\n\n| slicing | sequence | AEE | outliers % | photometric (pred / zero) | slices per sample window | mean slice ms |\n|---|---|---|---|---|---|---|\n",
         budget.epochs,

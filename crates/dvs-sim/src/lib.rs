@@ -81,6 +81,20 @@ impl Simulation {
         self.renderer.resolution()
     }
 
+    /// The simulation as an in-memory recording labelled `name`, with the ground truth
+    /// between consecutive frames (what writing and re-reading it would give).
+    pub fn to_recording(&self, name: &str) -> dvs_events::Recording {
+        dvs_events::Recording {
+            path: name.into(),
+            format: dvs_events::Format::Rpg,
+            resolution: self.resolution(),
+            events: self.events.clone(),
+            frames: self.frames.clone(),
+            imu: self.imu.clone(),
+            flow: self.frame_flows(1),
+        }
+    }
+
     /// Ground-truth flow between the APS frames `i` and `i + gap` for every `i` (MVSEC's
     /// dt = 1 is `gap = 1`, dt = 4 is `gap = 4`), timestamped like MVSEC's `flow_dist`.
     pub fn frame_flows(&self, gap: usize) -> Vec<FlowField> {

@@ -32,15 +32,7 @@ fn simulate(preset: &str, size: u16, seed: u64, secs: f64, name: &str) -> Result
         bar.set_position((f * 1000.0) as u64)
     })?;
     bar.finish_and_clear();
-    Ok(Recording {
-        path: name.into(),
-        format: dvs_events::Format::Rpg,
-        resolution: sim.resolution(),
-        events: sim.events.clone(),
-        frames: sim.frames.clone(),
-        imu: Vec::new(),
-        flow: sim.frame_flows(1),
-    })
+    Ok(sim.to_recording(name))
 }
 
 fn plane(f: &[f32], c: usize, h: usize, w: usize) -> Result<Array2<f32>> {

@@ -21,15 +21,7 @@ fn recording(size: u16, secs: f64) -> Recording {
         ..dvs_sim::SensorConfig::default()
     };
     let sim = dvs_sim::Simulation::run(scene, &cfg, secs).expect("simulation");
-    Recording {
-        path: "bench".into(),
-        format: dvs_events::Format::Rpg,
-        resolution: sim.resolution(),
-        events: sim.events.clone(),
-        frames: sim.frames.clone(),
-        imu: Vec::new(),
-        flow: sim.frame_flows(1),
-    }
+    sim.to_recording("bench")
 }
 
 fn median(mut v: Vec<f64>) -> f64 {

@@ -26,15 +26,7 @@ fn recording(seed: u64, secs: f64) -> Recording {
         ..dvs_sim::SensorConfig::default()
     };
     let sim = dvs_sim::Simulation::run(scene, &cfg, secs).unwrap();
-    Recording {
-        path: format!("sim-{seed}").into(),
-        format: dvs_events::Format::Rpg,
-        resolution: sim.resolution(),
-        events: sim.events.clone(),
-        frames: sim.frames.clone(),
-        imu: Vec::new(),
-        flow: sim.frame_flows(1),
-    }
+    sim.to_recording(&format!("sim-{seed}"))
 }
 
 /// A random binary spike tensor `[steps, 2, h, w]` at density `p`.
