@@ -167,6 +167,18 @@ impl Sequence {
                 cfg.dt_frames + 1
             )));
         }
+        if let Some((i, f)) = rec
+            .frames
+            .iter()
+            .enumerate()
+            .find(|(_, f)| f.image.dim() != (sh, sw))
+        {
+            return Err(Error::Data(format!(
+                "{}: frame {i} is {:?} (rows, cols), the sensor {sw}x{sh}",
+                rec.path.display(),
+                f.image.dim()
+            )));
+        }
         let (h, w) = (crop.height(), crop.width());
         let mut events = EventBuffer::with_capacity(rec.events.len());
         for e in rec.events.iter() {

@@ -205,6 +205,11 @@ fn sequences_cut_slices_inside_frame_windows() {
         ..DataConfig::default()
     };
     assert!(Sequence::from_recording("t", &rec, bad).is_err());
+    // A frame of another size than the sensor is refused, naming it.
+    let mut odd = rec.clone();
+    odd.frames[2].image = ndarray::Array2::zeros((10, 10));
+    let e = Sequence::from_recording("t", &odd, DataConfig::default()).unwrap_err();
+    assert!(e.to_string().contains("frame 2"), "{e}");
     // A flipped view maps spikes and frames consistently.
     let s = seq.samples.iter().find(|s| !s.slices.is_empty()).unwrap();
     let v = View {
