@@ -369,3 +369,33 @@ fn a_sample_in_a_batch_gets_the_flow_it_gets_alone() {
     assert!(alone.iter().any(|v| *v != 0.0));
     assert_eq!(alone, together[..alone.len()].to_vec());
 }
+
+#[test]
+fn the_shipped_network_infers_the_same_flow_dense_and_event_driven() {
+    let stem = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../weights/default");
+    let t = Trainer::resume(&stem).unwrap();
+    let rec = recording(16, 0.2);
+    let seq = Sequence::from_recording("t", &rec, t.config.data).unwrap();
+    let (h, w) = (seq.height, seq.width);
+    let mut dense = Predictor::new(&t.net, Engine::Dense, h, w).unwrap();
+    let mut event = Predictor::new(&t.net, Engine::EventDriven, h, w).unwrap();
+    let mut n = 0;
+    for c in seq.samples.iter().flat_map(|s| s.slices.iter()).take(6) {
+        let a = dense.slice(&c.active, c.steps, c.t1 - c.t0).unwrap();
+        let b = event.slice(&c.active, c.steps, c.t1 - c.t0).unwrap();
+        let scale = a.iter().map(|v| v.abs()).fold(0.0f32, f32::max).max(1e-6);
+        let off = a
+            .iter()
+            .zip(&b)
+            .filter(|(x, y)| (*x - *y).abs() > 1e-3 * scale)
+            .count();
+        assert!(
+            off * 100 <= a.len(),
+            "{off} of {} flow values differ",
+            a.len()
+        );
+        n += 1;
+    }
+    assert!(n > 0);
+    assert_eq!(dense.input_spikes[0], event.input_spikes[0]);
+}
