@@ -221,7 +221,10 @@ pub fn reproduce_table1(
     let dir = m.data_dir(None);
     let (real, train_name, tests) = sequences(&m, &dir);
     let mut base = default_config(root)?;
-    base.train = vec![train_name.clone()];
+    if real {
+        base.train = vec![train_name.clone()];
+    }
+    let train_name = base.train.join(" + ");
     let budget = Budget::new(&base, quick);
     let runs = out.join("runs");
     let mut rows = Vec::new();
@@ -402,10 +405,13 @@ pub fn ablation_network(root: &Path, out: &Path, quick: bool) -> Result<PathBuf>
     let start = Instant::now();
     let m = Manifest::repository()?;
     let dir = m.data_dir(None);
-    let (_, train_name, mut tests) = sequences(&m, &dir);
+    let (real, train_name, mut tests) = sequences(&m, &dir);
     tests.push("sim-speed-change".into());
     let mut base = default_config(root)?;
-    base.train = vec![train_name.clone()];
+    if real {
+        base.train = vec![train_name.clone()];
+    }
+    let train_name = base.train.join(" + ");
     let budget = Budget::new(&base, quick);
     let mut md = format!(
         "# Table 3 — slicing ablation (same network, same budget: {} epochs of {} batches)\n\nCommit {}, trained on `{train_name}`.\n\n| slicing | sequence | AEE | outliers % | photometric (pred / zero) | slices per sample window | mean slice ms |\n|---|---|---|---|---|---|---|\n",
