@@ -20,12 +20,7 @@ pub struct Baseline {
 }
 
 fn recording(preset: &str, size: u16, seed: u64, secs: f64) -> Result<dvs_events::Recording> {
-    let scene = dvs_sim::presets::preset(preset, size, size, seed)?;
-    let cfg = dvs_sim::SensorConfig {
-        seed,
-        ..dvs_sim::SensorConfig::default()
-    };
-    let sim = dvs_sim::Simulation::run(scene, &cfg, secs)?;
+    let sim = dvs_sim::Simulation::preset(preset, size, size, seed, secs, |_| {})?;
     Ok(sim.to_recording(&format!("regress-{preset}")))
 }
 

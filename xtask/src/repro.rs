@@ -3,6 +3,7 @@
 //! on the simulator's train/test suites (labelled synthetic).
 
 use anyhow::{Context, Result};
+use flow_eval::metrics::Aggregate;
 use flow_net::baseline::{HpfLk, LkConfig};
 use flow_net::data::{Sequence, Slicing};
 use flow_net::datasets::{self, Manifest};
@@ -123,16 +124,22 @@ pub struct Row {
     pub windows: usize,
 }
 
-fn row(method: &str, r: &SeqReport) -> Row {
-    Row {
-        method: method.into(),
-        sequence: r.name.clone(),
-        aee: r.metrics.map(|m| m.aee),
-        outliers: r.metrics.map(|m| m.outliers),
-        acc1: r.metrics.map(|m| m.acc1),
-        photometric: r.photometric,
-        windows: r.metrics.map_or(0, |m| m.windows),
+impl Row {
+    fn new(method: &str, sequence: &str, m: Option<Aggregate>, photometric: f64) -> Row {
+        Row {
+            method: method.into(),
+            sequence: sequence.into(),
+            aee: m.map(|a| a.aee),
+            outliers: m.map(|a| a.outliers),
+            acc1: m.map(|a| a.acc1),
+            photometric,
+            windows: m.map_or(0, |a| a.windows),
+        }
     }
+}
+
+fn row(method: &str, r: &SeqReport) -> Row {
+    Row::new(method, &r.name, r.metrics, r.photometric)
 }
 
 /// Evaluates a network on `tests` with its own slicing.
@@ -230,33 +237,19 @@ pub fn reproduce_table1(
     let mut rows = Vec::new();
     let mut notes = Vec::new();
     // Zero flow and the classical baseline.
-    let mut zero_done = false;
     for n in &tests {
         let (seq, protocol) = datasets::sequence(&m, n, &dir, base.data)?;
         let chosen = eval::chosen(&seq, budget.max_eval);
         let mut lk = HpfLk::new(&seq, LkConfig::default());
         let sc = eval::score(&seq, &protocol, &chosen, true, |s| lk.predict(&seq, s))?;
-        rows.push(Row {
-            method: "zero flow".into(),
-            sequence: n.clone(),
-            aee: sc.zero_flow.map(|a| a.aee),
-            outliers: sc.zero_flow.map(|a| a.outliers),
-            acc1: sc.zero_flow.map(|a| a.acc1),
-            photometric: sc.photometric_zero,
-            windows: sc.zero_flow.map_or(0, |a| a.windows),
-        });
-        rows.push(Row {
-            method: "HPF + Lucas-Kanade".into(),
-            sequence: n.clone(),
-            aee: sc.metrics.map(|a| a.aee),
-            outliers: sc.metrics.map(|a| a.outliers),
-            acc1: sc.metrics.map(|a| a.acc1),
-            photometric: sc.photometric,
-            windows: sc.metrics.map_or(0, |a| a.windows),
-        });
-        zero_done = true;
+        rows.push(Row::new("zero flow", n, sc.zero_flow, sc.photometric_zero));
+        rows.push(Row::new(
+            "HPF + Lucas-Kanade",
+            n,
+            sc.metrics,
+            sc.photometric,
+        ));
     }
-    debug_assert!(zero_done || tests.is_empty());
     // The analog twin, the SNN on one slice per frame interval, the SNN on adaptive slices.
     let twin = train_or_load(
         &variant(&base, Kind::Analog, Slicing::PerFrame, &budget),

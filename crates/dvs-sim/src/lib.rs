@@ -77,6 +77,24 @@ impl Simulation {
         })
     }
 
+    /// Simulates `secs` seconds of the preset `name` at `width` x `height`, the scene and
+    /// the default sensor both seeded with `seed` (how the datasets.toml suites are made).
+    pub fn preset(
+        name: &str,
+        width: u16,
+        height: u16,
+        seed: u64,
+        secs: f64,
+        progress: impl FnMut(f64),
+    ) -> Result<Self> {
+        let scene = presets::preset(name, width, height, seed)?;
+        let cfg = SensorConfig {
+            seed,
+            ..SensorConfig::default()
+        };
+        Self::run_with_progress(scene, &cfg, secs, progress)
+    }
+
     pub fn resolution(&self) -> Resolution {
         self.renderer.resolution()
     }

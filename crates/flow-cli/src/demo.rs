@@ -21,14 +21,9 @@ const CONFIG: &[u8] = include_bytes!("../../../weights/default.toml");
 const TRAIN_CONFIG: &str = include_str!("../../../configs/default.toml");
 
 fn simulate(preset: &str, size: u16, seed: u64, secs: f64, name: &str) -> Result<Recording> {
-    let scene = dvs_sim::presets::preset(preset, size, size, seed)?;
-    let cfg = dvs_sim::SensorConfig {
-        seed,
-        ..dvs_sim::SensorConfig::default()
-    };
     let bar = indicatif::ProgressBar::new(1000);
     bar.set_message(format!("simulating {name}"));
-    let sim = dvs_sim::Simulation::run_with_progress(scene, &cfg, secs, |f| {
+    let sim = dvs_sim::Simulation::preset(preset, size, size, seed, secs, |f| {
         bar.set_position((f * 1000.0) as u64)
     })?;
     bar.finish_and_clear();

@@ -15,12 +15,8 @@ use flow_net::{FlowNet, NetConfig};
 use std::time::Instant;
 
 fn recording(size: u16, secs: f64) -> Recording {
-    let scene = dvs_sim::presets::preset("driving", size, size, 5).expect("preset");
-    let cfg = dvs_sim::SensorConfig {
-        seed: 5,
-        ..dvs_sim::SensorConfig::default()
-    };
-    let sim = dvs_sim::Simulation::run(scene, &cfg, secs).expect("simulation");
+    let sim =
+        dvs_sim::Simulation::preset("driving", size, size, 5, secs, |_| {}).expect("simulation");
     sim.to_recording("bench")
 }
 

@@ -466,12 +466,15 @@ pub fn batch(seq_of: &[(&Sequence, &Sample, View)]) -> (Vec<SlotInput>, Vec<f32>
 }
 
 /// A slot's spikes summed over time: the analog twin's `[B, 2, h, w]` count image.
-pub fn counts(slot: &SlotInput, b: usize) -> Vec<f32> {
-    let per = slot.spikes.len() / slot.steps.max(1);
+pub fn counts(slot: &SlotInput) -> Vec<f32> {
+    sum_over_steps(&slot.spikes, slot.spikes.len() / slot.steps.max(1))
+}
+
+/// Sums a time-major buffer of `per` values per step over its steps.
+pub fn sum_over_steps(data: &[f32], per: usize) -> Vec<f32> {
     let mut out = vec![0f32; per];
-    for chunk in slot.spikes.chunks(per.max(1)) {
+    for chunk in data.chunks(per.max(1)) {
         out.iter_mut().zip(chunk).for_each(|(o, v)| *o += v);
     }
-    debug_assert_eq!(per % b.max(1), 0);
     out
 }

@@ -104,14 +104,9 @@ pub fn simulate(d: &Dataset) -> Result<dvs_sim::Simulation> {
     let seed = d.seed.ok_or_else(|| need("seed"))?;
     let duration = d.duration.ok_or_else(|| need("duration"))?;
     let (w, h) = (d.width.unwrap_or(346), d.height.unwrap_or(260));
-    let scene = dvs_sim::presets::preset(preset, w, h, seed)?;
-    let cfg = dvs_sim::SensorConfig {
-        seed,
-        ..dvs_sim::SensorConfig::default()
-    };
     let bar = indicatif::ProgressBar::new(1000);
     bar.set_message(format!("simulating {}", d.name));
-    let sim = dvs_sim::Simulation::run_with_progress(scene, &cfg, duration, |f| {
+    let sim = dvs_sim::Simulation::preset(preset, w, h, seed, duration, |f| {
         bar.set_position((f * 1000.0) as u64)
     })?;
     bar.finish_and_clear();

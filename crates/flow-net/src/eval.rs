@@ -91,26 +91,14 @@ impl<'a> Predictor<'a> {
                         *c = 1.0;
                     }
                 }
-                let mut tape = Tape::no_grad();
-                let vars = self.net.params.bind(&mut tape);
-                let input = if self.net.config.kind == Kind::Spiking {
-                    Tensor::new(&[steps, 2, h, w], dense)?
-                } else {
-                    let mut c = vec![0f32; 2 * h * w];
-                    for chunk in dense.chunks(2 * h * w) {
-                        c.iter_mut().zip(chunk).for_each(|(a, b)| *a += b);
-                    }
-                    Tensor::new(&[1, 2, h, w], c)?
-                };
-                let x = tape.leaf(input, false);
-                let out = self.net.forward(&mut tape, &vars, x, steps)?;
-                for (a, b) in self.input_spikes.iter_mut().zip(&out.input_spikes) {
+                let (flow, inputs, outputs) = self.net.infer_dense(&dense, steps, h, w)?;
+                for (a, b) in self.input_spikes.iter_mut().zip(&inputs) {
                     *a += b;
                 }
-                for (a, b) in self.output_spikes.iter_mut().zip(&out.output_spikes) {
+                for (a, b) in self.output_spikes.iter_mut().zip(&outputs) {
                     *a += b;
                 }
-                tape.value(out.flow).data().to_vec()
+                flow
             }
         };
         self.slice_seconds += start.elapsed().as_secs_f64();

@@ -246,7 +246,34 @@ impl FlowNet {
         })
     }
 
-    /// Flow `[2, H, W]` of one slice's spike tensor `[T, 2, H, W]` (flat), dense, no grad.
+    /// One slice's spike tensor `[T, 2, H, W]` (flat) through the dense tape path, no
+    /// grad (the analog twin sees its count image). Returns the flow `[2, H, W]` and the
+    /// spike counts of [`Output`].
+    pub fn infer_dense(
+        &self,
+        spikes: &[f32],
+        steps: usize,
+        h: usize,
+        w: usize,
+    ) -> Result<(Vec<f32>, Vec<f64>, Vec<f64>)> {
+        let mut tape = Tape::no_grad();
+        let vars = self.params.bind(&mut tape);
+        let input = if self.config.kind == Kind::Spiking {
+            stbp_autograd::Tensor::new(&[steps, 2, h, w], spikes.to_vec())?
+        } else {
+            let counts = crate::data::sum_over_steps(spikes, 2 * h * w);
+            stbp_autograd::Tensor::new(&[1, 2, h, w], counts)?
+        };
+        let x = tape.leaf(input, false);
+        let out = self.forward(&mut tape, &vars, x, steps)?;
+        Ok((
+            tape.value(out.flow).data().to_vec(),
+            out.input_spikes,
+            out.output_spikes,
+        ))
+    }
+
+    /// The flow `[2, H, W]` of [`FlowNet::infer_dense`].
     pub fn predict_dense(
         &self,
         spikes: &[f32],
@@ -254,19 +281,6 @@ impl FlowNet {
         h: usize,
         w: usize,
     ) -> Result<Vec<f32>> {
-        let mut tape = Tape::no_grad();
-        let vars = self.params.bind(&mut tape);
-        let input = if self.config.kind == Kind::Spiking {
-            stbp_autograd::Tensor::new(&[steps, 2, h, w], spikes.to_vec())?
-        } else {
-            let mut counts = vec![0f32; 2 * h * w];
-            for chunk in spikes.chunks(2 * h * w) {
-                counts.iter_mut().zip(chunk).for_each(|(c, s)| *c += s);
-            }
-            stbp_autograd::Tensor::new(&[1, 2, h, w], counts)?
-        };
-        let x = tape.leaf(input, false);
-        let out = self.forward(&mut tape, &vars, x, steps)?;
-        Ok(tape.value(out.flow).data().to_vec())
+        Ok(self.infer_dense(spikes, steps, h, w)?.0)
     }
 }

@@ -132,7 +132,7 @@ pub fn batch_loss(
     for slot in &slots {
         let input = match net.config.kind {
             Kind::Spiking => Tensor::new(&[slot.steps * b, 2, h, w], slot.spikes.clone())?,
-            Kind::Analog => Tensor::new(&[b, 2, h, w], counts(slot, b))?,
+            Kind::Analog => Tensor::new(&[b, 2, h, w], counts(slot))?,
         };
         let x = tape.leaf(input, false);
         flows.push(net.forward(tape, vars, x, slot.steps)?.flow);
@@ -250,11 +250,10 @@ impl Trainer {
     /// Writes the checkpoint (weights, optimizer, configuration, epoch, log) atomically.
     pub fn save(&self, stem: &Path) -> Result<()> {
         let mut t = toml::Table::new();
-        let to = |v: &dyn erased::Ser| v.value();
-        t.insert("train".into(), to(&self.config)?);
-        t.insert("net".into(), to(&self.net.config)?);
+        t.insert("train".into(), toml_value(&self.config)?);
+        t.insert("net".into(), toml_value(&self.net.config)?);
         t.insert("epoch".into(), toml::Value::Integer(self.epoch as i64));
-        t.insert("log".into(), to(&self.log)?);
+        t.insert("log".into(), toml_value(&self.log)?);
         if let Some(dir) = stem.parent() {
             std::fs::create_dir_all(dir).map_err(|e| Error::file(dir, e))?;
         }
@@ -452,17 +451,9 @@ impl Trainer {
     }
 }
 
-/// Serialising any `Serialize` into a TOML value (the checkpoint's tables).
-mod erased {
-    use crate::error::{Error, Result};
-    pub trait Ser {
-        fn value(&self) -> Result<toml::Value>;
-    }
-    impl<T: serde::Serialize> Ser for T {
-        fn value(&self) -> Result<toml::Value> {
-            toml::Value::try_from(self).map_err(|e| Error::Config(format!("checkpoint: {e}")))
-        }
-    }
+/// A checkpoint table entry.
+fn toml_value(v: &impl Serialize) -> Result<toml::Value> {
+    toml::Value::try_from(v).map_err(|e| Error::Config(format!("checkpoint: {e}")))
 }
 
 /// The checkpoint stem for a path that is a run folder or a stem.
@@ -471,10 +462,8 @@ pub fn resolve_checkpoint(path: &Path) -> PathBuf {
         checkpoint_stem(path)
     } else {
         let s = path.to_string_lossy();
-        for ext in [".safetensors", ".toml", ".optim.safetensors"] {
-            if let Some(stem) = s.strip_suffix(ext)
-                && !stem.ends_with(".optim")
-            {
+        for ext in [".optim.safetensors", ".safetensors", ".toml"] {
+            if let Some(stem) = s.strip_suffix(ext) {
                 return PathBuf::from(stem);
             }
         }

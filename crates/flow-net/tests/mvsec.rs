@@ -11,12 +11,7 @@ use flow_net::{FlowNet, NetConfig};
 
 #[test]
 fn an_mvsec_layout_file_is_cropped_sliced_and_scored_by_the_protocol() {
-    let scene = dvs_sim::presets::preset("driving", 346, 260, 4).unwrap();
-    let cfg = dvs_sim::SensorConfig {
-        seed: 4,
-        ..dvs_sim::SensorConfig::default()
-    };
-    let sim = dvs_sim::Simulation::run(scene, &cfg, 0.15).unwrap();
+    let sim = dvs_sim::Simulation::preset("driving", 346, 260, 4, 0.15, |_| {}).unwrap();
     let d = tempfile::tempdir().unwrap();
     let path = dvs_sim::output::write(
         &sim,

@@ -20,12 +20,7 @@ fn tiny_net(kind: Kind) -> NetConfig {
 }
 
 fn recording(seed: u64, secs: f64) -> Recording {
-    let scene = dvs_sim::presets::preset("driving", 48, 40, seed).unwrap();
-    let cfg = dvs_sim::SensorConfig {
-        seed,
-        ..dvs_sim::SensorConfig::default()
-    };
-    let sim = dvs_sim::Simulation::run(scene, &cfg, secs).unwrap();
+    let sim = dvs_sim::Simulation::preset("driving", 48, 40, seed, secs, |_| {}).unwrap();
     sim.to_recording(&format!("sim-{seed}"))
 }
 
