@@ -90,7 +90,6 @@ impl Tape {
             );
             let c = MatMut::from_row_major_slice_mut(cols, ckk, hw_in);
             faer::linalg::matmul::matmul(c, Accum::Replace, a.transpose(), b, 1.0f32, Par::Seq);
-            o.fill(0.0);
             col2im(&d, cs, cols, o);
         };
         self.run(|| super::per_sample(par, &mut out, per_out, ckk * hw_in, sample));
