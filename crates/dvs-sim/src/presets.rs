@@ -9,12 +9,13 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 /// Names of the presets.
-pub const PRESETS: [&str; 5] = [
+pub const PRESETS: [&str; 6] = [
     "shapes",
     "street",
     "indoor-flying",
     "driving",
     "speed-change",
+    "random",
 ];
 
 fn seg(duration: f64, velocity: [f64; 2], angular: f64, zoom: f64) -> Segment {
@@ -53,6 +54,55 @@ fn random_texture(rng: &mut ChaCha8Rng, scale: f64) -> Texture {
             mean,
             contrast,
         },
+    }
+}
+
+/// A random piecewise motion: `n` segments of 0.2-0.8 s, translation speed up to
+/// `max_speed` px/s in any direction (a tenth of them at rest), rotation up to `max_rot`
+/// rad/s and zoom up to `max_zoom` /s. A velocity component is reversed when it would take
+/// the position more than `reach` px from `start`, and the zoom when the log scale would
+/// leave ±0.5, so the motion stays near where it began.
+fn random_motion(
+    rng: &mut ChaCha8Rng,
+    start: [f64; 2],
+    n: usize,
+    [max_speed, max_rot, max_zoom]: [f64; 3],
+    reach: f64,
+) -> Motion {
+    let mut log_scale = 0.0;
+    let mut at = start;
+    let segments = (0..n)
+        .map(|_| {
+            let duration = rng.random_range(0.2..0.8);
+            let speed = if rng.random::<f64>() < 0.1 {
+                0.0
+            } else {
+                max_speed * rng.random::<f64>().sqrt()
+            };
+            let dir = rng.random_range(0.0..std::f64::consts::TAU);
+            let mut velocity = [speed * dir.cos(), speed * dir.sin()];
+            for k in 0..2 {
+                if (at[k] + velocity[k] * duration - start[k]).abs() > reach {
+                    velocity[k] = -velocity[k];
+                }
+                at[k] += velocity[k] * duration;
+            }
+            let mut zoom = rng.random_range(-max_zoom..=max_zoom);
+            if (log_scale + zoom * duration).abs() > 0.5 {
+                zoom = -zoom;
+            }
+            log_scale += zoom * duration;
+            seg(
+                duration,
+                velocity,
+                rng.random_range(-max_rot..=max_rot),
+                zoom,
+            )
+        })
+        .collect();
+    Motion {
+        segments,
+        ..Motion::still(start)
     }
 }
 
@@ -262,6 +312,59 @@ pub fn preset(name: &str, width: u16, height: u16, seed: u64) -> Result<Scene> {
                 });
             }
         }
+        // Training scenes: a random textured background under a camera in random motion
+        // (translation, rotation, zoom changing every 0.2-0.8 s), with up to four textured
+        // objects moving on their own. Every seed is a different world and trajectory.
+        "random" => {
+            // Dense textures only: a single stripe orientation would leave the flow along
+            // it unobservable. The background tile is 1024 px a side.
+            let contrast = rng.random_range(0.5..0.9);
+            scene.background = match rng.random_range(0..3) {
+                0 => Texture::Blobs {
+                    count: rng.random_range(2000..8000),
+                    radius: u * rng.random_range(0.02..0.06),
+                    mean: 0.5,
+                    contrast,
+                },
+                1 => Texture::ValueNoise {
+                    scale: u * rng.random_range(0.1..0.4),
+                    octaves: 4,
+                    mean: 0.5,
+                    contrast,
+                },
+                _ => Texture::Checker {
+                    size: u * rng.random_range(0.08..0.25),
+                    mean: 0.5,
+                    contrast,
+                },
+            };
+            scene.camera = random_motion(&mut rng, [0.0, 0.0], 60, [u * 0.6, 0.3, 0.4], u);
+            for i in 0..rng.random_range(0..=4) {
+                let r = u * rng.random_range(0.06..0.15);
+                let shape = if rng.random::<bool>() {
+                    Shape::Rectangle {
+                        width: 2.0 * r,
+                        height: r * rng.random_range(0.8..1.6),
+                    }
+                } else {
+                    Shape::Ellipse {
+                        rx: r,
+                        ry: r * rng.random_range(0.6..1.0),
+                    }
+                };
+                let start = [
+                    w * rng.random_range(0.2..0.8),
+                    h * rng.random_range(0.2..0.8),
+                ];
+                scene.objects.push(Object {
+                    shape,
+                    texture: random_texture(&mut rng, r),
+                    motion: random_motion(&mut rng, start, 60, [u * 0.4, 0.5, 0.0], u * 0.3),
+                    depth: i as f64,
+                    visible: None,
+                });
+            }
+        }
         _ => {
             return Err(Error::UnknownPreset {
                 name: name.to_string(),
@@ -271,4 +374,44 @@ pub fn preset(name: &str, width: u16, height: u16, seed: u64) -> Result<Scene> {
     }
     scene.validate()?;
     Ok(scene)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn random_worlds_differ_by_seed_and_stay_near_their_start() {
+        let a = preset("random", 128, 128, 1).unwrap();
+        let b = preset("random", 128, 128, 2).unwrap();
+        assert_ne!(a.camera, b.camera);
+        assert_ne!(a.background, b.background);
+        for sc in [&a, &b] {
+            let (mut moving, mut t) = (0, 0.0);
+            while t < 20.0 {
+                let p = sc.camera.pose(t);
+                assert!(
+                    p.t.iter().all(|x| x.abs() <= 128.0 + 1e-6),
+                    "{t}: {:?}",
+                    p.t
+                );
+                assert!(p.scale.ln().abs() <= 0.5 + 1e-9, "{t}: scale {}", p.scale);
+                let v = sc.camera.velocity(t).velocity;
+                moving += usize::from(v[0].hypot(v[1]) > 1.0);
+                t += 0.05;
+            }
+            assert!(
+                moving > 200,
+                "the camera moves most of the time: {moving} of 400"
+            );
+            for o in &sc.objects {
+                let s = o.motion.pose(0.0).t;
+                for k in 0..400 {
+                    let p = o.motion.pose(k as f64 * 0.05).t;
+                    assert!((p[0] - s[0]).abs() <= 0.3 * 128.0 + 1e-6);
+                    assert!((p[1] - s[1]).abs() <= 0.3 * 128.0 + 1e-6);
+                }
+            }
+        }
+    }
 }

@@ -68,6 +68,12 @@ pub struct TrainArgs {
     /// Photometric penalty averaged over valid pixels instead of summed (the paper).
     #[arg(long)]
     photometric_mean: bool,
+    /// Weight of the activity regulariser (mean firing rate of the spiking layers).
+    #[arg(long)]
+    activity: Option<f32>,
+    /// Also transpose half the training views: with the flips, the 90° rotations.
+    #[arg(long)]
+    rotations: bool,
     /// Continue from the checkpoint in --out.
     #[arg(long)]
     resume: bool,
@@ -157,6 +163,8 @@ pub fn train(a: TrainArgs) -> Result<()> {
         c.seed = a.seed.unwrap_or(c.seed);
         c.threads = a.threads.unwrap_or(c.threads);
         c.photometric_mean |= a.photometric_mean;
+        c.rotations |= a.rotations;
+        c.activity = a.activity.unwrap_or(c.activity);
         c.lambda = a.lambda.unwrap_or(c.lambda);
         Trainer::new(c)?
     };

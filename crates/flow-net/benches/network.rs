@@ -3,7 +3,9 @@
 //! one core, next to the slice's own duration (real time = latency below duration).
 //! Data: simulated driving at 128 x 128 (small) and 256 x 256 (paper), adaptive slices.
 //! The small preset runs the shipped weights (`weights/default.*`), the paper preset a
-//! fresh initialisation.
+//! fresh initialisation. The training steps of batch 1 are timed again in PyTorch on the
+//! same slices' shapes and spike density by `benches/torch_network.py` (Python from
+//! `$TORCH_PYTHON`, default `python3`; skipped with a printed reason without torch).
 //!
 //! `cargo bench -p flow-net --bench network [-- --quick]`
 
@@ -25,7 +27,15 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-fn train_throughput(name: &str, net: NetConfig, seq: &Sequence, batch: usize, runs: usize) {
+/// Times training steps; returns the median seconds and, for batch 1, the first sample's
+/// slice lengths and input spike density (what the PyTorch reference needs).
+fn train_throughput(
+    name: &str,
+    net: NetConfig,
+    seq: &Sequence,
+    batch: usize,
+    runs: usize,
+) -> (f64, Vec<usize>, f64) {
     let mut cfg = TrainConfig::new(net);
     cfg.batch = batch;
     cfg.threads = 2;
@@ -63,6 +73,57 @@ fn train_throughput(name: &str, net: NetConfig, seq: &Sequence, batch: usize, ru
             "    {op:<12} forward {f:>7.2} s backward {b:>7.2} s  {:>5.1} %",
             100.0 * share
         );
+    }
+    let first = samples[0];
+    let steps: Vec<usize> = first.slices.iter().map(|c| c.steps).collect();
+    let cells: usize = steps.iter().map(|t| t * 2 * view.h * view.w).sum();
+    let active: usize = first
+        .slices
+        .iter()
+        .map(|c| view.spikes(c, seq.height, seq.width, 0).len())
+        .sum();
+    (m, steps, active as f64 / cells.max(1) as f64)
+}
+
+/// The same training step in PyTorch (median seconds), or why there is none.
+fn torch_step(net: &NetConfig, steps: &[usize], density: f64, runs: usize) -> Result<f64, String> {
+    let python = std::env::var("TORCH_PYTHON").unwrap_or_else(|_| "python3".into());
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/torch_network.py");
+    let arg = serde_json::json!({"threads": 2, "h": net.height, "w": net.width,
+        "widths": net.widths, "kernel": net.kernel, "steps": steps, "density": density,
+        "runs": runs, "v_th": net.v_th, "tau": net.tau,
+        "surrogate_width": net.surrogate_width, "lambda": 0.5})
+    .to_string();
+    let out = std::process::Command::new(&python)
+        .arg(script)
+        .arg(arg)
+        .output()
+        .map_err(|e| format!("{python}: {e}"))?;
+    if !out.status.success() {
+        let err = String::from_utf8_lossy(&out.stderr);
+        return Err(format!(
+            "{python} {script} failed: {}",
+            err.lines().last().unwrap_or("")
+        ));
+    }
+    let v: serde_json::Value =
+        serde_json::from_slice(&out.stdout).map_err(|e| format!("{script}: {e}"))?;
+    v["step"]
+        .as_f64()
+        .ok_or_else(|| format!("{script}: no `step` in its output"))
+}
+
+/// Prints our training step against PyTorch's on the same shapes.
+fn compare(name: &str, net: &NetConfig, ours: f64, steps: &[usize], density: f64, runs: usize) {
+    match torch_step(net, steps, density, runs) {
+        Ok(t) => println!(
+            "training step, {name}, batch 1, {} slices of {} steps in all, input density {:.2} %: ours {ours:.2} s, PyTorch {t:.2} s (2 threads): ours / PyTorch = {:.2}x",
+            steps.len(),
+            steps.iter().sum::<usize>(),
+            100.0 * density,
+            ours / t
+        ),
+        Err(e) => println!("training step, {name}: no PyTorch reference ({e})"),
     }
 }
 
@@ -108,6 +169,9 @@ fn main() {
         8,
         if quick { 2 } else { 5 },
     );
+    let runs = if quick { 2 } else { 5 };
+    let (m, steps, density) = train_throughput("small", NetConfig::small(), &small, 1, runs);
+    compare("small", &NetConfig::small(), m, &steps, density, runs);
     latency(
         "small (shipped weights)",
         &shipped,
@@ -124,11 +188,7 @@ fn main() {
         &paper,
         if quick { 3 } else { 10 },
     );
-    train_throughput(
-        "paper",
-        NetConfig::paper(),
-        &paper,
-        1,
-        if quick { 1 } else { 2 },
-    );
+    let runs = if quick { 1 } else { 2 };
+    let (m, steps, density) = train_throughput("paper", NetConfig::paper(), &paper, 1, runs);
+    compare("paper", &NetConfig::paper(), m, &steps, density, runs);
 }

@@ -352,7 +352,9 @@ fn spikes(
     })
 }
 
-/// A training view of a sample: a crop `size` at `(y0, x0)`, optionally flipped.
+/// A training view of a sample: a crop `h` x `w` at `(y0, x0)`, optionally flipped and
+/// then transposed (flips and transposition together give the eight symmetries of the
+/// square, the 90° rotations among them). Transposition needs a square crop.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct View {
     pub y0: usize,
@@ -361,6 +363,7 @@ pub struct View {
     pub w: usize,
     pub flip_x: bool,
     pub flip_y: bool,
+    pub transpose: bool,
 }
 
 impl View {
@@ -372,6 +375,7 @@ impl View {
             w: seq.width,
             flip_x: false,
             flip_y: false,
+            transpose: false,
         }
     }
     /// Maps a sequence pixel into the view, or `None` outside.
@@ -381,19 +385,20 @@ impl View {
             return None;
         }
         let (vy, vx) = (y - self.y0, x - self.x0);
-        Some((
+        let (fy, fx) = (
             if self.flip_y { self.h - 1 - vy } else { vy },
             if self.flip_x { self.w - 1 - vx } else { vx },
-        ))
+        );
+        Some(if self.transpose { (fx, fy) } else { (fy, fx) })
     }
     /// A frame seen through the view.
     pub fn frame(&self, f: &[f32], seq_w: usize) -> Vec<f32> {
         let mut out = vec![0f32; self.h * self.w];
-        for vy in 0..self.h {
-            for vx in 0..self.w {
-                let sy = self.y0 + if self.flip_y { self.h - 1 - vy } else { vy };
-                let sx = self.x0 + if self.flip_x { self.w - 1 - vx } else { vx };
-                out[vy * self.w + vx] = f[sy * seq_w + sx];
+        for cy in 0..self.h {
+            for cx in 0..self.w {
+                if let Some((vy, vx)) = self.map(self.y0 + cy, self.x0 + cx) {
+                    out[vy * self.w + vx] = f[(self.y0 + cy) * seq_w + self.x0 + cx];
+                }
             }
         }
         out

@@ -47,6 +47,8 @@ pub struct Output {
     pub output_spikes: Vec<f64>,
     /// Steps times samples the sums cover.
     pub step_samples: usize,
+    /// The spiking layers' outputs on the tape (the activity regulariser's input).
+    pub layer_outputs: Vec<Var>,
 }
 
 impl FlowNet {
@@ -197,6 +199,7 @@ impl FlowNet {
         let leak = self.config.leak;
         let mut input_spikes = Vec::with_capacity(layers.len());
         let mut output_spikes = Vec::with_capacity(layers.len() - 1);
+        let mut layer_outputs = Vec::with_capacity(layers.len() - 1);
         let count = |t: &Tape, v: Var| -> f64 {
             t.value(v).data().iter().filter(|x| **x != 0.0).count() as f64
         };
@@ -217,6 +220,7 @@ impl FlowNet {
                 t.leaky_relu(y, leak)
             };
             output_spikes.push(count(t, o));
+            layer_outputs.push(o);
             Ok(o)
         };
         let e0 = layer(tape, 0, input)?;
@@ -243,6 +247,7 @@ impl FlowNet {
             input_spikes,
             output_spikes,
             step_samples: shape[0],
+            layer_outputs,
         })
     }
 

@@ -1,7 +1,8 @@
 //! Self-supervised training (SNN paper section 2.4-2.5, eq. 10-13): the flows of a
 //! sample's slices are composed and scored by the photometric + λ smoothness loss on the
 //! two gray frames; Adam (lr 1e-3, batch 8, λ = 0.5 by default); seeded augmentation
-//! (random crops to the network's input size, horizontal and vertical flips); validation
+//! (random crops to the network's input size, horizontal and vertical flips, optionally
+//! transposition, which with the flips gives the 90° rotations); validation
 //! each epoch; an atomic checkpoint each epoch from which `resume` continues bit for bit
 //! (the shuffling and augmentation of epoch `e` are drawn from `seed` and `e` alone).
 
@@ -34,10 +35,19 @@ pub struct TrainConfig {
     pub weight_decay: f32,
     pub seed: u64,
     pub flips: bool,
+    /// Also transpose half the (square) training views, which with the flips gives all
+    /// 90° rotations (the optional rotation; exact, no resampling).
+    #[serde(default)]
+    pub rotations: bool,
     /// Average the photometric penalty over valid pixels instead of the paper's sum
     /// (which leaves the smoothness term, normalised by H W, almost without weight).
     #[serde(default)]
     pub photometric_mean: bool,
+    /// Weight of the activity regulariser: this times the spiking layers' mean firing
+    /// rate (spikes per neuron and step, averaged over the layers) joins the loss, to
+    /// push the network toward the paper's sparsity (0 = off, the paper's loss).
+    #[serde(default)]
+    pub activity: f32,
     /// At most this many batches per epoch (all samples when absent).
     pub batches_per_epoch: Option<usize>,
     /// At most this many validation samples.
@@ -60,7 +70,9 @@ impl TrainConfig {
             weight_decay: 0.0,
             seed: 1,
             flips: true,
+            rotations: false,
             photometric_mean: false,
+            activity: 0.0,
             batches_per_epoch: None,
             val_samples: 64,
             threads: 2,
@@ -113,14 +125,17 @@ pub struct BatchLoss {
     pub smoothness: f64,
 }
 
-/// Runs the network on a batch and builds its loss on `tape`; returns the loss variable
-/// and the composed flow `[B, 2, h, w]` (or `None` when no sample has a slice).
+/// Runs the network on a batch and builds its loss on `tape`; returns the loss terms
+/// and the composed flow `[B, 2, h, w]` (or `None` when no sample has a slice). With
+/// `activity > 0` (spiking only) the total also holds `activity` times the mean firing
+/// rate of the spiking layers.
 pub fn batch_loss(
     net: &FlowNet,
     tape: &mut Tape,
     vars: &[Var],
     items: &[(&Sequence, &crate::data::Sample, View)],
     loss: &LossConfig,
+    activity: f32,
 ) -> Result<Option<(flow_losses::Loss, Var)>> {
     let (slots, i0, i1) = batch(items);
     let b = items.len();
@@ -129,20 +144,38 @@ pub fn batch_loss(
     };
     let (h, w) = (v0.h, v0.w);
     let mut flows = Vec::with_capacity(slots.len());
+    let mut rates = Vec::new();
     for slot in &slots {
         let input = match net.config.kind {
             Kind::Spiking => Tensor::new(&[slot.steps * b, 2, h, w], slot.spikes.clone())?,
             Kind::Analog => Tensor::new(&[b, 2, h, w], counts(slot))?,
         };
         let x = tape.leaf(input, false);
-        flows.push(net.forward(tape, vars, x, slot.steps)?.flow);
+        let out = net.forward(tape, vars, x, slot.steps)?;
+        if activity > 0.0 && net.config.kind == Kind::Spiking {
+            for o in out.layer_outputs {
+                let n = tape.value(o).len().max(1) as f32;
+                let s = tape.sum(o);
+                rates.push(tape.scale(s, 1.0 / n));
+            }
+        }
+        flows.push(out.flow);
     }
     let Some(flow) = flow_losses::compose(tape, &flows)? else {
         return Ok(None);
     };
     let a = tape.leaf(Tensor::new(&[b, 1, h, w], i0)?, false);
     let c = tape.leaf(Tensor::new(&[b, 1, h, w], i1)?, false);
-    Ok(Some((flow_losses::total(tape, a, c, flow, loss)?, flow)))
+    let mut terms = flow_losses::total(tape, a, c, flow, loss)?;
+    if let Some((&first, rest)) = rates.split_first() {
+        let mut sum = first;
+        for &r in rest {
+            sum = tape.add(sum, r)?;
+        }
+        let penalty = tape.scale(sum, activity / rates.len() as f32);
+        terms.total = tape.add(terms.total, penalty)?;
+    }
+    Ok(Some((terms, flow)))
 }
 
 fn value(tape: &Tape, v: Var) -> f64 {
@@ -173,6 +206,7 @@ fn random_view(seq: &Sequence, cfg: &TrainConfig, rng: &mut ChaCha8Rng) -> View 
         w: w / 8 * 8,
         flip_x: cfg.flips && rng.random::<bool>(),
         flip_y: cfg.flips && rng.random::<bool>(),
+        transpose: cfg.rotations && h / 8 == w / 8 && rng.random::<bool>(),
     }
 }
 
@@ -189,6 +223,7 @@ fn centre_view(seq: &Sequence, cfg: &TrainConfig) -> View {
         w,
         flip_x: false,
         flip_y: false,
+        transpose: false,
     }
 }
 
@@ -272,7 +307,14 @@ impl Trainer {
     ) -> Result<Option<BatchLoss>> {
         let mut tape = Tape::new().with_threads(self.config.threads).with_profile();
         let vars = self.net.params.bind(&mut tape);
-        let Some((l, _)) = batch_loss(&self.net, &mut tape, &vars, items, &self.config.loss())?
+        let Some((l, _)) = batch_loss(
+            &self.net,
+            &mut tape,
+            &vars,
+            items,
+            &self.config.loss(),
+            self.config.activity,
+        )?
         else {
             return Ok(None);
         };
@@ -313,9 +355,14 @@ impl Trainer {
                 .collect();
             let mut tape = Tape::no_grad().with_threads(self.config.threads);
             let vars = self.net.params.bind(&mut tape);
-            if let Some((l, _)) =
-                batch_loss(&self.net, &mut tape, &vars, &items, &self.config.loss())?
-            {
+            if let Some((l, _)) = batch_loss(
+                &self.net,
+                &mut tape,
+                &vars,
+                &items,
+                &self.config.loss(),
+                0.0,
+            )? {
                 sum += value(&tape, l.total) * items.len() as f64;
                 n += items.len();
             }

@@ -215,6 +215,38 @@ fn sequences_cut_slices_inside_frame_windows() {
     assert_eq!(sp.len(), s.slices[0].active.len());
     let f = v.frame(&s.i0, 48);
     assert_eq!(f[0], s.i0[47]);
+    // A transposed view of a square crop: frame pixel (y, x) comes from (x, y), and so do
+    // the spikes; with flip_x as well it is a 90° rotation.
+    let sq = View {
+        h: 40,
+        w: 40,
+        transpose: true,
+        ..View::full(&seq)
+    };
+    let (fs, plane) = (sq.frame(&s.i0, 48), 40 * 40);
+    for (y, x) in [(0, 5), (7, 31), (39, 0)] {
+        assert_eq!(fs[y * 40 + x], s.i0[x * 48 + y]);
+    }
+    let inside: Vec<u32> = s.slices[0]
+        .active
+        .iter()
+        .copied()
+        .filter(|&a| (a as usize % (40 * 48)) % 48 < 40)
+        .collect();
+    let mut want: Vec<u32> = inside
+        .iter()
+        .map(|&a| {
+            let (tc, p) = (a as usize / (40 * 48), a as usize % (40 * 48));
+            (tc * plane + (p % 48) * 40 + p / 48) as u32
+        })
+        .collect();
+    let mut got = sq.spikes(&s.slices[0], 40, 48, 0);
+    want.sort_unstable();
+    got.sort_unstable();
+    assert_eq!(got, want);
+    let rot = View { flip_x: true, ..sq };
+    let fr = rot.frame(&s.i0, 48);
+    assert_eq!(fr[3 * 40 + 10], s.i0[10 * 48 + (39 - 3)]);
     assert_eq!(Resolution::new(48, 40), rec.resolution);
 }
 
@@ -354,7 +386,7 @@ fn a_sample_in_a_batch_gets_the_flow_it_gets_alone() {
         let mut tape = stbp_autograd::Tape::no_grad();
         let vars = net.params.bind(&mut tape);
         let loss = flow_losses::LossConfig::default();
-        let (_, f) = flow_net::train::batch_loss(&net, &mut tape, &vars, items, &loss)
+        let (_, f) = flow_net::train::batch_loss(&net, &mut tape, &vars, items, &loss, 0.0)
             .unwrap()
             .unwrap();
         tape.value(f).data().to_vec()
@@ -363,6 +395,76 @@ fn a_sample_in_a_batch_gets_the_flow_it_gets_alone() {
     let together = flow_of(&[(&seq, a, view), (&seq, b, view)]);
     assert!(alone.iter().any(|v| *v != 0.0));
     assert_eq!(alone, together[..alone.len()].to_vec());
+}
+
+#[test]
+fn the_activity_regulariser_adds_the_mean_firing_rate_and_training_lowers_it() {
+    let rec = recording(17, 0.25);
+    let per_frame = DataConfig {
+        slicing: flow_net::data::Slicing::PerFrame,
+        ..DataConfig::default()
+    };
+    let seq = Sequence::from_recording("t", &rec, per_frame).unwrap();
+    let view = View {
+        h: 32,
+        w: 40,
+        ..View::full(&seq)
+    };
+    let items: Vec<_> = seq
+        .samples
+        .iter()
+        .filter(|s| s.slices.len() == 1)
+        .take(2)
+        .map(|s| (&seq, s, view))
+        .collect();
+    assert_eq!(items.len(), 2, "two samples of one slice");
+    let mut c = train_config();
+    c.net.v_th = 0.4;
+    c.lr = 1e-2;
+    c.activity = 10.0;
+    c.photometric_mean = true;
+    let mut t = Trainer::new(c).unwrap();
+    let loss = t.config.loss();
+    // The penalty is the firing rate of the spiking layers, averaged over them.
+    let rate_and_gap = |net: &FlowNet| {
+        let mut tape = stbp_autograd::Tape::no_grad();
+        let vars = net.params.bind(&mut tape);
+        let (with, _) = flow_net::train::batch_loss(net, &mut tape, &vars, &items, &loss, 1.0)
+            .unwrap()
+            .unwrap();
+        let (without, _) = flow_net::train::batch_loss(net, &mut tape, &vars, &items, &loss, 0.0)
+            .unwrap()
+            .unwrap();
+        let (slots, _, _) = flow_net::data::batch(&items);
+        let x = tape.leaf(
+            stbp_autograd::Tensor::new(&[slots[0].steps * 2, 2, 32, 40], slots[0].spikes.clone())
+                .unwrap(),
+            false,
+        );
+        let out = net.forward(&mut tape, &vars, x, slots[0].steps).unwrap();
+        let rates: Vec<f64> = out
+            .layer_outputs
+            .iter()
+            .map(|&o| {
+                let v = tape.value(o);
+                v.data().iter().map(|&s| s as f64).sum::<f64>() / v.len() as f64
+            })
+            .collect();
+        let rate = rates.iter().sum::<f64>() / rates.len() as f64;
+        let gap = tape.value(with.total).data()[0] - tape.value(without.total).data()[0];
+        (rate, gap as f64)
+    };
+    let (before, gap) = rate_and_gap(&t.net);
+    assert!(before > 0.01, "the layers fire: {before}");
+    assert!(
+        (gap - before).abs() < 1e-5,
+        "penalty {gap} vs rate {before}"
+    );
+    for _ in 0..20 {
+        t.step(&items).unwrap();
+    }
+    let (after, _) = rate_and_gap(&t.net);
+    assert!(after < 0.5 * before, "firing rate {before} -> {after}");
 }
 
 #[test]

@@ -1,0 +1,127 @@
+//! How well can the architecture do with ground truth? Trains a network on the
+//! simulator's exact flow (L1 between the composed flow and the GT, no photometric term)
+//! and scores it on test suites with the same protocol as `spikeflow eval`. This is not
+//! the paper's method (which is self-supervised); it bounds what the self-supervised
+//! training can reach from the same input with the same budget.
+//!
+//! `cargo run --release -p flow-net --example supervised_bound -- KIND STEPS TRAIN,... TEST,...`
+//! e.g. `... -- analog 2000 sim-random-train1,sim-indoor_flying-train sim-indoor_flying1`.
+//! KIND is `analog` (one slice per frame interval) or `spiking` (adaptive slices); views
+//! are random 64 x 64 crops without flips, batch 8, Adam lr 1e-3, seed 1.
+#![allow(clippy::unwrap_used)]
+
+use flow_net::config::{Kind, NetConfig};
+use flow_net::data::{DataConfig, Sample, Sequence, Slicing, View};
+use flow_net::datasets::{Manifest, sequence};
+use flow_net::eval::{Engine, evaluate};
+use flow_net::model::FlowNet;
+use rand::{Rng, SeedableRng};
+use stbp_autograd::{Adam, Tape, Tensor};
+
+/// The GT of `s` inside `v` as `[2, h, w]` (0 where it is undefined), or `None`.
+fn gt_in_view(seq: &Sequence, s: &Sample, v: View) -> Option<Vec<f32>> {
+    let (u, w) = flow_eval::gt::gt_for_window(&seq.gt, s.t0, s.t1)
+        .ok()?
+        .ok()?;
+    let plane = v.h * v.w;
+    let mut out = vec![0f32; 2 * plane];
+    for y in 0..v.h {
+        for x in 0..v.w {
+            for (c, f) in [&u, &w].into_iter().enumerate() {
+                let g = f[[v.y0 + y, v.x0 + x]];
+                out[c * plane + y * v.w + x] = if g.is_finite() { g } else { 0.0 };
+            }
+        }
+    }
+    Some(out)
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let [kind, steps, train, test] = args.as_slice() else {
+        eprintln!("usage: supervised_bound analog|spiking STEPS TRAIN,... TEST,...");
+        std::process::exit(2);
+    };
+    let kind = if kind == "spiking" {
+        Kind::Spiking
+    } else {
+        Kind::Analog
+    };
+    let steps: usize = steps.parse().unwrap();
+    let m = Manifest::repository().unwrap();
+    let dir = m.data_dir(None);
+    let data = DataConfig {
+        slicing: if kind == Kind::Analog {
+            Slicing::PerFrame
+        } else {
+            Slicing::Adaptive
+        },
+        ..DataConfig::default()
+    };
+    let load = |names: &str| -> Vec<_> {
+        names
+            .split(',')
+            .map(|n| sequence(&m, n, &dir, data).unwrap())
+            .collect()
+    };
+    let train = load(train);
+    let net_cfg = NetConfig {
+        kind,
+        ..NetConfig::small()
+    };
+    let (h, w) = (net_cfg.height, net_cfg.width);
+    let mut net = FlowNet::new(net_cfg, 1).unwrap();
+    let mut adam = Adam::new(&net.params, 1e-3);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let start = std::time::Instant::now();
+    for step in 0..steps {
+        let (mut items, mut gt) = (Vec::new(), Vec::new());
+        while items.len() < 8 {
+            let (seq, _) = &train[rng.random_range(0..train.len())];
+            let s = &seq.samples[rng.random_range(0..seq.samples.len())];
+            let v = View {
+                y0: rng.random_range(0..=seq.height - h),
+                x0: rng.random_range(0..=seq.width - w),
+                h,
+                w,
+                ..View::full(seq)
+            };
+            if s.slices.is_empty() {
+                continue;
+            }
+            if let Some(g) = gt_in_view(seq, s, v) {
+                items.push((seq, s, v));
+                gt.extend(g);
+            }
+        }
+        let mut tape = Tape::new().with_threads(2);
+        let vars = net.params.bind(&mut tape);
+        let loss = flow_losses::LossConfig::default();
+        let (_, flow) = flow_net::train::batch_loss(&net, &mut tape, &vars, &items, &loss, 0.0)
+            .unwrap()
+            .unwrap();
+        let g = tape.leaf(Tensor::new(&[8, 2, h, w], gt).unwrap(), false);
+        let d = tape.sub(flow, g).unwrap();
+        let a = tape.abs(d);
+        let s = tape.sum(a);
+        let l1 = tape.scale(s, 1.0 / (8 * 2 * h * w) as f32);
+        let value = tape.value(l1).data()[0];
+        let grads = tape.backward(l1).unwrap();
+        adam.update(&mut net.params, &vars, &grads).unwrap();
+        if step % 100 == 0 {
+            println!("step {step}: L1 {value:.4}");
+        }
+    }
+    println!(
+        "{steps} steps of batch 8 in {:.0} s",
+        start.elapsed().as_secs_f64()
+    );
+    for (seq, protocol) in load(test) {
+        let r = evaluate(&net, &seq, Engine::Dense, &protocol, None, false).unwrap();
+        let (a, z) = (r.metrics.unwrap(), r.zero_flow.unwrap());
+        println!(
+            "{}: supervised {kind:?} AEE {:.3} against zero flow's {:.3} ({} frame pairs)",
+            seq.name, a.aee, z.aee, a.windows
+        );
+    }
+}
