@@ -515,3 +515,87 @@ fn reshape_and_lif_over_folded_time() {
     assert_eq!(ga.get(xa).unwrap().data(), gb.get(xb).unwrap().data());
     assert!(a.lif_steps(xa, lif, 4).is_err());
 }
+
+/// conv2d and the gradients of `Σ y·r`, written out: `(y, dL/dx, dL/dw)`.
+fn naive_conv2d(
+    x: &Tensor,
+    w: &Tensor,
+    r: &[f32],
+    stride: usize,
+    pad: usize,
+) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    let [n, ci, h, wd] = [x.shape()[0], x.shape()[1], x.shape()[2], x.shape()[3]];
+    let [co, k] = [w.shape()[0], w.shape()[2]];
+    let (ho, wo) = (
+        (h + 2 * pad - k) / stride + 1,
+        (wd + 2 * pad - k) / stride + 1,
+    );
+    let (mut y, mut gx, mut gw) = (
+        vec![0f32; n * co * ho * wo],
+        vec![0f32; x.len()],
+        vec![0f32; w.len()],
+    );
+    for b in 0..n {
+        for o in 0..co {
+            for oy in 0..ho {
+                for ox in 0..wo {
+                    let at = ((b * co + o) * ho + oy) * wo + ox;
+                    for i in 0..ci {
+                        for ky in 0..k {
+                            for kx in 0..k {
+                                let iy = (oy * stride + ky) as isize - pad as isize;
+                                let ix = (ox * stride + kx) as isize - pad as isize;
+                                if iy < 0 || ix < 0 || iy as usize >= h || ix as usize >= wd {
+                                    continue;
+                                }
+                                let xi = ((b * ci + i) * h + iy as usize) * wd + ix as usize;
+                                let wi = ((o * ci + i) * k + ky) * k + kx;
+                                y[at] += x.data()[xi] * w.data()[wi];
+                                gx[xi] += r[at] * w.data()[wi];
+                                gw[wi] += r[at] * x.data()[xi];
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    (y, gx, gw)
+}
+
+#[test]
+fn conv2d_on_images_larger_than_one_block_of_columns_is_its_definition() {
+    // The columns are built and multiplied in blocks of output rows (1 MB each); these
+    // shapes take 2 and 4 blocks per sample.
+    for (c, hw, stride) in [(8, 72, 1), (16, 160, 2)] {
+        let mut s = 7u64;
+        let (n, co, k) = (2, 5, 3);
+        let x = Tensor::new(&[n, c, hw, hw], rand_vec(n * c * hw * hw, &mut s)).unwrap();
+        let w = Tensor::new(&[co, c, k, k], rand_vec(co * c * k * k, &mut s)).unwrap();
+        let ho = (hw + 2 - k) / stride + 1;
+        let r = rand_vec(n * co * ho * ho, &mut s);
+        let (want_y, want_gx, want_gw) = naive_conv2d(&x, &w, &r, stride, 1);
+        let mut tape = Tape::new().with_threads(2);
+        let (xv, wv) = (tape.leaf(x.clone(), true), tape.leaf(w.clone(), true));
+        let y = tape.conv2d(xv, wv, Conv2dSpec { stride, pad: 1 }).unwrap();
+        let rv = tape.leaf(
+            Tensor::new(tape.value(y).shape(), r.clone()).unwrap(),
+            false,
+        );
+        let p = tape.mul(y, rv).unwrap();
+        let l = tape.sum(p);
+        let g = tape.backward(l).unwrap();
+        let close = |got: &[f32], want: &[f32], what: &str| {
+            assert_eq!(got.len(), want.len(), "{what}");
+            for (i, (a, b)) in got.iter().zip(want).enumerate() {
+                assert!(
+                    (a - b).abs() < 1e-3 * (1.0 + b.abs()),
+                    "{what}[{i}]: {a} vs {b}"
+                );
+            }
+        };
+        close(tape.value(y).data(), &want_y, "y");
+        close(g.get(xv).unwrap().data(), &want_gx, "dx");
+        close(g.get(wv).unwrap().data(), &want_gw, "dw");
+    }
+}

@@ -1,8 +1,10 @@
 //! 2-D convolution, `x [N, C, H, W]` with `w [C_out, C, K, K]` to `[N, C_out, H_out, W_out]`,
 //! no bias (spiking layers have none). Time is folded into `N` by the caller, so one call
-//! is one large product per sample: im2col, then a faer matrix product. Backward:
-//! `dW = Σ_n dY_n cols_nᵀ`, `dX_n = col2im(Wᵀ dY_n)`; columns are rebuilt from the saved
-//! input rather than kept.
+//! is one large product per sample: im2col, then a faer matrix product, in blocks of
+//! output rows whose columns fit in cache (a 256 x 256 decoder layer's full columns are
+//! hundreds of MB, and streaming them through memory was most of the time). Backward:
+//! `dW = Σ_n dY_n cols_nᵀ`, `dX_n = col2im(Wᵀ dY_n)`, by the same blocks; columns are
+//! rebuilt from the saved input rather than kept.
 
 use super::Op;
 use crate::error::{Error, Result};
@@ -79,16 +81,31 @@ fn valid_range(d: &Dims, s: Conv2dSpec, kx: usize) -> std::ops::Range<usize> {
     lo..hi.max(lo)
 }
 
-/// Columns `[C K K, H_out W_out]` of sample `xn` (`[C, H, W]`).
-pub(super) fn im2col(d: &Dims, s: Conv2dSpec, xn: &[f32], cols: &mut [f32]) {
-    let hw = d.ho * d.wo;
+/// Floats of im2col columns per block of output rows (1 MB: the block stays in cache
+/// between im2col and the product).
+const BLOCK_FLOATS: usize = 1 << 18;
+
+/// Output rows per block for columns of `ckk` rows.
+fn block_rows(d: &Dims, ckk: usize) -> usize {
+    (BLOCK_FLOATS / (ckk * d.wo).max(1)).clamp(1, d.ho.max(1))
+}
+
+/// Columns `[C K K, rows.len() W_out]` of sample `xn` (`[C, H, W]`) for output rows `rows`.
+pub(super) fn im2col(
+    d: &Dims,
+    s: Conv2dSpec,
+    xn: &[f32],
+    cols: &mut [f32],
+    rows: std::ops::Range<usize>,
+) {
+    let hw = rows.len() * d.wo;
     for ci in 0..d.c {
         for ky in 0..d.k {
             for kx in 0..d.k {
                 let row = &mut cols[((ci * d.k + ky) * d.k + kx) * hw..][..hw];
                 let r = valid_range(d, s, kx);
-                for oy in 0..d.ho {
-                    let out = &mut row[oy * d.wo..][..d.wo];
+                for oy in rows.clone() {
+                    let out = &mut row[(oy - rows.start) * d.wo..][..d.wo];
                     let iy = (oy * s.stride + ky) as isize - s.pad as isize;
                     if iy < 0 || iy as usize >= d.h || r.is_empty() {
                         out.fill(0.0);
@@ -111,9 +128,16 @@ pub(super) fn im2col(d: &Dims, s: Conv2dSpec, xn: &[f32], cols: &mut [f32]) {
     }
 }
 
-/// Adds columns back into an input-shaped gradient (the adjoint of [`im2col`]).
-pub(super) fn col2im(d: &Dims, s: Conv2dSpec, cols: &[f32], gx: &mut [f32]) {
-    let hw = d.ho * d.wo;
+/// Adds the columns of output rows `rows` back into an input-shaped gradient (the adjoint
+/// of [`im2col`]).
+pub(super) fn col2im(
+    d: &Dims,
+    s: Conv2dSpec,
+    cols: &[f32],
+    gx: &mut [f32],
+    rows: std::ops::Range<usize>,
+) {
+    let hw = rows.len() * d.wo;
     for ci in 0..d.c {
         for ky in 0..d.k {
             for kx in 0..d.k {
@@ -123,13 +147,13 @@ pub(super) fn col2im(d: &Dims, s: Conv2dSpec, cols: &[f32], gx: &mut [f32]) {
                     continue;
                 }
                 let x0 = r.start * s.stride + kx - s.pad;
-                for oy in 0..d.ho {
+                for oy in rows.clone() {
                     let iy = (oy * s.stride + ky) as isize - s.pad as isize;
                     if iy < 0 || iy as usize >= d.h {
                         continue;
                     }
                     let dst = &mut gx[(ci * d.h + iy as usize) * d.w..][..d.w];
-                    let src = &row[oy * d.wo..][r.clone()];
+                    let src = &row[(oy - rows.start) * d.wo..][r.clone()];
                     if s.stride == 1 {
                         dst[x0..x0 + r.len()]
                             .iter_mut()
@@ -156,19 +180,25 @@ impl Tape {
         let par = self.parallel();
         // One sample per task: each writes its own output block (no reduction), so the
         // result does not depend on the thread count.
-        let sample = |cols: &mut [f32], n: usize, o: &mut [f32]| {
-            im2col(
-                &d,
-                spec,
-                &xt.data()[n * d.c * d.h * d.w..][..d.c * d.h * d.w],
-                cols,
-            );
+        let rb = block_rows(&d, ckk);
+        let sample = |scratch: &mut [f32], n: usize, o: &mut [f32]| {
+            let (cols, block) = scratch.split_at_mut(ckk * rb * d.wo);
+            let xn = &xt.data()[n * d.c * d.h * d.w..][..d.c * d.h * d.w];
             let a = MatRef::from_row_major_slice(wt.data(), d.co, ckk);
-            let b = MatRef::from_row_major_slice(cols, ckk, hw);
-            let c = MatMut::from_row_major_slice_mut(o, d.co, hw);
-            faer::linalg::matmul::matmul(c, Accum::Replace, a, b, 1.0f32, Par::Seq);
+            for y0 in (0..d.ho).step_by(rb) {
+                let rows = y0..(y0 + rb).min(d.ho);
+                let cw = rows.len() * d.wo;
+                im2col(&d, spec, xn, cols, rows);
+                let b = MatRef::from_row_major_slice(&cols[..ckk * cw], ckk, cw);
+                let c = MatMut::from_row_major_slice_mut(&mut block[..d.co * cw], d.co, cw);
+                faer::linalg::matmul::matmul(c, Accum::Replace, a, b, 1.0f32, Par::Seq);
+                for (co, src) in block[..d.co * cw].chunks(cw).enumerate() {
+                    o[co * hw + y0 * d.wo..][..cw].copy_from_slice(src);
+                }
+            }
         };
-        self.run(|| super::per_sample(par, &mut out, d.co * hw, ckk * hw, sample));
+        let scratch = (ckk + d.co) * rb * d.wo;
+        self.run(|| super::per_sample(par, &mut out, d.co * hw, scratch, sample));
         let v = Tensor::new(&[d.n, d.co, d.ho, d.wo], out)?;
         let need_x = self.nodes[x.0].requires_grad;
         Ok(self.push(v, Op::Conv2d(Saved { spec, need_x }), vec![x.0, w.0]))
@@ -188,23 +218,43 @@ pub(super) fn backward(s: &Saved, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Optio
     };
     // Per sample: its input gradient (own block) and its weight gradient, the latter
     // summed afterwards in sample order, so the result does not depend on the thread count.
+    let rb = block_rows(&d, ckk);
     let sample = |scratch: &mut [f32], n: usize, gxn: &mut [f32]| -> Vec<f32> {
-        let (cols, gcols) = scratch.split_at_mut(ckk * hw);
+        let (cols, rest) = scratch.split_at_mut(ckk * rb * d.wo);
+        let (gcols, gblock) = rest.split_at_mut(ckk * rb * d.wo);
         let mut gwn = vec![0f32; d.co * ckk];
         let wm = MatRef::from_row_major_slice(wt.data(), d.co, ckk);
-        let gy = MatRef::from_row_major_slice(&g.data()[n * d.co * hw..][..d.co * hw], d.co, hw);
-        im2col(&d, s.spec, &xt.data()[n * per_x..][..per_x], cols);
-        let cm = MatRef::from_row_major_slice(cols, ckk, hw);
-        let gwm = MatMut::from_row_major_slice_mut(&mut gwn, d.co, ckk);
-        faer::linalg::matmul::matmul(gwm, Accum::Replace, gy, cm.transpose(), 1.0f32, Par::Seq);
-        if s.need_x {
-            let gc = MatMut::from_row_major_slice_mut(gcols, ckk, hw);
-            faer::linalg::matmul::matmul(gc, Accum::Replace, wm.transpose(), gy, 1.0f32, Par::Seq);
-            col2im(&d, s.spec, gcols, gxn);
+        let gn = &g.data()[n * d.co * hw..][..d.co * hw];
+        let xn = &xt.data()[n * per_x..][..per_x];
+        for y0 in (0..d.ho).step_by(rb) {
+            let rows = y0..(y0 + rb).min(d.ho);
+            let cw = rows.len() * d.wo;
+            for (co, dst) in gblock[..d.co * cw].chunks_mut(cw).enumerate() {
+                dst.copy_from_slice(&gn[co * hw + y0 * d.wo..][..cw]);
+            }
+            let gy = MatRef::from_row_major_slice(&gblock[..d.co * cw], d.co, cw);
+            im2col(&d, s.spec, xn, cols, rows.clone());
+            let cm = MatRef::from_row_major_slice(&cols[..ckk * cw], ckk, cw);
+            let gwm = MatMut::from_row_major_slice_mut(&mut gwn, d.co, ckk);
+            let acc = if y0 == 0 { Accum::Replace } else { Accum::Add };
+            faer::linalg::matmul::matmul(gwm, acc, gy, cm.transpose(), 1.0f32, Par::Seq);
+            if s.need_x {
+                let gc = MatMut::from_row_major_slice_mut(&mut gcols[..ckk * cw], ckk, cw);
+                faer::linalg::matmul::matmul(
+                    gc,
+                    Accum::Replace,
+                    wm.transpose(),
+                    gy,
+                    1.0f32,
+                    Par::Seq,
+                );
+                col2im(&d, s.spec, gcols, gxn, rows);
+            }
         }
         gwn
     };
-    let parts = super::per_sample(super::parallel(), &mut gx, chunk, 2 * ckk * hw, sample);
+    let scratch = (2 * ckk + d.co) * rb * d.wo;
+    let parts = super::per_sample(super::parallel(), &mut gx, chunk, scratch, sample);
     let mut gw = vec![0f32; d.co * ckk];
     for part in &parts {
         gw.iter_mut().zip(part).for_each(|(a, b)| *a += b);

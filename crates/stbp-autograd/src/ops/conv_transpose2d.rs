@@ -90,7 +90,7 @@ impl Tape {
             );
             let c = MatMut::from_row_major_slice_mut(cols, ckk, hw_in);
             faer::linalg::matmul::matmul(c, Accum::Replace, a.transpose(), b, 1.0f32, Par::Seq);
-            col2im(&d, cs, cols, o);
+            col2im(&d, cs, cols, o, 0..d.ho);
         };
         self.run(|| super::per_sample(par, &mut out, per_out, ckk * hw_in, sample));
         let v = Tensor::new(&[d.n, d.c, d.h, d.w], out)?;
@@ -107,7 +107,7 @@ pub(super) fn backward(s: &Saved, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Optio
     // Per sample: its own input-gradient block and a weight-gradient part, summed in
     // sample order afterwards (independent of the thread count).
     let sample = |cols: &mut [f32], n: usize, gxn: &mut [f32]| -> Vec<f32> {
-        im2col(&d, cs, &g.data()[n * per_out..][..per_out], cols);
+        im2col(&d, cs, &g.data()[n * per_out..][..per_out], cols, 0..d.ho);
         let cm = MatRef::from_row_major_slice(cols, ckk, hw_in);
         let wm = MatRef::from_row_major_slice(wt.data(), d.co, ckk);
         let xn = MatRef::from_row_major_slice(&xt.data()[n * per_x..][..per_x], d.co, hw_in);
