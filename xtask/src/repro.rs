@@ -251,35 +251,27 @@ pub fn reproduce_table1(
         ));
     }
     // The analog twin, the SNN on one slice per frame interval, the SNN on adaptive slices.
-    let twin = train_or_load(
-        &variant(&base, Kind::Analog, Slicing::PerFrame, &budget),
-        &runs.join("analog"),
-        &dir,
-        &m,
-    )?;
-    for r in eval_net(
-        &twin,
-        Slicing::PerFrame,
-        &base,
-        &tests,
-        &m,
-        &dir,
-        budget.max_eval,
-    )? {
-        rows.push(row("non-spiking twin (per-frame)", &r));
-    }
-    let pf_cfg = variant(&base, Kind::Spiking, Slicing::PerFrame, &budget);
-    let snn_pf = train_or_load(&pf_cfg, &runs.join("snn-per-frame"), &dir, &m)?;
-    for r in eval_net(
-        &snn_pf,
-        Slicing::PerFrame,
-        &base,
-        &tests,
-        &m,
-        &dir,
-        budget.max_eval,
-    )? {
-        rows.push(row("SNN, constant time (1 frame)", &r));
+    for (kind, run, label) in [
+        (Kind::Analog, "analog", "non-spiking twin (per-frame)"),
+        (
+            Kind::Spiking,
+            "snn-per-frame",
+            "SNN, constant time (1 frame)",
+        ),
+    ] {
+        let cfg = variant(&base, kind, Slicing::PerFrame, &budget);
+        let net = train_or_load(&cfg, &runs.join(run), &dir, &m)?;
+        for r in eval_net(
+            &net,
+            Slicing::PerFrame,
+            &base,
+            &tests,
+            &m,
+            &dir,
+            budget.max_eval,
+        )? {
+            rows.push(row(label, &r));
+        }
     }
     let (snn_ad, ad_label) = match &checkpoint {
         Some(p) => {

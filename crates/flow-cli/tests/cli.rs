@@ -8,6 +8,16 @@ fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_spikeflow"))
 }
 
+/// The output of a run that must have succeeded (its stderr in the failure message).
+fn succeeded(out: std::process::Output) -> std::process::Output {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
 fn shared() -> Option<PathBuf> {
     let d = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data");
     if d.join("davis346-street").is_dir() {
@@ -25,12 +35,8 @@ fn info_reports_the_real_recording() {
         .arg("info")
         .arg(d.join("davis346-street"))
         .output()
+        .map(succeeded)
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let s = String::from_utf8(out.stdout).unwrap();
     assert!(s.contains("resolution    346 x 260"), "{s}");
     assert!(s.contains("events        78830"), "{s}");
@@ -65,16 +71,12 @@ fn info_on_a_bad_path_fails_with_a_message() {
 #[test]
 fn demo_runs_and_writes_its_report_and_pictures() {
     let dir = tempfile::tempdir().unwrap();
-    let out = bin()
+    bin()
         .args(["demo", "--out"])
         .arg(dir.path())
         .output()
+        .map(succeeded)
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let report = std::fs::read_to_string(dir.path().join("report.md")).unwrap();
     for row in [
         "| zero flow |",
@@ -100,16 +102,12 @@ fn demo_runs_and_writes_its_report_and_pictures() {
 #[test]
 fn demo_formats_tour_writes_pictures() {
     let dir = tempfile::tempdir().unwrap();
-    let out = bin()
+    bin()
         .args(["demo", "--formats", "--out"])
         .arg(dir.path())
         .output()
+        .map(succeeded)
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     for f in [
         "counts.png",
         "voxel-bin2.png",
@@ -176,7 +174,7 @@ fn infer_writes_flow_per_slice_and_eval_scores_a_suite() {
     assert!(st.success());
     let weights = concat!(env!("CARGO_MANIFEST_DIR"), "/../../weights/default");
     let out = dir.path().join("flow");
-    let o = bin()
+    bin()
         .args([
             "infer",
             "--checkpoint",
@@ -188,8 +186,8 @@ fn infer_writes_flow_per_slice_and_eval_scores_a_suite() {
         .arg(&out)
         .arg(&rec)
         .output()
+        .map(succeeded)
         .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let csv = std::fs::read_to_string(out.join("slices.csv")).unwrap();
     assert_eq!(csv.lines().count(), 6, "{csv}");
     let flow: ndarray::Array3<f32> = ndarray_npy::read_npy(out.join("flow_00000.npy")).unwrap();

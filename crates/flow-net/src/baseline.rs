@@ -132,25 +132,19 @@ impl HpfLk {
     pub fn predict(&mut self, seq: &Sequence, sample: &Sample) -> Result<Vec<f32>> {
         let ev = seq.events.as_slice();
         let upto = |t: i64| ev.t.partition_point(|&x| x < t);
-        let (a_end, b_end) = (upto(sample.t0), upto(sample.t1));
-        if a_end > self.fed {
-            self.filter.update(
-                ev.get_range(self.fed..a_end)
-                    .unwrap_or_else(|| dvs_events::EventSlice::empty()),
-            )?;
-            self.fed = a_end;
-        }
-        let a = self.filter.image_at(sample.t0);
-        if b_end > self.fed {
-            self.filter.update(
-                ev.get_range(self.fed..b_end)
-                    .unwrap_or_else(|| dvs_events::EventSlice::empty()),
-            )?;
-            self.fed = b_end;
-        }
-        let b = self.filter.image_at(sample.t1);
-        let (a, b): (Vec<f32>, Vec<f32>) =
-            (a.iter().copied().collect(), b.iter().copied().collect());
+        let mut image_at = |t: i64| -> Result<Vec<f32>> {
+            let end = upto(t);
+            if end > self.fed {
+                self.filter.update(
+                    ev.get_range(self.fed..end)
+                        .unwrap_or_else(|| dvs_events::EventSlice::empty()),
+                )?;
+                self.fed = end;
+            }
+            Ok(self.filter.image_at(t).iter().copied().collect())
+        };
+        let a = image_at(sample.t0)?;
+        let b = image_at(sample.t1)?;
         lucas_kanade(&a, &b, seq.height, seq.width, &self.config)
     }
 }

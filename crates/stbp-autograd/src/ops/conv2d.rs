@@ -170,6 +170,14 @@ pub(super) fn col2im(
     }
 }
 
+/// The `rows x cols` row-major block starting at `slice[0]` of a matrix whose rows are
+/// `stride` apart. Built as the transpose of a column-major view: faer 0.24.4's
+/// `MatMut::from_row_major_slice_with_stride_mut` passes its strides swapped (row stride 1,
+/// column stride `stride`), so its writes land outside the block.
+fn row_block_mut(slice: &mut [f32], rows: usize, cols: usize, stride: usize) -> MatMut<'_, f32> {
+    MatMut::from_column_major_slice_with_stride_mut(slice, cols, rows, stride).transpose_mut()
+}
+
 impl Tape {
     /// Convolution of `x [N, C, H, W]` by `w [C_out, C, K, K]`.
     pub fn conv2d(&mut self, x: Var, w: Var, spec: Conv2dSpec) -> Result<Var> {
@@ -181,8 +189,7 @@ impl Tape {
         // One sample per task: each writes its own output block (no reduction), so the
         // result does not depend on the thread count.
         let rb = block_rows(&d, ckk);
-        let sample = |scratch: &mut [f32], n: usize, o: &mut [f32]| {
-            let (cols, block) = scratch.split_at_mut(ckk * rb * d.wo);
+        let sample = |cols: &mut [f32], n: usize, o: &mut [f32]| {
             let xn = &xt.data()[n * d.c * d.h * d.w..][..d.c * d.h * d.w];
             let a = MatRef::from_row_major_slice(wt.data(), d.co, ckk);
             for y0 in (0..d.ho).step_by(rb) {
@@ -190,14 +197,11 @@ impl Tape {
                 let cw = rows.len() * d.wo;
                 im2col(&d, spec, xn, cols, rows);
                 let b = MatRef::from_row_major_slice(&cols[..ckk * cw], ckk, cw);
-                let c = MatMut::from_row_major_slice_mut(&mut block[..d.co * cw], d.co, cw);
+                let c = row_block_mut(&mut o[y0 * d.wo..], d.co, cw, hw);
                 faer::linalg::matmul::matmul(c, Accum::Replace, a, b, 1.0f32, Par::Seq);
-                for (co, src) in block[..d.co * cw].chunks(cw).enumerate() {
-                    o[co * hw + y0 * d.wo..][..cw].copy_from_slice(src);
-                }
             }
         };
-        let scratch = (ckk + d.co) * rb * d.wo;
+        let scratch = ckk * rb * d.wo;
         self.run(|| super::per_sample(par, &mut out, d.co * hw, scratch, sample));
         let v = Tensor::new(&[d.n, d.co, d.ho, d.wo], out)?;
         let need_x = self.nodes[x.0].requires_grad;
@@ -220,8 +224,7 @@ pub(super) fn backward(s: &Saved, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Optio
     // summed afterwards in sample order, so the result does not depend on the thread count.
     let rb = block_rows(&d, ckk);
     let sample = |scratch: &mut [f32], n: usize, gxn: &mut [f32]| -> Vec<f32> {
-        let (cols, rest) = scratch.split_at_mut(ckk * rb * d.wo);
-        let (gcols, gblock) = rest.split_at_mut(ckk * rb * d.wo);
+        let (cols, gcols) = scratch.split_at_mut(ckk * rb * d.wo);
         let mut gwn = vec![0f32; d.co * ckk];
         let wm = MatRef::from_row_major_slice(wt.data(), d.co, ckk);
         let gn = &g.data()[n * d.co * hw..][..d.co * hw];
@@ -229,10 +232,7 @@ pub(super) fn backward(s: &Saved, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Optio
         for y0 in (0..d.ho).step_by(rb) {
             let rows = y0..(y0 + rb).min(d.ho);
             let cw = rows.len() * d.wo;
-            for (co, dst) in gblock[..d.co * cw].chunks_mut(cw).enumerate() {
-                dst.copy_from_slice(&gn[co * hw + y0 * d.wo..][..cw]);
-            }
-            let gy = MatRef::from_row_major_slice(&gblock[..d.co * cw], d.co, cw);
+            let gy = MatRef::from_row_major_slice_with_stride(&gn[y0 * d.wo..], d.co, cw, hw);
             im2col(&d, s.spec, xn, cols, rows.clone());
             let cm = MatRef::from_row_major_slice(&cols[..ckk * cw], ckk, cw);
             let gwm = MatMut::from_row_major_slice_mut(&mut gwn, d.co, ckk);
@@ -253,7 +253,7 @@ pub(super) fn backward(s: &Saved, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Optio
         }
         gwn
     };
-    let scratch = (2 * ckk + d.co) * rb * d.wo;
+    let scratch = 2 * ckk * rb * d.wo;
     let parts = super::per_sample(super::parallel(), &mut gx, chunk, scratch, sample);
     let mut gw = vec![0f32; d.co * ckk];
     for part in &parts {
