@@ -86,10 +86,10 @@ impl Lif {
     #[inline]
     pub fn carry(&self, u_prev: f32, o_prev: f32) -> f32 {
         match self.reset {
-            // o is 0 or 1: the factor is τ without a spike, τ e^{-1/τ} after one; exp only
-            // runs for the (rare) other values.
+            // o is 0 or 1: the factor is τ without a spike, τ e^{-o/τ} after one (computed
+            // as one factor, so that the autograd op's precomputed τ e^{-1/τ} matches).
             Reset::Paper if o_prev == 0.0 => u_prev * self.tau,
-            Reset::Paper => u_prev * self.tau * (-o_prev / self.tau).exp(),
+            Reset::Paper => u_prev * (self.tau * (-o_prev / self.tau).exp()),
             Reset::Hard => self.tau * u_prev * (1.0 - o_prev),
             Reset::Soft => self.tau * (u_prev - self.v_th * o_prev),
         }

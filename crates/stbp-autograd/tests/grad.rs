@@ -156,6 +156,75 @@ fn lif_forward_is_lif_core_and_backward_is_stbp_by_hand() {
     );
 }
 
+/// STBP's reverse-time recursion written per neuron, for the three resets: `∂L/∂x` for
+/// `L = Σ c ⊙ o` over `[T, n]` inputs.
+fn stbp_by_neuron(lif: Lif, x: &[f32], c: &[f32], n: usize) -> Vec<f32> {
+    let t = x.len() / n;
+    let mut gx = vec![0f32; x.len()];
+    for i in 0..n {
+        let (mut u, mut o) = (vec![0f32; t], vec![0f32; t]);
+        for s in 0..t {
+            let prev = if s == 0 {
+                (0.0, 0.0)
+            } else {
+                (u[s - 1], o[s - 1])
+            };
+            (u[s], o[s]) = lif.step(prev.0, prev.1, x[s * n + i]);
+        }
+        let mut next = 0f32;
+        for s in (0..t).rev() {
+            let (dg_du, dg_do) = match lif.reset {
+                Reset::Paper => {
+                    let e = (-o[s] / lif.tau).exp();
+                    (lif.tau * e, -u[s] * e)
+                }
+                Reset::Hard => (lif.tau * (1.0 - o[s]), -lif.tau * u[s]),
+                Reset::Soft => (lif.tau, -lif.tau * lif.v_th),
+            };
+            let g =
+                (c[s * n + i] + next * dg_do) * lif.surrogate.grad(u[s], lif.v_th) + next * dg_du;
+            gx[s * n + i] = g;
+            next = g;
+        }
+    }
+    gx
+}
+
+#[test]
+fn lif_over_rows_of_several_blocks_on_threads_is_the_per_neuron_recursion() {
+    // 40 000 neurons per step: three blocks of the op's split, on 1 and 2 threads.
+    let (t, n) = (4usize, 40_000usize);
+    let mut s = 77;
+    let x: Vec<f32> = rand_vec(t * n, &mut s).iter().map(|v| v + 0.4).collect();
+    let c = rand_vec(t * n, &mut s);
+    for reset in [Reset::Paper, Reset::Hard, Reset::Soft] {
+        let lif = Lif {
+            reset,
+            ..Lif::default()
+        };
+        let want_o = lif.run(&x, n).1;
+        let want_g = stbp_by_neuron(lif, &x, &c, n);
+        for threads in [1, 2] {
+            let mut tape = Tape::new().with_threads(threads);
+            let xv = tape.leaf(Tensor::new(&[t, n], x.clone()).unwrap(), true);
+            let cv = tape.leaf(Tensor::new(&[t, n], c.clone()).unwrap(), false);
+            let o = tape.lif(xv, lif).unwrap();
+            assert_eq!(tape.value(o).data(), want_o.as_slice(), "{reset:?}");
+            let m = tape.mul(o, cv).unwrap();
+            let l = tape.sum(m);
+            let g = tape.backward(l).unwrap();
+            let got = g.get(xv).unwrap().data();
+            let worst = got
+                .iter()
+                .zip(&want_g)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0f32, f32::max);
+            assert!(worst < 1e-5, "{reset:?} on {threads} threads: {worst}");
+            assert!(got.iter().filter(|v| **v != 0.0).count() > n, "{reset:?}");
+        }
+    }
+}
+
 #[test]
 fn a_spiking_conv_layer_trains_its_weights_through_time() {
     // conv2d over T folded into N, then LIF over T: the weight gradient is non-zero and

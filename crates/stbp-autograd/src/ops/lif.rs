@@ -53,74 +53,158 @@ impl Tape {
         }
         let t = steps;
         let n = xt.len() / t;
-        let (u, o) = lif.run(xt.data(), n);
+        let par = self.parallel();
+        let (u, o) = self.run(|| super::with_parallel(par, || forward(&lif, xt.data(), n)));
         let out = Tensor::new(xt.shape(), o)?;
         Ok(self.push(out, Op::Lif(Saved { lif, u, t }), vec![x.0]))
     }
 }
 
+/// Neurons per block of one time step's row; blocks run in parallel when the tape has
+/// threads. Neurons are independent, so results do not depend on the split.
+const BLOCK: usize = 16 * 1024;
+
+/// Runs `f(first neuron, a block, b block)` over matching blocks of two rows.
+fn blocks2(a: &mut [f32], b: &mut [f32], f: impl Fn(usize, &mut [f32], &mut [f32]) + Sync + Send) {
+    use rayon::prelude::*;
+    if super::parallel() {
+        a.par_chunks_mut(BLOCK)
+            .zip(b.par_chunks_mut(BLOCK))
+            .enumerate()
+            .for_each(|(i, (a, b))| f(i * BLOCK, a, b));
+    } else {
+        a.chunks_mut(BLOCK)
+            .zip(b.chunks_mut(BLOCK))
+            .enumerate()
+            .for_each(|(i, (a, b))| f(i * BLOCK, a, b));
+    }
+}
+
+/// Runs `f(first neuron, block)` over the blocks of one row.
+fn blocks1(a: &mut [f32], f: impl Fn(usize, &mut [f32]) + Sync + Send) {
+    use rayon::prelude::*;
+    if super::parallel() {
+        a.par_chunks_mut(BLOCK)
+            .enumerate()
+            .for_each(|(i, a)| f(i * BLOCK, a));
+    } else {
+        a.chunks_mut(BLOCK)
+            .enumerate()
+            .for_each(|(i, a)| f(i * BLOCK, a));
+    }
+}
+
+/// Membranes and spikes of `n` neurons over the time-major input `x`, from rest: lif-core's
+/// `Lif::run` (bit for bit), one time step at a time over blocks of neurons. Spikes are 0
+/// or 1, so the paper's reset factor `τ e^{-o/τ}` takes one of two precomputed values.
+fn forward(lif: &Lif, x: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
+    let (tau, v_th) = (lif.tau, lif.v_th);
+    let after_spike = tau * (-1.0 / tau).exp();
+    match lif.reset {
+        Reset::Paper => forward_with(x, n, v_th, |u, o| {
+            u * if o == 0.0 { tau } else { after_spike }
+        }),
+        Reset::Hard => forward_with(x, n, v_th, |u, o| tau * u * (1.0 - o)),
+        Reset::Soft => forward_with(x, n, v_th, |u, o| tau * (u - v_th * o)),
+    }
+}
+
+fn forward_with(
+    x: &[f32],
+    n: usize,
+    v_th: f32,
+    carry: impl Fn(f32, f32) -> f32 + Sync + Send,
+) -> (Vec<f32>, Vec<f32>) {
+    let mut u = vec![0f32; x.len()];
+    let mut o = vec![0f32; x.len()];
+    let steps = x.len().checked_div(n).unwrap_or(0);
+    for t in 0..steps {
+        let (u_prev, u_row) = u.split_at_mut(t * n);
+        let (o_prev, o_row) = o.split_at_mut(t * n);
+        let (u_row, o_row) = (&mut u_row[..n], &mut o_row[..n]);
+        let x_row = &x[t * n..(t + 1) * n];
+        let prev = (t > 0).then(|| (&u_prev[(t - 1) * n..], &o_prev[(t - 1) * n..]));
+        blocks2(u_row, o_row, |lo, ub, ob| {
+            let xb = &x_row[lo..lo + ub.len()];
+            match prev {
+                Some((up, op)) => {
+                    let (up, op) = (&up[lo..lo + ub.len()], &op[lo..lo + ub.len()]);
+                    for j in 0..ub.len() {
+                        ub[j] = carry(up[j], op[j]) + xb[j];
+                    }
+                }
+                None => ub.copy_from_slice(xb),
+            }
+            for (o, u) in ob.iter_mut().zip(ub.iter()) {
+                *o = if *u > v_th { 1.0 } else { 0.0 };
+            }
+        });
+    }
+    (u, o)
+}
+
 /// `out` is the op's output, the spikes.
 pub(super) fn backward(s: &Saved, g: &Tensor, out: &Tensor) -> Result<Vec<Option<Tensor>>> {
-    let n = s.u.len().checked_div(s.t).unwrap_or(0);
-    let mut gx = vec![0f32; s.u.len()];
-    // Neurons are independent: split them into blocks (in parallel when the tape has
-    // threads); each block runs its own reverse-time loop, so results do not depend on
-    // the split.
-    const BLOCK: usize = 4096;
-    let blocks: Vec<usize> = (0..n.div_ceil(BLOCK)).collect();
-    let run = |b: usize| -> Vec<f32> {
-        let (lo, hi) = (b * BLOCK, ((b + 1) * BLOCK).min(n));
-        let mut part = vec![0f32; (hi - lo) * s.t];
-        reverse_block(s, g.data(), out.data(), n, lo, hi, &mut part);
-        part
+    let lif = s.lif;
+    let (tau, v_th) = (lif.tau, lif.v_th);
+    let e1 = (-1.0 / tau).exp();
+    let sg = move |u: f32| lif.surrogate.grad(u, v_th);
+    // Partial derivatives (∂g/∂u, ∂g/∂o) of the carry g(u_t, o_t) into u_{t+1}.
+    let gx = match lif.reset {
+        Reset::Paper => backward_with(s, g.data(), out.data(), sg, |u, o| {
+            if o == 0.0 {
+                (tau, -u)
+            } else {
+                (tau * e1, -u * e1)
+            }
+        }),
+        Reset::Hard => backward_with(s, g.data(), out.data(), sg, |u, o| {
+            (tau * (1.0 - o), -tau * u)
+        }),
+        Reset::Soft => backward_with(s, g.data(), out.data(), sg, |_, _| (tau, -tau * v_th)),
     };
-    let parts: Vec<Vec<f32>> = if super::parallel() {
-        use rayon::prelude::*;
-        blocks.par_iter().map(|&b| run(b)).collect()
-    } else {
-        blocks.iter().map(|&b| run(b)).collect()
-    };
-    for (b, part) in parts.iter().enumerate() {
-        let (lo, hi) = (b * BLOCK, ((b + 1) * BLOCK).min(n));
-        for t in 0..s.t {
-            gx[t * n + lo..t * n + hi].copy_from_slice(&part[t * (hi - lo)..(t + 1) * (hi - lo)]);
-        }
-    }
     Ok(vec![Some(Tensor::new(g.shape(), gx)?)])
 }
 
-/// STBP's reverse-time recursion for neurons `lo..hi`; `part` is `[T, hi - lo]`.
-fn reverse_block(
+/// STBP's reverse-time recursion, one time step at a time over blocks of neurons; the
+/// row of `∂L/∂x_{t+1} = ∂L/∂u_{t+1}` already written is the temporal path into step t.
+fn backward_with(
     s: &Saved,
     g: &[f32],
     spikes: &[f32],
-    n: usize,
-    lo: usize,
-    hi: usize,
-    part: &mut [f32],
-) {
-    let lif = &s.lif;
-    let tau = lif.tau;
-    let m = hi - lo;
-    let mut gu_next = vec![0f32; m];
+    sg: impl Fn(f32) -> f32 + Sync + Send,
+    dg: impl Fn(f32, f32) -> (f32, f32) + Sync + Send,
+) -> Vec<f32> {
+    let n = s.u.len().checked_div(s.t).unwrap_or(0);
+    let mut gx = vec![0f32; s.u.len()];
     for t in (0..s.t).rev() {
-        for (j, gnext_slot) in gu_next.iter_mut().enumerate() {
-            let k = t * n + lo + j;
-            let (u, o) = (s.u[k], spikes[k]);
-            // Partial derivatives of g(u_t, o_t), the carry into u_{t+1}.
-            let (dg_du, dg_do) = match lif.reset {
-                Reset::Paper => {
-                    let e = if o == 0.0 { 1.0 } else { (-o / tau).exp() };
-                    (tau * e, -u * e)
+        let (head, tail) = gx.split_at_mut((t + 1) * n);
+        let row = &mut head[t * n..];
+        let next = (t + 1 < s.t).then(|| &tail[..n]);
+        let (u, o, g) = (
+            &s.u[t * n..(t + 1) * n],
+            &spikes[t * n..(t + 1) * n],
+            &g[t * n..(t + 1) * n],
+        );
+        blocks1(row, |lo, part| {
+            let r = lo..lo + part.len();
+            let (u, o, g) = (&u[r.clone()], &o[r.clone()], &g[r.clone()]);
+            match next {
+                Some(next) => {
+                    let next = &next[r];
+                    for j in 0..part.len() {
+                        let (dg_du, dg_do) = dg(u[j], o[j]);
+                        let go = g[j] + next[j] * dg_do;
+                        part[j] = go * sg(u[j]) + next[j] * dg_du;
+                    }
                 }
-                Reset::Hard => (tau * (1.0 - o), -tau * u),
-                Reset::Soft => (tau, -tau * lif.v_th),
-            };
-            let gnext = if t + 1 < s.t { *gnext_slot } else { 0.0 };
-            let go = g[k] + gnext * dg_do;
-            let gu = go * lif.surrogate.grad(u, lif.v_th) + gnext * dg_du;
-            part[t * m + j] = gu;
-            *gnext_slot = gu;
-        }
+                None => {
+                    for j in 0..part.len() {
+                        part[j] = g[j] * sg(u[j]);
+                    }
+                }
+            }
+        });
     }
+    gx
 }
