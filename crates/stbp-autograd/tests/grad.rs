@@ -635,25 +635,37 @@ fn naive_conv2d(
 #[test]
 fn conv2d_on_images_larger_than_one_block_of_columns_is_its_definition() {
     // The columns are built and multiplied in blocks of output rows (1 MB each); these
-    // shapes take 2 and 4 blocks per sample.
-    for (c, hw, stride) in [(8, 72, 1), (16, 160, 2)] {
+    // shapes take 2, 4 and 12 blocks per sample (the last in backward groups of one and
+    // two blocks), on 2 threads, and the results are bit for bit those of 1 and 3 threads.
+    for (n, c, hw, stride) in [(2, 8, 72, 1), (2, 16, 160, 2), (1, 32, 100, 1)] {
         let mut s = 7u64;
-        let (n, co, k) = (2, 5, 3);
+        let (co, k) = (5, 3);
         let x = Tensor::new(&[n, c, hw, hw], rand_vec(n * c * hw * hw, &mut s)).unwrap();
         let w = Tensor::new(&[co, c, k, k], rand_vec(co * c * k * k, &mut s)).unwrap();
         let ho = (hw + 2 - k) / stride + 1;
         let r = rand_vec(n * co * ho * ho, &mut s);
         let (want_y, want_gx, want_gw) = naive_conv2d(&x, &w, &r, stride, 1);
-        let mut tape = Tape::new().with_threads(2);
-        let (xv, wv) = (tape.leaf(x.clone(), true), tape.leaf(w.clone(), true));
-        let y = tape.conv2d(xv, wv, Conv2dSpec { stride, pad: 1 }).unwrap();
-        let rv = tape.leaf(
-            Tensor::new(tape.value(y).shape(), r.clone()).unwrap(),
-            false,
-        );
-        let p = tape.mul(y, rv).unwrap();
-        let l = tape.sum(p);
-        let g = tape.backward(l).unwrap();
+        let run = |threads: usize| {
+            let mut tape = Tape::new().with_threads(threads);
+            let (xv, wv) = (tape.leaf(x.clone(), true), tape.leaf(w.clone(), true));
+            let y = tape.conv2d(xv, wv, Conv2dSpec { stride, pad: 1 }).unwrap();
+            let rv = tape.leaf(
+                Tensor::new(tape.value(y).shape(), r.clone()).unwrap(),
+                false,
+            );
+            let p = tape.mul(y, rv).unwrap();
+            let l = tape.sum(p);
+            let g = tape.backward(l).unwrap();
+            let y = tape.value(y).data().to_vec();
+            (
+                y,
+                g.get(xv).unwrap().data().to_vec(),
+                g.get(wv).unwrap().data().to_vec(),
+            )
+        };
+        let (y, gx, gw) = run(2);
+        assert!(run(1) == (y.clone(), gx.clone(), gw.clone()), "1 thread");
+        assert!(run(3) == (y.clone(), gx.clone(), gw.clone()), "3 threads");
         let close = |got: &[f32], want: &[f32], what: &str| {
             assert_eq!(got.len(), want.len(), "{what}");
             for (i, (a, b)) in got.iter().zip(want).enumerate() {
@@ -663,8 +675,8 @@ fn conv2d_on_images_larger_than_one_block_of_columns_is_its_definition() {
                 );
             }
         };
-        close(tape.value(y).data(), &want_y, "y");
-        close(g.get(xv).unwrap().data(), &want_gx, "dx");
-        close(g.get(wv).unwrap().data(), &want_gw, "dw");
+        close(&y, &want_y, "y");
+        close(&gx, &want_gx, "dx");
+        close(&gw, &want_gw, "dw");
     }
 }

@@ -129,15 +129,18 @@ pub(super) fn im2col(
 }
 
 /// Adds the columns of output rows `rows` back into an input-shaped gradient (the adjoint
-/// of [`im2col`]).
+/// of [`im2col`]). `gx` holds input rows `iy0..` of each channel (`[C, gx.len() / (C W), W]`);
+/// input rows outside it get nothing.
 pub(super) fn col2im(
     d: &Dims,
     s: Conv2dSpec,
     cols: &[f32],
     gx: &mut [f32],
     rows: std::ops::Range<usize>,
+    iy0: usize,
 ) {
     let hw = rows.len() * d.wo;
+    let hl = gx.len() / (d.c * d.w).max(1);
     for ci in 0..d.c {
         for ky in 0..d.k {
             for kx in 0..d.k {
@@ -148,11 +151,11 @@ pub(super) fn col2im(
                 }
                 let x0 = r.start * s.stride + kx - s.pad;
                 for oy in rows.clone() {
-                    let iy = (oy * s.stride + ky) as isize - s.pad as isize;
-                    if iy < 0 || iy as usize >= d.h {
+                    let iy = (oy * s.stride + ky) as isize - (s.pad + iy0) as isize;
+                    if iy < 0 || iy as usize >= hl {
                         continue;
                     }
-                    let dst = &mut gx[(ci * d.h + iy as usize) * d.w..][..d.w];
+                    let dst = &mut gx[(ci * hl + iy as usize) * d.w..][..d.w];
                     let src = &row[(oy - rows.start) * d.wo..][r.clone()];
                     if s.stride == 1 {
                         dst[x0..x0 + r.len()]
@@ -170,12 +173,37 @@ pub(super) fn col2im(
     }
 }
 
-/// The `rows x cols` row-major block starting at `slice[0]` of a matrix whose rows are
-/// `stride` apart. Built as the transpose of a column-major view: faer 0.24.4's
-/// `MatMut::from_row_major_slice_with_stride_mut` passes its strides swapped (row stride 1,
-/// column stride `stride`), so its writes land outside the block.
-fn row_block_mut(slice: &mut [f32], rows: usize, cols: usize, stride: usize) -> MatMut<'_, f32> {
-    MatMut::from_column_major_slice_with_stride_mut(slice, cols, rows, stride).transpose_mut()
+/// Row-block groups per sample in backward (a constant, so that results do not depend
+/// on the thread count; enough to keep 2-4 threads busy on one sample).
+const GROUPS: usize = 8;
+
+/// The input rows `lo..hi` that output rows `rows` read.
+fn input_rows(d: &Dims, s: Conv2dSpec, rows: &std::ops::Range<usize>) -> (usize, usize) {
+    let lo = (rows.start * s.stride).saturating_sub(s.pad).min(d.h);
+    let hi = ((rows.end.max(1) - 1) * s.stride + d.k)
+        .saturating_sub(s.pad)
+        .clamp(lo, d.h);
+    (lo, hi)
+}
+
+/// One sample's block of output rows: (sample, block index, its rows in each channel).
+type RowBlock<'a> = (usize, usize, Vec<&'a mut [f32]>);
+
+/// Splits `out` (samples of `per_sample` floats, channel planes of `plane` floats) into
+/// blocks of `block` floats of every plane, sample-major then block order.
+fn row_blocks(out: &mut [f32], per_sample: usize, plane: usize, block: usize) -> Vec<RowBlock<'_>> {
+    let mut tasks = Vec::new();
+    for (n, sample) in out.chunks_mut(per_sample.max(1)).enumerate() {
+        let nb = plane.div_ceil(block.max(1));
+        let mut per_block: Vec<Vec<&mut [f32]>> = (0..nb).map(|_| Vec::new()).collect();
+        for p in sample.chunks_mut(plane.max(1)) {
+            for (b, piece) in p.chunks_mut(block.max(1)).enumerate() {
+                per_block[b].push(piece);
+            }
+        }
+        tasks.extend(per_block.into_iter().enumerate().map(|(b, v)| (n, b, v)));
+    }
+    tasks
 }
 
 impl Tape {
@@ -186,23 +214,27 @@ impl Tape {
         let (hw, ckk) = (d.ho * d.wo, d.c * d.k * d.k);
         let mut out = vec![0f32; d.n * d.co * hw];
         let par = self.parallel();
-        // One sample per task: each writes its own output block (no reduction), so the
-        // result does not depend on the thread count.
+        // One task per block of output rows of one sample (batch-1 slices of one step have
+        // one sample but hundreds of blocks): each writes its own rows of every output
+        // channel, so the result does not depend on the thread count.
         let rb = block_rows(&d, ckk);
-        let sample = |cols: &mut [f32], n: usize, o: &mut [f32]| {
+        let tasks = row_blocks(&mut out, d.co * hw, hw, rb * d.wo);
+        let block = |scratch: &mut [f32], (n, b, mut pieces): RowBlock<'_>| {
+            let (cols, ob) = scratch.split_at_mut(ckk * rb * d.wo);
             let xn = &xt.data()[n * d.c * d.h * d.w..][..d.c * d.h * d.w];
             let a = MatRef::from_row_major_slice(wt.data(), d.co, ckk);
-            for y0 in (0..d.ho).step_by(rb) {
-                let rows = y0..(y0 + rb).min(d.ho);
-                let cw = rows.len() * d.wo;
-                im2col(&d, spec, xn, cols, rows);
-                let b = MatRef::from_row_major_slice(&cols[..ckk * cw], ckk, cw);
-                let c = row_block_mut(&mut o[y0 * d.wo..], d.co, cw, hw);
-                faer::linalg::matmul::matmul(c, Accum::Replace, a, b, 1.0f32, Par::Seq);
+            let rows = b * rb..(b * rb + rb).min(d.ho);
+            let cw = rows.len() * d.wo;
+            im2col(&d, spec, xn, cols, rows);
+            let bm = MatRef::from_row_major_slice(&cols[..ckk * cw], ckk, cw);
+            let c = MatMut::from_row_major_slice_mut(&mut ob[..d.co * cw], d.co, cw);
+            faer::linalg::matmul::matmul(c, Accum::Replace, a, bm, 1.0f32, Par::Seq);
+            for (piece, row) in pieces.iter_mut().zip(ob.chunks(cw)) {
+                piece.copy_from_slice(row);
             }
         };
-        let scratch = ckk * rb * d.wo;
-        self.run(|| super::per_sample(par, &mut out, d.co * hw, scratch, sample));
+        let scratch = (ckk + d.co) * rb * d.wo;
+        self.run(|| super::per_task(par, tasks, scratch, block));
         let v = Tensor::new(&[d.n, d.co, d.ho, d.wo], out)?;
         let need_x = self.nodes[x.0].requires_grad;
         Ok(self.push(v, Op::Conv2d(Saved { spec, need_x }), vec![x.0, w.0]))
@@ -214,29 +246,43 @@ pub(super) fn backward(s: &Saved, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Optio
     let d = dims(xt, wt, s.spec)?;
     let (hw, ckk) = (d.ho * d.wo, d.c * d.k * d.k);
     let per_x = d.c * d.h * d.w;
-    // Without an input gradient, one placeholder value per sample keeps the split.
-    let (mut gx, chunk) = if s.need_x {
-        (vec![0f32; xt.len()], per_x)
-    } else {
-        (vec![0f32; d.n], 1)
-    };
-    // Per sample: its input gradient (own block) and its weight gradient, the latter
-    // summed afterwards in sample order, so the result does not depend on the thread count.
+    // Tasks are groups of consecutive row blocks of one sample, a fixed number per sample
+    // (not per thread). Each returns its weight gradient and the gradient of the input
+    // rows its outputs read; the parts are summed in task order afterwards, so the result
+    // does not depend on the thread count.
     let rb = block_rows(&d, ckk);
-    let sample = |scratch: &mut [f32], n: usize, gxn: &mut [f32]| -> Vec<f32> {
+    let nb = d.ho.div_ceil(rb);
+    let groups = nb.min(GROUPS);
+    let tasks: Vec<(usize, std::ops::Range<usize>)> = (0..d.n)
+        .flat_map(|n| {
+            (0..groups).map(move |gi| {
+                (
+                    n,
+                    gi * nb / groups * rb..((gi + 1) * nb / groups * rb).min(d.ho),
+                )
+            })
+        })
+        .collect();
+    let group = |scratch: &mut [f32], (n, out_rows): (usize, std::ops::Range<usize>)| {
         let (cols, gcols) = scratch.split_at_mut(ckk * rb * d.wo);
         let mut gwn = vec![0f32; d.co * ckk];
+        let (iy0, iy1) = input_rows(&d, s.spec, &out_rows);
+        let mut gxn = vec![0f32; if s.need_x { d.c * (iy1 - iy0) * d.w } else { 0 }];
         let wm = MatRef::from_row_major_slice(wt.data(), d.co, ckk);
         let gn = &g.data()[n * d.co * hw..][..d.co * hw];
         let xn = &xt.data()[n * per_x..][..per_x];
-        for y0 in (0..d.ho).step_by(rb) {
-            let rows = y0..(y0 + rb).min(d.ho);
+        for y0 in out_rows.clone().step_by(rb) {
+            let rows = y0..(y0 + rb).min(out_rows.end);
             let cw = rows.len() * d.wo;
             let gy = MatRef::from_row_major_slice_with_stride(&gn[y0 * d.wo..], d.co, cw, hw);
             im2col(&d, s.spec, xn, cols, rows.clone());
             let cm = MatRef::from_row_major_slice(&cols[..ckk * cw], ckk, cw);
             let gwm = MatMut::from_row_major_slice_mut(&mut gwn, d.co, ckk);
-            let acc = if y0 == 0 { Accum::Replace } else { Accum::Add };
+            let acc = if y0 == out_rows.start {
+                Accum::Replace
+            } else {
+                Accum::Add
+            };
             faer::linalg::matmul::matmul(gwm, acc, gy, cm.transpose(), 1.0f32, Par::Seq);
             if s.need_x {
                 let gc = MatMut::from_row_major_slice_mut(&mut gcols[..ckk * cw], ckk, cw);
@@ -248,16 +294,23 @@ pub(super) fn backward(s: &Saved, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Optio
                     1.0f32,
                     Par::Seq,
                 );
-                col2im(&d, s.spec, gcols, gxn, rows);
+                col2im(&d, s.spec, gcols, &mut gxn, rows, iy0);
             }
         }
-        gwn
+        (n, iy0, gxn, gwn)
     };
     let scratch = 2 * ckk * rb * d.wo;
-    let parts = super::per_sample(super::parallel(), &mut gx, chunk, scratch, sample);
+    let parts = super::per_task(super::parallel(), tasks, scratch, group);
     let mut gw = vec![0f32; d.co * ckk];
-    for part in &parts {
-        gw.iter_mut().zip(part).for_each(|(a, b)| *a += b);
+    let mut gx = vec![0f32; if s.need_x { xt.len() } else { 0 }];
+    for (n, iy0, gxn, gwn) in &parts {
+        gw.iter_mut().zip(gwn).for_each(|(a, b)| *a += b);
+        let rows = gxn.len() / (d.c * d.w).max(1);
+        for ci in (0..d.c).filter(|_| rows > 0) {
+            let dst = &mut gx[n * per_x + (ci * d.h + iy0) * d.w..][..rows * d.w];
+            let src = &gxn[ci * rows * d.w..][..rows * d.w];
+            dst.iter_mut().zip(src).for_each(|(a, b)| *a += b);
+        }
     }
     let gx = if s.need_x {
         Some(Tensor::new(xt.shape(), gx)?)

@@ -90,7 +90,7 @@ impl Tape {
             );
             let c = MatMut::from_row_major_slice_mut(cols, ckk, hw_in);
             faer::linalg::matmul::matmul(c, Accum::Replace, a.transpose(), b, 1.0f32, Par::Seq);
-            col2im(&d, cs, cols, o, 0..d.ho);
+            col2im(&d, cs, cols, o, 0..d.ho, 0);
         };
         self.run(|| super::per_sample(par, &mut out, per_out, ckk * hw_in, sample));
         let v = Tensor::new(&[d.n, d.c, d.h, d.w], out)?;

@@ -58,6 +58,26 @@ pub(crate) fn per_sample<T: Send>(
     }
 }
 
+/// Runs `f(scratch, task)` for each task, in parallel when `par` is on, with one reused
+/// `scratch` buffer of `scratch` floats per thread. Results come back in task order.
+pub(crate) fn per_task<T: Send, R: Send>(
+    par: bool,
+    tasks: Vec<T>,
+    scratch: usize,
+    f: impl Fn(&mut [f32], T) -> R + Sync + Send,
+) -> Vec<R> {
+    use rayon::prelude::*;
+    if par {
+        tasks
+            .into_par_iter()
+            .map_init(|| vec![0f32; scratch], |s, t| f(s, t))
+            .collect()
+    } else {
+        let mut s = vec![0f32; scratch];
+        tasks.into_iter().map(|t| f(&mut s, t)).collect()
+    }
+}
+
 /// What a node computed, with what its backward needs.
 #[derive(Debug)]
 pub(crate) enum Op {
