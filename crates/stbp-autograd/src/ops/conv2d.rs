@@ -2,9 +2,11 @@
 //! no bias (spiking layers have none). Time is folded into `N` by the caller, so one call
 //! is one large product per sample: im2col, then a faer matrix product, in blocks of
 //! output rows whose columns fit in cache (a 256 x 256 decoder layer's full columns are
-//! hundreds of MB, and streaming them through memory was most of the time). Backward:
-//! `dW = Σ_n dY_n cols_nᵀ`, `dX_n = col2im(Wᵀ dY_n)`, by the same blocks; columns are
-//! rebuilt from the saved input rather than kept.
+//! hundreds of MB, and streaming them through memory was most of the time). Work is split
+//! into blocks of rows, not only samples, so that batch-1 slices of one step use every
+//! thread. Backward: `dW = Σ_n dY_n cols_nᵀ` by the same blocks (columns are rebuilt from
+//! the saved input rather than kept); `dX` for stride 1 is the convolution of `dY` by the
+//! flipped, transposed kernel, otherwise `col2im(Wᵀ dY_n)`.
 
 use super::Op;
 use crate::error::{Error, Result};
@@ -206,35 +208,78 @@ fn row_blocks(out: &mut [f32], per_sample: usize, plane: usize, block: usize) ->
     tasks
 }
 
+/// The convolution of `x` (`[N, C, H, W]` of `d`) by `w` (`[C_out, C, K, K]`), in parallel
+/// when the ops' parallel mode is on. One task per block of output rows of one sample
+/// (batch-1 slices of one step have one sample but hundreds of blocks): each writes its
+/// own rows of every output channel, so the result does not depend on the thread count.
+fn forward(d: &Dims, spec: Conv2dSpec, x: &[f32], w: &[f32]) -> Vec<f32> {
+    let (hw, ckk) = (d.ho * d.wo, d.c * d.k * d.k);
+    let mut out = vec![0f32; d.n * d.co * hw];
+    let rb = block_rows(d, ckk);
+    let tasks = row_blocks(&mut out, d.co * hw, hw, rb * d.wo);
+    let block = |scratch: &mut [f32], (n, b, mut pieces): RowBlock<'_>| {
+        let (cols, ob) = scratch.split_at_mut(ckk * rb * d.wo);
+        let xn = &x[n * d.c * d.h * d.w..][..d.c * d.h * d.w];
+        let a = MatRef::from_row_major_slice(w, d.co, ckk);
+        let rows = b * rb..(b * rb + rb).min(d.ho);
+        let cw = rows.len() * d.wo;
+        im2col(d, spec, xn, cols, rows);
+        let bm = MatRef::from_row_major_slice(&cols[..ckk * cw], ckk, cw);
+        let c = MatMut::from_row_major_slice_mut(&mut ob[..d.co * cw], d.co, cw);
+        faer::linalg::matmul::matmul(c, Accum::Replace, a, bm, 1.0f32, Par::Seq);
+        for (piece, row) in pieces.iter_mut().zip(ob.chunks(cw)) {
+            piece.copy_from_slice(row);
+        }
+    };
+    super::per_task(super::parallel(), tasks, (ckk + d.co) * rb * d.wo, block);
+    out
+}
+
+/// `dX` of a stride-1 convolution as the convolution of `dY` by the flipped, transposed
+/// kernel with padding `K - 1 - pad`: a gather with `C_out K K` terms per input pixel,
+/// where `col2im(Wᵀ dY)` multiplies with only `C_out` terms and scatters `C K K` columns.
+fn input_grad_stride1(d: &Dims, pad: usize, g: &[f32], w: &[f32]) -> Vec<f32> {
+    let k = d.k;
+    let mut wf = vec![0f32; w.len()];
+    for o in 0..d.co {
+        for c in 0..d.c {
+            for ky in 0..k {
+                for kx in 0..k {
+                    wf[((c * d.co + o) * k + ky) * k + kx] =
+                        w[((o * d.c + c) * k + (k - 1 - ky)) * k + (k - 1 - kx)];
+                }
+            }
+        }
+    }
+    let dt = Dims {
+        n: d.n,
+        c: d.co,
+        h: d.ho,
+        w: d.wo,
+        co: d.c,
+        k,
+        ho: d.h,
+        wo: d.w,
+    };
+    forward(
+        &dt,
+        Conv2dSpec {
+            stride: 1,
+            pad: k - 1 - pad,
+        },
+        g,
+        &wf,
+    )
+}
+
 impl Tape {
     /// Convolution of `x [N, C, H, W]` by `w [C_out, C, K, K]`.
     pub fn conv2d(&mut self, x: Var, w: Var, spec: Conv2dSpec) -> Result<Var> {
         let (xt, wt) = (self.value(x), self.value(w));
         let d = dims(xt, wt, spec)?;
-        let (hw, ckk) = (d.ho * d.wo, d.c * d.k * d.k);
-        let mut out = vec![0f32; d.n * d.co * hw];
         let par = self.parallel();
-        // One task per block of output rows of one sample (batch-1 slices of one step have
-        // one sample but hundreds of blocks): each writes its own rows of every output
-        // channel, so the result does not depend on the thread count.
-        let rb = block_rows(&d, ckk);
-        let tasks = row_blocks(&mut out, d.co * hw, hw, rb * d.wo);
-        let block = |scratch: &mut [f32], (n, b, mut pieces): RowBlock<'_>| {
-            let (cols, ob) = scratch.split_at_mut(ckk * rb * d.wo);
-            let xn = &xt.data()[n * d.c * d.h * d.w..][..d.c * d.h * d.w];
-            let a = MatRef::from_row_major_slice(wt.data(), d.co, ckk);
-            let rows = b * rb..(b * rb + rb).min(d.ho);
-            let cw = rows.len() * d.wo;
-            im2col(&d, spec, xn, cols, rows);
-            let bm = MatRef::from_row_major_slice(&cols[..ckk * cw], ckk, cw);
-            let c = MatMut::from_row_major_slice_mut(&mut ob[..d.co * cw], d.co, cw);
-            faer::linalg::matmul::matmul(c, Accum::Replace, a, bm, 1.0f32, Par::Seq);
-            for (piece, row) in pieces.iter_mut().zip(ob.chunks(cw)) {
-                piece.copy_from_slice(row);
-            }
-        };
-        let scratch = (ckk + d.co) * rb * d.wo;
-        self.run(|| super::per_task(par, tasks, scratch, block));
+        let out =
+            self.run(|| super::with_parallel(par, || forward(&d, spec, xt.data(), wt.data())));
         let v = Tensor::new(&[d.n, d.co, d.ho, d.wo], out)?;
         let need_x = self.nodes[x.0].requires_grad;
         Ok(self.push(v, Op::Conv2d(Saved { spec, need_x }), vec![x.0, w.0]))
@@ -250,6 +295,10 @@ pub(super) fn backward(s: &Saved, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Optio
     // (not per thread). Each returns its weight gradient and the gradient of the input
     // rows its outputs read; the parts are summed in task order afterwards, so the result
     // does not depend on the thread count.
+    // Stride 1 (with the output size `H + 2 pad - K + 1`): dX as a gather, the groups only
+    // compute dW.
+    let gather = s.need_x && s.spec.stride == 1 && s.spec.pad < d.k;
+    let scatter = s.need_x && !gather;
     let rb = block_rows(&d, ckk);
     let nb = d.ho.div_ceil(rb);
     let groups = nb.min(GROUPS);
@@ -267,7 +316,7 @@ pub(super) fn backward(s: &Saved, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Optio
         let (cols, gcols) = scratch.split_at_mut(ckk * rb * d.wo);
         let mut gwn = vec![0f32; d.co * ckk];
         let (iy0, iy1) = input_rows(&d, s.spec, &out_rows);
-        let mut gxn = vec![0f32; if s.need_x { d.c * (iy1 - iy0) * d.w } else { 0 }];
+        let mut gxn = vec![0f32; if scatter { d.c * (iy1 - iy0) * d.w } else { 0 }];
         let wm = MatRef::from_row_major_slice(wt.data(), d.co, ckk);
         let gn = &g.data()[n * d.co * hw..][..d.co * hw];
         let xn = &xt.data()[n * per_x..][..per_x];
@@ -284,7 +333,7 @@ pub(super) fn backward(s: &Saved, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Optio
                 Accum::Add
             };
             faer::linalg::matmul::matmul(gwm, acc, gy, cm.transpose(), 1.0f32, Par::Seq);
-            if s.need_x {
+            if scatter {
                 let gc = MatMut::from_row_major_slice_mut(&mut gcols[..ckk * cw], ckk, cw);
                 faer::linalg::matmul::matmul(
                     gc,
@@ -299,10 +348,14 @@ pub(super) fn backward(s: &Saved, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Optio
         }
         (n, iy0, gxn, gwn)
     };
-    let scratch = 2 * ckk * rb * d.wo;
+    let scratch = if scatter { 2 } else { 1 } * ckk * rb * d.wo;
     let parts = super::per_task(super::parallel(), tasks, scratch, group);
     let mut gw = vec![0f32; d.co * ckk];
-    let mut gx = vec![0f32; if s.need_x { xt.len() } else { 0 }];
+    let mut gx = if gather {
+        input_grad_stride1(&d, s.spec.pad, g.data(), wt.data())
+    } else {
+        vec![0f32; if scatter { xt.len() } else { 0 }]
+    };
     for (n, iy0, gxn, gwn) in &parts {
         gw.iter_mut().zip(gwn).for_each(|(a, b)| *a += b);
         let rows = gxn.len() / (d.c * d.w).max(1);
