@@ -203,17 +203,10 @@ impl FlowNet {
         let count = |t: &Tape, v: Var| -> f64 {
             t.value(v).data().iter().filter(|x| **x != 0.0).count() as f64
         };
-        let mut layer = |t: &mut Tape, i: usize, x: Var| -> Result<Var> {
-            let l = layers[i];
-            input_spikes.push(count(t, x));
-            let y = t.conv2d(
-                x,
-                vars[i],
-                Conv2dSpec {
-                    stride: l.stride,
-                    pad: l.k / 2,
-                },
-            )?;
+        // A layer's activation after its convolution `y`; `inputs` counts the non-zero
+        // values that entered the convolution.
+        let mut activate = |t: &mut Tape, y: Var, inputs: f64| -> Result<Var> {
+            input_spikes.push(inputs);
             let o = if spiking {
                 t.lif_steps(y, lif, steps)?
             } else {
@@ -223,16 +216,37 @@ impl FlowNet {
             layer_outputs.push(o);
             Ok(o)
         };
-        let e0 = layer(tape, 0, input)?;
-        let e1 = layer(tape, 1, e0)?;
-        let e2 = layer(tape, 2, e1)?;
-        let e3 = layer(tape, 3, e2)?;
-        let d0 = layer(tape, 4, e3)?;
-        let mut d = d0;
-        for (i, skip) in [(5, e2), (6, e1), (7, e0)] {
-            let up = tape.upsample2(d)?;
-            let cat = tape.concat_channels(up, skip)?;
-            d = layer(tape, i, cat)?;
+        let conv = |t: &mut Tape, i: usize, x: Var| {
+            let l = layers[i];
+            let spec = Conv2dSpec {
+                stride: l.stride,
+                pad: l.k / 2,
+            };
+            t.conv2d(x, vars[i], spec)
+        };
+        let mut e = input;
+        let mut skips = Vec::with_capacity(4);
+        for i in 0..4 {
+            let y = conv(tape, i, e)?;
+            let n = count(tape, e);
+            e = activate(tape, y, n)?;
+            skips.push(e);
+        }
+        let y = conv(tape, 4, e)?;
+        let n = count(tape, e);
+        let mut d = activate(tape, y, n)?;
+        for (i, skip) in [(5, skips[2]), (6, skips[1]), (7, skips[0])] {
+            // Nearest upsampling replicates each value 4 times.
+            let n = 4.0 * count(tape, d) + count(tape, skip);
+            // 3x3 kernels: the fused op, without the upsampled and concatenated tensors.
+            let y = if layers[i].k == 3 {
+                tape.conv2d_up_skip(d, skip, vars[i])?
+            } else {
+                let up = tape.upsample2(d)?;
+                let cat = tape.concat_channels(up, skip)?;
+                conv(tape, i, cat)?
+            };
+            d = activate(tape, y, n)?;
         }
         input_spikes.push(count(tape, d));
         let integrated = if spiking {

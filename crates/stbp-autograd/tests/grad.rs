@@ -680,3 +680,76 @@ fn conv2d_on_images_larger_than_one_block_of_columns_is_its_definition() {
         close(&gw, &want_gw, "dw");
     }
 }
+
+#[test]
+fn conv2d_up_skip_is_upsample_concat_conv() {
+    // Against the three ops it replaces, forward and every gradient: one and several
+    // samples, a single block and several blocks of rows, 1 and 2 threads.
+    for (n, ca, cs, co, h) in [(1, 3, 2, 4, 3), (2, 5, 3, 6, 8), (1, 16, 8, 8, 40)] {
+        let mut s = 11u64 + h as u64;
+        let a = Tensor::new(&[n, ca, h, h], rand_vec(n * ca * h * h, &mut s)).unwrap();
+        let sk = Tensor::new(&[n, cs, 2 * h, 2 * h], rand_vec(n * cs * 4 * h * h, &mut s)).unwrap();
+        let w = Tensor::new(&[co, ca + cs, 3, 3], rand_vec(co * (ca + cs) * 9, &mut s)).unwrap();
+        let r = rand_vec(n * co * 4 * h * h, &mut s);
+        let run = |fused: bool, threads: usize| {
+            let mut t = Tape::new().with_threads(threads);
+            let (av, sv, wv) = (
+                t.leaf(a.clone(), true),
+                t.leaf(sk.clone(), true),
+                t.leaf(w.clone(), true),
+            );
+            let y = if fused {
+                t.conv2d_up_skip(av, sv, wv).unwrap()
+            } else {
+                let u = t.upsample2(av).unwrap();
+                let c = t.concat_channels(u, sv).unwrap();
+                t.conv2d(c, wv, Conv2dSpec { stride: 1, pad: 1 }).unwrap()
+            };
+            let rv = t.leaf(Tensor::new(t.value(y).shape(), r.clone()).unwrap(), false);
+            let p = t.mul(y, rv).unwrap();
+            let l = t.sum(p);
+            let y = t.value(y).data().to_vec();
+            let g = t.backward(l).unwrap();
+            [
+                y,
+                g.get(av).unwrap().data().to_vec(),
+                g.get(sv).unwrap().data().to_vec(),
+                g.get(wv).unwrap().data().to_vec(),
+            ]
+        };
+        let want = run(false, 1);
+        let got = run(true, 2);
+        assert_eq!(run(true, 1), got, "thread count");
+        for (what, (g, w)) in ["y", "da", "dskip", "dw"].iter().zip(got.iter().zip(&want)) {
+            assert_eq!(g.len(), w.len(), "{what}");
+            for (i, (x, y)) in g.iter().zip(w).enumerate() {
+                assert!(
+                    (x - y).abs() < 1e-4 * (1.0 + y.abs()),
+                    "{what}[{i}] of {h}: {x} vs {y}"
+                );
+            }
+        }
+    }
+    // Bad shapes are errors, not panics.
+    let mut t = Tape::new();
+    let a = t.leaf(Tensor::new(&[1, 2, 4, 4], vec![0.0; 32]).unwrap(), true);
+    let sk = t.leaf(Tensor::new(&[1, 1, 6, 6], vec![0.0; 36]).unwrap(), true);
+    let w = t.leaf(Tensor::new(&[1, 3, 3, 3], vec![0.0; 27]).unwrap(), true);
+    assert!(t.conv2d_up_skip(a, sk, w).is_err());
+}
+
+#[test]
+fn conv2d_up_skip_gradients_are_finite_differences() {
+    let mut s = 5;
+    let a = Tensor::new(&[1, 2, 3, 3], rand_vec(18, &mut s)).unwrap();
+    let sk = Tensor::new(&[1, 1, 6, 6], rand_vec(36, &mut s)).unwrap();
+    let w = Tensor::new(&[2, 3, 3, 3], rand_vec(54, &mut s)).unwrap();
+    let r = Tensor::new(&[1, 2, 6, 6], rand_vec(72, &mut s)).unwrap();
+    fd_check(vec![a, sk, w], |t, v| {
+        let y = t.conv2d_up_skip(v[0], v[1], v[2]).unwrap();
+        let rv = t.leaf(r.clone(), false);
+        let p = t.mul(y, rv).unwrap();
+        let q = t.mul(p, y).unwrap();
+        t.sum(q)
+    });
+}

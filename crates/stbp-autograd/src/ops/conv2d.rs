@@ -212,7 +212,7 @@ fn row_blocks(out: &mut [f32], per_sample: usize, plane: usize, block: usize) ->
 /// when the ops' parallel mode is on. One task per block of output rows of one sample
 /// (batch-1 slices of one step have one sample but hundreds of blocks): each writes its
 /// own rows of every output channel, so the result does not depend on the thread count.
-fn forward(d: &Dims, spec: Conv2dSpec, x: &[f32], w: &[f32]) -> Vec<f32> {
+pub(super) fn forward(d: &Dims, spec: Conv2dSpec, x: &[f32], w: &[f32]) -> Vec<f32> {
     let (hw, ckk) = (d.ho * d.wo, d.c * d.k * d.k);
     let mut out = vec![0f32; d.n * d.co * hw];
     let rb = block_rows(d, ckk);
@@ -289,6 +289,24 @@ impl Tape {
 pub(super) fn backward(s: &Saved, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Option<Tensor>>> {
     let (xt, wt) = (p[0], p[1]);
     let d = dims(xt, wt, s.spec)?;
+    let (gx, gw) = grads(&d, s.spec, s.need_x, xt.data(), wt.data(), g.data());
+    let gx = match gx {
+        Some(gx) => Some(Tensor::new(xt.shape(), gx)?),
+        None => None,
+    };
+    Ok(vec![gx, Some(Tensor::new(wt.shape(), gw)?)])
+}
+
+/// `(dX, dW)` of the convolution `x * w` (of `d`, `spec`) for the output gradient `g`;
+/// `dX` only when `need_x`.
+pub(super) fn grads(
+    d: &Dims,
+    spec: Conv2dSpec,
+    need_x: bool,
+    x: &[f32],
+    w: &[f32],
+    g: &[f32],
+) -> (Option<Vec<f32>>, Vec<f32>) {
     let (hw, ckk) = (d.ho * d.wo, d.c * d.k * d.k);
     let per_x = d.c * d.h * d.w;
     // Tasks are groups of consecutive row blocks of one sample, a fixed number per sample
@@ -297,9 +315,9 @@ pub(super) fn backward(s: &Saved, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Optio
     // does not depend on the thread count.
     // Stride 1 (with the output size `H + 2 pad - K + 1`): dX as a gather, the groups only
     // compute dW.
-    let gather = s.need_x && s.spec.stride == 1 && s.spec.pad < d.k;
-    let scatter = s.need_x && !gather;
-    let rb = block_rows(&d, ckk);
+    let gather = need_x && spec.stride == 1 && spec.pad < d.k;
+    let scatter = need_x && !gather;
+    let rb = block_rows(d, ckk);
     let nb = d.ho.div_ceil(rb);
     let groups = nb.min(GROUPS);
     let tasks: Vec<(usize, std::ops::Range<usize>)> = (0..d.n)
@@ -315,16 +333,16 @@ pub(super) fn backward(s: &Saved, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Optio
     let group = |scratch: &mut [f32], (n, out_rows): (usize, std::ops::Range<usize>)| {
         let (cols, gcols) = scratch.split_at_mut(ckk * rb * d.wo);
         let mut gwn = vec![0f32; d.co * ckk];
-        let (iy0, iy1) = input_rows(&d, s.spec, &out_rows);
+        let (iy0, iy1) = input_rows(d, spec, &out_rows);
         let mut gxn = vec![0f32; if scatter { d.c * (iy1 - iy0) * d.w } else { 0 }];
-        let wm = MatRef::from_row_major_slice(wt.data(), d.co, ckk);
-        let gn = &g.data()[n * d.co * hw..][..d.co * hw];
-        let xn = &xt.data()[n * per_x..][..per_x];
+        let wm = MatRef::from_row_major_slice(w, d.co, ckk);
+        let gn = &g[n * d.co * hw..][..d.co * hw];
+        let xn = &x[n * per_x..][..per_x];
         for y0 in out_rows.clone().step_by(rb) {
             let rows = y0..(y0 + rb).min(out_rows.end);
             let cw = rows.len() * d.wo;
             let gy = MatRef::from_row_major_slice_with_stride(&gn[y0 * d.wo..], d.co, cw, hw);
-            im2col(&d, s.spec, xn, cols, rows.clone());
+            im2col(d, spec, xn, cols, rows.clone());
             let cm = MatRef::from_row_major_slice(&cols[..ckk * cw], ckk, cw);
             let gwm = MatMut::from_row_major_slice_mut(&mut gwn, d.co, ckk);
             let acc = if y0 == out_rows.start {
@@ -343,7 +361,7 @@ pub(super) fn backward(s: &Saved, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Optio
                     1.0f32,
                     Par::Seq,
                 );
-                col2im(&d, s.spec, gcols, &mut gxn, rows, iy0);
+                col2im(d, spec, gcols, &mut gxn, rows, iy0);
             }
         }
         (n, iy0, gxn, gwn)
@@ -352,9 +370,9 @@ pub(super) fn backward(s: &Saved, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Optio
     let parts = super::per_task(super::parallel(), tasks, scratch, group);
     let mut gw = vec![0f32; d.co * ckk];
     let mut gx = if gather {
-        input_grad_stride1(&d, s.spec.pad, g.data(), wt.data())
+        input_grad_stride1(d, spec.pad, g, w)
     } else {
-        vec![0f32; if scatter { xt.len() } else { 0 }]
+        vec![0f32; if scatter { x.len() } else { 0 }]
     };
     for (n, iy0, gxn, gwn) in &parts {
         gw.iter_mut().zip(gwn).for_each(|(a, b)| *a += b);
@@ -365,10 +383,5 @@ pub(super) fn backward(s: &Saved, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Optio
             dst.iter_mut().zip(src).for_each(|(a, b)| *a += b);
         }
     }
-    let gx = if s.need_x {
-        Some(Tensor::new(xt.shape(), gx)?)
-    } else {
-        None
-    };
-    Ok(vec![gx, Some(Tensor::new(wt.shape(), gw)?)])
+    (need_x.then_some(gx), gw)
 }

@@ -7,6 +7,7 @@ mod elementwise;
 mod lif;
 mod reduce;
 mod shape_ops;
+mod upconv;
 mod warp;
 
 pub use conv_transpose2d::ConvTransposeSpec;
@@ -102,6 +103,7 @@ pub(crate) enum Op {
     Sum,
     Mean,
     Conv2d(conv2d::Saved),
+    UpConv(upconv::Saved),
     ConvTranspose2d(conv_transpose2d::Saved),
     UpsampleBilinear { factor: usize },
     Lif(lif::Saved),
@@ -132,6 +134,7 @@ impl Op {
             Op::Sum => "sum",
             Op::Mean => "mean",
             Op::Conv2d(..) => "conv2d",
+            Op::UpConv(..) => "conv2d_up_skip",
             Op::ConvTranspose2d(..) => "conv_transpose2d",
             Op::UpsampleBilinear { .. } => "upsample_bilinear",
             Op::Lif(..) => "lif",
@@ -167,6 +170,7 @@ impl Op {
             Op::Warp => warp::backward(g, parents),
             Op::Sum | Op::Mean => reduce::backward(self, g, parents),
             Op::Conv2d(s) => conv2d::backward(s, g, parents),
+            Op::UpConv(s) => upconv::backward(s, g, parents),
             Op::ConvTranspose2d(s) => conv_transpose2d::backward(s, g, parents),
             Op::Lif(s) => lif::backward(s, g, out),
         }
