@@ -4,10 +4,12 @@
 //! the paper's method (which is self-supervised); it bounds what the self-supervised
 //! training can reach from the same input with the same budget.
 //!
-//! `cargo run --release -p flow-net --example supervised_bound -- KIND STEPS TRAIN,... TEST,...`
+//! `cargo run --release -p flow-net --example supervised_bound -- KIND STEPS TRAIN,... TEST,... [TAU]`
 //! e.g. `... -- analog 2000 sim-random-train1,sim-indoor_flying-train sim-indoor_flying1`.
-//! KIND is `analog` (one slice per frame interval) or `spiking` (adaptive slices); views
-//! are random 64 x 64 crops without flips, batch 8, Adam lr 1e-3, seed 1.
+//! KIND is `analog` (one slice per frame interval), `spiking` (adaptive slices) or
+//! `spiking-per-frame` (one slice per frame interval, 1 ms steps); TAU the membrane decay
+//! (default the small preset's); views are random 64 x 64 crops without flips, batch 8,
+//! Adam lr 1e-3, seed 1.
 #![allow(clippy::unwrap_used)]
 
 use flow_net::config::{Kind, NetConfig};
@@ -38,11 +40,18 @@ fn gt_in_view(seq: &Sequence, s: &Sample, v: View) -> Option<Vec<f32>> {
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let [kind, steps, train, test] = args.as_slice() else {
-        eprintln!("usage: supervised_bound analog|spiking STEPS TRAIN,... TEST,...");
-        std::process::exit(2);
+    let (kind, steps, train, test, tau) = match args.as_slice() {
+        [k, s, tr, te] => (k, s, tr, te, None),
+        [k, s, tr, te, tau] => (k, s, tr, te, Some(tau.parse::<f32>().unwrap())),
+        _ => {
+            eprintln!(
+                "usage: supervised_bound analog|spiking|spiking-per-frame STEPS TRAIN,... TEST,... [TAU]"
+            );
+            std::process::exit(2);
+        }
     };
-    let kind = if kind == "spiking" {
+    let per_frame = kind != "spiking";
+    let kind = if kind.starts_with("spiking") {
         Kind::Spiking
     } else {
         Kind::Analog
@@ -51,7 +60,7 @@ fn main() {
     let m = Manifest::repository().unwrap();
     let dir = m.data_dir(None);
     let data = DataConfig {
-        slicing: if kind == Kind::Analog {
+        slicing: if per_frame {
             Slicing::PerFrame
         } else {
             Slicing::Adaptive
@@ -65,9 +74,11 @@ fn main() {
             .collect()
     };
     let train = load(train);
+    let small = NetConfig::small();
     let net_cfg = NetConfig {
         kind,
-        ..NetConfig::small()
+        tau: tau.unwrap_or(small.tau),
+        ..small
     };
     let (h, w) = (net_cfg.height, net_cfg.width);
     let mut net = FlowNet::new(net_cfg, 1).unwrap();
