@@ -103,7 +103,10 @@ pub fn active(x: &[f32]) -> Vec<u32> {
         .collect()
 }
 
-/// The event-driven convolution with its weights stored `[C_in, K, K, C_out]`.
+/// The event-driven convolution with its weights stored `[C_in, K, K, C_out]`, the kernel
+/// columns reversed (`kx` runs `K - 1` down to 0): a spike at input column `x` reaches the
+/// output columns `x + pad - kx`, so with stride 1 the outputs of one kernel row are
+/// consecutive and their weights too, and the spike adds one contiguous run per row.
 #[derive(Debug, Clone)]
 pub struct SparseConv {
     pub shape: ConvShape,
@@ -119,8 +122,11 @@ impl SparseConv {
         let mut wt = vec![0f32; w.len()];
         for co in 0..co_n {
             for ci in 0..ci_n {
-                for t in 0..k * k {
-                    wt[(ci * k * k + t) * co_n + co] = w[(co * ci_n + ci) * k * k + t];
+                for ky in 0..k {
+                    for kx in 0..k {
+                        wt[((ci * k + ky) * k + (k - 1 - kx)) * co_n + co] =
+                            w[((co * ci_n + ci) * k + ky) * k + kx];
+                    }
                 }
             }
         }
@@ -144,6 +150,13 @@ impl SparseConv {
                 )));
             }
             let (c, y, x) = (idx / plane, (idx % plane) / s.w_in, idx % s.w_in);
+            // Output columns reached, as reversed kernel columns `r = K - 1 - kx`: column
+            // `x + pad - (K - 1) + r` (stride 1).
+            let first = (x + s.pad) as isize - (s.k - 1) as isize;
+            let (r_lo, r_hi) = (
+                (-first).max(0) as usize,
+                ((wo as isize - first).max(0) as usize).min(s.k),
+            );
             for ky in 0..s.k {
                 let ny = (y + s.pad) as isize - ky as isize;
                 if ny < 0 || !(ny as usize).is_multiple_of(s.stride) {
@@ -151,6 +164,19 @@ impl SparseConv {
                 }
                 let oy = ny as usize / s.stride;
                 if oy >= ho {
+                    continue;
+                }
+                let wrow = &self.wt[(c * s.k + ky) * s.k * co..][..s.k * co];
+                if s.stride == 1 {
+                    if r_lo < r_hi {
+                        let ox = (first + r_lo as isize) as usize;
+                        let n = (r_hi - r_lo) * co;
+                        let o = &mut out[(oy * wo + ox) * co..][..n];
+                        for (a, b) in o.iter_mut().zip(&wrow[r_lo * co..][..n]) {
+                            *a += *b;
+                        }
+                        ops += n as u64;
+                    }
                     continue;
                 }
                 for kx in 0..s.k {
@@ -162,7 +188,7 @@ impl SparseConv {
                     if ox >= wo {
                         continue;
                     }
-                    let wcol = &self.wt[((c * s.k + ky) * s.k + kx) * co..][..co];
+                    let wcol = &wrow[(s.k - 1 - kx) * co..][..co];
                     let o = &mut out[(oy * wo + ox) * co..][..co];
                     for (a, b) in o.iter_mut().zip(wcol) {
                         *a += *b;
@@ -172,6 +198,14 @@ impl SparseConv {
             }
         }
         Ok(ops)
+    }
+}
+
+/// One LIF step of every neuron: `u = carry(u, o) + x`, `o = 1[u > V_th]`.
+fn update(u: &mut [f32], o: &mut [f32], x: &[f32], v_th: f32, carry: impl Fn(f32, f32) -> f32) {
+    for ((u, o), x) in u.iter_mut().zip(o.iter_mut()).zip(x) {
+        *u = carry(*u, *o) + x;
+        *o = if *u > v_th { 1.0 } else { 0.0 };
     }
 }
 
@@ -211,19 +245,39 @@ impl SpikingConv {
         self.ops += self.conv.scatter(spikes, &mut self.x)?;
         let s = &self.conv.shape;
         let (hw, co) = (s.h_out() * s.w_out(), s.c_out);
-        let mut out = Vec::new();
-        for p in 0..hw {
-            for c in 0..co {
-                let k = p * co + c;
-                let (u, o) = self.lif.step(self.u[k], self.o[k], self.x[k]);
-                self.u[k] = u;
-                self.o[k] = o;
-                if o > 0.0 {
-                    out.push((c * hw + p) as u32);
+        // The LIF update of every neuron (all leak), one branch-free pass per reset form
+        // (the carry of `Lif::carry`, bit for bit), then the spikes' indices.
+        let (tau, v_th) = (self.lif.tau, self.lif.v_th);
+        let after_spike = tau * (-1.0 / tau).exp();
+        let (u, o, x) = (&mut self.u, &mut self.o, &self.x);
+        match self.lif.reset {
+            crate::Reset::Paper => update(u, o, x, v_th, |u, o| {
+                u * if o == 0.0 { tau } else { after_spike }
+            }),
+            crate::Reset::Hard => update(u, o, x, v_th, |u, o| tau * u * (1.0 - o)),
+            crate::Reset::Soft => update(u, o, x, v_th, |u, o| tau * (u - v_th * o)),
+        }
+        // Spikes in pixel order, then placed by channel (a counting sort: within each
+        // channel, pixel order is kept), giving sorted channel-first indices.
+        let mut per_channel = vec![0usize; co + 1];
+        let mut found = Vec::new();
+        for (p, op) in self.o.chunks_exact(co).enumerate() {
+            for (c, v) in op.iter().enumerate() {
+                if *v > 0.0 {
+                    found.push((c * hw + p) as u32);
+                    per_channel[c + 1] += 1;
                 }
             }
         }
-        out.sort_unstable();
+        for c in 0..co {
+            per_channel[c + 1] += per_channel[c];
+        }
+        let mut out = vec![0u32; found.len()];
+        for idx in found {
+            let c = idx as usize / hw;
+            out[per_channel[c]] = idx;
+            per_channel[c] += 1;
+        }
         Ok(out)
     }
     /// Membranes, channel-first `[C_out, H_out, W_out]`.

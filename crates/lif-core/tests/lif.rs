@@ -102,44 +102,55 @@ proptest! {
 
 #[test]
 fn event_driven_layer_matches_dense_dynamics_over_time() {
-    let s = ConvShape {
-        c_in: 2,
-        c_out: 8,
-        k: 3,
-        stride: 2,
-        pad: 1,
-        h_in: 32,
-        w_in: 32,
-    };
-    let mut sd = 7u64;
-    let wts: Vec<f32> = (0..8 * 2 * 9).map(|_| 0.8 * lcg(&mut sd)).collect();
-    let lif = Lif::default();
-    let mut layer = SpikingConv::new(SparseConv::new(s, &wts).unwrap(), lif);
-    let n = 8 * s.h_out() * s.w_out();
-    let (mut u, mut o) = (vec![0f32; n], vec![0f32; n]);
-    let mut total_spikes = 0;
-    for _ in 0..12 {
-        let x: Vec<f32> = (0..2 * 32 * 32)
-            .map(|_| if lcg(&mut sd) > 0.8 { 1.0 } else { 0.0 })
-            .collect();
-        let mut cur = vec![0f32; n];
-        dense_conv(&s, &wts, &x, &mut cur).unwrap();
-        let mut dense_spikes = Vec::new();
-        for i in 0..n {
-            let (a, b) = lif.step(u[i], o[i], cur[i]);
-            u[i] = a;
-            o[i] = b;
-            if b > 0.0 {
-                dense_spikes.push(i as u32);
+    // Both strides (stride 1 takes the contiguous-row path), all three resets.
+    for (stride, reset) in [
+        (2, Reset::Paper),
+        (1, Reset::Paper),
+        (1, Reset::Hard),
+        (2, Reset::Soft),
+    ] {
+        let s = ConvShape {
+            c_in: 2,
+            c_out: 8,
+            k: 3,
+            stride,
+            pad: 1,
+            h_in: 32,
+            w_in: 32,
+        };
+        let mut sd = 7u64;
+        let wts: Vec<f32> = (0..8 * 2 * 9).map(|_| 0.8 * lcg(&mut sd)).collect();
+        let lif = Lif {
+            reset,
+            ..Lif::default()
+        };
+        let mut layer = SpikingConv::new(SparseConv::new(s, &wts).unwrap(), lif);
+        let n = 8 * s.h_out() * s.w_out();
+        let (mut u, mut o) = (vec![0f32; n], vec![0f32; n]);
+        let mut total_spikes = 0;
+        for _ in 0..12 {
+            let x: Vec<f32> = (0..2 * 32 * 32)
+                .map(|_| if lcg(&mut sd) > 0.8 { 1.0 } else { 0.0 })
+                .collect();
+            let mut cur = vec![0f32; n];
+            dense_conv(&s, &wts, &x, &mut cur).unwrap();
+            let mut dense_spikes = Vec::new();
+            for i in 0..n {
+                let (a, b) = lif.step(u[i], o[i], cur[i]);
+                u[i] = a;
+                o[i] = b;
+                if b > 0.0 {
+                    dense_spikes.push(i as u32);
+                }
             }
+            let sparse_spikes = layer.step(&active(&x)).unwrap();
+            total_spikes += sparse_spikes.len();
+            assert_eq!(sparse_spikes, dense_spikes, "{stride} {reset:?}");
+            assert!(close(&layer.membranes(), &u), "{stride} {reset:?}");
         }
-        let sparse_spikes = layer.step(&active(&x)).unwrap();
-        total_spikes += sparse_spikes.len();
-        assert_eq!(sparse_spikes, dense_spikes);
-        assert!(close(&layer.membranes(), &u));
+        assert!(total_spikes > 50, "the test needs spikes: {total_spikes}");
+        assert!(layer.ops > 0);
     }
-    assert!(total_spikes > 50, "the test needs spikes: {total_spikes}");
-    assert!(layer.ops > 0);
 }
 
 #[test]
