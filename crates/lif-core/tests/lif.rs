@@ -100,6 +100,63 @@ proptest! {
     }
 }
 
+/// Runs an event-driven layer and the dense dynamics side by side over `steps` random
+/// binary inputs of `density`, weights scaled by `gain`; spikes and membranes must be
+/// equal bit for bit at every step. Returns the spikes seen.
+fn event_driven_against_dense(
+    stride: usize,
+    lif: Lif,
+    density: f32,
+    gain: f32,
+    steps: usize,
+) -> usize {
+    let s = ConvShape {
+        c_in: 2,
+        c_out: 8,
+        k: 3,
+        stride,
+        pad: 1,
+        h_in: 32,
+        w_in: 32,
+    };
+    let mut sd = 7u64;
+    let wts: Vec<f32> = (0..8 * 2 * 9).map(|_| gain * lcg(&mut sd)).collect();
+    let mut layer = SpikingConv::new(SparseConv::new(s, &wts).unwrap(), lif);
+    let n = 8 * s.h_out() * s.w_out();
+    let (mut u, mut o) = (vec![0f32; n], vec![0f32; n]);
+    let mut total_spikes = 0;
+    for _ in 0..steps {
+        let x: Vec<f32> = (0..2 * 32 * 32)
+            .map(|_| {
+                if (lcg(&mut sd) + 1.0) / 2.0 < density {
+                    1.0
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let mut cur = vec![0f32; n];
+        dense_conv(&s, &wts, &x, &mut cur).unwrap();
+        let mut dense_spikes = Vec::new();
+        for i in 0..n {
+            let (a, b) = lif.step(u[i], o[i], cur[i]);
+            u[i] = a;
+            o[i] = b;
+            if b > 0.0 {
+                dense_spikes.push(i as u32);
+            }
+        }
+        let sparse_spikes = layer.step(&active(&x)).unwrap();
+        total_spikes += sparse_spikes.len();
+        assert_eq!(sparse_spikes, dense_spikes, "{stride} {lif:?}");
+        let m = layer.membranes();
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&m), bits(&u), "{stride} {lif:?}");
+    }
+    assert!(layer.ops > 0);
+    total_spikes
+}
+
 #[test]
 fn event_driven_layer_matches_dense_dynamics_over_time() {
     // Both strides (stride 1 takes the contiguous-row path), all three resets.
@@ -109,47 +166,30 @@ fn event_driven_layer_matches_dense_dynamics_over_time() {
         (1, Reset::Hard),
         (2, Reset::Soft),
     ] {
-        let s = ConvShape {
-            c_in: 2,
-            c_out: 8,
-            k: 3,
-            stride,
-            pad: 1,
-            h_in: 32,
-            w_in: 32,
-        };
-        let mut sd = 7u64;
-        let wts: Vec<f32> = (0..8 * 2 * 9).map(|_| 0.8 * lcg(&mut sd)).collect();
         let lif = Lif {
             reset,
             ..Lif::default()
         };
-        let mut layer = SpikingConv::new(SparseConv::new(s, &wts).unwrap(), lif);
-        let n = 8 * s.h_out() * s.w_out();
-        let (mut u, mut o) = (vec![0f32; n], vec![0f32; n]);
-        let mut total_spikes = 0;
-        for _ in 0..12 {
-            let x: Vec<f32> = (0..2 * 32 * 32)
-                .map(|_| if lcg(&mut sd) > 0.8 { 1.0 } else { 0.0 })
-                .collect();
-            let mut cur = vec![0f32; n];
-            dense_conv(&s, &wts, &x, &mut cur).unwrap();
-            let mut dense_spikes = Vec::new();
-            for i in 0..n {
-                let (a, b) = lif.step(u[i], o[i], cur[i]);
-                u[i] = a;
-                o[i] = b;
-                if b > 0.0 {
-                    dense_spikes.push(i as u32);
-                }
-            }
-            let sparse_spikes = layer.step(&active(&x)).unwrap();
-            total_spikes += sparse_spikes.len();
-            assert_eq!(sparse_spikes, dense_spikes, "{stride} {reset:?}");
-            assert!(close(&layer.membranes(), &u), "{stride} {reset:?}");
+        let spikes = event_driven_against_dense(stride, lif, 0.2, 0.8, 12);
+        assert!(spikes > 50, "the test needs spikes: {spikes}");
+    }
+}
+
+#[test]
+fn event_driven_layer_is_exact_on_sparse_input_and_strong_weights() {
+    // Sparse input leaves most pixels without input for several steps, strong weights
+    // make the paper's reset fire again without input (u > V_th / (τ e^{-1/τ})), and τ
+    // goes to 1 and beyond: the membranes stay those of the dense dynamics bit for bit.
+    for tau in [0.5, 0.9, 1.0, 1.2] {
+        for reset in [Reset::Paper, Reset::Hard, Reset::Soft] {
+            let lif = Lif {
+                reset,
+                tau,
+                ..Lif::default()
+            };
+            let spikes = event_driven_against_dense(1, lif, 0.01, 30.0, 30);
+            assert!(spikes > 20, "the test needs spikes: {spikes}");
         }
-        assert!(total_spikes > 50, "the test needs spikes: {total_spikes}");
-        assert!(layer.ops > 0);
     }
 }
 
