@@ -58,6 +58,11 @@ pub struct TrainArgs {
     batch: Option<usize>,
     #[arg(long)]
     lr: Option<f32>,
+    /// Epochs after which the learning rate is multiplied by --lr-gamma (e.g. 20,30).
+    #[arg(long, value_delimiter = ',')]
+    lr_milestones: Option<Vec<usize>>,
+    #[arg(long)]
+    lr_gamma: Option<f32>,
     #[arg(long)]
     seed: Option<u64>,
     #[arg(long)]
@@ -160,6 +165,8 @@ pub fn train(a: TrainArgs) -> Result<()> {
         c.batches_per_epoch = a.batches_per_epoch.or(c.batches_per_epoch);
         c.batch = a.batch.unwrap_or(c.batch);
         c.lr = a.lr.unwrap_or(c.lr);
+        c.lr_milestones = a.lr_milestones.clone().unwrap_or(c.lr_milestones);
+        c.lr_gamma = a.lr_gamma.unwrap_or(c.lr_gamma);
         c.seed = a.seed.unwrap_or(c.seed);
         c.threads = a.threads.unwrap_or(c.threads);
         c.photometric_mean |= a.photometric_mean;

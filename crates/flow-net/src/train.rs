@@ -31,6 +31,12 @@ pub struct TrainConfig {
     pub epochs: usize,
     pub batch: usize,
     pub lr: f32,
+    /// Epochs after which the learning rate is multiplied by `lr_gamma` (a multi-step
+    /// decay, as Spike-FlowNet trains); empty: a constant rate, as the SNN paper states.
+    #[serde(default)]
+    pub lr_milestones: Vec<usize>,
+    #[serde(default = "default_gamma")]
+    pub lr_gamma: f32,
     pub lambda: f32,
     pub weight_decay: f32,
     pub seed: u64,
@@ -55,7 +61,17 @@ pub struct TrainConfig {
     pub threads: usize,
 }
 
+fn default_gamma() -> f32 {
+    0.5
+}
+
 impl TrainConfig {
+    /// The learning rate of epoch `epoch` (0-based): `lr` times `lr_gamma` for each
+    /// milestone at or before it.
+    pub fn lr_at(&self, epoch: usize) -> f32 {
+        let passed = self.lr_milestones.iter().filter(|&&m| m <= epoch).count();
+        self.lr * self.lr_gamma.powi(passed as i32)
+    }
     /// The paper's optimisation settings around a network preset.
     pub fn new(net: NetConfig) -> Self {
         TrainConfig {
@@ -66,6 +82,8 @@ impl TrainConfig {
             epochs: 100,
             batch: 8,
             lr: 1e-3,
+            lr_milestones: Vec::new(),
+            lr_gamma: default_gamma(),
             lambda: 0.5,
             weight_decay: 0.0,
             seed: 1,
@@ -237,6 +255,12 @@ impl Trainer {
         if config.batch == 0 || config.epochs == 0 {
             return Err(Error::Config("batch and epochs must be > 0".into()));
         }
+        if !(config.lr > 0.0 && config.lr_gamma > 0.0 && config.lr_gamma.is_finite()) {
+            return Err(Error::Config(format!(
+                "lr and lr_gamma must be > 0, got {} and {}",
+                config.lr, config.lr_gamma
+            )));
+        }
         let net = FlowNet::new(config.net.clone(), config.seed)?;
         let mut adam = Adam::new(&net.params, config.lr);
         adam.weight_decay = config.weight_decay;
@@ -385,6 +409,7 @@ impl Trainer {
         }
         let b = self.config.batch;
         while self.epoch < self.config.epochs {
+            self.adam.set_lr(self.config.lr_at(self.epoch));
             let start = Instant::now();
             let mut rng = ChaCha8Rng::seed_from_u64(
                 self.config.seed ^ (self.epoch as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),

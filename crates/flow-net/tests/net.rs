@@ -266,11 +266,28 @@ fn training_resumes_bit_for_bit_and_writes_its_log() {
     let rec = recording(12, 0.25);
     let seqs = vec![Sequence::from_recording("t", &rec, DataConfig::default()).unwrap()];
     let d = tempfile::tempdir().unwrap();
-    let mut straight = Trainer::new(train_config()).unwrap();
+    // With a learning-rate milestone after the first epoch: the resumed run must decay too.
+    let decayed = TrainConfig {
+        lr_milestones: vec![1],
+        lr_gamma: 0.1,
+        ..train_config()
+    };
+    assert_eq!(decayed.lr_at(0), decayed.lr);
+    assert_eq!(decayed.lr_at(1), decayed.lr * 0.1);
+    let mut straight = Trainer::new(decayed.clone()).unwrap();
     straight.train(&seqs, &seqs, d.path(), false).unwrap();
+    assert_eq!(straight.adam.lr, decayed.lr * 0.1);
+    let mut constant = Trainer::new(train_config()).unwrap();
+    constant
+        .train(&seqs, &seqs, tempfile::tempdir().unwrap().path(), false)
+        .unwrap();
+    assert_ne!(
+        constant.net.params, straight.net.params,
+        "the decay changes training"
+    );
     let mut first = Trainer::new(TrainConfig {
         epochs: 1,
-        ..train_config()
+        ..decayed.clone()
     })
     .unwrap();
     let d2 = tempfile::tempdir().unwrap();
