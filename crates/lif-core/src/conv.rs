@@ -136,6 +136,18 @@ impl SparseConv {
     /// Adds the contributions of the binary input spikes `spikes` (flat `[C_in, H, W]`
     /// indices) to `out` (`[H_out, W_out, C_out]`, not cleared). Returns the accumulates done.
     pub fn scatter(&self, spikes: &[u32], out: &mut [f32]) -> Result<u64> {
+        self.scatter_with(spikes, out, |_, _| {})
+    }
+
+    /// [`SparseConv::scatter`], telling `reached(first, n)` each run of output pixels
+    /// `first..first + n` (flat `H_out W_out` indices) that a spike adds to.
+    #[inline(never)]
+    fn scatter_with(
+        &self,
+        spikes: &[u32],
+        out: &mut [f32],
+        mut reached: impl FnMut(usize, usize),
+    ) -> Result<u64> {
         let s = &self.shape;
         let (ho, wo, co) = (s.h_out(), s.w_out(), s.c_out);
         check_len("output", out.len(), ho * wo * co)?;
@@ -175,6 +187,7 @@ impl SparseConv {
                         for (a, b) in o.iter_mut().zip(&wrow[r_lo * co..][..n]) {
                             *a += *b;
                         }
+                        reached(oy * wo + ox, r_hi - r_lo);
                         ops += n as u64;
                     }
                     continue;
@@ -193,6 +206,7 @@ impl SparseConv {
                     for (a, b) in o.iter_mut().zip(wcol) {
                         *a += *b;
                     }
+                    reached(oy * wo + ox, 1);
                     ops += co as u64;
                 }
             }
@@ -201,16 +215,25 @@ impl SparseConv {
     }
 }
 
-/// One LIF step of every neuron: `u = carry(u, o) + x`, `o = 1[u > V_th]`.
-fn update(u: &mut [f32], o: &mut [f32], x: &[f32], v_th: f32, carry: impl Fn(f32, f32) -> f32) {
-    for ((u, o), x) in u.iter_mut().zip(o.iter_mut()).zip(x) {
-        *u = carry(*u, *o) + x;
+/// One LIF step of neurons: `u = carry(u, o) + x`, `o = 1[u > V_th]`; the input is
+/// consumed (cleared for the next step).
+fn update(u: &mut [f32], o: &mut [f32], x: &mut [f32], v_th: f32, carry: impl Fn(f32, f32) -> f32) {
+    for ((u, o), x) in u.iter_mut().zip(o.iter_mut()).zip(x.iter_mut()) {
+        *u = carry(*u, *o) + *x;
         *o = if *u > v_th { 1.0 } else { 0.0 };
+        *x = 0.0;
     }
 }
 
 /// A spiking convolution layer run event-driven: scatter the input spikes, then the LIF
-/// update of every output neuron (channel-last state).
+/// update of the output neurons (channel-last state).
+///
+/// When the input reaches few output pixels, only those and the pixels that spiked in the
+/// previous step are updated: with no bias, `0 < τ ≤ 1` and `V_th > 0`, a neuron without
+/// input that did not just spike only decays, `u ← τ u`, and cannot fire. The decays of
+/// the skipped steps are applied when the pixel is next updated, one multiplication per
+/// step, so the membranes are those of the dense dynamics bit for bit. Otherwise (or with
+/// other parameters) every neuron is updated in one pass.
 #[derive(Debug, Clone)]
 pub struct SpikingConv {
     pub conv: SparseConv,
@@ -218,55 +241,135 @@ pub struct SpikingConv {
     u: Vec<f32>,
     o: Vec<f32>,
     x: Vec<f32>,
+    /// Per output pixel: the step its state is as of (0 = rest, before the first step).
+    stamp: Vec<u32>,
+    /// Per output pixel: the step it was last listed for an update in.
+    mark: Vec<u32>,
+    /// Steps run since the last reset.
+    now: u32,
+    /// Pixels with a spike in the last step (they must be updated in the next).
+    spiked: Vec<u32>,
     /// Accumulates performed so far.
     pub ops: u64,
 }
 
 impl SpikingConv {
     pub fn new(conv: SparseConv, lif: crate::Lif) -> Self {
-        let n = conv.shape.h_out() * conv.shape.w_out() * conv.shape.c_out;
+        let hw = conv.shape.h_out() * conv.shape.w_out();
+        let n = hw * conv.shape.c_out;
         SpikingConv {
             conv,
             lif,
             u: vec![0.0; n],
             o: vec![0.0; n],
             x: vec![0.0; n],
+            stamp: vec![0; hw],
+            mark: vec![0; hw],
+            now: 0,
+            spiked: Vec::new(),
             ops: 0,
         }
     }
     pub fn reset(&mut self) {
-        self.u.iter_mut().for_each(|v| *v = 0.0);
-        self.o.iter_mut().for_each(|v| *v = 0.0);
+        for v in [&mut self.u, &mut self.o, &mut self.x] {
+            v.iter_mut().for_each(|v| *v = 0.0);
+        }
+        for v in [&mut self.stamp, &mut self.mark] {
+            v.iter_mut().for_each(|v| *v = 0);
+        }
+        self.spiked.clear();
+        self.now = 0;
     }
     /// One time step: input spikes (flat `[C_in, H, W]`) to output spikes (flat
     /// `[C_out, H_out, W_out]`, sorted).
     pub fn step(&mut self, spikes: &[u32]) -> Result<Vec<u32>> {
-        self.x.iter_mut().for_each(|v| *v = 0.0);
-        self.ops += self.conv.scatter(spikes, &mut self.x)?;
-        let s = &self.conv.shape;
+        let s = self.conv.shape;
         let (hw, co) = (s.h_out() * s.w_out(), s.c_out);
-        // The LIF update of every neuron (all leak), one branch-free pass per reset form
-        // (the carry of `Lif::carry`, bit for bit), then the spikes' indices.
+        self.now += 1;
+        let now = self.now;
         let (tau, v_th) = (self.lif.tau, self.lif.v_th);
         let after_spike = tau * (-1.0 / tau).exp();
-        let (u, o, x) = (&mut self.u, &mut self.o, &self.x);
-        match self.lif.reset {
+        let reset = self.lif.reset;
+        // The carry of `Lif::carry`, bit for bit, one branch-free pass per reset form.
+        let run = |u: &mut [f32], o: &mut [f32], x: &mut [f32]| match reset {
             crate::Reset::Paper => update(u, o, x, v_th, |u, o| {
                 u * if o == 0.0 { tau } else { after_spike }
             }),
             crate::Reset::Hard => update(u, o, x, v_th, |u, o| tau * u * (1.0 - o)),
             crate::Reset::Soft => update(u, o, x, v_th, |u, o| tau * (u - v_th * o)),
+        };
+        let lazy_ok = tau > 0.0 && tau <= 1.0 && v_th > 0.0;
+        // Fewer pixels reached (at most K² per spike) than the layer has: update those and
+        // last step's spiking pixels only.
+        let sparse = lazy_ok && spikes.len().saturating_mul(s.k * s.k) < hw;
+        let mut found = Vec::new();
+        let spiked = std::mem::take(&mut self.spiked);
+        if sparse {
+            let mut active = spiked;
+            let mark = &mut self.mark;
+            for &p in &active {
+                mark[p as usize] = now;
+            }
+            self.ops += self.conv.scatter_with(spikes, &mut self.x, |first, n| {
+                for (p, m) in (first..).zip(&mut mark[first..first + n]) {
+                    if *m != now {
+                        *m = now;
+                        active.push(p as u32);
+                    }
+                }
+            })?;
+            for &p in &active {
+                let p = p as usize;
+                let r = p * co..(p + 1) * co;
+                let (u, o, x) = (
+                    &mut self.u[r.clone()],
+                    &mut self.o[r.clone()],
+                    &mut self.x[r],
+                );
+                for _ in self.stamp[p] + 1..now {
+                    u.iter_mut().for_each(|v| *v *= tau);
+                }
+                self.stamp[p] = now;
+                run(u, o, x);
+                let before = found.len();
+                found.extend(
+                    o.iter()
+                        .enumerate()
+                        .filter(|(_, v)| **v > 0.0)
+                        .map(|(c, _)| (c * hw + p) as u32),
+                );
+                if found.len() > before {
+                    self.spiked.push(p as u32);
+                }
+            }
+            found.sort_unstable();
+            return Ok(found);
         }
+        self.ops += self.conv.scatter(spikes, &mut self.x)?;
+        // Every neuron: first the decays of pixels skipped by sparse steps.
+        for (p, st) in self.stamp.iter_mut().enumerate() {
+            if *st + 1 < now {
+                let u = &mut self.u[p * co..(p + 1) * co];
+                for _ in *st + 1..now {
+                    u.iter_mut().for_each(|v| *v *= tau);
+                }
+            }
+            *st = now;
+        }
+        run(&mut self.u, &mut self.o, &mut self.x);
         // Spikes in pixel order, then placed by channel (a counting sort: within each
         // channel, pixel order is kept), giving sorted channel-first indices.
         let mut per_channel = vec![0usize; co + 1];
-        let mut found = Vec::new();
         for (p, op) in self.o.chunks_exact(co).enumerate() {
+            let before = found.len();
             for (c, v) in op.iter().enumerate() {
                 if *v > 0.0 {
                     found.push((c * hw + p) as u32);
                     per_channel[c + 1] += 1;
                 }
+            }
+            if found.len() > before {
+                self.spiked.push(p as u32);
             }
         }
         for c in 0..co {
@@ -280,14 +383,18 @@ impl SpikingConv {
         }
         Ok(out)
     }
-    /// Membranes, channel-first `[C_out, H_out, W_out]`.
+    /// Membranes as of the last step, channel-first `[C_out, H_out, W_out]`.
     pub fn membranes(&self) -> Vec<f32> {
         let s = &self.conv.shape;
         let (hw, co) = (s.h_out() * s.w_out(), s.c_out);
         let mut m = vec![0f32; hw * co];
         for p in 0..hw {
             for c in 0..co {
-                m[c * hw + p] = self.u[p * co + c];
+                let mut v = self.u[p * co + c];
+                for _ in self.stamp[p]..self.now {
+                    v *= self.lif.tau;
+                }
+                m[c * hw + p] = v;
             }
         }
         m

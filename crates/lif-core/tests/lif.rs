@@ -101,12 +101,14 @@ proptest! {
 }
 
 /// Runs an event-driven layer and the dense dynamics side by side over `steps` random
-/// binary inputs of `density`, weights scaled by `gain`; spikes and membranes must be
-/// equal bit for bit at every step. Returns the spikes seen.
+/// binary inputs of `density` (every fourth step 0.2 with `bursts`), weights scaled by
+/// `gain`; spikes and membranes must be equal bit for bit at every step. Returns the
+/// spikes seen.
 fn event_driven_against_dense(
     stride: usize,
     lif: Lif,
     density: f32,
+    bursts: bool,
     gain: f32,
     steps: usize,
 ) -> usize {
@@ -125,10 +127,15 @@ fn event_driven_against_dense(
     let n = 8 * s.h_out() * s.w_out();
     let (mut u, mut o) = (vec![0f32; n], vec![0f32; n]);
     let mut total_spikes = 0;
-    for _ in 0..steps {
+    for step in 0..steps {
+        let d = if bursts && step % 4 == 3 {
+            0.2
+        } else {
+            density
+        };
         let x: Vec<f32> = (0..2 * 32 * 32)
             .map(|_| {
-                if (lcg(&mut sd) + 1.0) / 2.0 < density {
+                if (lcg(&mut sd) + 1.0) / 2.0 < d {
                     1.0
                 } else {
                     0.0
@@ -170,16 +177,18 @@ fn event_driven_layer_matches_dense_dynamics_over_time() {
             reset,
             ..Lif::default()
         };
-        let spikes = event_driven_against_dense(stride, lif, 0.2, 0.8, 12);
+        let spikes = event_driven_against_dense(stride, lif, 0.2, false, 0.8, 12);
         assert!(spikes > 50, "the test needs spikes: {spikes}");
     }
 }
 
 #[test]
 fn event_driven_layer_is_exact_on_sparse_input_and_strong_weights() {
-    // Sparse input leaves most pixels without input for several steps, strong weights
-    // make the paper's reset fire again without input (u > V_th / (τ e^{-1/τ})), and τ
-    // goes to 1 and beyond: the membranes stay those of the dense dynamics bit for bit.
+    // Sparse input (about 12 spikes per step: the layer updates only the pixels reached)
+    // with a dense step every fourth (every neuron updated, after the decays the sparse
+    // steps left pending) leaves most pixels without input for several steps, strong weights make the
+    // paper's reset fire again without input (u > V_th / (τ e^{-1/τ})), and τ goes to 1
+    // and beyond: the membranes stay those of the dense dynamics bit for bit.
     for tau in [0.5, 0.9, 1.0, 1.2] {
         for reset in [Reset::Paper, Reset::Hard, Reset::Soft] {
             let lif = Lif {
@@ -187,7 +196,7 @@ fn event_driven_layer_is_exact_on_sparse_input_and_strong_weights() {
                 tau,
                 ..Lif::default()
             };
-            let spikes = event_driven_against_dense(1, lif, 0.01, 30.0, 30);
+            let spikes = event_driven_against_dense(1, lif, 0.006, true, 30.0, 30);
             assert!(spikes > 20, "the test needs spikes: {spikes}");
         }
     }
