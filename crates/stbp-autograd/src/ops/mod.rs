@@ -32,10 +32,8 @@ pub(crate) fn parallel() -> bool {
     PARALLEL.with(|p| p.get())
 }
 
-/// Runs `f(scratch, n, block)` for each `chunk`-long block `n` of `data`, in parallel
-/// when `par` is on, with one reused `scratch` buffer of `scratch` floats per thread
-/// (fresh multi-megabyte buffers per sample cost page faults that serialise the threads).
-/// Results come back in block order.
+/// Runs `f(scratch, n, block)` for each `chunk`-long block `n` of `data`: [`per_task`]
+/// over the blocks. Results come back in block order.
 pub(crate) fn per_sample<T: Send>(
     par: bool,
     data: &mut [f32],
@@ -43,24 +41,13 @@ pub(crate) fn per_sample<T: Send>(
     scratch: usize,
     f: impl Fn(&mut [f32], usize, &mut [f32]) -> T + Sync + Send,
 ) -> Vec<T> {
-    use rayon::prelude::*;
-    let chunk = chunk.max(1);
-    if par {
-        data.par_chunks_mut(chunk)
-            .enumerate()
-            .map_init(|| vec![0f32; scratch], |s, (n, b)| f(s, n, b))
-            .collect()
-    } else {
-        let mut s = vec![0f32; scratch];
-        data.chunks_mut(chunk)
-            .enumerate()
-            .map(|(n, b)| f(&mut s, n, b))
-            .collect()
-    }
+    let blocks: Vec<_> = data.chunks_mut(chunk.max(1)).enumerate().collect();
+    per_task(par, blocks, scratch, |s, (n, b)| f(s, n, b))
 }
 
 /// Runs `f(scratch, task)` for each task, in parallel when `par` is on, with one reused
-/// `scratch` buffer of `scratch` floats per thread. Results come back in task order.
+/// `scratch` buffer of `scratch` floats per thread (fresh multi-megabyte buffers per task
+/// cost page faults that serialise the threads). Results come back in task order.
 pub(crate) fn per_task<T: Send, R: Send>(
     par: bool,
     tasks: Vec<T>,
