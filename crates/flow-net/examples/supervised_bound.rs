@@ -4,11 +4,12 @@
 //! the paper's method (which is self-supervised); it bounds what the self-supervised
 //! training can reach from the same input with the same budget.
 //!
-//! `cargo run --release -p flow-net --example supervised_bound -- KIND STEPS TRAIN,... TEST,... [TAU]`
+//! `cargo run --release -p flow-net --example supervised_bound -- KIND STEPS TRAIN,... TEST,... [TAU [HEAD_DECAY]]`
 //! e.g. `... -- analog 2000 sim-random-train1,sim-indoor_flying-train sim-indoor_flying1`.
 //! KIND is `analog` (one slice per frame interval), `spiking` (adaptive slices) or
 //! `spiking-per-frame` (one slice per frame interval, 1 ms steps); TAU the membrane decay
-//! (default the small preset's); views are random 64 x 64 crops without flips, batch 8,
+//! (default the small preset's), HEAD_DECAY the head's leaky group (`NetConfig::head_decay`,
+//! default none); views are random 64 x 64 crops without flips, batch 8,
 //! Adam lr 1e-3, seed 1.
 #![allow(clippy::unwrap_used)]
 
@@ -40,12 +41,20 @@ fn gt_in_view(seq: &Sequence, s: &Sample, v: View) -> Option<Vec<f32>> {
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let (kind, steps, train, test, tau) = match args.as_slice() {
-        [k, s, tr, te] => (k, s, tr, te, None),
-        [k, s, tr, te, tau] => (k, s, tr, te, Some(tau.parse::<f32>().unwrap())),
+    let (kind, steps, train, test, tau, head_decay) = match args.as_slice() {
+        [k, s, tr, te] => (k, s, tr, te, None, None),
+        [k, s, tr, te, tau] => (k, s, tr, te, Some(tau.parse::<f32>().unwrap()), None),
+        [k, s, tr, te, tau, d] => (
+            k,
+            s,
+            tr,
+            te,
+            Some(tau.parse::<f32>().unwrap()),
+            Some(d.parse::<f32>().unwrap()),
+        ),
         _ => {
             eprintln!(
-                "usage: supervised_bound analog|spiking|spiking-per-frame STEPS TRAIN,... TEST,... [TAU]"
+                "usage: supervised_bound analog|spiking|spiking-per-frame STEPS TRAIN,... TEST,... [TAU [HEAD_DECAY]]"
             );
             std::process::exit(2);
         }
@@ -78,6 +87,7 @@ fn main() {
     let net_cfg = NetConfig {
         kind,
         tau: tau.unwrap_or(small.tau),
+        head_decay,
         ..small
     };
     let (h, w) = (net_cfg.height, net_cfg.width);

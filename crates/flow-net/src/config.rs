@@ -49,6 +49,13 @@ pub struct NetConfig {
     /// leaves the deep layers silent, so no surrogate gradient reaches them.
     #[serde(default = "default_gain")]
     pub init_gain: f32,
+    /// A second, leaky group of head neurons: with `Some(d)` the head reads the decoder's
+    /// spikes both summed over the slice and through a leaky integrator `u_t = d u_(t-1)
+    /// + x_t` (non-spiking, `0 < d < 1`), so its output can weigh late spikes against
+    /// early ones — which way a texture moved is in when its events fire, not only in how
+    /// many fire. `None` (the paper): the plain integrator alone.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub head_decay: Option<f32>,
 }
 
 fn default_gain() -> f32 {
@@ -74,6 +81,7 @@ impl NetConfig {
             leak: 0.1,
             flow_gain: 1.0,
             init_gain: 2.0,
+            head_decay: None,
         }
     }
     /// A narrow network on 64 x 64 crops that trains in minutes on 2 cores.
@@ -129,6 +137,11 @@ impl NetConfig {
         if !(self.v_th > 0.0 && self.tau > 0.0 && self.surrogate_width > 0.0) {
             return bad("v_th, tau and surrogate_width must be > 0".into());
         }
+        if let Some(d) = self.head_decay
+            && !(d > 0.0 && d < 1.0)
+        {
+            return bad(format!("head_decay {d} must be in (0, 1)"));
+        }
         Ok(())
     }
 }
@@ -148,6 +161,15 @@ mod tests {
         c = NetConfig::small();
         c.kernel = 2;
         assert!(c.validate().is_err());
+        c = NetConfig::small();
+        for bad in [0.0, 1.0, f32::NAN] {
+            c.head_decay = Some(bad);
+            assert!(c.validate().is_err(), "head_decay {bad}");
+        }
+        c.head_decay = Some(0.9);
+        c.validate().unwrap();
+        let back: NetConfig = toml::from_str(&toml::to_string(&c).unwrap()).unwrap();
+        assert_eq!(back, c);
         let text = toml::to_string(&NetConfig::small()).unwrap();
         let back: NetConfig = toml::from_str(&text).unwrap();
         assert_eq!(back, NetConfig::small());

@@ -2,7 +2,8 @@
 //! [`lif_core::conv::SpikingConv`] that scatters only the spikes it receives (cost
 //! proportional to the spikes, one accumulate per synapse reached), upsampling and skip
 //! concatenation act on spike index lists, and the head integrates its input current over
-//! the slice. Gives the same flow as the dense tape path (tested).
+//! the slice (and, with `head_decay`, through a leaky integrator too). Gives the same
+//! flow as the dense tape path (tested).
 
 use crate::config::Kind;
 use crate::error::{Error, Result};
@@ -14,11 +15,14 @@ use lif_core::conv::{ConvShape, SparseConv, SpikingConv};
 pub struct EventNet {
     layers: Vec<SpikingConv>,
     head: SparseConv,
+    /// With `head_decay`: the head's weights on the leaky integration, and its decay.
+    leaky_head: Option<(SparseConv, f32)>,
     h: usize,
     w: usize,
     gain: f32,
-    /// Integrated head current, channel-last `[H, W, 2]`.
+    /// Integrated head current, channel-last `[H, W, 2]` (the plain and the leaky part).
     acc: Vec<f32>,
+    leaky_acc: Vec<f32>,
     /// Per layer (enc0..dec3, head): spikes received and accumulates performed.
     pub input_spikes: Vec<u64>,
     pub accumulates: Vec<u64>,
@@ -59,6 +63,7 @@ impl EventNet {
         let specs = net.layers();
         let mut layers = Vec::new();
         let mut head = None;
+        let mut leaky_head = None;
         for (i, l) in specs.iter().enumerate() {
             let in_scale = if l.upsampled || l.stride == 1 {
                 l.scale
@@ -74,22 +79,37 @@ impl EventNet {
                 h_in: h / in_scale,
                 w_in: w / in_scale,
             };
-            let conv = SparseConv::new(shape, net.params.get(i).data())?;
             if l.name == "head" {
-                head = Some(conv);
-            } else {
-                layers.push(SpikingConv::new(conv, lif));
+                // `[2, G C, 1, 1]` with G integrator groups: one 1x1 conv per group.
+                let groups = l.c_in / specs[i - 1].c_out;
+                let c = l.c_in / groups;
+                let wts = net.params.get(i).data();
+                let group = |g: usize| -> Vec<f32> {
+                    wts.chunks(l.c_in)
+                        .flat_map(|row| row[g * c..(g + 1) * c].iter().copied())
+                        .collect()
+                };
+                let one = ConvShape { c_in: c, ..shape };
+                head = Some(SparseConv::new(one, &group(0))?);
+                if let Some(decay) = net.config.head_decay {
+                    leaky_head = Some((SparseConv::new(one, &group(1))?, decay));
+                }
+                continue;
             }
+            let conv = SparseConv::new(shape, net.params.get(i).data())?;
+            layers.push(SpikingConv::new(conv, lif));
         }
         let head = head.ok_or_else(|| Error::Config("network without a head".into()))?;
         let n = specs.len();
         Ok(EventNet {
             layers,
             head,
+            leaky_head,
             h,
             w,
             gain: net.config.flow_gain,
             acc: vec![0.0; h * w * 2],
+            leaky_acc: vec![0.0; h * w * 2],
             input_spikes: vec![0; n],
             accumulates: vec![0; n],
             output_spikes: vec![0; n - 1],
@@ -104,6 +124,7 @@ impl EventNet {
             l.ops = 0;
         });
         self.acc.iter_mut().for_each(|v| *v = 0.0);
+        self.leaky_acc.iter_mut().for_each(|v| *v = 0.0);
         for v in [
             &mut self.input_spikes,
             &mut self.accumulates,
@@ -149,6 +170,10 @@ impl EventNet {
         let last = self.input_spikes.len() - 1;
         self.input_spikes[last] += d.len() as u64;
         self.accumulates[last] += self.head.scatter(&d, &mut self.acc)?;
+        if let Some((head, decay)) = &self.leaky_head {
+            self.leaky_acc.iter_mut().for_each(|v| *v *= decay);
+            self.accumulates[last] += head.scatter(&d, &mut self.leaky_acc)?;
+        }
         self.steps += 1;
         Ok(())
     }
@@ -184,8 +209,9 @@ impl EventNet {
         let hw = self.h * self.w;
         let mut f = vec![0f32; 2 * hw];
         for p in 0..hw {
-            f[p] = self.acc[2 * p] * self.gain;
-            f[hw + p] = self.acc[2 * p + 1] * self.gain;
+            for c in 0..2 {
+                f[c * hw + p] = (self.acc[2 * p + c] + self.leaky_acc[2 * p + c]) * self.gain;
+            }
         }
         f
     }

@@ -3,12 +3,18 @@
 //! Spiking form: input `[T N, 2, H, W]` (ON/OFF spikes, time outermost), each conv
 //! followed by the fused LIF op over T (eq. 8-9, STBP backward eq. 14-17); the head is a
 //! 1x1 conv of the decoder's spikes summed over T, i.e. a non-spiking neuron that
-//! integrates its input current over the slice. Analog twin: the same convs with leaky
+//! integrates its input current over the slice (optionally beside a leaky integration of
+//! the same spikes, `NetConfig::head_decay`). Analog twin: the same convs with leaky
 //! ReLU on the slice's count image `[N, 2, H, W]`.
 
 use crate::config::{Kind, NetConfig};
 use crate::error::{Error, Result};
 use stbp_autograd::{Conv2dSpec, Init, Params, Tape, Var};
+
+/// Integrator groups the head reads: the plain sum, and the leaky one with `head_decay`.
+fn heads(c: &NetConfig) -> usize {
+    1 + usize::from(c.head_decay.is_some())
+}
 
 /// One conv layer of the network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -139,7 +145,7 @@ impl FlowNet {
             l("dec1", w3 + w2, w2, k, 1, 4, true),
             l("dec2", w2 + w1, w1, k, 1, 2, true),
             l("dec3", w1 + w0, w0, k, 1, 1, true),
-            l("head", w0, 2, 1, 1, 1, false),
+            l("head", w0 * heads(c), 2, 1, 1, 1, false),
         ]
     }
 
@@ -253,6 +259,19 @@ impl FlowNet {
             tape.sum_steps(d, steps)?
         } else {
             d
+        };
+        // With `head_decay`, the head also reads a leaky integration of the same spikes
+        // (the analog twin's single pass is its own leaky sum).
+        let integrated = match self.config.head_decay {
+            Some(decay) => {
+                let leaky = if spiking {
+                    tape.leaky_sum_steps(d, steps, decay)?
+                } else {
+                    d
+                };
+                tape.concat_channels(integrated, leaky)?
+            }
+            None => integrated,
         };
         let raw = tape.conv2d(integrated, vars[8], Conv2dSpec { stride: 1, pad: 0 })?;
         let flow = tape.scale(raw, self.config.flow_gain);

@@ -56,52 +56,62 @@ fn the_paper_preset_costs_what_the_worked_example_says() {
 
 #[test]
 fn empty_steps_in_front_change_nothing() {
-    let mut cfg = tiny_net(Kind::Spiking);
-    cfg.v_th = 0.3;
-    let net = FlowNet::new(cfg, 3).unwrap();
     let (h, w) = (16, 24);
     let x = spikes(5, h, w, 0.2, 9);
-    let a = net.predict_dense(&x, 5, h, w).unwrap();
-    let mut padded = vec![0f32; 3 * 2 * h * w];
-    padded.extend_from_slice(&x);
-    let b = net.predict_dense(&padded, 8, h, w).unwrap();
-    assert!(
-        a.iter().any(|v| *v != 0.0),
-        "the network must produce some flow"
-    );
-    assert_eq!(a, b);
+    let pad = |front: usize, back: usize| {
+        let mut p = vec![0f32; front * 2 * h * w];
+        p.extend_from_slice(&x);
+        p.resize(p.len() + back * 2 * h * w, 0.0);
+        p
+    };
+    for head_decay in [None, Some(0.8)] {
+        let mut cfg = tiny_net(Kind::Spiking);
+        cfg.v_th = 0.3;
+        cfg.head_decay = head_decay;
+        let net = FlowNet::new(cfg, 3).unwrap();
+        let a = net.predict_dense(&x, 5, h, w).unwrap();
+        let b = net.predict_dense(&pad(3, 0), 8, h, w).unwrap();
+        assert!(
+            a.iter().any(|v| *v != 0.0),
+            "the network must produce some flow"
+        );
+        assert_eq!(a, b, "head_decay {head_decay:?}");
+        // Empty steps at the end: with the hard reset no neuron fires once the input
+        // stops, so the plain integrator keeps its sum and the leaky one decays; only a
+        // head with a leaky group tells early spikes from late ones.
+        let mut cfg = net.config.clone();
+        cfg.reset = Reset::Hard;
+        let net = FlowNet::from_params(cfg, net.params.clone()).unwrap();
+        let a = net.predict_dense(&x, 5, h, w).unwrap();
+        let c = net.predict_dense(&pad(0, 3), 8, h, w).unwrap();
+        assert_eq!(a == c, head_decay.is_none(), "head_decay {head_decay:?}");
+    }
 }
 
 #[test]
 fn dense_and_event_driven_inference_agree() {
     let (h, w) = (24, 32);
-    // Exactly, when every sum is exact: weights on a 1/64 grid, hard reset with τ = 0.5.
-    let mut cfg = tiny_net(Kind::Spiking);
-    cfg.reset = Reset::Hard;
-    cfg.v_th = 0.4;
-    let mut net = FlowNet::new(cfg, 5).unwrap();
-    let mut q = stbp_autograd::Params::new();
-    for i in 0..net.params.len() {
-        let t = net.params.get(i);
-        let data: Vec<f32> = t.data().iter().map(|v| (v * 64.0).round() / 64.0).collect();
-        q.insert(
-            net.params.name(i),
-            stbp_autograd::Tensor::new(t.shape(), data).unwrap(),
-        );
-    }
-    net = FlowNet::from_params(net.config.clone(), q).unwrap();
     let x = spikes(6, h, w, 0.15, 2);
     let active = lif_core::conv::active(&x);
-    let dense = net.predict_dense(&x, 6, h, w).unwrap();
-    let mut ev = flow_net::EventNet::new(&net, h, w).unwrap();
-    let sparse = ev.run(&active, 6).unwrap();
-    assert!(dense.iter().any(|v| *v != 0.0));
-    assert_eq!(dense, sparse);
-    assert!(
-        ev.output_spikes.iter().all(|&s| s > 0),
-        "{:?}",
-        ev.output_spikes
-    );
+    // Exactly, when every sum is exact: weights on a 1/64 grid, hard reset with τ = 0.5
+    // (and a leaky head group decaying by 0.5).
+    for head_decay in [None, Some(0.5)] {
+        let mut cfg = tiny_net(Kind::Spiking);
+        cfg.reset = Reset::Hard;
+        cfg.v_th = 0.4;
+        cfg.head_decay = head_decay;
+        let net = on_grid(FlowNet::new(cfg, 5).unwrap());
+        let dense = net.predict_dense(&x, 6, h, w).unwrap();
+        let mut ev = flow_net::EventNet::new(&net, h, w).unwrap();
+        let sparse = ev.run(&active, 6).unwrap();
+        assert!(dense.iter().any(|v| *v != 0.0));
+        assert_eq!(dense, sparse, "head_decay {head_decay:?}");
+        assert!(
+            ev.output_spikes.iter().all(|&s| s > 0),
+            "{:?}",
+            ev.output_spikes
+        );
+    }
     // Closely, with the paper's reset and unrounded weights.
     let mut cfg = tiny_net(Kind::Spiking);
     cfg.v_th = 0.4;
@@ -139,6 +149,21 @@ fn dense_and_event_driven_inference_agree() {
         "{ed:?} vs {ee:?}"
     );
     assert!(ed.cnn_ops > ed.snn_ops);
+}
+
+/// `net` with its weights rounded to a 1/64 grid, so that the sums of a few of them are
+/// exact in any order.
+fn on_grid(net: FlowNet) -> FlowNet {
+    let mut q = stbp_autograd::Params::new();
+    for i in 0..net.params.len() {
+        let t = net.params.get(i);
+        let data: Vec<f32> = t.data().iter().map(|v| (v * 64.0).round() / 64.0).collect();
+        q.insert(
+            net.params.name(i),
+            stbp_autograd::Tensor::new(t.shape(), data).unwrap(),
+        );
+    }
+    FlowNet::from_params(net.config.clone(), q).unwrap()
 }
 
 #[test]

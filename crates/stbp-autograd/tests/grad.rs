@@ -561,6 +561,20 @@ fn reshape_and_lif_over_folded_time() {
         let q = t.mul(s, s).unwrap();
         t.sum(q)
     });
+    // leaky_sum_steps: the leaky integrator u = 0.8 u + x over T = 2 steps; decay 1 is
+    // sum_steps.
+    let ls = t.leaky_sum_steps(v, 2, 0.8).unwrap();
+    assert_eq!(t.value(ls).shape(), &[1, 3, 4]);
+    let want = 0.8 * x.data()[5] + x.data()[17];
+    assert!((t.value(ls).data()[5] - want).abs() < 1e-6);
+    let l1 = t.leaky_sum_steps(v, 2, 1.0).unwrap();
+    assert_eq!(t.value(l1).data(), t.value(st).data());
+    assert!(t.leaky_sum_steps(v, 3, 0.8).is_err());
+    fd_check(vec![x.clone()], |t, v| {
+        let s = t.leaky_sum_steps(v[0], 2, 0.7).unwrap();
+        let q = t.mul(s, s).unwrap();
+        t.sum(q)
+    });
     // lif_steps on [T N, C, H, W] is lif on [T, N C H W]: same spikes, same gradients.
     let x = Tensor::new(
         &[3 * 2, 2, 2, 2],

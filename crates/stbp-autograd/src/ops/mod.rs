@@ -86,6 +86,7 @@ pub(crate) enum Op {
     Upsample2,
     Reshape,
     SumSteps,
+    LeakySumSteps { steps: usize, decay: f32 },
     Warp,
     Sum,
     Mean,
@@ -117,6 +118,7 @@ impl Op {
             Op::Upsample2 => "upsample2",
             Op::Reshape => "reshape",
             Op::SumSteps => "sum_steps",
+            Op::LeakySumSteps { .. } => "leaky_sum_steps",
             Op::Warp => "warp",
             Op::Sum => "sum",
             Op::Mean => "mean",
@@ -151,6 +153,7 @@ impl Op {
             | Op::Upsample2
             | Op::Reshape
             | Op::SumSteps
+            | Op::LeakySumSteps { .. }
             | Op::UpsampleBilinear { .. }
             | Op::Diff { .. }
             | Op::SliceT { .. } => shape_ops::backward(self, g, parents),

@@ -91,6 +91,32 @@ impl Tape {
         Ok(self.push(v, Op::SumSteps, vec![a.0]))
     }
 
+    /// A leaky integrator's state after the last of `steps` steps: `a [T N, ...]` to
+    /// `[N, ...]`, `Σ_t decay^(T-1-t) a_t` (`u_t = decay u_(t-1) + a_t` from rest;
+    /// `decay = 1` is [`Tape::sum_steps`]). Empty steps at the front change nothing.
+    pub fn leaky_sum_steps(&mut self, a: Var, steps: usize, decay: f32) -> Result<Var> {
+        let t = self.value(a);
+        let lead = t.shape().first().copied().unwrap_or(0);
+        if steps == 0 || lead % steps != 0 {
+            return Err(Error::ShapeMismatch {
+                op: "leaky_sum_steps",
+                expected: format!("a leading axis that is a multiple of {steps} time steps"),
+                got: t.shape().to_vec(),
+            });
+        }
+        let per = t.len() / steps;
+        let mut out = vec![0f32; per];
+        for chunk in t.data().chunks(per.max(1)) {
+            out.iter_mut()
+                .zip(chunk)
+                .for_each(|(o, v)| *o = decay * *o + v);
+        }
+        let mut shape = t.shape().to_vec();
+        shape[0] = lead / steps;
+        let v = Tensor::new(&shape, out)?;
+        Ok(self.push(v, Op::LeakySumSteps { steps, decay }, vec![a.0]))
+    }
+
     /// The same values under another shape with as many elements.
     pub fn reshape(&mut self, a: Var, shape: &[usize]) -> Result<Var> {
         let v = self.value(a).clone().reshape(shape)?;
@@ -183,6 +209,18 @@ pub(super) fn backward(op: &Op, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Option<
             let mut ga = Vec::with_capacity(p[0].len());
             while ga.len() < p[0].len() {
                 ga.extend_from_slice(g.data());
+            }
+            Ok(vec![Some(Tensor::new(p[0].shape(), ga)?)])
+        }
+        Op::LeakySumSteps { steps, decay } => {
+            let per = g.len();
+            let mut ga = vec![0f32; p[0].len()];
+            let mut w = 1f32;
+            for t in (0..*steps).rev() {
+                for (a, b) in ga[t * per..][..per].iter_mut().zip(g.data()) {
+                    *a = w * b;
+                }
+                w *= decay;
             }
             Ok(vec![Some(Tensor::new(p[0].shape(), ga)?)])
         }
