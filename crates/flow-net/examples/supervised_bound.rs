@@ -4,12 +4,13 @@
 //! the paper's method (which is self-supervised); it bounds what the self-supervised
 //! training can reach from the same input with the same budget.
 //!
-//! `cargo run --release -p flow-net --example supervised_bound -- KIND STEPS TRAIN,... TEST,... [TAU [HEAD_DECAY]]`
+//! `cargo run --release -p flow-net --example supervised_bound -- KIND STEPS TRAIN,... TEST,... [tau=F] [head_decay=F] [bins=N]`
 //! e.g. `... -- analog 2000 sim-random-train1,sim-indoor_flying-train sim-indoor_flying1`.
 //! KIND is `analog` (one slice per frame interval), `spiking` (adaptive slices) or
-//! `spiking-per-frame` (one slice per frame interval, 1 ms steps); TAU the membrane decay
-//! (default the small preset's), HEAD_DECAY the head's leaky group (`NetConfig::head_decay`,
-//! default none); views are random 64 x 64 crops without flips, batch 8,
+//! `spiking-per-frame` (one slice per frame interval, 1 ms steps); `tau` the membrane decay
+//! (default the small preset's), `head_decay` the head's leaky group
+//! (`NetConfig::head_decay`, default none), `bins` the analog twin's temporal bins per
+//! polarity (`NetConfig::analog_bins`, default 1, the count image); views are random 64 x 64 crops without flips, batch 8,
 //! Adam lr 1e-3, seed 1.
 #![allow(clippy::unwrap_used)]
 
@@ -41,24 +42,25 @@ fn gt_in_view(seq: &Sequence, s: &Sample, v: View) -> Option<Vec<f32>> {
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let (kind, steps, train, test, tau, head_decay) = match args.as_slice() {
-        [k, s, tr, te] => (k, s, tr, te, None, None),
-        [k, s, tr, te, tau] => (k, s, tr, te, Some(tau.parse::<f32>().unwrap()), None),
-        [k, s, tr, te, tau, d] => (
-            k,
-            s,
-            tr,
-            te,
-            Some(tau.parse::<f32>().unwrap()),
-            Some(d.parse::<f32>().unwrap()),
-        ),
-        _ => {
-            eprintln!(
-                "usage: supervised_bound analog|spiking|spiking-per-frame STEPS TRAIN,... TEST,... [TAU [HEAD_DECAY]]"
-            );
-            std::process::exit(2);
-        }
+    let usage = || -> ! {
+        eprintln!(
+            "usage: supervised_bound analog|spiking|spiking-per-frame STEPS TRAIN,... TEST,... [tau=F] [head_decay=F] [bins=N]"
+        );
+        std::process::exit(2);
     };
+    let [kind, steps, train, test, options @ ..] = args.as_slice() else {
+        usage()
+    };
+    let small = NetConfig::small();
+    let (mut tau, mut head_decay, mut bins) = (small.tau, None, 1);
+    for o in options {
+        match o.split_once('=') {
+            Some(("tau", v)) => tau = v.parse().unwrap(),
+            Some(("head_decay", v)) => head_decay = Some(v.parse().unwrap()),
+            Some(("bins", v)) => bins = v.parse().unwrap(),
+            _ => usage(),
+        }
+    }
     let per_frame = kind != "spiking";
     let kind = if kind.starts_with("spiking") {
         Kind::Spiking
@@ -83,11 +85,11 @@ fn main() {
             .collect()
     };
     let train = load(train);
-    let small = NetConfig::small();
     let net_cfg = NetConfig {
         kind,
-        tau: tau.unwrap_or(small.tau),
+        tau,
         head_decay,
+        analog_bins: bins,
         ..small
     };
     let (h, w) = (net_cfg.height, net_cfg.width);

@@ -56,6 +56,19 @@ pub struct NetConfig {
     /// many fire. `None` (the paper): the plain integrator alone.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub head_decay: Option<f32>,
+    /// The analog twin's input: the slice's events per polarity in this many temporal
+    /// bins (a voxel grid per polarity, thesis section 2.4.1, with the bilinear kernel
+    /// in time); 1 is the count image.
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub analog_bins: usize,
+}
+
+fn one() -> usize {
+    1
+}
+
+fn is_one(v: &usize) -> bool {
+    *v == 1
 }
 
 fn default_gain() -> f32 {
@@ -82,6 +95,7 @@ impl NetConfig {
             flow_gain: 1.0,
             init_gain: 2.0,
             head_decay: None,
+            analog_bins: 1,
         }
     }
     /// A narrow network on 64 x 64 crops that trains in minutes on 2 cores.
@@ -131,6 +145,9 @@ impl NetConfig {
                 self.height, self.width
             ));
         }
+        if self.analog_bins == 0 {
+            return bad("analog_bins must be > 0".into());
+        }
         if self.bin_us <= 0 || self.max_steps == 0 {
             return bad("bin_us and max_steps must be > 0".into());
         }
@@ -167,6 +184,9 @@ mod tests {
             assert!(c.validate().is_err(), "head_decay {bad}");
         }
         c.head_decay = Some(0.9);
+        c.analog_bins = 0;
+        assert!(c.validate().is_err());
+        c.analog_bins = 3;
         c.validate().unwrap();
         let back: NetConfig = toml::from_str(&toml::to_string(&c).unwrap()).unwrap();
         assert_eq!(back, c);

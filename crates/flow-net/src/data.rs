@@ -470,9 +470,39 @@ pub fn batch(seq_of: &[(&Sequence, &Sample, View)]) -> (Vec<SlotInput>, Vec<f32>
     (slots, i0, i1)
 }
 
-/// A slot's spikes summed over time: the analog twin's `[B, 2, h, w]` count image.
-pub fn counts(slot: &SlotInput) -> Vec<f32> {
-    sum_over_steps(&slot.spikes, slot.spikes.len() / slot.steps.max(1))
+/// The analog twin's input from a time-major spike tensor `[steps N, 2, h, w]` of `n`
+/// samples: `[N, 2 bins, h, w]`, channel `polarity * bins + b` holding the polarity's
+/// spikes spread over `bins` temporal bins with the bilinear kernel `max(0, 1 - |b -
+/// t*|)`, `t* = (bins - 1) t / (steps - 1)` for step `t` (the thesis's voxel grid per
+/// polarity). One bin is the count image.
+pub fn binned_counts(data: &[f32], steps: usize, n: usize, bins: usize) -> Vec<f32> {
+    if bins <= 1 {
+        return sum_over_steps(data, data.len() / steps.max(1));
+    }
+    let per = data.len() / steps.max(1);
+    let plane = per / (2 * n.max(1));
+    let mut out = vec![0f32; per * bins];
+    for (t, chunk) in data.chunks(per.max(1)).enumerate() {
+        let ts = if steps > 1 {
+            (bins - 1) as f32 * t as f32 / (steps - 1) as f32
+        } else {
+            0.0
+        };
+        let lo = (ts.floor() as usize).min(bins - 1);
+        let frac = ts - lo as f32;
+        for (sp, src) in chunk.chunks(plane.max(1)).enumerate() {
+            // Sample `sp / 2`, polarity `sp % 2`.
+            let base = (sp / 2 * 2 * bins + sp % 2 * bins) * plane;
+            for (b, wgt) in [(lo, 1.0 - frac), (lo + 1, frac)] {
+                if b >= bins || wgt == 0.0 {
+                    continue;
+                }
+                let dst = &mut out[base + b * plane..][..plane];
+                dst.iter_mut().zip(src).for_each(|(o, v)| *o += wgt * v);
+            }
+        }
+    }
+    out
 }
 
 /// Sums a time-major buffer of `per` values per step over its steps.
@@ -482,4 +512,40 @@ pub fn sum_over_steps(data: &[f32], per: usize) -> Vec<f32> {
         out.iter_mut().zip(chunk).for_each(|(o, v)| *o += v);
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn binned_counts_spread_each_spike_over_two_bins_and_sum_to_the_counts() {
+        // 5 steps of 2 samples, [2, 1, 2] each: a spike of sample 1, OFF, pixel 1 at
+        // every step, and one of sample 0, ON, pixel 0 at the last step.
+        let (steps, n, plane) = (5, 2, 2);
+        let per = n * 2 * plane;
+        let mut x = vec![0f32; steps * per];
+        for t in 0..steps {
+            x[t * per + (2 + 1) * plane + 1] = 1.0;
+        }
+        x[(steps - 1) * per] = 1.0;
+        assert_eq!(binned_counts(&x, steps, n, 1), sum_over_steps(&x, per));
+        let bins = 3;
+        let v = binned_counts(&x, steps, n, bins);
+        assert_eq!(v.len(), n * 2 * bins * plane);
+        // Sample 0, ON, pixel 0: the last step is t* = 2, all in the last bin.
+        let at =
+            |s: usize, pol: usize, b: usize, p: usize| v[((s * 2 + pol) * bins + b) * plane + p];
+        assert_eq!(
+            (at(0, 0, 0, 0), at(0, 0, 1, 0), at(0, 0, 2, 0)),
+            (0.0, 0.0, 1.0)
+        );
+        // Sample 1, OFF, pixel 1: t* = 0, 0.5, 1, 1.5, 2 gives 1.5 / 2 / 1.5.
+        assert_eq!(
+            (at(1, 1, 0, 1), at(1, 1, 1, 1), at(1, 1, 2, 1)),
+            (1.5, 2.0, 1.5)
+        );
+        // Nothing anywhere else, and the bins add up to the counts.
+        assert_eq!(v.iter().sum::<f32>(), x.iter().sum::<f32>());
+    }
 }

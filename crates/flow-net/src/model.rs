@@ -5,7 +5,8 @@
 //! 1x1 conv of the decoder's spikes summed over T, i.e. a non-spiking neuron that
 //! integrates its input current over the slice (optionally beside a leaky integration of
 //! the same spikes, `NetConfig::head_decay`). Analog twin: the same convs with leaky
-//! ReLU on the slice's count image `[N, 2, H, W]`.
+//! ReLU on the slice's count image `[N, 2, H, W]` (or its events in `analog_bins` temporal
+//! bins per polarity, `[N, 2 bins, H, W]`).
 
 use crate::config::{Kind, NetConfig};
 use crate::error::{Error, Result};
@@ -127,6 +128,11 @@ impl FlowNet {
     fn layers_of(c: &NetConfig) -> Vec<LayerSpec> {
         let [w0, w1, w2, w3] = c.widths;
         let k = c.kernel;
+        // ON/OFF spikes, or the analog twin's binned counts.
+        let c_in = match c.kind {
+            Kind::Spiking => 2,
+            Kind::Analog => 2 * c.analog_bins,
+        };
         let l = |name, c_in, c_out, k, stride, scale, upsampled| LayerSpec {
             name,
             c_in,
@@ -137,7 +143,7 @@ impl FlowNet {
             upsampled,
         };
         vec![
-            l("enc0", 2, w0, k, 1, 1, false),
+            l("enc0", c_in, w0, k, 1, 1, false),
             l("enc1", w0, w1, k, 2, 2, false),
             l("enc2", w1, w2, k, 2, 4, false),
             l("enc3", w2, w3, k, 2, 8, false),
@@ -170,7 +176,7 @@ impl FlowNet {
         self.energy_layers(h, w).iter().map(|l| l.macs()).sum()
     }
 
-    /// Forward pass. Spiking: `input` is `[steps N, 2, H, W]`; analog: `[N, 2, H, W]`
+    /// Forward pass. Spiking: `input` is `[steps N, 2, H, W]`; analog: `[N, 2 bins, H, W]`
     /// (`steps` ignored). `vars` are `self.params` bound on `tape`.
     pub fn forward(
         &self,
@@ -181,13 +187,14 @@ impl FlowNet {
     ) -> Result<Output> {
         let shape = tape.value(input).shape().to_vec();
         let (h, w) = (shape.get(2).copied(), shape.get(3).copied());
+        let c_in = Self::layers_of(&self.config)[0].c_in;
         let ok = shape.len() == 4
-            && shape[1] == 2
+            && shape[1] == c_in
             && h.is_some_and(|h| h > 0 && h % 8 == 0)
             && w.is_some_and(|w| w > 0 && w % 8 == 0);
         if !ok || vars.len() != LAYER_NAMES.len() {
             return Err(Error::Config(format!(
-                "network input must be [T N, 2, H, W] with H, W multiples of 8 and {} weights, got {shape:?} and {} weights",
+                "network input must be [T N, {c_in}, H, W] with H, W multiples of 8 and {} weights, got {shape:?} and {} weights",
                 LAYER_NAMES.len(),
                 vars.len()
             )));
@@ -299,8 +306,9 @@ impl FlowNet {
         let input = if self.config.kind == Kind::Spiking {
             stbp_autograd::Tensor::new(&[steps, 2, h, w], spikes.to_vec())?
         } else {
-            let counts = crate::data::sum_over_steps(spikes, 2 * h * w);
-            stbp_autograd::Tensor::new(&[1, 2, h, w], counts)?
+            let bins = self.config.analog_bins;
+            let x = crate::data::binned_counts(spikes, steps, 1, bins);
+            stbp_autograd::Tensor::new(&[1, 2 * bins, h, w], x)?
         };
         let x = tape.leaf(input, false);
         let out = self.forward(&mut tape, &vars, x, steps)?;

@@ -7,7 +7,7 @@
 //! (the shuffling and augmentation of epoch `e` are drawn from `seed` and `e` alone).
 
 use crate::config::{Kind, NetConfig};
-use crate::data::{DataConfig, Sequence, View, batch, counts};
+use crate::data::{DataConfig, Sequence, View, batch};
 use crate::error::{Error, Result};
 use crate::model::FlowNet;
 use flow_losses::LossConfig;
@@ -166,7 +166,13 @@ pub fn batch_loss(
     for slot in &slots {
         let input = match net.config.kind {
             Kind::Spiking => Tensor::new(&[slot.steps * b, 2, h, w], slot.spikes.clone())?,
-            Kind::Analog => Tensor::new(&[b, 2, h, w], counts(slot))?,
+            Kind::Analog => {
+                let bins = net.config.analog_bins;
+                Tensor::new(
+                    &[b, 2 * bins, h, w],
+                    crate::data::binned_counts(&slot.spikes, slot.steps, b, bins),
+                )?
+            }
         };
         let x = tape.leaf(input, false);
         let out = net.forward(tape, vars, x, slot.steps)?;
