@@ -538,3 +538,28 @@ fn the_shipped_network_infers_the_same_flow_dense_and_event_driven() {
     assert!(n > 0);
     assert_eq!(dense.input_spikes[0], event.input_spikes[0]);
 }
+
+#[test]
+fn every_committed_training_config_parses_and_builds_its_network() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+    let mut seen = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_none_or(|e| e != "toml") {
+            continue;
+        }
+        let text = std::fs::read_to_string(&path).unwrap();
+        let cfg: TrainConfig =
+            toml::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let net =
+            FlowNet::new(cfg.net.clone(), 1).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        // The first layer reads what the data gives it: ON/OFF spikes or binned counts.
+        let want = match cfg.net.kind {
+            Kind::Spiking => 2,
+            Kind::Analog => 2 * cfg.net.analog_bins,
+        };
+        assert_eq!(net.layers()[0].c_in, want, "{}", path.display());
+        seen += 1;
+    }
+    assert!(seen >= 2, "configs/ holds {seen} configurations");
+}
