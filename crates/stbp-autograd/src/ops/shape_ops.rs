@@ -71,23 +71,7 @@ impl Tape {
     /// Sums `a [T N, ...]` (time outermost in the leading axis) over its `steps` time
     /// steps to `[N, ...]`: what an integrating, non-spiking output layer accumulates.
     pub fn sum_steps(&mut self, a: Var, steps: usize) -> Result<Var> {
-        let t = self.value(a);
-        let lead = t.shape().first().copied().unwrap_or(0);
-        if steps == 0 || lead % steps != 0 {
-            return Err(Error::ShapeMismatch {
-                op: "sum_steps",
-                expected: format!("a leading axis that is a multiple of {steps} time steps"),
-                got: t.shape().to_vec(),
-            });
-        }
-        let per = t.len() / steps;
-        let mut out = vec![0f32; per];
-        for chunk in t.data().chunks(per.max(1)) {
-            out.iter_mut().zip(chunk).for_each(|(o, v)| *o += v);
-        }
-        let mut shape = t.shape().to_vec();
-        shape[0] = lead / steps;
-        let v = Tensor::new(&shape, out)?;
+        let v = self.integrate_steps(a, steps, 1.0, "sum_steps")?;
         Ok(self.push(v, Op::SumSteps, vec![a.0]))
     }
 
@@ -95,11 +79,23 @@ impl Tape {
     /// `[N, ...]`, `Σ_t decay^(T-1-t) a_t` (`u_t = decay u_(t-1) + a_t` from rest;
     /// `decay = 1` is [`Tape::sum_steps`]). Empty steps at the front change nothing.
     pub fn leaky_sum_steps(&mut self, a: Var, steps: usize, decay: f32) -> Result<Var> {
+        let v = self.integrate_steps(a, steps, decay, "leaky_sum_steps")?;
+        Ok(self.push(v, Op::LeakySumSteps { steps, decay }, vec![a.0]))
+    }
+
+    /// `u_t = decay u_(t-1) + a_t` over the steps of `a [T N, ...]`, the last `u`.
+    fn integrate_steps(
+        &self,
+        a: Var,
+        steps: usize,
+        decay: f32,
+        op: &'static str,
+    ) -> Result<Tensor> {
         let t = self.value(a);
         let lead = t.shape().first().copied().unwrap_or(0);
         if steps == 0 || lead % steps != 0 {
             return Err(Error::ShapeMismatch {
-                op: "leaky_sum_steps",
+                op,
                 expected: format!("a leading axis that is a multiple of {steps} time steps"),
                 got: t.shape().to_vec(),
             });
@@ -107,14 +103,14 @@ impl Tape {
         let per = t.len() / steps;
         let mut out = vec![0f32; per];
         for chunk in t.data().chunks(per.max(1)) {
+            // `decay = 1` multiplies exactly: the plain sum.
             out.iter_mut()
                 .zip(chunk)
                 .for_each(|(o, v)| *o = decay * *o + v);
         }
         let mut shape = t.shape().to_vec();
         shape[0] = lead / steps;
-        let v = Tensor::new(&shape, out)?;
-        Ok(self.push(v, Op::LeakySumSteps { steps, decay }, vec![a.0]))
+        Tensor::new(&shape, out)
     }
 
     /// The same values under another shape with as many elements.
