@@ -426,6 +426,8 @@ pub struct SlotInput {
     pub steps: usize,
     /// `[steps B, 2, h, w]`, time outermost.
     pub spikes: Vec<f32>,
+    /// Per sample: its slice's own steps, the last ones of the slot (0: no slice).
+    pub lengths: Vec<usize>,
 }
 
 /// Builds the network inputs of a batch: per slice position, the spike tensors of all
@@ -456,9 +458,14 @@ pub fn batch(seq_of: &[(&Sequence, &Sample, View)]) -> (Vec<SlotInput>, Vec<f32>
                 data[(t * b + bi) * plane + rest] = 1.0;
             }
         }
+        let lengths = seq_of
+            .iter()
+            .map(|(_, s, _)| s.slices.get(j).map_or(0, |c| c.steps))
+            .collect();
         slots.push(SlotInput {
             steps,
             spikes: data,
+            lengths,
         });
     }
     let mut i0 = Vec::with_capacity(b * h * w);
@@ -470,28 +477,34 @@ pub fn batch(seq_of: &[(&Sequence, &Sample, View)]) -> (Vec<SlotInput>, Vec<f32>
     (slots, i0, i1)
 }
 
-/// The analog twin's input from a time-major spike tensor `[steps N, 2, h, w]` of `n`
-/// samples: `[N, 2 bins, h, w]`, channel `polarity * bins + b` holding the polarity's
-/// spikes spread over `bins` temporal bins with the bilinear kernel `max(0, 1 - |b -
-/// t*|)`, `t* = (bins - 1) t / (steps - 1)` for step `t` (the thesis's voxel grid per
-/// polarity). One bin is the count image.
-pub fn binned_counts(data: &[f32], steps: usize, n: usize, bins: usize) -> Vec<f32> {
-    if bins <= 1 {
-        return sum_over_steps(data, data.len() / steps.max(1));
-    }
+/// The analog twin's input from a time-major spike tensor `[steps N, 2, h, w]` whose
+/// sample `i` fills the last `lengths[i]` steps (front padding before): `[N, 2 bins, h,
+/// w]`, channel `polarity * bins + b` holding the polarity's spikes spread over `bins`
+/// temporal bins with the bilinear kernel `max(0, 1 - |b - t*|)`, `t* = (bins - 1) t /
+/// (length - 1)` for the sample's own step `t` (the thesis's voxel grid per polarity, so
+/// a sample gets the same input batched or alone). One bin is the count image.
+pub fn binned_counts(data: &[f32], steps: usize, lengths: &[usize], bins: usize) -> Vec<f32> {
     let per = data.len() / steps.max(1);
-    let plane = per / (2 * n.max(1));
+    if bins <= 1 {
+        return sum_over_steps(data, per);
+    }
+    let n = lengths.len().max(1);
+    let plane = per / (2 * n);
     let mut out = vec![0f32; per * bins];
     for (t, chunk) in data.chunks(per.max(1)).enumerate() {
-        let ts = if steps > 1 {
-            (bins - 1) as f32 * t as f32 / (steps - 1) as f32
-        } else {
-            0.0
-        };
-        let lo = (ts.floor() as usize).min(bins - 1);
-        let frac = ts - lo as f32;
         for (sp, src) in chunk.chunks(plane.max(1)).enumerate() {
             // Sample `sp / 2`, polarity `sp % 2`.
+            let len = lengths.get(sp / 2).copied().unwrap_or(steps).min(steps);
+            let Some(local) = (t + len).checked_sub(steps) else {
+                continue;
+            };
+            let ts = if len > 1 {
+                (bins - 1) as f32 * local as f32 / (len - 1) as f32
+            } else {
+                0.0
+            };
+            let lo = (ts.floor() as usize).min(bins - 1);
+            let frac = ts - lo as f32;
             let base = (sp / 2 * 2 * bins + sp % 2 * bins) * plane;
             for (b, wgt) in [(lo, 1.0 - frac), (lo + 1, frac)] {
                 if b >= bins || wgt == 0.0 {
@@ -529,9 +542,12 @@ mod tests {
             x[t * per + (2 + 1) * plane + 1] = 1.0;
         }
         x[(steps - 1) * per] = 1.0;
-        assert_eq!(binned_counts(&x, steps, n, 1), sum_over_steps(&x, per));
+        assert_eq!(
+            binned_counts(&x, steps, &[5, 5], 1),
+            sum_over_steps(&x, per)
+        );
         let bins = 3;
-        let v = binned_counts(&x, steps, n, bins);
+        let v = binned_counts(&x, steps, &[steps; 2], bins);
         assert_eq!(v.len(), n * 2 * bins * plane);
         // Sample 0, ON, pixel 0: the last step is t* = 2, all in the last bin.
         let at =
@@ -547,5 +563,17 @@ mod tests {
         );
         // Nothing anywhere else, and the bins add up to the counts.
         assert_eq!(v.iter().sum::<f32>(), x.iter().sum::<f32>());
+        // Sample 0 as a slice of its last 2 steps, front-padded: its spike is at its own
+        // last step, t* = 2, whatever the padding.
+        let short = binned_counts(&x, steps, &[2, steps], bins);
+        assert_eq!(short[2 * plane], 1.0);
+        let alone: Vec<f32> = x[(steps - 2) * per..]
+            .chunks(per)
+            .flat_map(|c| c[..2 * plane].to_vec())
+            .collect();
+        assert_eq!(
+            binned_counts(&alone, 2, &[2], bins),
+            short[..2 * bins * plane]
+        );
     }
 }

@@ -307,7 +307,7 @@ impl FlowNet {
             stbp_autograd::Tensor::new(&[steps, 2, h, w], spikes.to_vec())?
         } else {
             let bins = self.config.analog_bins;
-            let x = crate::data::binned_counts(spikes, steps, 1, bins);
+            let x = crate::data::binned_counts(spikes, steps, &[steps], bins);
             stbp_autograd::Tensor::new(&[1, 2 * bins, h, w], x)?
         };
         let x = tape.leaf(input, false);

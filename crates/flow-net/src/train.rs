@@ -170,7 +170,7 @@ pub fn batch_loss(
                 let bins = net.config.analog_bins;
                 Tensor::new(
                     &[b, 2 * bins, h, w],
-                    crate::data::binned_counts(&slot.spikes, slot.steps, b, bins),
+                    crate::data::binned_counts(&slot.spikes, slot.steps, &slot.lengths, bins),
                 )?
             }
         };
