@@ -117,6 +117,11 @@ impl NetConfig {
             ))),
         }
     }
+    /// Integrator groups the head reads: the plain sum, and the leaky one with
+    /// `head_decay`.
+    pub fn head_groups(&self) -> usize {
+        1 + usize::from(self.head_decay.is_some())
+    }
     pub fn lif(&self) -> Lif {
         Lif {
             v_th: self.v_th,

@@ -81,7 +81,7 @@ impl EventNet {
             };
             if l.name == "head" {
                 // `[2, G C, 1, 1]` with G integrator groups: one 1x1 conv per group.
-                let groups = 1 + usize::from(net.config.head_decay.is_some());
+                let groups = net.config.head_groups();
                 let c = l.c_in / groups;
                 let wts = net.params.get(i).data();
                 let group = |g: usize| -> Vec<f32> {

@@ -12,11 +12,6 @@ use crate::config::{Kind, NetConfig};
 use crate::error::{Error, Result};
 use stbp_autograd::{Conv2dSpec, Init, Params, Tape, Var};
 
-/// Integrator groups the head reads: the plain sum, and the leaky one with `head_decay`.
-fn heads(c: &NetConfig) -> usize {
-    1 + usize::from(c.head_decay.is_some())
-}
-
 /// One conv layer of the network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct LayerSpec {
@@ -151,7 +146,7 @@ impl FlowNet {
             l("dec1", w3 + w2, w2, k, 1, 4, true),
             l("dec2", w2 + w1, w1, k, 1, 2, true),
             l("dec3", w1 + w0, w0, k, 1, 1, true),
-            l("head", w0 * heads(c), 2, 1, 1, 1, false),
+            l("head", w0 * c.head_groups(), 2, 1, 1, 1, false),
         ]
     }
 
