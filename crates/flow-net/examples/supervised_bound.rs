@@ -4,14 +4,15 @@
 //! the paper's method (which is self-supervised); it bounds what the self-supervised
 //! training can reach from the same input with the same budget.
 //!
-//! `cargo run --release -p flow-net --example supervised_bound -- KIND STEPS TRAIN,... TEST,... [tau=F] [head_decay=F] [bins=N]`
+//! `cargo run --release -p flow-net --example supervised_bound -- KIND STEPS TRAIN,...
+//! TEST,... [tau=F] [head_decay=F] [bins=N]`
 //! e.g. `... -- analog 2000 sim-random-train1,sim-indoor_flying-train sim-indoor_flying1`.
 //! KIND is `analog` (one slice per frame interval), `spiking` (adaptive slices) or
 //! `spiking-per-frame` (one slice per frame interval, 1 ms steps); `tau` the membrane decay
 //! (default the small preset's), `head_decay` the head's leaky group
 //! (`NetConfig::head_decay`, default none), `bins` the analog twin's temporal bins per
-//! polarity (`NetConfig::analog_bins`, default 1, the count image); views are random 64 x 64 crops without flips, batch 8,
-//! Adam lr 1e-3, seed 1.
+//! polarity (`NetConfig::analog_bins`, default 1, the count image); views are random
+//! 64 x 64 crops without flips, batch 8, Adam lr 1e-3, seed 1.
 #![allow(clippy::unwrap_used)]
 
 use flow_net::config::{Kind, NetConfig};

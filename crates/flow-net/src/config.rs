@@ -117,6 +117,14 @@ impl NetConfig {
             ))),
         }
     }
+    /// Channels of the network's input: ON/OFF spikes, or the analog twin's binned
+    /// counts (`2 analog_bins`).
+    pub fn input_channels(&self) -> usize {
+        match self.kind {
+            Kind::Spiking => 2,
+            Kind::Analog => 2 * self.analog_bins,
+        }
+    }
     /// Integrator groups the head reads: the plain sum, and the leaky one with
     /// `head_decay`.
     pub fn head_groups(&self) -> usize {

@@ -15,14 +15,13 @@ use lif_core::conv::{ConvShape, SparseConv, SpikingConv};
 pub struct EventNet {
     layers: Vec<SpikingConv>,
     head: SparseConv,
-    /// With `head_decay`: the head's weights on the leaky integration, and its decay.
-    leaky_head: Option<(SparseConv, f32)>,
+    /// With `head_decay`: the head's weights on the leaky integration.
+    leaky_head: Option<LeakyHead>,
     h: usize,
     w: usize,
     gain: f32,
-    /// Integrated head current, channel-last `[H, W, 2]` (the plain and the leaky part).
+    /// Integrated head current, channel-last `[H, W, 2]`.
     acc: Vec<f32>,
-    leaky_acc: Vec<f32>,
     /// Per layer (enc0..dec3, head): spikes received and accumulates performed.
     pub input_spikes: Vec<u64>,
     pub accumulates: Vec<u64>,
@@ -30,6 +29,15 @@ pub struct EventNet {
     pub output_spikes: Vec<u64>,
     /// Time steps run since the last reset.
     pub steps: u64,
+}
+
+/// The head's leaky group: its 1x1 conv, decay and leaky-integrated current
+/// (channel-last `[H, W, 2]`).
+#[derive(Debug, Clone)]
+struct LeakyHead {
+    conv: SparseConv,
+    decay: f32,
+    acc: Vec<f32>,
 }
 
 /// Nearest x2 upsampling of spike indices of a `[C, h, w]` map into `[C, 2h, 2w]`.
@@ -92,7 +100,11 @@ impl EventNet {
                 let one = ConvShape { c_in: c, ..shape };
                 head = Some(SparseConv::new(one, &group(0))?);
                 if let Some(decay) = net.config.head_decay {
-                    leaky_head = Some((SparseConv::new(one, &group(1))?, decay));
+                    leaky_head = Some(LeakyHead {
+                        conv: SparseConv::new(one, &group(1))?,
+                        decay,
+                        acc: vec![0.0; h * w * 2],
+                    });
                 }
                 continue;
             }
@@ -109,7 +121,6 @@ impl EventNet {
             w,
             gain: net.config.flow_gain,
             acc: vec![0.0; h * w * 2],
-            leaky_acc: vec![0.0; h * w * 2],
             input_spikes: vec![0; n],
             accumulates: vec![0; n],
             output_spikes: vec![0; n - 1],
@@ -124,7 +135,9 @@ impl EventNet {
             l.ops = 0;
         });
         self.acc.iter_mut().for_each(|v| *v = 0.0);
-        self.leaky_acc.iter_mut().for_each(|v| *v = 0.0);
+        if let Some(l) = &mut self.leaky_head {
+            l.acc.iter_mut().for_each(|v| *v = 0.0);
+        }
         for v in [
             &mut self.input_spikes,
             &mut self.accumulates,
@@ -170,9 +183,10 @@ impl EventNet {
         let last = self.input_spikes.len() - 1;
         self.input_spikes[last] += d.len() as u64;
         self.accumulates[last] += self.head.scatter(&d, &mut self.acc)?;
-        if let Some((head, decay)) = &self.leaky_head {
-            self.leaky_acc.iter_mut().for_each(|v| *v *= decay);
-            self.accumulates[last] += head.scatter(&d, &mut self.leaky_acc)?;
+        if let Some(l) = &mut self.leaky_head {
+            let decay = l.decay;
+            l.acc.iter_mut().for_each(|v| *v *= decay);
+            self.accumulates[last] += l.conv.scatter(&d, &mut l.acc)?;
         }
         self.steps += 1;
         Ok(())
@@ -208,9 +222,11 @@ impl EventNet {
     pub fn flow(&self) -> Vec<f32> {
         let hw = self.h * self.w;
         let mut f = vec![0f32; 2 * hw];
+        let leaky = self.leaky_head.as_ref().map(|l| &l.acc);
         for p in 0..hw {
             for c in 0..2 {
-                f[c * hw + p] = (self.acc[2 * p + c] + self.leaky_acc[2 * p + c]) * self.gain;
+                let i = 2 * p + c;
+                f[c * hw + p] = (self.acc[i] + leaky.map_or(0.0, |a| a[i])) * self.gain;
             }
         }
         f

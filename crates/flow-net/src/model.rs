@@ -123,11 +123,6 @@ impl FlowNet {
     fn layers_of(c: &NetConfig) -> Vec<LayerSpec> {
         let [w0, w1, w2, w3] = c.widths;
         let k = c.kernel;
-        // ON/OFF spikes, or the analog twin's binned counts.
-        let c_in = match c.kind {
-            Kind::Spiking => 2,
-            Kind::Analog => 2 * c.analog_bins,
-        };
         let l = |name, c_in, c_out, k, stride, scale, upsampled| LayerSpec {
             name,
             c_in,
@@ -138,7 +133,7 @@ impl FlowNet {
             upsampled,
         };
         vec![
-            l("enc0", c_in, w0, k, 1, 1, false),
+            l("enc0", c.input_channels(), w0, k, 1, 1, false),
             l("enc1", w0, w1, k, 2, 2, false),
             l("enc2", w1, w2, k, 2, 4, false),
             l("enc3", w2, w3, k, 2, 8, false),
@@ -182,7 +177,7 @@ impl FlowNet {
     ) -> Result<Output> {
         let shape = tape.value(input).shape().to_vec();
         let (h, w) = (shape.get(2).copied(), shape.get(3).copied());
-        let c_in = Self::layers_of(&self.config)[0].c_in;
+        let c_in = self.config.input_channels();
         let ok = shape.len() == 4
             && shape[1] == c_in
             && h.is_some_and(|h| h > 0 && h % 8 == 0)

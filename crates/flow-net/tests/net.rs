@@ -55,7 +55,7 @@ fn the_paper_preset_costs_what_the_worked_example_says() {
 }
 
 #[test]
-fn empty_steps_in_front_change_nothing() {
+fn empty_steps_change_nothing_in_front_and_only_the_leaky_head_at_the_end() {
     let (h, w) = (16, 24);
     let x = spikes(5, h, w, 0.2, 9);
     let pad = |front: usize, back: usize| {
@@ -553,12 +553,15 @@ fn every_committed_training_config_parses_and_builds_its_network() {
             toml::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         let net =
             FlowNet::new(cfg.net.clone(), 1).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        // The first layer reads what the data gives it: ON/OFF spikes or binned counts.
-        let want = match cfg.net.kind {
-            Kind::Spiking => 2,
-            Kind::Analog => 2 * cfg.net.analog_bins,
-        };
-        assert_eq!(net.layers()[0].c_in, want, "{}", path.display());
+        // The network takes the input the data path builds for it (ON/OFF spikes or
+        // binned counts), here an empty slice of 4 steps at the training size: no biases,
+        // so the flow is zero.
+        let (h, w) = (cfg.net.height, cfg.net.width);
+        let flow = net
+            .predict_dense(&vec![0.0; 4 * 2 * h * w], 4, h, w)
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        assert_eq!(flow.len(), 2 * h * w);
+        assert!(flow.iter().all(|v| *v == 0.0), "{}", path.display());
         seen += 1;
     }
     assert!(seen >= 2, "configs/ holds {seen} configurations");

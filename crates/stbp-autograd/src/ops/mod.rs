@@ -86,7 +86,7 @@ pub(crate) enum Op {
     Upsample2,
     Reshape,
     SumSteps,
-    LeakySumSteps { steps: usize, decay: f32 },
+    LeakySumSteps { decay: f32 },
     Warp,
     Sum,
     Mean,

@@ -80,7 +80,7 @@ impl Tape {
     /// `decay = 1` is [`Tape::sum_steps`]). Empty steps at the front change nothing.
     pub fn leaky_sum_steps(&mut self, a: Var, steps: usize, decay: f32) -> Result<Var> {
         let v = self.integrate_steps(a, steps, decay, "leaky_sum_steps")?;
-        Ok(self.push(v, Op::LeakySumSteps { steps, decay }, vec![a.0]))
+        Ok(self.push(v, Op::LeakySumSteps { decay }, vec![a.0]))
     }
 
     /// `u_t = decay u_(t-1) + a_t` over the steps of `a [T N, ...]`, the last `u`.
@@ -198,28 +198,26 @@ impl Tape {
     }
 }
 
+/// The gradient of [`Tape::leaky_sum_steps`] (and, with `decay = 1`, of
+/// [`Tape::sum_steps`]): step `t` of `T` gets `decay^(T-1-t)` times the output's.
+fn integrate_backward(g: &Tensor, a: &Tensor, decay: f32) -> Result<Vec<Option<Tensor>>> {
+    let per = g.len().max(1);
+    let mut ga = vec![0f32; a.len()];
+    let mut w = 1f32;
+    for chunk in ga.rchunks_mut(per) {
+        for (x, y) in chunk.iter_mut().zip(g.data()) {
+            *x = w * y;
+        }
+        w *= decay;
+    }
+    Ok(vec![Some(Tensor::new(a.shape(), ga)?)])
+}
+
 pub(super) fn backward(op: &Op, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Option<Tensor>>> {
     match op {
         Op::Reshape => Ok(vec![Some(g.clone().reshape(p[0].shape())?)]),
-        Op::SumSteps => {
-            let mut ga = Vec::with_capacity(p[0].len());
-            while ga.len() < p[0].len() {
-                ga.extend_from_slice(g.data());
-            }
-            Ok(vec![Some(Tensor::new(p[0].shape(), ga)?)])
-        }
-        Op::LeakySumSteps { steps, decay } => {
-            let per = g.len();
-            let mut ga = vec![0f32; p[0].len()];
-            let mut w = 1f32;
-            for t in (0..*steps).rev() {
-                for (a, b) in ga[t * per..][..per].iter_mut().zip(g.data()) {
-                    *a = w * b;
-                }
-                w *= decay;
-            }
-            Ok(vec![Some(Tensor::new(p[0].shape(), ga)?)])
-        }
+        Op::SumSteps => integrate_backward(g, p[0], 1.0),
+        Op::LeakySumSteps { decay } => integrate_backward(g, p[0], *decay),
         Op::UpsampleBilinear { factor } => {
             let [n, c, h, w] = nchw(p[0], "upsample_bilinear")?;
             let (ty, tx) = (bilinear_taps(h, *factor), bilinear_taps(w, *factor));
