@@ -10,8 +10,8 @@
 //! KIND is `analog` (one slice per frame interval), `spiking` (adaptive slices) or
 //! `spiking-per-frame` (one slice per frame interval, 1 ms steps); `tau` the membrane decay
 //! (default the small preset's), `head_decay` the head's leaky group
-//! (`NetConfig::head_decay`, default none), `bins` the analog twin's temporal bins per
-//! polarity (`NetConfig::analog_bins`, default 1, the count image); views are random
+//! (`NetConfig::head_decay`, default none), `bins` the input's temporal bins per
+//! polarity (`NetConfig::input_bins`, default 1: plain ON/OFF spikes, the count image); views are random
 //! 64 x 64 crops without flips, batch 8, Adam lr 1e-3, seed 1.
 #![allow(clippy::unwrap_used)]
 
@@ -90,7 +90,7 @@ fn main() {
         kind,
         tau,
         head_decay,
-        analog_bins: bins,
+        input_bins: bins,
         ..small
     };
     let (h, w) = (net_cfg.height, net_cfg.width);

@@ -56,11 +56,15 @@ pub struct NetConfig {
     /// many fire. `None` (the paper): the plain integrator alone.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub head_decay: Option<f32>,
-    /// The analog twin's input: the slice's events per polarity in this many temporal
-    /// bins (a voxel grid per polarity, thesis section 2.4.1, with the bilinear kernel
-    /// in time); 1 is the count image.
-    #[serde(default = "one", skip_serializing_if = "is_one")]
-    pub analog_bins: usize,
+    /// Temporal bins of the input, per polarity; 1 (the paper) keeps two channels.
+    /// Analog twin: the slice's events per polarity in this many bins (a voxel grid per
+    /// polarity, thesis section 2.4.1, with the bilinear kernel in time) instead of the
+    /// count image. Spiking: the spikes stay binary and in their 1 ms steps, but a spike in
+    /// the `b`-th part of its slice enters channel `polarity * bins + b`, so `enc0` has
+    /// its own weights for early and late events and the rate-coded layers can carry the
+    /// slice's timing to the head (see `data::temporal_channels`).
+    #[serde(default = "one", skip_serializing_if = "is_one", alias = "analog_bins")]
+    pub input_bins: usize,
 }
 
 fn one() -> usize {
@@ -95,7 +99,7 @@ impl NetConfig {
             flow_gain: 1.0,
             init_gain: 2.0,
             head_decay: None,
-            analog_bins: 1,
+            input_bins: 1,
         }
     }
     /// A narrow network on 64 x 64 crops that trains in minutes on 2 cores.
@@ -117,13 +121,10 @@ impl NetConfig {
             ))),
         }
     }
-    /// Channels of the network's input: ON/OFF spikes, or the analog twin's binned
-    /// counts (`2 analog_bins`).
+    /// Channels of the network's input: ON/OFF spikes or counts in `input_bins`
+    /// temporal bins each.
     pub fn input_channels(&self) -> usize {
-        match self.kind {
-            Kind::Spiking => 2,
-            Kind::Analog => 2 * self.analog_bins,
-        }
+        2 * self.input_bins
     }
     /// Integrator groups the head reads: the plain sum, and the leaky one with
     /// `head_decay`.
@@ -158,8 +159,8 @@ impl NetConfig {
                 self.height, self.width
             ));
         }
-        if self.analog_bins == 0 {
-            return bad("analog_bins must be > 0".into());
+        if self.input_bins == 0 {
+            return bad("input_bins must be > 0".into());
         }
         if self.bin_us <= 0 || self.max_steps == 0 {
             return bad("bin_us and max_steps must be > 0".into());
@@ -197,12 +198,19 @@ mod tests {
             assert!(c.validate().is_err(), "head_decay {bad}");
         }
         c.head_decay = Some(0.9);
-        c.analog_bins = 0;
+        c.input_bins = 0;
         assert!(c.validate().is_err());
-        c.analog_bins = 3;
+        c.input_bins = 3;
         c.validate().unwrap();
         let back: NetConfig = toml::from_str(&toml::to_string(&c).unwrap()).unwrap();
         assert_eq!(back, c);
+        // Configs written before the SNN had temporal channels name the field
+        // `analog_bins`.
+        let old = toml::to_string(&c)
+            .unwrap()
+            .replace("input_bins", "analog_bins");
+        assert!(old.contains("analog_bins = 3"));
+        assert_eq!(toml::from_str::<NetConfig>(&old).unwrap(), c);
         let text = toml::to_string(&NetConfig::small()).unwrap();
         let back: NetConfig = toml::from_str(&text).unwrap();
         assert_eq!(back, NetConfig::small());

@@ -518,6 +518,39 @@ pub fn binned_counts(data: &[f32], steps: usize, lengths: &[usize], bins: usize)
     out
 }
 
+/// The temporal bin of step `local` of a slice of `len` steps cut into `bins` equal
+/// parts (the spiking network's `input_bins`).
+pub fn step_bin(local: usize, len: usize, bins: usize) -> usize {
+    (local * bins / len.max(1)).min(bins.saturating_sub(1))
+}
+
+/// The spiking network's input with temporal channels, from a time-major spike tensor
+/// `[steps N, 2, h, w]` whose sample `i` fills the last `lengths[i]` steps: `[steps N,
+/// 2 bins, h, w]`, the same binary spikes in the same steps, each in channel `polarity *
+/// bins + b` where `b` is [`step_bin`] of its sample's own step (so a sample gets the same
+/// input batched or alone). One bin returns the input unchanged.
+pub fn temporal_channels(data: &[f32], steps: usize, lengths: &[usize], bins: usize) -> Vec<f32> {
+    if bins <= 1 {
+        return data.to_vec();
+    }
+    let per = data.len() / steps.max(1);
+    let n = lengths.len().max(1);
+    let plane = per / (2 * n);
+    let mut out = vec![0f32; data.len() * bins];
+    for (t, chunk) in data.chunks(per.max(1)).enumerate() {
+        for (sp, src) in chunk.chunks(plane.max(1)).enumerate() {
+            let len = lengths.get(sp / 2).copied().unwrap_or(steps).min(steps);
+            let Some(local) = (t + len).checked_sub(steps) else {
+                continue;
+            };
+            let b = step_bin(local, len, bins);
+            let at = ((t * n + sp / 2) * 2 * bins + sp % 2 * bins + b) * plane;
+            out[at..at + plane].copy_from_slice(src);
+        }
+    }
+    out
+}
+
 /// Sums a time-major buffer of `per` values per step over its steps.
 pub fn sum_over_steps(data: &[f32], per: usize) -> Vec<f32> {
     let mut out = vec![0f32; per];
@@ -575,5 +608,53 @@ mod tests {
             binned_counts(&alone, 2, &[2], bins),
             short[..2 * bins * plane]
         );
+    }
+
+    #[test]
+    fn temporal_channels_route_each_spike_by_its_own_slices_time() {
+        assert_eq!(
+            (0..8).map(|t| step_bin(t, 8, 4)).collect::<Vec<_>>(),
+            [0, 0, 1, 1, 2, 2, 3, 3]
+        );
+        assert_eq!(step_bin(0, 1, 3), 0);
+        // 4 steps of 2 samples, [2, 1, 2] each; sample 0 ON pixel 0 every step, sample 1
+        // (a 2-step slice, front-padded) OFF pixel 1 at its two steps.
+        let (steps, n, plane, bins) = (4, 2, 2, 2);
+        let per = n * 2 * plane;
+        let mut x = vec![0f32; steps * per];
+        for t in 0..steps {
+            x[t * per] = 1.0;
+        }
+        for t in 2..4 {
+            x[t * per + (2 + 1) * plane + 1] = 1.0;
+        }
+        assert_eq!(temporal_channels(&x, steps, &[4, 2], 1), x);
+        let v = temporal_channels(&x, steps, &[4, 2], bins);
+        assert_eq!(v.len(), steps * n * 2 * bins * plane);
+        let at =
+            |t: usize, s: usize, c: usize, p: usize| v[((t * n + s) * 2 * bins + c) * plane + p];
+        // Sample 0, ON: steps 0-1 in bin 0 (channel 0), steps 2-3 in bin 1 (channel 1).
+        assert_eq!(
+            (0..steps)
+                .map(|t| (at(t, 0, 0, 0), at(t, 0, 1, 0)))
+                .collect::<Vec<_>>(),
+            [(1.0, 0.0), (1.0, 0.0), (0.0, 1.0), (0.0, 1.0)]
+        );
+        // Sample 1, OFF: its own steps 0 and 1 are bins 0 and 1 (channels 2 and 3).
+        assert_eq!((at(2, 1, 2, 1), at(2, 1, 3, 1)), (1.0, 0.0));
+        assert_eq!((at(3, 1, 2, 1), at(3, 1, 3, 1)), (0.0, 1.0));
+        // Binary, and no spike lost or added.
+        assert!(v.iter().all(|&s| s == 0.0 || s == 1.0));
+        assert_eq!(v.iter().sum::<f32>(), x.iter().sum::<f32>());
+        // Sample 1 alone, unpadded, gets the same input.
+        let alone: Vec<f32> = x[2 * per..]
+            .chunks(per)
+            .flat_map(|c| c[2 * plane..].to_vec())
+            .collect();
+        let a = temporal_channels(&alone, 2, &[2], bins);
+        let batched: Vec<f32> = (2..4)
+            .flat_map(|t| v[(t * n + 1) * 2 * bins * plane..][..2 * bins * plane].to_vec())
+            .collect();
+        assert_eq!(a, batched);
     }
 }

@@ -6,6 +6,7 @@
 //! flow as the dense tape path (tested).
 
 use crate::config::Kind;
+use crate::data::step_bin;
 use crate::error::{Error, Result};
 use crate::model::FlowNet;
 use lif_core::conv::{ConvShape, SparseConv, SpikingConv};
@@ -19,6 +20,8 @@ pub struct EventNet {
     leaky_head: Option<LeakyHead>,
     h: usize,
     w: usize,
+    /// Temporal channels per polarity of the input (`NetConfig::input_bins`).
+    bins: usize,
     gain: f32,
     /// Integrated head current, channel-last `[H, W, 2]`.
     acc: Vec<f32>,
@@ -119,6 +122,7 @@ impl EventNet {
             leaky_head,
             h,
             w,
+            bins: net.config.input_bins,
             gain: net.config.flow_gain,
             acc: vec![0.0; h * w * 2],
             input_spikes: vec![0; n],
@@ -148,7 +152,8 @@ impl EventNet {
         self.steps = 0;
     }
 
-    /// One time step with input spikes at flat `[2, H, W]` indices.
+    /// One time step with input spikes at flat `[2 bins, H, W]` indices (with
+    /// `input_bins`, the channel already says the spike's temporal bin).
     pub fn step(&mut self, input: &[u32]) -> Result<()> {
         let (h, w) = (self.h, self.w);
         let run = |me: &mut Self, i: usize, x: &[u32]| -> Result<Vec<u32>> {
@@ -193,10 +198,12 @@ impl EventNet {
     }
 
     /// Runs a slice's spikes: `active` are flat `[T, 2, H, W]` indices of `steps` steps
-    /// (any order). Resets first; returns the flow `[2, H, W]`.
+    /// (any order), routed to their temporal channels with `input_bins`. Resets first;
+    /// returns the flow `[2, H, W]`.
     pub fn run(&mut self, active: &[u32], steps: usize) -> Result<Vec<f32>> {
         self.reset();
-        let per = (2 * self.h * self.w) as u32;
+        let plane = (self.h * self.w) as u32;
+        let per = 2 * plane;
         let mut by_step: Vec<Vec<u32>> = vec![Vec::new(); steps];
         for &a in active {
             let t = (a / per) as usize;
@@ -206,7 +213,9 @@ impl EventNet {
                     self.h, self.w
                 ))
             })?;
-            slot.push(a % per);
+            let (pol, pixel) = ((a % per) / plane, a % plane);
+            let channel = pol * self.bins as u32 + step_bin(t, steps, self.bins) as u32;
+            slot.push(channel * plane + pixel);
         }
         for s in &mut by_step {
             s.sort_unstable();

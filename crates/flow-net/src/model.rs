@@ -1,11 +1,13 @@
 //! The encoder-decoder (SNN paper section 2.3) on an `stbp-autograd` tape.
 //!
-//! Spiking form: input `[T N, 2, H, W]` (ON/OFF spikes, time outermost), each conv
+//! Spiking form: input `[T N, 2, H, W]` (ON/OFF spikes, time outermost; with
+//! `input_bins` B > 1, `[T N, 2 B, H, W]`, each spike in its slice's temporal channel),
+//! each conv
 //! followed by the fused LIF op over T (eq. 8-9, STBP backward eq. 14-17); the head is a
 //! 1x1 conv of the decoder's spikes summed over T, i.e. a non-spiking neuron that
 //! integrates its input current over the slice (optionally beside a leaky integration of
 //! the same spikes, `NetConfig::head_decay`). Analog twin: the same convs with leaky
-//! ReLU on the slice's count image `[N, 2, H, W]` (or its events in `analog_bins` temporal
+//! ReLU on the slice's count image `[N, 2, H, W]` (or its events in `input_bins` temporal
 //! bins per polarity, `[N, 2 bins, H, W]`).
 
 use crate::config::{Kind, NetConfig};
@@ -166,7 +168,7 @@ impl FlowNet {
         self.energy_layers(h, w).iter().map(|l| l.macs()).sum()
     }
 
-    /// Forward pass. Spiking: `input` is `[steps N, 2, H, W]`; analog: `[N, 2 bins, H, W]`
+    /// Forward pass. Spiking: `input` is `[steps N, 2 bins, H, W]`; analog: `[N, 2 bins, H, W]`
     /// (`steps` ignored). `vars` are `self.params` bound on `tape`.
     pub fn forward(
         &self,
@@ -293,10 +295,11 @@ impl FlowNet {
     ) -> Result<(Vec<f32>, Vec<f64>, Vec<f64>)> {
         let mut tape = Tape::no_grad();
         let vars = self.params.bind(&mut tape);
+        let bins = self.config.input_bins;
         let input = if self.config.kind == Kind::Spiking {
-            stbp_autograd::Tensor::new(&[steps, 2, h, w], spikes.to_vec())?
+            let x = crate::data::temporal_channels(spikes, steps, &[steps], bins);
+            stbp_autograd::Tensor::new(&[steps, 2 * bins, h, w], x)?
         } else {
-            let bins = self.config.analog_bins;
             let x = crate::data::binned_counts(spikes, steps, &[steps], bins);
             stbp_autograd::Tensor::new(&[1, 2 * bins, h, w], x)?
         };

@@ -94,18 +94,20 @@ fn dense_and_event_driven_inference_agree() {
     let x = spikes(6, h, w, 0.15, 2);
     let active = lif_core::conv::active(&x);
     // Exactly, when every sum is exact: weights on a 1/64 grid, hard reset with τ = 0.5
-    // (and a leaky head group decaying by 0.5).
-    for head_decay in [None, Some(0.5)] {
+    // (and a leaky head group decaying by 0.5, or the input in 4 temporal channels per
+    // polarity, each spike routed by its step).
+    for (head_decay, bins) in [(None, 1), (Some(0.5), 1), (None, 4)] {
         let mut cfg = tiny_net(Kind::Spiking);
         cfg.reset = Reset::Hard;
         cfg.v_th = 0.4;
         cfg.head_decay = head_decay;
+        cfg.input_bins = bins;
         let net = on_grid(FlowNet::new(cfg, 5).unwrap());
         let dense = net.predict_dense(&x, 6, h, w).unwrap();
         let mut ev = flow_net::EventNet::new(&net, h, w).unwrap();
         let sparse = ev.run(&active, 6).unwrap();
         assert!(dense.iter().any(|v| *v != 0.0));
-        assert_eq!(dense, sparse, "head_decay {head_decay:?}");
+        assert_eq!(dense, sparse, "head_decay {head_decay:?}, bins {bins}");
         assert!(
             ev.output_spikes.iter().all(|&s| s > 0),
             "{:?}",
@@ -416,27 +418,31 @@ fn a_sample_in_a_batch_gets_the_flow_it_gets_alone() {
                 .map(|c| c.steps)
                 .ne(b.slices.iter().map(|c| c.steps))
     );
-    let mut cfg = tiny_net(Kind::Spiking);
-    cfg.v_th = 0.4;
-    let net = FlowNet::new(cfg, 8).unwrap();
     let view = View {
         h: 40,
         w: 48,
         ..View::full(&seq)
     };
-    let flow_of = |items: &[(&Sequence, &flow_net::data::Sample, View)]| {
-        let mut tape = stbp_autograd::Tape::no_grad();
-        let vars = net.params.bind(&mut tape);
-        let loss = flow_losses::LossConfig::default();
-        let (_, f) = flow_net::train::batch_loss(&net, &mut tape, &vars, items, &loss, 0.0)
-            .unwrap()
-            .unwrap();
-        tape.value(f).data().to_vec()
-    };
-    let alone = flow_of(&[(&seq, a, view)]);
-    let together = flow_of(&[(&seq, a, view), (&seq, b, view)]);
-    assert!(alone.iter().any(|v| *v != 0.0));
-    assert_eq!(alone, together[..alone.len()].to_vec());
+    // Temporal input channels go by each slice's own steps, not the padded slot's.
+    for bins in [1, 3] {
+        let mut cfg = tiny_net(Kind::Spiking);
+        cfg.v_th = 0.4;
+        cfg.input_bins = bins;
+        let net = FlowNet::new(cfg, 8).unwrap();
+        let flow_of = |items: &[(&Sequence, &flow_net::data::Sample, View)]| {
+            let mut tape = stbp_autograd::Tape::no_grad();
+            let vars = net.params.bind(&mut tape);
+            let loss = flow_losses::LossConfig::default();
+            let (_, f) = flow_net::train::batch_loss(&net, &mut tape, &vars, items, &loss, 0.0)
+                .unwrap()
+                .unwrap();
+            tape.value(f).data().to_vec()
+        };
+        let alone = flow_of(&[(&seq, a, view)]);
+        let together = flow_of(&[(&seq, a, view), (&seq, b, view)]);
+        assert!(alone.iter().any(|v| *v != 0.0));
+        assert_eq!(alone, together[..alone.len()].to_vec(), "bins {bins}");
+    }
 }
 
 #[test]
