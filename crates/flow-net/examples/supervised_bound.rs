@@ -11,8 +11,8 @@
 //! `spiking-per-frame` (one slice per frame interval, 1 ms steps); `tau` the membrane decay
 //! (default the small preset's), `head_decay` the head's leaky group
 //! (`NetConfig::head_decay`, default none), `bins` the input's temporal bins per
-//! polarity (`NetConfig::input_bins`, default 1: plain ON/OFF spikes, the count image); views are random
-//! 64 x 64 crops without flips, batch 8, Adam lr 1e-3, seed 1.
+//! polarity (`NetConfig::input_bins`, default 1: plain ON/OFF spikes, the count image);
+//! views are random 64 x 64 crops without flips, batch 8, Adam lr 1e-3, seed 1.
 #![allow(clippy::unwrap_used)]
 
 use flow_net::config::{Kind, NetConfig};
