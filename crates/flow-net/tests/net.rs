@@ -570,5 +570,5 @@ fn every_committed_training_config_parses_and_builds_its_network() {
         assert!(flow.iter().all(|v| *v == 0.0), "{}", path.display());
         seen += 1;
     }
-    assert!(seen >= 2, "configs/ holds {seen} configurations");
+    assert!(seen >= 3, "configs/ holds {seen} configurations");
 }
