@@ -484,38 +484,67 @@ pub fn batch(seq_of: &[(&Sequence, &Sample, View)]) -> (Vec<SlotInput>, Vec<f32>
 /// (length - 1)` for the sample's own step `t` (the thesis's voxel grid per polarity, so
 /// a sample gets the same input batched or alone). One bin is the count image.
 pub fn binned_counts(data: &[f32], steps: usize, lengths: &[usize], bins: usize) -> Vec<f32> {
-    let per = data.len() / steps.max(1);
     if bins <= 1 {
-        return sum_over_steps(data, per);
+        return sum_over_steps(data, data.len() / steps.max(1));
     }
-    let n = lengths.len().max(1);
-    let plane = per / (2 * n);
-    let mut out = vec![0f32; per * bins];
+    let plane = data.len() / (steps.max(1) * 2 * lengths.len().max(1));
+    let mut out = vec![0f32; data.len() / steps.max(1) * bins];
+    for_each_own_step(data, steps, lengths, |p| {
+        let ts = if p.len > 1 {
+            (bins - 1) as f32 * p.local as f32 / (p.len - 1) as f32
+        } else {
+            0.0
+        };
+        let lo = (ts.floor() as usize).min(bins - 1);
+        let frac = ts - lo as f32;
+        let base = (p.sample * 2 * bins + p.polarity * bins) * plane;
+        for (b, wgt) in [(lo, 1.0 - frac), (lo + 1, frac)] {
+            if b >= bins || wgt == 0.0 {
+                continue;
+            }
+            let dst = &mut out[base + b * plane..][..plane];
+            dst.iter_mut().zip(p.src).for_each(|(o, v)| *o += wgt * v);
+        }
+    });
+    out
+}
+
+/// One `[h, w]` plane of a time-major spike tensor, placed in its sample's own slice.
+struct OwnStep<'a> {
+    /// Step of the padded tensor, and of the sample's own slice of `len` steps.
+    t: usize,
+    local: usize,
+    len: usize,
+    sample: usize,
+    polarity: usize,
+    src: &'a [f32],
+}
+
+/// Calls `f` on every plane of `[steps N, 2, h, w]` that lies within its sample's own
+/// slice (sample `i` fills the last `lengths[i]` steps; the front padding is skipped).
+fn for_each_own_step<'a>(
+    data: &'a [f32],
+    steps: usize,
+    lengths: &[usize],
+    mut f: impl FnMut(OwnStep<'a>),
+) {
+    let per = data.len() / steps.max(1);
+    let plane = per / (2 * lengths.len().max(1));
     for (t, chunk) in data.chunks(per.max(1)).enumerate() {
         for (sp, src) in chunk.chunks(plane.max(1)).enumerate() {
-            // Sample `sp / 2`, polarity `sp % 2`.
             let len = lengths.get(sp / 2).copied().unwrap_or(steps).min(steps);
-            let Some(local) = (t + len).checked_sub(steps) else {
-                continue;
-            };
-            let ts = if len > 1 {
-                (bins - 1) as f32 * local as f32 / (len - 1) as f32
-            } else {
-                0.0
-            };
-            let lo = (ts.floor() as usize).min(bins - 1);
-            let frac = ts - lo as f32;
-            let base = (sp / 2 * 2 * bins + sp % 2 * bins) * plane;
-            for (b, wgt) in [(lo, 1.0 - frac), (lo + 1, frac)] {
-                if b >= bins || wgt == 0.0 {
-                    continue;
-                }
-                let dst = &mut out[base + b * plane..][..plane];
-                dst.iter_mut().zip(src).for_each(|(o, v)| *o += wgt * v);
+            if let Some(local) = (t + len).checked_sub(steps) {
+                f(OwnStep {
+                    t,
+                    local,
+                    len,
+                    sample: sp / 2,
+                    polarity: sp % 2,
+                    src,
+                });
             }
         }
     }
-    out
 }
 
 /// The temporal bin of step `local` of a slice of `len` steps cut into `bins` equal
@@ -533,21 +562,14 @@ pub fn temporal_channels(data: &[f32], steps: usize, lengths: &[usize], bins: us
     if bins <= 1 {
         return data.to_vec();
     }
-    let per = data.len() / steps.max(1);
     let n = lengths.len().max(1);
-    let plane = per / (2 * n);
+    let plane = data.len() / (steps.max(1) * 2 * n);
     let mut out = vec![0f32; data.len() * bins];
-    for (t, chunk) in data.chunks(per.max(1)).enumerate() {
-        for (sp, src) in chunk.chunks(plane.max(1)).enumerate() {
-            let len = lengths.get(sp / 2).copied().unwrap_or(steps).min(steps);
-            let Some(local) = (t + len).checked_sub(steps) else {
-                continue;
-            };
-            let b = step_bin(local, len, bins);
-            let at = ((t * n + sp / 2) * 2 * bins + sp % 2 * bins + b) * plane;
-            out[at..at + plane].copy_from_slice(src);
-        }
-    }
+    for_each_own_step(data, steps, lengths, |p| {
+        let b = step_bin(p.local, p.len, bins);
+        let at = ((p.t * n + p.sample) * 2 * bins + p.polarity * bins + b) * plane;
+        out[at..at + plane].copy_from_slice(p.src);
+    });
     out
 }
 
