@@ -2,13 +2,12 @@
 //!
 //! Spiking form: input `[T N, 2, H, W]` (ON/OFF spikes, time outermost; with
 //! `input_bins` B > 1, `[T N, 2 B, H, W]`, each spike in its slice's temporal channel),
-//! each conv
-//! followed by the fused LIF op over T (eq. 8-9, STBP backward eq. 14-17); the head is a
-//! 1x1 conv of the decoder's spikes summed over T, i.e. a non-spiking neuron that
-//! integrates its input current over the slice (optionally beside a leaky integration of
-//! the same spikes, `NetConfig::head_decay`). Analog twin: the same convs with leaky
-//! ReLU on the slice's count image `[N, 2, H, W]` (or its events in `input_bins` temporal
-//! bins per polarity, `[N, 2 bins, H, W]`).
+//! each conv followed by the fused LIF op over T (eq. 8-9, STBP backward eq. 14-17); the
+//! head is a 1x1 conv of the decoder's spikes summed over T, i.e. a non-spiking neuron
+//! that integrates its input current over the slice (optionally beside a leaky
+//! integration of the same spikes, `NetConfig::head_decay`). Analog twin: the same convs
+//! with leaky ReLU on the slice's count image `[N, 2, H, W]` (or its events in
+//! `input_bins` temporal bins per polarity, `[N, 2 bins, H, W]`).
 
 use crate::config::{Kind, NetConfig};
 use crate::error::{Error, Result};
@@ -168,8 +167,8 @@ impl FlowNet {
         self.energy_layers(h, w).iter().map(|l| l.macs()).sum()
     }
 
-    /// Forward pass. Spiking: `input` is `[steps N, 2 bins, H, W]`; analog: `[N, 2 bins, H, W]`
-    /// (`steps` ignored). `vars` are `self.params` bound on `tape`.
+    /// Forward pass. Spiking: `input` is `[steps N, 2 bins, H, W]`; analog: `[N, 2 bins,
+    /// H, W]` (`steps` ignored). `vars` are `self.params` bound on `tape`.
     pub fn forward(
         &self,
         tape: &mut Tape,
