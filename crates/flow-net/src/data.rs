@@ -487,9 +487,9 @@ pub fn binned_counts(data: &[f32], steps: usize, lengths: &[usize], bins: usize)
     if bins <= 1 {
         return sum_over_steps(data, data.len() / steps.max(1));
     }
-    let plane = data.len() / (steps.max(1) * 2 * lengths.len().max(1));
     let mut out = vec![0f32; data.len() / steps.max(1) * bins];
     for_each_own_step(data, steps, lengths, |p| {
+        let plane = p.src.len();
         let ts = if p.len > 1 {
             (bins - 1) as f32 * p.local as f32 / (p.len - 1) as f32
         } else {
@@ -509,7 +509,8 @@ pub fn binned_counts(data: &[f32], steps: usize, lengths: &[usize], bins: usize)
     out
 }
 
-/// One `[h, w]` plane of a time-major spike tensor, placed in its sample's own slice.
+/// One `[h, w]` plane (`src`) of a time-major spike tensor, placed in its sample's own
+/// slice.
 struct OwnStep<'a> {
     /// Step of the padded tensor, and of the sample's own slice of `len` steps.
     t: usize,
@@ -563,10 +564,9 @@ pub fn temporal_channels(data: &[f32], steps: usize, lengths: &[usize], bins: us
         return data.to_vec();
     }
     let n = lengths.len().max(1);
-    let plane = data.len() / (steps.max(1) * 2 * n);
     let mut out = vec![0f32; data.len() * bins];
     for_each_own_step(data, steps, lengths, |p| {
-        let b = step_bin(p.local, p.len, bins);
+        let (b, plane) = (step_bin(p.local, p.len, bins), p.src.len());
         let at = ((p.t * n + p.sample) * 2 * bins + p.polarity * bins + b) * plane;
         out[at..at + plane].copy_from_slice(p.src);
     });

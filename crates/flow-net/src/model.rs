@@ -282,6 +282,31 @@ impl FlowNet {
         })
     }
 
+    /// The network's input from a time-major spike tensor `[steps N, 2, h, w]` whose
+    /// sample `i` fills the last `lengths[i]` steps: spiking, the spikes in their
+    /// temporal channels `[steps N, 2 bins, h, w]` ([`crate::data::temporal_channels`]);
+    /// analog, the binned counts `[N, 2 bins, h, w]` ([`crate::data::binned_counts`]).
+    pub fn input(
+        &self,
+        spikes: &[f32],
+        steps: usize,
+        lengths: &[usize],
+        h: usize,
+        w: usize,
+    ) -> Result<stbp_autograd::Tensor> {
+        let (bins, n) = (self.config.input_bins, lengths.len());
+        Ok(match self.config.kind {
+            Kind::Spiking => stbp_autograd::Tensor::new(
+                &[steps * n, 2 * bins, h, w],
+                crate::data::temporal_channels(spikes, steps, lengths, bins),
+            )?,
+            Kind::Analog => stbp_autograd::Tensor::new(
+                &[n, 2 * bins, h, w],
+                crate::data::binned_counts(spikes, steps, lengths, bins),
+            )?,
+        })
+    }
+
     /// One slice's spike tensor `[T, 2, H, W]` (flat) through the dense tape path, no
     /// grad (the analog twin sees its count image). Returns the flow `[2, H, W]` and the
     /// spike counts of [`Output`].
@@ -294,15 +319,7 @@ impl FlowNet {
     ) -> Result<(Vec<f32>, Vec<f64>, Vec<f64>)> {
         let mut tape = Tape::no_grad();
         let vars = self.params.bind(&mut tape);
-        let bins = self.config.input_bins;
-        let input = if self.config.kind == Kind::Spiking {
-            let x = crate::data::temporal_channels(spikes, steps, &[steps], bins);
-            stbp_autograd::Tensor::new(&[steps, 2 * bins, h, w], x)?
-        } else {
-            let x = crate::data::binned_counts(spikes, steps, &[steps], bins);
-            stbp_autograd::Tensor::new(&[1, 2 * bins, h, w], x)?
-        };
-        let x = tape.leaf(input, false);
+        let x = tape.leaf(self.input(spikes, steps, &[steps], h, w)?, false);
         let out = self.forward(&mut tape, &vars, x, steps)?;
         Ok((
             tape.value(out.flow).data().to_vec(),

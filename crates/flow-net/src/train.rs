@@ -164,17 +164,7 @@ pub fn batch_loss(
     let mut flows = Vec::with_capacity(slots.len());
     let mut rates = Vec::new();
     for slot in &slots {
-        let bins = net.config.input_bins;
-        let input = match net.config.kind {
-            Kind::Spiking => Tensor::new(
-                &[slot.steps * b, 2 * bins, h, w],
-                crate::data::temporal_channels(&slot.spikes, slot.steps, &slot.lengths, bins),
-            )?,
-            Kind::Analog => Tensor::new(
-                &[b, 2 * bins, h, w],
-                crate::data::binned_counts(&slot.spikes, slot.steps, &slot.lengths, bins),
-            )?,
-        };
+        let input = net.input(&slot.spikes, slot.steps, &slot.lengths, h, w)?;
         let x = tape.leaf(input, false);
         let out = net.forward(tape, vars, x, slot.steps)?;
         if activity > 0.0 && net.config.kind == Kind::Spiking {
