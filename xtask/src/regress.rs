@@ -114,12 +114,8 @@ pub fn measure(root: &Path) -> Result<BTreeMap<String, Baseline>> {
     cfg.threads = 1;
     let dir = tempfile_dir()?;
     let mut t = Trainer::new(cfg)?;
-    t.train(
-        std::slice::from_ref(&seq),
-        std::slice::from_ref(&seq),
-        &dir,
-        false,
-    )?;
+    let val = [(seq.clone(), protocol.clone())];
+    t.train(std::slice::from_ref(&seq), &val, &dir, false)?;
     let _ = std::fs::remove_dir_all(&dir);
     put(
         "train.loss",

@@ -77,7 +77,12 @@ pub fn train_or_load(
             .map(|n| Ok(datasets::sequence(m, n, data_dir, cfg.data)?.0))
             .collect()
     };
-    let (train, val) = (load(&cfg.train)?, load(&cfg.val)?);
+    let train = load(&cfg.train)?;
+    let val = cfg
+        .val
+        .iter()
+        .map(|n| Ok(datasets::sequence(m, n, data_dir, cfg.data)?))
+        .collect::<Result<Vec<_>>>()?;
     let mut t = Trainer::new(cfg.clone())?;
     let start = Instant::now();
     t.train(&train, &val, dir, true)?;

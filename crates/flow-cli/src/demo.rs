@@ -58,8 +58,12 @@ pub fn run(out: &Path, seed: u64, train: bool) -> Result<()> {
         cfg.batches_per_epoch = Some(8);
         let tr = simulate("driving", 128, 100 + seed, 4.0, "training sequence")?;
         let seqs = vec![Sequence::from_recording("demo-train", &tr, cfg.data)?];
+        let val = [(
+            seqs[0].clone(),
+            eval::protocol_for("synthetic", "demo-train", cfg.data.dt_frames),
+        )];
         let mut t = Trainer::new(cfg.clone())?;
-        t.train(&seqs, &seqs, &out.join("train"), true)?;
+        t.train(&seqs, &val, &out.join("train"), true)?;
         println!(
             "      trained {} epochs of {} batches in {:.0} s (checkpoint in {})",
             cfg.epochs,

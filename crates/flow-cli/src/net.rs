@@ -180,10 +180,7 @@ pub fn train(a: TrainArgs) -> Result<()> {
         .into_iter()
         .map(|s| s.0)
         .collect();
-    let val: Vec<Sequence> = load(&m, &c.val, &dir, c.data)?
-        .into_iter()
-        .map(|s| s.0)
-        .collect();
+    let val = load(&m, &c.val, &dir, c.data)?;
     let net = &trainer.net;
     eprintln!(
         "{:?} network, widths {:?}, {} weights, {:.3e} dense MACs per step at {}x{}; training {} epochs, batch {}, lr {}",
@@ -220,7 +217,8 @@ pub fn train(a: TrainArgs) -> Result<()> {
 
 #[derive(Args)]
 pub struct EvalArgs {
-    /// A run folder or checkpoint stem.
+    /// A run folder (its last epoch) or a checkpoint stem, e.g. `RUN/best` for the epoch
+    /// a config with `select` kept.
     #[arg(long)]
     checkpoint: PathBuf,
     #[arg(long, num_args = 1.., required = true)]

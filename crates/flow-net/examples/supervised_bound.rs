@@ -5,14 +5,18 @@
 //! training can reach from the same input with the same budget.
 //!
 //! `cargo run --release -p flow-net --example supervised_bound -- KIND STEPS TRAIN,...
-//! TEST,... [tau=F] [head_decay=F] [bins=N]`
+//! TEST,... [tau=F] [head_decay=F] [bins=N] [lr=F] [reset=paper|hard|soft] [surrogate=F]
+//! [gain=F] [threads=N]`
 //! e.g. `... -- analog 2000 sim-random-train1,sim-indoor_flying-train sim-indoor_flying1`.
 //! KIND is `analog` (one slice per frame interval), `spiking` (adaptive slices) or
 //! `spiking-per-frame` (one slice per frame interval, 1 ms steps); `tau` the membrane decay
 //! (default the small preset's), `head_decay` the head's leaky group
 //! (`NetConfig::head_decay`, default none), `bins` the input's temporal bins per
 //! polarity (`NetConfig::input_bins`, default 1: plain ON/OFF spikes, the count image);
-//! views are random 64 x 64 crops without flips, batch 8, Adam lr 1e-3, seed 1.
+//! `lr` Adam's learning rate (default 1e-3), `reset`, `surrogate` (its width) and `gain`
+//! (`init_gain`) the spiking layers' options, `threads` the tape's (default 2); views are
+//! random 64 x 64 crops without flips, batch 8, seed 1. Prints the mean L1 of each 100
+//! steps and, per test suite, the AEE and each layer's spike activity.
 #![allow(clippy::unwrap_used)]
 
 use flow_net::config::{Kind, NetConfig};
@@ -45,7 +49,7 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let usage = || -> ! {
         eprintln!(
-            "usage: supervised_bound analog|spiking|spiking-per-frame STEPS TRAIN,... TEST,... [tau=F] [head_decay=F] [bins=N]"
+            "usage: supervised_bound analog|spiking|spiking-per-frame STEPS TRAIN,... TEST,... [tau=F] [head_decay=F] [bins=N] [lr=F] [reset=paper|hard|soft] [surrogate=F] [gain=F] [threads=N]"
         );
         std::process::exit(2);
     };
@@ -53,12 +57,25 @@ fn main() {
         usage()
     };
     let small = NetConfig::small();
-    let (mut tau, mut head_decay, mut bins) = (small.tau, None, 1);
+    let mut net_cfg = small.clone();
+    let (mut lr, mut threads) = (1e-3, 2);
     for o in options {
         match o.split_once('=') {
-            Some(("tau", v)) => tau = v.parse().unwrap(),
-            Some(("head_decay", v)) => head_decay = Some(v.parse().unwrap()),
-            Some(("bins", v)) => bins = v.parse().unwrap(),
+            Some(("tau", v)) => net_cfg.tau = v.parse().unwrap(),
+            Some(("head_decay", v)) => net_cfg.head_decay = Some(v.parse().unwrap()),
+            Some(("bins", v)) => net_cfg.input_bins = v.parse().unwrap(),
+            Some(("lr", v)) => lr = v.parse().unwrap(),
+            Some(("reset", v)) => {
+                net_cfg.reset = match v {
+                    "paper" => lif_core::Reset::Paper,
+                    "hard" => lif_core::Reset::Hard,
+                    "soft" => lif_core::Reset::Soft,
+                    _ => usage(),
+                }
+            }
+            Some(("surrogate", v)) => net_cfg.surrogate_width = v.parse().unwrap(),
+            Some(("gain", v)) => net_cfg.init_gain = v.parse().unwrap(),
+            Some(("threads", v)) => threads = v.parse().unwrap(),
             _ => usage(),
         }
     }
@@ -86,18 +103,13 @@ fn main() {
             .collect()
     };
     let train = load(train);
-    let net_cfg = NetConfig {
-        kind,
-        tau,
-        head_decay,
-        input_bins: bins,
-        ..small
-    };
+    net_cfg.kind = kind;
     let (h, w) = (net_cfg.height, net_cfg.width);
     let mut net = FlowNet::new(net_cfg, 1).unwrap();
-    let mut adam = Adam::new(&net.params, 1e-3);
+    let mut adam = Adam::new(&net.params, lr);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let start = std::time::Instant::now();
+    let mut window = 0f64;
     for step in 0..steps {
         let (mut items, mut gt) = (Vec::new(), Vec::new());
         while items.len() < 8 {
@@ -118,7 +130,7 @@ fn main() {
                 gt.extend(g);
             }
         }
-        let mut tape = Tape::new().with_threads(2);
+        let mut tape = Tape::new().with_threads(threads);
         let vars = net.params.bind(&mut tape);
         let loss = flow_losses::LossConfig::default();
         let (_, flow) = flow_net::train::batch_loss(&net, &mut tape, &vars, &items, &loss, 0.0)
@@ -132,8 +144,10 @@ fn main() {
         let value = tape.value(l1).data()[0];
         let grads = tape.backward(l1).unwrap();
         adam.update(&mut net.params, &vars, &grads).unwrap();
-        if step % 100 == 0 {
-            println!("step {step}: L1 {value:.4}");
+        window += f64::from(value);
+        if (step + 1) % 100 == 0 {
+            println!("steps {}-{step}: mean L1 {:.4}", step - 99, window / 100.0);
+            window = 0.0;
         }
     }
     println!(
@@ -147,5 +161,13 @@ fn main() {
             "{}: supervised {kind:?} AEE {:.3} against zero flow's {:.3} ({} frame pairs)",
             seq.name, a.aee, z.aee, a.windows
         );
+        if kind == Kind::Spiking {
+            let act: Vec<String> = r
+                .layer_activity
+                .iter()
+                .map(|(l, a)| format!("{l} {:.2}%", 100.0 * a))
+                .collect();
+            println!("  spike activity: {}", act.join(", "));
+        }
     }
 }

@@ -4,12 +4,15 @@
 //! (random crops to the network's input size, horizontal and vertical flips, optionally
 //! transposition, which with the flips gives the 90° rotations); validation
 //! each epoch; an atomic checkpoint each epoch from which `resume` continues bit for bit
-//! (the shuffling and augmentation of epoch `e` are drawn from `seed` and `e` alone).
+//! (the shuffling and augmentation of epoch `e` are drawn from `seed` and `e` alone);
+//! optionally a second checkpoint, `best`, of the epoch that scored best on validation
+//! (its loss, or its AEE when the validation worlds have ground truth).
 
 use crate::config::{Kind, NetConfig};
 use crate::data::{DataConfig, Sequence, View, batch};
 use crate::error::{Error, Result};
 use crate::model::FlowNet;
+use flow_eval::protocol::EvalConfig;
 use flow_losses::LossConfig;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -56,9 +59,27 @@ pub struct TrainConfig {
     pub activity: f32,
     /// At most this many batches per epoch (all samples when absent).
     pub batches_per_epoch: Option<usize>,
-    /// At most this many validation samples.
+    /// At most this many validation samples (per validation sequence for `val-aee`).
     pub val_samples: usize,
     pub threads: usize,
+    /// Which epoch's weights the `best` checkpoint keeps, beside the last epoch's.
+    #[serde(default)]
+    pub select: Select,
+}
+
+/// The validation score that picks the `best` checkpoint (lowest wins).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Select {
+    /// No `best` checkpoint: the last epoch is the network (the paper's protocol).
+    #[default]
+    Last,
+    /// The validation loss (photometric + smoothness, no ground truth needed).
+    ValLoss,
+    /// The AEE on the validation sequences (their ground truth; whole frames, the
+    /// dense engine, the evaluation protocol of `spikeflow eval`). The validation worlds
+    /// must not be test suites, or the test score picks the network.
+    ValAee,
 }
 
 fn default_gamma() -> f32 {
@@ -94,6 +115,7 @@ impl TrainConfig {
             batches_per_epoch: None,
             val_samples: 64,
             threads: 2,
+            select: Select::Last,
         }
     }
     pub fn loss(&self) -> LossConfig {
@@ -117,6 +139,9 @@ pub struct EpochLog {
     pub train_photometric: f64,
     pub train_smoothness: f64,
     pub val_loss: f64,
+    /// AEE on the validation sequences (computed with `select = "val-aee"`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub val_aee: Option<f64>,
     pub samples: usize,
     pub samples_per_s: f64,
     pub seconds: f64,
@@ -198,8 +223,8 @@ fn value(tape: &Tape, v: Var) -> f64 {
 }
 
 /// The samples that have at least one slice, as (sequence, sample) indices.
-fn usable(seqs: &[Sequence]) -> Vec<(usize, usize)> {
-    seqs.iter()
+fn usable<'a>(seqs: impl IntoIterator<Item = &'a Sequence>) -> Vec<(usize, usize)> {
+    seqs.into_iter()
         .enumerate()
         .flat_map(|(i, s)| {
             s.samples
@@ -245,6 +270,11 @@ fn centre_view(seq: &Sequence, cfg: &TrainConfig) -> View {
 /// Paths of a run's outputs in `dir`.
 pub fn checkpoint_stem(dir: &Path) -> PathBuf {
     dir.join("checkpoint")
+}
+
+/// Path stem of the `best` checkpoint of a run folder (see [`Select`]).
+pub fn best_stem(dir: &Path) -> PathBuf {
+    dir.join("best")
 }
 
 impl Trainer {
@@ -353,8 +383,8 @@ impl Trainer {
     }
 
     /// Mean loss over (at most `val_samples`) centred validation views, no gradients.
-    pub fn validate(&self, seqs: &[Sequence]) -> Result<f64> {
-        let idx = usable(seqs);
+    pub fn validate(&self, seqs: &[(Sequence, EvalConfig)]) -> Result<f64> {
+        let idx = usable(seqs.iter().map(|p| &p.0));
         let take = idx.len().min(self.config.val_samples);
         if take == 0 {
             return Ok(f64::NAN);
@@ -367,11 +397,8 @@ impl Trainer {
             let items: Vec<_> = chunk
                 .iter()
                 .map(|&(i, j)| {
-                    (
-                        &seqs[i],
-                        &seqs[i].samples[j],
-                        centre_view(&seqs[i], &self.config),
-                    )
+                    let seq = &seqs[i].0;
+                    (seq, &seq.samples[j], centre_view(seq, &self.config))
                 })
                 .collect();
             let mut tape = Tape::no_grad().with_threads(self.config.threads);
@@ -391,19 +418,58 @@ impl Trainer {
         Ok(sum / n.max(1) as f64)
     }
 
+    /// AEE over (at most `val_samples` evenly spread) frame pairs of each validation
+    /// sequence, whole frames, with its protocol; `None` when none has ground truth.
+    pub fn validate_aee(&self, seqs: &[(Sequence, EvalConfig)]) -> Result<Option<f64>> {
+        let (mut sum, mut n) = (0.0, 0usize);
+        for (seq, protocol) in seqs {
+            let r = crate::eval::evaluate(
+                &self.net,
+                seq,
+                crate::eval::Engine::Dense,
+                protocol,
+                Some(self.config.val_samples),
+                false,
+            )?;
+            if let Some(m) = r.metrics {
+                sum += m.aee * m.windows as f64;
+                n += m.windows;
+            }
+        }
+        Ok((n > 0).then(|| sum / n as f64))
+    }
+
+    /// The `select` score of a log line.
+    fn score(&self, l: &EpochLog) -> Option<f64> {
+        match self.config.select {
+            Select::Last => None,
+            Select::ValLoss => Some(l.val_loss),
+            Select::ValAee => l.val_aee,
+        }
+        .filter(|v| v.is_finite())
+    }
+
     /// Trains up to `config.epochs`, checkpointing into `dir` after each epoch and
-    /// writing `train_log.csv`, `train_log.json` and `loss.png` there.
+    /// writing `train_log.csv`, `train_log.json` and `loss.png` there; with `select`,
+    /// also `best.*` whenever an epoch beats the earlier ones on validation.
     pub fn train(
         &mut self,
         train: &[Sequence],
-        val: &[Sequence],
+        val: &[(Sequence, EvalConfig)],
         dir: &Path,
         progress: bool,
     ) -> Result<()> {
-        let idx = usable(train);
+        let idx = usable(train.iter());
         if idx.is_empty() {
             return Err(Error::Data("no training sample has events".into()));
         }
+        if self.config.select == Select::ValAee && !val.iter().any(|(s, _)| !s.gt.is_empty()) {
+            return Err(Error::Config(format!(
+                "select = \"val-aee\" needs validation sequences with ground truth; {:?} have none",
+                self.config.val
+            )));
+        }
+
         let b = self.config.batch;
         while self.epoch < self.config.epochs {
             self.adam.set_lr(self.config.lr_at(self.epoch));
@@ -458,6 +524,10 @@ impl Trainer {
             bar.finish_and_clear();
             let train_secs = start.elapsed().as_secs_f64();
             let val_loss = self.validate(val)?;
+            let val_aee = match self.config.select {
+                Select::ValAee => self.validate_aee(val)?,
+                _ => None,
+            };
             let d = n.max(1) as f64;
             self.epoch += 1;
             let line = EpochLog {
@@ -466,23 +536,43 @@ impl Trainer {
                 train_photometric: photo / d,
                 train_smoothness: smooth / d,
                 val_loss,
+                val_aee,
                 samples: n,
                 samples_per_s: n as f64 / train_secs.max(1e-9),
                 seconds: start.elapsed().as_secs_f64(),
             };
             if progress {
                 eprintln!(
-                    "epoch {}: train loss {:.4} (photometric {:.4}, smoothness {:.4}), validation {:.4}, {:.2} samples/s",
+                    "epoch {}: train loss {:.4} (photometric {:.4}, smoothness {:.4}), validation {:.4}{}, {:.2} samples/s",
                     line.epoch,
                     line.train_loss,
                     line.train_photometric,
                     line.train_smoothness,
                     line.val_loss,
+                    line.val_aee
+                        .map_or(String::new(), |a| format!(" (AEE {a:.3})")),
                     line.samples_per_s
                 );
             }
+            let best_before = self
+                .log
+                .iter()
+                .filter_map(|l| self.score(l))
+                .fold(f64::INFINITY, f64::min);
             self.log.push(line);
             self.save(&checkpoint_stem(dir))?;
+            if let Some(s) = self.score(&line)
+                && s < best_before
+            {
+                self.save(&best_stem(dir))?;
+                if progress {
+                    eprintln!(
+                        "epoch {}: best on validation so far ({s:.4}), saved {}",
+                        line.epoch,
+                        best_stem(dir).display()
+                    );
+                }
+            }
             self.write_log(dir)?;
         }
         Ok(())
@@ -491,16 +581,17 @@ impl Trainer {
     /// `train_log.csv`, `train_log.json` and the loss curve `loss.png`, atomically.
     pub fn write_log(&self, dir: &Path) -> Result<()> {
         let mut csv = String::from(
-            "epoch,train_loss,train_photometric,train_smoothness,val_loss,samples,samples_per_s,seconds\n",
+            "epoch,train_loss,train_photometric,train_smoothness,val_loss,val_aee,samples,samples_per_s,seconds\n",
         );
         for l in &self.log {
             csv += &format!(
-                "{},{},{},{},{},{},{},{}\n",
+                "{},{},{},{},{},{},{},{},{}\n",
                 l.epoch,
                 l.train_loss,
                 l.train_photometric,
                 l.train_smoothness,
                 l.val_loss,
+                l.val_aee.map_or(String::new(), |a| a.to_string()),
                 l.samples,
                 l.samples_per_s,
                 l.seconds

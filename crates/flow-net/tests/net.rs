@@ -4,8 +4,8 @@
 
 use dvs_events::{Recording, Resolution};
 use flow_net::data::{DataConfig, Sequence, Slicing, View};
-use flow_net::eval::{Engine, Predictor};
-use flow_net::train::{TrainConfig, Trainer};
+use flow_net::eval::{Engine, Predictor, protocol_for};
+use flow_net::train::{Select, TrainConfig, Trainer, best_stem};
 use flow_net::{FlowNet, Kind, NetConfig};
 use lif_core::Reset;
 
@@ -292,6 +292,7 @@ fn train_config() -> TrainConfig {
 fn training_resumes_bit_for_bit_and_writes_its_log() {
     let rec = recording(12, 0.25);
     let seqs = vec![Sequence::from_recording("t", &rec, DataConfig::default()).unwrap()];
+    let val = [(seqs[0].clone(), protocol_for("synthetic", "t", 1))];
     let d = tempfile::tempdir().unwrap();
     // With a learning-rate milestone after the first epoch: the resumed run must decay too.
     let decayed = TrainConfig {
@@ -302,11 +303,11 @@ fn training_resumes_bit_for_bit_and_writes_its_log() {
     assert_eq!(decayed.lr_at(0), decayed.lr);
     assert_eq!(decayed.lr_at(1), decayed.lr * 0.1);
     let mut straight = Trainer::new(decayed.clone()).unwrap();
-    straight.train(&seqs, &seqs, d.path(), false).unwrap();
+    straight.train(&seqs, &val, d.path(), false).unwrap();
     assert_eq!(straight.adam.lr, decayed.lr * 0.1);
     let mut constant = Trainer::new(train_config()).unwrap();
     constant
-        .train(&seqs, &seqs, tempfile::tempdir().unwrap().path(), false)
+        .train(&seqs, &val, tempfile::tempdir().unwrap().path(), false)
         .unwrap();
     assert_ne!(
         constant.net.params, straight.net.params,
@@ -318,11 +319,11 @@ fn training_resumes_bit_for_bit_and_writes_its_log() {
     })
     .unwrap();
     let d2 = tempfile::tempdir().unwrap();
-    first.train(&seqs, &seqs, d2.path(), false).unwrap();
+    first.train(&seqs, &val, d2.path(), false).unwrap();
     let mut resumed = Trainer::resume(&flow_net::train::checkpoint_stem(d2.path())).unwrap();
     assert_eq!(resumed.epoch, 1);
     resumed.config.epochs = 2;
-    resumed.train(&seqs, &seqs, d2.path(), false).unwrap();
+    resumed.train(&seqs, &val, d2.path(), false).unwrap();
     assert_eq!(resumed.net.params, straight.net.params);
     assert_eq!(resumed.log.len(), 2);
     assert_eq!(resumed.log[1].train_loss, straight.log[1].train_loss);
@@ -568,7 +569,66 @@ fn every_committed_training_config_parses_and_builds_its_network() {
             .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         assert_eq!(flow.len(), 2 * h * w);
         assert!(flow.iter().all(|v| *v == 0.0), "{}", path.display());
+        // Every dataset it names is known, and a config that picks its epoch on
+        // validation does not validate on a test suite.
+        let m = flow_net::datasets::Manifest::repository().unwrap();
+        for name in cfg.train.iter().chain(&cfg.val) {
+            let d = m
+                .get(name)
+                .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            let picks = cfg.select != Select::Last && cfg.val.contains(name);
+            assert!(
+                !(picks && d.role.as_deref() == Some("test")),
+                "{}: selects on the test suite {name}",
+                path.display()
+            );
+        }
         seen += 1;
     }
     assert!(seen >= 3, "configs/ holds {seen} configurations");
+}
+
+#[test]
+fn the_best_checkpoint_is_the_epoch_with_the_lowest_validation_aee() {
+    let rec = recording(12, 0.25);
+    let seq = Sequence::from_recording("t", &rec, DataConfig::default()).unwrap();
+    assert!(!seq.gt.is_empty());
+    let val = [(seq.clone(), protocol_for("synthetic", "t", 1))];
+    let seqs = vec![seq];
+    let cfg = TrainConfig {
+        epochs: 4,
+        lr: 0.3,
+        select: Select::ValAee,
+        ..train_config()
+    };
+    let d = tempfile::tempdir().unwrap();
+    let mut t = Trainer::new(cfg.clone()).unwrap();
+    t.train(&seqs, &val, d.path(), false).unwrap();
+    let aee: Vec<f64> = t.log.iter().map(|l| l.val_aee.unwrap()).collect();
+    let best = (0..aee.len())
+        .min_by(|&a, &b| aee[a].total_cmp(&aee[b]))
+        .unwrap();
+    // A rate this high makes the later epochs worse, so `best` is not the last epoch.
+    assert!(best + 1 < aee.len(), "val AEE per epoch {aee:?}");
+    let kept = Trainer::resume(&best_stem(d.path())).unwrap();
+    assert_eq!(kept.epoch, best + 1, "val AEE per epoch {aee:?}");
+    assert_eq!(kept.log.last().unwrap().val_aee, Some(aee[best]));
+    // The kept weights score what the log says they scored.
+    assert_eq!(kept.validate_aee(&val).unwrap(), Some(aee[best]));
+    let csv = std::fs::read_to_string(d.path().join("train_log.csv")).unwrap();
+    assert!(csv.lines().next().unwrap().contains("val_aee"));
+
+    // Without a selection there is no `best`; without ground truth `val-aee` is refused.
+    let d2 = tempfile::tempdir().unwrap();
+    let mut plain = Trainer::new(train_config()).unwrap();
+    plain.train(&seqs, &val, d2.path(), false).unwrap();
+    assert!(!best_stem(d2.path()).with_extension("toml").exists());
+    assert!(plain.log.iter().all(|l| l.val_aee.is_none()));
+    let mut blind = val[0].clone();
+    blind.0.gt.clear();
+    let err = Trainer::new(cfg)
+        .unwrap()
+        .train(&seqs, &[blind], d2.path(), false)
+        .unwrap_err();
+    assert!(err.to_string().contains("ground truth"), "{err}");
 }
