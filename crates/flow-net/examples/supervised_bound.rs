@@ -6,7 +6,7 @@
 //!
 //! `cargo run --release -p flow-net --example supervised_bound -- KIND STEPS TRAIN,...
 //! TEST,... [tau=F] [head_decay=F] [bins=N] [lr=F] [reset=paper|hard|soft] [surrogate=F]
-//! [gain=F] [threads=N]`
+//! [gain=F] [flow_gain=F] [threads=N]`
 //! e.g. `... -- analog 2000 sim-random-train1,sim-indoor_flying-train sim-indoor_flying1`.
 //! KIND is `analog` (one slice per frame interval), `spiking` (adaptive slices) or
 //! `spiking-per-frame` (one slice per frame interval, 1 ms steps); `tau` the membrane decay
@@ -14,9 +14,12 @@
 //! (`NetConfig::head_decay`, default none), `bins` the input's temporal bins per
 //! polarity (`NetConfig::input_bins`, default 1: plain ON/OFF spikes, the count image);
 //! `lr` Adam's learning rate (default 1e-3), `reset`, `surrogate` (its width) and `gain`
-//! (`init_gain`) the spiking layers' options, `threads` the tape's (default 2); views are
-//! random 64 x 64 crops without flips, batch 8, seed 1. Prints the mean L1 of each 100
-//! steps and, per test suite, the AEE and each layer's spike activity.
+//! (`init_gain`) the spiking layers' options, `flow_gain` the head's output factor,
+//! `threads` the tape's (default 2); views are random 64 x 64 crops without flips, batch
+//! 8, seed 1. Prints the mean L1 of each 100 steps (and zero flow's on the same
+//! batches), each layer's gradient relative to its weights every 100 steps, and per test
+//! suite the AEE, the AEE of the training GT's median flow as a constant (what a
+//! network that learnt no motion predicts) and each layer's spike activity.
 #![allow(clippy::unwrap_used)]
 
 use flow_net::config::{Kind, NetConfig};
@@ -49,7 +52,7 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let usage = || -> ! {
         eprintln!(
-            "usage: supervised_bound analog|spiking|spiking-per-frame STEPS TRAIN,... TEST,... [tau=F] [head_decay=F] [bins=N] [lr=F] [reset=paper|hard|soft] [surrogate=F] [gain=F] [threads=N]"
+            "usage: supervised_bound analog|spiking|spiking-per-frame STEPS TRAIN,... TEST,... [tau=F] [head_decay=F] [bins=N] [lr=F] [reset=paper|hard|soft] [surrogate=F] [gain=F] [flow_gain=F] [threads=N]"
         );
         std::process::exit(2);
     };
@@ -75,6 +78,7 @@ fn main() {
             }
             Some(("surrogate", v)) => net_cfg.surrogate_width = v.parse().unwrap(),
             Some(("gain", v)) => net_cfg.init_gain = v.parse().unwrap(),
+            Some(("flow_gain", v)) => net_cfg.flow_gain = v.parse().unwrap(),
             Some(("threads", v)) => threads = v.parse().unwrap(),
             _ => usage(),
         }
@@ -109,7 +113,10 @@ fn main() {
     let mut adam = Adam::new(&net.params, lr);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let start = std::time::Instant::now();
-    let mut window = 0f64;
+    let (mut window, mut window_zero) = (0f64, 0f64);
+    // A sample of the training GT, for its median flow: the constant that minimises the
+    // L1 loss, what a network that learnt no motion would predict.
+    let mut seen_gt: [Vec<f32>; 2] = [Vec::new(), Vec::new()];
     for step in 0..steps {
         let (mut items, mut gt) = (Vec::new(), Vec::new());
         while items.len() < 8 {
@@ -136,6 +143,10 @@ fn main() {
         let (_, flow) = flow_net::train::batch_loss(&net, &mut tape, &vars, &items, &loss, 0.0)
             .unwrap()
             .unwrap();
+        window_zero += gt.iter().map(|v| f64::from(v.abs())).sum::<f64>() / gt.len() as f64;
+        for (i, c) in gt.chunks(h * w).enumerate() {
+            seen_gt[i % 2].extend(c.iter().step_by(16));
+        }
         let g = tape.leaf(Tensor::new(&[8, 2, h, w], gt).unwrap(), false);
         let d = tape.sub(flow, g).unwrap();
         let a = tape.abs(d);
@@ -143,11 +154,36 @@ fn main() {
         let l1 = tape.scale(s, 1.0 / (8 * 2 * h * w) as f32);
         let value = tape.value(l1).data()[0];
         let grads = tape.backward(l1).unwrap();
+        if step % 100 == 0 {
+            // How far a step moves each layer: a layer whose gradient is orders of
+            // magnitude below the others' does not learn.
+            let norm = |t: &Tensor| {
+                t.data()
+                    .iter()
+                    .map(|x| f64::from(x * x))
+                    .sum::<f64>()
+                    .sqrt()
+            };
+            let rel: Vec<String> = flow_net::model::LAYER_NAMES
+                .iter()
+                .zip(&vars)
+                .map(|(n, v)| {
+                    let g = grads.get(*v).map_or(0.0, norm);
+                    format!("{n} {:.1e}", g / norm(tape.value(*v)).max(1e-30))
+                })
+                .collect();
+            println!("step {step}: |grad| / |weight|: {}", rel.join(", "));
+        }
         adam.update(&mut net.params, &vars, &grads).unwrap();
         window += f64::from(value);
         if (step + 1) % 100 == 0 {
-            println!("steps {}-{step}: mean L1 {:.4}", step - 99, window / 100.0);
-            window = 0.0;
+            println!(
+                "steps {}-{step}: mean L1 {:.4} (zero flow {:.4})",
+                step - 99,
+                window / 100.0,
+                window_zero / 100.0
+            );
+            (window, window_zero) = (0.0, 0.0);
         }
     }
     println!(
@@ -160,6 +196,29 @@ fn main() {
         println!(
             "{}: supervised {kind:?} AEE {:.3} against zero flow's {:.3} ({} frame pairs)",
             seq.name, a.aee, z.aee, a.windows
+        );
+        let median = |v: &[f32]| {
+            let mut v = v.to_vec();
+            v.sort_by(f32::total_cmp);
+            v.get(v.len() / 2).copied().unwrap_or(0.0)
+        };
+        let (cu, cv) = (median(&seen_gt[0]), median(&seen_gt[1]));
+        let constant = flow_net::eval::score(
+            &seq,
+            &protocol,
+            &flow_net::eval::chosen(&seq, None),
+            false,
+            |_| {
+                let plane = seq.height * seq.width;
+                let mut f = vec![cu; 2 * plane];
+                f[plane..].fill(cv);
+                Ok(f)
+            },
+        )
+        .unwrap();
+        println!(
+            "  the training GT's median flow ({cu:.3}, {cv:.3}) everywhere: AEE {:.3}",
+            constant.metrics.unwrap().aee
         );
         if kind == Kind::Spiking {
             let act: Vec<String> = r
