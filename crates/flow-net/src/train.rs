@@ -464,12 +464,11 @@ impl Trainer {
             return Err(Error::Data("no training sample has events".into()));
         }
         if self.config.select == Select::ValAee && !val.iter().any(|(s, _)| !s.gt.is_empty()) {
+            let names: Vec<&str> = val.iter().map(|(s, _)| s.name.as_str()).collect();
             return Err(Error::Config(format!(
-                "select = \"val-aee\" needs validation sequences with ground truth; {:?} have none",
-                self.config.val
+                "select = \"val-aee\" needs validation sequences with ground truth; {names:?} have none"
             )));
         }
-
         let b = self.config.batch;
         while self.epoch < self.config.epochs {
             self.adam.set_lr(self.config.lr_at(self.epoch));
@@ -560,7 +559,8 @@ impl Trainer {
                 .filter_map(|l| self.score(l))
                 .fold(f64::INFINITY, f64::min);
             self.log.push(line);
-            self.save(&checkpoint_stem(dir))?;
+            // `best` before the last checkpoint: a run stopped between the two redoes
+            // this epoch on resume (the same weights) and writes `best` again.
             if let Some(s) = self.score(&line)
                 && s < best_before
             {
@@ -573,6 +573,7 @@ impl Trainer {
                     );
                 }
             }
+            self.save(&checkpoint_stem(dir))?;
             self.write_log(dir)?;
         }
         Ok(())

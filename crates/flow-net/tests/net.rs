@@ -618,6 +618,23 @@ fn the_best_checkpoint_is_the_epoch_with_the_lowest_validation_aee() {
     let csv = std::fs::read_to_string(d.path().join("train_log.csv")).unwrap();
     assert!(csv.lines().next().unwrap().contains("val_aee"));
 
+    // By validation loss, the epoch with the lowest loss (here the last: the loss falls
+    // while the AEE above rises).
+    let d3 = tempfile::tempdir().unwrap();
+    let mut by_loss = Trainer::new(TrainConfig {
+        select: Select::ValLoss,
+        ..cfg.clone()
+    })
+    .unwrap();
+    by_loss.train(&seqs, &val, d3.path(), false).unwrap();
+    let loss: Vec<f64> = by_loss.log.iter().map(|l| l.val_loss).collect();
+    let lowest = (0..loss.len())
+        .min_by(|&a, &b| loss[a].total_cmp(&loss[b]))
+        .unwrap();
+    let kept = Trainer::resume(&best_stem(d3.path())).unwrap();
+    assert_eq!(kept.epoch, lowest + 1, "val loss per epoch {loss:?}");
+    assert!(by_loss.log.iter().all(|l| l.val_aee.is_none()));
+
     // Without a selection there is no `best`; without ground truth `val-aee` is refused.
     let d2 = tempfile::tempdir().unwrap();
     let mut plain = Trainer::new(train_config()).unwrap();
