@@ -6,7 +6,7 @@
 //!
 //! `cargo run --release -p flow-net --example supervised_bound -- KIND STEPS TRAIN,...
 //! TEST,... [tau=F] [head_decay=F] [bins=N] [lr=F] [reset=paper|hard|soft] [surrogate=F]
-//! [gain=F] [flow_gain=F] [threads=N]`
+//! [gain=F] [flow_gain=F] [bin_us=N] [threads=N]`
 //! e.g. `... -- analog 2000 sim-random-train1,sim-indoor_flying-train sim-indoor_flying1`.
 //! KIND is `analog` (one slice per frame interval), `spiking` (adaptive slices) or
 //! `spiking-per-frame` (one slice per frame interval, 1 ms steps); `tau` the membrane decay
@@ -15,11 +15,12 @@
 //! polarity (`NetConfig::input_bins`, default 1: plain ON/OFF spikes, the count image);
 //! `lr` Adam's learning rate (default 1e-3), `reset`, `surrogate` (its width) and `gain`
 //! (`init_gain`) the spiking layers' options, `flow_gain` the head's output factor,
-//! `threads` the tape's (default 2); views are random 64 x 64 crops without flips, batch
-//! 8, seed 1. Prints the mean L1 of each 100 steps (and zero flow's on the same
-//! batches), each layer's gradient relative to its weights every 100 steps, and per test
-//! suite the AEE, the AEE of the training GT's median flow as a constant (what a
-//! network that learnt no motion predicts) and each layer's spike activity.
+//! `bin_us` the spike tensor's time step (default 1000 µs), `threads` the tape's (default
+//! 2); views are random 64 x 64 crops without flips, batch 8, seed 1. Prints the mean L1
+//! of each 100 steps (and zero flow's on the same batches), each layer's gradient
+//! relative to its weights every 100 steps, and per test suite the AEE, the AEE of the
+//! training GT's median flow as a constant (what a network that learnt no motion
+//! predicts) and each layer's spike activity.
 #![allow(clippy::unwrap_used)]
 
 use flow_net::config::{Kind, NetConfig};
@@ -52,7 +53,7 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let usage = || -> ! {
         eprintln!(
-            "usage: supervised_bound analog|spiking|spiking-per-frame STEPS TRAIN,... TEST,... [tau=F] [head_decay=F] [bins=N] [lr=F] [reset=paper|hard|soft] [surrogate=F] [gain=F] [flow_gain=F] [threads=N]"
+            "usage: supervised_bound analog|spiking|spiking-per-frame STEPS TRAIN,... TEST,... [tau=F] [head_decay=F] [bins=N] [lr=F] [reset=paper|hard|soft] [surrogate=F] [gain=F] [flow_gain=F] [bin_us=N] [threads=N]"
         );
         std::process::exit(2);
     };
@@ -79,6 +80,7 @@ fn main() {
             Some(("surrogate", v)) => net_cfg.surrogate_width = v.parse().unwrap(),
             Some(("gain", v)) => net_cfg.init_gain = v.parse().unwrap(),
             Some(("flow_gain", v)) => net_cfg.flow_gain = v.parse().unwrap(),
+            Some(("bin_us", v)) => net_cfg.bin_us = v.parse().unwrap(),
             Some(("threads", v)) => threads = v.parse().unwrap(),
             _ => usage(),
         }
@@ -98,6 +100,7 @@ fn main() {
         } else {
             Slicing::Adaptive
         },
+        bin_us: net_cfg.bin_us,
         ..DataConfig::default()
     };
     let load = |names: &str| -> Vec<_> {
