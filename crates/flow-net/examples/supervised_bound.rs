@@ -158,8 +158,8 @@ fn main() {
         let value = tape.value(l1).data()[0];
         let grads = tape.backward(l1).unwrap();
         if step % 100 == 0 {
-            // How far a step moves each layer: a layer whose gradient is orders of
-            // magnitude below the others' does not learn.
+            // How steep the loss is in each layer, against the layer's scale (Adam
+            // normalises its steps, so this is not how far a step moves the weights).
             let norm = |t: &Tensor| {
                 t.data()
                     .iter()
@@ -193,6 +193,12 @@ fn main() {
         "{steps} steps of batch 8 in {:.0} s",
         start.elapsed().as_secs_f64()
     );
+    let median = |v: &mut Vec<f32>| {
+        v.sort_by(f32::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(0.0)
+    };
+    let [mut su, mut sv] = seen_gt;
+    let (cu, cv) = (median(&mut su), median(&mut sv));
     for (seq, protocol) in load(test) {
         let r = evaluate(&net, &seq, Engine::Dense, &protocol, None, false).unwrap();
         let (a, z) = (r.metrics.unwrap(), r.zero_flow.unwrap());
@@ -200,12 +206,6 @@ fn main() {
             "{}: supervised {kind:?} AEE {:.3} against zero flow's {:.3} ({} frame pairs)",
             seq.name, a.aee, z.aee, a.windows
         );
-        let median = |v: &[f32]| {
-            let mut v = v.to_vec();
-            v.sort_by(f32::total_cmp);
-            v.get(v.len() / 2).copied().unwrap_or(0.0)
-        };
-        let (cu, cv) = (median(&seen_gt[0]), median(&seen_gt[1]));
         let constant = flow_net::eval::score(
             &seq,
             &protocol,
