@@ -71,18 +71,14 @@ pub fn train_or_load(
         println!("{}: finished checkpoint, not retrained", dir.display());
         return Ok(t.net);
     }
-    let load = |names: &[String]| -> Result<Vec<Sequence>> {
+    let load = |names: &[String]| -> Result<Vec<_>> {
         names
             .iter()
-            .map(|n| Ok(datasets::sequence(m, n, data_dir, cfg.data)?.0))
+            .map(|n| Ok(datasets::sequence(m, n, data_dir, cfg.data)?))
             .collect()
     };
-    let train = load(&cfg.train)?;
-    let val = cfg
-        .val
-        .iter()
-        .map(|n| Ok(datasets::sequence(m, n, data_dir, cfg.data)?))
-        .collect::<Result<Vec<_>>>()?;
+    let train: Vec<Sequence> = load(&cfg.train)?.into_iter().map(|s| s.0).collect();
+    let val = load(&cfg.val)?;
     let mut t = Trainer::new(cfg.clone())?;
     let start = Instant::now();
     t.train(&train, &val, dir, true)?;

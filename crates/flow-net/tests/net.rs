@@ -549,6 +549,7 @@ fn the_shipped_network_infers_the_same_flow_dense_and_event_driven() {
 #[test]
 fn every_committed_training_config_parses_and_builds_its_network() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+    let m = flow_net::datasets::Manifest::repository().unwrap();
     let mut seen = 0;
     for entry in std::fs::read_dir(&dir).unwrap() {
         let path = entry.unwrap().path();
@@ -571,7 +572,6 @@ fn every_committed_training_config_parses_and_builds_its_network() {
         assert!(flow.iter().all(|v| *v == 0.0), "{}", path.display());
         // Every dataset it names is known, and a config that picks its epoch on
         // validation does not validate on a test suite.
-        let m = flow_net::datasets::Manifest::repository().unwrap();
         for name in cfg.train.iter().chain(&cfg.val) {
             let d = m
                 .get(name)
