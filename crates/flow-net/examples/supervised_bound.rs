@@ -6,7 +6,7 @@
 //!
 //! `cargo run --release -p flow-net --example supervised_bound -- KIND STEPS TRAIN,...
 //! TEST,... [tau=F] [head_decay=F] [bins=N] [lr=F] [reset=paper|hard|soft] [surrogate=F]
-//! [gain=F] [flow_gain=F] [bin_us=N] [threads=N]`
+//! [gain=F] [flow_gain=F] [bin_us=N] [threads=N] [calibrate=RATE] [widths=A,B,C,D] [mask=events]`
 //! e.g. `... -- analog 2000 sim-random-train1,sim-indoor_flying-train sim-indoor_flying1`.
 //! KIND is `analog` (one slice per frame interval), `spiking` (adaptive slices) or
 //! `spiking-per-frame` (one slice per frame interval, 1 ms steps); `tau` the membrane decay
@@ -16,7 +16,10 @@
 //! `lr` Adam's learning rate (default 1e-3), `reset`, `surrogate` (its width) and `gain`
 //! (`init_gain`) the spiking layers' options, `flow_gain` the head's output factor,
 //! `bin_us` the spike tensor's time step (default 1000 µs), `threads` the tape's (default
-//! 2); views are random 64 x 64 crops without flips, batch 8, seed 1. Prints the mean L1
+//! 2), `calibrate` the spiking layers' activity after [`FlowNet::calibrate`] on the
+//! first batch (one rate for all, or eight comma-separated with `-` for a layer left
+//! alone; default none: `init_gain` alone), `widths` the encoder's, `mask=events` the L1
+//! on the pixels with events only (what the AEE scores); views are random 64 x 64 crops without flips, batch 8, seed 1. Prints the mean L1
 //! of each 100 steps (and zero flow's on the same batches), each layer's gradient
 //! relative to its weights every 100 steps, and per test suite the AEE, the AEE of the
 //! training GT's median flow as a constant (what a network that learnt no motion
@@ -53,7 +56,7 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let usage = || -> ! {
         eprintln!(
-            "usage: supervised_bound analog|spiking|spiking-per-frame STEPS TRAIN,... TEST,... [tau=F] [head_decay=F] [bins=N] [lr=F] [reset=paper|hard|soft] [surrogate=F] [gain=F] [flow_gain=F] [bin_us=N] [threads=N]"
+            "usage: supervised_bound analog|spiking|spiking-per-frame STEPS TRAIN,... TEST,... [tau=F] [head_decay=F] [bins=N] [lr=F] [reset=paper|hard|soft] [surrogate=F] [gain=F] [flow_gain=F] [bin_us=N] [threads=N] [calibrate=RATE] [widths=A,B,C,D] [mask=events]"
         );
         std::process::exit(2);
     };
@@ -62,7 +65,8 @@ fn main() {
     };
     let small = NetConfig::small();
     let mut net_cfg = small.clone();
-    let (mut lr, mut threads) = (1e-3, 2);
+    let (mut lr, mut threads, mut calibrate, mut masked) =
+        (1e-3, 2, None::<Vec<Option<f64>>>, false);
     for o in options {
         match o.split_once('=') {
             Some(("tau", v)) => net_cfg.tau = v.parse().unwrap(),
@@ -82,6 +86,15 @@ fn main() {
             Some(("flow_gain", v)) => net_cfg.flow_gain = v.parse().unwrap(),
             Some(("bin_us", v)) => net_cfg.bin_us = v.parse().unwrap(),
             Some(("threads", v)) => threads = v.parse().unwrap(),
+            Some(("mask", "events")) => masked = true,
+            Some(("calibrate", v)) => {
+                let t: Vec<Option<f64>> = v.split(',').map(|x| x.parse().ok()).collect();
+                calibrate = Some(if t.len() == 1 { vec![t[0]; 8] } else { t });
+            }
+            Some(("widths", v)) => {
+                let w: Vec<usize> = v.split(',').map(|x| x.parse().unwrap()).collect();
+                net_cfg.widths = w.try_into().unwrap_or_else(|_| usage());
+            }
             _ => usage(),
         }
     }
@@ -140,21 +153,58 @@ fn main() {
                 gt.extend(g);
             }
         }
+        if let Some(target) = calibrate.take() {
+            let (slots, _, _) = flow_net::data::batch(&items);
+            let slot = &slots[0];
+            let x = net
+                .input(&slot.spikes, slot.steps, &slot.lengths, h, w)
+                .unwrap();
+            let f = net.calibrate(&x, slot.steps, &target).unwrap();
+            let f: Vec<String> = f.iter().map(|v| format!("{v:.3}")).collect();
+            println!(
+                "calibrated to {target:?} activity: weight factors {}",
+                f.join(", ")
+            );
+        }
         let mut tape = Tape::new().with_threads(threads);
         let vars = net.params.bind(&mut tape);
         let loss = flow_losses::LossConfig::default();
         let (_, flow) = flow_net::train::batch_loss(&net, &mut tape, &vars, &items, &loss, 0.0)
             .unwrap()
             .unwrap();
-        window_zero += gt.iter().map(|v| f64::from(v.abs())).sum::<f64>() / gt.len() as f64;
         for (i, c) in gt.chunks(h * w).enumerate() {
             seen_gt[i % 2].extend(c.iter().step_by(16));
         }
+        // With `mask=events`, the L1 counts only pixels where the sample has events, as
+        // the evaluation's AEE does (MVSEC's event mask).
+        let mask = if masked {
+            let plane = 2 * h * w;
+            let mut m = vec![0f32; 8 * plane];
+            for slot in flow_net::data::batch(&items).0 {
+                for (i, _) in slot.spikes.iter().enumerate().filter(|x| *x.1 != 0.0) {
+                    let (bi, p) = ((i / plane) % 8, (i % plane) % (h * w));
+                    m[bi * plane + p] = 1.0;
+                    m[bi * plane + h * w + p] = 1.0;
+                }
+            }
+            m
+        } else {
+            vec![1f32; gt.len()]
+        };
+        let kept = mask.iter().sum::<f32>().max(1.0);
+        window_zero += gt
+            .iter()
+            .zip(&mask)
+            .map(|(v, m)| f64::from(v.abs() * m))
+            .sum::<f64>()
+            / f64::from(kept);
         let g = tape.leaf(Tensor::new(&[8, 2, h, w], gt).unwrap(), false);
+        let mv = tape.leaf(Tensor::new(&[8, 2, h, w], mask).unwrap(), false);
         let d = tape.sub(flow, g).unwrap();
         let a = tape.abs(d);
+        let a = tape.mul(a, mv).unwrap();
         let s = tape.sum(a);
-        let l1 = tape.scale(s, 1.0 / (8 * 2 * h * w) as f32);
+        let l1 = tape.scale(s, 1.0 / kept);
         let value = tape.value(l1).data()[0];
         let grads = tape.backward(l1).unwrap();
         if step % 100 == 0 {

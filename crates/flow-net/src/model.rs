@@ -328,6 +328,78 @@ impl FlowNet {
         ))
     }
 
+    /// Data-driven initialisation of a spiking network: scales each spiking layer's
+    /// weights, from `enc0` to `dec3` in order, so that its spike activity (share of its
+    /// neurons firing per step) on `input` (`[T N, 2 bins, H, W]`, as
+    /// [`FlowNet::forward`]) is its entry of `targets` (one per spiking layer; `None`
+    /// leaves the layer as it is). A fixed `init_gain` cannot do this: on sparse event
+    /// input the encoder fires almost never while the decoder, which also reads the
+    /// skips, fires at most steps, and both silent and saturated neurons pass no
+    /// surrogate gradient (eq. 16). Each layer's factor is found by bisection in log
+    /// scale within 1/64..8: a layer too sparse to reach its target below 8 times its
+    /// weights stays at 8 (larger factors make each input spike a burst whose membrane
+    /// sits far above threshold, where the surrogate passes no gradient). Returns the factors (1 for a skipped layer); the analog twin is left
+    /// alone (empty).
+    pub fn calibrate(
+        &mut self,
+        input: &stbp_autograd::Tensor,
+        steps: usize,
+        targets: &[Option<f64>],
+    ) -> Result<Vec<f32>> {
+        let spiking_layers = LAYER_NAMES.len() - 1;
+        if targets.len() != spiking_layers
+            || targets.iter().flatten().any(|t| !(*t > 0.0 && *t < 1.0))
+        {
+            return Err(Error::Config(format!(
+                "calibration wants {spiking_layers} target activities in (0, 1) or none, got {targets:?}"
+            )));
+        }
+        if self.config.kind != Kind::Spiking {
+            return Ok(Vec::new());
+        }
+        let shape = input.shape().to_vec();
+        let (h, w) = (shape.get(2).copied(), shape.get(3).copied());
+        let (Some(h), Some(w)) = (h, w) else {
+            return Err(Error::Config(format!(
+                "calibration input must be [T N, C, H, W], got {shape:?}"
+            )));
+        };
+        let layers = self.layers();
+        let mut factors = Vec::with_capacity(spiking_layers);
+        for (i, (l, target)) in layers.iter().zip(targets).enumerate() {
+            let Some(target) = *target else {
+                factors.push(1.0);
+                continue;
+            };
+            let original = self.params.get(i).clone();
+            let neurons = (l.c_out * (h / l.scale) * (w / l.scale)) as f64;
+            let activity_at = |net: &mut FlowNet, log2: f32| -> Result<f64> {
+                let s = log2.exp2();
+                for (p, o) in net.params.data_mut(i).iter_mut().zip(original.data()) {
+                    *p = o * s;
+                }
+                let mut tape = Tape::no_grad();
+                let vars = net.params.bind(&mut tape);
+                let x = tape.leaf(input.clone(), false);
+                let out = net.forward(&mut tape, &vars, x, steps)?;
+                Ok(out.output_spikes[i] / (out.step_samples as f64 * neurons))
+            };
+            let (mut lo, mut hi) = (-6f32, 3f32);
+            for _ in 0..12 {
+                let mid = 0.5 * (lo + hi);
+                if activity_at(self, mid)? < target {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            let best = 0.5 * (lo + hi);
+            activity_at(self, best)?;
+            factors.push(best.exp2());
+        }
+        Ok(factors)
+    }
+
     /// The flow `[2, H, W]` of [`FlowNet::infer_dense`].
     pub fn predict_dense(
         &self,

@@ -649,3 +649,58 @@ fn the_best_checkpoint_is_the_epoch_with_the_lowest_validation_aee() {
         .unwrap_err();
     assert!(err.to_string().contains("ground truth"), "{err}");
 }
+
+#[test]
+fn calibration_brings_every_spiking_layer_to_the_target_activity() {
+    let (steps, h, w) = (12, 32, 32);
+    let x = spikes(steps, h, w, 0.01, 5);
+    let mut net = FlowNet::new(tiny_net(Kind::Spiking), 3).unwrap();
+    let activity = |net: &FlowNet| -> Vec<f64> {
+        let (_, _, out) = net.infer_dense(&x, steps, h, w).unwrap();
+        net.layers()
+            .iter()
+            .zip(out)
+            .map(|(l, s)| s / (steps * l.c_out * (h / l.scale) * (w / l.scale)) as f64)
+            .collect()
+    };
+    let target = 0.05;
+    let before = activity(&net);
+    assert!(
+        before
+            .iter()
+            .any(|a| !(target / 2.0..target * 2.0).contains(a)),
+        "the initial activities {before:?} are already near the target"
+    );
+    let input = net.input(&x, steps, &[steps], h, w).unwrap();
+    let factors = net.calibrate(&input, steps, &[Some(target); 8]).unwrap();
+    assert_eq!(factors.len(), 8);
+    let after = activity(&net);
+    for (l, a) in net.layers().iter().zip(&after) {
+        assert!(
+            (a - target).abs() < 0.25 * target,
+            "{} fires at {a} after calibration, not {target} ({after:?}, factors {factors:?})",
+            l.name
+        );
+    }
+    // The head is not a spiking layer and keeps its weights.
+    let fresh = FlowNet::new(tiny_net(Kind::Spiking), 3).unwrap();
+    assert_eq!(net.params.get(8), fresh.params.get(8));
+    assert!(net.calibrate(&input, steps, &[Some(1.5); 8]).is_err());
+    assert!(net.calibrate(&input, steps, &[Some(target); 7]).is_err());
+    // A layer left out keeps its weights; the others still reach their targets.
+    let mut partial = fresh.clone();
+    let mut targets = [Some(target); 8];
+    targets[0] = None;
+    let f = partial.calibrate(&input, steps, &targets).unwrap();
+    assert_eq!((f[0], partial.params.get(0)), (1.0, fresh.params.get(0)));
+    assert_ne!(partial.params.get(1), fresh.params.get(1));
+    let mut twin = FlowNet::new(tiny_net(Kind::Analog), 3).unwrap();
+    let before = twin.clone();
+    let counts = twin.input(&x, steps, &[steps], h, w).unwrap();
+    assert!(
+        twin.calibrate(&counts, steps, &[Some(target); 8])
+            .unwrap()
+            .is_empty()
+    );
+    assert_eq!(twin, before);
+}

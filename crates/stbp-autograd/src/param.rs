@@ -73,6 +73,10 @@ impl Params {
     pub fn get(&self, i: usize) -> &Tensor {
         &self.values[i]
     }
+    /// The `i`-th parameter's values, to rescale or overwrite in place (its shape stays).
+    pub fn data_mut(&mut self, i: usize) -> &mut [f32] {
+        self.values[i].data_mut()
+    }
     /// Puts every parameter on `tape` as a leaf that requires a gradient.
     pub fn bind(&self, tape: &mut Tape) -> Vec<Var> {
         self.values
