@@ -334,12 +334,12 @@ impl FlowNet {
     /// [`FlowNet::forward`]) is its entry of `targets` (one per spiking layer; `None`
     /// leaves the layer as it is). A fixed `init_gain` cannot do this: on sparse event
     /// input the encoder fires almost never while the decoder, which also reads the
-    /// skips, fires at most steps, and both silent and saturated neurons pass no
-    /// surrogate gradient (eq. 16). Each layer's factor is found by bisection in log
-    /// scale within 1/64..8: a layer too sparse to reach its target below 8 times its
-    /// weights stays at 8 (larger factors make each input spike a burst whose membrane
-    /// sits far above threshold, where the surrogate passes no gradient). Returns the factors (1 for a skipped layer); the analog twin is left
-    /// alone (empty).
+    /// skips, fires at a large share of steps, and both silent and saturated neurons
+    /// pass no surrogate gradient (eq. 16). Each layer's factor is found by bisection in
+    /// log scale within 1/64..8: a layer too sparse to reach its target at 8 times its
+    /// weights stays there (larger factors make each input spike a burst whose membrane
+    /// sits far above threshold, where the surrogate passes no gradient). Returns the
+    /// factors (1 for a layer left alone); the analog twin is left alone (empty).
     pub fn calibrate(
         &mut self,
         input: &stbp_autograd::Tensor,
@@ -382,7 +382,8 @@ impl FlowNet {
                 let vars = net.params.bind(&mut tape);
                 let x = tape.leaf(input.clone(), false);
                 let out = net.forward(&mut tape, &vars, x, steps)?;
-                Ok(out.output_spikes[i] / (out.step_samples as f64 * neurons))
+                Ok(out.output_spikes.get(i).copied().unwrap_or(0.0)
+                    / (out.step_samples as f64 * neurons))
             };
             let (mut lo, mut hi) = (-6f32, 3f32);
             for _ in 0..12 {
