@@ -6,7 +6,8 @@
 //!
 //! `cargo run --release -p flow-net --example supervised_bound -- KIND STEPS TRAIN,...
 //! TEST,... [tau=F] [head_decay=F] [bins=N] [lr=F] [reset=paper|hard|soft] [surrogate=F]
-//! [gain=F] [flow_gain=F] [bin_us=N] [threads=N] [calibrate=RATE] [widths=A,B,C,D] [mask=events]`
+//! [gain=F] [flow_gain=F] [bin_us=N] [threads=N] [calibrate=RATE] [widths=A,B,C,D]
+//! [mask=events]`
 //! e.g. `... -- analog 2000 sim-random-train1,sim-indoor_flying-train sim-indoor_flying1`.
 //! KIND is `analog` (one slice per frame interval), `spiking` (adaptive slices) or
 //! `spiking-per-frame` (one slice per frame interval, 1 ms steps); `tau` the membrane decay
@@ -19,11 +20,12 @@
 //! 2), `calibrate` the spiking layers' activity after [`FlowNet::calibrate`] on the
 //! first batch (one rate for all, or eight comma-separated with `-` for a layer left
 //! alone; default none: `init_gain` alone), `widths` the encoder's, `mask=events` the L1
-//! on the pixels with events only (what the AEE scores); views are random 64 x 64 crops without flips, batch 8, seed 1. Prints the mean L1
-//! of each 100 steps (and zero flow's on the same batches), each layer's gradient
-//! relative to its weights every 100 steps, and per test suite the AEE, the AEE of the
-//! training GT's median flow as a constant (what a network that learnt no motion
-//! predicts) and each layer's spike activity.
+//! on the pixels with events only (what the AEE scores); views are random 64 x 64 crops
+//! without flips, batch 8, seed 1. Prints the mean L1 of each 100 steps (and zero
+//! flow's on the same batches), each layer's gradient relative to its weights every 100
+//! steps, and per test suite the AEE, the AEE of the training GT's median flow as a
+//! constant (what a network that learnt no motion predicts) and each layer's spike
+//! activity.
 #![allow(clippy::unwrap_used)]
 
 use flow_net::config::{Kind, NetConfig};
@@ -88,7 +90,10 @@ fn main() {
             Some(("threads", v)) => threads = v.parse().unwrap(),
             Some(("mask", "events")) => masked = true,
             Some(("calibrate", v)) => {
-                let t: Vec<Option<f64>> = v.split(',').map(|x| x.parse().ok()).collect();
+                let t: Vec<Option<f64>> = v
+                    .split(',')
+                    .map(|x| (x != "-").then(|| x.parse().unwrap()))
+                    .collect();
                 calibrate = Some(if t.len() == 1 { vec![t[0]; 8] } else { t });
             }
             Some(("widths", v)) => {
