@@ -126,7 +126,7 @@ impl<'a> Predictor<'a> {
             .iter()
             .zip(&self.output_spikes)
             .map(|(l, s)| {
-                let neurons = (l.c_out * (self.h / l.scale) * (self.w / l.scale)) as f64;
+                let neurons = l.neurons(self.h, self.w) as f64;
                 (l.name.to_string(), s / (neurons * steps))
             })
             .collect()

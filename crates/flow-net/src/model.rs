@@ -27,6 +27,14 @@ pub struct LayerSpec {
     pub upsampled: bool,
 }
 
+impl LayerSpec {
+    /// Neurons in this layer's output for an `h` x `w` input (the denominator of its
+    /// spike activity, spikes per neuron per step).
+    pub fn neurons(&self, h: usize, w: usize) -> usize {
+        self.c_out * (h / self.scale) * (w / self.scale)
+    }
+}
+
 pub const LAYER_NAMES: [&str; 9] = [
     "enc0", "enc1", "enc2", "enc3", "dec0", "dec1", "dec2", "dec3", "head",
 ];
@@ -372,7 +380,7 @@ impl FlowNet {
                 continue;
             };
             let original = self.params.get(i).clone();
-            let neurons = (l.c_out * (h / l.scale) * (w / l.scale)) as f64;
+            let neurons = l.neurons(h, w) as f64;
             let activity_at = |net: &mut FlowNet, log2: f32| -> Result<f64> {
                 let s = log2.exp2();
                 for (p, o) in net.params.data_mut(i).iter_mut().zip(original.data()) {

@@ -660,7 +660,7 @@ fn calibration_brings_every_spiking_layer_to_the_target_activity() {
         net.layers()
             .iter()
             .zip(out)
-            .map(|(l, s)| s / (steps * l.c_out * (h / l.scale) * (w / l.scale)) as f64)
+            .map(|(l, s)| s / (steps * l.neurons(h, w)) as f64)
             .collect()
     };
     let target = 0.05;
@@ -693,7 +693,13 @@ fn calibration_brings_every_spiking_layer_to_the_target_activity() {
     targets[0] = None;
     let f = partial.calibrate(&input, steps, &targets).unwrap();
     assert_eq!((f[0], partial.params.get(0)), (1.0, fresh.params.get(0)));
-    assert_ne!(partial.params.get(1), fresh.params.get(1));
+    for (l, a) in partial.layers().iter().zip(activity(&partial)).skip(1) {
+        assert!(
+            (a - target).abs() < 0.25 * target,
+            "{} fires at {a} after a calibration without enc0",
+            l.name
+        );
+    }
     let mut twin = FlowNet::new(tiny_net(Kind::Analog), 3).unwrap();
     let before = twin.clone();
     let counts = twin.input(&x, steps, &[steps], h, w).unwrap();
