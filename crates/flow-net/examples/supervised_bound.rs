@@ -7,7 +7,7 @@
 //! `cargo run --release -p flow-net --example supervised_bound -- KIND STEPS TRAIN,...
 //! TEST,... [tau=F] [head_decay=F] [bins=N] [lr=F] [reset=paper|hard|soft] [surrogate=F]
 //! [gain=F] [flow_gain=F] [bin_us=N] [threads=N] [calibrate=RATE] [widths=A,B,C,D]
-//! [mask=events]`
+//! [mask=events] [side=W]`
 //! e.g. `... -- analog 2000 sim-random-train1,sim-indoor_flying-train sim-indoor_flying1`.
 //! KIND is `analog` (one slice per frame interval), `spiking` (adaptive slices) or
 //! `spiking-per-frame` (one slice per frame interval, 1 ms steps); `tau` the membrane decay
@@ -20,7 +20,8 @@
 //! 2), `calibrate` the spiking layers' activity after [`FlowNet::calibrate`] on the
 //! first batch (one rate for all, or eight comma-separated with `-` for a layer left
 //! alone; default none: `init_gain` alone), `widths` the encoder's, `mask=events` the L1
-//! on the pixels with events only (what the AEE scores); views are random 64 x 64 crops
+//! on the pixels with events only (what the AEE scores), `side` the side heads' weight
+//! (`NetConfig::side_heads`: the L1 of each side head's flow joins the loss times W); views are random 64 x 64 crops
 //! without flips, batch 8, seed 1. Prints the mean L1 of each 100 steps (and zero
 //! flow's on the same batches), each layer's gradient relative to its weights every 100
 //! steps, and per test suite the AEE, the AEE of the training GT's median flow as a
@@ -58,7 +59,7 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let usage = || -> ! {
         eprintln!(
-            "usage: supervised_bound analog|spiking|spiking-per-frame STEPS TRAIN,... TEST,... [tau=F] [head_decay=F] [bins=N] [lr=F] [reset=paper|hard|soft] [surrogate=F] [gain=F] [flow_gain=F] [bin_us=N] [threads=N] [calibrate=RATE] [widths=A,B,C,D] [mask=events]"
+            "usage: supervised_bound analog|spiking|spiking-per-frame STEPS TRAIN,... TEST,... [tau=F] [head_decay=F] [bins=N] [lr=F] [reset=paper|hard|soft] [surrogate=F] [gain=F] [flow_gain=F] [bin_us=N] [threads=N] [calibrate=RATE] [widths=A,B,C,D] [mask=events] [side=W]"
         );
         std::process::exit(2);
     };
@@ -89,6 +90,7 @@ fn main() {
             Some(("bin_us", v)) => net_cfg.bin_us = v.parse().unwrap(),
             Some(("threads", v)) => threads = v.parse().unwrap(),
             Some(("mask", "events")) => masked = true,
+            Some(("side", v)) => net_cfg.side_heads = Some(v.parse().unwrap()),
             Some(("calibrate", v)) => {
                 let t: Vec<Option<f64>> = v
                     .split(',')
@@ -173,8 +175,7 @@ fn main() {
         }
         let mut tape = Tape::new().with_threads(threads);
         let vars = net.params.bind(&mut tape);
-        let loss = flow_losses::LossConfig::default();
-        let (_, flow) = flow_net::train::batch_loss(&net, &mut tape, &vars, &items, &loss, 0.0)
+        let out = flow_net::train::batch_flows(&net, &mut tape, &vars, &items, false)
             .unwrap()
             .unwrap();
         for (i, c) in gt.chunks(h * w).enumerate() {
@@ -205,13 +206,22 @@ fn main() {
             / f64::from(kept);
         let g = tape.leaf(Tensor::new(&[8, 2, h, w], gt).unwrap(), false);
         let mv = tape.leaf(Tensor::new(&[8, 2, h, w], mask).unwrap(), false);
-        let d = tape.sub(flow, g).unwrap();
-        let a = tape.abs(d);
-        let a = tape.mul(a, mv).unwrap();
-        let s = tape.sum(a);
-        let l1 = tape.scale(s, 1.0 / kept);
+        let l1_of = |tape: &mut Tape, flow| {
+            let d = tape.sub(flow, g).unwrap();
+            let a = tape.abs(d);
+            let a = tape.mul(a, mv).unwrap();
+            let s = tape.sum(a);
+            tape.scale(s, 1.0 / kept)
+        };
+        let l1 = l1_of(&mut tape, out.flow);
         let value = tape.value(l1).data()[0];
-        let grads = tape.backward(l1).unwrap();
+        let mut total = l1;
+        for &f in &out.sides {
+            let side = l1_of(&mut tape, f);
+            let side = tape.scale(side, net.config.side_heads.unwrap_or(0.0));
+            total = tape.add(total, side).unwrap();
+        }
+        let grads = tape.backward(total).unwrap();
         if step % 100 == 0 {
             // How steep the loss is in each layer, against the layer's scale (Adam
             // normalises its steps, so this is not how far a step moves the weights).
@@ -224,6 +234,7 @@ fn main() {
             };
             let rel: Vec<String> = flow_net::model::LAYER_NAMES
                 .iter()
+                .chain(&flow_net::model::SIDE_NAMES)
                 .zip(&vars)
                 .map(|(n, v)| {
                     let g = grads.get(*v).map_or(0.0, norm);

@@ -65,6 +65,15 @@ pub struct NetConfig {
     /// slice's timing to the head (see `data::temporal_channels`).
     #[serde(default = "one", skip_serializing_if = "is_one", alias = "analog_bins")]
     pub input_bins: usize,
+    /// Training-only side heads (EV-FlowNet's and Spike-FlowNet's multi-scale flow
+    /// predictions): with `Some(w)`, 1x1 flow heads on `dec0`, `dec1` and `dec2` (1/8,
+    /// 1/4, 1/2 resolution, their spikes summed over the slice), each upsampled
+    /// bilinearly to full resolution and scored by the same loss as the main head, with
+    /// weight `w` each. They give the deep layers a short gradient path that does not
+    /// cross three more spiking layers; inference reads only the main head. `None` (the
+    /// paper): no side heads.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub side_heads: Option<f32>,
 }
 
 fn one() -> usize {
@@ -100,6 +109,7 @@ impl NetConfig {
             init_gain: 2.0,
             head_decay: None,
             input_bins: 1,
+            side_heads: None,
         }
     }
     /// A narrow network on 64 x 64 crops that trains in minutes on 2 cores.
@@ -173,6 +183,11 @@ impl NetConfig {
         {
             return bad(format!("head_decay {d} must be in (0, 1)"));
         }
+        if let Some(w) = self.side_heads
+            && !(w >= 0.0 && w.is_finite())
+        {
+            return bad(format!("side_heads weight {w} must be finite and >= 0"));
+        }
         Ok(())
     }
 }
@@ -201,6 +216,12 @@ mod tests {
         c.input_bins = 0;
         assert!(c.validate().is_err());
         c.input_bins = 3;
+        c.validate().unwrap();
+        for bad in [-1.0, f32::NAN, f32::INFINITY] {
+            c.side_heads = Some(bad);
+            assert!(c.validate().is_err(), "side_heads {bad}");
+        }
+        c.side_heads = Some(0.5);
         c.validate().unwrap();
         let back: NetConfig = toml::from_str(&toml::to_string(&c).unwrap()).unwrap();
         assert_eq!(back, c);

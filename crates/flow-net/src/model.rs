@@ -7,7 +7,10 @@
 //! that integrates its input current over the slice (optionally beside a leaky
 //! integration of the same spikes, `NetConfig::head_decay`). Analog twin: the same convs
 //! with leaky ReLU on the slice's count image `[N, 2, H, W]` (or its events in
-//! `input_bins` temporal bins per polarity, `[N, 2 bins, H, W]`).
+//! `input_bins` temporal bins per polarity, `[N, 2 bins, H, W]`). With
+//! `NetConfig::side_heads`, three training-only 1x1 heads on `dec0`..`dec2` give flows
+//! at 1/8, 1/4, 1/2 resolution, upsampled to full size (EV-FlowNet's multi-scale
+//! predictions), which the training loss scores beside the main head's.
 
 use crate::config::{Kind, NetConfig};
 use crate::error::{Error, Result};
@@ -39,6 +42,10 @@ pub const LAYER_NAMES: [&str; 9] = [
     "enc0", "enc1", "enc2", "enc3", "dec0", "dec1", "dec2", "dec3", "head",
 ];
 
+/// The training-only side heads (`NetConfig::side_heads`) on `dec0`, `dec1`, `dec2`;
+/// their weights follow the head's.
+pub const SIDE_NAMES: [&str; 3] = ["side0", "side1", "side2"];
+
 /// The network: its configuration and its weights (`<layer>.weight`, PyTorch's layout).
 #[derive(Debug, Clone, PartialEq)]
 pub struct FlowNet {
@@ -60,6 +67,9 @@ pub struct Output {
     pub step_samples: usize,
     /// The spiking layers' outputs on the tape (the activity regulariser's input).
     pub layer_outputs: Vec<Var>,
+    /// With side heads: their flows `[N, 2, H, W]` from `dec0`, `dec1`, `dec2` (coarse
+    /// to fine), upsampled to full resolution, in full-resolution pixels; else empty.
+    pub side_flows: Vec<Var>,
 }
 
 impl FlowNet {
@@ -68,9 +78,10 @@ impl FlowNet {
     pub fn new(config: NetConfig, seed: u64) -> Result<Self> {
         config.validate()?;
         let mut params = Params::new();
-        let layers = Self::layers_of(&config);
+        let layers = Self::weights_of(&config);
         for (i, l) in layers.iter().enumerate() {
-            let init = if l.name == "head" {
+            let head = l.name == "head" || SIDE_NAMES.contains(&l.name);
+            let init = if head {
                 Init::Kaiming
             } else {
                 Init::SpikeFlowNet
@@ -84,10 +95,10 @@ impl FlowNet {
             );
             // The head starts near zero flow: composed over a frame's slices, full-size
             // initial flows would throw the photometric loss far from its basin.
-            let gain = match (l.name, config.kind) {
-                ("head", _) => 0.1,
-                (_, Kind::Spiking) => config.init_gain,
-                (_, Kind::Analog) => 1.0,
+            let gain = match (head, config.kind) {
+                (true, _) => 0.1,
+                (false, Kind::Spiking) => config.init_gain,
+                (false, Kind::Analog) => 1.0,
             };
             let t = p.get(0);
             let scaled: Vec<f32> = t.data().iter().map(|v| v * gain).collect();
@@ -102,7 +113,7 @@ impl FlowNet {
     /// A network from loaded weights, checked against the configuration.
     pub fn from_params(config: NetConfig, params: Params) -> Result<Self> {
         config.validate()?;
-        let layers = Self::layers_of(&config);
+        let layers = Self::weights_of(&config);
         if params.len() != layers.len() {
             return Err(Error::Config(format!(
                 "{} weight tensors for a network of {} layers",
@@ -124,9 +135,31 @@ impl FlowNet {
         Ok(FlowNet { config, params })
     }
 
-    /// The layers in order: enc0..enc3, dec0..dec3, head.
+    /// The layers in order: enc0..enc3, dec0..dec3, head (what inference runs).
     pub fn layers(&self) -> Vec<LayerSpec> {
         Self::layers_of(&self.config)
+    }
+
+    /// Every weight's layer: [`FlowNet::layers`], then the side heads if configured.
+    fn weights_of(c: &NetConfig) -> Vec<LayerSpec> {
+        let mut all = Self::layers_of(c);
+        if c.side_heads.is_some() {
+            let sides: Vec<LayerSpec> = all[4..7]
+                .iter()
+                .zip(SIDE_NAMES)
+                .map(|(dec, name)| LayerSpec {
+                    name,
+                    c_in: dec.c_out,
+                    c_out: 2,
+                    k: 1,
+                    stride: 1,
+                    scale: dec.scale,
+                    upsampled: false,
+                })
+                .collect();
+            all.extend(sides);
+        }
+        all
     }
 
     fn layers_of(c: &NetConfig) -> Vec<LayerSpec> {
@@ -191,10 +224,11 @@ impl FlowNet {
             && shape[1] == c_in
             && h.is_some_and(|h| h > 0 && h % 8 == 0)
             && w.is_some_and(|w| w > 0 && w % 8 == 0);
-        if !ok || vars.len() != LAYER_NAMES.len() {
+        let weights = Self::weights_of(&self.config);
+        if !ok || vars.len() != weights.len() {
             return Err(Error::Config(format!(
                 "network input must be [T N, {c_in}, H, W] with H, W multiples of 8 and {} weights, got {shape:?} and {} weights",
-                LAYER_NAMES.len(),
+                weights.len(),
                 vars.len()
             )));
         }
@@ -247,7 +281,20 @@ impl FlowNet {
         let y = conv(tape, 4, e)?;
         let n = count(tape, e);
         let mut d = activate(tape, y, n)?;
-        for (i, skip) in [(5, skips[2]), (6, skips[1]), (7, skips[0])] {
+        let mut side_flows = Vec::new();
+        let side = |t: &mut Tape, k: usize, d: Var| -> Result<Var> {
+            let integrated = if spiking { t.sum_steps(d, steps)? } else { d };
+            let raw = t.conv2d(integrated, vars[9 + k], Conv2dSpec { stride: 1, pad: 0 })?;
+            let up = t.upsample_bilinear(raw, layers[4 + k].scale)?;
+            Ok(t.scale(up, self.config.flow_gain))
+        };
+        for (k, (i, skip)) in [(5, skips[2]), (6, skips[1]), (7, skips[0])]
+            .into_iter()
+            .enumerate()
+        {
+            if self.config.side_heads.is_some() {
+                side_flows.push(side(tape, k, d)?);
+            }
             // Nearest upsampling replicates each value 4 times.
             let n = 4.0 * count(tape, d) + count(tape, skip);
             // 3x3 kernels: the fused op, without the upsampled and concatenated tensors.
@@ -287,6 +334,7 @@ impl FlowNet {
             output_spikes,
             step_samples: shape[0],
             layer_outputs,
+            side_flows,
         })
     }
 

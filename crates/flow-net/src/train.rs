@@ -168,10 +168,77 @@ pub struct BatchLoss {
     pub smoothness: f64,
 }
 
+/// A batch's flows on the tape.
+#[derive(Debug, Clone)]
+pub struct BatchFlows {
+    /// The main head's flow `[B, 2, h, w]`, composed over each sample's slices.
+    pub flow: Var,
+    /// The side heads' flows (`NetConfig::side_heads`), composed likewise, coarse to
+    /// fine; empty without side heads.
+    pub sides: Vec<Var>,
+    /// Each spiking layer's mean firing rate on each slot (with `rates` asked for).
+    pub rates: Vec<Var>,
+    /// The gray frames bracketing each sample, `[B, 1, h, w]`.
+    pub frames: (Var, Var),
+}
+
+/// Runs the network on a batch; `None` when no sample has a slice. With `rates`
+/// (spiking only), also each spiking layer's firing rate on the tape.
+pub fn batch_flows(
+    net: &FlowNet,
+    tape: &mut Tape,
+    vars: &[Var],
+    items: &[(&Sequence, &crate::data::Sample, View)],
+    rates: bool,
+) -> Result<Option<BatchFlows>> {
+    let (slots, i0, i1) = batch(items);
+    let b = items.len();
+    let Some(v0) = items.first().map(|x| x.2) else {
+        return Ok(None);
+    };
+    let (h, w) = (v0.h, v0.w);
+    let mut flows = Vec::with_capacity(slots.len());
+    let mut sides: Vec<Vec<Var>> = Vec::new();
+    let mut layer_rates = Vec::new();
+    for slot in &slots {
+        let input = net.input(&slot.spikes, slot.steps, &slot.lengths, h, w)?;
+        let x = tape.leaf(input, false);
+        let out = net.forward(tape, vars, x, slot.steps)?;
+        if rates && net.config.kind == Kind::Spiking {
+            for o in out.layer_outputs {
+                let n = tape.value(o).len().max(1) as f32;
+                let s = tape.sum(o);
+                layer_rates.push(tape.scale(s, 1.0 / n));
+            }
+        }
+        sides.resize(out.side_flows.len(), Vec::new());
+        for (k, f) in out.side_flows.into_iter().enumerate() {
+            sides[k].push(f);
+        }
+        flows.push(out.flow);
+    }
+    let Some(flow) = flow_losses::compose(tape, &flows)? else {
+        return Ok(None);
+    };
+    let mut composed = Vec::with_capacity(sides.len());
+    for k in &sides {
+        composed.extend(flow_losses::compose(tape, k)?);
+    }
+    let a = tape.leaf(Tensor::new(&[b, 1, h, w], i0)?, false);
+    let c = tape.leaf(Tensor::new(&[b, 1, h, w], i1)?, false);
+    Ok(Some(BatchFlows {
+        flow,
+        sides: composed,
+        rates: layer_rates,
+        frames: (a, c),
+    }))
+}
+
 /// Runs the network on a batch and builds its loss on `tape`; returns the loss terms
 /// and the composed flow `[B, 2, h, w]` (or `None` when no sample has a slice). With
-/// `activity > 0` (spiking only) the total also holds `activity` times the mean firing
-/// rate of the spiking layers.
+/// side heads the total also holds their losses times their weight (the reported
+/// photometric and smoothness terms stay the main head's); with `activity > 0`
+/// (spiking only), `activity` times the mean firing rate of the spiking layers.
 pub fn batch_loss(
     net: &FlowNet,
     tape: &mut Tape,
@@ -180,42 +247,26 @@ pub fn batch_loss(
     loss: &LossConfig,
     activity: f32,
 ) -> Result<Option<(flow_losses::Loss, Var)>> {
-    let (slots, i0, i1) = batch(items);
-    let b = items.len();
-    let Some(v0) = items.first().map(|x| x.2) else {
+    let Some(out) = batch_flows(net, tape, vars, items, activity > 0.0)? else {
         return Ok(None);
     };
-    let (h, w) = (v0.h, v0.w);
-    let mut flows = Vec::with_capacity(slots.len());
-    let mut rates = Vec::new();
-    for slot in &slots {
-        let input = net.input(&slot.spikes, slot.steps, &slot.lengths, h, w)?;
-        let x = tape.leaf(input, false);
-        let out = net.forward(tape, vars, x, slot.steps)?;
-        if activity > 0.0 && net.config.kind == Kind::Spiking {
-            for o in out.layer_outputs {
-                let n = tape.value(o).len().max(1) as f32;
-                let s = tape.sum(o);
-                rates.push(tape.scale(s, 1.0 / n));
-            }
-        }
-        flows.push(out.flow);
+    let (a, c) = out.frames;
+    let mut terms = flow_losses::total(tape, a, c, out.flow, loss)?;
+    let weight = net.config.side_heads.unwrap_or(0.0);
+    for &f in &out.sides {
+        let side = flow_losses::total(tape, a, c, f, loss)?;
+        let weighted = tape.scale(side.total, weight);
+        terms.total = tape.add(terms.total, weighted)?;
     }
-    let Some(flow) = flow_losses::compose(tape, &flows)? else {
-        return Ok(None);
-    };
-    let a = tape.leaf(Tensor::new(&[b, 1, h, w], i0)?, false);
-    let c = tape.leaf(Tensor::new(&[b, 1, h, w], i1)?, false);
-    let mut terms = flow_losses::total(tape, a, c, flow, loss)?;
-    if let Some((&first, rest)) = rates.split_first() {
+    if let Some((&first, rest)) = out.rates.split_first() {
         let mut sum = first;
         for &r in rest {
             sum = tape.add(sum, r)?;
         }
-        let penalty = tape.scale(sum, activity / rates.len() as f32);
+        let penalty = tape.scale(sum, activity / out.rates.len() as f32);
         terms.total = tape.add(terms.total, penalty)?;
     }
-    Ok(Some((terms, flow)))
+    Ok(Some((terms, out.flow)))
 }
 
 fn value(tape: &Tape, v: Var) -> f64 {

@@ -446,19 +446,24 @@ fn a_sample_in_a_batch_gets_the_flow_it_gets_alone() {
     }
 }
 
-#[test]
-fn the_activity_regulariser_adds_the_mean_firing_rate_and_training_lowers_it() {
-    let rec = recording(17, 0.25);
+/// A simulated recording cut one slice per frame interval, and a 32 x 40 view of it.
+fn per_frame_sequence(seed: u64) -> (Sequence, View) {
     let per_frame = DataConfig {
-        slicing: flow_net::data::Slicing::PerFrame,
+        slicing: Slicing::PerFrame,
         ..DataConfig::default()
     };
-    let seq = Sequence::from_recording("t", &rec, per_frame).unwrap();
+    let seq = Sequence::from_recording("t", &recording(seed, 0.25), per_frame).unwrap();
     let view = View {
         h: 32,
         w: 40,
         ..View::full(&seq)
     };
+    (seq, view)
+}
+
+#[test]
+fn the_activity_regulariser_adds_the_mean_firing_rate_and_training_lowers_it() {
+    let (seq, view) = per_frame_sequence(17);
     let items: Vec<_> = seq
         .samples
         .iter()
@@ -709,4 +714,97 @@ fn calibration_brings_every_spiking_layer_to_the_target_activity() {
             .is_empty()
     );
     assert_eq!(twin, before);
+}
+
+#[test]
+fn side_heads_add_their_losses_on_a_short_path_and_leave_inference_alone() {
+    let (seq, view) = per_frame_sequence(18);
+    let items: Vec<_> = seq
+        .samples
+        .iter()
+        .filter(|s| !s.slices.is_empty())
+        .take(2)
+        .map(|s| (&seq, s, view))
+        .collect();
+    let mut cfg = tiny_net(Kind::Spiking);
+    cfg.v_th = 0.4;
+    let plain = FlowNet::new(cfg.clone(), 5).unwrap();
+    cfg.side_heads = Some(0.7);
+    let side = FlowNet::new(cfg.clone(), 5).unwrap();
+    // The side heads' weights follow the main ones, which they leave as they were.
+    assert_eq!(side.params.len(), plain.params.len() + 3);
+    for i in 0..plain.params.len() {
+        assert_eq!(side.params.get(i), plain.params.get(i), "weight {i}");
+    }
+    for (i, name) in flow_net::model::SIDE_NAMES.iter().enumerate() {
+        assert_eq!(side.params.name(9 + i), format!("{name}.weight"));
+    }
+    // A checkpoint with side heads does not load into a network without, nor back.
+    assert!(FlowNet::from_params(plain.config.clone(), side.params.clone()).is_err());
+    assert!(FlowNet::from_params(cfg.clone(), plain.params.clone()).is_err());
+    FlowNet::from_params(cfg, side.params.clone()).unwrap();
+    // Inference reads the main head alone, dense and event-driven.
+    let (h, w) = (24, 32);
+    let x = spikes(6, h, w, 0.15, 2);
+    let dense = side.predict_dense(&x, 6, h, w).unwrap();
+    assert!(dense.iter().any(|v| *v != 0.0));
+    assert_eq!(dense, plain.predict_dense(&x, 6, h, w).unwrap());
+    let active = lif_core::conv::active(&x);
+    let ev = |net: &FlowNet| {
+        flow_net::EventNet::new(net, h, w)
+            .unwrap()
+            .run(&active, 6)
+            .unwrap()
+    };
+    assert_eq!(ev(&side), ev(&plain));
+    // The loss: the main head's plus 0.7 times each side head's, every side flow at full
+    // resolution and its own.
+    let loss = flow_losses::LossConfig::default();
+    let mut tape = stbp_autograd::Tape::new();
+    let vars = side.params.bind(&mut tape);
+    let out = flow_net::train::batch_flows(&side, &mut tape, &vars, &items, false)
+        .unwrap()
+        .unwrap();
+    assert_eq!(out.sides.len(), 3);
+    let (a, c) = out.frames;
+    let mut side_sum = 0f64;
+    for (k, &f) in out.sides.iter().enumerate() {
+        assert_eq!(tape.value(f).shape(), tape.value(out.flow).shape());
+        assert_ne!(
+            tape.value(f).data(),
+            tape.value(out.flow).data(),
+            "side {k}"
+        );
+        let l = flow_losses::total(&mut tape, a, c, f, &loss).unwrap();
+        side_sum += f64::from(tape.value(l.total).data()[0]);
+    }
+    let total = |net: &FlowNet| {
+        let mut tape = stbp_autograd::Tape::no_grad();
+        let vars = net.params.bind(&mut tape);
+        let (l, _) = flow_net::train::batch_loss(net, &mut tape, &vars, &items, &loss, 0.0)
+            .unwrap()
+            .unwrap();
+        f64::from(tape.value(l.total).data()[0])
+    };
+    let gap = total(&side) - total(&plain);
+    assert!(side_sum > 0.0);
+    assert!(
+        (gap - 0.7 * side_sum).abs() < 1e-4 * gap.abs().max(1.0),
+        "gap {gap} vs 0.7 x {side_sum}"
+    );
+    // The coarsest side head's gradient reaches the encoder and dec0 and nothing after
+    // them: its path to the bottleneck crosses no other decoder layer.
+    let l = flow_losses::total(&mut tape, a, c, out.sides[0], &loss).unwrap();
+    let grads = tape.backward(l.total).unwrap();
+    let reached = |i: usize| {
+        grads
+            .get(vars[i])
+            .is_some_and(|g| g.data().iter().any(|v| *v != 0.0))
+    };
+    for i in [0, 1, 2, 3, 4, 9] {
+        assert!(reached(i), "side0's loss reaches weight {i}");
+    }
+    for i in [5, 6, 7, 8, 10, 11] {
+        assert!(!reached(i), "side0's loss reaches weight {i}");
+    }
 }
