@@ -65,9 +65,10 @@ pub struct NetConfig {
     /// slice's timing to the head (see `data::temporal_channels`).
     #[serde(default = "one", skip_serializing_if = "is_one", alias = "analog_bins")]
     pub input_bins: usize,
-    /// Training-only side heads (EV-FlowNet's and Spike-FlowNet's multi-scale flow
-    /// predictions): with `Some(w)`, 1x1 flow heads on `dec0`, `dec1` and `dec2` (1/8,
-    /// 1/4, 1/2 resolution, their spikes summed over the slice), each upsampled
+    /// Training-only side heads (after EV-FlowNet's and Spike-FlowNet's multi-scale flow
+    /// predictions, which also feed the next decoder layer; these feed only the loss):
+    /// with `Some(w)`, 1x1 flow heads on `dec0`, `dec1` and `dec2` (1/8, 1/4, 1/2
+    /// resolution, their spikes summed over the slice), each upsampled
     /// bilinearly to full resolution and scored by the same loss as the main head, with
     /// weight `w` each. They give the deep layers a short gradient path that does not
     /// cross three more spiking layers; inference reads only the main head. `None` (the

@@ -9,8 +9,9 @@
 //! with leaky ReLU on the slice's count image `[N, 2, H, W]` (or its events in
 //! `input_bins` temporal bins per polarity, `[N, 2 bins, H, W]`). With
 //! `NetConfig::side_heads`, three training-only 1x1 heads on `dec0`..`dec2` give flows
-//! at 1/8, 1/4, 1/2 resolution, upsampled to full size (EV-FlowNet's multi-scale
-//! predictions), which the training loss scores beside the main head's.
+//! at 1/8, 1/4, 1/2 resolution, upsampled to full size (after EV-FlowNet's multi-scale
+//! predictions, but read by the loss alone), which the training loss scores beside the
+//! main head's.
 
 use crate::config::{Kind, NetConfig};
 use crate::error::{Error, Result};
