@@ -21,8 +21,8 @@
 //! first batch (one rate for all, or eight comma-separated with `-` for a layer left
 //! alone; default none: `init_gain` alone), `widths` the encoder's, `mask=events` the L1
 //! on the pixels with events only (what the AEE scores), `side` the side heads' weight
-//! (`NetConfig::side_heads`: the L1 of each side head's flow joins the loss times W); views are random 64 x 64 crops
-//! without flips, batch 8, seed 1. Prints the mean L1 of each 100 steps (and zero
+//! (`NetConfig::side_heads`: the L1 of each side head's flow joins the loss times W);
+//! views are random 64 x 64 crops without flips, batch 8, seed 1. Prints the mean L1 of each 100 steps (and zero
 //! flow's on the same batches), each layer's gradient relative to its weights every 100
 //! steps, and per test suite the AEE, the AEE of the training GT's median flow as a
 //! constant (what a network that learnt no motion predicts) and each layer's spike

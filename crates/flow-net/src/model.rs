@@ -225,11 +225,12 @@ impl FlowNet {
             && shape[1] == c_in
             && h.is_some_and(|h| h > 0 && h % 8 == 0)
             && w.is_some_and(|w| w > 0 && w % 8 == 0);
-        let weights = Self::weights_of(&self.config);
-        if !ok || vars.len() != weights.len() {
+        // The nine layers' weights, then the side heads' (as `weights_of` orders them).
+        let weights =
+            LAYER_NAMES.len() + usize::from(self.config.side_heads.is_some()) * SIDE_NAMES.len();
+        if !ok || vars.len() != weights {
             return Err(Error::Config(format!(
-                "network input must be [T N, {c_in}, H, W] with H, W multiples of 8 and {} weights, got {shape:?} and {} weights",
-                weights.len(),
+                "network input must be [T N, {c_in}, H, W] with H, W multiples of 8 and {weights} weights, got {shape:?} and {} weights",
                 vars.len()
             )));
         }
