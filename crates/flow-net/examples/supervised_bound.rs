@@ -7,7 +7,7 @@
 //! `cargo run --release -p flow-net --example supervised_bound -- KIND STEPS TRAIN,...
 //! TEST,... [tau=F] [head_decay=F] [bins=N] [lr=F] [reset=paper|hard|soft] [surrogate=F]
 //! [gain=F] [flow_gain=F] [bin_us=N] [threads=N] [calibrate=RATE] [widths=A,B,C,D]
-//! [mask=events] [side=W]`
+//! [mask=events] [side=W] [act=count] [convert]`
 //! e.g. `... -- analog 2000 sim-random-train1,sim-indoor_flying-train sim-indoor_flying1`.
 //! KIND is `analog` (one slice per frame interval), `spiking` (adaptive slices) or
 //! `spiking-per-frame` (one slice per frame interval, 1 ms steps); `tau` the membrane decay
@@ -21,7 +21,11 @@
 //! first batch (one rate for all, or eight comma-separated with `-` for a layer left
 //! alone; default none: `init_gain` alone), `widths` the encoder's, `mask=events` the L1
 //! on the pixels with events only (what the AEE scores), `side` the side heads' weight
-//! (`NetConfig::side_heads`: the L1 of each side head's flow joins the loss times W);
+//! (`NetConfig::side_heads`: the L1 of each side head's flow joins the loss times W),
+//! `act=count` the analog twin's spike-count activation (`TwinActivation::SpikeCount`,
+//! with `gain` as its initial weights' factor), `convert` (with `act=count`) the trained
+//! twin's weights scored again in integrate-and-fire neurons
+//! (`FlowNet::to_integrate_and_fire`, event-driven);
 //! views are random 64 x 64 crops without flips, batch 8, seed 1. Prints the mean L1 of each 100 steps (and zero
 //! flow's on the same batches), each layer's gradient relative to its weights every 100
 //! steps, and per test suite the AEE, the AEE of the training GT's median flow as a
@@ -29,7 +33,7 @@
 //! activity.
 #![allow(clippy::unwrap_used)]
 
-use flow_net::config::{Kind, NetConfig};
+use flow_net::config::{Kind, NetConfig, TwinActivation};
 use flow_net::data::{DataConfig, Sample, Sequence, Slicing, View};
 use flow_net::datasets::{Manifest, sequence};
 use flow_net::eval::{Engine, evaluate};
@@ -59,7 +63,7 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let usage = || -> ! {
         eprintln!(
-            "usage: supervised_bound analog|spiking|spiking-per-frame STEPS TRAIN,... TEST,... [tau=F] [head_decay=F] [bins=N] [lr=F] [reset=paper|hard|soft] [surrogate=F] [gain=F] [flow_gain=F] [bin_us=N] [threads=N] [calibrate=RATE] [widths=A,B,C,D] [mask=events] [side=W]"
+            "usage: supervised_bound analog|spiking|spiking-per-frame STEPS TRAIN,... TEST,... [tau=F] [head_decay=F] [bins=N] [lr=F] [reset=paper|hard|soft] [surrogate=F] [gain=F] [flow_gain=F] [bin_us=N] [threads=N] [calibrate=RATE] [widths=A,B,C,D] [mask=events] [side=W] [act=count] [convert]"
         );
         std::process::exit(2);
     };
@@ -68,8 +72,8 @@ fn main() {
     };
     let small = NetConfig::small();
     let mut net_cfg = small.clone();
-    let (mut lr, mut threads, mut calibrate, mut masked) =
-        (1e-3, 2, None::<Vec<Option<f64>>>, false);
+    let (mut lr, mut threads, mut calibrate, mut masked, mut convert) =
+        (1e-3, 2, None::<Vec<Option<f64>>>, false, false);
     for o in options {
         match o.split_once('=') {
             Some(("tau", v)) => net_cfg.tau = v.parse().unwrap(),
@@ -91,6 +95,8 @@ fn main() {
             Some(("threads", v)) => threads = v.parse().unwrap(),
             Some(("mask", "events")) => masked = true,
             Some(("side", v)) => net_cfg.side_heads = Some(v.parse().unwrap()),
+            Some(("act", "count")) => net_cfg.twin_activation = TwinActivation::SpikeCount,
+            None if o == "convert" => convert = true,
             Some(("calibrate", v)) => {
                 let t: Vec<Option<f64>> = v
                     .split(',')
@@ -289,13 +295,33 @@ fn main() {
             "  the training GT's median flow ({cu:.3}, {cv:.3}) everywhere: AEE {:.3}",
             constant.metrics.unwrap().aee
         );
-        if kind == Kind::Spiking {
+        let counting = net.config.twin_activation == TwinActivation::SpikeCount;
+        if kind == Kind::Spiking || counting {
             let act: Vec<String> = r
                 .layer_activity
                 .iter()
                 .map(|(l, a)| format!("{l} {:.2}%", 100.0 * a))
                 .collect();
-            println!("  spike activity: {}", act.join(", "));
+            let what = if counting {
+                "neurons with a spike"
+            } else {
+                "spike activity"
+            };
+            println!("  {what}: {}", act.join(", "));
+        }
+        if convert {
+            let snn = net.to_integrate_and_fire().unwrap();
+            let r = evaluate(&snn, &seq, Engine::EventDriven, &protocol, None, false).unwrap();
+            let act: Vec<String> = r
+                .layer_activity
+                .iter()
+                .map(|(l, a)| format!("{l} {:.2}%", 100.0 * a))
+                .collect();
+            println!(
+                "  converted to integrate-and-fire: AEE {:.3}; spike activity: {}",
+                r.metrics.unwrap().aee,
+                act.join(", ")
+            );
         }
     }
 }

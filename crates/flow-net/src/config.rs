@@ -16,6 +16,23 @@ pub enum Kind {
     Analog,
 }
 
+/// The analog twin's activation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum TwinActivation {
+    /// Leaky ReLU with slope `leak`.
+    #[default]
+    LeakyRelu,
+    /// Spike counts, `floor(max(y, 0) / v_th)` with a straight-through gradient
+    /// (`Tape::spike_count`), the spiking layers' `init_gain`, and the spiking input
+    /// summed over its steps (each spike wholly in its temporal channel, not spread by
+    /// the voxel grid's kernel): what an integrate-and-fire network (`tau = 1`, reset by
+    /// subtraction) passes on from a slice, up to the order in which inputs arrive. It
+    /// tells whether the threshold's quantisation or the spiking dynamics lose what the
+    /// leaky-ReLU twin learns.
+    SpikeCount,
+}
+
 /// The architecture: four encoder layers at 1, 1/2, 1/4, 1/8 resolution, four decoder
 /// layers at 1/8, 1/4, 1/2, 1 (nearest x2 upsampling, concatenated skip, conv), and a 1x1
 /// flow head with 2 channels at full resolution that integrates over time (no spikes).
@@ -75,6 +92,13 @@ pub struct NetConfig {
     /// paper): no side heads.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub side_heads: Option<f32>,
+    /// The analog twin's activation (the spiking network refuses any but the default).
+    #[serde(default, skip_serializing_if = "is_leaky_relu")]
+    pub twin_activation: TwinActivation,
+}
+
+fn is_leaky_relu(a: &TwinActivation) -> bool {
+    *a == TwinActivation::LeakyRelu
 }
 
 fn one() -> usize {
@@ -111,6 +135,7 @@ impl NetConfig {
             head_decay: None,
             input_bins: 1,
             side_heads: None,
+            twin_activation: TwinActivation::LeakyRelu,
         }
     }
     /// A narrow network on 64 x 64 crops that trains in minutes on 2 cores.
@@ -188,6 +213,12 @@ impl NetConfig {
             && !(w >= 0.0 && w.is_finite())
         {
             return bad(format!("side_heads weight {w} must be finite and >= 0"));
+        }
+        if self.kind == Kind::Spiking && self.twin_activation != TwinActivation::LeakyRelu {
+            return bad(format!(
+                "twin_activation {:?} is for the analog twin; the spiking network fires LIF spikes",
+                self.twin_activation
+            ));
         }
         Ok(())
     }

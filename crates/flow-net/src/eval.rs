@@ -118,9 +118,15 @@ impl<'a> Predictor<'a> {
         compose(&flows, h, w)
     }
 
-    /// Spike activity per spiking layer: spikes per neuron per time step.
+    /// Spike activity per spiking layer: spikes per neuron per time step. For the analog
+    /// twin, which runs once per slice: the share of non-zero activations per slice.
     pub fn layer_activity(&self) -> Vec<(String, f64)> {
-        let steps = self.steps.max(1) as f64;
+        let passes = if self.net.config.kind == Kind::Spiking {
+            self.steps
+        } else {
+            self.slices
+        };
+        let steps = passes.max(1) as f64;
         self.net
             .layers()
             .iter()

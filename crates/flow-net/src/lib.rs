@@ -25,7 +25,7 @@ pub mod model;
 pub mod plot;
 pub mod train;
 
-pub use config::{Kind, NetConfig};
+pub use config::{Kind, NetConfig, TwinActivation};
 pub use error::{Error, Result};
 pub use event::EventNet;
 pub use model::FlowNet;

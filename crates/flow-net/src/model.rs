@@ -13,7 +13,7 @@
 //! predictions, but read by the loss alone), which the training loss scores beside the
 //! main head's.
 
-use crate::config::{Kind, NetConfig};
+use crate::config::{Kind, NetConfig, TwinActivation};
 use crate::error::{Error, Result};
 use stbp_autograd::{Conv2dSpec, Init, Params, Tape, Var};
 
@@ -99,7 +99,10 @@ impl FlowNet {
             let gain = match (head, config.kind) {
                 (true, _) => 0.1,
                 (false, Kind::Spiking) => config.init_gain,
-                (false, Kind::Analog) => 1.0,
+                (false, Kind::Analog) => match config.twin_activation {
+                    TwinActivation::LeakyRelu => 1.0,
+                    TwinActivation::SpikeCount => config.init_gain,
+                },
             };
             let t = p.get(0);
             let scaled: Vec<f32> = t.data().iter().map(|v| v * gain).collect();
@@ -109,6 +112,31 @@ impl FlowNet {
             );
         }
         Ok(FlowNet { config, params })
+    }
+
+    /// The spike-count twin's weights in a spiking network of integrate-and-fire neurons
+    /// (`tau = 1`, reset by subtraction, the same threshold, input bins and heads):
+    /// ANN-to-SNN conversion after Rueckauer et al. (2017). Each neuron then fires about
+    /// as many spikes over a slice as the twin's count, less what arrives too late to
+    /// be fired before the slice ends (one spike per step at most) and what a later
+    /// negative input would have cancelled. Refuses any other network.
+    pub fn to_integrate_and_fire(&self) -> Result<Self> {
+        if self.config.kind != Kind::Analog
+            || self.config.twin_activation != TwinActivation::SpikeCount
+        {
+            return Err(Error::Config(format!(
+                "only the spike-count twin converts to integrate-and-fire neurons, not a {:?} network with {:?}",
+                self.config.kind, self.config.twin_activation
+            )));
+        }
+        let config = NetConfig {
+            kind: Kind::Spiking,
+            tau: 1.0,
+            reset: lif_core::Reset::Soft,
+            twin_activation: TwinActivation::LeakyRelu,
+            ..self.config.clone()
+        };
+        Self::from_params(config, self.params.clone())
     }
 
     /// A network from loaded weights, checked against the configuration.
@@ -255,10 +283,10 @@ impl FlowNet {
         // values that entered the convolution.
         let mut activate = |t: &mut Tape, y: Var, inputs: f64| -> Result<Var> {
             input_spikes.push(inputs);
-            let o = if spiking {
-                t.lif_steps(y, lif, steps)?
-            } else {
-                t.leaky_relu(y, leak)
+            let o = match (spiking, self.config.twin_activation) {
+                (true, _) => t.lif_steps(y, lif, steps)?,
+                (false, TwinActivation::LeakyRelu) => t.leaky_relu(y, leak),
+                (false, TwinActivation::SpikeCount) => t.spike_count(y, lif.v_th)?,
             };
             output_spikes.push(count(t, o));
             layer_outputs.push(o);
@@ -343,7 +371,9 @@ impl FlowNet {
     /// The network's input from a time-major spike tensor `[steps N, 2, h, w]` whose
     /// sample `i` fills the last `lengths[i]` steps: spiking, the spikes in their
     /// temporal channels `[steps N, 2 bins, h, w]` ([`crate::data::temporal_channels`]);
-    /// analog, the binned counts `[N, 2 bins, h, w]` ([`crate::data::binned_counts`]).
+    /// analog, the binned counts `[N, 2 bins, h, w]` ([`crate::data::binned_counts`]);
+    /// the spike-count twin, the spiking input summed over the steps (each spike wholly
+    /// in its temporal channel, as the spiking `enc0` integrates it).
     pub fn input(
         &self,
         spikes: &[f32],
@@ -360,7 +390,15 @@ impl FlowNet {
             )?,
             Kind::Analog => stbp_autograd::Tensor::new(
                 &[n, 2 * bins, h, w],
-                crate::data::binned_counts(spikes, steps, lengths, bins),
+                match self.config.twin_activation {
+                    TwinActivation::LeakyRelu => {
+                        crate::data::binned_counts(spikes, steps, lengths, bins)
+                    }
+                    TwinActivation::SpikeCount => crate::data::sum_over_steps(
+                        &crate::data::temporal_channels(spikes, steps, lengths, bins),
+                        n * 2 * bins * h * w,
+                    ),
+                },
             )?,
         })
     }

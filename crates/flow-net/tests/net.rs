@@ -808,3 +808,94 @@ fn side_heads_add_their_losses_on_a_short_path_and_leave_inference_alone() {
         assert!(!reached(i), "side0's loss reaches weight {i}");
     }
 }
+
+#[test]
+fn the_spike_count_twin_passes_whole_counts_and_a_straight_through_gradient() {
+    use flow_net::TwinActivation;
+    let mut cfg = tiny_net(Kind::Analog);
+    cfg.twin_activation = TwinActivation::SpikeCount;
+    cfg.init_gain = 1.5;
+    let count = FlowNet::new(cfg.clone(), 3).unwrap();
+    let relu = FlowNet::new(tiny_net(Kind::Analog), 3).unwrap();
+    // The spiking layers' initial weights are `init_gain` times the leaky-ReLU twin's; the
+    // head's are the same.
+    for i in 0..count.params.len() {
+        let (a, b) = (count.params.get(i).data(), relu.params.get(i).data());
+        let f = if i + 1 == count.params.len() {
+            1.0
+        } else {
+            1.5
+        };
+        assert!(
+            a.iter()
+                .zip(b)
+                .all(|(x, y)| (x - f * y).abs() <= 1e-6 * y.abs().max(1.0))
+        );
+    }
+    let (h, w, steps) = (16, 16, 6);
+    let x = spikes(steps, h, w, 0.3, 5);
+    let mut tape = stbp_autograd::Tape::new();
+    let vars = count.params.bind(&mut tape);
+    let input = tape.leaf(count.input(&x, steps, &[steps], h, w).unwrap(), false);
+    let out = count.forward(&mut tape, &vars, input, steps).unwrap();
+    let mut fired = 0;
+    for &o in &out.layer_outputs {
+        for &v in tape.value(o).data() {
+            assert!(
+                v >= 0.0 && v.fract() == 0.0,
+                "activation {v} is not a spike count"
+            );
+            fired += usize::from(v > 0.0);
+        }
+    }
+    assert!(fired > 0, "no layer fired");
+    // The twin runs once per slice, so its activity is the share of non-zero activations
+    // of that one pass, whatever the slice's steps.
+    let active: Vec<u32> = (0..x.len() as u32)
+        .filter(|i| x[*i as usize] > 0.0)
+        .collect();
+    let mut pd = Predictor::new(&count, Engine::Dense, h, w).unwrap();
+    pd.slice(&active, steps, 6000).unwrap();
+    let (_, _, outputs) = count.infer_dense(&x, steps, h, w).unwrap();
+    for ((l, a), (spec, o)) in pd
+        .layer_activity()
+        .iter()
+        .zip(count.layers().iter().zip(&outputs))
+    {
+        let want = o / spec.neurons(h, w) as f64;
+        assert!(
+            (a - want).abs() < 1e-12,
+            "{l}: activity {a}, non-zero share {want}"
+        );
+    }
+    // The staircase's own derivative is zero almost everywhere; the straight-through one
+    // reaches the first layer.
+    let sq = tape.mul(out.flow, out.flow).unwrap();
+    let loss = tape.sum(sq);
+    let g = tape.backward(loss).unwrap();
+    let enc0 = g.get(vars[0]).unwrap().data();
+    assert!(enc0.iter().any(|v| *v != 0.0), "no gradient reaches enc0");
+    // Converted: the same weights in integrate-and-fire neurons.
+    let snn = count.to_integrate_and_fire().unwrap();
+    assert_eq!(snn.params, count.params);
+    assert_eq!(
+        (snn.config.kind, snn.config.tau, snn.config.reset),
+        (Kind::Spiking, 1.0, Reset::Soft)
+    );
+    assert_eq!(snn.config.input_bins, count.config.input_bins);
+    assert!(relu.to_integrate_and_fire().is_err());
+    assert!(snn.to_integrate_and_fire().is_err());
+    // The spiking network fires LIF spikes; the count activation is the twin's alone.
+    let mut spiking = cfg;
+    spiking.kind = Kind::Spiking;
+    assert!(FlowNet::new(spiking, 3).is_err());
+    let parsed: NetConfig = toml::from_str(
+        &toml::to_string(&NetConfig {
+            twin_activation: TwinActivation::SpikeCount,
+            ..tiny_net(Kind::Analog)
+        })
+        .unwrap(),
+    )
+    .unwrap();
+    assert_eq!(parsed.twin_activation, TwinActivation::SpikeCount);
+}

@@ -10,6 +10,9 @@ pub enum Error {
         expected: String,
         got: Vec<usize>,
     },
+    /// A value outside the op's domain (a non-positive base, threshold...).
+    #[error("{op}: {reason}")]
+    Domain { op: &'static str, reason: String },
     #[error("backward from a tensor of shape {0:?}: the loss must be a scalar")]
     NotScalar(Vec<usize>),
     #[error("{0} was recorded in no-grad mode, or on another tape")]

@@ -4,7 +4,8 @@
 //! paper section 2.5). Values are f32 [`Tensor`]s; a [`Tape`] records operations in
 //! creation order and `backward` is one reverse scan that keeps gradients only for nodes
 //! leading to a parameter and frees each as soon as it is used; [`Tape::no_grad`] records
-//! nothing for inference. Operations: add, sub, mul, scale, add_scalar, powf, ReLU, sum,
+//! nothing for inference. Operations: add, sub, mul, scale, add_scalar, powf, ReLU, the
+//! spike-count quantiser `spike_count` (straight-through backward), sum,
 //! mean, concat along channels, nearest x2 and bilinear upsampling, `warp` (bilinear sampling at
 //! flowed positions, the photometric loss's eq. 11), `conv2d` (im2col + faer product, time
 //! folded into the batch), its adjoint `conv_transpose2d` and the fused multi-step `lif` whose backward is STBP's

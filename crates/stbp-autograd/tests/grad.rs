@@ -767,3 +767,29 @@ fn conv2d_up_skip_gradients_are_finite_differences() {
         t.sum(q)
     });
 }
+
+#[test]
+fn spike_count_is_the_staircase_forward_and_straight_through_backward() {
+    let x = Tensor::new(&[6], vec![-1.0, 0.0, 0.5, 0.75, 1.6, 3.0]).unwrap();
+    let mut t = Tape::new();
+    let a = t.leaf(x, true);
+    let c = t.spike_count(a, 0.75).unwrap();
+    assert_eq!(t.value(c).data(), &[0.0, 0.0, 0.0, 1.0, 2.0, 4.0]);
+    // d/dx of sum(w * count) is w / v_th where x > 0, else 0.
+    let w = t.leaf(
+        Tensor::new(&[6], vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0]).unwrap(),
+        false,
+    );
+    let y = t.mul(c, w).unwrap();
+    let l = t.sum(y);
+    let g = t.backward(l).unwrap();
+    let got = g.get(a).unwrap().data().to_vec();
+    let want: Vec<f32> = [0.0, 0.0, 3.0, 4.0, 5.0, 6.0]
+        .iter()
+        .map(|v| v / 0.75)
+        .collect();
+    assert_eq!(got, want);
+    for bad in [0.0, -1.0, f32::NAN, f32::INFINITY] {
+        assert!(t.spike_count(a, bad).is_err(), "threshold {bad}");
+    }
+}

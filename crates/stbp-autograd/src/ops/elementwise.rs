@@ -1,4 +1,5 @@
-//! Elementwise add, sub, mul, scale and ReLU (same shapes; no broadcasting).
+//! Elementwise add, sub, mul, scale, ReLU and the spike-count quantiser (same shapes; no
+//! broadcasting).
 
 use super::Op;
 use crate::error::{Error, Result};
@@ -54,10 +55,9 @@ impl Tape {
     /// `a^r` elementwise, for positive `a` (the Charbonnier penalty `(x² + η²)^r`).
     pub fn powf(&mut self, a: Var, r: f32) -> Result<Var> {
         if let Some(bad) = self.value(a).data().iter().find(|v| **v <= 0.0) {
-            return Err(Error::ShapeMismatch {
+            return Err(Error::Domain {
                 op: "powf",
-                expected: "positive values".into(),
-                got: vec![bad.to_bits() as usize],
+                reason: format!("needs positive values, got {bad}"),
             });
         }
         let v = map(self.value(a), |x| x.powf(r));
@@ -80,6 +80,21 @@ impl Tape {
     pub fn relu(&mut self, a: Var) -> Var {
         let v = map(self.value(a), |x| x.max(0.0));
         self.push(v, Op::Relu, vec![a.0])
+    }
+    /// `floor(max(a, 0) / v_th)`: the spikes an integrate-and-fire neuron with threshold
+    /// `v_th` (no leak, reset by subtraction) fires for a total input `a` that arrives
+    /// before it can fall. Backward straight through: the gradient of `max(a, 0) /
+    /// v_th`, which the staircase's own derivative (0 almost everywhere) would not give.
+    /// `v_th` must be positive and finite.
+    pub fn spike_count(&mut self, a: Var, v_th: f32) -> Result<Var> {
+        if !(v_th > 0.0 && v_th.is_finite()) {
+            return Err(Error::Domain {
+                op: "spike_count",
+                reason: format!("threshold {v_th} must be positive and finite"),
+            });
+        }
+        let v = map(self.value(a), |x| (x.max(0.0) / v_th).floor());
+        Ok(self.push(v, Op::SpikeCount(v_th), vec![a.0]))
     }
 }
 
@@ -112,6 +127,9 @@ pub(super) fn backward(
             }
         })?)],
         Op::Powf(r) => vec![Some(zip(g, p[0], "powf", |a, x| a * r * x.powf(r - 1.0))?)],
+        Op::SpikeCount(v_th) => vec![Some(zip(g, p[0], "spike_count", |a, x| {
+            if x > 0.0 { a / v_th } else { 0.0 }
+        })?)],
         Op::Relu => vec![Some(zip(
             g,
             out,

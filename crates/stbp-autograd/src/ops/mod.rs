@@ -82,6 +82,7 @@ pub(crate) enum Op {
     Diff { axis: usize },
     Powf(f32),
     Relu,
+    SpikeCount(f32),
     Concat { c1: usize },
     Upsample2,
     Reshape,
@@ -114,6 +115,7 @@ impl Op {
             Op::Diff { .. } => "diff",
             Op::Powf(..) => "powf",
             Op::Relu => "relu",
+            Op::SpikeCount(..) => "spike_count",
             Op::Concat { .. } => "concat",
             Op::Upsample2 => "upsample2",
             Op::Reshape => "reshape",
@@ -148,6 +150,7 @@ impl Op {
             | Op::Tanh
             | Op::LeakyRelu(_)
             | Op::Powf(_)
+            | Op::SpikeCount(_)
             | Op::Relu => elementwise::backward(self, g, parents, out),
             Op::Concat { .. }
             | Op::Upsample2
