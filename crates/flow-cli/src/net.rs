@@ -173,6 +173,9 @@ pub fn train(a: TrainArgs) -> Result<()> {
         c.rotations |= a.rotations;
         c.activity = a.activity.unwrap_or(c.activity);
         c.lambda = a.lambda.unwrap_or(c.lambda);
+        if let Some(init) = &c.init {
+            eprintln!("starting from the weights of {}", init.display());
+        }
         Trainer::new(c)?
     };
     let c = trainer.config.clone();

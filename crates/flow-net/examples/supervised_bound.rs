@@ -7,7 +7,7 @@
 //! `cargo run --release -p flow-net --example supervised_bound -- KIND STEPS TRAIN,...
 //! TEST,... [tau=F] [head_decay=F] [bins=N] [lr=F] [reset=paper|hard|soft] [surrogate=F]
 //! [gain=F] [flow_gain=F] [bin_us=N] [threads=N] [calibrate=RATE] [widths=A,B,C,D]
-//! [mask=events] [side=W] [act=count] [convert]`
+//! [mask=events] [side=W] [act=count] [convert] [finetune=N]`
 //! e.g. `... -- analog 2000 sim-random-train1,sim-indoor_flying-train sim-indoor_flying1`.
 //! KIND is `analog` (one slice per frame interval), `spiking` (adaptive slices) or
 //! `spiking-per-frame` (one slice per frame interval, 1 ms steps); `tau` the membrane decay
@@ -25,7 +25,8 @@
 //! `act=count` the analog twin's spike-count activation (`TwinActivation::SpikeCount`,
 //! with `gain` as its initial weights' factor), `convert` (with `act=count`) the trained
 //! twin's weights scored again in integrate-and-fire neurons
-//! (`FlowNet::to_integrate_and_fire`, event-driven);
+//! (`FlowNet::to_integrate_and_fire`, event-driven), `finetune` (with `act=count`) N more
+//! steps of STBP on the converted network, which is then the one scored;
 //! views are random 64 x 64 crops without flips, batch 8, seed 1. Prints the mean L1 of each 100 steps (and zero
 //! flow's on the same batches), each layer's gradient relative to its weights every 100
 //! steps, and per test suite the AEE, the AEE of the training GT's median flow as a
@@ -63,7 +64,7 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let usage = || -> ! {
         eprintln!(
-            "usage: supervised_bound analog|spiking|spiking-per-frame STEPS TRAIN,... TEST,... [tau=F] [head_decay=F] [bins=N] [lr=F] [reset=paper|hard|soft] [surrogate=F] [gain=F] [flow_gain=F] [bin_us=N] [threads=N] [calibrate=RATE] [widths=A,B,C,D] [mask=events] [side=W] [act=count] [convert]"
+            "usage: supervised_bound analog|spiking|spiking-per-frame STEPS TRAIN,... TEST,... [tau=F] [head_decay=F] [bins=N] [lr=F] [reset=paper|hard|soft] [surrogate=F] [gain=F] [flow_gain=F] [bin_us=N] [threads=N] [calibrate=RATE] [widths=A,B,C,D] [mask=events] [side=W] [act=count] [convert] [finetune=N]"
         );
         std::process::exit(2);
     };
@@ -72,8 +73,8 @@ fn main() {
     };
     let small = NetConfig::small();
     let mut net_cfg = small.clone();
-    let (mut lr, mut threads, mut calibrate, mut masked, mut convert) =
-        (1e-3, 2, None::<Vec<Option<f64>>>, false, false);
+    let (mut lr, mut threads, mut calibrate, mut masked, mut convert, mut finetune) =
+        (1e-3, 2, None::<Vec<Option<f64>>>, false, false, 0);
     for o in options {
         match o.split_once('=') {
             Some(("tau", v)) => net_cfg.tau = v.parse().unwrap(),
@@ -97,6 +98,7 @@ fn main() {
             Some(("side", v)) => net_cfg.side_heads = Some(v.parse().unwrap()),
             Some(("act", "count")) => net_cfg.twin_activation = TwinActivation::SpikeCount,
             None if o == "convert" => convert = true,
+            Some(("finetune", v)) => finetune = v.parse().unwrap(),
             Some(("calibrate", v)) => {
                 let t: Vec<Option<f64>> = v
                     .split(',')
@@ -146,123 +148,135 @@ fn main() {
     // A sample of the training GT, for its median flow: the constant that minimises the
     // L1 loss, what a network that learnt no motion would predict.
     let mut seen_gt: [Vec<f32>; 2] = [Vec::new(), Vec::new()];
-    for step in 0..steps {
-        let (mut items, mut gt) = (Vec::new(), Vec::new());
-        while items.len() < 8 {
-            let (seq, _) = &train[rng.random_range(0..train.len())];
-            let s = &seq.samples[rng.random_range(0..seq.samples.len())];
-            let v = View {
-                y0: rng.random_range(0..=seq.height - h),
-                x0: rng.random_range(0..=seq.width - w),
-                h,
-                w,
-                ..View::full(seq)
-            };
-            if s.slices.is_empty() {
-                continue;
+    // With `finetune`, a second phase trains the converted network by STBP.
+    for (phase, steps) in [steps, finetune].into_iter().enumerate() {
+        if phase == 1 {
+            if steps == 0 {
+                break;
             }
-            if let Some(g) = gt_in_view(seq, s, v) {
-                items.push((seq, s, v));
-                gt.extend(g);
-            }
+            net = net.to_integrate_and_fire().unwrap();
+            adam = Adam::new(&net.params, lr);
+            println!("fine-tuning the integrate-and-fire network for {steps} steps");
         }
-        if let Some(target) = calibrate.take() {
-            let (slots, _, _) = flow_net::data::batch(&items);
-            let slot = &slots[0];
-            let x = net
-                .input(&slot.spikes, slot.steps, &slot.lengths, h, w)
-                .unwrap();
-            let f = net.calibrate(&x, slot.steps, &target).unwrap();
-            let f: Vec<String> = f.iter().map(|v| format!("{v:.3}")).collect();
-            println!(
-                "calibrated to {target:?} activity: weight factors {}",
-                f.join(", ")
-            );
-        }
-        let mut tape = Tape::new().with_threads(threads);
-        let vars = net.params.bind(&mut tape);
-        let out = flow_net::train::batch_flows(&net, &mut tape, &vars, &items, false)
-            .unwrap()
-            .unwrap();
-        for (i, c) in gt.chunks(h * w).enumerate() {
-            seen_gt[i % 2].extend(c.iter().step_by(16));
-        }
-        // With `mask=events`, the L1 counts only pixels where the sample has events, as
-        // the evaluation's AEE does (MVSEC's event mask).
-        let mask = if masked {
-            let plane = 2 * h * w;
-            let mut m = vec![0f32; 8 * plane];
-            for slot in flow_net::data::batch(&items).0 {
-                for (i, _) in slot.spikes.iter().enumerate().filter(|x| *x.1 != 0.0) {
-                    let (bi, p) = ((i / plane) % 8, (i % plane) % (h * w));
-                    m[bi * plane + p] = 1.0;
-                    m[bi * plane + h * w + p] = 1.0;
+        for step in 0..steps {
+            let (mut items, mut gt) = (Vec::new(), Vec::new());
+            while items.len() < 8 {
+                let (seq, _) = &train[rng.random_range(0..train.len())];
+                let s = &seq.samples[rng.random_range(0..seq.samples.len())];
+                let v = View {
+                    y0: rng.random_range(0..=seq.height - h),
+                    x0: rng.random_range(0..=seq.width - w),
+                    h,
+                    w,
+                    ..View::full(seq)
+                };
+                if s.slices.is_empty() {
+                    continue;
+                }
+                if let Some(g) = gt_in_view(seq, s, v) {
+                    items.push((seq, s, v));
+                    gt.extend(g);
                 }
             }
-            m
-        } else {
-            vec![1f32; gt.len()]
-        };
-        let kept = mask.iter().sum::<f32>().max(1.0);
-        window_zero += gt
-            .iter()
-            .zip(&mask)
-            .map(|(v, m)| f64::from(v.abs() * m))
-            .sum::<f64>()
-            / f64::from(kept);
-        let g = tape.leaf(Tensor::new(&[8, 2, h, w], gt).unwrap(), false);
-        let mv = tape.leaf(Tensor::new(&[8, 2, h, w], mask).unwrap(), false);
-        let l1_of = |tape: &mut Tape, flow| {
-            let d = tape.sub(flow, g).unwrap();
-            let a = tape.abs(d);
-            let a = tape.mul(a, mv).unwrap();
-            let s = tape.sum(a);
-            tape.scale(s, 1.0 / kept)
-        };
-        let l1 = l1_of(&mut tape, out.flow);
-        let value = tape.value(l1).data()[0];
-        let mut total = l1;
-        for &f in &out.sides {
-            let side = l1_of(&mut tape, f);
-            let side = tape.scale(side, net.config.side_heads.unwrap_or(0.0));
-            total = tape.add(total, side).unwrap();
-        }
-        let grads = tape.backward(total).unwrap();
-        if step % 100 == 0 {
-            // How steep the loss is in each layer, against the layer's scale (Adam
-            // normalises its steps, so this is not how far a step moves the weights).
-            let norm = |t: &Tensor| {
-                t.data()
-                    .iter()
-                    .map(|x| f64::from(x * x))
-                    .sum::<f64>()
-                    .sqrt()
+            if let Some(target) = calibrate.take() {
+                let (slots, _, _) = flow_net::data::batch(&items);
+                let slot = &slots[0];
+                let x = net
+                    .input(&slot.spikes, slot.steps, &slot.lengths, h, w)
+                    .unwrap();
+                let f = net.calibrate(&x, slot.steps, &target).unwrap();
+                let f: Vec<String> = f.iter().map(|v| format!("{v:.3}")).collect();
+                println!(
+                    "calibrated to {target:?} activity: weight factors {}",
+                    f.join(", ")
+                );
+            }
+            let mut tape = Tape::new().with_threads(threads);
+            let vars = net.params.bind(&mut tape);
+            let out = flow_net::train::batch_flows(&net, &mut tape, &vars, &items, false)
+                .unwrap()
+                .unwrap();
+            for (i, c) in gt.chunks(h * w).enumerate() {
+                seen_gt[i % 2].extend(c.iter().step_by(16));
+            }
+            // With `mask=events`, the L1 counts only pixels where the sample has events, as
+            // the evaluation's AEE does (MVSEC's event mask).
+            let mask = if masked {
+                let plane = 2 * h * w;
+                let mut m = vec![0f32; 8 * plane];
+                for slot in flow_net::data::batch(&items).0 {
+                    for (i, _) in slot.spikes.iter().enumerate().filter(|x| *x.1 != 0.0) {
+                        let (bi, p) = ((i / plane) % 8, (i % plane) % (h * w));
+                        m[bi * plane + p] = 1.0;
+                        m[bi * plane + h * w + p] = 1.0;
+                    }
+                }
+                m
+            } else {
+                vec![1f32; gt.len()]
             };
-            let rel: Vec<String> = flow_net::model::LAYER_NAMES
+            let kept = mask.iter().sum::<f32>().max(1.0);
+            window_zero += gt
                 .iter()
-                .chain(&flow_net::model::SIDE_NAMES)
-                .zip(&vars)
-                .map(|(n, v)| {
-                    let g = grads.get(*v).map_or(0.0, norm);
-                    format!("{n} {:.1e}", g / norm(tape.value(*v)).max(1e-30))
-                })
-                .collect();
-            println!("step {step}: |grad| / |weight|: {}", rel.join(", "));
-        }
-        adam.update(&mut net.params, &vars, &grads).unwrap();
-        window += f64::from(value);
-        if (step + 1) % 100 == 0 {
-            println!(
-                "steps {}-{step}: mean L1 {:.4} (zero flow {:.4})",
-                step - 99,
-                window / 100.0,
-                window_zero / 100.0
-            );
-            (window, window_zero) = (0.0, 0.0);
+                .zip(&mask)
+                .map(|(v, m)| f64::from(v.abs() * m))
+                .sum::<f64>()
+                / f64::from(kept);
+            let g = tape.leaf(Tensor::new(&[8, 2, h, w], gt).unwrap(), false);
+            let mv = tape.leaf(Tensor::new(&[8, 2, h, w], mask).unwrap(), false);
+            let l1_of = |tape: &mut Tape, flow| {
+                let d = tape.sub(flow, g).unwrap();
+                let a = tape.abs(d);
+                let a = tape.mul(a, mv).unwrap();
+                let s = tape.sum(a);
+                tape.scale(s, 1.0 / kept)
+            };
+            let l1 = l1_of(&mut tape, out.flow);
+            let value = tape.value(l1).data()[0];
+            let mut total = l1;
+            for &f in &out.sides {
+                let side = l1_of(&mut tape, f);
+                let side = tape.scale(side, net.config.side_heads.unwrap_or(0.0));
+                total = tape.add(total, side).unwrap();
+            }
+            let grads = tape.backward(total).unwrap();
+            if step % 100 == 0 {
+                // How steep the loss is in each layer, against the layer's scale (Adam
+                // normalises its steps, so this is not how far a step moves the weights).
+                let norm = |t: &Tensor| {
+                    t.data()
+                        .iter()
+                        .map(|x| f64::from(x * x))
+                        .sum::<f64>()
+                        .sqrt()
+                };
+                let rel: Vec<String> = flow_net::model::LAYER_NAMES
+                    .iter()
+                    .chain(&flow_net::model::SIDE_NAMES)
+                    .zip(&vars)
+                    .map(|(n, v)| {
+                        let g = grads.get(*v).map_or(0.0, norm);
+                        format!("{n} {:.1e}", g / norm(tape.value(*v)).max(1e-30))
+                    })
+                    .collect();
+                println!("step {step}: |grad| / |weight|: {}", rel.join(", "));
+            }
+            adam.update(&mut net.params, &vars, &grads).unwrap();
+            window += f64::from(value);
+            if (step + 1) % 100 == 0 {
+                println!(
+                    "steps {}-{step}: mean L1 {:.4} (zero flow {:.4})",
+                    step - 99,
+                    window / 100.0,
+                    window_zero / 100.0
+                );
+                (window, window_zero) = (0.0, 0.0);
+            }
         }
     }
     println!(
-        "{steps} steps of batch 8 in {:.0} s",
+        "{} steps of batch 8 in {:.0} s",
+        steps + finetune,
         start.elapsed().as_secs_f64()
     );
     let median = |v: &mut Vec<f32>| {
@@ -275,8 +289,8 @@ fn main() {
         let r = evaluate(&net, &seq, Engine::Dense, &protocol, None, false).unwrap();
         let (a, z) = (r.metrics.unwrap(), r.zero_flow.unwrap());
         println!(
-            "{}: supervised {kind:?} AEE {:.3} against zero flow's {:.3} ({} frame pairs)",
-            seq.name, a.aee, z.aee, a.windows
+            "{}: supervised {:?} AEE {:.3} against zero flow's {:.3} ({} frame pairs)",
+            seq.name, net.config.kind, a.aee, z.aee, a.windows
         );
         let constant = flow_net::eval::score(
             &seq,
@@ -296,7 +310,7 @@ fn main() {
             constant.metrics.unwrap().aee
         );
         let counting = net.config.twin_activation == TwinActivation::SpikeCount;
-        if kind == Kind::Spiking || counting {
+        if net.config.kind == Kind::Spiking || counting {
             let act: Vec<String> = r
                 .layer_activity
                 .iter()
@@ -309,7 +323,7 @@ fn main() {
             };
             println!("  {what}: {}", act.join(", "));
         }
-        if convert {
+        if convert && counting {
             let snn = net.to_integrate_and_fire().unwrap();
             let r = evaluate(&snn, &seq, Engine::EventDriven, &protocol, None, false).unwrap();
             let act: Vec<String> = r

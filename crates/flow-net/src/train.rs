@@ -65,6 +65,15 @@ pub struct TrainConfig {
     /// Which epoch's weights the `best` checkpoint keeps, beside the last epoch's.
     #[serde(default)]
     pub select: Select,
+    /// Start from the weights of this checkpoint (a stem such as `RUN/checkpoint`, or a
+    /// run folder for its last epoch) instead of fresh ones. A spike-count twin's
+    /// checkpoint under a spiking `net` is converted first
+    /// ([`FlowNet::to_integrate_and_fire`]): STBP then fine-tunes the converted network
+    /// (hybrid training after Rathi et al. 2020). The checkpoint's network, converted or
+    /// not, must be `net`. Only a fresh run reads it; `--resume` continues from its own
+    /// checkpoint.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init: Option<PathBuf>,
 }
 
 /// The validation score that picks the `best` checkpoint (lowest wins).
@@ -116,6 +125,7 @@ impl TrainConfig {
             val_samples: 64,
             threads: 2,
             select: Select::Last,
+            init: None,
         }
     }
     pub fn loss(&self) -> LossConfig {
@@ -328,6 +338,38 @@ pub fn best_stem(dir: &Path) -> PathBuf {
     dir.join("best")
 }
 
+/// The network a run with `init = path` starts from (see [`TrainConfig::init`]).
+fn initial_network(path: &Path, want: &NetConfig) -> Result<FlowNet> {
+    let stem = if path.is_dir() {
+        checkpoint_stem(path)
+    } else {
+        path.to_path_buf()
+    };
+    let loaded = Trainer::resume(&stem)?.net;
+    let counts = loaded.config.kind == Kind::Analog
+        && loaded.config.twin_activation == crate::config::TwinActivation::SpikeCount;
+    let net = if counts && want.kind == Kind::Spiking {
+        loaded.to_integrate_and_fire()?
+    } else {
+        loaded
+    };
+    if net.config != *want {
+        return Err(Error::file(
+            &stem,
+            format!(
+                "init: the checkpoint's network{} is {:?}, the configuration's `net` is {want:?}",
+                if counts && want.kind == Kind::Spiking {
+                    ", converted to integrate-and-fire,"
+                } else {
+                    ""
+                },
+                net.config
+            ),
+        ));
+    }
+    Ok(net)
+}
+
 impl Trainer {
     pub fn new(config: TrainConfig) -> Result<Self> {
         if config.batch == 0 || config.epochs == 0 {
@@ -339,7 +381,10 @@ impl Trainer {
                 config.lr, config.lr_gamma
             )));
         }
-        let net = FlowNet::new(config.net.clone(), config.seed)?;
+        let net = match &config.init {
+            None => FlowNet::new(config.net.clone(), config.seed)?,
+            Some(path) => initial_network(path, &config.net)?,
+        };
         let mut adam = Adam::new(&net.params, config.lr);
         adam.weight_decay = config.weight_decay;
         Ok(Trainer {

@@ -899,3 +899,52 @@ fn the_spike_count_twin_passes_whole_counts_and_a_straight_through_gradient() {
     .unwrap();
     assert_eq!(parsed.twin_activation, TwinActivation::SpikeCount);
 }
+
+#[test]
+fn a_run_starts_from_a_converted_spike_count_twin_when_init_names_one() {
+    use flow_net::TwinActivation;
+    let d = tempfile::tempdir().unwrap();
+    let mut twin_cfg = train_config();
+    twin_cfg.net.kind = Kind::Analog;
+    twin_cfg.net.twin_activation = TwinActivation::SpikeCount;
+    twin_cfg.net.init_gain = 1.0;
+    twin_cfg.seed = 7;
+    let twin = Trainer::new(twin_cfg.clone()).unwrap();
+    twin.save(&flow_net::train::checkpoint_stem(d.path()))
+        .unwrap();
+    let converted = twin.net.to_integrate_and_fire().unwrap();
+    // A spiking run whose `net` is the converted one starts from the twin's weights; the
+    // run folder names its last checkpoint.
+    let mut c = train_config();
+    c.net = converted.config.clone();
+    c.init = Some(d.path().to_path_buf());
+    let t = Trainer::new(c.clone()).unwrap();
+    assert!(t.net.params == twin.net.params);
+    assert_eq!(t.net.config.kind, Kind::Spiking);
+    // Not the fresh weights the run's own seed would give.
+    let fresh = Trainer::new(TrainConfig {
+        init: None,
+        ..c.clone()
+    })
+    .unwrap();
+    assert!(fresh.net.params != t.net.params);
+    // An analog run may start from the twin as it is.
+    let again = Trainer::new(TrainConfig {
+        init: Some(flow_net::train::checkpoint_stem(d.path())),
+        ..twin_cfg
+    })
+    .unwrap();
+    assert!(again.net.params == twin.net.params);
+    // A `net` that is not the checkpoint's is refused, naming the checkpoint; so is a
+    // missing one.
+    let mut other = c.clone();
+    other.net.tau = 0.5;
+    let e = Trainer::new(other).err().unwrap().to_string();
+    assert!(e.contains("checkpoint") && e.contains("converted"), "{e}");
+    let missing = TrainConfig {
+        init: Some(d.path().join("nothing")),
+        ..c
+    };
+    let e = Trainer::new(missing).err().unwrap().to_string();
+    assert!(e.contains("nothing"), "{e}");
+}
