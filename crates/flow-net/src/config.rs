@@ -61,7 +61,8 @@ pub struct NetConfig {
     pub leak: f32,
     /// A fixed gain on the head's output (pixels per unit of integrated current).
     pub flow_gain: f32,
-    /// Factor on the initial weights of the spiking layers (the analog twin keeps 1) (Spike-FlowNet's
+    /// Factor on the initial weights of the spiking layers (the leaky-ReLU twin keeps 1, the
+    /// spike-count twin takes it too) (Spike-FlowNet's
     /// `N(0, sqrt(3 / fan_in))` times this): with sparse binary input a gain near 1
     /// leaves the deep layers silent, so no surrogate gradient reaches them.
     #[serde(default = "default_gain")]

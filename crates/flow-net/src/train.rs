@@ -8,7 +8,7 @@
 //! optionally a second checkpoint, `best`, of the epoch that scored best on validation
 //! (its loss, or its AEE when the validation worlds have ground truth).
 
-use crate::config::{Kind, NetConfig};
+use crate::config::{Kind, NetConfig, TwinActivation};
 use crate::data::{DataConfig, Sequence, View, batch};
 use crate::error::{Error, Result};
 use crate::model::FlowNet;
@@ -347,7 +347,7 @@ fn initial_network(path: &Path, want: &NetConfig) -> Result<FlowNet> {
     };
     let loaded = Trainer::resume(&stem)?.net;
     let counts = loaded.config.kind == Kind::Analog
-        && loaded.config.twin_activation == crate::config::TwinActivation::SpikeCount;
+        && loaded.config.twin_activation == TwinActivation::SpikeCount;
     let net = if counts && want.kind == Kind::Spiking {
         loaded.to_integrate_and_fire()?
     } else {
