@@ -309,32 +309,30 @@ fn main() {
             "  the training GT's median flow ({cu:.3}, {cv:.3}) everywhere: AEE {:.3}",
             constant.metrics.unwrap().aee
         );
-        let counting = net.config.twin_activation == TwinActivation::SpikeCount;
-        if net.config.kind == Kind::Spiking || counting {
+        let activity = |r: &flow_net::eval::SeqReport| -> String {
             let act: Vec<String> = r
                 .layer_activity
                 .iter()
                 .map(|(l, a)| format!("{l} {:.2}%", 100.0 * a))
                 .collect();
+            act.join(", ")
+        };
+        let counting = net.config.is_spike_count_twin();
+        if net.config.kind == Kind::Spiking || counting {
             let what = if counting {
                 "neurons with a spike"
             } else {
                 "spike activity"
             };
-            println!("  {what}: {}", act.join(", "));
+            println!("  {what}: {}", activity(&r));
         }
         if convert && counting {
             let snn = net.to_integrate_and_fire().unwrap();
-            let r = evaluate(&snn, &seq, Engine::EventDriven, &protocol, None, false).unwrap();
-            let act: Vec<String> = r
-                .layer_activity
-                .iter()
-                .map(|(l, a)| format!("{l} {:.2}%", 100.0 * a))
-                .collect();
+            let rs = evaluate(&snn, &seq, Engine::EventDriven, &protocol, None, false).unwrap();
             println!(
                 "  converted to integrate-and-fire: AEE {:.3}; spike activity: {}",
-                r.metrics.unwrap().aee,
-                act.join(", ")
+                rs.metrics.as_ref().unwrap().aee,
+                activity(&rs)
             );
         }
     }

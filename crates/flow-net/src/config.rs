@@ -163,6 +163,11 @@ impl NetConfig {
     pub fn input_channels(&self) -> usize {
         2 * self.input_bins
     }
+    /// The analog twin with spike counts for activations (`TwinActivation::SpikeCount`),
+    /// which `FlowNet::to_integrate_and_fire` converts.
+    pub fn is_spike_count_twin(&self) -> bool {
+        self.kind == Kind::Analog && self.twin_activation == TwinActivation::SpikeCount
+    }
     /// Integrator groups the head reads: the plain sum, and the leaky one with
     /// `head_decay`.
     pub fn head_groups(&self) -> usize {

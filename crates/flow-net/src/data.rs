@@ -509,6 +509,26 @@ pub fn binned_counts(data: &[f32], steps: usize, lengths: &[usize], bins: usize)
     out
 }
 
+/// The spike-count twin's input: as [`binned_counts`], but each spike wholly in the bin
+/// [`step_bin`] gives its step, the spiking network's [`temporal_channels`] summed over the
+/// steps (what the spiking `enc0` integrates), without building them.
+pub fn step_binned_counts(data: &[f32], steps: usize, lengths: &[usize], bins: usize) -> Vec<f32> {
+    if bins <= 1 {
+        return sum_over_steps(data, data.len() / steps.max(1));
+    }
+    let mut out = vec![0f32; data.len() / steps.max(1) * bins];
+    for_each_own_step(data, steps, lengths, |p| {
+        let plane = p.src.len();
+        let b = step_bin(p.local, p.len, bins);
+        let at = (p.sample * 2 * bins + p.polarity * bins + b) * plane;
+        out[at..at + plane]
+            .iter_mut()
+            .zip(p.src)
+            .for_each(|(o, v)| *o += v);
+    });
+    out
+}
+
 /// One `[h, w]` plane (`src`) of a time-major spike tensor, placed in its sample's own
 /// slice.
 struct OwnStep<'a> {
@@ -585,6 +605,25 @@ pub fn sum_over_steps(data: &[f32], per: usize) -> Vec<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn step_binned_counts_are_the_temporal_channels_summed_over_steps() {
+        // 7 steps of 3 samples of slice lengths 7, 4 and 1, [2, 2, 3] each, spikes where a
+        // fixed hash says so.
+        let (steps, lengths, plane) = (7, [7, 4, 1], 6);
+        let per = lengths.len() * 2 * plane;
+        let x: Vec<f32> = (0..steps * per)
+            .map(|i| f32::from(u8::from((i * 2654435761usize) % 7 < 3)))
+            .collect();
+        for bins in [1, 2, 3, 5] {
+            let want = sum_over_steps(&temporal_channels(&x, steps, &lengths, bins), per * bins);
+            assert_eq!(
+                step_binned_counts(&x, steps, &lengths, bins),
+                want,
+                "{bins} bins"
+            );
+        }
+    }
 
     #[test]
     fn binned_counts_spread_each_spike_over_two_bins_and_sum_to_the_counts() {

@@ -126,14 +126,14 @@ impl<'a> Predictor<'a> {
         } else {
             self.slices
         };
-        let steps = passes.max(1) as f64;
+        let passes = passes.max(1) as f64;
         self.net
             .layers()
             .iter()
             .zip(&self.output_spikes)
             .map(|(l, s)| {
                 let neurons = l.neurons(self.h, self.w) as f64;
-                (l.name.to_string(), s / (neurons * steps))
+                (l.name.to_string(), s / (neurons * passes))
             })
             .collect()
     }

@@ -121,9 +121,7 @@ impl FlowNet {
     /// be fired before the slice ends (one spike per step at most) and what a later
     /// negative input would have cancelled. Refuses any other network.
     pub fn to_integrate_and_fire(&self) -> Result<Self> {
-        if self.config.kind != Kind::Analog
-            || self.config.twin_activation != TwinActivation::SpikeCount
-        {
+        if !self.config.is_spike_count_twin() {
             return Err(Error::Config(format!(
                 "only the spike-count twin converts to integrate-and-fire neurons, not a {:?} network with {:?}",
                 self.config.kind, self.config.twin_activation
@@ -373,7 +371,8 @@ impl FlowNet {
     /// temporal channels `[steps N, 2 bins, h, w]` ([`crate::data::temporal_channels`]);
     /// analog, the binned counts `[N, 2 bins, h, w]` ([`crate::data::binned_counts`]);
     /// the spike-count twin, the spiking input summed over the steps (each spike wholly
-    /// in its temporal channel, as the spiking `enc0` integrates it).
+    /// in its temporal channel, as the spiking `enc0` integrates it;
+    /// [`crate::data::step_binned_counts`]).
     pub fn input(
         &self,
         spikes: &[f32],
@@ -394,10 +393,9 @@ impl FlowNet {
                     TwinActivation::LeakyRelu => {
                         crate::data::binned_counts(spikes, steps, lengths, bins)
                     }
-                    TwinActivation::SpikeCount => crate::data::sum_over_steps(
-                        &crate::data::temporal_channels(spikes, steps, lengths, bins),
-                        n * 2 * bins * h * w,
-                    ),
+                    TwinActivation::SpikeCount => {
+                        crate::data::step_binned_counts(spikes, steps, lengths, bins)
+                    }
                 },
             )?,
         })

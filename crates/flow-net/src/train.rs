@@ -8,7 +8,7 @@
 //! optionally a second checkpoint, `best`, of the epoch that scored best on validation
 //! (its loss, or its AEE when the validation worlds have ground truth).
 
-use crate::config::{Kind, NetConfig, TwinActivation};
+use crate::config::{Kind, NetConfig};
 use crate::data::{DataConfig, Sequence, View, batch};
 use crate::error::{Error, Result};
 use crate::model::FlowNet;
@@ -346,9 +346,8 @@ fn initial_network(path: &Path, want: &NetConfig) -> Result<FlowNet> {
         path.to_path_buf()
     };
     let loaded = Trainer::resume(&stem)?.net;
-    let counts = loaded.config.kind == Kind::Analog
-        && loaded.config.twin_activation == TwinActivation::SpikeCount;
-    let net = if counts && want.kind == Kind::Spiking {
+    let convert = loaded.config.is_spike_count_twin() && want.kind == Kind::Spiking;
+    let net = if convert {
         loaded.to_integrate_and_fire()?
     } else {
         loaded
@@ -358,7 +357,7 @@ fn initial_network(path: &Path, want: &NetConfig) -> Result<FlowNet> {
             &stem,
             format!(
                 "init: the checkpoint's network{} is {:?}, the configuration's `net` is {want:?}",
-                if counts && want.kind == Kind::Spiking {
+                if convert {
                     ", converted to integrate-and-fire,"
                 } else {
                     ""
