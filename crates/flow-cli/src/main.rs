@@ -126,6 +126,8 @@ enum Cmd {
     Energy(net::EvalArgs),
     /// Flow per slice of a recording as .npy plus colour PNGs.
     Infer(net::InferArgs),
+    /// A spike-count twin's checkpoint as integrate-and-fire neurons (ANN-to-SNN conversion).
+    ToSpiking(net::ToSpikingArgs),
     /// Run the embedded demo: no downloads, no data from outside the repository.
     Demo {
         #[arg(long, default_value = "spikeflow-demo")]
@@ -147,6 +149,7 @@ fn main() -> Result<()> {
         Cmd::Eval(a) => net::eval_cmd(a)?,
         Cmd::Energy(a) => net::energy_cmd(a)?,
         Cmd::Infer(a) => net::infer(a)?,
+        Cmd::ToSpiking(a) => net::to_spiking(a)?,
         Cmd::Info { path } => {
             let info = dvs_events::inspect(&path)?;
             println!("{}", path.display());

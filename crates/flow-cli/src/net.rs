@@ -312,6 +312,35 @@ pub fn energy_cmd(a: EvalArgs) -> Result<()> {
 }
 
 #[derive(Args)]
+pub struct ToSpikingArgs {
+    /// A spike-count twin's run folder or checkpoint stem (`twin_activation = "spike-count"`).
+    #[arg(long)]
+    checkpoint: PathBuf,
+    /// Stem of the checkpoint to write (`STEM.safetensors`, `.optim.safetensors`, `.toml`).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+/// Writes a spike-count twin's weights as a checkpoint of integrate-and-fire neurons.
+pub fn to_spiking(a: ToSpikingArgs) -> Result<()> {
+    let stem = resolve_checkpoint(&a.checkpoint);
+    let twin =
+        Trainer::resume(&stem).with_context(|| format!("loading checkpoint {}", stem.display()))?;
+    let run = twin
+        .to_integrate_and_fire()
+        .with_context(|| format!("converting {}", stem.display()))?;
+    run.save(&a.out)?;
+    println!(
+        "{} (epoch {}) in integrate-and-fire neurons (tau 1, reset by subtraction, threshold {}): {}",
+        stem.display(),
+        run.epoch,
+        run.net.config.v_th,
+        a.out.display()
+    );
+    Ok(())
+}
+
+#[derive(Args)]
 pub struct InferArgs {
     #[arg(long)]
     checkpoint: PathBuf,

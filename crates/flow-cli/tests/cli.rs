@@ -203,3 +203,70 @@ fn infer_writes_flow_per_slice_and_eval_scores_a_suite() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent/ckpt"));
 }
+
+#[test]
+fn to_spiking_writes_a_twin_as_integrate_and_fire_that_infer_runs() {
+    use flow_net::train::{TrainConfig, Trainer};
+    use flow_net::{Kind, NetConfig, TwinActivation};
+    let dir = tempfile::tempdir().unwrap();
+    let net = NetConfig {
+        kind: Kind::Analog,
+        twin_activation: TwinActivation::SpikeCount,
+        init_gain: 1.0,
+        widths: [2, 2, 2, 2],
+        height: 32,
+        width: 32,
+        ..NetConfig::small()
+    };
+    let twin = Trainer::new(TrainConfig::new(net)).unwrap();
+    let twin_dir = dir.path().join("twin");
+    twin.save(&flow_net::train::checkpoint_stem(&twin_dir))
+        .unwrap();
+    let stem = dir.path().join("if/checkpoint");
+    let out = bin()
+        .args(["to-spiking", "--checkpoint"])
+        .arg(&twin_dir)
+        .arg("--out")
+        .arg(&stem)
+        .output()
+        .map(succeeded)
+        .unwrap();
+    assert!(String::from_utf8_lossy(&out.stdout).contains("integrate-and-fire"));
+    let run = Trainer::resume(&stem).unwrap();
+    assert_eq!(run.net.config.kind, Kind::Spiking);
+    assert_eq!(run.net.config.tau, 1.0);
+    assert!(run.net.params == twin.net.params);
+    // The converted checkpoint runs event-driven inference on a recording.
+    let rec = dir.path().join("rec");
+    bin()
+        .args(["simulate", "--preset", "shapes", "--duration", "0.2"])
+        .args(["--width", "32", "--height", "32", "--out"])
+        .arg(&rec)
+        .output()
+        .map(succeeded)
+        .unwrap();
+    let flow = dir.path().join("flow");
+    bin()
+        .args(["infer", "--max-slices", "2", "--checkpoint"])
+        .arg(dir.path().join("if"))
+        .arg("--out")
+        .arg(&flow)
+        .arg(&rec)
+        .output()
+        .map(succeeded)
+        .unwrap();
+    assert!(flow.join("flow_00001.npy").is_file());
+    // A checkpoint that is not a spike-count twin is refused, naming it.
+    let weights = concat!(env!("CARGO_MANIFEST_DIR"), "/../../weights/default");
+    let o = bin()
+        .args(["to-spiking", "--checkpoint", weights, "--out"])
+        .arg(dir.path().join("no"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("weights/default") && e.contains("spike-count twin"),
+        "{e}"
+    );
+}

@@ -340,11 +340,7 @@ pub fn best_stem(dir: &Path) -> PathBuf {
 
 /// The network a run with `init = path` starts from (see [`TrainConfig::init`]).
 fn initial_network(path: &Path, want: &NetConfig) -> Result<FlowNet> {
-    let stem = if path.is_dir() {
-        checkpoint_stem(path)
-    } else {
-        path.to_path_buf()
-    };
+    let stem = resolve_checkpoint(path);
     let loaded = Trainer::resume(&stem)?.net;
     let convert = loaded.config.is_spike_count_twin() && want.kind == Kind::Spiking;
     let net = if convert {
@@ -424,6 +420,28 @@ impl Trainer {
             adam,
             epoch,
             log,
+            profile: Default::default(),
+        })
+    }
+
+    /// This run's spike-count twin as a run of integrate-and-fire neurons
+    /// ([`FlowNet::to_integrate_and_fire`]): the same weights, epoch and log, `net` (in
+    /// the training configuration too) the converted network, and a fresh optimizer, so
+    /// the checkpoint it saves evaluates, infers and trains (`--resume`) as a spiking run.
+    pub fn to_integrate_and_fire(&self) -> Result<Self> {
+        let net = self.net.to_integrate_and_fire()?;
+        let config = TrainConfig {
+            net: net.config.clone(),
+            ..self.config.clone()
+        };
+        let mut adam = Adam::new(&net.params, config.lr);
+        adam.weight_decay = config.weight_decay;
+        Ok(Trainer {
+            adam,
+            config,
+            net,
+            epoch: self.epoch,
+            log: self.log.clone(),
             profile: Default::default(),
         })
     }

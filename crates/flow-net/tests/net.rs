@@ -948,3 +948,40 @@ fn a_run_starts_from_a_converted_spike_count_twin_when_init_names_one() {
     let e = Trainer::new(missing).err().unwrap().to_string();
     assert!(e.contains("nothing"), "{e}");
 }
+
+#[test]
+fn a_spike_count_twin_run_converts_to_a_spiking_run_that_saves_and_resumes() {
+    use flow_net::TwinActivation;
+    let d = tempfile::tempdir().unwrap();
+    let mut twin_cfg = train_config();
+    twin_cfg.net.kind = Kind::Analog;
+    twin_cfg.net.twin_activation = TwinActivation::SpikeCount;
+    twin_cfg.net.init_gain = 1.0;
+    let mut twin = Trainer::new(twin_cfg).unwrap();
+    twin.epoch = 3;
+    let run = twin.to_integrate_and_fire().unwrap();
+    // The weights, epoch and log are the twin's; `net` is the converted network, in the
+    // training configuration too, so that a resumed run trains the spiking network.
+    assert!(run.net.params == twin.net.params);
+    assert_eq!(
+        run.net.config,
+        twin.net.to_integrate_and_fire().unwrap().config
+    );
+    assert_eq!(run.config.net, run.net.config);
+    assert_eq!(run.net.config.kind, Kind::Spiking);
+    assert_eq!(run.epoch, 3);
+    let stem = d.path().join("if");
+    run.save(&stem).unwrap();
+    let back = Trainer::resume(&stem).unwrap();
+    assert_eq!(back.net.config, run.net.config);
+    assert!(back.net.params == twin.net.params);
+    assert_eq!(back.epoch, 3);
+    // A run that is not the spike-count twin's does not convert.
+    let e = Trainer::new(train_config())
+        .unwrap()
+        .to_integrate_and_fire()
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("spike-count twin"), "{e}");
+}
