@@ -319,6 +319,9 @@ pub struct ToSpikingArgs {
     /// Stem of the checkpoint to write (`STEM.safetensors`, `.optim.safetensors`, `.toml`).
     #[arg(long)]
     out: PathBuf,
+    /// Empty steps after each slice, so the membranes fire the charge they still hold.
+    #[arg(long, default_value_t = 0)]
+    drain_steps: usize,
 }
 
 /// Writes a spike-count twin's weights as a checkpoint of integrate-and-fire neurons.
@@ -327,14 +330,15 @@ pub fn to_spiking(a: ToSpikingArgs) -> Result<()> {
     let twin =
         Trainer::resume(&stem).with_context(|| format!("loading checkpoint {}", stem.display()))?;
     let run = twin
-        .to_integrate_and_fire()
+        .to_integrate_and_fire(a.drain_steps)
         .with_context(|| format!("converting {}", stem.display()))?;
     run.save(&a.out)?;
     println!(
-        "{} (epoch {}) in integrate-and-fire neurons (tau 1, reset by subtraction, threshold {}): {}",
+        "{} (epoch {}) in integrate-and-fire neurons (tau 1, reset by subtraction, threshold {}, {} empty steps after each slice): {}",
         stem.display(),
         run.epoch,
         run.net.config.v_th,
+        run.net.config.drain_steps,
         a.out.display()
     );
     Ok(())

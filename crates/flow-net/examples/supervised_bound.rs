@@ -7,7 +7,7 @@
 //! `cargo run --release -p flow-net --example supervised_bound -- KIND STEPS TRAIN,...
 //! TEST,... [tau=F] [head_decay=F] [bins=N] [lr=F] [reset=paper|hard|soft] [surrogate=F]
 //! [gain=F] [flow_gain=F] [bin_us=N] [threads=N] [calibrate=RATE] [widths=A,B,C,D]
-//! [mask=events] [side=W] [act=count] [convert] [finetune=N]`
+//! [mask=events] [side=W] [act=count] [convert] [finetune=N] [drain=N]`
 //! e.g. `... -- analog 2000 sim-random-train1,sim-indoor_flying-train sim-indoor_flying1`.
 //! KIND is `analog` (one slice per frame interval), `spiking` (adaptive slices) or
 //! `spiking-per-frame` (one slice per frame interval, 1 ms steps); `tau` the membrane decay
@@ -26,7 +26,9 @@
 //! with `gain` as its initial weights' factor), `convert` (with `act=count`) the trained
 //! twin's weights scored again in integrate-and-fire neurons
 //! (`FlowNet::to_integrate_and_fire`, event-driven), `finetune` (with `act=count`) N more
-//! steps of STBP on the converted network, which is then the one scored;
+//! steps of STBP on the converted network, which is then the one scored, `drain` the
+//! spiking (or converted) network's empty steps after each slice
+//! (`NetConfig::drain_steps`, default 0);
 //! views are random 64 x 64 crops without flips, batch 8, seed 1. Prints the mean L1 of each 100 steps (and zero
 //! flow's on the same batches), each layer's gradient relative to its weights every 100
 //! steps, and per test suite the AEE, the AEE of the training GT's median flow as a
@@ -64,7 +66,7 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let usage = || -> ! {
         eprintln!(
-            "usage: supervised_bound analog|spiking|spiking-per-frame STEPS TRAIN,... TEST,... [tau=F] [head_decay=F] [bins=N] [lr=F] [reset=paper|hard|soft] [surrogate=F] [gain=F] [flow_gain=F] [bin_us=N] [threads=N] [calibrate=RATE] [widths=A,B,C,D] [mask=events] [side=W] [act=count] [convert] [finetune=N]"
+            "usage: supervised_bound analog|spiking|spiking-per-frame STEPS TRAIN,... TEST,... [tau=F] [head_decay=F] [bins=N] [lr=F] [reset=paper|hard|soft] [surrogate=F] [gain=F] [flow_gain=F] [bin_us=N] [threads=N] [calibrate=RATE] [widths=A,B,C,D] [mask=events] [side=W] [act=count] [convert] [finetune=N] [drain=N]"
         );
         std::process::exit(2);
     };
@@ -75,6 +77,7 @@ fn main() {
     let mut net_cfg = small.clone();
     let (mut lr, mut threads, mut calibrate, mut masked, mut convert, mut finetune) =
         (1e-3, 2, None::<Vec<Option<f64>>>, false, false, 0);
+    let mut drain = 0;
     for o in options {
         match o.split_once('=') {
             Some(("tau", v)) => net_cfg.tau = v.parse().unwrap(),
@@ -99,6 +102,7 @@ fn main() {
             Some(("act", "count")) => net_cfg.twin_activation = TwinActivation::SpikeCount,
             None if o == "convert" => convert = true,
             Some(("finetune", v)) => finetune = v.parse().unwrap(),
+            Some(("drain", v)) => drain = v.parse().unwrap(),
             Some(("calibrate", v)) => {
                 let t: Vec<Option<f64>> = v
                     .split(',')
@@ -139,6 +143,9 @@ fn main() {
     };
     let train = load(train);
     net_cfg.kind = kind;
+    if kind == Kind::Spiking {
+        net_cfg.drain_steps = drain;
+    }
     let (h, w) = (net_cfg.height, net_cfg.width);
     let mut net = FlowNet::new(net_cfg, 1).unwrap();
     let mut adam = Adam::new(&net.params, lr);
@@ -154,7 +161,7 @@ fn main() {
             if steps == 0 {
                 break;
             }
-            net = net.to_integrate_and_fire().unwrap();
+            net = net.to_integrate_and_fire(drain).unwrap();
             adam = Adam::new(&net.params, lr);
             println!("fine-tuning the integrate-and-fire network for {steps} steps");
         }
@@ -327,7 +334,7 @@ fn main() {
             println!("  {what}: {}", activity(&r));
         }
         if convert && counting {
-            let snn = net.to_integrate_and_fire().unwrap();
+            let snn = net.to_integrate_and_fire(drain).unwrap();
             let rs = evaluate(&snn, &seq, Engine::EventDriven, &protocol, None, false).unwrap();
             println!(
                 "  converted to integrate-and-fire: AEE {:.3}; spike activity: {}",

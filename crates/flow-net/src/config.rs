@@ -96,6 +96,19 @@ pub struct NetConfig {
     /// The analog twin's activation (the spiking network refuses any but the default).
     #[serde(default, skip_serializing_if = "is_leaky_relu")]
     pub twin_activation: TwinActivation,
+    /// Empty steps the spiking network runs after each slice before the head's integral
+    /// is read (spiking only; 0, the paper: none). A neuron fires at most once per step,
+    /// so charge that arrives late, or in bursts above twice the threshold, is still in
+    /// its membrane when the slice ends; these steps let it fire and reach the head.
+    /// They are the remedy of ANN-to-SNN conversion for the spikes a converted
+    /// spike-count twin would pass on but its integrate-and-fire neurons have not fired
+    /// yet. Steps run, and the activity per step, include them.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub drain_steps: usize,
+}
+
+fn is_zero(v: &usize) -> bool {
+    *v == 0
 }
 
 fn is_leaky_relu(a: &TwinActivation) -> bool {
@@ -137,6 +150,7 @@ impl NetConfig {
             input_bins: 1,
             side_heads: None,
             twin_activation: TwinActivation::LeakyRelu,
+            drain_steps: 0,
         }
     }
     /// A narrow network on 64 x 64 crops that trains in minutes on 2 cores.
@@ -219,6 +233,12 @@ impl NetConfig {
             && !(w >= 0.0 && w.is_finite())
         {
             return bad(format!("side_heads weight {w} must be finite and >= 0"));
+        }
+        if self.kind == Kind::Analog && self.drain_steps > 0 {
+            return bad(format!(
+                "drain_steps {} is for the spiking network; the analog twin runs one pass",
+                self.drain_steps
+            ));
         }
         if self.kind == Kind::Spiking && self.twin_activation != TwinActivation::LeakyRelu {
             return bad(format!(

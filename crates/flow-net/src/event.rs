@@ -22,6 +22,8 @@ pub struct EventNet {
     w: usize,
     /// Temporal channels per polarity of the input (`NetConfig::input_bins`).
     bins: usize,
+    /// Empty steps after each slice (`NetConfig::drain_steps`).
+    drain: usize,
     gain: f32,
     /// Integrated head current, channel-last `[H, W, 2]`.
     acc: Vec<f32>,
@@ -123,6 +125,7 @@ impl EventNet {
             h,
             w,
             bins: net.config.input_bins,
+            drain: net.config.drain_steps,
             gain: net.config.flow_gain,
             acc: vec![0.0; h * w * 2],
             input_spikes: vec![0; n],
@@ -198,8 +201,8 @@ impl EventNet {
     }
 
     /// Runs a slice's spikes: `active` are flat `[T, 2, H, W]` indices of `steps` steps
-    /// (any order), routed to their temporal channels with `input_bins`. Resets first;
-    /// returns the flow `[2, H, W]`.
+    /// (any order), routed to their temporal channels with `input_bins`, then
+    /// `drain_steps` empty steps. Resets first; returns the flow `[2, H, W]`.
     pub fn run(&mut self, active: &[u32], steps: usize) -> Result<Vec<f32>> {
         self.reset();
         let plane = (self.h * self.w) as u32;
@@ -223,6 +226,9 @@ impl EventNet {
         }
         for s in &by_step {
             self.step(s)?;
+        }
+        for _ in 0..self.drain {
+            self.step(&[])?;
         }
         Ok(self.flow())
     }

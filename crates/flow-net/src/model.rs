@@ -119,8 +119,10 @@ impl FlowNet {
     /// ANN-to-SNN conversion after Rueckauer et al. (2017). Each neuron then fires about
     /// as many spikes over a slice as the twin's count, less what arrives too late to
     /// be fired before the slice ends (one spike per step at most) and what a later
-    /// negative input would have cancelled. Refuses any other network.
-    pub fn to_integrate_and_fire(&self) -> Result<Self> {
+    /// negative input would have cancelled; `drain_steps` empty steps after each slice
+    /// ([`NetConfig::drain_steps`]) let it fire some of the former. Refuses any other
+    /// network.
+    pub fn to_integrate_and_fire(&self, drain_steps: usize) -> Result<Self> {
         if !self.config.is_spike_count_twin() {
             return Err(Error::Config(format!(
                 "only the spike-count twin converts to integrate-and-fire neurons, not a {:?} network with {:?}",
@@ -132,6 +134,7 @@ impl FlowNet {
             tau: 1.0,
             reset: lif_core::Reset::Soft,
             twin_activation: TwinActivation::LeakyRelu,
+            drain_steps,
             ..self.config.clone()
         };
         Self::from_params(config, self.params.clone())
@@ -268,6 +271,15 @@ impl FlowNet {
                 shape[0]
             )));
         }
+        // `drain_steps` empty steps after the slice, so the membranes fire what they hold.
+        let drain = if spiking { self.config.drain_steps } else { 0 };
+        let samples = shape[0] / steps;
+        let (input, steps) = if drain > 0 {
+            (tape.pad_t(input, drain * samples)?, steps + drain)
+        } else {
+            (input, steps)
+        };
+        let step_samples = steps * samples;
         let layers = self.layers();
         let lif = self.config.lif();
         let leak = self.config.leak;
@@ -360,7 +372,7 @@ impl FlowNet {
             flow,
             input_spikes,
             output_spikes,
-            step_samples: shape[0],
+            step_samples,
             layer_outputs,
             side_flows,
         })

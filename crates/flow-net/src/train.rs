@@ -344,7 +344,7 @@ fn initial_network(path: &Path, want: &NetConfig) -> Result<FlowNet> {
     let loaded = Trainer::resume(&stem)?.net;
     let convert = loaded.config.is_spike_count_twin() && want.kind == Kind::Spiking;
     let net = if convert {
-        loaded.to_integrate_and_fire()?
+        loaded.to_integrate_and_fire(want.drain_steps)?
     } else {
         loaded
     };
@@ -428,8 +428,8 @@ impl Trainer {
     /// ([`FlowNet::to_integrate_and_fire`]): the same weights, epoch and log, `net` (in
     /// the training configuration too) the converted network, and a fresh optimizer, so
     /// the checkpoint it saves evaluates, infers and trains (`--resume`) as a spiking run.
-    pub fn to_integrate_and_fire(&self) -> Result<Self> {
-        let net = self.net.to_integrate_and_fire()?;
+    pub fn to_integrate_and_fire(&self, drain_steps: usize) -> Result<Self> {
+        let net = self.net.to_integrate_and_fire(drain_steps)?;
         let config = TrainConfig {
             net: net.config.clone(),
             ..self.config.clone()

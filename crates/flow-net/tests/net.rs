@@ -876,15 +876,15 @@ fn the_spike_count_twin_passes_whole_counts_and_a_straight_through_gradient() {
     let enc0 = g.get(vars[0]).unwrap().data();
     assert!(enc0.iter().any(|v| *v != 0.0), "no gradient reaches enc0");
     // Converted: the same weights in integrate-and-fire neurons.
-    let snn = count.to_integrate_and_fire().unwrap();
+    let snn = count.to_integrate_and_fire(0).unwrap();
     assert_eq!(snn.params, count.params);
     assert_eq!(
         (snn.config.kind, snn.config.tau, snn.config.reset),
         (Kind::Spiking, 1.0, Reset::Soft)
     );
     assert_eq!(snn.config.input_bins, count.config.input_bins);
-    assert!(relu.to_integrate_and_fire().is_err());
-    assert!(snn.to_integrate_and_fire().is_err());
+    assert!(relu.to_integrate_and_fire(0).is_err());
+    assert!(snn.to_integrate_and_fire(0).is_err());
     // The spiking network fires LIF spikes; the count activation is the twin's alone.
     let mut spiking = cfg;
     spiking.kind = Kind::Spiking;
@@ -912,7 +912,7 @@ fn a_run_starts_from_a_converted_spike_count_twin_when_init_names_one() {
     let twin = Trainer::new(twin_cfg.clone()).unwrap();
     twin.save(&flow_net::train::checkpoint_stem(d.path()))
         .unwrap();
-    let converted = twin.net.to_integrate_and_fire().unwrap();
+    let converted = twin.net.to_integrate_and_fire(0).unwrap();
     // A spiking run whose `net` is the converted one starts from the twin's weights; the
     // run folder names its last checkpoint.
     let mut c = train_config();
@@ -959,13 +959,13 @@ fn a_spike_count_twin_run_converts_to_a_spiking_run_that_saves_and_resumes() {
     twin_cfg.net.init_gain = 1.0;
     let mut twin = Trainer::new(twin_cfg).unwrap();
     twin.epoch = 3;
-    let run = twin.to_integrate_and_fire().unwrap();
+    let run = twin.to_integrate_and_fire(0).unwrap();
     // The weights, epoch and log are the twin's; `net` is the converted network, in the
     // training configuration too, so that a resumed run trains the spiking network.
     assert!(run.net.params == twin.net.params);
     assert_eq!(
         run.net.config,
-        twin.net.to_integrate_and_fire().unwrap().config
+        twin.net.to_integrate_and_fire(0).unwrap().config
     );
     assert_eq!(run.config.net, run.net.config);
     assert_eq!(run.net.config.kind, Kind::Spiking);
@@ -979,9 +979,73 @@ fn a_spike_count_twin_run_converts_to_a_spiking_run_that_saves_and_resumes() {
     // A run that is not the spike-count twin's does not convert.
     let e = Trainer::new(train_config())
         .unwrap()
-        .to_integrate_and_fire()
+        .to_integrate_and_fire(0)
         .err()
         .unwrap()
         .to_string();
     assert!(e.contains("spike-count twin"), "{e}");
+}
+
+#[test]
+fn drain_steps_are_empty_steps_after_the_slice_dense_event_driven_and_in_training() {
+    let (h, w) = (24, 32);
+    let x = spikes(6, h, w, 0.15, 2);
+    let active = lif_core::conv::active(&x);
+    // Integrate-and-fire neurons with reset by subtraction, weights on a 1/64 grid so
+    // that dense and event-driven sums are exact.
+    let mut cfg = tiny_net(Kind::Spiking);
+    cfg.tau = 1.0;
+    cfg.reset = Reset::Soft;
+    cfg.v_th = 0.4;
+    let plain = on_grid(FlowNet::new(cfg.clone(), 5).unwrap());
+    let drained = FlowNet::from_params(
+        NetConfig {
+            drain_steps: 4,
+            ..cfg.clone()
+        },
+        plain.params.clone(),
+    )
+    .unwrap();
+    // The same as four empty steps written after the slice's own.
+    let mut padded = x.clone();
+    padded.resize(x.len() + 4 * 2 * h * w, 0.0);
+    let a = drained.predict_dense(&x, 6, h, w).unwrap();
+    assert_eq!(a, plain.predict_dense(&padded, 10, h, w).unwrap());
+    // Charge still held when the slice ends fires in them and reaches the head.
+    assert_ne!(a, plain.predict_dense(&x, 6, h, w).unwrap());
+    // Event-driven inference runs them too, and counts them as steps run.
+    let ev = flow_net::EventNet::new(&drained, h, w)
+        .unwrap()
+        .run(&active, 6)
+        .unwrap();
+    assert_eq!(a, ev);
+    for engine in [Engine::Dense, Engine::EventDriven] {
+        let mut pred = Predictor::new(&drained, engine, h, w).unwrap();
+        pred.slice(&active, 6, 6000).unwrap();
+        assert_eq!(pred.steps, 10);
+    }
+    // Training: the forward pass on the tape runs them and passes a gradient through.
+    let mut tape = stbp_autograd::Tape::new();
+    let vars = drained.params.bind(&mut tape);
+    let input = tape.leaf(drained.input(&x, 6, &[6], h, w).unwrap(), false);
+    let out = drained.forward(&mut tape, &vars, input, 6).unwrap();
+    assert_eq!(out.step_samples, 10);
+    assert_eq!(tape.value(out.flow).data(), &a[..]);
+    let sq = tape.mul(out.flow, out.flow).unwrap();
+    let l = tape.sum(sq);
+    let g = tape.backward(l).unwrap();
+    assert!(g.get(vars[0]).unwrap().data().iter().any(|v| *v != 0.0));
+    // The analog twin runs one pass: no drain steps.
+    let mut twin = NetConfig {
+        drain_steps: 4,
+        ..cfg
+    };
+    twin.kind = Kind::Analog;
+    let e = twin.validate().err().unwrap().to_string();
+    assert!(e.contains("drain_steps"), "{e}");
+    // A configuration without the field reads as none.
+    let text = toml::to_string(&plain.config).unwrap();
+    assert!(!text.contains("drain_steps"));
+    let back: NetConfig = toml::from_str(&toml::to_string(&drained.config).unwrap()).unwrap();
+    assert_eq!(back.drain_steps, 4);
 }

@@ -401,6 +401,13 @@ fn tanh_leaky_relu_and_time_slices() {
         let q = t.mul(w, w).unwrap();
         t.sum(q)
     });
+    // Empty steps after: the values, then zeros; the gradient reaches every step.
+    fd_check(vec![a.clone()], |t, v| {
+        let p = t.pad_t(v[0], 2).unwrap();
+        let q = t.mul(p, p).unwrap();
+        let w = t.tanh(q);
+        t.sum(w)
+    });
     let mut tape = Tape::no_grad();
     let x = tape.leaf(a, false);
     let a24 = tape.slice_t(x, 2, 4).unwrap();
@@ -408,6 +415,10 @@ fn tanh_leaky_relu_and_time_slices() {
     let sl = tape.slice_t(x, 3, 4).unwrap();
     assert_eq!(tape.value(sl).shape(), &[1, 3]);
     assert!(tape.slice_t(x, 3, 5).is_err());
+    let p = tape.pad_t(x, 2).unwrap();
+    assert_eq!(tape.value(p).shape(), &[6, 3]);
+    assert_eq!(&tape.value(p).data()[..12], tape.value(x).data());
+    assert!(tape.value(p).data()[12..].iter().all(|v| *v == 0.0));
 }
 
 #[test]

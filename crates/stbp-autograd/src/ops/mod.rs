@@ -79,6 +79,7 @@ pub(crate) enum Op {
     Tanh,
     LeakyRelu(f32),
     SliceT { start: usize },
+    PadT,
     Diff { axis: usize },
     Powf(f32),
     Relu,
@@ -112,6 +113,7 @@ impl Op {
             Op::Tanh => "tanh",
             Op::LeakyRelu(..) => "leaky_relu",
             Op::SliceT { .. } => "slice_t",
+            Op::PadT => "pad_t",
             Op::Diff { .. } => "diff",
             Op::Powf(..) => "powf",
             Op::Relu => "relu",
@@ -159,7 +161,8 @@ impl Op {
             | Op::LeakySumSteps { .. }
             | Op::UpsampleBilinear { .. }
             | Op::Diff { .. }
-            | Op::SliceT { .. } => shape_ops::backward(self, g, parents),
+            | Op::SliceT { .. }
+            | Op::PadT => shape_ops::backward(self, g, parents),
             Op::Warp => warp::backward(g, parents),
             Op::Sum | Op::Mean => reduce::backward(self, g, parents),
             Op::Conv2d(s) => conv2d::backward(s, g, parents),

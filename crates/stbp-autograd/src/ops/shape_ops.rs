@@ -1,6 +1,6 @@
 //! Concatenation along channels, nearest-neighbour x2 and bilinear upsampling of
 //! `[N, C, H, W]` tensors (the decoder's skip connections and resolution steps), forward
-//! differences and slices along time.
+//! differences, slices along time and empty steps after them.
 
 use super::Op;
 use crate::error::{Error, Result};
@@ -137,6 +137,28 @@ impl Tape {
         Ok(self.push(v, Op::SliceT { start }, vec![a.0]))
     }
 
+    /// `a [T, ...]` followed by `rows` zero entries along the leading (time) axis (for a
+    /// time-major `[T N, ...]` tensor, `k N` rows are `k` empty steps): empty steps after
+    /// a slice, in which a spiking network fires the charge its membranes still hold.
+    pub fn pad_t(&mut self, a: Var, rows: usize) -> Result<Var> {
+        let t = self.value(a);
+        let Some(&lead) = t.shape().first() else {
+            return Err(Error::ShapeMismatch {
+                op: "pad_t",
+                expected: "a leading (time) axis".into(),
+                got: t.shape().to_vec(),
+            });
+        };
+        let per = t.len().checked_div(lead).unwrap_or(0);
+        let mut data = Vec::with_capacity(t.len() + rows * per);
+        data.extend_from_slice(t.data());
+        data.resize(t.len() + rows * per, 0.0);
+        let mut shape = t.shape().to_vec();
+        shape[0] = lead + rows;
+        let v = Tensor::new(&shape, data)?;
+        Ok(self.push(v, Op::PadT, vec![a.0]))
+    }
+
     /// Nearest-neighbour upsampling by 2: `[N, C, H, W]` to `[N, C, 2H, 2W]`.
     pub fn upsample2(&mut self, a: Var) -> Result<Var> {
         let [n, c, h, w] = nchw(self.value(a), "upsample2")?;
@@ -250,6 +272,13 @@ pub(super) fn backward(op: &Op, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Option<
                 Some(Tensor::new(p[0].shape(), ga)?),
                 Some(Tensor::new(p[1].shape(), gb)?),
             ])
+        }
+        Op::PadT => {
+            let n = p[0].len();
+            Ok(vec![Some(Tensor::new(
+                p[0].shape(),
+                g.data()[..n].to_vec(),
+            )?)])
         }
         Op::SliceT { start } => {
             let per = p[0].len() / p[0].shape()[0].max(1);
