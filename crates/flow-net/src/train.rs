@@ -338,6 +338,13 @@ pub fn best_stem(dir: &Path) -> PathBuf {
     dir.join("best")
 }
 
+/// A fresh Adam for `net`'s weights with `config`'s learning rate and weight decay.
+fn optimizer(config: &TrainConfig, net: &FlowNet) -> Adam {
+    let mut adam = Adam::new(&net.params, config.lr);
+    adam.weight_decay = config.weight_decay;
+    adam
+}
+
 /// The network a run with `init = path` starts from (see [`TrainConfig::init`]).
 fn initial_network(path: &Path, want: &NetConfig) -> Result<FlowNet> {
     let stem = resolve_checkpoint(path);
@@ -380,12 +387,10 @@ impl Trainer {
             None => FlowNet::new(config.net.clone(), config.seed)?,
             Some(path) => initial_network(path, &config.net)?,
         };
-        let mut adam = Adam::new(&net.params, config.lr);
-        adam.weight_decay = config.weight_decay;
         Ok(Trainer {
+            adam: optimizer(&config, &net),
             config,
             net,
-            adam,
             epoch: 0,
             log: Vec::new(),
             profile: Default::default(),
@@ -434,10 +439,8 @@ impl Trainer {
             net: net.config.clone(),
             ..self.config.clone()
         };
-        let mut adam = Adam::new(&net.params, config.lr);
-        adam.weight_decay = config.weight_decay;
         Ok(Trainer {
-            adam,
+            adam: optimizer(&config, &net),
             config,
             net,
             epoch: self.epoch,

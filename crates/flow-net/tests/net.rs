@@ -900,14 +900,19 @@ fn the_spike_count_twin_passes_whole_counts_and_a_straight_through_gradient() {
     assert_eq!(parsed.twin_activation, TwinActivation::SpikeCount);
 }
 
+/// [`train_config`] for the spike-count twin.
+fn twin_train_config() -> TrainConfig {
+    let mut c = train_config();
+    c.net.kind = Kind::Analog;
+    c.net.twin_activation = flow_net::TwinActivation::SpikeCount;
+    c.net.init_gain = 1.0;
+    c
+}
+
 #[test]
 fn a_run_starts_from_a_converted_spike_count_twin_when_init_names_one() {
-    use flow_net::TwinActivation;
     let d = tempfile::tempdir().unwrap();
-    let mut twin_cfg = train_config();
-    twin_cfg.net.kind = Kind::Analog;
-    twin_cfg.net.twin_activation = TwinActivation::SpikeCount;
-    twin_cfg.net.init_gain = 1.0;
+    let mut twin_cfg = twin_train_config();
     twin_cfg.seed = 7;
     let twin = Trainer::new(twin_cfg.clone()).unwrap();
     twin.save(&flow_net::train::checkpoint_stem(d.path()))
@@ -928,6 +933,12 @@ fn a_run_starts_from_a_converted_spike_count_twin_when_init_names_one() {
     })
     .unwrap();
     assert!(fresh.net.params != t.net.params);
+    // The run chooses its own empty steps after each slice.
+    let mut drained = c.clone();
+    drained.net.drain_steps = 2;
+    let t = Trainer::new(drained).unwrap();
+    assert_eq!(t.net.config.drain_steps, 2);
+    assert!(t.net.params == twin.net.params);
     // An analog run may start from the twin as it is.
     let again = Trainer::new(TrainConfig {
         init: Some(flow_net::train::checkpoint_stem(d.path())),
@@ -951,21 +962,17 @@ fn a_run_starts_from_a_converted_spike_count_twin_when_init_names_one() {
 
 #[test]
 fn a_spike_count_twin_run_converts_to_a_spiking_run_that_saves_and_resumes() {
-    use flow_net::TwinActivation;
     let d = tempfile::tempdir().unwrap();
-    let mut twin_cfg = train_config();
-    twin_cfg.net.kind = Kind::Analog;
-    twin_cfg.net.twin_activation = TwinActivation::SpikeCount;
-    twin_cfg.net.init_gain = 1.0;
-    let mut twin = Trainer::new(twin_cfg).unwrap();
+    let mut twin = Trainer::new(twin_train_config()).unwrap();
     twin.epoch = 3;
-    let run = twin.to_integrate_and_fire(0).unwrap();
+    let run = twin.to_integrate_and_fire(2).unwrap();
+    assert_eq!(run.net.config.drain_steps, 2);
     // The weights, epoch and log are the twin's; `net` is the converted network, in the
     // training configuration too, so that a resumed run trains the spiking network.
     assert!(run.net.params == twin.net.params);
     assert_eq!(
         run.net.config,
-        twin.net.to_integrate_and_fire(0).unwrap().config
+        twin.net.to_integrate_and_fire(2).unwrap().config
     );
     assert_eq!(run.config.net, run.net.config);
     assert_eq!(run.net.config.kind, Kind::Spiking);
