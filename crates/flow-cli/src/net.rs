@@ -246,11 +246,17 @@ pub struct EvalArgs {
     json: Option<PathBuf>,
 }
 
-/// The network and training configuration of a checkpoint.
-pub fn load_checkpoint(path: &Path) -> Result<(FlowNet, TrainConfig)> {
+/// The run saved in a checkpoint (a run folder or a stem), and its stem.
+fn load_run(path: &Path) -> Result<(Trainer, PathBuf)> {
     let stem = resolve_checkpoint(path);
     let t =
         Trainer::resume(&stem).with_context(|| format!("loading checkpoint {}", stem.display()))?;
+    Ok((t, stem))
+}
+
+/// The network and training configuration of a checkpoint.
+pub fn load_checkpoint(path: &Path) -> Result<(FlowNet, TrainConfig)> {
+    let (t, _) = load_run(path)?;
     Ok((t.net, t.config))
 }
 
@@ -326,9 +332,7 @@ pub struct ToSpikingArgs {
 
 /// Writes a spike-count twin's weights as a checkpoint of integrate-and-fire neurons.
 pub fn to_spiking(a: ToSpikingArgs) -> Result<()> {
-    let stem = resolve_checkpoint(&a.checkpoint);
-    let twin =
-        Trainer::resume(&stem).with_context(|| format!("loading checkpoint {}", stem.display()))?;
+    let (twin, stem) = load_run(&a.checkpoint)?;
     let run = twin
         .to_integrate_and_fire(a.drain_steps)
         .with_context(|| format!("converting {}", stem.display()))?;

@@ -68,7 +68,7 @@ pub struct TrainConfig {
     /// Start from the weights of this checkpoint (a stem such as `RUN/checkpoint`, or a
     /// run folder for its last epoch) instead of fresh ones. A spike-count twin's
     /// checkpoint under a spiking `net` is converted first
-    /// ([`FlowNet::to_integrate_and_fire`]): STBP then fine-tunes the converted network
+    /// ([`FlowNet::to_integrate_and_fire`], with `net`'s `drain_steps`): STBP then fine-tunes the converted network
     /// (hybrid training after Rathi et al. 2020). The checkpoint's network, converted or
     /// not, must be `net`. Only a fresh run reads it; `--resume` continues from its own
     /// checkpoint.
