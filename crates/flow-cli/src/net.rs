@@ -29,6 +29,15 @@ pub enum EngineArg {
     Dense,
 }
 
+/// The engine asked for, or the dense one where the event-driven engine cannot run the
+/// network (the analog twin, signed neurons).
+fn engine_for(arg: EngineArg, net: &FlowNet) -> Engine {
+    match arg {
+        EngineArg::EventDriven if net.config.runs_event_driven() => Engine::EventDriven,
+        _ => Engine::Dense,
+    }
+}
+
 #[derive(Args)]
 pub struct TrainArgs {
     /// A TOML of flow_net::train::TrainConfig (overrides --preset).
@@ -272,15 +281,7 @@ pub fn evaluate(a: &EvalArgs) -> Result<Vec<SeqReport>> {
     if let Some(s) = a.slicing {
         data.slicing = slicing(s, a.slice_ms);
     }
-    let engine = match a.engine {
-        EngineArg::EventDriven => Engine::EventDriven,
-        EngineArg::Dense => Engine::Dense,
-    };
-    let engine = if net.config.kind == Kind::Analog {
-        Engine::Dense
-    } else {
-        engine
-    };
+    let engine = engine_for(a.engine, &net);
     let mut out = Vec::new();
     for (seq, protocol) in load(&m, &a.data, &dir, data)? {
         out.push(eval::evaluate(
@@ -328,19 +329,24 @@ pub struct ToSpikingArgs {
     /// Empty steps after each slice, so the membranes fire the charge they still hold.
     #[arg(long, default_value_t = 0)]
     drain_steps: usize,
+    /// Signed neurons: a neuron whose later input takes back charge it has fired sends a
+    /// negative spike, so its net count is the twin's (runs on the dense engine).
+    #[arg(long)]
+    signed: bool,
 }
 
 /// Writes a spike-count twin's weights as a checkpoint of integrate-and-fire neurons.
 pub fn to_spiking(a: ToSpikingArgs) -> Result<()> {
     let (twin, stem) = load_run(&a.checkpoint)?;
     let run = twin
-        .to_integrate_and_fire(a.drain_steps)
+        .to_integrate_and_fire(a.drain_steps, a.signed)
         .with_context(|| format!("converting {}", stem.display()))?;
     run.save(&a.out)?;
     println!(
-        "{} (epoch {}) in integrate-and-fire neurons (tau 1, reset by subtraction, threshold {}, {} empty steps after each slice): {}",
+        "{} (epoch {}) in integrate-and-fire neurons (tau 1, reset by subtraction{}, threshold {}, {} empty steps after each slice): {}",
         stem.display(),
         run.epoch,
+        if a.signed { ", signed spikes" } else { "" },
         run.net.config.v_th,
         run.net.config.drain_steps,
         a.out.display()
@@ -367,10 +373,7 @@ pub fn infer(a: InferArgs) -> Result<()> {
     let (net, cfg) = load_checkpoint(&a.checkpoint)?;
     let rec = dvs_events::Recording::open(&a.recording)?;
     let seq = Sequence::from_recording(&a.recording.to_string_lossy(), &rec, cfg.data)?;
-    let engine = match (a.engine, net.config.kind) {
-        (_, Kind::Analog) | (EngineArg::Dense, _) => Engine::Dense,
-        _ => Engine::EventDriven,
-    };
+    let engine = engine_for(a.engine, &net);
     let (h, w) = (seq.height, seq.width);
     let mut pred = Predictor::new(&net, engine, h, w)?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;

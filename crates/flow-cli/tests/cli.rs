@@ -256,6 +256,37 @@ fn to_spiking_writes_a_twin_as_integrate_and_fire_that_infer_runs() {
         .map(succeeded)
         .unwrap();
     assert!(flow.join("flow_00001.npy").is_file());
+    // With signed neurons (and empty steps), which `infer` runs on the dense engine
+    // without being asked, as the event-driven one passes positive spikes only.
+    let signed = dir.path().join("signed/checkpoint");
+    bin()
+        .args([
+            "to-spiking",
+            "--signed",
+            "--drain-steps",
+            "3",
+            "--checkpoint",
+        ])
+        .arg(&twin_dir)
+        .arg("--out")
+        .arg(&signed)
+        .output()
+        .map(succeeded)
+        .unwrap();
+    let run = Trainer::resume(&signed).unwrap();
+    assert_eq!(run.net.config.reset, lif_core::Reset::Signed);
+    assert_eq!(run.net.config.drain_steps, 3);
+    let out = bin()
+        .args(["infer", "--max-slices", "2", "--checkpoint"])
+        .arg(dir.path().join("signed"))
+        .arg("--out")
+        .arg(dir.path().join("flow-signed"))
+        .arg(&rec)
+        .output()
+        .map(succeeded)
+        .unwrap();
+    assert!(String::from_utf8_lossy(&out.stdout).contains("Dense"));
+    assert!(dir.path().join("flow-signed/flow_00001.npy").is_file());
     // A checkpoint that is not a spike-count twin is refused, naming it.
     let weights = concat!(env!("CARGO_MANIFEST_DIR"), "/../../weights/default");
     let o = bin()

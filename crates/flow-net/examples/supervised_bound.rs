@@ -161,7 +161,7 @@ fn main() {
             if steps == 0 {
                 break;
             }
-            net = net.to_integrate_and_fire(drain).unwrap();
+            net = net.to_integrate_and_fire(drain, false).unwrap();
             adam = Adam::new(&net.params, lr);
             println!("fine-tuning the integrate-and-fire network for {steps} steps");
         }
@@ -334,7 +334,7 @@ fn main() {
             println!("  {what}: {}", activity(&r));
         }
         if convert && counting {
-            let snn = net.to_integrate_and_fire(drain).unwrap();
+            let snn = net.to_integrate_and_fire(drain, false).unwrap();
             let rs = evaluate(&snn, &seq, Engine::EventDriven, &protocol, None, false).unwrap();
             println!(
                 "  converted to integrate-and-fire: AEE {:.3}; spike activity: {}",

@@ -182,6 +182,11 @@ impl NetConfig {
     pub fn is_spike_count_twin(&self) -> bool {
         self.kind == Kind::Analog && self.twin_activation == TwinActivation::SpikeCount
     }
+    /// Whether the event-driven engine runs this network: a spiking one without signed
+    /// neurons (whose negative spikes its layers do not pass).
+    pub fn runs_event_driven(&self) -> bool {
+        self.kind == Kind::Spiking && self.reset != Reset::Signed
+    }
     /// Integrator groups the head reads: the plain sum, and the leaky one with
     /// `head_decay`.
     pub fn head_groups(&self) -> usize {

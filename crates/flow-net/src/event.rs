@@ -67,6 +67,11 @@ impl EventNet {
                 "event-driven inference needs a spiking network".into(),
             ));
         }
+        if net.config.reset == lif_core::Reset::Signed {
+            return Err(Error::Config(
+                "signed neurons (reset = \"signed\") run on the dense engine only: the event-driven layers pass positive spikes".into(),
+            ));
+        }
         if h == 0 || w == 0 || !h.is_multiple_of(8) || !w.is_multiple_of(8) {
             return Err(Error::Config(format!(
                 "input {h}x{w} must be non-empty multiples of 8"

@@ -68,6 +68,10 @@ pub struct Output {
     pub step_samples: usize,
     /// The spiking layers' outputs on the tape (the activity regulariser's input).
     pub layer_outputs: Vec<Var>,
+    /// The same layers' inputs after their convolutions (the membranes' input current;
+    /// the twin's pre-activations), to compare a converted network's layers with its
+    /// twin's.
+    pub layer_inputs: Vec<Var>,
     /// With side heads: their flows `[N, 2, H, W]` from `dec0`, `dec1`, `dec2` (coarse
     /// to fine), upsampled to full resolution, in full-resolution pixels; else empty.
     pub side_flows: Vec<Var>,
@@ -120,9 +124,11 @@ impl FlowNet {
     /// as many spikes over a slice as the twin's count, less what arrives too late to
     /// be fired before the slice ends (one spike per step at most) and what a later
     /// negative input would have cancelled; `drain_steps` empty steps after each slice
-    /// ([`NetConfig::drain_steps`]) let it fire some of the former. Refuses any other
-    /// network.
-    pub fn to_integrate_and_fire(&self, drain_steps: usize) -> Result<Self> {
+    /// ([`NetConfig::drain_steps`]) let it fire some of the former, and `signed`
+    /// neurons ([`lif_core::Reset::Signed`], dense engine only) take back the latter
+    /// with negative spikes, so that each neuron's net count is the twin's whatever the
+    /// order of its input. Refuses any other network.
+    pub fn to_integrate_and_fire(&self, drain_steps: usize, signed: bool) -> Result<Self> {
         if !self.config.is_spike_count_twin() {
             return Err(Error::Config(format!(
                 "only the spike-count twin converts to integrate-and-fire neurons, not a {:?} network with {:?}",
@@ -132,7 +138,11 @@ impl FlowNet {
         let config = NetConfig {
             kind: Kind::Spiking,
             tau: 1.0,
-            reset: lif_core::Reset::Soft,
+            reset: if signed {
+                lif_core::Reset::Signed
+            } else {
+                lif_core::Reset::Soft
+            },
             twin_activation: TwinActivation::LeakyRelu,
             drain_steps,
             ..self.config.clone()
@@ -286,6 +296,7 @@ impl FlowNet {
         let mut input_spikes = Vec::with_capacity(layers.len());
         let mut output_spikes = Vec::with_capacity(layers.len() - 1);
         let mut layer_outputs = Vec::with_capacity(layers.len() - 1);
+        let mut layer_inputs = Vec::with_capacity(layers.len() - 1);
         let count = |t: &Tape, v: Var| -> f64 {
             t.value(v).data().iter().filter(|x| **x != 0.0).count() as f64
         };
@@ -293,6 +304,7 @@ impl FlowNet {
         // values that entered the convolution.
         let mut activate = |t: &mut Tape, y: Var, inputs: f64| -> Result<Var> {
             input_spikes.push(inputs);
+            layer_inputs.push(y);
             let o = match (spiking, self.config.twin_activation) {
                 (true, _) => t.lif_steps(y, lif, steps)?,
                 (false, TwinActivation::LeakyRelu) => t.leaky_relu(y, leak),
@@ -374,6 +386,7 @@ impl FlowNet {
             output_spikes,
             step_samples,
             layer_outputs,
+            layer_inputs,
             side_flows,
         })
     }

@@ -68,7 +68,7 @@ pub struct TrainConfig {
     /// Start from the weights of this checkpoint (a stem such as `RUN/checkpoint`, or a
     /// run folder for its last epoch) instead of fresh ones. A spike-count twin's
     /// checkpoint under a spiking `net` is converted first
-    /// ([`FlowNet::to_integrate_and_fire`], with `net`'s `drain_steps`): STBP then fine-tunes the converted network
+    /// ([`FlowNet::to_integrate_and_fire`], with `net`'s `drain_steps`, and signed neurons if `net`'s `reset` is `signed`): STBP then fine-tunes the converted network
     /// (hybrid training after Rathi et al. 2020). The checkpoint's network, converted or
     /// not, must be `net`. Only a fresh run reads it; `--resume` continues from its own
     /// checkpoint.
@@ -351,7 +351,7 @@ fn initial_network(path: &Path, want: &NetConfig) -> Result<FlowNet> {
     let loaded = Trainer::resume(&stem)?.net;
     let convert = loaded.config.is_spike_count_twin() && want.kind == Kind::Spiking;
     let net = if convert {
-        loaded.to_integrate_and_fire(want.drain_steps)?
+        loaded.to_integrate_and_fire(want.drain_steps, want.reset == lif_core::Reset::Signed)?
     } else {
         loaded
     };
@@ -433,8 +433,8 @@ impl Trainer {
     /// ([`FlowNet::to_integrate_and_fire`]): the same weights, epoch and log, `net` (in
     /// the training configuration too) the converted network, and a fresh optimizer, so
     /// the checkpoint it saves evaluates, infers and trains (`--resume`) as a spiking run.
-    pub fn to_integrate_and_fire(&self, drain_steps: usize) -> Result<Self> {
-        let net = self.net.to_integrate_and_fire(drain_steps)?;
+    pub fn to_integrate_and_fire(&self, drain_steps: usize, signed: bool) -> Result<Self> {
+        let net = self.net.to_integrate_and_fire(drain_steps, signed)?;
         let config = TrainConfig {
             net: net.config.clone(),
             ..self.config.clone()

@@ -876,15 +876,15 @@ fn the_spike_count_twin_passes_whole_counts_and_a_straight_through_gradient() {
     let enc0 = g.get(vars[0]).unwrap().data();
     assert!(enc0.iter().any(|v| *v != 0.0), "no gradient reaches enc0");
     // Converted: the same weights in integrate-and-fire neurons.
-    let snn = count.to_integrate_and_fire(0).unwrap();
+    let snn = count.to_integrate_and_fire(0, false).unwrap();
     assert_eq!(snn.params, count.params);
     assert_eq!(
         (snn.config.kind, snn.config.tau, snn.config.reset),
         (Kind::Spiking, 1.0, Reset::Soft)
     );
     assert_eq!(snn.config.input_bins, count.config.input_bins);
-    assert!(relu.to_integrate_and_fire(0).is_err());
-    assert!(snn.to_integrate_and_fire(0).is_err());
+    assert!(relu.to_integrate_and_fire(0, false).is_err());
+    assert!(snn.to_integrate_and_fire(0, false).is_err());
     // The spiking network fires LIF spikes; the count activation is the twin's alone.
     let mut spiking = cfg;
     spiking.kind = Kind::Spiking;
@@ -898,6 +898,85 @@ fn the_spike_count_twin_passes_whole_counts_and_a_straight_through_gradient() {
     )
     .unwrap();
     assert_eq!(parsed.twin_activation, TwinActivation::SpikeCount);
+}
+
+#[test]
+fn signed_neurons_fire_the_spike_count_twins_counts_where_the_soft_reset_does_not() {
+    use flow_net::TwinActivation;
+    let mut cfg = tiny_net(Kind::Analog);
+    cfg.twin_activation = TwinActivation::SpikeCount;
+    // Weights on a 1/64 grid make every sum exact in any order; a threshold off the grid
+    // keeps sums off its multiples (where the twin counts and a neuron, firing above it,
+    // does not).
+    cfg.v_th = 0.74;
+    cfg.init_gain = 1.0;
+    let twin = on_grid(FlowNet::new(cfg, 3).unwrap());
+    let (h, w, steps) = (16, 16, 6);
+    let x = spikes(steps, h, w, 0.3, 5);
+    // Each spiking layer's counts over the slice, and the flow.
+    let run = |net: &FlowNet| -> (Vec<Vec<f32>>, Vec<f32>, usize) {
+        let mut tape = stbp_autograd::Tape::no_grad();
+        let vars = net.params.bind(&mut tape);
+        let input = tape.leaf(net.input(&x, steps, &[steps], h, w).unwrap(), false);
+        let out = net.forward(&mut tape, &vars, input, steps).unwrap();
+        let mut negative = 0;
+        let counts = out
+            .layer_outputs
+            .iter()
+            .map(|&o| {
+                let v = tape.value(o).data();
+                negative += v.iter().filter(|s| **s < 0.0).count();
+                let per = v.len() / (out.step_samples.max(1));
+                let per = if net.config.kind == Kind::Spiking {
+                    per
+                } else {
+                    v.len()
+                };
+                flow_net::data::sum_over_steps(v, per)
+            })
+            .collect();
+        (counts, tape.value(out.flow).data().to_vec(), negative)
+    };
+    let (want, want_flow, _) = run(&twin);
+    assert!(
+        want.iter().all(|c| c.iter().any(|v| *v > 0.0)),
+        "a layer is silent"
+    );
+    // Enough empty steps after the slice that no neuron is still above threshold.
+    let signed = twin.to_integrate_and_fire(300, true).unwrap();
+    assert_eq!(signed.config.reset, Reset::Signed);
+    let (got, flow, negative) = run(&signed);
+    assert!(
+        negative > 0,
+        "no negative spike: the test does not exercise them"
+    );
+    for (k, (g, c)) in got.iter().zip(&want).enumerate() {
+        let most = c.iter().copied().fold(0f32, f32::max);
+        assert!(
+            most < 300.0,
+            "layer {k}: counts up to {most} saturate the 306 steps"
+        );
+        let wrong = g.iter().zip(c).filter(|(a, b)| a != b).count();
+        assert_eq!(wrong, 0, "layer {k}: {wrong} of {} counts differ", c.len());
+    }
+    assert_eq!(flow, want_flow);
+    // The soft reset keeps the charge a later negative input takes back.
+    let soft = twin.to_integrate_and_fire(300, false).unwrap();
+    let (got, _, negative) = run(&soft);
+    assert_eq!(negative, 0);
+    assert!(got != want, "the soft reset counted what the twin counts");
+    // The event-driven engine passes positive spikes only: it refuses signed neurons,
+    // and the dense one runs them.
+    assert!(!signed.config.runs_event_driven() && soft.config.runs_event_driven());
+    let e = Predictor::new(&signed, Engine::EventDriven, h, w)
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("dense"), "{e}");
+    let mut dense = Predictor::new(&signed, Engine::Dense, h, w).unwrap();
+    let active: Vec<u32> = (0..x.len() as u32)
+        .filter(|i| x[*i as usize] > 0.0)
+        .collect();
+    assert_eq!(dense.slice(&active, steps, 6000).unwrap(), want_flow);
 }
 
 /// [`train_config`] for the spike-count twin.
@@ -917,7 +996,7 @@ fn a_run_starts_from_a_converted_spike_count_twin_when_init_names_one() {
     let twin = Trainer::new(twin_cfg.clone()).unwrap();
     twin.save(&flow_net::train::checkpoint_stem(d.path()))
         .unwrap();
-    let converted = twin.net.to_integrate_and_fire(0).unwrap();
+    let converted = twin.net.to_integrate_and_fire(0, false).unwrap();
     // A spiking run whose `net` is the converted one starts from the twin's weights; the
     // run folder names its last checkpoint.
     let mut c = train_config();
@@ -965,14 +1044,14 @@ fn a_spike_count_twin_run_converts_to_a_spiking_run_that_saves_and_resumes() {
     let d = tempfile::tempdir().unwrap();
     let mut twin = Trainer::new(twin_train_config()).unwrap();
     twin.epoch = 3;
-    let run = twin.to_integrate_and_fire(2).unwrap();
+    let run = twin.to_integrate_and_fire(2, false).unwrap();
     assert_eq!(run.net.config.drain_steps, 2);
     // The weights, epoch and log are the twin's; `net` is the converted network, in the
     // training configuration too, so that a resumed run trains the spiking network.
     assert!(run.net.params == twin.net.params);
     assert_eq!(
         run.net.config,
-        twin.net.to_integrate_and_fire(2).unwrap().config
+        twin.net.to_integrate_and_fire(2, false).unwrap().config
     );
     assert_eq!(run.config.net, run.net.config);
     assert_eq!(run.net.config.kind, Kind::Spiking);
@@ -986,7 +1065,7 @@ fn a_spike_count_twin_run_converts_to_a_spiking_run_that_saves_and_resumes() {
     // A run that is not the spike-count twin's does not convert.
     let e = Trainer::new(train_config())
         .unwrap()
-        .to_integrate_and_fire(0)
+        .to_integrate_and_fire(0, false)
         .err()
         .unwrap()
         .to_string();

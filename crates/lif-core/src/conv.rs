@@ -283,6 +283,11 @@ impl SpikingConv {
     /// One time step: input spikes (flat `[C_in, H, W]`) to output spikes (flat
     /// `[C_out, H_out, W_out]`, sorted).
     pub fn step(&mut self, spikes: &[u32]) -> Result<Vec<u32>> {
+        if self.lif.reset == crate::Reset::Signed {
+            return Err(Error::Unsupported(
+                "signed neurons (Reset::Signed) run on the dense path only: the event-driven layer passes positive spikes".into(),
+            ));
+        }
         let s = self.conv.shape;
         let (hw, co) = (s.h_out() * s.w_out(), s.c_out);
         self.now += 1;
@@ -296,7 +301,10 @@ impl SpikingConv {
                 u * if o == 0.0 { tau } else { after_spike }
             }),
             crate::Reset::Hard => update(u, o, x, v_th, |u, o| tau * u * (1.0 - o)),
-            crate::Reset::Soft => update(u, o, x, v_th, |u, o| tau * (u - v_th * o)),
+            // Signed neurons were refused above.
+            crate::Reset::Soft | crate::Reset::Signed => {
+                update(u, o, x, v_th, |u, o| tau * (u - v_th * o))
+            }
         };
         let lazy_ok = tau > 0.0 && tau <= 1.0 && v_th > 0.0;
         // Fewer pixels reached (at most K² per spike) than the layer has: update those and

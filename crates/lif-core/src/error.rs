@@ -6,6 +6,8 @@
 pub enum Error {
     #[error("shape: {0}")]
     Shape(String),
+    #[error("unsupported: {0}")]
+    Unsupported(String),
 }
 
 pub type Result<T, E = Error> = std::result::Result<T, E>;

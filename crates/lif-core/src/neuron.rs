@@ -5,8 +5,15 @@
 //!   `τ e^{-1/τ}` after one.
 //! - [`Reset::Hard`], the STBP reference code: `u_t = τ u_{t-1} (1 - o_{t-1}) + x_t`.
 //! - [`Reset::Soft`]: `u_t = τ (u_{t-1} - V_th o_{t-1}) + x_t` (subtract the threshold).
+//! - [`Reset::Signed`]: the soft reset, and a neuron whose net spike count so far `n_{t-1}
+//!   = Σ_{s<t} o_s` is positive sends a negative spike `o_t = -1` when its membrane falls
+//!   below 0 (which then gets `V_th` back): the signed neuron with memory of Wang et al.
+//!   (2022). With `τ = 1` its net count over a slice is `floor(max(Σ x, 0) / V_th)`,
+//!   less what one spike per step could not fire yet, whatever the order of its input:
+//!   ANN-to-SNN conversion does not over-count charge that a later input takes back.
 //!
-//! In every form `o_t = 1[u_t > V_th]` (V_th = 0.75 in the paper).
+//! In every form `o_t = 1[u_t > V_th]` (V_th = 0.75 in the paper), and for the signed
+//! neuron also `o_t = -1` if `u_t < 0` and `n_{t-1} > 0`.
 //!
 //! Surrogates for `∂o/∂u` (eq. 16-17): the paper's rectangle `(1/a) 1[|u - V_th| < a/2]`
 //! (STBP code: height 1, width 2·lens with lens = 0.5, i.e. `a = 1`), or a fast sigmoid
@@ -22,6 +29,7 @@ pub enum Reset {
     Paper,
     Hard,
     Soft,
+    Signed,
 }
 
 /// Surrogate of the spike function's derivative.
@@ -91,14 +99,27 @@ impl Lif {
             Reset::Paper if o_prev == 0.0 => u_prev * self.tau,
             Reset::Paper => u_prev * (self.tau * (-o_prev / self.tau).exp()),
             Reset::Hard => self.tau * u_prev * (1.0 - o_prev),
-            Reset::Soft => self.tau * (u_prev - self.v_th * o_prev),
+            Reset::Soft | Reset::Signed => self.tau * (u_prev - self.v_th * o_prev),
         }
     }
-    /// One step: new membrane and spike.
+    /// The spike at membrane `u` of a neuron that has fired a net `fired` spikes before
+    /// (read by [`Reset::Signed`] alone).
     #[inline]
-    pub fn step(&self, u_prev: f32, o_prev: f32, x: f32) -> (f32, f32) {
+    pub fn fire(&self, u: f32, fired: f32) -> f32 {
+        if u > self.v_th {
+            1.0
+        } else if self.reset == Reset::Signed && u < 0.0 && fired > 0.0 {
+            -1.0
+        } else {
+            0.0
+        }
+    }
+    /// One step: new membrane and spike, for a neuron that has fired a net `fired`
+    /// spikes before.
+    #[inline]
+    pub fn step(&self, u_prev: f32, o_prev: f32, fired: f32, x: f32) -> (f32, f32) {
         let u = self.carry(u_prev, o_prev) + x;
-        (u, if u > self.v_th { 1.0 } else { 0.0 })
+        (u, self.fire(u, fired))
     }
 
     /// Runs `n` neurons over `t` steps of input `x` (time-major, `x[s * n + i]`), from rest.
@@ -109,12 +130,13 @@ impl Lif {
         if n == 0 {
             return (u, o);
         }
-        let (mut up, mut op) = (vec![0f32; n], vec![0f32; n]);
+        let (mut up, mut op, mut fired) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
         for (s, xs) in x.chunks(n).enumerate() {
             for i in 0..xs.len() {
-                let (a, b) = self.step(up[i], op[i], xs[i]);
+                let (a, b) = self.step(up[i], op[i], fired[i], xs[i]);
                 up[i] = a;
                 op[i] = b;
+                fired[i] += b;
                 u[s * n + i] = a;
                 o[s * n + i] = b;
             }

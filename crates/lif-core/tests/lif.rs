@@ -46,6 +46,54 @@ fn two_neurons_three_steps_by_hand() {
 }
 
 #[test]
+fn signed_neurons_count_their_summed_input_whatever_its_order() {
+    // τ = 1, 8 steps of input in [-1.2, 1.2] (a fixed hash), then 16 empty steps: each
+    // neuron's net count is floor(max(Σ x, 0) / V_th). The soft reset over-counts where a
+    // later negative input takes back charge already fired.
+    let (n, t_in, t) = (300usize, 8usize, 24usize);
+    let x: Vec<f32> = (0..t * n)
+        .map(|i| {
+            if i >= t_in * n {
+                return 0.0;
+            }
+            let h = (i as u64).wrapping_mul(2654435761) % 1000;
+            (h as f32 / 1000.0 - 0.5) * 2.4
+        })
+        .collect();
+    let signed = Lif {
+        reset: Reset::Signed,
+        tau: 1.0,
+        ..Lif::default()
+    };
+    let soft = Lif {
+        reset: Reset::Soft,
+        ..signed
+    };
+    let (mut checked, mut soft_over, mut negative) = (0, 0, 0);
+    let (o_signed, o_soft) = (signed.run(&x, n).1, soft.run(&x, n).1);
+    for i in 0..n {
+        let total: f32 = (0..t_in).map(|s| x[s * n + i]).sum();
+        let want = (total.max(0.0) / signed.v_th).floor();
+        let count = |o: &[f32]| (0..t).map(|s| o[s * n + i]).sum::<f32>();
+        negative += (0..t).filter(|&s| o_signed[s * n + i] < 0.0).count();
+        // Skip sums within rounding of a multiple of V_th (the neuron fires above it).
+        if (total / signed.v_th - (total / signed.v_th).round()).abs() < 1e-4 {
+            continue;
+        }
+        checked += 1;
+        assert_eq!(count(&o_signed), want, "neuron {i}: sum {total}");
+        soft_over += usize::from(count(&o_soft) > want);
+    }
+    assert!(checked > 250 && negative > 10, "{checked} {negative}");
+    assert!(
+        soft_over > 10,
+        "the soft reset should over-count: {soft_over}"
+    );
+    // A neuron that never fired does not fire negatively.
+    assert_eq!(signed.run(&[-1.0, -2.0], 1).1, vec![0.0, 0.0]);
+}
+
+#[test]
 fn surrogates() {
     let r = Surrogate::Rectangle { width: 0.5 };
     assert_eq!(r.grad(0.75, 0.75), 2.0);
@@ -146,7 +194,7 @@ fn event_driven_against_dense(
         dense_conv(&s, &wts, &x, &mut cur).unwrap();
         let mut dense_spikes = Vec::new();
         for i in 0..n {
-            let (a, b) = lif.step(u[i], o[i], cur[i]);
+            let (a, b) = lif.step(u[i], o[i], 0.0, cur[i]);
             u[i] = a;
             o[i] = b;
             if b > 0.0 {
@@ -227,4 +275,11 @@ fn bad_shapes_are_errors() {
     let sc = SparseConv::new(s, &[0.0; 9]).unwrap();
     assert!(sc.scatter(&[9], &mut [0.0; 9]).is_err());
     assert!(sc.scatter(&[0], &mut [0.0; 8]).is_err());
+    // The event-driven layer passes positive spikes only: signed neurons are refused.
+    let signed = Lif {
+        reset: Reset::Signed,
+        ..Lif::default()
+    };
+    let err = SpikingConv::new(sc, signed).step(&[0]).unwrap_err();
+    assert!(err.to_string().contains("signed"), "{err}");
 }

@@ -131,6 +131,27 @@ fn lif_forward_is_lif_core_and_backward_is_stbp_by_hand() {
             "{reset:?}: {gx:?}"
         );
     }
+    // Signed, τ = 1, x = [1.0, -0.5]: u1 = 1.0 fires; u2 = 1.0 - 0.75 - 0.5 = -0.25 < 0
+    // after a spike fires -1 (net count 0 = floor(0.5 / 0.75)). σ'(u1) = 1 (at V_th; not
+    // yet at 0, no spike before), σ'(u2) = 0 + 1 (the rectangle at 0). ∂L/∂x2 = 1;
+    // ∂L/∂u1 = (1 + 1 · (-τ V_th)) · 1 + 1 · τ = 0.25 + 1 = 1.25.
+    let lif = Lif {
+        reset: Reset::Signed,
+        tau: 1.0,
+        v_th: 0.75,
+        surrogate: Surrogate::Rectangle { width: 1.0 },
+    };
+    let mut tape = Tape::new();
+    let x = tape.leaf(Tensor::new(&[2, 1], vec![1.0, -0.5]).unwrap(), true);
+    let o = tape.lif(x, lif).unwrap();
+    assert_eq!(tape.value(o).data(), &[1.0, -1.0]);
+    let l = tape.sum(o);
+    let g = tape.backward(l).unwrap();
+    let gx = g.get(x).unwrap().data();
+    assert!(
+        (gx[0] - 1.25).abs() < 1e-6 && (gx[1] - 1.0).abs() < 1e-6,
+        "signed: {gx:?}"
+    );
     // Far from the threshold the rectangle is 0: no gradient through the spike.
     let lif = Lif {
         surrogate: Surrogate::Rectangle { width: 0.2 },
@@ -162,14 +183,15 @@ fn stbp_by_neuron(lif: Lif, x: &[f32], c: &[f32], n: usize) -> Vec<f32> {
     let t = x.len() / n;
     let mut gx = vec![0f32; x.len()];
     for i in 0..n {
-        let (mut u, mut o) = (vec![0f32; t], vec![0f32; t]);
+        let (mut u, mut o, mut fired) = (vec![0f32; t], vec![0f32; t], vec![0f32; t + 1]);
         for s in 0..t {
             let prev = if s == 0 {
                 (0.0, 0.0)
             } else {
                 (u[s - 1], o[s - 1])
             };
-            (u[s], o[s]) = lif.step(prev.0, prev.1, x[s * n + i]);
+            (u[s], o[s]) = lif.step(prev.0, prev.1, fired[s], x[s * n + i]);
+            fired[s + 1] = fired[s] + o[s];
         }
         let mut next = 0f32;
         for s in (0..t).rev() {
@@ -179,10 +201,13 @@ fn stbp_by_neuron(lif: Lif, x: &[f32], c: &[f32], n: usize) -> Vec<f32> {
                     (lif.tau * e, -u[s] * e)
                 }
                 Reset::Hard => (lif.tau * (1.0 - o[s]), -lif.tau * u[s]),
-                Reset::Soft => (lif.tau, -lif.tau * lif.v_th),
+                Reset::Soft | Reset::Signed => (lif.tau, -lif.tau * lif.v_th),
             };
-            let g =
-                (c[s * n + i] + next * dg_do) * lif.surrogate.grad(u[s], lif.v_th) + next * dg_du;
+            let mut sg = lif.surrogate.grad(u[s], lif.v_th);
+            if lif.reset == Reset::Signed && fired[s] > 0.0 {
+                sg += lif.surrogate.grad(u[s], 0.0);
+            }
+            let g = (c[s * n + i] + next * dg_do) * sg + next * dg_du;
             gx[s * n + i] = g;
             next = g;
         }
@@ -197,12 +222,15 @@ fn lif_over_rows_of_several_blocks_on_threads_is_the_per_neuron_recursion() {
     let mut s = 77;
     let x: Vec<f32> = rand_vec(t * n, &mut s).iter().map(|v| v + 0.4).collect();
     let c = rand_vec(t * n, &mut s);
-    for reset in [Reset::Paper, Reset::Hard, Reset::Soft] {
+    for reset in [Reset::Paper, Reset::Hard, Reset::Soft, Reset::Signed] {
         let lif = Lif {
             reset,
             ..Lif::default()
         };
         let want_o = lif.run(&x, n).1;
+        if reset == Reset::Signed {
+            assert!(want_o.iter().any(|v| *v < 0.0), "no negative spike to test");
+        }
         let want_g = stbp_by_neuron(lif, &x, &c, n);
         for threads in [1, 2] {
             let mut tape = Tape::new().with_threads(threads);

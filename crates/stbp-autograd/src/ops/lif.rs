@@ -8,7 +8,9 @@
 //! `∂L/∂u_t = (∂L/∂o_t + ∂L/∂u_{t+1} ∂g/∂o_t) σ'(u_t) + ∂L/∂u_{t+1} ∂g/∂u_t`, `∂L/∂x_t = ∂L/∂u_t`,
 //!
 //! with `σ'` the surrogate of eq. (16)-(17). The reset path is not detached (as in the
-//! STBP code). Saved for backward: the membranes; the spikes are the op's output.
+//! STBP code). Signed neurons ([`Reset::Signed`]) also fire `-1` below 0 once their net
+//! count is positive; their `σ'` adds the same surrogate centred at 0 there. Saved for
+//! backward: the membranes; the spikes are the op's output.
 
 use super::Op;
 use crate::error::{Error, Result};
@@ -106,7 +108,32 @@ fn forward(lif: &Lif, x: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
         }),
         Reset::Hard => forward_with(x, n, v_th, |u, o| tau * u * (1.0 - o)),
         Reset::Soft => forward_with(x, n, v_th, |u, o| tau * (u - v_th * o)),
+        Reset::Signed => forward_signed(lif, x, n),
     }
+}
+
+/// The signed neurons' forward (`Lif::run` bit for bit): the soft reset, and each
+/// neuron's net spike count so far decides whether it may fire a negative spike.
+fn forward_signed(lif: &Lif, x: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
+    let mut u = vec![0f32; x.len()];
+    let mut o = vec![0f32; x.len()];
+    let mut fired = vec![0f32; n];
+    let steps = x.len().checked_div(n).unwrap_or(0);
+    for t in 0..steps {
+        let (u_prev, u_row) = u.split_at_mut(t * n);
+        let (o_prev, o_row) = o.split_at_mut(t * n);
+        let (u_row, o_row) = (&mut u_row[..n], &mut o_row[..n]);
+        let x_row = &x[t * n..(t + 1) * n];
+        let prev = (t > 0).then(|| (&u_prev[(t - 1) * n..], &o_prev[(t - 1) * n..]));
+        for j in 0..n {
+            let (up, op) = prev.map_or((0.0, 0.0), |(up, op)| (up[j], op[j]));
+            let (a, b) = lif.step(up, op, fired[j], x_row[j]);
+            u_row[j] = a;
+            o_row[j] = b;
+            fired[j] += b;
+        }
+    }
+    (u, o)
 }
 
 fn forward_with(
@@ -148,7 +175,8 @@ pub(super) fn backward(s: &Saved, g: &Tensor, out: &Tensor) -> Result<Vec<Option
     let lif = s.lif;
     let (tau, v_th) = (lif.tau, lif.v_th);
     let e1 = (-1.0 / tau).exp();
-    let sg = move |u: f32| lif.surrogate.grad(u, v_th);
+    // The surrogate at neuron-step `i` (flat `t n + j`), from its saved membrane.
+    let sg = |i: usize| lif.surrogate.grad(s.u[i], v_th);
     // Partial derivatives (∂g/∂u, ∂g/∂o) of the carry g(u_t, o_t) into u_{t+1}.
     let gx = match lif.reset {
         Reset::Paper => backward_with(s, g.data(), out.data(), sg, |u, o| {
@@ -162,6 +190,27 @@ pub(super) fn backward(s: &Saved, g: &Tensor, out: &Tensor) -> Result<Vec<Option
             (tau * (1.0 - o), -tau * u)
         }),
         Reset::Soft => backward_with(s, g.data(), out.data(), sg, |_, _| (tau, -tau * v_th)),
+        Reset::Signed => {
+            // A neuron that has fired may also fire at 0: its surrogate has a second
+            // rectangle there (the count that gates it passes no gradient).
+            let n = s.u.len().checked_div(s.t).unwrap_or(0);
+            let mut fired = vec![0f32; s.u.len()];
+            for t in 1..s.t {
+                for j in 0..n {
+                    fired[t * n + j] = fired[(t - 1) * n + j] + out.data()[(t - 1) * n + j];
+                }
+            }
+            let u = &s.u;
+            let sg_at = |i: usize| {
+                let neg = if fired[i] > 0.0 {
+                    lif.surrogate.grad(u[i], 0.0)
+                } else {
+                    0.0
+                };
+                sg(i) + neg
+            };
+            backward_with(s, g.data(), out.data(), sg_at, |_, _| (tau, -tau * v_th))
+        }
     };
     Ok(vec![Some(Tensor::new(g.shape(), gx)?)])
 }
@@ -172,7 +221,7 @@ fn backward_with(
     s: &Saved,
     g: &[f32],
     spikes: &[f32],
-    sg: impl Fn(f32) -> f32 + Sync + Send,
+    sg: impl Fn(usize) -> f32 + Sync + Send,
     dg: impl Fn(f32, f32) -> (f32, f32) + Sync + Send,
 ) -> Vec<f32> {
     let n = s.u.len().checked_div(s.t).unwrap_or(0);
@@ -195,12 +244,12 @@ fn backward_with(
                     for j in 0..part.len() {
                         let (dg_du, dg_do) = dg(u[j], o[j]);
                         let go = g[j] + next[j] * dg_do;
-                        part[j] = go * sg(u[j]) + next[j] * dg_du;
+                        part[j] = go * sg(t * n + lo + j) + next[j] * dg_du;
                     }
                 }
                 None => {
                     for j in 0..part.len() {
-                        part[j] = g[j] * sg(u[j]);
+                        part[j] = g[j] * sg(t * n + lo + j);
                     }
                 }
             }
