@@ -20,7 +20,7 @@
 //! magnitude, on the pixels with events.
 #![allow(clippy::unwrap_used)]
 
-use flow_net::data::{View, batch, sum_over_steps};
+use flow_net::data::{Slicing, View, batch, sum_over_steps};
 use flow_net::datasets::{Manifest, sequence};
 use flow_net::model::FlowNet;
 use flow_net::train::{Trainer, resolve_checkpoint};
@@ -58,6 +58,10 @@ fn main() {
         }
     }
     let run = Trainer::resume(&resolve_checkpoint(std::path::Path::new(ckpt))).unwrap();
+    if run.config.data.slicing != Slicing::PerFrame {
+        eprintln!("conversion_gap compares one slice per frame interval: {ckpt} is not per-frame");
+        std::process::exit(2);
+    }
     let twin = run.net.clone();
     let snn = twin.to_integrate_and_fire(drain, signed).unwrap();
     let v_th = f64::from(snn.config.v_th);
@@ -72,7 +76,7 @@ fn main() {
         for s in seq.samples.iter().step_by(every).take(max) {
             let view = View::full(&seq);
             let (slots, _, _) = batch(&[(&seq, s, view)]);
-            // Per-frame slicing: one slot, one slice per sample.
+            // Per-frame slicing (checked above): one slot, one slice per sample.
             let slot = &slots[0];
             let (h, w) = (seq.height, seq.width);
             let run_net = |net: &FlowNet| {
