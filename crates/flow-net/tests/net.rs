@@ -1018,6 +1018,12 @@ fn a_run_starts_from_a_converted_spike_count_twin_when_init_names_one() {
     let t = Trainer::new(drained).unwrap();
     assert_eq!(t.net.config.drain_steps, 2);
     assert!(t.net.params == twin.net.params);
+    // ... and signed neurons, when its `net` has them.
+    let mut signed = c.clone();
+    signed.net.reset = Reset::Signed;
+    let t = Trainer::new(signed).unwrap();
+    assert_eq!(t.net.config.reset, Reset::Signed);
+    assert!(t.net.params == twin.net.params);
     // An analog run may start from the twin as it is.
     let again = Trainer::new(TrainConfig {
         init: Some(flow_net::train::checkpoint_stem(d.path())),
