@@ -108,32 +108,10 @@ fn forward(lif: &Lif, x: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
         }),
         Reset::Hard => forward_with(x, n, v_th, |u, o| tau * u * (1.0 - o)),
         Reset::Soft => forward_with(x, n, v_th, |u, o| tau * (u - v_th * o)),
-        Reset::Signed => forward_signed(lif, x, n),
+        // Each neuron's net count decides whether it may fire a negative spike:
+        // lif-core's serial run, which keeps it.
+        Reset::Signed => lif.run(x, n),
     }
-}
-
-/// The signed neurons' forward (`Lif::run` bit for bit): the soft reset, and each
-/// neuron's net spike count so far decides whether it may fire a negative spike.
-fn forward_signed(lif: &Lif, x: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
-    let mut u = vec![0f32; x.len()];
-    let mut o = vec![0f32; x.len()];
-    let mut fired = vec![0f32; n];
-    let steps = x.len().checked_div(n).unwrap_or(0);
-    for t in 0..steps {
-        let (u_prev, u_row) = u.split_at_mut(t * n);
-        let (o_prev, o_row) = o.split_at_mut(t * n);
-        let (u_row, o_row) = (&mut u_row[..n], &mut o_row[..n]);
-        let x_row = &x[t * n..(t + 1) * n];
-        let prev = (t > 0).then(|| (&u_prev[(t - 1) * n..], &o_prev[(t - 1) * n..]));
-        for j in 0..n {
-            let (up, op) = prev.map_or((0.0, 0.0), |(up, op)| (up[j], op[j]));
-            let (a, b) = lif.step(up, op, fired[j], x_row[j]);
-            u_row[j] = a;
-            o_row[j] = b;
-            fired[j] += b;
-        }
-    }
-    (u, o)
 }
 
 fn forward_with(
