@@ -30,7 +30,7 @@ pub enum EngineArg {
 }
 
 /// The engine asked for, or the dense one where the event-driven engine cannot run the
-/// network (the analog twin, signed neurons).
+/// network (the analog twin).
 fn engine_for(arg: EngineArg, net: &FlowNet) -> Engine {
     match arg {
         EngineArg::EventDriven if net.config.runs_event_driven() => Engine::EventDriven,
@@ -330,7 +330,8 @@ pub struct ToSpikingArgs {
     #[arg(long, default_value_t = 0)]
     drain_steps: usize,
     /// Signed neurons: a neuron whose later input takes back charge it has fired sends a
-    /// negative spike, so its net count is the twin's (runs on the dense engine).
+    /// negative spike, so its net count is the twin's (and keeps a capped twin's
+    /// `max_spikes`, which integrate-and-fire neurons cannot).
     #[arg(long)]
     signed: bool,
 }

@@ -256,8 +256,7 @@ fn to_spiking_writes_a_twin_as_integrate_and_fire_that_infer_runs() {
         .map(succeeded)
         .unwrap();
     assert!(flow.join("flow_00001.npy").is_file());
-    // With signed neurons (and empty steps), which `infer` runs on the dense engine
-    // without being asked, as the event-driven one passes positive spikes only.
+    // With signed neurons (and empty steps), which `infer` runs event-driven too.
     let signed = dir.path().join("signed/checkpoint");
     bin()
         .args([
@@ -285,7 +284,7 @@ fn to_spiking_writes_a_twin_as_integrate_and_fire_that_infer_runs() {
         .output()
         .map(succeeded)
         .unwrap();
-    assert!(String::from_utf8_lossy(&out.stdout).contains("Dense"));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("EventDriven"));
     assert!(dir.path().join("flow-signed/flow_00001.npy").is_file());
     // A checkpoint that is not a spike-count twin is refused, naming it.
     let weights = concat!(env!("CARGO_MANIFEST_DIR"), "/../../weights/default");

@@ -65,6 +65,8 @@ fn main() {
     let twin = run.net.clone();
     let snn = twin.to_integrate_and_fire(drain, signed).unwrap();
     let v_th = f64::from(snn.config.v_th);
+    // A twin with `count_levels` L passes on its counts divided by L.
+    let levels = f64::from(twin.config.count_levels);
     let names: Vec<String> = twin.layers().iter().map(|l| l.name.to_string()).collect();
     let m = Manifest::repository().unwrap();
     let dir = m.data_dir(None);
@@ -100,7 +102,7 @@ fn main() {
                 let s_count = sum_over_steps(&souts[k], per);
                 let s_in = sum_over_steps(&sins[k], per);
                 for ((&c, &sc), &xin) in touts[k].iter().zip(&s_count).zip(&s_in) {
-                    let (c, sc, xin) = (f64::from(c), f64::from(sc), f64::from(xin));
+                    let (c, sc, xin) = (levels * f64::from(c), f64::from(sc), f64::from(xin));
                     g.twin += c;
                     g.snn += sc;
                     g.diff += (sc - c).abs();

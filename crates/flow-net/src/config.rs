@@ -105,6 +105,32 @@ pub struct NetConfig {
     /// yet. Steps run, and the activity per step, include them.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub drain_steps: usize,
+    /// The most spikes a neuron passes on per slice: the spike-count twin's activation
+    /// becomes `min(floor(max(y, 0) / v_th), max_spikes)` (no gradient at the cap), and
+    /// its signed-neuron conversion keeps the cap (`lif_core::Lif::max_spikes`), so the
+    /// twin learns within the spikes the SNN can fire: one per step, so a cap at most
+    /// `drain_steps` leaves none unfired. `None` (the default): no cap. Only for the
+    /// spike-count twin and for spiking networks with `reset = "signed"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_spikes: Option<u32>,
+    /// Spikes per unit of the spike-count twin's activation (1, the default: one per
+    /// `v_th`): with `L` the activation is `min(floor(L max(y, 0) / v_th), max_spikes) /
+    /// L`, the quantised ReLU of ANN-to-SNN conversion with `L` levels per threshold (Bu
+    /// et al. 2022, without their shift: signed neurons count exactly by the floor), so
+    /// that pre-activations below `v_th` still pass on what they hold. Its conversion
+    /// takes `L` times `enc0`'s weights and `1 / L` times the head's, the rest unchanged:
+    /// each neuron, at the same threshold, then fires the twin's `L max(y, 0) / v_th`
+    /// spikes (floored, capped). Only for the spike-count twin.
+    #[serde(default = "one_u32", skip_serializing_if = "is_one_u32")]
+    pub count_levels: u32,
+}
+
+fn one_u32() -> u32 {
+    1
+}
+
+fn is_one_u32(v: &u32) -> bool {
+    *v == 1
 }
 
 fn is_zero(v: &usize) -> bool {
@@ -151,6 +177,8 @@ impl NetConfig {
             side_heads: None,
             twin_activation: TwinActivation::LeakyRelu,
             drain_steps: 0,
+            max_spikes: None,
+            count_levels: 1,
         }
     }
     /// A narrow network on 64 x 64 crops that trains in minutes on 2 cores.
@@ -182,10 +210,10 @@ impl NetConfig {
     pub fn is_spike_count_twin(&self) -> bool {
         self.kind == Kind::Analog && self.twin_activation == TwinActivation::SpikeCount
     }
-    /// Whether the event-driven engine runs this network: a spiking one without signed
-    /// neurons (whose negative spikes its layers do not pass).
+    /// Whether the event-driven engine runs this network: any spiking one (signed
+    /// neurons included), not the analog twin.
     pub fn runs_event_driven(&self) -> bool {
-        self.kind == Kind::Spiking && self.reset != Reset::Signed
+        self.kind == Kind::Spiking
     }
     /// Integrator groups the head reads: the plain sum, and the leaky one with
     /// `head_decay`.
@@ -200,6 +228,7 @@ impl NetConfig {
             surrogate: Surrogate::Rectangle {
                 width: self.surrogate_width,
             },
+            max_spikes: self.max_spikes,
         }
     }
     pub fn validate(&self) -> Result<()> {
@@ -243,6 +272,24 @@ impl NetConfig {
             return bad(format!(
                 "drain_steps {} is for the spiking network; the analog twin runs one pass",
                 self.drain_steps
+            ));
+        }
+        if let Some(m) = self.max_spikes {
+            if m == 0 {
+                return bad("max_spikes must be > 0".into());
+            }
+            let signed = self.kind == Kind::Spiking && self.reset == Reset::Signed;
+            if !(signed || self.is_spike_count_twin()) {
+                return bad(format!(
+                    "max_spikes {m} is for the spike-count twin and for signed neurons (reset = \"signed\"), not a {:?} network with {:?} and {:?}",
+                    self.kind, self.reset, self.twin_activation
+                ));
+            }
+        }
+        if self.count_levels == 0 || (self.count_levels > 1 && !self.is_spike_count_twin()) {
+            return bad(format!(
+                "count_levels {} must be 1, or more for the spike-count twin",
+                self.count_levels
             ));
         }
         if self.kind == Kind::Spiking && self.twin_activation != TwinActivation::LeakyRelu {
@@ -298,5 +345,35 @@ mod tests {
         let text = toml::to_string(&NetConfig::small()).unwrap();
         let back: NetConfig = toml::from_str(&text).unwrap();
         assert_eq!(back, NetConfig::small());
+        // A spike cap: for the spike-count twin and signed neurons, positive, and kept
+        // by the neurons.
+        c = NetConfig::small();
+        c.max_spikes = Some(34);
+        assert!(c.validate().unwrap_err().to_string().contains("max_spikes"));
+        c.reset = Reset::Signed;
+        c.validate().unwrap();
+        assert_eq!(c.lif().max_spikes, Some(34));
+        let back: NetConfig = toml::from_str(&toml::to_string(&c).unwrap()).unwrap();
+        assert_eq!(back, c);
+        c.max_spikes = Some(0);
+        assert!(c.validate().is_err());
+        c = NetConfig::small();
+        c.kind = Kind::Analog;
+        c.max_spikes = Some(34);
+        assert!(
+            c.validate().is_err(),
+            "a leaky-ReLU twin has no spikes to cap"
+        );
+        c.twin_activation = TwinActivation::SpikeCount;
+        c.validate().unwrap();
+        c.count_levels = 4;
+        c.validate().unwrap();
+        let back: NetConfig = toml::from_str(&toml::to_string(&c).unwrap()).unwrap();
+        assert_eq!(back, c);
+        c.count_levels = 0;
+        assert!(c.validate().is_err());
+        c = NetConfig::small();
+        c.count_levels = 2;
+        assert!(c.validate().is_err(), "levels on a spiking network");
     }
 }

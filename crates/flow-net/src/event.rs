@@ -2,14 +2,15 @@
 //! [`lif_core::conv::SpikingConv`] that scatters only the spikes it receives (cost
 //! proportional to the spikes, one accumulate per synapse reached), upsampling and skip
 //! concatenation act on spike index lists, and the head integrates its input current over
-//! the slice (and, with `head_decay`, through a leaky integrator too). Gives the same
-//! flow as the dense tape path (tested).
+//! the slice (and, with `head_decay`, through a leaky integrator too). Signed neurons'
+//! `-1` spikes travel in lists of their own and subtract their synapses' weights. Gives
+//! the same flow as the dense tape path (tested).
 
 use crate::config::Kind;
 use crate::data::step_bin;
 use crate::error::{Error, Result};
 use crate::model::FlowNet;
-use lif_core::conv::{ConvShape, SparseConv, SpikingConv};
+use lif_core::conv::{ConvShape, SparseConv, Spikes, SpikingConv};
 
 /// A spiking network prepared for event-driven inference at one input size.
 #[derive(Debug, Clone)]
@@ -65,11 +66,6 @@ impl EventNet {
         if net.config.kind != Kind::Spiking {
             return Err(Error::Config(
                 "event-driven inference needs a spiking network".into(),
-            ));
-        }
-        if net.config.reset == lif_core::Reset::Signed {
-            return Err(Error::Config(
-                "signed neurons (reset = \"signed\") run on the dense engine only: the event-driven layers pass positive spikes".into(),
             ));
         }
         if h == 0 || w == 0 || !h.is_multiple_of(8) || !w.is_multiple_of(8) {
@@ -161,18 +157,24 @@ impl EventNet {
     }
 
     /// One time step with input spikes at flat `[2 bins, H, W]` indices (with
-    /// `input_bins`, the channel already says the spike's temporal bin).
+    /// `input_bins`, the channel already says the spike's temporal bin). Signed neurons'
+    /// `-1` spikes travel beside the `+1` ones and count as spikes too (each costs its
+    /// accumulates).
     pub fn step(&mut self, input: &[u32]) -> Result<()> {
         let (h, w) = (self.h, self.w);
-        let run = |me: &mut Self, i: usize, x: &[u32]| -> Result<Vec<u32>> {
+        let run = |me: &mut Self, i: usize, x: &Spikes| -> Result<Spikes> {
             me.input_spikes[i] += x.len() as u64;
             let before = me.layers[i].ops;
-            let o = me.layers[i].step(x)?;
+            let o = me.layers[i].step_signed(&x.pos, &x.neg)?;
             me.accumulates[i] += me.layers[i].ops - before;
             me.output_spikes[i] += o.len() as u64;
             Ok(o)
         };
-        let e0 = run(self, 0, input)?;
+        let input = Spikes {
+            pos: input.to_vec(),
+            neg: Vec::new(),
+        };
+        let e0 = run(self, 0, &input)?;
         let e1 = run(self, 1, &e0)?;
         let e2 = run(self, 2, &e1)?;
         let e3 = run(self, 3, &e2)?;
@@ -187,19 +189,26 @@ impl EventNet {
             .enumerate()
         {
             let (hs, ws) = (h / scale, w / scale);
-            let mut cat = Vec::with_capacity(4 * d.len() + skip.len());
-            upsample_indices(&d, hs, ws, &mut cat);
             let offset = (widths[j] * 4 * hs * ws) as u32;
-            cat.extend(skip.iter().map(|s| s + offset));
-            d = run(self, i, &cat)?;
+            let cat = |d: &[u32], skip: &[u32]| {
+                let mut cat = Vec::with_capacity(4 * d.len() + skip.len());
+                upsample_indices(d, hs, ws, &mut cat);
+                cat.extend(skip.iter().map(|s| s + offset));
+                cat
+            };
+            let x = Spikes {
+                pos: cat(&d.pos, &skip.pos),
+                neg: cat(&d.neg, &skip.neg),
+            };
+            d = run(self, i, &x)?;
         }
         let last = self.input_spikes.len() - 1;
         self.input_spikes[last] += d.len() as u64;
-        self.accumulates[last] += self.head.scatter(&d, &mut self.acc)?;
+        self.accumulates[last] += self.head.scatter_signed(&d.pos, &d.neg, &mut self.acc)?;
         if let Some(l) = &mut self.leaky_head {
             let decay = l.decay;
             l.acc.iter_mut().for_each(|v| *v *= decay);
-            self.accumulates[last] += l.conv.scatter(&d, &mut l.acc)?;
+            self.accumulates[last] += l.conv.scatter_signed(&d.pos, &d.neg, &mut l.acc)?;
         }
         self.steps += 1;
         Ok(())

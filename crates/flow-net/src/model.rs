@@ -125,9 +125,11 @@ impl FlowNet {
     /// be fired before the slice ends (one spike per step at most) and what a later
     /// negative input would have cancelled; `drain_steps` empty steps after each slice
     /// ([`NetConfig::drain_steps`]) let it fire some of the former, and `signed`
-    /// neurons ([`lif_core::Reset::Signed`], dense engine only) take back the latter
+    /// neurons ([`lif_core::Reset::Signed`]) take back the latter
     /// with negative spikes, so that each neuron's net count is the twin's whatever the
-    /// order of its input. Refuses any other network.
+    /// order of its input. A twin with `max_spikes` converts to signed neurons only,
+    /// which keep its cap; one with `count_levels` L takes L times `enc0`'s weights and
+    /// 1 / L times the head's. Refuses any other network.
     pub fn to_integrate_and_fire(&self, drain_steps: usize, signed: bool) -> Result<Self> {
         if !self.config.is_spike_count_twin() {
             return Err(Error::Config(format!(
@@ -145,9 +147,25 @@ impl FlowNet {
             },
             twin_activation: TwinActivation::LeakyRelu,
             drain_steps,
+            count_levels: 1,
             ..self.config.clone()
         };
-        Self::from_params(config, self.params.clone())
+        // `count_levels` L: enc0 fires L spikes per unit of the twin's activation, and
+        // the heads read each as 1 / L of one (every other layer sees L times the twin's
+        // input and fires L times its activation at the same threshold).
+        let levels = self.config.count_levels as f32;
+        let mut params = self.params.clone();
+        for i in 0..params.len() {
+            let name = params.name(i).trim_end_matches(".weight");
+            let s = match name {
+                "enc0" => levels,
+                // The head and the training-only side heads read spike counts.
+                _ if name == "head" || SIDE_NAMES.contains(&name) => 1.0 / levels,
+                _ => continue,
+            };
+            params.data_mut(i).iter_mut().for_each(|w| *w *= s);
+        }
+        Self::from_params(config, params)
     }
 
     /// A network from loaded weights, checked against the configuration.
@@ -308,7 +326,16 @@ impl FlowNet {
             let o = match (spiking, self.config.twin_activation) {
                 (true, _) => t.lif_steps(y, lif, steps)?,
                 (false, TwinActivation::LeakyRelu) => t.leaky_relu(y, leak),
-                (false, TwinActivation::SpikeCount) => t.spike_count(y, lif.v_th)?,
+                (false, TwinActivation::SpikeCount) => {
+                    let max = self.config.max_spikes.map_or(f32::INFINITY, |m| m as f32);
+                    let levels = self.config.count_levels as f32;
+                    let n = t.spike_count(y, lif.v_th / levels, max)?;
+                    if levels == 1.0 {
+                        n
+                    } else {
+                        t.scale(n, 1.0 / levels)
+                    }
+                }
             };
             output_spikes.push(count(t, o));
             layer_outputs.push(o);

@@ -965,18 +965,62 @@ fn signed_neurons_fire_the_spike_count_twins_counts_where_the_soft_reset_does_no
     let (got, _, negative) = run(&soft);
     assert_eq!(negative, 0);
     assert!(got != want, "the soft reset counted what the twin counts");
-    // The event-driven engine passes positive spikes only: it refuses signed neurons,
-    // and the dense one runs them.
-    assert!(!signed.config.runs_event_driven() && soft.config.runs_event_driven());
-    let e = Predictor::new(&signed, Engine::EventDriven, h, w)
-        .err()
-        .unwrap();
-    assert!(e.to_string().contains("dense"), "{e}");
-    let mut dense = Predictor::new(&signed, Engine::Dense, h, w).unwrap();
+    // The event-driven engine runs signed neurons (their -1 spikes in lists of their
+    // own) to the same flow: with weights on the grid, exactly.
+    assert!(signed.config.runs_event_driven() && soft.config.runs_event_driven());
     let active: Vec<u32> = (0..x.len() as u32)
         .filter(|i| x[*i as usize] > 0.0)
         .collect();
-    assert_eq!(dense.slice(&active, steps, 6000).unwrap(), want_flow);
+    for engine in [Engine::EventDriven, Engine::Dense] {
+        let mut p = Predictor::new(&signed, engine, h, w).unwrap();
+        assert_eq!(
+            p.slice(&active, steps, 6000).unwrap(),
+            want_flow,
+            "{engine:?}"
+        );
+    }
+    // A cap of 2 spikes per neuron: the capped twin's counts, exactly, on both engines.
+    let mut capped_cfg = twin.config.clone();
+    capped_cfg.max_spikes = Some(2);
+    let capped_twin = FlowNet::from_params(capped_cfg, twin.params.clone()).unwrap();
+    let (want_capped, want_capped_flow, _) = run(&capped_twin);
+    assert!(
+        want_capped.iter().flatten().any(|v| *v == 2.0) && want.iter().flatten().any(|v| *v > 2.0),
+        "the cap does not bite"
+    );
+    let capped = capped_twin.to_integrate_and_fire(300, true).unwrap();
+    assert_eq!(capped.config.max_spikes, Some(2));
+    let (got, flow, _) = run(&capped);
+    assert_eq!(got, want_capped);
+    assert_eq!(flow, want_capped_flow);
+    let mut p = Predictor::new(&capped, Engine::EventDriven, h, w).unwrap();
+    assert_eq!(p.slice(&active, steps, 6000).unwrap(), want_capped_flow);
+    // Integrate-and-fire neurons cannot keep a cap.
+    assert!(capped_twin.to_integrate_and_fire(300, false).is_err());
+    // Four levels per threshold (and the cap at 8 spikes): the SNN fires 4 times the
+    // twin's activations, and its flow is the twin's.
+    let mut fine_cfg = twin.config.clone();
+    (fine_cfg.count_levels, fine_cfg.max_spikes) = (4, Some(8));
+    let fine_twin = FlowNet::from_params(fine_cfg, twin.params.clone()).unwrap();
+    let (want_fine, want_fine_flow, _) = run(&fine_twin);
+    let fine = fine_twin.to_integrate_and_fire(300, true).unwrap();
+    assert_eq!(fine.config.count_levels, 1);
+    let (got, flow, _) = run(&fine);
+    let levels: Vec<Vec<f32>> = want_fine
+        .iter()
+        .map(|c| c.iter().map(|v| v * 4.0).collect())
+        .collect();
+    assert!(
+        levels
+            .iter()
+            .flatten()
+            .any(|v| v.fract() == 0.0 && v % 4.0 != 0.0),
+        "no activation between two whole spike counts"
+    );
+    assert_eq!(got, levels);
+    assert_eq!(flow, want_fine_flow);
+    let mut p = Predictor::new(&fine, Engine::EventDriven, h, w).unwrap();
+    assert_eq!(p.slice(&active, steps, 6000).unwrap(), want_fine_flow);
 }
 
 /// [`train_config`] for the spike-count twin.

@@ -136,13 +136,52 @@ impl SparseConv {
     /// Adds the contributions of the binary input spikes `spikes` (flat `[C_in, H, W]`
     /// indices) to `out` (`[H_out, W_out, C_out]`, not cleared). Returns the accumulates done.
     pub fn scatter(&self, spikes: &[u32], out: &mut [f32]) -> Result<u64> {
-        self.scatter_with(spikes, out, |_, _| {})
+        self.scatter_with::<false>(spikes, out, |_, _| {})
     }
 
-    /// [`SparseConv::scatter`], telling `reached(first, n)` each run of output pixels
-    /// `first..first + n` (flat `H_out W_out` indices) that a spike adds to.
+    /// [`SparseConv::scatter`] of `+1` spikes `pos` and `-1` spikes `neg` (whose
+    /// contributions are subtracted), in the order of their indices when both lists are
+    /// sorted, as a dense convolution of the signed input sums them.
+    pub fn scatter_signed(&self, pos: &[u32], neg: &[u32], out: &mut [f32]) -> Result<u64> {
+        self.scatter_merged(pos, neg, out, &mut |_, _| {})
+    }
+
+    /// [`SparseConv::scatter_signed`] through [`SparseConv::scatter_with`]: runs of
+    /// either sign in index order.
+    fn scatter_merged(
+        &self,
+        pos: &[u32],
+        neg: &[u32],
+        out: &mut [f32],
+        reached: &mut impl FnMut(usize, usize),
+    ) -> Result<u64> {
+        let (mut i, mut j, mut ops) = (0, 0, 0);
+        while i < pos.len() || j < neg.len() {
+            if j == neg.len() || (i < pos.len() && pos[i] < neg[j]) {
+                // The run of `pos` before `neg[j]` (at least one spike, sorted or not).
+                let end = match neg.get(j) {
+                    Some(&q) => i + pos[i..].partition_point(|&p| p < q).max(1),
+                    None => pos.len(),
+                };
+                ops += self.scatter_with::<false>(&pos[i..end], out, &mut *reached)?;
+                i = end;
+            } else {
+                let end = match pos.get(i) {
+                    Some(&p) => j + neg[j..].partition_point(|&q| q <= p).max(1),
+                    None => neg.len(),
+                };
+                ops += self.scatter_with::<true>(&neg[j..end], out, &mut *reached)?;
+                j = end;
+            }
+        }
+        Ok(ops)
+    }
+
+    /// [`SparseConv::scatter`] (`NEG`: of `-1` spikes), telling `reached(first, n)` each
+    /// run of output pixels `first..first + n` (flat `H_out W_out` indices) that a spike
+    /// adds to.
     #[inline(never)]
-    fn scatter_with(
+    fn scatter_with<const NEG: bool>(
         &self,
         spikes: &[u32],
         out: &mut [f32],
@@ -185,7 +224,7 @@ impl SparseConv {
                         let n = (r_hi - r_lo) * co;
                         let o = &mut out[(oy * wo + ox) * co..][..n];
                         for (a, b) in o.iter_mut().zip(&wrow[r_lo * co..][..n]) {
-                            *a += *b;
+                            if NEG { *a -= *b } else { *a += *b }
                         }
                         reached(oy * wo + ox, r_hi - r_lo);
                         ops += n as u64;
@@ -204,7 +243,7 @@ impl SparseConv {
                     let wcol = &wrow[(s.k - 1 - kx) * co..][..co];
                     let o = &mut out[(oy * wo + ox) * co..][..co];
                     for (a, b) in o.iter_mut().zip(wcol) {
-                        *a += *b;
+                        if NEG { *a -= *b } else { *a += *b }
                     }
                     reached(oy * wo + ox, 1);
                     ops += co as u64;
@@ -225,15 +264,64 @@ fn update(u: &mut [f32], o: &mut [f32], x: &mut [f32], v_th: f32, carry: impl Fn
     }
 }
 
+/// One step of signed neurons (`Lif::step` with the soft reset and the net counts
+/// `fired`, which it advances); the input is consumed.
+fn update_signed(u: &mut [f32], o: &mut [f32], x: &mut [f32], fired: &mut [f32], lif: &crate::Lif) {
+    for (((u, o), x), n) in u.iter_mut().zip(o.iter_mut()).zip(x.iter_mut()).zip(fired) {
+        (*u, *o) = lif.step(*u, *o, *n, *x);
+        *n += *o;
+        *x = 0.0;
+    }
+}
+
+/// The spikes of one step, as sorted flat indices: `+1` spikes, and `-1` spikes (signed
+/// neurons only; empty for the others).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Spikes {
+    pub pos: Vec<u32>,
+    pub neg: Vec<u32>,
+}
+
+impl Spikes {
+    /// Spikes of either sign.
+    pub fn len(&self) -> usize {
+        self.pos.len() + self.neg.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.pos.is_empty() && self.neg.is_empty()
+    }
+}
+
+/// Channel-first indices `c * hw + p` found in pixel order, sorted (a counting sort by
+/// channel keeps the pixel order within each).
+fn by_channel(found: &[u32], hw: usize, co: usize) -> Vec<u32> {
+    let mut start = vec![0usize; co + 1];
+    for &i in found {
+        start[i as usize / hw + 1] += 1;
+    }
+    for c in 0..co {
+        start[c + 1] += start[c];
+    }
+    let mut out = vec![0u32; found.len()];
+    for &i in found {
+        let c = i as usize / hw;
+        out[start[c]] = i;
+        start[c] += 1;
+    }
+    out
+}
+
 /// A spiking convolution layer run event-driven: scatter the input spikes, then the LIF
 /// update of the output neurons (channel-last state).
 ///
 /// When the input reaches few output pixels, only those and the pixels that spiked in the
 /// previous step are updated: with no bias, `0 < τ ≤ 1` and `V_th > 0`, a neuron without
-/// input that did not just spike only decays, `u ← τ u`, and cannot fire. The decays of
-/// the skipped steps are applied when the pixel is next updated, one multiplication per
-/// step, so the membranes are those of the dense dynamics bit for bit. Otherwise (or with
-/// other parameters) every neuron is updated in one pass.
+/// input that did not just spike only decays, `u ← τ u`, and cannot fire (a signed
+/// neuron's membrane keeps its sign, and one below 0 with a positive count fired `-1` when
+/// it was last updated, so it spiked). The decays of the skipped steps are applied when
+/// the pixel is next updated, one multiplication per step, so the membranes are those of
+/// the dense dynamics bit for bit. Otherwise (or with other parameters) every neuron is
+/// updated in one pass.
 #[derive(Debug, Clone)]
 pub struct SpikingConv {
     pub conv: SparseConv,
@@ -241,6 +329,8 @@ pub struct SpikingConv {
     u: Vec<f32>,
     o: Vec<f32>,
     x: Vec<f32>,
+    /// Net spikes fired per neuron since the last reset (read by signed neurons).
+    fired: Vec<f32>,
     /// Per output pixel: the step its state is as of (0 = rest, before the first step).
     stamp: Vec<u32>,
     /// Per output pixel: the step it was last listed for an update in.
@@ -263,6 +353,7 @@ impl SpikingConv {
             u: vec![0.0; n],
             o: vec![0.0; n],
             x: vec![0.0; n],
+            fired: vec![0.0; n],
             stamp: vec![0; hw],
             mark: vec![0; hw],
             now: 0,
@@ -271,7 +362,7 @@ impl SpikingConv {
         }
     }
     pub fn reset(&mut self) {
-        for v in [&mut self.u, &mut self.o, &mut self.x] {
+        for v in [&mut self.u, &mut self.o, &mut self.x, &mut self.fired] {
             v.iter_mut().for_each(|v| *v = 0.0);
         }
         for v in [&mut self.stamp, &mut self.mark] {
@@ -281,79 +372,95 @@ impl SpikingConv {
         self.now = 0;
     }
     /// One time step: input spikes (flat `[C_in, H, W]`) to output spikes (flat
-    /// `[C_out, H_out, W_out]`, sorted).
+    /// `[C_out, H_out, W_out]`, sorted). Signed neurons, which also fire `-1`, take
+    /// [`SpikingConv::step_signed`].
     pub fn step(&mut self, spikes: &[u32]) -> Result<Vec<u32>> {
         if self.lif.reset == crate::Reset::Signed {
             return Err(Error::Unsupported(
-                "signed neurons (Reset::Signed) run on the dense path only: the event-driven layer passes positive spikes".into(),
+                "signed neurons (Reset::Signed) also fire -1 spikes: step them with step_signed"
+                    .into(),
             ));
         }
+        Ok(self.step_signed(spikes, &[])?.pos)
+    }
+    /// One time step with `+1` input spikes `pos` and `-1` input spikes `neg` (flat
+    /// `[C_in, H, W]`), to the output's spikes (flat `[C_out, H_out, W_out]`): every
+    /// reset form; only signed neurons fire `-1`.
+    pub fn step_signed(&mut self, pos: &[u32], neg: &[u32]) -> Result<Spikes> {
         let s = self.conv.shape;
         let (hw, co) = (s.h_out() * s.w_out(), s.c_out);
         self.now += 1;
         let now = self.now;
-        let (tau, v_th) = (self.lif.tau, self.lif.v_th);
+        let lif = self.lif;
+        let (tau, v_th) = (lif.tau, lif.v_th);
         let after_spike = tau * (-1.0 / tau).exp();
-        let reset = self.lif.reset;
         // The carry of `Lif::carry`, bit for bit, one branch-free pass per reset form.
-        let run = |u: &mut [f32], o: &mut [f32], x: &mut [f32]| match reset {
+        let run = |u: &mut [f32], o: &mut [f32], x: &mut [f32], fired: &mut [f32]| match lif.reset {
             crate::Reset::Paper => update(u, o, x, v_th, |u, o| {
                 u * if o == 0.0 { tau } else { after_spike }
             }),
             crate::Reset::Hard => update(u, o, x, v_th, |u, o| tau * u * (1.0 - o)),
-            // Signed neurons were refused above.
-            crate::Reset::Soft | crate::Reset::Signed => {
-                update(u, o, x, v_th, |u, o| tau * (u - v_th * o))
-            }
+            crate::Reset::Soft => update(u, o, x, v_th, |u, o| tau * (u - v_th * o)),
+            crate::Reset::Signed => update_signed(u, o, x, fired, &lif),
         };
         let lazy_ok = tau > 0.0 && tau <= 1.0 && v_th > 0.0;
         // Fewer pixels reached (at most K² per spike) than the layer has: update those and
         // last step's spiking pixels only.
-        let sparse = lazy_ok && spikes.len().saturating_mul(s.k * s.k) < hw;
-        let mut found = Vec::new();
+        let sparse = lazy_ok && (pos.len() + neg.len()).saturating_mul(s.k * s.k) < hw;
+        // Spikes found, channel-first `c * hw + p`.
+        let (mut up, mut down) = (Vec::new(), Vec::new());
         let spiked = std::mem::take(&mut self.spiked);
+        let mut collect = |p: usize, o: &[f32], spiked: &mut Vec<u32>| {
+            let before = up.len() + down.len();
+            for (c, v) in o.iter().enumerate() {
+                if *v > 0.0 {
+                    up.push((c * hw + p) as u32);
+                } else if *v < 0.0 {
+                    down.push((c * hw + p) as u32);
+                }
+            }
+            if up.len() + down.len() > before {
+                spiked.push(p as u32);
+            }
+        };
         if sparse {
             let mut active = spiked;
             let mark = &mut self.mark;
             for &p in &active {
                 mark[p as usize] = now;
             }
-            self.ops += self.conv.scatter_with(spikes, &mut self.x, |first, n| {
+            let mut reach = |first: usize, n: usize| {
                 for (p, m) in (first..).zip(&mut mark[first..first + n]) {
                     if *m != now {
                         *m = now;
                         active.push(p as u32);
                     }
                 }
-            })?;
+            };
+            self.ops += self
+                .conv
+                .scatter_merged(pos, neg, &mut self.x, &mut reach)?;
             for &p in &active {
                 let p = p as usize;
                 let r = p * co..(p + 1) * co;
-                let (u, o, x) = (
+                let (u, o, x, fired) = (
                     &mut self.u[r.clone()],
                     &mut self.o[r.clone()],
-                    &mut self.x[r],
+                    &mut self.x[r.clone()],
+                    &mut self.fired[r],
                 );
                 for _ in self.stamp[p] + 1..now {
                     u.iter_mut().for_each(|v| *v *= tau);
                 }
                 self.stamp[p] = now;
-                run(u, o, x);
-                let before = found.len();
-                found.extend(
-                    o.iter()
-                        .enumerate()
-                        .filter(|(_, v)| **v > 0.0)
-                        .map(|(c, _)| (c * hw + p) as u32),
-                );
-                if found.len() > before {
-                    self.spiked.push(p as u32);
-                }
+                run(u, o, x, fired);
+                collect(p, o, &mut self.spiked);
             }
-            found.sort_unstable();
-            return Ok(found);
+            up.sort_unstable();
+            down.sort_unstable();
+            return Ok(Spikes { pos: up, neg: down });
         }
-        self.ops += self.conv.scatter(spikes, &mut self.x)?;
+        self.ops += self.conv.scatter_signed(pos, neg, &mut self.x)?;
         // Every neuron: first the decays of pixels skipped by sparse steps.
         for (p, st) in self.stamp.iter_mut().enumerate() {
             if *st + 1 < now {
@@ -364,32 +471,14 @@ impl SpikingConv {
             }
             *st = now;
         }
-        run(&mut self.u, &mut self.o, &mut self.x);
-        // Spikes in pixel order, then placed by channel (a counting sort: within each
-        // channel, pixel order is kept), giving sorted channel-first indices.
-        let mut per_channel = vec![0usize; co + 1];
+        run(&mut self.u, &mut self.o, &mut self.x, &mut self.fired);
         for (p, op) in self.o.chunks_exact(co).enumerate() {
-            let before = found.len();
-            for (c, v) in op.iter().enumerate() {
-                if *v > 0.0 {
-                    found.push((c * hw + p) as u32);
-                    per_channel[c + 1] += 1;
-                }
-            }
-            if found.len() > before {
-                self.spiked.push(p as u32);
-            }
+            collect(p, op, &mut self.spiked);
         }
-        for c in 0..co {
-            per_channel[c + 1] += per_channel[c];
-        }
-        let mut out = vec![0u32; found.len()];
-        for idx in found {
-            let c = idx as usize / hw;
-            out[per_channel[c]] = idx;
-            per_channel[c] += 1;
-        }
-        Ok(out)
+        Ok(Spikes {
+            pos: by_channel(&up, hw, co),
+            neg: by_channel(&down, hw, co),
+        })
     }
     /// Membranes as of the last step, channel-first `[C_out, H_out, W_out]`.
     pub fn membranes(&self) -> Vec<f32> {

@@ -11,6 +11,7 @@
 //!   (2022). With `τ = 1` its net count over a slice is `floor(max(Σ x, 0) / V_th)`,
 //!   less what one spike per step could not fire yet, whatever the order of its input:
 //!   ANN-to-SNN conversion does not over-count charge that a later input takes back.
+//!   With [`Lif::max_spikes`] its net count stops at a cap, as a capped spike-count twin's.
 //!
 //! In every form `o_t = 1[u_t > V_th]` (V_th = 0.75 in the paper), and for the signed
 //! neuron also `o_t = -1` if `u_t < 0` and `n_{t-1} > 0`.
@@ -76,6 +77,14 @@ pub struct Lif {
     pub tau: f32,
     pub reset: Reset,
     pub surrogate: Surrogate,
+    /// The most net spikes a signed neuron fires over a run ([`Reset::Signed`] alone;
+    /// `None`: no cap). At the cap it fires no positive spike, and its membrane keeps
+    /// the charge; a later negative input still brings a negative spike. With `τ = 1`
+    /// its net count is then `min(floor(max(Σ x, 0) / V_th), max_spikes)`, that of a
+    /// spike-count twin with the same cap, and a cap at most the steps left after the
+    /// last input leaves no charge unfired.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_spikes: Option<u32>,
 }
 
 impl Default for Lif {
@@ -85,6 +94,7 @@ impl Default for Lif {
             tau: 0.5,
             reset: Reset::Paper,
             surrogate: Surrogate::default(),
+            max_spikes: None,
         }
     }
 }
@@ -102,11 +112,20 @@ impl Lif {
             Reset::Soft | Reset::Signed => self.tau * (u_prev - self.v_th * o_prev),
         }
     }
+    /// Whether a neuron that has fired a net `fired` spikes may fire a positive one (a
+    /// signed neuron below its `max_spikes`; any other neuron always).
+    #[inline]
+    pub fn below_cap(&self, fired: f32) -> bool {
+        match (self.reset, self.max_spikes) {
+            (Reset::Signed, Some(m)) => fired < m as f32,
+            _ => true,
+        }
+    }
     /// The spike at membrane `u` of a neuron that has fired a net `fired` spikes before
     /// (read by [`Reset::Signed`] alone).
     #[inline]
     pub fn fire(&self, u: f32, fired: f32) -> f32 {
-        if u > self.v_th {
+        if u > self.v_th && self.below_cap(fired) {
             1.0
         } else if self.reset == Reset::Signed && u < 0.0 && fired > 0.0 {
             -1.0

@@ -91,6 +91,36 @@ fn signed_neurons_count_their_summed_input_whatever_its_order() {
     );
     // A neuron that never fired does not fire negatively.
     assert_eq!(signed.run(&[-1.0, -2.0], 1).1, vec![0.0, 0.0]);
+    // With a cap of 2 the net count is min(floor(max(Σ x, 0) / V_th), 2); the 16 empty
+    // steps leave time to fire it.
+    let capped = Lif {
+        max_spikes: Some(2),
+        ..signed
+    };
+    let o_capped = capped.run(&x, n).1;
+    let (mut at_cap, mut taken_back) = (0, 0);
+    for i in 0..n {
+        let total: f32 = (0..t_in).map(|s| x[s * n + i]).sum();
+        if (total / signed.v_th - (total / signed.v_th).round()).abs() < 1e-4 {
+            continue;
+        }
+        let want = (total.max(0.0) / signed.v_th).floor().min(2.0);
+        let mut net = 0.0;
+        for s in 0..t {
+            net += o_capped[s * n + i];
+            assert!(net <= 2.0, "neuron {i} above its cap at step {s}");
+        }
+        assert_eq!(net, want, "neuron {i}: sum {total}");
+        at_cap += usize::from(want == 2.0);
+        taken_back += usize::from(want < 2.0 && (0..t).any(|s| o_capped[s * n + i] < 0.0));
+    }
+    assert!(at_cap > 20 && taken_back > 10, "{at_cap} {taken_back}");
+    // The cap is read by signed neurons alone.
+    let soft_capped = Lif {
+        max_spikes: Some(2),
+        ..soft
+    };
+    assert_eq!(soft_capped.run(&x, n).1, o_soft);
 }
 
 #[test]
@@ -150,8 +180,9 @@ proptest! {
 
 /// Runs an event-driven layer and the dense dynamics side by side over `steps` random
 /// binary inputs of `density` (every fourth step 0.2 with `bursts`), weights scaled by
-/// `gain`; spikes and membranes must be equal bit for bit at every step. Returns the
-/// spikes seen.
+/// `gain`; spikes and membranes must be equal bit for bit at every step. Signed neurons
+/// get input spikes of both signs (`step_signed`). Returns the spikes seen (for signed
+/// neurons, the negative ones: they must occur).
 fn event_driven_against_dense(
     stride: usize,
     lif: Lif,
@@ -173,7 +204,8 @@ fn event_driven_against_dense(
     let wts: Vec<f32> = (0..8 * 2 * 9).map(|_| gain * lcg(&mut sd)).collect();
     let mut layer = SpikingConv::new(SparseConv::new(s, &wts).unwrap(), lif);
     let n = 8 * s.h_out() * s.w_out();
-    let (mut u, mut o) = (vec![0f32; n], vec![0f32; n]);
+    let signed = lif.reset == Reset::Signed;
+    let (mut u, mut o, mut fired) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
     let mut total_spikes = 0;
     for step in 0..steps {
         let d = if bursts && step % 4 == 3 {
@@ -183,27 +215,44 @@ fn event_driven_against_dense(
         };
         let x: Vec<f32> = (0..2 * 32 * 32)
             .map(|_| {
-                if (lcg(&mut sd) + 1.0) / 2.0 < d {
-                    1.0
+                let on = (lcg(&mut sd) + 1.0) / 2.0 < d;
+                let sign = if signed && lcg(&mut sd) < -0.3 {
+                    -1.0
                 } else {
-                    0.0
-                }
+                    1.0
+                };
+                if on { sign } else { 0.0 }
             })
             .collect();
         let mut cur = vec![0f32; n];
         dense_conv(&s, &wts, &x, &mut cur).unwrap();
-        let mut dense_spikes = Vec::new();
+        let (mut dense_pos, mut dense_neg) = (Vec::new(), Vec::new());
         for i in 0..n {
-            let (a, b) = lif.step(u[i], o[i], 0.0, cur[i]);
+            let (a, b) = lif.step(u[i], o[i], fired[i], cur[i]);
             u[i] = a;
             o[i] = b;
+            fired[i] += b;
             if b > 0.0 {
-                dense_spikes.push(i as u32);
+                dense_pos.push(i as u32);
+            } else if b < 0.0 {
+                dense_neg.push(i as u32);
             }
         }
-        let sparse_spikes = layer.step(&active(&x)).unwrap();
-        total_spikes += sparse_spikes.len();
-        assert_eq!(sparse_spikes, dense_spikes, "{stride} {lif:?}");
+        if signed {
+            let idx = |want: f32| -> Vec<u32> {
+                let hits = x.iter().enumerate().filter(|(_, v)| **v == want);
+                hits.map(|(i, _)| i as u32).collect()
+            };
+            let got = layer.step_signed(&idx(1.0), &idx(-1.0)).unwrap();
+            total_spikes += got.neg.len();
+            assert_eq!(got.pos, dense_pos, "{stride} {lif:?}");
+            assert_eq!(got.neg, dense_neg, "{stride} {lif:?}");
+        } else {
+            let sparse_spikes = layer.step(&active(&x)).unwrap();
+            total_spikes += sparse_spikes.len();
+            assert_eq!(sparse_spikes, dense_pos, "{stride} {lif:?}");
+            assert!(dense_neg.is_empty());
+        }
         let m = layer.membranes();
         let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&m), bits(&u), "{stride} {lif:?}");
@@ -214,15 +263,20 @@ fn event_driven_against_dense(
 
 #[test]
 fn event_driven_layer_matches_dense_dynamics_over_time() {
-    // Both strides (stride 1 takes the contiguous-row path), all three resets.
+    // Both strides (stride 1 takes the contiguous-row path), all four resets (signed
+    // neurons at τ = 1, as converted networks run them).
     for (stride, reset) in [
         (2, Reset::Paper),
         (1, Reset::Paper),
         (1, Reset::Hard),
         (2, Reset::Soft),
+        (1, Reset::Signed),
+        (2, Reset::Signed),
     ] {
+        let tau = if reset == Reset::Signed { 1.0 } else { 0.5 };
         let lif = Lif {
             reset,
+            tau,
             ..Lif::default()
         };
         let spikes = event_driven_against_dense(stride, lif, 0.2, false, 0.8, 12);
@@ -237,15 +291,23 @@ fn event_driven_layer_is_exact_on_sparse_input_and_strong_weights() {
     // steps left pending) leaves most pixels without input for several steps, strong weights make the
     // paper's reset fire again without input (u > V_th / (τ e^{-1/τ})), and τ goes to 1
     // and beyond: the membranes stay those of the dense dynamics bit for bit.
+    // Signed neurons, with and without a cap on their count, too.
     for tau in [0.5, 0.9, 1.0, 1.2] {
-        for reset in [Reset::Paper, Reset::Hard, Reset::Soft] {
+        for (reset, max_spikes) in [
+            (Reset::Paper, None),
+            (Reset::Hard, None),
+            (Reset::Soft, None),
+            (Reset::Signed, None),
+            (Reset::Signed, Some(2)),
+        ] {
             let lif = Lif {
                 reset,
                 tau,
+                max_spikes,
                 ..Lif::default()
             };
             let spikes = event_driven_against_dense(1, lif, 0.006, true, 30.0, 30);
-            assert!(spikes > 20, "the test needs spikes: {spikes}");
+            assert!(spikes > 20, "the test needs spikes: {spikes} {lif:?}");
         }
     }
 }
@@ -275,11 +337,13 @@ fn bad_shapes_are_errors() {
     let sc = SparseConv::new(s, &[0.0; 9]).unwrap();
     assert!(sc.scatter(&[9], &mut [0.0; 9]).is_err());
     assert!(sc.scatter(&[0], &mut [0.0; 8]).is_err());
-    // The event-driven layer passes positive spikes only: signed neurons are refused.
+    // Signed neurons fire -1 spikes too, which `step` would drop: they take `step_signed`.
     let signed = Lif {
         reset: Reset::Signed,
         ..Lif::default()
     };
-    let err = SpikingConv::new(sc, signed).step(&[0]).unwrap_err();
-    assert!(err.to_string().contains("signed"), "{err}");
+    let mut layer = SpikingConv::new(sc, signed);
+    let err = layer.step(&[0]).unwrap_err();
+    assert!(err.to_string().contains("step_signed"), "{err}");
+    assert!(layer.step_signed(&[0], &[9]).is_err());
 }

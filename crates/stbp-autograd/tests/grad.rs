@@ -118,6 +118,7 @@ fn lif_forward_is_lif_core_and_backward_is_stbp_by_hand() {
             tau: 0.5,
             v_th: 0.75,
             surrogate: Surrogate::Rectangle { width: 1.0 },
+            max_spikes: None,
         };
         let mut tape = Tape::new();
         let x = tape.leaf(Tensor::new(&[2, 1], vec![0.5, 0.6]).unwrap(), true);
@@ -140,6 +141,7 @@ fn lif_forward_is_lif_core_and_backward_is_stbp_by_hand() {
         tau: 1.0,
         v_th: 0.75,
         surrogate: Surrogate::Rectangle { width: 1.0 },
+        max_spikes: None,
     };
     let mut tape = Tape::new();
     let x = tape.leaf(Tensor::new(&[2, 1], vec![1.0, -0.5]).unwrap(), true);
@@ -203,7 +205,14 @@ fn stbp_by_neuron(lif: Lif, x: &[f32], c: &[f32], n: usize) -> Vec<f32> {
                 Reset::Hard => (lif.tau * (1.0 - o[s]), -lif.tau * u[s]),
                 Reset::Soft | Reset::Signed => (lif.tau, -lif.tau * lif.v_th),
             };
-            let mut sg = lif.surrogate.grad(u[s], lif.v_th);
+            // A signed neuron at its cap cannot fire at V_th.
+            let capped =
+                lif.reset == Reset::Signed && lif.max_spikes.is_some_and(|m| fired[s] >= m as f32);
+            let mut sg = if capped {
+                0.0
+            } else {
+                lif.surrogate.grad(u[s], lif.v_th)
+            };
             if lif.reset == Reset::Signed && fired[s] > 0.0 {
                 sg += lif.surrogate.grad(u[s], 0.0);
             }
@@ -222,14 +231,33 @@ fn lif_over_rows_of_several_blocks_on_threads_is_the_per_neuron_recursion() {
     let mut s = 77;
     let x: Vec<f32> = rand_vec(t * n, &mut s).iter().map(|v| v + 0.4).collect();
     let c = rand_vec(t * n, &mut s);
-    for reset in [Reset::Paper, Reset::Hard, Reset::Soft, Reset::Signed] {
-        let lif = Lif {
-            reset,
-            ..Lif::default()
-        };
-        let want_o = lif.run(&x, n).1;
+    let resets = [Reset::Paper, Reset::Hard, Reset::Soft, Reset::Signed];
+    let capped = Lif {
+        reset: Reset::Signed,
+        max_spikes: Some(1),
+        ..Lif::default()
+    };
+    let lifs = resets.map(|reset| Lif {
+        reset,
+        ..Lif::default()
+    });
+    for lif in lifs.into_iter().chain([capped]) {
+        let reset = lif.reset;
+        let (want_u, want_o) = lif.run(&x, n);
         if reset == Reset::Signed {
             assert!(want_o.iter().any(|v| *v < 0.0), "no negative spike to test");
+        }
+        if lif.max_spikes.is_some() {
+            // Some neuron is held at its cap with its membrane above threshold.
+            let held = (0..n).any(|i| {
+                let mut fired = 0.0;
+                (0..t).any(|s| {
+                    let at_cap = fired >= 1.0;
+                    fired += want_o[s * n + i];
+                    at_cap && want_u[s * n + i] > lif.v_th
+                })
+            });
+            assert!(held, "no neuron held at its cap");
         }
         let want_g = stbp_by_neuron(lif, &x, &c, n);
         for threads in [1, 2] {
@@ -812,7 +840,7 @@ fn spike_count_is_the_staircase_forward_and_straight_through_backward() {
     let x = Tensor::new(&[6], vec![-1.0, 0.0, 0.5, 0.75, 1.6, 3.0]).unwrap();
     let mut t = Tape::new();
     let a = t.leaf(x, true);
-    let c = t.spike_count(a, 0.75).unwrap();
+    let c = t.spike_count(a, 0.75, f32::INFINITY).unwrap();
     assert_eq!(t.value(c).data(), &[0.0, 0.0, 0.0, 1.0, 2.0, 4.0]);
     // d/dx of sum(w * count) is w / v_th where x > 0, else 0.
     let w = t.leaf(
@@ -829,6 +857,23 @@ fn spike_count_is_the_staircase_forward_and_straight_through_backward() {
         .collect();
     assert_eq!(got, want);
     for bad in [0.0, -1.0, f32::NAN, f32::INFINITY] {
-        assert!(t.spike_count(a, bad).is_err(), "threshold {bad}");
+        assert!(t.spike_count(a, bad, 1.0).is_err(), "threshold {bad}");
     }
+    for bad in [0.0, -1.0, f32::NAN] {
+        assert!(t.spike_count(a, 0.75, bad).is_err(), "cap {bad}");
+    }
+}
+
+#[test]
+fn a_capped_spike_count_stops_at_its_cap_and_passes_no_gradient_there() {
+    // Cap 2 at threshold 0.75: inputs from 1.5 on give 2 spikes and no gradient.
+    let x = Tensor::new(&[6], vec![-1.0, 0.5, 0.8, 1.49, 1.5, 3.0]).unwrap();
+    let mut t = Tape::new();
+    let a = t.leaf(x, true);
+    let c = t.spike_count(a, 0.75, 2.0).unwrap();
+    assert_eq!(t.value(c).data(), &[0.0, 0.0, 1.0, 1.0, 2.0, 2.0]);
+    let l = t.sum(c);
+    let g = t.backward(l).unwrap();
+    let want = [0.0, 1.0, 1.0, 1.0, 0.0, 0.0].map(|v: f32| v / 0.75);
+    assert_eq!(g.get(a).unwrap().data(), &want);
 }

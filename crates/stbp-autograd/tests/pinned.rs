@@ -84,6 +84,7 @@ fn key_ops_match_pytorch() {
                 tau: f("tau"),
                 reset,
                 surrogate: Surrogate::Rectangle { width: f("width") },
+                max_spikes: None,
             };
             tape.lif(var("x"), lif).unwrap()
         } else {

@@ -81,20 +81,28 @@ impl Tape {
         let v = map(self.value(a), |x| x.max(0.0));
         self.push(v, Op::Relu, vec![a.0])
     }
-    /// `floor(max(a, 0) / v_th)`: the spikes an integrate-and-fire neuron with threshold
-    /// `v_th` (no leak, reset by subtraction) fires for a total input `a` that arrives
-    /// before it can fall. Backward straight through: the gradient of `max(a, 0) /
-    /// v_th`, which the staircase's own derivative (0 almost everywhere) would not give.
-    /// `v_th` must be positive and finite.
-    pub fn spike_count(&mut self, a: Var, v_th: f32) -> Result<Var> {
+    /// `min(floor(max(a, 0) / v_th), max)`: the spikes an integrate-and-fire neuron with
+    /// threshold `v_th` (no leak, reset by subtraction) fires for a total input `a` that
+    /// arrives before it can fall, at most `max` of them (`f32::INFINITY`: no cap; a
+    /// neuron that fires at most once per step fires at most as many spikes as it has
+    /// steps). Backward straight through: the gradient of `max(a, 0) / v_th` below the
+    /// cap, 0 at and above it (the staircase's own derivative, 0 almost everywhere, would
+    /// pass nothing). `v_th` must be positive and finite, `max` positive.
+    pub fn spike_count(&mut self, a: Var, v_th: f32, max: f32) -> Result<Var> {
         if !(v_th > 0.0 && v_th.is_finite()) {
             return Err(Error::Domain {
                 op: "spike_count",
                 reason: format!("threshold {v_th} must be positive and finite"),
             });
         }
-        let v = map(self.value(a), |x| (x.max(0.0) / v_th).floor());
-        Ok(self.push(v, Op::SpikeCount(v_th), vec![a.0]))
+        if max.is_nan() || max <= 0.0 {
+            return Err(Error::Domain {
+                op: "spike_count",
+                reason: format!("cap {max} must be positive"),
+            });
+        }
+        let v = map(self.value(a), |x| (x.max(0.0) / v_th).floor().min(max));
+        Ok(self.push(v, Op::SpikeCount { v_th, max }, vec![a.0]))
     }
 }
 
@@ -127,8 +135,12 @@ pub(super) fn backward(
             }
         })?)],
         Op::Powf(r) => vec![Some(zip(g, p[0], "powf", |a, x| a * r * x.powf(r - 1.0))?)],
-        Op::SpikeCount(v_th) => vec![Some(zip(g, p[0], "spike_count", |a, x| {
-            if x > 0.0 { a / v_th } else { 0.0 }
+        Op::SpikeCount { v_th, max } => vec![Some(zip(g, p[0], "spike_count", |a, x| {
+            if x > 0.0 && x < max * v_th {
+                a / v_th
+            } else {
+                0.0
+            }
         })?)],
         Op::Relu => vec![Some(zip(
             g,

@@ -9,7 +9,8 @@
 //!
 //! with `σ'` the surrogate of eq. (16)-(17). The reset path is not detached (as in the
 //! STBP code). Signed neurons ([`Reset::Signed`]) also fire `-1` below 0 once their net
-//! count is positive; their `σ'` adds the same surrogate centred at 0 there. Saved for
+//! count is positive; their `σ'` adds the same surrogate centred at 0 there (and, at their
+//! `max_spikes`, loses the one at `V_th`, where they cannot fire). Saved for
 //! backward: the membranes; the spikes are the op's output.
 
 use super::Op;
@@ -170,7 +171,8 @@ pub(super) fn backward(s: &Saved, g: &Tensor, out: &Tensor) -> Result<Vec<Option
         Reset::Soft => backward_with(s, g.data(), out.data(), sg, |_, _| (tau, -tau * v_th)),
         Reset::Signed => {
             // A neuron that has fired may also fire at 0: its surrogate has a second
-            // rectangle there (the count that gates it passes no gradient).
+            // rectangle there; one at its `max_spikes` cannot fire at V_th, and loses
+            // that rectangle (the count that gates both passes no gradient).
             let n = s.u.len().checked_div(s.t).unwrap_or(0);
             let mut fired = vec![0f32; s.u.len()];
             for t in 1..s.t {
@@ -185,7 +187,8 @@ pub(super) fn backward(s: &Saved, g: &Tensor, out: &Tensor) -> Result<Vec<Option
                 } else {
                     0.0
                 };
-                sg(i) + neg
+                let pos = if lif.below_cap(fired[i]) { sg(i) } else { 0.0 };
+                pos + neg
             };
             backward_with(s, g.data(), out.data(), sg_at, |_, _| (tau, -tau * v_th))
         }

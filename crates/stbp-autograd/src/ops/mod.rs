@@ -83,7 +83,7 @@ pub(crate) enum Op {
     Diff { axis: usize },
     Powf(f32),
     Relu,
-    SpikeCount(f32),
+    SpikeCount { v_th: f32, max: f32 },
     Concat { c1: usize },
     Upsample2,
     Reshape,
@@ -117,7 +117,7 @@ impl Op {
             Op::Diff { .. } => "diff",
             Op::Powf(..) => "powf",
             Op::Relu => "relu",
-            Op::SpikeCount(..) => "spike_count",
+            Op::SpikeCount { .. } => "spike_count",
             Op::Concat { .. } => "concat",
             Op::Upsample2 => "upsample2",
             Op::Reshape => "reshape",
@@ -152,7 +152,7 @@ impl Op {
             | Op::Tanh
             | Op::LeakyRelu(_)
             | Op::Powf(_)
-            | Op::SpikeCount(_)
+            | Op::SpikeCount { .. }
             | Op::Relu => elementwise::backward(self, g, parents, out),
             Op::Concat { .. }
             | Op::Upsample2
