@@ -2,9 +2,10 @@
 //!
 //! Leaky integrate-and-fire neurons for spikeflow's network (SNN paper sections 2.2 and
 //! 2.5): parameters, the paper's eq. (8)-(9) dynamics and the STBP code's hard reset (and
-//! a soft reset), the rectangular surrogate of eq. (16) and a fast sigmoid, per-layer spike
+//! a soft reset, and signed neurons for ANN-to-SNN conversion, with an optional cap on
+//! their count), the rectangular surrogate of eq. (16) and a fast sigmoid, per-layer spike
 //! statistics for the energy analysis, and event-driven kernels whose cost follows the
-//! number of spikes.
+//! number of spikes (of either sign).
 //!
 //! ```
 //! use lif_core::{Lif, Reset};

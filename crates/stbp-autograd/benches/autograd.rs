@@ -210,23 +210,32 @@ fn main() {
             .collect(),
     )
     .expect("tensor");
-    let fwd = median(5, || {
-        let mut t = Tape::no_grad();
-        let xv = t.leaf(x.clone(), false);
-        let _ = t.lif(xv, Lif::default());
-    });
-    let both = median(5, || {
-        let mut t = Tape::new();
-        let xv = t.leaf(x.clone(), true);
-        if let Ok(o) = t.lif(xv, Lif::default()) {
-            let l = t.sum(o);
-            let _ = t.backward(l);
-        }
-    });
-    let ns = (steps * neurons) as f64;
-    println!(
-        "fused LIF, T={steps}, {neurons} neurons: forward {:.0} M neuron-steps/s, forward+backward {:.0} M neuron-steps/s",
-        ns / fwd / 1e6,
-        ns / both / 1e6
-    );
+    // The paper's neurons, and signed ones (τ = 1, as converted networks run them),
+    // whose forward pass also keeps each neuron's net count.
+    let signed = Lif {
+        reset: lif_core::Reset::Signed,
+        tau: 1.0,
+        ..Lif::default()
+    };
+    for (name, lif) in [("paper", Lif::default()), ("signed", signed)] {
+        let fwd = median(5, || {
+            let mut t = Tape::no_grad();
+            let xv = t.leaf(x.clone(), false);
+            let _ = t.lif(xv, lif);
+        });
+        let both = median(5, || {
+            let mut t = Tape::new();
+            let xv = t.leaf(x.clone(), true);
+            if let Ok(o) = t.lif(xv, lif) {
+                let l = t.sum(o);
+                let _ = t.backward(l);
+            }
+        });
+        let ns = (steps * neurons) as f64;
+        println!(
+            "fused LIF ({name}), T={steps}, {neurons} neurons: forward {:.0} M neuron-steps/s, forward+backward {:.0} M neuron-steps/s",
+            ns / fwd / 1e6,
+            ns / both / 1e6
+        );
+    }
 }

@@ -109,10 +109,53 @@ fn forward(lif: &Lif, x: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
         }),
         Reset::Hard => forward_with(x, n, v_th, |u, o| tau * u * (1.0 - o)),
         Reset::Soft => forward_with(x, n, v_th, |u, o| tau * (u - v_th * o)),
-        // Each neuron's net count decides whether it may fire a negative spike:
-        // lif-core's serial run, which keeps it.
-        Reset::Signed => lif.run(x, n),
+        Reset::Signed => forward_signed(lif, x, n),
     }
+}
+
+/// One block of a time step's row: its index, membranes, spikes and net counts.
+type Blocks<'a> = (usize, ((&'a mut [f32], &'a mut [f32]), &'a mut [f32]));
+
+/// Signed neurons: `Lif::step` with each neuron's net count so far, which decides
+/// whether it may fire a `-1` (and, with `max_spikes`, a `+1`); one time step at a time
+/// over blocks of neurons and their counts.
+fn forward_signed(lif: &Lif, x: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
+    use rayon::prelude::*;
+    let mut u = vec![0f32; x.len()];
+    let mut o = vec![0f32; x.len()];
+    let mut fired = vec![0f32; n];
+    let steps = x.len().checked_div(n).unwrap_or(0);
+    for t in 0..steps {
+        let (u_prev, u_row) = u.split_at_mut(t * n);
+        let (o_prev, o_row) = o.split_at_mut(t * n);
+        let (u_row, o_row) = (&mut u_row[..n], &mut o_row[..n]);
+        let x_row = &x[t * n..(t + 1) * n];
+        let prev = (t > 0).then(|| (&u_prev[(t - 1) * n..], &o_prev[(t - 1) * n..]));
+        let block = |(i, ((ub, ob), fb)): Blocks<'_>| {
+            let lo = i * BLOCK;
+            for j in 0..ub.len() {
+                let (up, op) = prev.map_or((0.0, 0.0), |(up, op)| (up[lo + j], op[lo + j]));
+                (ub[j], ob[j]) = lif.step(up, op, fb[j], x_row[lo + j]);
+                fb[j] += ob[j];
+            }
+        };
+        if super::parallel() {
+            u_row
+                .par_chunks_mut(BLOCK)
+                .zip(o_row.par_chunks_mut(BLOCK))
+                .zip(fired.par_chunks_mut(BLOCK))
+                .enumerate()
+                .for_each(block);
+        } else {
+            u_row
+                .chunks_mut(BLOCK)
+                .zip(o_row.chunks_mut(BLOCK))
+                .zip(fired.chunks_mut(BLOCK))
+                .enumerate()
+                .for_each(block);
+        }
+    }
+    (u, o)
 }
 
 fn forward_with(
