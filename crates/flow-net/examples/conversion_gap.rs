@@ -10,12 +10,14 @@
 //! Per layer it prints the twin's spikes and the SNN's (summed over neurons and samples),
 //! the share of the twin's spikes the SNN gets wrong (`sum |S - C|` over `sum C`) and,
 //! to tell a layer's own loss from what its input already lost, the SNN's own error: `S`
-//! against `floor(max(X, 0) / V_th)`, the count the twin's activation gives on the
+//! against `floor(max(X, 0) / V_th)` (at most `max_spikes`), the count the twin's
+//! activation gives on the
 //! SNN's summed input current `X` (after the convolution). With `tau = 1` and reset by
 //! subtraction the membrane ends at `r = X - V_th S`, so a neuron's count is the twin's
 //! exactly when `0 <= r < V_th`; `over` counts the spikes of neurons whose later input
 //! took back charge they had fired (`r < 0`), `under` those still held above the
-//! threshold when the slice ended (`r >= V_th`; drain steps let them fire). Last, the
+//! threshold when the slice ended below their cap (`r >= V_th`; drain steps let them
+//! fire). A twin with `count_levels` L is compared at L spikes per unit. Last, the
 //! flows' mean end-point distance between the two networks and the twin's mean flow
 //! magnitude, on the pixels with events.
 #![allow(clippy::unwrap_used)]
@@ -65,8 +67,10 @@ fn main() {
     let twin = run.net.clone();
     let snn = twin.to_integrate_and_fire(drain, signed).unwrap();
     let v_th = f64::from(snn.config.v_th);
-    // A twin with `count_levels` L passes on its counts divided by L.
+    // A twin with `count_levels` L passes on its counts divided by L; a neuron at its
+    // `max_spikes` holds the rest of its charge by design.
     let levels = f64::from(twin.config.count_levels);
+    let cap = snn.config.max_spikes.map_or(f64::INFINITY, f64::from);
     let names: Vec<String> = twin.layers().iter().map(|l| l.name.to_string()).collect();
     let m = Manifest::repository().unwrap();
     let dir = m.data_dir(None);
@@ -106,11 +110,11 @@ fn main() {
                     g.twin += c;
                     g.snn += sc;
                     g.diff += (sc - c).abs();
-                    let own = (xin.max(0.0) / v_th).floor();
+                    let own = (xin.max(0.0) / v_th).floor().min(cap);
                     let r = xin - v_th * sc;
                     if r < 0.0 {
                         g.over += sc - own;
-                    } else if r >= v_th {
+                    } else if r >= v_th && sc < cap {
                         g.under += own - sc;
                     }
                 }
