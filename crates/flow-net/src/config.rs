@@ -108,8 +108,10 @@ pub struct NetConfig {
     /// The most spikes a neuron passes on per slice: the spike-count twin's activation
     /// becomes `min(floor(max(y, 0) / v_th), max_spikes)` (no gradient at the cap), and
     /// its signed-neuron conversion keeps the cap (`lif_core::Lif::max_spikes`), so the
-    /// twin learns within the spikes the SNN can fire: one per step, so a cap at most
-    /// `drain_steps` leaves none unfired. `None` (the default): no cap. Only for the
+    /// twin learns within the spikes the SNN can fire: one per step, so with a cap at
+    /// most `drain_steps` a neuron has the steps to fire what it holds when the slice
+    /// ends (what reaches it late in the drain steps may still be left). `None` (the
+    /// default): no cap. Only for the
     /// spike-count twin and for spiking networks with `reset = "signed"`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_spikes: Option<u32>,
