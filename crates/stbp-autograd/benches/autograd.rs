@@ -218,24 +218,26 @@ fn main() {
         ..Lif::default()
     };
     for (name, lif) in [("paper", Lif::default()), ("signed", signed)] {
-        let fwd = median(5, || {
-            let mut t = Tape::no_grad();
-            let xv = t.leaf(x.clone(), false);
-            let _ = t.lif(xv, lif);
-        });
-        let both = median(5, || {
-            let mut t = Tape::new();
-            let xv = t.leaf(x.clone(), true);
-            if let Ok(o) = t.lif(xv, lif) {
-                let l = t.sum(o);
-                let _ = t.backward(l);
-            }
-        });
-        let ns = (steps * neurons) as f64;
-        println!(
-            "fused LIF ({name}), T={steps}, {neurons} neurons: forward {:.0} M neuron-steps/s, forward+backward {:.0} M neuron-steps/s",
-            ns / fwd / 1e6,
-            ns / both / 1e6
-        );
+        for threads in [1usize, 2] {
+            let fwd = median(5, || {
+                let mut t = Tape::no_grad().with_threads(threads);
+                let xv = t.leaf(x.clone(), false);
+                let _ = t.lif(xv, lif);
+            });
+            let both = median(5, || {
+                let mut t = Tape::new().with_threads(threads);
+                let xv = t.leaf(x.clone(), true);
+                if let Ok(o) = t.lif(xv, lif) {
+                    let l = t.sum(o);
+                    let _ = t.backward(l);
+                }
+            });
+            let ns = (steps * neurons) as f64;
+            println!(
+                "fused LIF ({name}), T={steps}, {neurons} neurons, {threads} thread(s): forward {:.0} M neuron-steps/s, forward+backward {:.0} M neuron-steps/s",
+                ns / fwd / 1e6,
+                ns / both / 1e6
+            );
+        }
     }
 }

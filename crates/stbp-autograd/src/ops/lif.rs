@@ -132,11 +132,23 @@ fn forward_signed(lif: &Lif, x: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
         let x_row = &x[t * n..(t + 1) * n];
         let prev = (t > 0).then(|| (&u_prev[(t - 1) * n..], &o_prev[(t - 1) * n..]));
         let block = |(i, ((ub, ob), fb)): Blocks<'_>| {
-            let lo = i * BLOCK;
-            for j in 0..ub.len() {
-                let (up, op) = prev.map_or((0.0, 0.0), |(up, op)| (up[lo + j], op[lo + j]));
-                (ub[j], ob[j]) = lif.step(up, op, fb[j], x_row[lo + j]);
-                fb[j] += ob[j];
+            let r = i * BLOCK..i * BLOCK + ub.len();
+            let now = ub.iter_mut().zip(ob.iter_mut()).zip(fb.iter_mut());
+            let xb = &x_row[r.clone()];
+            match prev {
+                Some((up, op)) => {
+                    let before = xb.iter().zip(&up[r.clone()]).zip(&op[r]);
+                    for (((u, o), f), ((&x, &u0), &o0)) in now.zip(before) {
+                        (*u, *o) = lif.step(u0, o0, *f, x);
+                        *f += *o;
+                    }
+                }
+                None => {
+                    for (((u, o), f), &x) in now.zip(xb) {
+                        (*u, *o) = lif.step(0.0, 0.0, *f, x);
+                        *f += *o;
+                    }
+                }
             }
         };
         if super::parallel() {
