@@ -113,6 +113,27 @@ fn forward(lif: &Lif, x: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
     }
 }
 
+/// Row `t` of the membranes, spikes and input (`n` neurons per time step), and the
+/// previous step's membranes and spikes (none at `t = 0`).
+type Rows<'a> = (
+    &'a mut [f32],
+    &'a mut [f32],
+    &'a [f32],
+    Option<(&'a [f32], &'a [f32])>,
+);
+
+fn step_rows<'a>(u: &'a mut [f32], o: &'a mut [f32], x: &'a [f32], n: usize, t: usize) -> Rows<'a> {
+    let (u_prev, u_row) = u.split_at_mut(t * n);
+    let (o_prev, o_row) = o.split_at_mut(t * n);
+    let prev = (t > 0).then(|| (&u_prev[(t - 1) * n..], &o_prev[(t - 1) * n..]));
+    (
+        &mut u_row[..n],
+        &mut o_row[..n],
+        &x[t * n..(t + 1) * n],
+        prev,
+    )
+}
+
 /// One block of a time step's row: its index, membranes, spikes and net counts.
 type Blocks<'a> = (usize, ((&'a mut [f32], &'a mut [f32]), &'a mut [f32]));
 
@@ -126,11 +147,7 @@ fn forward_signed(lif: &Lif, x: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
     let mut fired = vec![0f32; n];
     let steps = x.len().checked_div(n).unwrap_or(0);
     for t in 0..steps {
-        let (u_prev, u_row) = u.split_at_mut(t * n);
-        let (o_prev, o_row) = o.split_at_mut(t * n);
-        let (u_row, o_row) = (&mut u_row[..n], &mut o_row[..n]);
-        let x_row = &x[t * n..(t + 1) * n];
-        let prev = (t > 0).then(|| (&u_prev[(t - 1) * n..], &o_prev[(t - 1) * n..]));
+        let (u_row, o_row, x_row, prev) = step_rows(&mut u, &mut o, x, n, t);
         let block = |(i, ((ub, ob), fb)): Blocks<'_>| {
             let r = i * BLOCK..i * BLOCK + ub.len();
             let now = ub.iter_mut().zip(ob.iter_mut()).zip(fb.iter_mut());
@@ -180,11 +197,7 @@ fn forward_with(
     let mut o = vec![0f32; x.len()];
     let steps = x.len().checked_div(n).unwrap_or(0);
     for t in 0..steps {
-        let (u_prev, u_row) = u.split_at_mut(t * n);
-        let (o_prev, o_row) = o.split_at_mut(t * n);
-        let (u_row, o_row) = (&mut u_row[..n], &mut o_row[..n]);
-        let x_row = &x[t * n..(t + 1) * n];
-        let prev = (t > 0).then(|| (&u_prev[(t - 1) * n..], &o_prev[(t - 1) * n..]));
+        let (u_row, o_row, x_row, prev) = step_rows(&mut u, &mut o, x, n, t);
         blocks2(u_row, o_row, |lo, ub, ob| {
             let xb = &x_row[lo..lo + ub.len()];
             match prev {
