@@ -162,23 +162,19 @@ impl EventNet {
     /// accumulates).
     pub fn step(&mut self, input: &[u32]) -> Result<()> {
         let (h, w) = (self.h, self.w);
-        let run = |me: &mut Self, i: usize, x: &Spikes| -> Result<Spikes> {
-            me.input_spikes[i] += x.len() as u64;
+        let run = |me: &mut Self, i: usize, pos: &[u32], neg: &[u32]| -> Result<Spikes> {
+            me.input_spikes[i] += (pos.len() + neg.len()) as u64;
             let before = me.layers[i].ops;
-            let o = me.layers[i].step_signed(&x.pos, &x.neg)?;
+            let o = me.layers[i].step_signed(pos, neg)?;
             me.accumulates[i] += me.layers[i].ops - before;
             me.output_spikes[i] += o.len() as u64;
             Ok(o)
         };
-        let input = Spikes {
-            pos: input.to_vec(),
-            neg: Vec::new(),
-        };
-        let e0 = run(self, 0, &input)?;
-        let e1 = run(self, 1, &e0)?;
-        let e2 = run(self, 2, &e1)?;
-        let e3 = run(self, 3, &e2)?;
-        let mut d = run(self, 4, &e3)?;
+        let e0 = run(self, 0, input, &[])?;
+        let e1 = run(self, 1, &e0.pos, &e0.neg)?;
+        let e2 = run(self, 2, &e1.pos, &e1.neg)?;
+        let e3 = run(self, 3, &e2.pos, &e2.neg)?;
+        let mut d = run(self, 4, &e3.pos, &e3.neg)?;
         let widths = [
             self.layers[4].conv.shape.c_out,
             self.layers[5].conv.shape.c_out,
@@ -196,11 +192,8 @@ impl EventNet {
                 cat.extend(skip.iter().map(|s| s + offset));
                 cat
             };
-            let x = Spikes {
-                pos: cat(&d.pos, &skip.pos),
-                neg: cat(&d.neg, &skip.neg),
-            };
-            d = run(self, i, &x)?;
+            let (pos, neg) = (cat(&d.pos, &skip.pos), cat(&d.neg, &skip.neg));
+            d = run(self, i, &pos, &neg)?;
         }
         let last = self.input_spikes.len() - 1;
         self.input_spikes[last] += d.len() as u64;
