@@ -2,7 +2,8 @@
 //! (event-driven or dense) composed over the window and scored by `flow-eval`'s protocol
 //! against the ground truth (AEE, outliers, n-px accuracies; SNN paper Table 1), beside
 //! zero flow; the photometric error of the predicted vs zero flow on the frames (the check
-//! that needs no ground truth); spike activity per layer and the energy analysis
+//! that needs no ground truth), for the dense flow and for the flow kept at the pixels
+//! with events, where the AEE reads it; spike activity per layer and the energy analysis
 //! (Table 2); inference time per slice.
 
 use crate::config::Kind;
@@ -195,6 +196,29 @@ pub fn photometric_errors(
     Ok((p / n, z / n))
 }
 
+/// `flow` (`[2, H, W]`) kept at the pixels where `events` has an event and set to zero
+/// elsewhere: the sparse flow that the AEE scores (at event pixels only). Events outside
+/// `H x W` are ignored.
+pub fn event_masked(
+    flow: &[f32],
+    events: dvs_events::EventSlice<'_>,
+    h: usize,
+    w: usize,
+) -> Vec<f32> {
+    let hw = h * w;
+    let mut fired = vec![false; hw];
+    for e in events.iter() {
+        let (x, y) = (usize::from(e.x), usize::from(e.y));
+        if x < w && y < h {
+            fired[y * w + x] = true;
+        }
+    }
+    flow.iter()
+        .enumerate()
+        .map(|(i, &v)| if fired[i % hw] { v } else { 0.0 })
+        .collect()
+}
+
 /// Evaluation of one sequence.
 #[derive(Debug, Clone, Serialize)]
 pub struct SeqReport {
@@ -210,6 +234,9 @@ pub struct SeqReport {
     /// Mean photometric error with the predicted and with zero flow.
     pub photometric: f64,
     pub photometric_zero: f64,
+    /// Mean photometric error with the predicted flow kept at the event pixels
+    /// ([`event_masked`]; zero flow elsewhere).
+    pub photometric_events: f64,
     pub layer_activity: Vec<(String, f64)>,
     pub energy: Option<EnergyReport>,
     pub slices: u64,
@@ -227,6 +254,8 @@ pub struct Scores {
     pub zero_flow: Option<Aggregate>,
     pub photometric: f64,
     pub photometric_zero: f64,
+    /// With the flow kept at the event pixels ([`event_masked`]).
+    pub photometric_events: f64,
 }
 
 /// The samples an evaluation of at most `max` samples uses: evenly spread, in order.
@@ -254,25 +283,27 @@ pub fn score(
         indicatif::ProgressBar::hidden()
     };
     bar.set_message(format!("evaluating {}", seq.name));
-    let (mut photo, mut photo0, mut np) = (0.0, 0.0, 0usize);
+    let (mut photo, mut photo0, mut photo_ev, mut np) = (0.0, 0.0, 0.0, 0usize);
     let zeros = Array2::<f32>::zeros((h, w));
     for &k in chosen {
         let s = &seq.samples[k];
         let f = predict(s)?;
         let (p, z) = photometric_errors(&s.i0, &s.i1, &f, h, w)?;
+        let events = seq
+            .events
+            .as_slice()
+            .get_range(s.events.clone())
+            .unwrap_or_else(|| dvs_events::EventSlice::empty());
+        let (pe, _) = photometric_errors(&s.i0, &s.i1, &event_masked(&f, events, h, w), h, w)?;
         photo += p;
         photo0 += z;
+        photo_ev += pe;
         np += 1;
         if !seq.gt.is_empty() {
             let plane = |c: usize| {
                 Array2::from_shape_vec((h, w), f[c * h * w..(c + 1) * h * w].to_vec())
                     .map_err(|e| crate::Error::Data(e.to_string()))
             };
-            let events = seq
-                .events
-                .as_slice()
-                .get_range(s.events.clone())
-                .unwrap_or_else(|| dvs_events::EventSlice::empty());
             let field = FlowField {
                 t0: s.t0,
                 t1: s.t1,
@@ -298,6 +329,7 @@ pub fn score(
         zero_flow: zero.aggregate(),
         photometric: photo / n,
         photometric_zero: photo0 / n,
+        photometric_events: photo_ev / n,
     })
 }
 
@@ -326,6 +358,7 @@ pub fn evaluate(
         zero_flow: sc.zero_flow,
         photometric: sc.photometric,
         photometric_zero: sc.photometric_zero,
+        photometric_events: sc.photometric_events,
         layer_activity: pred.layer_activity(),
         energy: pred.energy(),
         slices: pred.slices,
@@ -355,7 +388,7 @@ fn pct(v: f64) -> String {
 /// of zero flow, and the photometric errors.
 pub fn table1_markdown(reports: &[SeqReport]) -> String {
     let mut s = String::from(
-        "| sequence | network | slicing | windows | AEE | outliers % | acc 1px % | zero-flow AEE | photometric (pred / zero) |\n|---|---|---|---|---|---|---|---|---|\n",
+        "| sequence | network | slicing | windows | AEE | outliers % | acc 1px % | zero-flow AEE | photometric (pred / pred at events / zero) |\n|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in reports {
         let (aee, out, a1, w) = r
@@ -370,8 +403,8 @@ pub fn table1_markdown(reports: &[SeqReport]) -> String {
             });
         let z = r.zero_flow.map_or("-".into(), |m| format!("{:.3}", m.aee));
         s += &format!(
-            "| {} | {:?} | {} | {w} | {aee} | {out} | {a1} | {z} | {:.4} / {:.4} |\n",
-            r.name, r.kind, r.slicing, r.photometric, r.photometric_zero
+            "| {} | {:?} | {} | {w} | {aee} | {out} | {a1} | {z} | {:.4} / {:.4} / {:.4} |\n",
+            r.name, r.kind, r.slicing, r.photometric, r.photometric_events, r.photometric_zero
         );
     }
     s

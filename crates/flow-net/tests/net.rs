@@ -400,6 +400,59 @@ fn ground_truth_flow_explains_the_simulated_frames() {
 }
 
 #[test]
+fn the_sparse_photometric_check_keeps_the_flow_at_event_pixels_only() {
+    // `event_masked` keeps a flow where the window has an event (both components) and
+    // zeroes it elsewhere; events outside the frame are ignored.
+    let events = dvs_events::EventBuffer::from_arrays(
+        vec![0, 1, 2, 3],
+        vec![1, 3, 1, 9],
+        vec![0, 2, 0, 0],
+        vec![true, false, false, true],
+    )
+    .unwrap();
+    let (h, w) = (3, 4);
+    let flow: Vec<f32> = (0..2 * h * w).map(|i| i as f32 + 1.0).collect();
+    let kept = flow_net::eval::event_masked(&flow, events.as_slice(), h, w);
+    for (i, (&k, &f)) in kept.iter().zip(&flow).enumerate() {
+        let p = i % (h * w);
+        let fired = p == 1 || p == 2 * w + 3;
+        assert_eq!(k, if fired { f } else { 0.0 }, "element {i}");
+    }
+    // `score` reports the sparse check beside the dense one: with the GT for prediction
+    // both beat zero flow and differ (the mask is applied); with zero flow all three agree.
+    let rec = recording(14, 0.4);
+    let seq = Sequence::from_recording("t", &rec, DataConfig::default()).unwrap();
+    let (h, w) = (seq.height, seq.width);
+    let cfg = protocol_for("synthetic", "t", 1);
+    let picked: Vec<usize> = (0..seq.samples.len()).collect();
+    let gt = |s: &flow_net::data::Sample| {
+        let (u, v) = flow_eval::gt::gt_for_window(&seq.gt, s.t0, s.t1)
+            .unwrap()
+            .map_or_else(
+                |_| (vec![0.0; h * w], vec![0.0; h * w]),
+                |(u, v)| (u.iter().copied().collect(), v.iter().copied().collect()),
+            );
+        let f: Vec<f32> = u
+            .into_iter()
+            .chain(v)
+            .map(|x| if x.is_finite() { x } else { 0.0 })
+            .collect();
+        Ok(f)
+    };
+    let sc = flow_net::eval::score(&seq, &cfg, &picked, false, gt).unwrap();
+    eprintln!(
+        "photometric: GT {:.5}, GT at events {:.5}, zero {:.5}",
+        sc.photometric, sc.photometric_events, sc.photometric_zero
+    );
+    assert!(sc.photometric_events < sc.photometric_zero);
+    assert!(sc.photometric < sc.photometric_events);
+    let zero =
+        flow_net::eval::score(&seq, &cfg, &picked, false, |_| Ok(vec![0.0; 2 * h * w])).unwrap();
+    assert_eq!(zero.photometric, zero.photometric_zero);
+    assert_eq!(zero.photometric_events, zero.photometric_zero);
+}
+
+#[test]
 fn a_sample_in_a_batch_gets_the_flow_it_gets_alone() {
     // Batching front-pads each slice position to the longest slice and gives samples with
     // fewer slices empty ones; neither may change a sample's flow.
