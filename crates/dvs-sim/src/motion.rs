@@ -3,6 +3,11 @@
 //! A [`Motion`] is a list of segments, each holding velocities for a duration; the last
 //! segment holds forever. Integration is exact (closed form), so poses, and from them the
 //! ground-truth flow, are exact at any time.
+//!
+//! Rotation and zoom act about the moving point `t` by default (an object spinning about
+//! its own centre as it travels). A `steady` motion instead holds each segment's velocity
+//! field `v + (z I + ω J) q` fixed in the parent frame: a camera with a fixed heading, whose
+//! focus of expansion stays where it is in the image while it translates.
 
 use serde::{Deserialize, Serialize};
 
@@ -129,6 +134,10 @@ pub struct Motion {
     pub scale: f64,
     #[serde(default)]
     pub segments: Vec<Segment>,
+    /// Each segment's velocity field is fixed in the parent frame (rotation and zoom about
+    /// the parent's origin, not about `t`): see the module docs.
+    #[serde(default)]
+    pub steady: bool,
 }
 
 fn one() -> f64 {
@@ -150,6 +159,7 @@ impl Motion {
             angle: 0.0,
             scale: 1.0,
             segments: Vec::new(),
+            steady: false,
         }
     }
     /// Constant velocity from `start`.
@@ -181,8 +191,28 @@ impl Motion {
             } else {
                 left.min(seg.duration.max(0.0))
             };
-            p.t[0] += seg.velocity[0] * d;
-            p.t[1] += seg.velocity[1] * d;
+            if self.steady {
+                // q' = e^{Kd} q + (∫_0^d e^{Ks} ds) v with K = z I + ω J, as complex numbers:
+                // e^{κd} and (e^{κd} - 1) / κ for κ = z + iω (its series near κ = 0).
+                let (kr, ki) = (seg.zoom * d, seg.angular * d);
+                let m = kr.exp();
+                let (er, ei) = (m * ki.cos(), m * ki.sin());
+                let (ir, ii) = if kr.hypot(ki) < 1e-6 {
+                    (d * (1.0 + kr / 2.0), d * ki / 2.0)
+                } else {
+                    let n = kr * kr + ki * ki;
+                    let (ar, ai) = (er - 1.0, ei);
+                    (d * (ar * kr + ai * ki) / n, d * (ai * kr - ar * ki) / n)
+                };
+                let (t, v) = (p.t, seg.velocity);
+                p.t = [
+                    er * t[0] - ei * t[1] + ir * v[0] - ii * v[1],
+                    ei * t[0] + er * t[1] + ii * v[0] + ir * v[1],
+                ];
+            } else {
+                p.t[0] += seg.velocity[0] * d;
+                p.t[1] += seg.velocity[1] * d;
+            }
             p.theta += seg.angular * d;
             log_s += seg.zoom * d;
             left -= d;
@@ -237,6 +267,7 @@ mod tests {
                     zoom: 2.0f64.ln(),
                 },
             ],
+            steady: false,
         };
         let p = m.pose(0.75);
         assert!((p.t[0] - 60.0).abs() < 1e-12 && (p.t[1] - 7.5).abs() < 1e-12);
@@ -248,5 +279,87 @@ mod tests {
         let x = [3.0, -4.0];
         let back = p.invert(p.apply(x));
         assert!((back[0] - x[0]).abs() < 1e-12 && (back[1] - x[1]).abs() < 1e-12);
+    }
+
+    /// Image velocity of the parent-frame point that sits at `q` at time `t`, by central
+    /// differences of the pose.
+    fn velocity_at(m: &Motion, t: f64, q: [f64; 2]) -> [f64; 2] {
+        let h = 1e-5;
+        let local = m.pose(t).invert(q);
+        let (a, b) = (m.pose(t - h).apply(local), m.pose(t + h).apply(local));
+        [(b[0] - a[0]) / (2.0 * h), (b[1] - a[1]) / (2.0 * h)]
+    }
+
+    #[test]
+    fn a_steady_motion_holds_each_segments_velocity_field_in_the_parent_frame() {
+        let segments = vec![
+            Segment {
+                duration: 0.4,
+                velocity: [30.0, -10.0],
+                angular: 0.7,
+                zoom: 0.4,
+            },
+            Segment {
+                duration: f64::INFINITY,
+                velocity: [-20.0, 5.0],
+                angular: 0.0,
+                zoom: -0.3,
+            },
+        ];
+        let steady = Motion {
+            start: [4.0, -3.0],
+            angle: 0.2,
+            scale: 1.5,
+            segments,
+            steady: true,
+        };
+        let drifting = Motion {
+            steady: false,
+            ..steady.clone()
+        };
+        for t in [0.1, 0.3, 0.9, 2.5] {
+            let s = steady.velocity(t);
+            for q in [[0.0, 0.0], [10.0, -7.0], [-40.0, 25.0]] {
+                // v + (z I + ω J) q, wherever the pose has got to.
+                let want = [
+                    s.velocity[0] + s.zoom * q[0] - s.angular * q[1],
+                    s.velocity[1] + s.angular * q[0] + s.zoom * q[1],
+                ];
+                let got = velocity_at(&steady, t, q);
+                assert!(
+                    (got[0] - want[0]).abs() < 1e-4 && (got[1] - want[1]).abs() < 1e-4,
+                    "t {t}, q {q:?}: {got:?} against {want:?}"
+                );
+                // The default motion turns and zooms about its moving point t instead.
+                let p = drifting.pose(t).t;
+                let d = [q[0] - p[0], q[1] - p[1]];
+                let want = [
+                    s.velocity[0] + s.zoom * d[0] - s.angular * d[1],
+                    s.velocity[1] + s.angular * d[0] + s.zoom * d[1],
+                ];
+                let got = velocity_at(&drifting, t, q);
+                assert!((got[0] - want[0]).abs() < 1e-4 && (got[1] - want[1]).abs() < 1e-4);
+            }
+        }
+        // The two agree while no time has passed, and part once t has moved.
+        assert_eq!(steady.pose(0.0), drifting.pose(0.0));
+        assert!((steady.pose(2.5).t[0] - drifting.pose(2.5).t[0]).abs() > 1.0);
+        // Without rotation and zoom a steady motion is the plain translation, and the
+        // series near κ = 0 joins the closed form (the poses move by about 1e-6 between the
+        // two κ, either side of the switch at |κ d| = 1e-6; the series' first-order term
+        // alone is 6e-6).
+        let pure = |zoom: f64, steady: bool| Motion {
+            segments: vec![Segment {
+                duration: f64::INFINITY,
+                velocity: [12.0, -4.0],
+                angular: zoom / 2.0,
+                zoom,
+            }],
+            steady,
+            ..Motion::still([1.0, 2.0])
+        };
+        assert_eq!(pure(0.0, true).pose(3.0), pure(0.0, false).pose(3.0));
+        let (a, b) = (pure(8e-7, true).pose(1.0), pure(9e-7, true).pose(1.0));
+        assert!((a.t[0] - b.t[0]).abs() < 2e-6 && (a.t[1] - b.t[1]).abs() < 2e-6);
     }
 }

@@ -9,11 +9,12 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 /// Names of the presets.
-pub const PRESETS: [&str; 6] = [
+pub const PRESETS: [&str; 7] = [
     "shapes",
     "street",
     "indoor-flying",
     "driving",
+    "driving-foe",
     "speed-change",
     "random",
 ];
@@ -167,6 +168,7 @@ pub fn preset(name: &str, width: u16, height: u16, seed: u64) -> Result<Scene> {
                             ),
                             seg(1.0, [-speed * dir.cos(), -speed * dir.sin()], 0.0, 0.0),
                         ],
+                        steady: false,
                     },
                     depth: i as f64,
                     visible: None,
@@ -210,6 +212,7 @@ pub fn preset(name: &str, width: u16, height: u16, seed: u64) -> Result<Scene> {
                             seg(rng.random_range(0.2..0.4), [dir * fast, 0.0], 0.0, 0.0),
                             seg(f64::INFINITY, [dir * slow * 1.5, 0.0], 0.0, 0.0),
                         ],
+                        steady: false,
                     },
                     depth: lane as f64 + 0.1 * i as f64,
                     visible: Some([enter, 10.0 + enter]),
@@ -250,8 +253,14 @@ pub fn preset(name: &str, width: u16, height: u16, seed: u64) -> Result<Scene> {
                 });
             }
         }
-        // Fast forward motion: expansion (zoom) plus sideways drift over a rich texture.
-        "driving" => {
+        // Fast forward motion: expansion (zoom) plus sideways drift over a rich texture. In
+        // `driving` the expansion centre is the world point first seen at the image centre,
+        // so it drifts with the camera's translation: from about 1.5 s on the flow shrinks
+        // through zero and turns round, over a texture magnified up to 5 times by 5 s.
+        // `driving-foe` keeps the same velocities with a steady camera (`Motion::steady`):
+        // the focus of expansion stays put in the image (in the last segment at -v / zoom, 2u
+        // left of the centre, out of view), as for a car holding its heading.
+        "driving" | "driving-foe" => {
             scene.background = Texture::ValueNoise {
                 scale: u * 0.3,
                 octaves: 4,
@@ -264,6 +273,7 @@ pub fn preset(name: &str, width: u16, height: u16, seed: u64) -> Result<Scene> {
                     seg(0.5, [u * 1.5, u * 0.1], 0.05, 0.5),
                     seg(f64::INFINITY, [u * 0.6, 0.0], 0.0, 0.3),
                 ],
+                steady: name == "driving-foe",
                 ..Motion::still([0.0, 0.0])
             };
             for i in 0..4 {
@@ -306,6 +316,7 @@ pub fn preset(name: &str, width: u16, height: u16, seed: u64) -> Result<Scene> {
                             seg(0.15, [-slow * 20.0, 0.0], 0.0, 0.0),
                             seg(f64::INFINITY, [slow, 0.0], 0.0, 0.0),
                         ],
+                        steady: false,
                     },
                     depth: i as f64,
                     visible: None,
