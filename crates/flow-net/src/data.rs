@@ -355,7 +355,7 @@ fn spikes(
 /// A training view of a sample: a crop `h` x `w` at `(y0, x0)`, optionally flipped and
 /// then transposed (flips and transposition together give the eight symmetries of the
 /// square, the 90° rotations among them). Transposition needs a square crop.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct View {
     pub y0: usize,
     pub x0: usize,
@@ -364,6 +364,30 @@ pub struct View {
     pub flip_x: bool,
     pub flip_y: bool,
     pub transpose: bool,
+    /// Drops every event of a share of the pixels (training augmentation: sparser scenes).
+    pub drop: Option<PixelDrop>,
+}
+
+/// Pixel dropout of a view's events: each sequence pixel is dropped, in every step and
+/// polarity of every slice, when its hash under `seed` falls below `rate`, so a sample sees
+/// fewer pixels fire as in a sparser scene (its frames are unchanged).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PixelDrop {
+    pub seed: u64,
+    pub rate: f32,
+}
+
+impl PixelDrop {
+    /// Whether sequence pixel `p` (row-major) keeps its events.
+    #[inline]
+    pub fn keeps(&self, p: usize) -> bool {
+        // splitmix64 of (seed, p): a uniform draw per pixel without a stream.
+        let mut z = self.seed ^ (p as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        ((z >> 40) as f32 / (1u64 << 24) as f32) >= self.rate
+    }
 }
 
 impl View {
@@ -376,6 +400,7 @@ impl View {
             flip_x: false,
             flip_y: false,
             transpose: false,
+            drop: None,
         }
     }
     /// Maps a sequence pixel into the view, or `None` outside.
@@ -413,6 +438,9 @@ impl View {
             .filter_map(|&a| {
                 let a = a as usize;
                 let (tc, p) = (a / plane, a % plane);
+                if self.drop.is_some_and(|d| !d.keeps(p)) {
+                    return None;
+                }
                 let (vy, vx) = self.map(p / seq_w, p % seq_w)?;
                 Some(((tc + 2 * shift) * vplane + vy * self.w + vx) as u32)
             })

@@ -9,7 +9,7 @@
 //! (its loss, or its AEE when the validation worlds have ground truth).
 
 use crate::config::{Kind, NetConfig};
-use crate::data::{DataConfig, Sequence, View, batch};
+use crate::data::{DataConfig, PixelDrop, Sequence, View, batch};
 use crate::error::{Error, Result};
 use crate::model::FlowNet;
 use flow_eval::protocol::EvalConfig;
@@ -48,6 +48,12 @@ pub struct TrainConfig {
     /// 90° rotations (the optional rotation; exact, no resampling).
     #[serde(default)]
     pub rotations: bool,
+    /// Each training view drops the events of a share of its pixels drawn uniformly from
+    /// `[0, event_dropout)` (`data::PixelDrop`; 0 = off), to train on scenes sparser than
+    /// the simulator's: its suites have events at 7-10 % of the pixels in a frame interval,
+    /// the real DAVIS346 recording at 0.7 %. Must lie in `[0, 1)`.
+    #[serde(default)]
+    pub event_dropout: f32,
     /// Average the photometric penalty over valid pixels instead of the paper's sum
     /// (which leaves the smoothness term, normalised by H W, almost without weight).
     #[serde(default)]
@@ -119,6 +125,7 @@ impl TrainConfig {
             seed: 1,
             flips: true,
             rotations: false,
+            event_dropout: 0.0,
             photometric_mean: false,
             activity: 0.0,
             batches_per_epoch: None,
@@ -308,6 +315,11 @@ fn random_view(seq: &Sequence, cfg: &TrainConfig, rng: &mut ChaCha8Rng) -> View 
         flip_x: cfg.flips && rng.random::<bool>(),
         flip_y: cfg.flips && rng.random::<bool>(),
         transpose: cfg.rotations && h / 8 == w / 8 && rng.random::<bool>(),
+        // Drawn last and only when on, so runs without it keep their streams.
+        drop: (cfg.event_dropout > 0.0).then(|| PixelDrop {
+            rate: rng.random::<f32>() * cfg.event_dropout,
+            seed: rng.random(),
+        }),
     }
 }
 
@@ -325,6 +337,7 @@ fn centre_view(seq: &Sequence, cfg: &TrainConfig) -> View {
         flip_x: false,
         flip_y: false,
         transpose: false,
+        drop: None,
     }
 }
 
@@ -381,6 +394,12 @@ impl Trainer {
             return Err(Error::Config(format!(
                 "lr and lr_gamma must be > 0, got {} and {}",
                 config.lr, config.lr_gamma
+            )));
+        }
+        if !(0.0..1.0).contains(&config.event_dropout) {
+            return Err(Error::Config(format!(
+                "event_dropout must lie in [0, 1), got {}",
+                config.event_dropout
             )));
         }
         let net = match &config.init {

@@ -277,6 +277,66 @@ fn sequences_cut_slices_inside_frame_windows() {
     assert_eq!(Resolution::new(48, 40), rec.resolution);
 }
 
+#[test]
+fn pixel_dropout_drops_whole_pixels_at_its_rate_and_a_bad_rate_is_refused() {
+    let rec = recording(12, 0.5);
+    let seq = Sequence::from_recording("t", &rec, DataConfig::default()).unwrap();
+    let plane = seq.height * seq.width;
+    let full = View::full(&seq);
+    let with = |rate: f32, seed: u64| View {
+        drop: Some(flow_net::data::PixelDrop { seed, rate }),
+        ..full
+    };
+    // Pixels with events over the sequence, and the cells each view keeps.
+    let (mut fired, mut kept_a, mut kept_b) = (
+        std::collections::BTreeSet::new(),
+        std::collections::BTreeSet::new(),
+        std::collections::BTreeSet::new(),
+    );
+    for s in &seq.samples {
+        for c in &s.slices {
+            let all = full.spikes(c, seq.height, seq.width, 0);
+            assert_eq!(with(0.0, 3).spikes(c, seq.height, seq.width, 0), all);
+            let a = with(0.5, 3).spikes(c, seq.height, seq.width, 0);
+            // What is kept is a part of the cells, in their order.
+            let want: Vec<u32> = all.iter().copied().filter(|x| a.contains(x)).collect();
+            assert_eq!(a, want);
+            fired.extend(all.iter().map(|&x| x as usize % plane));
+            kept_a.extend(a.iter().map(|&x| x as usize % plane));
+            kept_b.extend(
+                with(0.5, 4)
+                    .spikes(c, seq.height, seq.width, 0)
+                    .iter()
+                    .map(|&x| x as usize % plane),
+            );
+        }
+    }
+    // A pixel is kept in every slice or in none: no kept pixel lost a cell elsewhere.
+    for s in &seq.samples {
+        for c in &s.slices {
+            let a = with(0.5, 3).spikes(c, seq.height, seq.width, 0);
+            for x in full.spikes(c, seq.height, seq.width, 0) {
+                assert_eq!(a.contains(&x), kept_a.contains(&(x as usize % plane)));
+            }
+        }
+    }
+    let share = kept_a.len() as f64 / fired.len() as f64;
+    eprintln!(
+        "{} pixels fired, {} kept at rate 0.5",
+        fired.len(),
+        kept_a.len()
+    );
+    assert!(
+        fired.len() > 500 && (0.45..0.55).contains(&share),
+        "kept {share}"
+    );
+    assert_ne!(kept_a, kept_b, "another seed drops other pixels");
+    let mut cfg = train_config();
+    cfg.event_dropout = 1.0;
+    let e = Trainer::new(cfg).unwrap_err();
+    assert!(e.to_string().contains("event_dropout"), "{e}");
+}
+
 fn train_config() -> TrainConfig {
     let mut c = TrainConfig::new(tiny_net(Kind::Spiking));
     c.net.v_th = 0.5;
