@@ -170,7 +170,7 @@ pub fn run(out: &Path, seed: u64, train: bool) -> Result<()> {
          {} slicing: {per:.1} slices per frame pair, mean slice {ms:.2} ms. Network: {}. Wall time {:.1} s.\n\n\
          ## Flow against the exact ground truth (dt = 1 frame, pixels with events)\n\n| method | AEE | outliers % | 1-px accuracy % |\n|---|---|---|---|\n\
          | zero flow | {} |\n| HPF + Lucas-Kanade | {} |\n| SNN (event-driven) | {} |\n\n\
-         Photometric error (mean Charbonnier of I0 - warped I1): predicted {:.4}, predicted at the event pixels only {:.4}, zero flow {:.4}.\n\n\
+         Photometric error (mean Charbonnier of I0 - warped I1): predicted {:.4}, zero flow {:.4}; at the event pixels only (the flow kept there, zero elsewhere) {:.4}, zero flow {:.4}.\n\n\
          Inference: {:.2} ms per slice of {:.2} ms on one core ({} slices).\n\n## Energy (SNN paper Table 2)\n\n{}\n\
          Pictures: `events.png` (ON red, OFF blue, frame pair {k}), `aps.png`, `slice-*.png` (its first slices), \
          `flow-predicted.png` and `flow-ground-truth.png` (same colour scale), `error.png` (end-point error).\n",
@@ -187,8 +187,9 @@ pub fn run(out: &Path, seed: u64, train: bool) -> Result<()> {
         fmt(lk_scores.metrics),
         fmt(report.metrics),
         report.photometric,
-        report.photometric_events,
         report.photometric_zero,
+        report.photometric_events,
+        report.photometric_events_zero,
         report.ms_per_slice,
         report.mean_slice_ms,
         report.slices,

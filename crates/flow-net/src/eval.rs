@@ -235,8 +235,10 @@ pub struct SeqReport {
     pub photometric: f64,
     pub photometric_zero: f64,
     /// Mean photometric error with the predicted flow kept at the event pixels
-    /// ([`event_masked`]; zero flow elsewhere).
+    /// ([`event_masked`]; zero flow elsewhere), and with zero flow on the same pixels
+    /// (those whose masked flow stays inside the frame).
     pub photometric_events: f64,
+    pub photometric_events_zero: f64,
     pub layer_activity: Vec<(String, f64)>,
     pub energy: Option<EnergyReport>,
     pub slices: u64,
@@ -254,8 +256,10 @@ pub struct Scores {
     pub zero_flow: Option<Aggregate>,
     pub photometric: f64,
     pub photometric_zero: f64,
-    /// With the flow kept at the event pixels ([`event_masked`]).
+    /// With the flow kept at the event pixels ([`event_masked`]), and zero flow's on the
+    /// same pixels.
     pub photometric_events: f64,
+    pub photometric_events_zero: f64,
 }
 
 /// The samples an evaluation of at most `max` samples uses: evenly spread, in order.
@@ -283,7 +287,8 @@ pub fn score(
         indicatif::ProgressBar::hidden()
     };
     bar.set_message(format!("evaluating {}", seq.name));
-    let (mut photo, mut photo0, mut photo_ev, mut np) = (0.0, 0.0, 0.0, 0usize);
+    let (mut photo, mut photo0, mut np) = (0.0, 0.0, 0usize);
+    let (mut photo_ev, mut photo_ev0) = (0.0, 0.0);
     let zeros = Array2::<f32>::zeros((h, w));
     for &k in chosen {
         let s = &seq.samples[k];
@@ -294,10 +299,11 @@ pub fn score(
             .as_slice()
             .get_range(s.events.clone())
             .unwrap_or_else(|| dvs_events::EventSlice::empty());
-        let (pe, _) = photometric_errors(&s.i0, &s.i1, &event_masked(&f, events, h, w), h, w)?;
+        let (pe, ze) = photometric_errors(&s.i0, &s.i1, &event_masked(&f, events, h, w), h, w)?;
         photo += p;
         photo0 += z;
         photo_ev += pe;
+        photo_ev0 += ze;
         np += 1;
         if !seq.gt.is_empty() {
             let plane = |c: usize| {
@@ -330,6 +336,7 @@ pub fn score(
         photometric: photo / n,
         photometric_zero: photo0 / n,
         photometric_events: photo_ev / n,
+        photometric_events_zero: photo_ev0 / n,
     })
 }
 
@@ -359,6 +366,7 @@ pub fn evaluate(
         photometric: sc.photometric,
         photometric_zero: sc.photometric_zero,
         photometric_events: sc.photometric_events,
+        photometric_events_zero: sc.photometric_events_zero,
         layer_activity: pred.layer_activity(),
         energy: pred.energy(),
         slices: pred.slices,
@@ -388,7 +396,7 @@ fn pct(v: f64) -> String {
 /// of zero flow, and the photometric errors.
 pub fn table1_markdown(reports: &[SeqReport]) -> String {
     let mut s = String::from(
-        "| sequence | network | slicing | windows | AEE | outliers % | acc 1px % | zero-flow AEE | photometric (pred / pred at events / zero) |\n|---|---|---|---|---|---|---|---|---|\n",
+        "| sequence | network | slicing | windows | AEE | outliers % | acc 1px % | zero-flow AEE | photometric (pred / zero) | at the event pixels (pred / zero) |\n|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in reports {
         let (aee, out, a1, w) = r
@@ -403,8 +411,14 @@ pub fn table1_markdown(reports: &[SeqReport]) -> String {
             });
         let z = r.zero_flow.map_or("-".into(), |m| format!("{:.3}", m.aee));
         s += &format!(
-            "| {} | {:?} | {} | {w} | {aee} | {out} | {a1} | {z} | {:.4} / {:.4} / {:.4} |\n",
-            r.name, r.kind, r.slicing, r.photometric, r.photometric_events, r.photometric_zero
+            "| {} | {:?} | {} | {w} | {aee} | {out} | {a1} | {z} | {:.4} / {:.4} | {:.4} / {:.4} |\n",
+            r.name,
+            r.kind,
+            r.slicing,
+            r.photometric,
+            r.photometric_zero,
+            r.photometric_events,
+            r.photometric_events_zero
         );
     }
     s
