@@ -25,7 +25,7 @@ use flow_net::train::{Trainer, resolve_checkpoint};
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let [ckpt, name, options @ ..] = args.as_slice() else {
-        eprintln!("usage: flow_scale CHECKPOINT SEQUENCE [max=N] [scales=A,B,...]");
+        eprintln!("usage: flow_scale CHECKPOINT SEQUENCE [max=N] [scales=A,B,...] [frames]");
         std::process::exit(2);
     };
     let (mut max, mut frames) = (None, false);
@@ -66,7 +66,7 @@ fn main() {
         let s = &seq.samples[k];
         let f = pred.sample(s).unwrap();
         let events = seq.events.as_slice().get_range(s.events.clone()).unwrap();
-        let fired: std::collections::HashSet<(u16, u16)> =
+        let fired: std::collections::BTreeSet<(u16, u16)> =
             events.iter().map(|e| (e.x, e.y)).collect();
         event_px += fired.len() as f64 / hw as f64;
         length += (0..hw)

@@ -354,10 +354,12 @@ fn training_resumes_bit_for_bit_and_writes_its_log() {
     let seqs = vec![Sequence::from_recording("t", &rec, DataConfig::default()).unwrap()];
     let val = [(seqs[0].clone(), protocol_for("synthetic", "t", 1))];
     let d = tempfile::tempdir().unwrap();
-    // With a learning-rate milestone after the first epoch: the resumed run must decay too.
+    // With a learning-rate milestone after the first epoch: the resumed run must decay too;
+    // and with pixel dropout, whose draws the resumed run must repeat.
     let decayed = TrainConfig {
         lr_milestones: vec![1],
         lr_gamma: 0.1,
+        event_dropout: 0.5,
         ..train_config()
     };
     assert_eq!(decayed.lr_at(0), decayed.lr);
@@ -371,7 +373,7 @@ fn training_resumes_bit_for_bit_and_writes_its_log() {
         .unwrap();
     assert_ne!(
         constant.net.params, straight.net.params,
-        "the decay changes training"
+        "the decay and the dropout change training"
     );
     let mut first = Trainer::new(TrainConfig {
         epochs: 1,
