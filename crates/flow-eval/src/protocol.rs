@@ -73,6 +73,18 @@ pub struct Evaluator {
     pub skipped_other: usize,
 }
 
+/// The pixels of an `h x w` frame with at least one of `events` (the protocol's event
+/// mask; events outside the frame are ignored).
+pub fn event_pixels(events: EventSlice<'_>, h: usize, w: usize) -> Array2<bool> {
+    let mut fired = Array2::from_elem((h, w), false);
+    for e in events.iter() {
+        if let Some(f) = fired.get_mut([usize::from(e.y), usize::from(e.x)]) {
+            *f = true;
+        }
+    }
+    fired
+}
+
 impl Evaluator {
     pub fn new(config: EvalConfig) -> Self {
         Evaluator {
@@ -111,14 +123,11 @@ impl Evaluator {
                 got: pred.u.dim(),
             });
         }
-        let mut has_event = Array2::from_elem((h, w), !self.config.event_mask);
-        if self.config.event_mask {
-            for e in events.iter() {
-                if (e.y as usize) < h && (e.x as usize) < w {
-                    has_event[[e.y as usize, e.x as usize]] = true;
-                }
-            }
-        }
+        let has_event = if self.config.event_mask {
+            event_pixels(events, h, w)
+        } else {
+            Array2::from_elem((h, w), true)
+        };
         let c = self.config.crop.unwrap_or(Crop {
             rows: (0, h),
             cols: (0, w),

@@ -18,6 +18,7 @@
 //! all), from the repository root (it reads `datasets.toml`).
 #![allow(clippy::unwrap_used)]
 
+use flow_eval::protocol::event_pixels;
 use flow_net::datasets::{Manifest, sequence};
 use flow_net::eval::{Engine, Predictor, chosen, score};
 use flow_net::train::{Trainer, resolve_checkpoint};
@@ -66,8 +67,11 @@ fn main() {
         let s = &seq.samples[k];
         let f = pred.sample(s).unwrap();
         let events = seq.events.as_slice().get_range(s.events.clone()).unwrap();
-        let fired: std::collections::BTreeSet<(u16, u16)> =
-            events.iter().map(|e| (e.x, e.y)).collect();
+        let fired: Vec<usize> = event_pixels(events, seq.height, seq.width)
+            .iter()
+            .enumerate()
+            .filter_map(|(p, &f)| f.then_some(p))
+            .collect();
         event_px += fired.len() as f64 / hw as f64;
         length += (0..hw)
             .map(|p| f64::from(f[p].hypot(f[hw + p])))
@@ -77,10 +81,7 @@ fn main() {
             && let Ok((u, v)) = flow_eval::gt::gt_for_window(&seq.gt, s.t0, s.t1).unwrap()
         {
             let (mut err, mut zero, mut px) = (0f64, 0f64, 0usize);
-            for p in fired
-                .iter()
-                .map(|&(x, y)| usize::from(y) * seq.width + usize::from(x))
-            {
+            for &p in &fired {
                 let g = [u.as_slice().unwrap()[p], v.as_slice().unwrap()[p]];
                 let m = g[0].hypot(g[1]);
                 if m.is_finite() && m > 0.0 {

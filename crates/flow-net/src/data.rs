@@ -9,6 +9,7 @@
 
 use crate::error::{Error, Result};
 use adaptive_slice::{Adaptive, AdaptiveConfig, ConstantTime, Slicer, slice_all};
+use dvs_events::synthetic::SplitMix64;
 use dvs_events::{Event, EventBuffer, FlowField, Recording, Resolution};
 use ndarray::{Array2, s};
 use serde::{Deserialize, Serialize};
@@ -381,11 +382,9 @@ impl PixelDrop {
     /// Whether sequence pixel `p` (row-major) keeps its events.
     #[inline]
     pub fn keeps(&self, p: usize) -> bool {
-        // splitmix64 of (seed, p): a uniform draw per pixel without a stream.
-        let mut z = self.seed ^ (p as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
+        // The first draw of a SplitMix64 seeded by (seed, p): a uniform draw per pixel
+        // that needs no stream.
+        let z = SplitMix64(self.seed ^ (p as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)).next_u64();
         ((z >> 40) as f32 / (1u64 << 24) as f32) >= self.rate
     }
 }

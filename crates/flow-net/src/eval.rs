@@ -205,17 +205,10 @@ pub fn event_masked(
     h: usize,
     w: usize,
 ) -> Vec<f32> {
-    let hw = h * w;
-    let mut fired = vec![false; hw];
-    for e in events.iter() {
-        let (x, y) = (usize::from(e.x), usize::from(e.y));
-        if x < w && y < h {
-            fired[y * w + x] = true;
-        }
-    }
+    let fired = flow_eval::protocol::event_pixels(events, h, w);
     flow.iter()
-        .enumerate()
-        .map(|(i, &v)| if fired[i % hw] { v } else { 0.0 })
+        .zip(fired.iter().cycle())
+        .map(|(&v, &f)| if f { v } else { 0.0 })
         .collect()
 }
 
