@@ -2,6 +2,7 @@
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
+use flow_net::config::EventGate;
 use flow_net::data::{DataConfig, Sequence, Slicing};
 use flow_net::datasets::{self, Manifest};
 use flow_net::eval::{self, Engine, Predictor, SeqReport};
@@ -253,6 +254,40 @@ pub struct EvalArgs {
     /// Also write the reports as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Run the network with this event gate instead of the checkpoint's:
+    /// `RADIUS:EVENTS` scales its flow by `min(1, n / EVENTS)`, `n` the event pixels
+    /// within RADIUS (`NetConfig::event_gate`), or `none`.
+    #[arg(long, value_parser = parse_gate)]
+    event_gate: Option<GateArg>,
+}
+
+/// The event gate `--event-gate` asks for (`None`: no gate).
+#[derive(Debug, Clone, Copy)]
+pub struct GateArg(Option<EventGate>);
+
+/// `RADIUS:EVENTS` or `none`, for `--event-gate`.
+fn parse_gate(s: &str) -> std::result::Result<GateArg, String> {
+    if s == "none" {
+        return Ok(GateArg(None));
+    }
+    let bad = || format!("--event-gate wants RADIUS:EVENTS (e.g. 4:10) or none, got {s:?}");
+    let (r, k) = s.split_once(':').ok_or_else(bad)?;
+    let gate = EventGate {
+        radius: r.parse().map_err(|_| bad())?,
+        events: k.parse().map_err(|_| bad())?,
+    };
+    if !(gate.events > 0.0 && gate.events.is_finite()) {
+        return Err(bad());
+    }
+    Ok(GateArg(Some(gate)))
+}
+
+/// The checkpoint's network, with the event gate `--event-gate` asked for.
+fn with_gate(mut net: FlowNet, gate: Option<GateArg>) -> FlowNet {
+    if let Some(GateArg(g)) = gate {
+        net.config.event_gate = g;
+    }
+    net
 }
 
 /// The run saved in a checkpoint (a run folder or a stem), and its stem.
@@ -274,6 +309,7 @@ pub fn evaluate(a: &EvalArgs) -> Result<Vec<SeqReport>> {
         bail!("--dt must be 1 or 4, got {}", a.dt);
     }
     let (net, cfg) = load_checkpoint(&a.checkpoint)?;
+    let net = with_gate(net, a.event_gate);
     let m = Manifest::repository()?;
     let dir = m.data_dir(a.data_dir.as_deref());
     let mut data = cfg.data;
@@ -368,10 +404,14 @@ pub struct InferArgs {
     /// At most this many slices.
     #[arg(long)]
     max_slices: Option<usize>,
+    /// As `eval --event-gate`.
+    #[arg(long, value_parser = parse_gate)]
+    event_gate: Option<GateArg>,
 }
 
 pub fn infer(a: InferArgs) -> Result<()> {
     let (net, cfg) = load_checkpoint(&a.checkpoint)?;
+    let net = with_gate(net, a.event_gate);
     let rec = dvs_events::Recording::open(&a.recording)?;
     let seq = Sequence::from_recording(&a.recording.to_string_lossy(), &rec, cfg.data)?;
     let engine = engine_for(a.engine, &net);

@@ -193,6 +193,48 @@ fn infer_writes_flow_per_slice_and_eval_scores_a_suite() {
     let flow: ndarray::Array3<f32> = ndarray_npy::read_npy(out.join("flow_00000.npy")).unwrap();
     assert_eq!(flow.dim(), (2, 48, 64));
     assert_eq!(image_size(&out.join("flow_00004.png")), (64, 48));
+    // With an event gate asking for more event pixels than a 3 x 3 window holds, every
+    // flow is at most 9 / 1000 of the plain one (zero where no event is near), and
+    // `none` leaves the network as it is.
+    let gated = |gate: &str| {
+        let o = dir.path().join(format!("flow-{}", gate.replace(':', "-")));
+        bin()
+            .args(["infer", "--checkpoint", weights, "--max-slices", "2"])
+            .args(["--event-gate", gate, "--out"])
+            .arg(&o)
+            .arg(&rec)
+            .output()
+            .map(succeeded)
+            .unwrap();
+        ndarray_npy::read_npy::<_, ndarray::Array3<f32>>(o.join("flow_00000.npy")).unwrap()
+    };
+    let small = gated("1:1000");
+    assert!(flow.iter().any(|v| *v != 0.0));
+    for (g, f) in small.iter().zip(flow.iter()) {
+        assert!(g.abs() <= f.abs() * 0.009 + 1e-9, "{g} vs {f}");
+    }
+    assert!(small.iter().any(|v| *v != 0.0));
+    assert_eq!(gated("none"), flow);
+    for bad in ["4", "4:0", "x:3"] {
+        let o = bin()
+            .args([
+                "infer",
+                "--checkpoint",
+                weights,
+                "--event-gate",
+                bad,
+                "--out",
+            ])
+            .arg(&out)
+            .arg(&rec)
+            .output()
+            .unwrap();
+        assert!(!o.status.success(), "{bad}");
+        assert!(
+            String::from_utf8_lossy(&o.stderr).contains("RADIUS:EVENTS"),
+            "{bad}"
+        );
+    }
     // A bad checkpoint is an error naming it.
     let o = bin()
         .args(["infer", "--checkpoint", "/nonexistent/ckpt", "--out"])

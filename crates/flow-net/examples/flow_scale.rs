@@ -13,12 +13,16 @@
 //! pair (first frame, start in s, event pixels with GT, the flow's mean end-point error and
 //! zero flow's there), to find the stretches of a sequence where a network loses.
 //!
+//! `gate=RADIUS:EVENTS` runs the network with that event gate (`NetConfig::event_gate`)
+//! in place of its own, `gate=none` without any.
+//!
 //! `cargo run --release -p flow-net --example flow_scale -- CHECKPOINT SEQUENCE [max=N]
-//! [scales=-1,0,0.25,0.5,0.75,1,1.5] [frames]` (`max` frame pairs, evenly spread, default
-//! all), from the repository root (it reads `datasets.toml`).
+//! [scales=-1,0,0.25,0.5,0.75,1,1.5] [frames] [gate=R:K]` (`max` frame pairs, evenly
+//! spread, default all), from the repository root (it reads `datasets.toml`).
 #![allow(clippy::unwrap_used)]
 
 use flow_eval::protocol::event_pixels;
+use flow_net::config::EventGate;
 use flow_net::datasets::{Manifest, sequence};
 use flow_net::eval::{Engine, Predictor, chosen, score};
 use flow_net::train::{Trainer, resolve_checkpoint};
@@ -29,7 +33,7 @@ fn main() {
         eprintln!("usage: flow_scale CHECKPOINT SEQUENCE [max=N] [scales=A,B,...] [frames]");
         std::process::exit(2);
     };
-    let (mut max, mut frames) = (None, false);
+    let (mut max, mut frames, mut gate) = (None, false, None);
     let mut scales = vec![-1.0f32, 0.0, 0.25, 0.5, 0.75, 1.0, 1.5];
     for o in options {
         if o == "frames" {
@@ -39,13 +43,24 @@ fn main() {
         match o.split_once('=') {
             Some(("max", v)) => max = Some(v.parse().unwrap()),
             Some(("scales", v)) => scales = v.split(',').map(|s| s.parse().unwrap()).collect(),
+            Some(("gate", "none")) => gate = Some(None),
+            Some(("gate", v)) => {
+                let (radius, events) = v.split_once(':').unwrap();
+                gate = Some(Some(EventGate {
+                    radius: radius.parse().unwrap(),
+                    events: events.parse().unwrap(),
+                }));
+            }
             _ => {
                 eprintln!("unknown option {o}");
                 std::process::exit(2);
             }
         }
     }
-    let run = Trainer::resume(&resolve_checkpoint(std::path::Path::new(ckpt))).unwrap();
+    let mut run = Trainer::resume(&resolve_checkpoint(std::path::Path::new(ckpt))).unwrap();
+    if let Some(g) = gate {
+        run.net.config.event_gate = g;
+    }
     let m = Manifest::repository().unwrap();
     let (seq, cfg) = sequence(&m, name, &m.data_dir(None), run.config.data).unwrap();
     let engine = if run.net.config.runs_event_driven() {

@@ -125,6 +125,55 @@ pub struct NetConfig {
     /// spikes (floored, capped). Only for the spike-count twin.
     #[serde(default = "one_u32", skip_serializing_if = "is_one_u32")]
     pub count_levels: u32,
+    /// Flow drawn toward zero where the slice has few events ([`EventGate`]; not in the
+    /// paper). `None` (the paper): the head's flow as it is.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub event_gate: Option<EventGate>,
+}
+
+/// The network's flow at a pixel times `min(1, n / events)`, `n` the pixels with an event
+/// in the slice within the `(2 radius + 1)^2` window around it (clipped at the border).
+/// Where events are dense it passes the flow whole; where they are few or absent, the
+/// flow the decoder spreads there (which no event supports) falls to zero flow, the
+/// estimate of a still scene. It is a fixed function of the input, applied after the
+/// head on both engines and in training (a constant factor, so the gradient is scaled
+/// by it). Not in the paper.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EventGate {
+    /// Half-width of the window, in pixels.
+    pub radius: usize,
+    /// Event pixels in the window from which the flow passes whole (> 0).
+    pub events: f32,
+}
+
+impl EventGate {
+    /// The factor per pixel (row-major `h x w`) for the pixels `fired` (row-major, with
+    /// at least one event in the slice).
+    pub fn factors(&self, fired: &[bool], h: usize, w: usize) -> Vec<f32> {
+        // Integral image of the fired pixels, (h + 1) x (w + 1).
+        let stride = w + 1;
+        let mut sum = vec![0u32; (h + 1) * stride];
+        for y in 0..h {
+            let mut row = 0u32;
+            for x in 0..w {
+                row += u32::from(fired.get(y * w + x).copied().unwrap_or(false));
+                sum[(y + 1) * stride + x + 1] = sum[y * stride + x + 1] + row;
+            }
+        }
+        let r = self.radius;
+        let mut out = Vec::with_capacity(h * w);
+        for y in 0..h {
+            let (y0, y1) = (y.saturating_sub(r), (y + r + 1).min(h));
+            for x in 0..w {
+                let (x0, x1) = (x.saturating_sub(r), (x + r + 1).min(w));
+                let n = sum[y1 * stride + x1] + sum[y0 * stride + x0]
+                    - sum[y0 * stride + x1]
+                    - sum[y1 * stride + x0];
+                out.push((n as f32 / self.events).min(1.0));
+            }
+        }
+        out
+    }
 }
 
 fn one_u32() -> u32 {
@@ -181,6 +230,7 @@ impl NetConfig {
             drain_steps: 0,
             max_spikes: None,
             count_levels: 1,
+            event_gate: None,
         }
     }
     /// A narrow network on 64 x 64 crops that trains in minutes on 2 cores.
@@ -294,6 +344,14 @@ impl NetConfig {
                 self.count_levels
             ));
         }
+        if let Some(g) = self.event_gate
+            && !(g.events > 0.0 && g.events.is_finite())
+        {
+            return bad(format!(
+                "event_gate events {} must be finite and > 0",
+                g.events
+            ));
+        }
         if self.kind == Kind::Spiking && self.twin_activation != TwinActivation::LeakyRelu {
             return bad(format!(
                 "twin_activation {:?} is for the analog twin; the spiking network fires LIF spikes",
@@ -347,6 +405,14 @@ mod tests {
         let text = toml::to_string(&NetConfig::small()).unwrap();
         let back: NetConfig = toml::from_str(&text).unwrap();
         assert_eq!(back, NetConfig::small());
+        // An event gate round-trips, and a config without one has none.
+        assert!(!text.contains("event_gate"));
+        c.event_gate = Some(EventGate {
+            radius: 4,
+            events: 15.0,
+        });
+        let back: NetConfig = toml::from_str(&toml::to_string(&c).unwrap()).unwrap();
+        assert_eq!(back, c);
         // A spike cap: for the spike-count twin and signed neurons, positive, and kept
         // by the neurons.
         c = NetConfig::small();

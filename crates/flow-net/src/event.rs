@@ -26,6 +26,8 @@ pub struct EventNet {
     /// Empty steps after each slice (`NetConfig::drain_steps`).
     drain: usize,
     gain: f32,
+    /// `NetConfig::event_gate`, applied by [`EventNet::run`].
+    gate: Option<crate::config::EventGate>,
     /// Integrated head current, channel-last `[H, W, 2]`.
     acc: Vec<f32>,
     /// Per layer (enc0..dec3, head): spikes received and accumulates performed.
@@ -128,6 +130,7 @@ impl EventNet {
             bins: net.config.input_bins,
             drain: net.config.drain_steps,
             gain: net.config.flow_gain,
+            gate: net.config.event_gate,
             acc: vec![0.0; h * w * 2],
             input_spikes: vec![0; n],
             accumulates: vec![0; n],
@@ -209,7 +212,8 @@ impl EventNet {
 
     /// Runs a slice's spikes: `active` are flat `[T, 2, H, W]` indices of `steps` steps
     /// (any order), routed to their temporal channels with `input_bins`, then
-    /// `drain_steps` empty steps. Resets first; returns the flow `[2, H, W]`.
+    /// `drain_steps` empty steps. Resets first; returns the flow `[2, H, W]`, times the
+    /// event gate's factors if the network has one.
     pub fn run(&mut self, active: &[u32], steps: usize) -> Result<Vec<f32>> {
         self.reset();
         let plane = (self.h * self.w) as u32;
@@ -237,7 +241,19 @@ impl EventNet {
         for _ in 0..self.drain {
             self.step(&[])?;
         }
-        Ok(self.flow())
+        let mut flow = self.flow();
+        if let Some(g) = self.gate {
+            let mut fired = vec![false; plane as usize];
+            for &a in active {
+                fired[(a % plane) as usize] = true;
+            }
+            let hw = plane as usize;
+            for (p, f) in g.factors(&fired, self.h, self.w).into_iter().enumerate() {
+                flow[p] *= f;
+                flow[hw + p] *= f;
+            }
+        }
+        Ok(flow)
     }
 
     /// The integrated flow `[2, H, W]` (channel-first) so far.

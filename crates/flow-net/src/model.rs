@@ -302,6 +302,21 @@ impl FlowNet {
         // `drain_steps` empty steps after the slice, so the membranes fire what they hold.
         let drain = if spiking { self.config.drain_steps } else { 0 };
         let samples = shape[0] / steps;
+        // The event gate's factors, `[N, 2, H, W]`, from the pixels with any input.
+        let gate = match self.config.event_gate {
+            Some(g) => {
+                let (h, w) = (shape[2], shape[3]);
+                let fired = fired_pixels(tape.value(input).data(), shape[0], samples, h * w);
+                let mut factors = Vec::with_capacity(samples * 2 * h * w);
+                for f in fired.chunks(h * w) {
+                    let g = g.factors(f, h, w);
+                    factors.extend_from_slice(&g);
+                    factors.extend_from_slice(&g);
+                }
+                Some(stbp_autograd::Tensor::new(&[samples, 2, h, w], factors)?)
+            }
+            None => None,
+        };
         let (input, steps) = if drain > 0 {
             (tape.pad_t(input, drain * samples)?, steps + drain)
         } else {
@@ -406,7 +421,11 @@ impl FlowNet {
             None => integrated,
         };
         let raw = tape.conv2d(integrated, vars[8], Conv2dSpec { stride: 1, pad: 0 })?;
-        let flow = tape.scale(raw, self.config.flow_gain);
+        let mut flow = tape.scale(raw, self.config.flow_gain);
+        if let Some(g) = gate {
+            let g = tape.leaf(g, false);
+            flow = tape.mul(flow, g)?;
+        }
         Ok(Output {
             flow,
             input_spikes,
@@ -557,4 +576,25 @@ impl FlowNet {
     ) -> Result<Vec<f32>> {
         Ok(self.infer_dense(spikes, steps, h, w)?.0)
     }
+}
+
+/// Per sample of a time-major input `[rows = T N, C, plane]` (flat, `N = samples`),
+/// whether each of its `plane` pixels has a non-zero value in any step and channel:
+/// `[N, plane]`, flat.
+fn fired_pixels(input: &[f32], rows: usize, samples: usize, plane: usize) -> Vec<bool> {
+    let mut fired = vec![false; samples * plane];
+    if rows == 0 || samples == 0 || plane == 0 {
+        return fired;
+    }
+    for (r, row) in input.chunks((input.len() / rows).max(1)).enumerate() {
+        let n = r % samples;
+        for c in row.chunks(plane) {
+            for (p, &v) in c.iter().enumerate() {
+                if v != 0.0 {
+                    fired[n * plane + p] = true;
+                }
+            }
+        }
+    }
+    fired
 }

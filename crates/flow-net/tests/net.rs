@@ -153,6 +153,99 @@ fn dense_and_event_driven_inference_agree() {
     assert!(ed.cnn_ops > ed.snn_ops);
 }
 
+#[test]
+fn the_event_gate_scales_the_flow_by_the_event_pixels_near_it_on_both_engines_and_in_training() {
+    use flow_net::config::EventGate;
+    let (h, w, steps) = (24, 32, 6);
+    let hw = h * w;
+    // Events in the left 10 columns only, so the right of the image has none.
+    let mut x = spikes(steps, h, w, 0.2, 2);
+    for (i, v) in x.iter_mut().enumerate() {
+        if i % w >= 10 {
+            *v = 0.0;
+        }
+    }
+    let active = lif_core::conv::active(&x);
+    let gate = EventGate {
+        radius: 2,
+        events: 6.0,
+    };
+    // The factors by brute force: event pixels within the 5 x 5 window, over 6, at most 1.
+    let fired: Vec<bool> = (0..hw)
+        .map(|p| (0..2 * steps).any(|c| x[c * hw + p] != 0.0))
+        .collect();
+    let want: Vec<f32> = (0..hw)
+        .map(|p| {
+            let (py, px) = ((p / w) as i64, (p % w) as i64);
+            let n = (0..hw)
+                .filter(|&q| {
+                    let (qy, qx) = ((q / w) as i64, (q % w) as i64);
+                    fired[q] && (qy - py).abs() <= 2 && (qx - px).abs() <= 2
+                })
+                .count();
+            (n as f32 / 6.0).min(1.0)
+        })
+        .collect();
+    assert_eq!(gate.factors(&fired, h, w), want);
+    assert!(want.contains(&0.0) && want.contains(&1.0));
+    assert!(want.iter().any(|g| *g > 0.0 && *g < 1.0));
+    for kind in [Kind::Spiking, Kind::Analog] {
+        let mut cfg = tiny_net(kind);
+        cfg.reset = Reset::Hard;
+        cfg.v_th = 0.4;
+        let plain = on_grid(FlowNet::new(cfg, 5).unwrap());
+        let mut cfg = plain.config.clone();
+        cfg.event_gate = Some(gate);
+        let gated = FlowNet::from_params(cfg, plain.params.clone()).unwrap();
+        let f0 = plain.predict_dense(&x, steps, h, w).unwrap();
+        let f1 = gated.predict_dense(&x, steps, h, w).unwrap();
+        for c in 0..2 {
+            for p in 0..hw {
+                assert_eq!(f1[c * hw + p], f0[c * hw + p] * want[p], "{kind:?} {c} {p}");
+            }
+        }
+        // The decoder spreads flow where no event is; the gate takes it away.
+        assert!((0..hw).any(|p| want[p] == 0.0 && f0[p] != 0.0), "{kind:?}");
+        assert!((0..hw).any(|p| want[p] == 1.0 && f1[p] != 0.0), "{kind:?}");
+        if kind == Kind::Spiking {
+            let mut ev = flow_net::EventNet::new(&gated, h, w).unwrap();
+            assert_eq!(ev.run(&active, steps).unwrap(), f1);
+        }
+        // Training: the gradient is the plain network's with the loss weighted by the
+        // factors.
+        let grad = |net: &FlowNet, weigh: bool| {
+            let mut tape = stbp_autograd::Tape::new();
+            let vars = net.params.bind(&mut tape);
+            let input = net.input(&x, steps, &[steps], h, w).unwrap();
+            let xv = tape.leaf(input, false);
+            let mut flow = net.forward(&mut tape, &vars, xv, steps).unwrap().flow;
+            if weigh {
+                let mut g = want.clone();
+                g.extend_from_slice(&want);
+                let g = tape.leaf(stbp_autograd::Tensor::new(&[1, 2, h, w], g).unwrap(), false);
+                flow = tape.mul(flow, g).unwrap();
+            }
+            let loss = tape.sum(flow);
+            let grads = tape.backward(loss).unwrap();
+            (0..vars.len())
+                .map(|i| grads.get(vars[i]).unwrap().data().to_vec())
+                .collect::<Vec<_>>()
+        };
+        let g1 = grad(&gated, false);
+        assert_eq!(g1, grad(&plain, true), "{kind:?}");
+        assert_ne!(g1, grad(&plain, false), "{kind:?}");
+    }
+    // A gate needs a positive, finite number of events.
+    for bad in [0.0, -1.0, f32::NAN, f32::INFINITY] {
+        let mut cfg = tiny_net(Kind::Spiking);
+        cfg.event_gate = Some(EventGate {
+            radius: 1,
+            events: bad,
+        });
+        assert!(FlowNet::new(cfg, 1).is_err(), "events {bad}");
+    }
+}
+
 /// `net` with its weights rounded to a 1/64 grid, so that the sums of a few of them are
 /// exact in any order.
 fn on_grid(net: FlowNet) -> FlowNet {
