@@ -217,6 +217,8 @@ pub fn event_masked(
 pub struct SeqReport {
     pub name: String,
     pub kind: Kind,
+    /// The network's event gate (`NetConfig::event_gate`), if it has one.
+    pub event_gate: Option<crate::config::EventGate>,
     pub engine: Engine,
     pub slicing: String,
     pub samples: usize,
@@ -350,6 +352,7 @@ pub fn evaluate(
     Ok(SeqReport {
         name: seq.name.clone(),
         kind: net.config.kind,
+        event_gate: net.config.event_gate,
         engine,
         slicing: seq.config.slicing.name(),
         samples: sc.samples,
@@ -403,10 +406,13 @@ pub fn table1_markdown(reports: &[SeqReport]) -> String {
                 )
             });
         let z = r.zero_flow.map_or("-".into(), |m| format!("{:.3}", m.aee));
+        let network = match r.event_gate {
+            Some(g) => format!("{:?}, event gate {}:{}", r.kind, g.radius, g.events),
+            None => format!("{:?}", r.kind),
+        };
         s += &format!(
-            "| {} | {:?} | {} | {w} | {aee} | {out} | {a1} | {z} | {:.4} / {:.4} | {:.4} / {:.4} |\n",
+            "| {} | {network} | {} | {w} | {aee} | {out} | {a1} | {z} | {:.4} / {:.4} | {:.4} / {:.4} |\n",
             r.name,
-            r.kind,
             r.slicing,
             r.photometric,
             r.photometric_zero,

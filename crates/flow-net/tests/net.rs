@@ -235,6 +235,20 @@ fn the_event_gate_scales_the_flow_by_the_event_pixels_near_it_on_both_engines_an
         assert_eq!(g1, grad(&plain, true), "{kind:?}");
         assert_ne!(g1, grad(&plain, false), "{kind:?}");
     }
+    // The evaluation's table names the gate a network ran with.
+    let rec = recording(15, 0.3);
+    let seq = Sequence::from_recording("t", &rec, DataConfig::default()).unwrap();
+    let cfg = protocol_for("synthetic", "t", 1);
+    let mut net = tiny_net(Kind::Spiking);
+    let table = |net: &NetConfig| {
+        let net = FlowNet::new(net.clone(), 1).unwrap();
+        let r = flow_net::eval::evaluate(&net, &seq, Engine::EventDriven, &cfg, Some(2), false)
+            .unwrap();
+        flow_net::eval::table1_markdown(&[r])
+    };
+    assert!(!table(&net).contains("gate"));
+    net.event_gate = Some(gate);
+    assert!(table(&net).contains("| Spiking, event gate 2:6 |"));
     // A gate needs a positive, finite number of events.
     for bad in [0.0, -1.0, f32::NAN, f32::INFINITY] {
         let mut cfg = tiny_net(Kind::Spiking);
