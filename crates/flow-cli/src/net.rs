@@ -265,21 +265,9 @@ pub struct EvalArgs {
 #[derive(Debug, Clone, Copy)]
 pub struct GateArg(Option<EventGate>);
 
-/// `RADIUS:EVENTS` or `none`, for `--event-gate`.
+/// `RADIUS:EVENTS` or `none`, for `--event-gate` ([`EventGate::parse`]).
 fn parse_gate(s: &str) -> std::result::Result<GateArg, String> {
-    if s == "none" {
-        return Ok(GateArg(None));
-    }
-    let bad = || format!("--event-gate wants RADIUS:EVENTS (e.g. 4:10) or none, got {s:?}");
-    let (r, k) = s.split_once(':').ok_or_else(bad)?;
-    let gate = EventGate {
-        radius: r.parse().map_err(|_| bad())?,
-        events: k.parse().map_err(|_| bad())?,
-    };
-    if !(gate.events > 0.0 && gate.events.is_finite()) {
-        return Err(bad());
-    }
-    Ok(GateArg(Some(gate)))
+    EventGate::parse(s).map(GateArg).map_err(|e| e.to_string())
 }
 
 /// The checkpoint's network, with the event gate `--event-gate` asked for.

@@ -43,14 +43,7 @@ fn main() {
         match o.split_once('=') {
             Some(("max", v)) => max = Some(v.parse().unwrap()),
             Some(("scales", v)) => scales = v.split(',').map(|s| s.parse().unwrap()).collect(),
-            Some(("gate", "none")) => gate = Some(None),
-            Some(("gate", v)) => {
-                let (radius, events) = v.split_once(':').unwrap();
-                gate = Some(Some(EventGate {
-                    radius: radius.parse().unwrap(),
-                    events: events.parse().unwrap(),
-                }));
-            }
+            Some(("gate", v)) => gate = Some(EventGate::parse(v).unwrap()),
             _ => {
                 eprintln!("unknown option {o}");
                 std::process::exit(2);

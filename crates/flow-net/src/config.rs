@@ -147,6 +147,38 @@ pub struct EventGate {
 }
 
 impl EventGate {
+    /// `RADIUS:EVENTS` (e.g. `4:15`), or `none` for no gate; the count must be finite
+    /// and > 0.
+    pub fn parse(s: &str) -> Result<Option<Self>> {
+        if s == "none" {
+            return Ok(None);
+        }
+        let bad = || {
+            Error::Config(format!(
+                "an event gate is RADIUS:EVENTS (e.g. 4:15) or none, got {s:?}"
+            ))
+        };
+        let (r, k) = s.split_once(':').ok_or_else(bad)?;
+        let gate = EventGate {
+            radius: r.parse().map_err(|_| bad())?,
+            events: k.parse().map_err(|_| bad())?,
+        };
+        gate.check()?;
+        Ok(Some(gate))
+    }
+
+    /// Refuses a count that is not finite and > 0.
+    pub fn check(&self) -> Result<()> {
+        if self.events > 0.0 && self.events.is_finite() {
+            Ok(())
+        } else {
+            Err(Error::Config(format!(
+                "event gate {}:{}: RADIUS:EVENTS needs EVENTS finite and > 0",
+                self.radius, self.events
+            )))
+        }
+    }
+
     /// The factor per pixel (row-major `h x w`) for the pixels `fired` (row-major, with
     /// at least one event in the slice).
     pub fn factors(&self, fired: &[bool], h: usize, w: usize) -> Vec<f32> {
@@ -344,13 +376,8 @@ impl NetConfig {
                 self.count_levels
             ));
         }
-        if let Some(g) = self.event_gate
-            && !(g.events > 0.0 && g.events.is_finite())
-        {
-            return bad(format!(
-                "event_gate events {} must be finite and > 0",
-                g.events
-            ));
+        if let Some(g) = self.event_gate {
+            g.check()?;
         }
         if self.kind == Kind::Spiking && self.twin_activation != TwinActivation::LeakyRelu {
             return bad(format!(
@@ -413,6 +440,11 @@ mod tests {
         });
         let back: NetConfig = toml::from_str(&toml::to_string(&c).unwrap()).unwrap();
         assert_eq!(back, c);
+        assert_eq!(EventGate::parse("4:15").unwrap(), c.event_gate);
+        assert_eq!(EventGate::parse("none").unwrap(), None);
+        for bad in ["4", "4:0", "4:-1", "4:inf", "x:3", "4:15:2"] {
+            assert!(EventGate::parse(bad).is_err(), "{bad}");
+        }
         // A spike cap: for the spike-count twin and signed neurons, positive, and kept
         // by the neurons.
         c = NetConfig::small();

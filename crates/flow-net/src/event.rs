@@ -247,10 +247,9 @@ impl EventNet {
             for &a in active {
                 fired[(a % plane) as usize] = true;
             }
-            let hw = plane as usize;
-            for (p, f) in g.factors(&fired, self.h, self.w).into_iter().enumerate() {
-                flow[p] *= f;
-                flow[hw + p] *= f;
+            let factors = g.factors(&fired, self.h, self.w);
+            for (v, f) in flow.iter_mut().zip(factors.iter().cycle()) {
+                *v *= f;
             }
         }
         Ok(flow)
