@@ -339,6 +339,12 @@ pub struct SpikingConv {
     now: u32,
     /// Pixels with a spike in the last step (they must be updated in the next).
     spiked: Vec<u32>,
+    /// Pixels whose state may differ from rest, listed when first updated since the
+    /// last reset, so that [`SpikingConv::reset`] after sparse steps clears only those.
+    dirty: Vec<u32>,
+    /// Every pixel may differ from rest (a dense step ran, or a step stopped on an error
+    /// part way): the next reset clears everything.
+    all_dirty: bool,
     /// Accumulates performed so far.
     pub ops: u64,
 }
@@ -358,16 +364,35 @@ impl SpikingConv {
             mark: vec![0; hw],
             now: 0,
             spiked: Vec::new(),
+            dirty: Vec::new(),
+            all_dirty: false,
             ops: 0,
         }
     }
+    /// Back to rest. After sparse steps only the pixels they updated are cleared (a slice
+    /// of a few steps reaches a small part of a layer, and clearing all of every layer's
+    /// state took a tenth of event-driven inference).
     pub fn reset(&mut self) {
-        for v in [&mut self.u, &mut self.o, &mut self.x, &mut self.fired] {
-            v.iter_mut().for_each(|v| *v = 0.0);
+        if self.all_dirty {
+            for v in [&mut self.u, &mut self.o, &mut self.x, &mut self.fired] {
+                v.iter_mut().for_each(|v| *v = 0.0);
+            }
+            for v in [&mut self.stamp, &mut self.mark] {
+                v.iter_mut().for_each(|v| *v = 0);
+            }
+        } else {
+            let co = self.conv.shape.c_out;
+            for &p in &self.dirty {
+                let (p, r) = (p as usize, p as usize * co..(p as usize + 1) * co);
+                for v in [&mut self.u, &mut self.o, &mut self.x, &mut self.fired] {
+                    v[r.clone()].iter_mut().for_each(|v| *v = 0.0);
+                }
+                self.stamp[p] = 0;
+                self.mark[p] = 0;
+            }
         }
-        for v in [&mut self.stamp, &mut self.mark] {
-            v.iter_mut().for_each(|v| *v = 0);
-        }
+        self.dirty.clear();
+        self.all_dirty = false;
         self.spiked.clear();
         self.now = 0;
     }
@@ -424,6 +449,9 @@ impl SpikingConv {
             }
         };
         if sparse {
+            // Until the step completes: a scatter stopped by a bad index leaves input
+            // current at pixels not yet listed as dirty.
+            let was_dirty = std::mem::replace(&mut self.all_dirty, true);
             let mut active = spiked;
             let mark = &mut self.mark;
             for &p in &active {
@@ -449,6 +477,9 @@ impl SpikingConv {
                     &mut self.x[r.clone()],
                     &mut self.fired[r],
                 );
+                if self.stamp[p] == 0 {
+                    self.dirty.push(p as u32);
+                }
                 for _ in self.stamp[p] + 1..now {
                     u.iter_mut().for_each(|v| *v *= tau);
                 }
@@ -456,10 +487,12 @@ impl SpikingConv {
                 run(u, o, x, fired);
                 collect(p, o, &mut self.spiked);
             }
+            self.all_dirty = was_dirty;
             up.sort_unstable();
             down.sort_unstable();
             return Ok(Spikes { pos: up, neg: down });
         }
+        self.all_dirty = true;
         self.ops += self.conv.scatter_signed(pos, neg, &mut self.x)?;
         // Every neuron: first the decays of pixels skipped by sparse steps.
         for (p, st) in self.stamp.iter_mut().enumerate() {

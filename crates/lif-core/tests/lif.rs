@@ -181,8 +181,11 @@ proptest! {
 /// Runs an event-driven layer and the dense dynamics side by side over `steps` random
 /// binary inputs of `density` (every fourth step 0.2 with `bursts`), weights scaled by
 /// `gain`; spikes and membranes must be equal bit for bit at every step. Signed neurons
-/// get input spikes of both signs (`step_signed`). Returns the spikes seen (for signed
-/// neurons, the negative ones: they must occur).
+/// get input spikes of both signs (`step_signed`). With `used` 1, 2 or 3 the layer first
+/// runs and is reset (after sparse steps only, after a step stopped by a bad spike index,
+/// after a dense step), so the comparison also checks that `reset` brings every state
+/// back to rest. Returns the spikes seen (for signed neurons, the negative ones: they
+/// must occur).
 fn event_driven_against_dense(
     stride: usize,
     lif: Lif,
@@ -190,6 +193,7 @@ fn event_driven_against_dense(
     bursts: bool,
     gain: f32,
     steps: usize,
+    used: usize,
 ) -> usize {
     let s = ConvShape {
         c_in: 2,
@@ -205,6 +209,22 @@ fn event_driven_against_dense(
     let mut layer = SpikingConv::new(SparseConv::new(s, &wts).unwrap(), lif);
     let n = 8 * s.h_out() * s.w_out();
     let signed = lif.reset == Reset::Signed;
+    let mut some = |d: f32| -> Vec<u32> {
+        let x = (0..2 * 32 * 32).map(|_| ((lcg(&mut sd) + 1.0) / 2.0 < d) as u8 as f32);
+        active(&x.collect::<Vec<_>>())
+    };
+    match used {
+        0 => {}
+        1 => (0..5).for_each(|_| drop(layer.step_signed(&some(0.006), &[]).unwrap())),
+        2 => {
+            layer.step_signed(&some(0.006), &[]).unwrap();
+            let mut bad = some(0.006);
+            bad.push(2 * 32 * 32);
+            assert!(layer.step_signed(&bad, &[]).is_err());
+        }
+        _ => drop(layer.step_signed(&some(0.3), &[]).unwrap()),
+    }
+    layer.reset();
     let (mut u, mut o, mut fired) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
     let mut total_spikes = 0;
     for step in 0..steps {
@@ -279,7 +299,7 @@ fn event_driven_layer_matches_dense_dynamics_over_time() {
             tau,
             ..Lif::default()
         };
-        let spikes = event_driven_against_dense(stride, lif, 0.2, false, 0.8, 12);
+        let spikes = event_driven_against_dense(stride, lif, 0.2, false, 0.8, 12, 0);
         assert!(spikes > 50, "the test needs spikes: {spikes}");
     }
 }
@@ -291,7 +311,8 @@ fn event_driven_layer_is_exact_on_sparse_input_and_strong_weights() {
     // steps left pending) leaves most pixels without input for several steps, strong weights make the
     // paper's reset fire again without input (u > V_th / (τ e^{-1/τ})), and τ goes to 1
     // and beyond: the membranes stay those of the dense dynamics bit for bit.
-    // Signed neurons, with and without a cap on their count, too.
+    // Signed neurons, with and without a cap on their count, too. Layers used and reset
+    // give the same.
     for tau in [0.5, 0.9, 1.0, 1.2] {
         for (reset, max_spikes) in [
             (Reset::Paper, None),
@@ -306,8 +327,10 @@ fn event_driven_layer_is_exact_on_sparse_input_and_strong_weights() {
                 max_spikes,
                 ..Lif::default()
             };
-            let spikes = event_driven_against_dense(1, lif, 0.006, true, 30.0, 30);
-            assert!(spikes > 20, "the test needs spikes: {spikes} {lif:?}");
+            for used in 0..4 {
+                let spikes = event_driven_against_dense(1, lif, 0.006, true, 30.0, 30, used);
+                assert!(spikes > 20, "the test needs spikes: {spikes} {lif:?}");
+            }
         }
     }
 }
