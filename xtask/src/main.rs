@@ -37,6 +37,9 @@ enum Cmd {
     },
     /// Train the shipped default network (configs/default.toml) into weights/default.*.
     TrainDefault,
+    /// Train the 4-level spike-count twin (configs/twin-count-levels.toml) and ship it
+    /// converted to signed spiking neurons with the event gate 4:15 as weights/converted.*.
+    TrainConverted,
     /// The SNN paper's Table 1 (and Table 2) on MVSEC if fetched, else on the simulator.
     ReproduceTable1 {
         /// A few minutes instead of the full budget.
@@ -127,6 +130,7 @@ fn main() -> Result<()> {
             Ok(())
         }
         Cmd::TrainDefault => repro::train_default(&repo_root()),
+        Cmd::TrainConverted => repro::train_converted(&repo_root()),
         Cmd::Regress { bless } => regress::run(&repo_root(), bless),
         Cmd::ReproduceTable1 {
             quick,

@@ -1,5 +1,5 @@
 //! `cargo xtask regress`: fixed-seed quick runs of simulation, slicing, a short training
-//! and an evaluation of the shipped weights, compared against `tests/baselines/
+//! and an evaluation of the shipped weights (both networks), compared against `tests/baselines/
 //! regress.json` with the tolerances stated there; fails on a regression. `--bless`
 //! rewrites the baselines (deliberately, in a commit that says why).
 
@@ -102,6 +102,38 @@ pub fn measure(root: &Path) -> Result<BTreeMap<String, Baseline>> {
         r.energy.map_or(f64::NAN, |e| e.spike_activity),
         0.05,
         "spike activity",
+    );
+    // The shipped converted network: the committed twin configuration, converted as
+    // `cargo xtask train-converted` does, and its accuracy on one slice per frame.
+    let conv =
+        Trainer::resume(&root.join("weights/converted")).context("loading weights/converted")?;
+    let twin = Trainer::new(crate::repro::converted_twin_config(root)?)?;
+    if conv.config != crate::repro::convert(&twin)?.config {
+        bail!(
+            "weights/converted.* are not {} converted as `cargo xtask train-converted` does: run it",
+            crate::repro::CONVERTED_TWIN
+        );
+    }
+    let per_frame = Sequence::from_recording("regress", &rec, conv.config.data)?;
+    let r = eval::evaluate(
+        &conv.net,
+        &per_frame,
+        Engine::EventDriven,
+        &protocol,
+        None,
+        false,
+    )?;
+    put(
+        "eval.converted_aee",
+        r.metrics.map_or(f64::NAN, |a| a.aee),
+        0.03,
+        "AEE of the shipped converted network on that sequence, one slice per frame",
+    );
+    put(
+        "eval.converted_activity",
+        r.energy.map_or(f64::NAN, |e| e.spike_activity),
+        0.05,
+        "spike activity of the shipped converted network",
     );
     // A short fixed-seed training of a tiny network.
     let mut cfg: TrainConfig = committed.clone();

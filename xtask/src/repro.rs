@@ -50,9 +50,53 @@ pub fn commit(root: &Path) -> String {
 
 /// The committed default training configuration.
 pub fn default_config(root: &Path) -> Result<TrainConfig> {
-    let p = root.join("configs/default.toml");
+    config(root, "configs/default.toml")
+}
+
+/// A committed training configuration, by its path in the repository.
+fn config(root: &Path, path: &str) -> Result<TrainConfig> {
+    let p = root.join(path);
     let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
     toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))
+}
+
+/// The twin behind the shipped converted network: the 4-level spike-count twin.
+pub const CONVERTED_TWIN: &str = "configs/twin-count-levels.toml";
+
+/// The committed configuration of the twin behind `weights/converted.*`.
+pub fn converted_twin_config(root: &Path) -> Result<TrainConfig> {
+    config(root, CONVERTED_TWIN)
+}
+
+/// The twin as the shipped converted SNN: signed neurons, 34 empty steps after each
+/// slice (the twin's cap on its spikes, so every neuron can fire them all), and the
+/// event gate 4:15, the one the validation worlds picked (docs/reproduction.md, "Falling
+/// back to zero flow where events are few").
+pub fn convert(twin: &Trainer) -> Result<Trainer> {
+    let gate = flow_net::config::EventGate {
+        radius: 4,
+        events: 15.0,
+    };
+    let mut t = twin.to_integrate_and_fire(34, true)?;
+    t.config.net.event_gate = Some(gate);
+    t.net.config.event_gate = Some(gate);
+    t.config.net.validate()?;
+    Ok(t)
+}
+
+/// `cargo xtask train-converted`: trains the twin of [`CONVERTED_TWIN`] (or loads its
+/// finished run), converts it with [`convert`] and writes `weights/converted.*`.
+pub fn train_converted(root: &Path) -> Result<()> {
+    let m = Manifest::repository()?;
+    let cfg = converted_twin_config(root)?;
+    let run = root.join("runs/count-levels");
+    train_or_load(&cfg, &run, &m.data_dir(None), &m)?;
+    let stem = checkpoint_stem(&run);
+    let twin = Trainer::resume(&stem).with_context(|| format!("loading {}", stem.display()))?;
+    let out = root.join("weights/converted");
+    convert(&twin)?.save(&out)?;
+    println!("wrote {}.*", out.display());
+    Ok(())
 }
 
 /// Trains `cfg` into `dir`, or loads the finished checkpoint there when its

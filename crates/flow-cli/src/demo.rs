@@ -1,14 +1,17 @@
 //! `spikeflow demo`, the README's main job: simulate a short test sequence, slice it
 //! adaptively, predict flow with the shipped weights (compiled into the binary) by
 //! event-driven inference, evaluate against the simulator's exact ground truth beside zero
-//! flow and a classical baseline, and write a report with pictures. `--train` trains a
-//! network for a short budget instead of loading the shipped one.
+//! flow and a classical baseline, and write a report with pictures. Beside it, the
+//! shipped converted network (`weights/converted.*`, `cargo xtask train-converted`: the
+//! spike-count twin in signed spiking neurons, one slice per frame, the event gate) on
+//! the same events. `--train` trains a network for a short budget instead of loading the
+//! shipped STBP one.
 
 use anyhow::{Context, Result};
 use dvs_events::{Recording, Resolution, png, repr};
 use flow_eval::colour::{error_to_gray, flow_to_rgb};
 use flow_net::baseline::{HpfLk, LkConfig};
-use flow_net::data::{DataConfig, Sequence};
+use flow_net::data::Sequence;
 use flow_net::eval::{self, Engine};
 use flow_net::train::{TrainConfig, Trainer};
 use ndarray::Array2;
@@ -19,6 +22,29 @@ const WEIGHTS: &[u8] = include_bytes!("../../../weights/default.safetensors");
 const OPTIM: &[u8] = include_bytes!("../../../weights/default.optim.safetensors");
 const CONFIG: &[u8] = include_bytes!("../../../weights/default.toml");
 const TRAIN_CONFIG: &str = include_str!("../../../configs/default.toml");
+const CONVERTED: [(&str, &[u8]); 3] = [
+    (
+        "converted.safetensors",
+        include_bytes!("../../../weights/converted.safetensors"),
+    ),
+    (
+        "converted.optim.safetensors",
+        include_bytes!("../../../weights/converted.optim.safetensors"),
+    ),
+    (
+        "converted.toml",
+        include_bytes!("../../../weights/converted.toml"),
+    ),
+];
+
+/// Writes embedded checkpoint files into `dir` and loads the checkpoint `stem` from them.
+fn unpack(dir: &Path, files: &[(&str, &[u8])], stem: &str) -> Result<Trainer> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    for (name, bytes) in files {
+        dvs_events::write_file(&dir.join(name), |w| std::io::Write::write_all(w, bytes))?;
+    }
+    Trainer::resume(&dir.join(stem)).with_context(|| format!("loading the shipped {stem} weights"))
+}
 
 fn simulate(preset: &str, size: u16, seed: u64, secs: f64, name: &str) -> Result<Recording> {
     let bar = indicatif::ProgressBar::new(1000);
@@ -73,33 +99,53 @@ pub fn run(out: &Path, seed: u64, train: bool) -> Result<()> {
         );
         (t.net, cfg)
     } else {
-        std::fs::create_dir_all(&wdir)?;
-        for (name, bytes) in [
+        let files = [
             ("default.safetensors", WEIGHTS),
             ("default.optim.safetensors", OPTIM),
             ("default.toml", CONFIG),
-        ] {
-            dvs_events::write_file(&wdir.join(name), |w| std::io::Write::write_all(w, bytes))?;
-        }
-        let t = Trainer::resume(&wdir.join("default")).context("loading the shipped weights")?;
+        ];
+        let t = unpack(&wdir, &files, "default")?;
         println!(
             "      shipped weights ({} epochs, `cargo xtask train-default`), {:?} network, widths {:?}",
             t.epoch, t.net.config.kind, t.net.config.widths
         );
         (t.net, t.config)
     };
+    let conv = unpack(&wdir, &CONVERTED, "converted")?;
+    println!(
+        "      beside it, the converted network ({} epochs of its twin, {}, signed neurons, event gate {})",
+        conv.epoch,
+        conv.config.data.slicing.name(),
+        conv.net
+            .config
+            .event_gate
+            .map_or("none".into(), |g| format!("{}:{}", g.radius, g.events))
+    );
 
     println!("[3/6] slicing ({})", cfg.data.slicing.name());
-    let seq = Sequence::from_recording("demo", &rec, DataConfig { ..cfg.data })?;
+    let seq = Sequence::from_recording("demo, adaptive slices", &rec, cfg.data)?;
     let (per, most, ms) = seq.slice_stats();
     println!(
         "      {} frame pairs, {per:.1} slices each (at most {most}), mean slice {ms:.2} ms",
         seq.samples.len()
     );
+    let conv_seq = Sequence::from_recording(
+        &format!("demo, {} slices", conv.config.data.slicing.name()),
+        &rec,
+        conv.config.data,
+    )?;
 
     println!("[4/6] event-driven inference and evaluation against the ground truth");
     let protocol = eval::protocol_for("synthetic", "demo", 1);
     let report = eval::evaluate(&net, &seq, Engine::EventDriven, &protocol, None, true)?;
+    let conv_report = eval::evaluate(
+        &conv.net,
+        &conv_seq,
+        Engine::EventDriven,
+        &protocol,
+        None,
+        true,
+    )?;
     let mut lk = HpfLk::new(&seq, LkConfig::default());
     let lk_scores = eval::score(&seq, &protocol, &eval::chosen(&seq, None), false, |s| {
         lk.predict(&seq, s)
@@ -137,6 +183,19 @@ pub fn run(out: &Path, seed: u64, train: bool) -> Result<()> {
         h as u32,
         &flow_to_rgb(&pu, &pv, max),
     )?;
+    // The converted network's flow for the same frame pair.
+    let conv_sample = conv_seq
+        .samples
+        .iter()
+        .find(|c| c.frame == s.frame)
+        .context("the pictured frame pair is missing from the per-frame slicing")?;
+    let f = eval::Predictor::new(&conv.net, Engine::EventDriven, h, w)?.sample(conv_sample)?;
+    png::save_rgb(
+        &out.join("flow-converted.png"),
+        w as u32,
+        h as u32,
+        &flow_to_rgb(&plane(&f, 0, h, w)?, &plane(&f, 1, h, w)?, max),
+    )?;
     let gz = |a: &Array2<f32>| a.mapv(|x| if x.is_finite() { x } else { 0.0 });
     png::save_rgb(
         &out.join("flow-ground-truth.png"),
@@ -167,33 +226,45 @@ pub fn run(out: &Path, seed: u64, train: bool) -> Result<()> {
     };
     let mut md = format!(
         "# spikeflow demo\n\nA 1.5 s simulated indoor-flying sequence (128 x 128, seed {seed}), {} events, {} frame pairs; \
-         {} slicing: {per:.1} slices per frame pair, mean slice {ms:.2} ms. Network: {}. Wall time {:.1} s.\n\n\
+         {} slicing: {per:.1} slices per frame pair, mean slice {ms:.2} ms. SNN: {}. Wall time {:.1} s.\n\n\
          ## Flow against the exact ground truth (dt = 1 frame, pixels with events)\n\n| method | AEE | outliers % | 1-px accuracy % |\n|---|---|---|---|\n\
-         | zero flow | {} |\n| HPF + Lucas-Kanade | {} |\n| SNN (event-driven) | {} |\n\n\
-         Photometric error (mean Charbonnier of I0 - warped I1): predicted {:.4}, zero flow {:.4}; at the event pixels only (the flow kept there, zero elsewhere) {:.4}, zero flow {:.4}.\n\n\
-         Inference: {:.2} ms per slice of {:.2} ms on one core ({} slices).\n\n## Energy (SNN paper Table 2)\n\n{}\n\
+         | zero flow | {} |\n| HPF + Lucas-Kanade | {} |\n| SNN (event-driven) | {} |\n\
+         | converted SNN (event-driven, {}) | {} |\n\n\
+         The converted SNN is `weights/converted.*` (`cargo xtask train-converted`): the spike-count twin of \
+         `configs/twin-count-levels.toml` in signed spiking neurons on one slice per frame interval, {:.0} steps per slice, \
+         its flow drawn to zero where events are few (the event gate, not in the paper).\n\n\
+         Photometric error (mean Charbonnier of I0 - warped I1): predicted {:.4}, zero flow {:.4}; at the event pixels only (the flow kept there, zero elsewhere) {:.4}, zero flow {:.4}. \
+         Converted SNN: {:.4}; at the event pixels {:.4}.\n\n\
+         Inference: {:.2} ms per slice of {:.2} ms on one core ({} slices); converted SNN {:.2} ms per slice of {:.2} ms.\n\n## Energy (SNN paper Table 2)\n\n{}\n\
          Pictures: `events.png` (ON red, OFF blue, frame pair {k}), `aps.png`, `slice-*.png` (its first slices), \
-         `flow-predicted.png` and `flow-ground-truth.png` (same colour scale), `error.png` (end-point error).\n",
+         `flow-predicted.png`, `flow-converted.png` and `flow-ground-truth.png` (same colour scale), `error.png` (end-point error of the SNN).\n",
         rec.events.len(),
         seq.samples.len(),
         seq.config.slicing.name(),
         if train {
             "trained here for 3 x 8 batches (--train)"
         } else {
-            "the shipped weights (weights/default.*)"
+            "the shipped weights, trained by STBP (weights/default.*)"
         },
         t0.elapsed().as_secs_f64(),
         fmt(report.zero_flow),
         fmt(lk_scores.metrics),
         fmt(report.metrics),
+        conv_report.slicing,
+        fmt(conv_report.metrics),
+        conv_report.mean_steps,
         report.photometric,
         report.photometric_zero,
         report.photometric_events,
         report.photometric_events_zero,
+        conv_report.photometric,
+        conv_report.photometric_events,
         report.ms_per_slice,
         report.mean_slice_ms,
         report.slices,
-        eval::table2_markdown(std::slice::from_ref(&report)),
+        conv_report.ms_per_slice,
+        conv_report.mean_slice_ms,
+        eval::table2_markdown(&[report.clone(), conv_report.clone()]),
     );
     md = md.replace("\n\n\n", "\n\n");
     let p = out.join("report.md");

@@ -82,21 +82,38 @@ fn demo_runs_and_writes_its_report_and_pictures() {
         "| zero flow |",
         "| HPF + Lucas-Kanade |",
         "| SNN (event-driven) |",
+        "| converted SNN (event-driven, per-frame) |",
+        "| demo, adaptive slices |",
+        "| demo, per-frame slices |",
         "spike activity",
     ] {
         assert!(report.contains(row), "report lacks {row}");
     }
+    // The shipped converted network's AEE is at most half of zero flow's here, as on the
+    // indoor test suites.
+    let aee = |row: &str| -> f64 {
+        let line = report.lines().find(|l| l.starts_with(row)).unwrap();
+        line.split('|').nth(2).unwrap().trim().parse().unwrap()
+    };
+    let (zero, conv) = (aee("| zero flow |"), aee("| converted SNN"));
+    assert!(
+        conv <= 0.5 * zero,
+        "converted {conv} against zero flow {zero}"
+    );
     for f in [
         "events.png",
         "aps.png",
         "slice-0.png",
         "flow-predicted.png",
+        "flow-converted.png",
         "flow-ground-truth.png",
         "error.png",
     ] {
         assert_eq!(image_size(&dir.path().join(f)), (128, 128), "{f}");
     }
-    assert!(dir.path().join("weights/default.safetensors").is_file());
+    for f in ["default.safetensors", "converted.safetensors"] {
+        assert!(dir.path().join("weights").join(f).is_file(), "{f}");
+    }
 }
 
 #[test]
