@@ -89,10 +89,7 @@ pub fn convert(twin: &Trainer) -> Result<Trainer> {
 pub fn train_converted(root: &Path) -> Result<()> {
     let m = Manifest::repository()?;
     let cfg = converted_twin_config(root)?;
-    let run = root.join("runs/count-levels");
-    train_or_load(&cfg, &run, &m.data_dir(None), &m)?;
-    let stem = checkpoint_stem(&run);
-    let twin = Trainer::resume(&stem).with_context(|| format!("loading {}", stem.display()))?;
+    let twin = train_or_load(&cfg, &root.join("runs/count-levels"), &m.data_dir(None), &m)?;
     let out = root.join("weights/converted");
     convert(&twin)?.save(&out)?;
     println!("wrote {}.*", out.display());
@@ -100,20 +97,20 @@ pub fn train_converted(root: &Path) -> Result<()> {
 }
 
 /// Trains `cfg` into `dir`, or loads the finished checkpoint there when its
-/// configuration is the same.
+/// configuration is the same; returns the run.
 pub fn train_or_load(
     cfg: &TrainConfig,
     dir: &Path,
     data_dir: &Path,
     m: &Manifest,
-) -> Result<FlowNet> {
+) -> Result<Trainer> {
     let stem = checkpoint_stem(dir);
     if let Ok(t) = Trainer::resume(&stem)
         && t.config == *cfg
         && t.epoch >= cfg.epochs
     {
         println!("{}: finished checkpoint, not retrained", dir.display());
-        return Ok(t.net);
+        return Ok(t);
     }
     let load = |names: &[String]| -> Result<Vec<_>> {
         names
@@ -134,7 +131,7 @@ pub fn train_or_load(
         cfg.epochs,
         start.elapsed().as_secs_f64()
     );
-    Ok(t.net)
+    Ok(t)
 }
 
 /// `cargo xtask train-default`: trains the shipped weights from `configs/default.toml`
@@ -305,7 +302,7 @@ pub fn reproduce_table1(
         ),
     ] {
         let cfg = variant(&base, kind, Slicing::PerFrame, &budget);
-        let net = train_or_load(&cfg, &runs.join(run), &dir, &m)?;
+        let net = train_or_load(&cfg, &runs.join(run), &dir, &m)?.net;
         for r in eval_net(
             &net,
             Slicing::PerFrame,
@@ -326,7 +323,7 @@ pub fn reproduce_table1(
         None => {
             let c = variant(&base, Kind::Spiking, Slicing::Adaptive, &budget);
             (
-                train_or_load(&c, &runs.join("snn-adaptive"), &dir, &m)?,
+                train_or_load(&c, &runs.join("snn-adaptive"), &dir, &m)?.net,
                 "trained here".into(),
             )
         }
@@ -460,7 +457,7 @@ pub fn ablation_network(root: &Path, out: &Path, quick: bool) -> Result<PathBuf>
             "snn-per-frame"
         };
         let c = variant(&base, Kind::Spiking, slicing, &budget);
-        let net = train_or_load(&c, &out.join("runs").join(dir_name), &dir, &m)?;
+        let net = train_or_load(&c, &out.join("runs").join(dir_name), &dir, &m)?.net;
         for r in eval_net(&net, slicing, &base, &tests, &m, &dir, budget.max_eval)? {
             md += &format!(
                 "| {name} | {} | {} | {} | {:.4} / {:.4} | {} | {:.2} |\n",
