@@ -196,7 +196,7 @@ pub fn train(a: TrainArgs) -> Result<()> {
     let val = load(&m, &c.val, &dir, c.data)?;
     let net = &trainer.net;
     eprintln!(
-        "{:?} network, widths {:?}, {} weights, {:.3e} dense MACs per step at {}x{}; training {} epochs, batch {}, lr {}",
+        "{:?} network, widths {:?}, {} weights, {:.3e} dense MACs per step at {}x{}; training {} epochs, batch {}, lr {}, loss: {}",
         c.net.kind,
         c.net.widths,
         net.params.count(),
@@ -205,7 +205,12 @@ pub fn train(a: TrainArgs) -> Result<()> {
         c.net.height,
         c.epochs,
         c.batch,
-        c.lr
+        c.lr,
+        if c.supervised {
+            "L1 to the ground-truth flow (supervised)"
+        } else {
+            "photometric + smoothness (self-supervised)"
+        }
     );
     let t = Instant::now();
     trainer.train(&train, &val, &a.out, true)?;

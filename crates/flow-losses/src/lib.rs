@@ -13,6 +13,9 @@
 //!   same for v, averaged over the batch; a second-order form (Spike-FlowNet) as an option;
 //! - total (eq. 10): `L = L_photo + λ L_smooth`, λ = 0.5; optionally [`multiscale`], a
 //!   weighted sum over decoder scales with the frames mean-pooled to each;
+//! - [`ground_truth_l1`]: the mean L1 distance to a ground-truth flow, the supervised
+//!   loss of RAFT that the thesis's chapter 4 trains with, for worlds that have exact flow
+//!   (a reference for what a network can learn from the events, not the paper's loss);
 //! - [`compose`]: flows of consecutive slices between two gray frames composed so the
 //!   loss sees the flow over the frame interval: `f(x) = f_1(x) + f_2(x + f_1(x))`, each
 //!   later flow sampled where the earlier ones carried the pixel (section 3.1).
@@ -117,6 +120,18 @@ pub fn total(tape: &mut Tape, i0: Var, i1: Var, flow: Var, cfg: &LossConfig) -> 
         photometric,
         smoothness,
     })
+}
+
+/// The mean over valid entries of `|flow - gt|` (both `[N, 2, H, W]`; `valid` the same
+/// shape, 1 where the ground truth holds and 0 elsewhere): RAFT's L1 loss. Its gradient is
+/// `sign(flow - gt) / count` at valid entries. An all-invalid `valid` gives 0.
+pub fn ground_truth_l1(tape: &mut Tape, flow: Var, gt: Var, valid: Var) -> Result<Var> {
+    let count = tape.value(valid).data().iter().sum::<f32>().max(1.0);
+    let d = tape.sub(flow, gt)?;
+    let a = tape.abs(d);
+    let masked = tape.mul(a, valid)?;
+    let s = tape.sum(masked);
+    Ok(tape.scale(s, 1.0 / count))
 }
 
 /// Composes the flows of consecutive slices (each `[N, 2, H, W]`, in time order):

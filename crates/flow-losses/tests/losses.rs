@@ -193,3 +193,70 @@ fn multiscale_weights_each_scale() {
     let want = t.value(only_full).data()[0] + 0.5 * t.value(half_alone).data()[0];
     assert!((t.value(both).data()[0] - want).abs() < 1e-4 * want.abs().max(1.0));
 }
+
+#[test]
+fn ground_truth_l1_is_the_mean_distance_at_valid_entries_and_its_gradient_the_sign() {
+    let flow = flow_field(|x, y| (0.1 * x - 1.0, 0.05 * y + 0.3));
+    let gt = flow_field(|x, _| (0.2, -0.4 + 0.02 * x));
+    // Half the pixels invalid (their ground truth unknown).
+    let valid = flow_field(|x, _| {
+        if (x as usize).is_multiple_of(2) {
+            (1.0, 1.0)
+        } else {
+            (0.0, 0.0)
+        }
+    });
+    let mut want = 0.0f64;
+    let mut n = 0usize;
+    for i in 0..flow.len() {
+        if valid.data()[i] > 0.0 {
+            want += (flow.data()[i] - gt.data()[i]).abs() as f64;
+            n += 1;
+        }
+    }
+    want /= n as f64;
+    let eval = |f: &Tensor| -> f64 {
+        let mut t = Tape::no_grad();
+        let (fv, g, m) = (
+            t.leaf(f.clone(), false),
+            constant(&mut t, gt.clone()),
+            constant(&mut t, valid.clone()),
+        );
+        let l = ground_truth_l1(&mut t, fv, g, m).unwrap();
+        t.value(l).data()[0] as f64
+    };
+    assert!(
+        (eval(&flow) - want).abs() < 1e-5 * want,
+        "{} vs {want}",
+        eval(&flow)
+    );
+    // Zero at the ground truth itself, whatever the invalid entries hold.
+    assert!(eval(&gt).abs() < 1e-7);
+    let mut t = Tape::new();
+    let fv = t.leaf(flow.clone(), true);
+    let (g, m) = (
+        constant(&mut t, gt.clone()),
+        constant(&mut t, valid.clone()),
+    );
+    let l = ground_truth_l1(&mut t, fv, g, m).unwrap();
+    let grads = t.backward(l).unwrap();
+    let grad = grads.get(fv).unwrap();
+    let eps = 1e-2f32;
+    for i in (0..flow.len()).step_by(13) {
+        if (flow.data()[i] - gt.data()[i]).abs() < 2.0 * eps {
+            continue; // a finite difference across the kink says nothing
+        }
+        let (mut p, mut q) = (flow.clone(), flow.clone());
+        p.data_mut()[i] += eps;
+        q.data_mut()[i] -= eps;
+        let fd = (eval(&p) - eval(&q)) / (2.0 * eps as f64);
+        let an = grad.data()[i] as f64;
+        assert!(
+            (fd - an).abs() <= 1e-2 * (1.0 / n as f64 + fd.abs()),
+            "flow[{i}]: finite difference {fd} vs backward {an}"
+        );
+        if valid.data()[i] == 0.0 {
+            assert_eq!(an, 0.0, "an invalid entry got a gradient");
+        }
+    }
+}

@@ -46,19 +46,11 @@ use stbp_autograd::{Adam, Tape, Tensor};
 
 /// The GT of `s` inside `v` as `[2, h, w]` (0 where it is undefined), or `None`.
 fn gt_in_view(seq: &Sequence, s: &Sample, v: View) -> Option<Vec<f32>> {
-    let (u, w) = flow_eval::gt::gt_for_window(&seq.gt, s.t0, s.t1)
-        .ok()?
-        .ok()?;
-    let plane = v.h * v.w;
-    let mut out = vec![0f32; 2 * plane];
-    for y in 0..v.h {
-        for x in 0..v.w {
-            for (c, f) in [&u, &w].into_iter().enumerate() {
-                let g = f[[v.y0 + y, v.x0 + x]];
-                out[c * plane + y * v.w + x] = if g.is_finite() { g } else { 0.0 };
-            }
-        }
-    }
+    let (u, w) = seq.ground_truth(s).ok()??;
+    let mut out = v.flow(&u, &w);
+    out.iter_mut()
+        .filter(|g| !g.is_finite())
+        .for_each(|g| *g = 0.0);
     Some(out)
 }
 
@@ -231,13 +223,8 @@ fn main() {
                 / f64::from(kept);
             let g = tape.leaf(Tensor::new(&[8, 2, h, w], gt).unwrap(), false);
             let mv = tape.leaf(Tensor::new(&[8, 2, h, w], mask).unwrap(), false);
-            let l1_of = |tape: &mut Tape, flow| {
-                let d = tape.sub(flow, g).unwrap();
-                let a = tape.abs(d);
-                let a = tape.mul(a, mv).unwrap();
-                let s = tape.sum(a);
-                tape.scale(s, 1.0 / kept)
-            };
+            let l1_of =
+                |tape: &mut Tape, flow| flow_losses::ground_truth_l1(tape, flow, g, mv).unwrap();
             let l1 = l1_of(&mut tape, out.flow);
             let value = tape.value(l1).data()[0];
             let mut total = l1;

@@ -136,6 +136,26 @@ pub struct Sequence {
 }
 
 impl Sequence {
+    /// The ground-truth displacement over sample `s`'s frame interval, `(u, v)` each
+    /// `height x width` (`flow_eval::gt::gt_for_window`); `None` when the ground truth
+    /// does not cover the interval (as the evaluation skips such a window), an error
+    /// naming the sequence when it has no ground truth at all.
+    pub fn ground_truth(&self, s: &Sample) -> Result<Option<(Array2<f32>, Array2<f32>)>> {
+        if self.gt.is_empty() {
+            return Err(Error::Data(format!(
+                "{}: no ground-truth flow (supervised training needs it)",
+                self.name
+            )));
+        }
+        match flow_eval::gt::gt_for_window(&self.gt, s.t0, s.t1) {
+            Ok(g) => Ok(g.ok()),
+            Err(e) => Err(Error::Data(format!(
+                "{}: frame {} [{}, {}] us: {e}",
+                self.name, s.frame, s.t0, s.t1
+            ))),
+        }
+    }
+
     /// Cuts `rec` into samples.
     pub fn from_recording(name: &str, rec: &Recording, cfg: DataConfig) -> Result<Self> {
         if cfg.bin_us <= 0 || cfg.max_steps == 0 || cfg.dt_frames == 0 {
@@ -427,6 +447,33 @@ impl View {
         }
         out
     }
+    /// A flow field `(u, v)` of the sequence (`seq_h x seq_w`) seen through the view, as
+    /// `[2, h, w]`: cropped, each flip negating its component, a transposition swapping
+    /// them, so the view's flow carries a view pixel where the sequence's flow carries
+    /// the sequence pixel it shows.
+    pub fn flow(&self, u: &Array2<f32>, v: &Array2<f32>) -> Vec<f32> {
+        let plane = self.h * self.w;
+        let mut out = vec![0f32; 2 * plane];
+        let (sx, sy) = (
+            if self.flip_x { -1.0 } else { 1.0 },
+            if self.flip_y { -1.0 } else { 1.0 },
+        );
+        for cy in 0..self.h {
+            for cx in 0..self.w {
+                let (y, x) = (self.y0 + cy, self.x0 + cx);
+                let (Some((vy, vx)), Some(&fu), Some(&fv)) =
+                    (self.map(y, x), u.get((y, x)), v.get((y, x)))
+                else {
+                    continue;
+                };
+                let (a, b) = (sx * fu, sy * fv);
+                let (a, b) = if self.transpose { (b, a) } else { (a, b) };
+                out[vy * self.w + vx] = a;
+                out[plane + vy * self.w + vx] = b;
+            }
+        }
+        out
+    }
     /// A slice's active cells in the view, as flat `[steps, 2, h, w]` indices, with
     /// `shift` empty steps in front.
     pub fn spikes(&self, s: &SliceSpikes, seq_h: usize, seq_w: usize, shift: usize) -> Vec<u32> {
@@ -632,6 +679,54 @@ pub fn sum_over_steps(data: &[f32], per: usize) -> Vec<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_view_carries_flow_as_it_carries_pixels() {
+        // An integer flow that varies with position: the sequence pixel p goes to p + f(p).
+        // Through any view, the view pixel of p must go by the view's flow to the view
+        // pixel of p + f(p), for every flip and transposition.
+        let (sh, sw) = (12, 14);
+        let u = Array2::from_shape_fn((sh, sw), |(y, x)| (x % 3) as f32 - 1.0 + (y / 6) as f32);
+        let v = Array2::from_shape_fn((sh, sw), |(y, x)| {
+            1.0 - (y % 2) as f32 * 2.0 + (x / 7) as f32
+        });
+        let mut checked = 0;
+        for bits in 0..8u8 {
+            let view = View {
+                y0: 2,
+                x0: 3,
+                h: 8,
+                w: 8,
+                flip_x: bits & 1 != 0,
+                flip_y: bits & 2 != 0,
+                transpose: bits & 4 != 0,
+                drop: None,
+            };
+            let f = view.flow(&u, &v);
+            assert_eq!(f.len(), 2 * 64);
+            for y in 0..sh {
+                for x in 0..sw {
+                    let (ty, tx) = (y as f32 + v[(y, x)], x as f32 + u[(y, x)]);
+                    let (Some((vy, vx)), Some(to)) = (
+                        view.map(y, x),
+                        (ty >= 0.0 && tx >= 0.0)
+                            .then(|| view.map(ty as usize, tx as usize))
+                            .flatten(),
+                    ) else {
+                        continue;
+                    };
+                    let (a, b) = (f[vy * 8 + vx], f[64 + vy * 8 + vx]);
+                    assert_eq!(
+                        (vx as f32 + a, vy as f32 + b),
+                        (to.1 as f32, to.0 as f32),
+                        "view {bits:03b}, pixel ({y}, {x})"
+                    );
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked > 8 * 30, "only {checked} pixels checked");
+    }
 
     #[test]
     fn step_binned_counts_are_the_temporal_channels_summed_over_steps() {

@@ -63,6 +63,15 @@ pub struct TrainConfig {
     /// push the network toward the paper's sparsity (0 = off, the paper's loss).
     #[serde(default)]
     pub activity: f32,
+    /// Train on the ground-truth flow instead of the paper's loss: the loss is the mean L1
+    /// distance of the composed flow to the ground truth over each sample's frame interval
+    /// at every pixel of the view ([`flow_losses::ground_truth_l1`], RAFT's loss, which the
+    /// thesis's chapter 4 trains with; side heads likewise), plus the activity regulariser.
+    /// Every training and validation world needs ground truth (the simulator's suites
+    /// have it). A reference for what the network can learn from the events given exact
+    /// targets, not the SNN paper's self-supervised method.
+    #[serde(default)]
+    pub supervised: bool,
     /// At most this many batches per epoch (all samples when absent).
     pub batches_per_epoch: Option<usize>,
     /// At most this many validation samples (per validation sequence for `val-aee`).
@@ -128,11 +137,20 @@ impl TrainConfig {
             event_dropout: 0.0,
             photometric_mean: false,
             activity: 0.0,
+            supervised: false,
             batches_per_epoch: None,
             val_samples: 64,
             threads: 2,
             select: Select::Last,
             init: None,
+        }
+    }
+    /// What a batch's loss is made of.
+    pub fn objective(&self) -> Objective {
+        Objective {
+            loss: self.loss(),
+            activity: self.activity,
+            supervised: self.supervised,
         }
     }
     pub fn loss(&self) -> LossConfig {
@@ -175,6 +193,27 @@ pub struct Trainer {
     pub log: Vec<EpochLog>,
     /// Time per op over the training steps of this process (not saved).
     pub profile: stbp_autograd::Profile,
+}
+
+/// What [`batch_loss`] minimises: eq. (10) with `loss` (or, `supervised`, the L1
+/// distance to the ground truth, eq. 10's terms still reported), plus `activity` times the
+/// spiking layers' mean firing rate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Objective {
+    pub loss: LossConfig,
+    pub activity: f32,
+    pub supervised: bool,
+}
+
+impl From<LossConfig> for Objective {
+    /// The paper's objective: eq. (10) alone.
+    fn from(loss: LossConfig) -> Self {
+        Objective {
+            loss,
+            activity: 0.0,
+            supervised: false,
+        }
+    }
 }
 
 /// Loss terms of one batch.
@@ -251,27 +290,69 @@ pub fn batch_flows(
     }))
 }
 
+/// The ground-truth flow of a batch's samples through their views, `[B, 2, h, w]`, and
+/// its validity (1 where finite; 0 over a sample whose interval the ground truth does not
+/// cover), on `tape`.
+fn batch_ground_truth(
+    tape: &mut Tape,
+    items: &[(&Sequence, &crate::data::Sample, View)],
+) -> Result<(Var, Var)> {
+    let mut gt = Vec::new();
+    let mut shape = [items.len(), 2, 0, 0];
+    for (seq, s, view) in items {
+        (shape[2], shape[3]) = (view.h, view.w);
+        match seq.ground_truth(s)? {
+            Some((u, v)) => gt.extend(view.flow(&u, &v)),
+            None => gt.extend(std::iter::repeat_n(f32::NAN, 2 * view.h * view.w)),
+        }
+    }
+    let valid: Vec<f32> = gt
+        .iter()
+        .map(|g| f32::from(u8::from(g.is_finite())))
+        .collect();
+    gt.iter_mut()
+        .filter(|g| !g.is_finite())
+        .for_each(|g| *g = 0.0);
+    let g = tape.leaf(Tensor::new(&shape, gt)?, false);
+    let m = tape.leaf(Tensor::new(&shape, valid)?, false);
+    Ok((g, m))
+}
+
 /// Runs the network on a batch and builds its loss on `tape`; returns the loss terms
 /// and the composed flow `[B, 2, h, w]` (or `None` when no sample has a slice). With
 /// side heads the total also holds their losses times their weight (the reported
 /// photometric and smoothness terms stay the main head's); with `activity > 0`
-/// (spiking only), `activity` times the mean firing rate of the spiking layers.
+/// (spiking only), `activity` times the mean firing rate of the spiking layers. With
+/// `supervised`, the total is the L1 distance to the ground truth (side heads
+/// likewise), and the photometric and smoothness terms are reported beside it.
 pub fn batch_loss(
     net: &FlowNet,
     tape: &mut Tape,
     vars: &[Var],
     items: &[(&Sequence, &crate::data::Sample, View)],
-    loss: &LossConfig,
-    activity: f32,
+    objective: &Objective,
 ) -> Result<Option<(flow_losses::Loss, Var)>> {
-    let Some(out) = batch_flows(net, tape, vars, items, activity > 0.0)? else {
+    let Some(out) = batch_flows(net, tape, vars, items, objective.activity > 0.0)? else {
         return Ok(None);
     };
     let (a, c) = out.frames;
-    let mut terms = flow_losses::total(tape, a, c, out.flow, loss)?;
+    let loss = &objective.loss;
+    let gt = if objective.supervised {
+        Some(batch_ground_truth(tape, items)?)
+    } else {
+        None
+    };
+    let head = |tape: &mut Tape, f: Var| -> Result<flow_losses::Loss> {
+        let mut terms = flow_losses::total(tape, a, c, f, loss)?;
+        if let Some((g, m)) = gt {
+            terms.total = flow_losses::ground_truth_l1(tape, f, g, m)?;
+        }
+        Ok(terms)
+    };
+    let mut terms = head(tape, out.flow)?;
     let weight = net.config.side_heads.unwrap_or(0.0);
     for &f in &out.sides {
-        let side = flow_losses::total(tape, a, c, f, loss)?;
+        let side = head(tape, f)?;
         let weighted = tape.scale(side.total, weight);
         terms.total = tape.add(terms.total, weighted)?;
     }
@@ -280,7 +361,7 @@ pub fn batch_loss(
         for &r in rest {
             sum = tape.add(sum, r)?;
         }
-        let penalty = tape.scale(sum, activity / out.rates.len() as f32);
+        let penalty = tape.scale(sum, objective.activity / out.rates.len() as f32);
         terms.total = tape.add(terms.total, penalty)?;
     }
     Ok(Some((terms, out.flow)))
@@ -493,14 +574,8 @@ impl Trainer {
     ) -> Result<Option<BatchLoss>> {
         let mut tape = Tape::new().with_threads(self.config.threads).with_profile();
         let vars = self.net.params.bind(&mut tape);
-        let Some((l, _)) = batch_loss(
-            &self.net,
-            &mut tape,
-            &vars,
-            items,
-            &self.config.loss(),
-            self.config.activity,
-        )?
+        let Some((l, _)) =
+            batch_loss(&self.net, &mut tape, &vars, items, &self.config.objective())?
         else {
             return Ok(None);
         };
@@ -538,14 +613,11 @@ impl Trainer {
                 .collect();
             let mut tape = Tape::no_grad().with_threads(self.config.threads);
             let vars = self.net.params.bind(&mut tape);
-            if let Some((l, _)) = batch_loss(
-                &self.net,
-                &mut tape,
-                &vars,
-                &items,
-                &self.config.loss(),
-                0.0,
-            )? {
+            let objective = Objective {
+                activity: 0.0,
+                ..self.config.objective()
+            };
+            if let Some((l, _)) = batch_loss(&self.net, &mut tape, &vars, &items, &objective)? {
                 sum += value(&tape, l.total) * items.len() as f64;
                 n += items.len();
             }
@@ -597,6 +669,20 @@ impl Trainer {
         let idx = usable(train.iter());
         if idx.is_empty() {
             return Err(Error::Data("no training sample has events".into()));
+        }
+        if self.config.supervised {
+            let missing: Vec<&str> = train
+                .iter()
+                .chain(val.iter().map(|(s, _)| s))
+                .filter(|s| s.gt.is_empty())
+                .map(|s| s.name.as_str())
+                .collect();
+            if !missing.is_empty() {
+                return Err(Error::Config(format!(
+                    "supervised training needs ground-truth flow, which {} lack",
+                    missing.join(", ")
+                )));
+            }
         }
         if self.config.select == Select::ValAee && !val.iter().any(|(s, _)| !s.gt.is_empty()) {
             let names: Vec<&str> = val.iter().map(|(s, _)| s.name.as_str()).collect();

@@ -545,6 +545,90 @@ fn training_lowers_the_loss_on_a_fixed_batch() {
 }
 
 #[test]
+fn supervised_training_scores_the_ground_truth_through_each_view_and_lowers_it() {
+    let rec = recording(13, 0.25);
+    let seq = Sequence::from_recording("t", &rec, DataConfig::default()).unwrap();
+    let mut c = train_config();
+    c.net.kind = Kind::Analog;
+    c.lr = 3e-3;
+    c.supervised = true;
+    let mut t = Trainer::new(c).unwrap();
+    // Two samples, one seen flipped and transposed.
+    let view = View {
+        h: 32,
+        w: 32,
+        ..View::full(&seq)
+    };
+    let turned = View {
+        x0: 8,
+        flip_x: true,
+        transpose: true,
+        ..view
+    };
+    let items: Vec<_> = seq
+        .samples
+        .iter()
+        .filter(|s| !s.slices.is_empty())
+        .take(2)
+        .zip([view, turned])
+        .map(|(s, v)| (&seq, s, v))
+        .collect();
+    // The loss is the mean |flow - gt| over the views' pixels, the ground truth carried
+    // through each view; the photometric term is still reported.
+    let objective = t.config.objective();
+    let l1 = |net: &FlowNet| {
+        let mut tape = stbp_autograd::Tape::no_grad();
+        let vars = net.params.bind(&mut tape);
+        let (l, f) = flow_net::train::batch_loss(net, &mut tape, &vars, &items, &objective)
+            .unwrap()
+            .unwrap();
+        let flow = tape.value(f).data().to_vec();
+        let mut want = 0.0f64;
+        for (b, (sq, s, v)) in items.iter().enumerate() {
+            let (u, w) = sq.ground_truth(s).unwrap().unwrap();
+            let g = v.flow(&u, &w);
+            let p = &flow[b * g.len()..(b + 1) * g.len()];
+            want += p
+                .iter()
+                .zip(&g)
+                .map(|(a, b)| f64::from((a - b).abs()))
+                .sum::<f64>();
+        }
+        want /= flow.len() as f64;
+        let got = f64::from(tape.value(l.total).data()[0]);
+        assert!(
+            (got - want).abs() < 1e-4 * want,
+            "loss {got}, mean L1 {want}"
+        );
+        assert!(tape.value(l.photometric).data()[0] > 0.0);
+        got
+    };
+    let first = l1(&t.net);
+    let s0 = t.step(&items).unwrap().unwrap().total;
+    assert!((s0 - first).abs() < 1e-6 * first, "{s0} vs {first}");
+    for _ in 0..15 {
+        t.step(&items).unwrap();
+    }
+    let last = l1(&t.net);
+    assert!(
+        last < 0.9 * first,
+        "L1 to the ground truth {first} -> {last}"
+    );
+    // A world without ground truth is refused, and the error names it.
+    let mut bare = seq.clone();
+    bare.name = "no-gt".into();
+    bare.gt.clear();
+    let err = t
+        .train(&[bare], &[], tempfile::tempdir().unwrap().path(), false)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("no-gt") && err.contains("ground-truth"),
+        "{err}"
+    );
+}
+
+#[test]
 fn ground_truth_flow_explains_the_simulated_frames() {
     // The self-supervised signal and the GT agree on conventions: warping the second
     // frame by the GT flow brings it closer to the first than zero flow does.
@@ -657,7 +741,7 @@ fn a_sample_in_a_batch_gets_the_flow_it_gets_alone() {
             let mut tape = stbp_autograd::Tape::no_grad();
             let vars = net.params.bind(&mut tape);
             let loss = flow_losses::LossConfig::default();
-            let (_, f) = flow_net::train::batch_loss(&net, &mut tape, &vars, items, &loss, 0.0)
+            let (_, f) = flow_net::train::batch_loss(&net, &mut tape, &vars, items, &loss.into())
                 .unwrap()
                 .unwrap();
             tape.value(f).data().to_vec()
@@ -706,10 +790,14 @@ fn the_activity_regulariser_adds_the_mean_firing_rate_and_training_lowers_it() {
     let rate_and_gap = |net: &FlowNet| {
         let mut tape = stbp_autograd::Tape::no_grad();
         let vars = net.params.bind(&mut tape);
-        let (with, _) = flow_net::train::batch_loss(net, &mut tape, &vars, &items, &loss, 1.0)
+        let with_rate = flow_net::train::Objective {
+            activity: 1.0,
+            ..loss.into()
+        };
+        let (with, _) = flow_net::train::batch_loss(net, &mut tape, &vars, &items, &with_rate)
             .unwrap()
             .unwrap();
-        let (without, _) = flow_net::train::batch_loss(net, &mut tape, &vars, &items, &loss, 0.0)
+        let (without, _) = flow_net::train::batch_loss(net, &mut tape, &vars, &items, &loss.into())
             .unwrap()
             .unwrap();
         let (slots, _, _) = flow_net::data::batch(&items);
@@ -1004,7 +1092,7 @@ fn side_heads_add_their_losses_on_a_short_path_and_leave_inference_alone() {
     let total = |net: &FlowNet| {
         let mut tape = stbp_autograd::Tape::no_grad();
         let vars = net.params.bind(&mut tape);
-        let (l, _) = flow_net::train::batch_loss(net, &mut tape, &vars, &items, &loss, 0.0)
+        let (l, _) = flow_net::train::batch_loss(net, &mut tape, &vars, &items, &loss.into())
             .unwrap()
             .unwrap();
         f64::from(tape.value(l.total).data()[0])
