@@ -206,10 +206,12 @@ pub fn train(a: TrainArgs) -> Result<()> {
         c.epochs,
         c.batch,
         c.lr,
-        if c.supervised {
-            "L1 to the ground-truth flow (supervised)"
-        } else {
-            "photometric + smoothness (self-supervised)"
+        match c.supervision {
+            flow_net::train::Supervision::Off => "photometric + smoothness (self-supervised)",
+            flow_net::train::Supervision::AllPixels =>
+                "L1 to the ground-truth flow at every pixel (supervised)",
+            flow_net::train::Supervision::EventPixels =>
+                "L1 to the ground-truth flow at the event pixels (supervised)",
         }
     );
     let t = Instant::now();

@@ -63,15 +63,9 @@ pub struct TrainConfig {
     /// push the network toward the paper's sparsity (0 = off, the paper's loss).
     #[serde(default)]
     pub activity: f32,
-    /// Train on the ground-truth flow instead of the paper's loss: the loss is the mean L1
-    /// distance of the composed flow to the ground truth over each sample's frame interval
-    /// at every pixel of the view ([`flow_losses::ground_truth_l1`], RAFT's loss, which the
-    /// thesis's chapter 4 trains with; side heads likewise), plus the activity regulariser.
-    /// Every training and validation world needs ground truth (the simulator's suites
-    /// have it). A reference for what the network can learn from the events given exact
-    /// targets, not the SNN paper's self-supervised method.
+    /// Train on the ground-truth flow instead of the paper's loss (see [`Supervision`]).
     #[serde(default)]
-    pub supervised: bool,
+    pub supervision: Supervision,
     /// At most this many batches per epoch (all samples when absent).
     pub batches_per_epoch: Option<usize>,
     /// At most this many validation samples (per validation sequence for `val-aee`).
@@ -137,7 +131,7 @@ impl TrainConfig {
             event_dropout: 0.0,
             photometric_mean: false,
             activity: 0.0,
-            supervised: false,
+            supervision: Supervision::Off,
             batches_per_epoch: None,
             val_samples: 64,
             threads: 2,
@@ -150,7 +144,7 @@ impl TrainConfig {
         Objective {
             loss: self.loss(),
             activity: self.activity,
-            supervised: self.supervised,
+            supervision: self.supervision,
         }
     }
     pub fn loss(&self) -> LossConfig {
@@ -195,14 +189,34 @@ pub struct Trainer {
     pub profile: stbp_autograd::Profile,
 }
 
-/// What [`batch_loss`] minimises: eq. (10) with `loss` (or, `supervised`, the L1
-/// distance to the ground truth, eq. 10's terms still reported), plus `activity` times the
-/// spiking layers' mean firing rate.
+/// Training on the ground-truth flow: the loss is the mean L1 distance of the composed
+/// flow to the ground truth over each sample's frame interval
+/// ([`flow_losses::ground_truth_l1`], RAFT's loss, which the thesis's chapter 4 trains
+/// with; side heads likewise) in place of eq. (10), plus the activity regulariser. Every
+/// training and validation world needs ground truth (the simulator's suites have it). A
+/// reference for what the network can learn from the events given exact targets, not the
+/// SNN paper's self-supervised method.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Supervision {
+    /// The paper's self-supervised loss, eq. (10).
+    #[default]
+    Off,
+    /// The L1 over every pixel of the view.
+    AllPixels,
+    /// The L1 over the pixels with an event in the sample's slices (as seen by the
+    /// network, after any dropout), where the evaluation's AEE reads the flow.
+    EventPixels,
+}
+
+/// What [`batch_loss`] minimises: eq. (10) with `loss` (or, with `supervision`, the L1
+/// distance to the ground truth, eq. 10's terms still reported), plus `activity` times
+/// the spiking layers' mean firing rate.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Objective {
     pub loss: LossConfig,
     pub activity: f32,
-    pub supervised: bool,
+    pub supervision: Supervision,
 }
 
 impl From<LossConfig> for Objective {
@@ -211,7 +225,7 @@ impl From<LossConfig> for Objective {
         Objective {
             loss,
             activity: 0.0,
-            supervised: false,
+            supervision: Supervision::Off,
         }
     }
 }
@@ -291,24 +305,36 @@ pub fn batch_flows(
 }
 
 /// The ground-truth flow of a batch's samples through their views, `[B, 2, h, w]`, and
-/// its validity (1 where finite; 0 over a sample whose interval the ground truth does not
-/// cover), on `tape`.
+/// its validity (1 where finite, and with `at_events` where the sample has an event; 0
+/// over a sample whose interval the ground truth does not cover), on `tape`.
 fn batch_ground_truth(
     tape: &mut Tape,
     items: &[(&Sequence, &crate::data::Sample, View)],
+    at_events: bool,
 ) -> Result<(Var, Var)> {
     let mut gt = Vec::new();
+    let mut fired = Vec::new();
     let mut shape = [items.len(), 2, 0, 0];
     for (seq, s, view) in items {
         (shape[2], shape[3]) = (view.h, view.w);
+        let plane = view.h * view.w;
         match seq.ground_truth(s)? {
             Some((u, v)) => gt.extend(view.flow(&u, &v)),
-            None => gt.extend(std::iter::repeat_n(f32::NAN, 2 * view.h * view.w)),
+            None => gt.extend(std::iter::repeat_n(f32::NAN, 2 * plane)),
         }
+        let mut f = vec![!at_events; plane];
+        for c in s.slices.iter().filter(|_| at_events) {
+            for a in view.spikes(c, seq.height, seq.width, 0) {
+                f[a as usize % plane] = true;
+            }
+        }
+        fired.extend_from_slice(&f);
+        fired.extend_from_slice(&f);
     }
     let valid: Vec<f32> = gt
         .iter()
-        .map(|g| f32::from(u8::from(g.is_finite())))
+        .zip(&fired)
+        .map(|(g, &f)| f32::from(u8::from(g.is_finite() && f)))
         .collect();
     gt.iter_mut()
         .filter(|g| !g.is_finite())
@@ -323,7 +349,7 @@ fn batch_ground_truth(
 /// side heads the total also holds their losses times their weight (the reported
 /// photometric and smoothness terms stay the main head's); with `activity > 0`
 /// (spiking only), `activity` times the mean firing rate of the spiking layers. With
-/// `supervised`, the total is the L1 distance to the ground truth (side heads
+/// `supervision`, the total is the L1 distance to the ground truth (side heads
 /// likewise), and the photometric and smoothness terms are reported beside it.
 pub fn batch_loss(
     net: &FlowNet,
@@ -337,10 +363,10 @@ pub fn batch_loss(
     };
     let (a, c) = out.frames;
     let loss = &objective.loss;
-    let gt = if objective.supervised {
-        Some(batch_ground_truth(tape, items)?)
-    } else {
-        None
+    let gt = match objective.supervision {
+        Supervision::Off => None,
+        Supervision::AllPixels => Some(batch_ground_truth(tape, items, false)?),
+        Supervision::EventPixels => Some(batch_ground_truth(tape, items, true)?),
     };
     let head = |tape: &mut Tape, f: Var| -> Result<flow_losses::Loss> {
         let mut terms = flow_losses::total(tape, a, c, f, loss)?;
@@ -670,7 +696,7 @@ impl Trainer {
         if idx.is_empty() {
             return Err(Error::Data("no training sample has events".into()));
         }
-        if self.config.supervised {
+        if self.config.supervision != Supervision::Off {
             let missing: Vec<&str> = train
                 .iter()
                 .chain(val.iter().map(|(s, _)| s))

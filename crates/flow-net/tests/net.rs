@@ -5,7 +5,7 @@
 use dvs_events::{Recording, Resolution};
 use flow_net::data::{DataConfig, Sequence, Slicing, View};
 use flow_net::eval::{Engine, Predictor, protocol_for};
-use flow_net::train::{Select, TrainConfig, Trainer, best_stem};
+use flow_net::train::{Select, Supervision, TrainConfig, Trainer, best_stem};
 use flow_net::{FlowNet, Kind, NetConfig};
 use lif_core::Reset;
 
@@ -551,7 +551,7 @@ fn supervised_training_scores_the_ground_truth_through_each_view_and_lowers_it()
     let mut c = train_config();
     c.net.kind = Kind::Analog;
     c.lr = 3e-3;
-    c.supervised = true;
+    c.supervision = Supervision::AllPixels;
     let mut t = Trainer::new(c).unwrap();
     // Two samples, one seen flipped and transposed.
     let view = View {
@@ -575,26 +575,47 @@ fn supervised_training_scores_the_ground_truth_through_each_view_and_lowers_it()
         .collect();
     // The loss is the mean |flow - gt| over the views' pixels, the ground truth carried
     // through each view; the photometric term is still reported.
-    let objective = t.config.objective();
-    let l1 = |net: &FlowNet| {
+    // With `EventPixels`, over the pixels where the sample's slices have an event.
+    let base = t.config.objective();
+    let l1_of = |net: &FlowNet, supervision: Supervision| {
+        let objective = flow_net::train::Objective {
+            supervision,
+            ..base
+        };
         let mut tape = stbp_autograd::Tape::no_grad();
         let vars = net.params.bind(&mut tape);
         let (l, f) = flow_net::train::batch_loss(net, &mut tape, &vars, &items, &objective)
             .unwrap()
             .unwrap();
         let flow = tape.value(f).data().to_vec();
-        let mut want = 0.0f64;
+        let (mut want, mut n) = (0.0f64, 0usize);
         for (b, (sq, s, v)) in items.iter().enumerate() {
             let (u, w) = sq.ground_truth(s).unwrap().unwrap();
             let g = v.flow(&u, &w);
+            let plane = v.h * v.w;
+            let mut fired = vec![supervision == Supervision::AllPixels; plane];
+            for c in &s.slices {
+                for a in v.spikes(c, sq.height, sq.width, 0) {
+                    fired[a as usize % plane] = true;
+                }
+            }
             let p = &flow[b * g.len()..(b + 1) * g.len()];
-            want += p
-                .iter()
-                .zip(&g)
-                .map(|(a, b)| f64::from((a - b).abs()))
-                .sum::<f64>();
+            for (i, (a, b)) in p.iter().zip(&g).enumerate() {
+                if fired[i % plane] {
+                    want += f64::from((a - b).abs());
+                    n += 1;
+                }
+            }
         }
-        want /= flow.len() as f64;
+        assert!(n > 0 && n <= flow.len());
+        if supervision == Supervision::EventPixels {
+            assert!(
+                n < flow.len() / 2,
+                "{n} of {} entries at events",
+                flow.len()
+            );
+        }
+        want /= n as f64;
         let got = f64::from(tape.value(l.total).data()[0]);
         assert!(
             (got - want).abs() < 1e-4 * want,
@@ -603,6 +624,8 @@ fn supervised_training_scores_the_ground_truth_through_each_view_and_lowers_it()
         assert!(tape.value(l.photometric).data()[0] > 0.0);
         got
     };
+    let l1 = |net: &FlowNet| l1_of(net, Supervision::AllPixels);
+    l1_of(&t.net, Supervision::EventPixels);
     let first = l1(&t.net);
     let s0 = t.step(&items).unwrap().unwrap().total;
     assert!((s0 - first).abs() < 1e-6 * first, "{s0} vs {first}");
