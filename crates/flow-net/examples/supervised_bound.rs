@@ -201,16 +201,7 @@ fn main() {
             // With `mask=events`, the L1 counts only pixels where the sample has events, as
             // the evaluation's AEE does (MVSEC's event mask).
             let mask = if masked {
-                let plane = 2 * h * w;
-                let mut m = vec![0f32; 8 * plane];
-                for slot in flow_net::data::batch(&items).0 {
-                    for (i, _) in slot.spikes.iter().enumerate().filter(|x| *x.1 != 0.0) {
-                        let (bi, p) = ((i / plane) % 8, (i % plane) % (h * w));
-                        m[bi * plane + p] = 1.0;
-                        m[bi * plane + h * w + p] = 1.0;
-                    }
-                }
-                m
+                flow_net::train::event_pixel_mask(&items)
             } else {
                 vec![1f32; gt.len()]
             };

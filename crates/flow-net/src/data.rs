@@ -450,10 +450,10 @@ impl View {
     /// A flow field `(u, v)` of the sequence (`seq_h x seq_w`) seen through the view, as
     /// `[2, h, w]`: cropped, each flip negating its component, a transposition swapping
     /// them, so the view's flow carries a view pixel where the sequence's flow carries
-    /// the sequence pixel it shows.
+    /// the sequence pixel it shows; NaN where the field has no value (outside it).
     pub fn flow(&self, u: &Array2<f32>, v: &Array2<f32>) -> Vec<f32> {
         let plane = self.h * self.w;
-        let mut out = vec![0f32; 2 * plane];
+        let mut out = vec![f32::NAN; 2 * plane];
         let (sx, sy) = (
             if self.flip_x { -1.0 } else { 1.0 },
             if self.flip_y { -1.0 } else { 1.0 },

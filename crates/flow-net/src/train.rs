@@ -304,6 +304,25 @@ pub fn batch_flows(
     }))
 }
 
+/// 1 where a batch's sample has an event in its view (any slice, after any dropout),
+/// else 0, for both flow components: `[B, 2, h, w]` flat, the pixels the evaluation's AEE
+/// reads.
+pub fn event_pixel_mask(items: &[(&Sequence, &crate::data::Sample, View)]) -> Vec<f32> {
+    let mut mask = Vec::new();
+    for (seq, s, view) in items {
+        let plane = view.h * view.w;
+        let mut m = vec![0f32; 2 * plane];
+        for c in &s.slices {
+            for a in view.spikes(c, seq.height, seq.width, 0) {
+                let p = a as usize % plane;
+                (m[p], m[plane + p]) = (1.0, 1.0);
+            }
+        }
+        mask.extend(m);
+    }
+    mask
+}
+
 /// The ground-truth flow of a batch's samples through their views, `[B, 2, h, w]`, and
 /// its validity (1 where finite, and with `at_events` where the sample has an event; 0
 /// over a sample whose interval the ground truth does not cover), on `tape`.
@@ -313,29 +332,24 @@ fn batch_ground_truth(
     at_events: bool,
 ) -> Result<(Var, Var)> {
     let mut gt = Vec::new();
-    let mut fired = Vec::new();
     let mut shape = [items.len(), 2, 0, 0];
     for (seq, s, view) in items {
         (shape[2], shape[3]) = (view.h, view.w);
-        let plane = view.h * view.w;
         match seq.ground_truth(s)? {
             Some((u, v)) => gt.extend(view.flow(&u, &v)),
-            None => gt.extend(std::iter::repeat_n(f32::NAN, 2 * plane)),
+            None => gt.extend(std::iter::repeat_n(f32::NAN, 2 * view.h * view.w)),
         }
-        let mut f = vec![!at_events; plane];
-        for c in s.slices.iter().filter(|_| at_events) {
-            for a in view.spikes(c, seq.height, seq.width, 0) {
-                f[a as usize % plane] = true;
-            }
-        }
-        fired.extend_from_slice(&f);
-        fired.extend_from_slice(&f);
     }
-    let valid: Vec<f32> = gt
+    let mut valid: Vec<f32> = gt
         .iter()
-        .zip(&fired)
-        .map(|(g, &f)| f32::from(u8::from(g.is_finite() && f)))
+        .map(|g| f32::from(u8::from(g.is_finite())))
         .collect();
+    if at_events {
+        valid
+            .iter_mut()
+            .zip(event_pixel_mask(items))
+            .for_each(|(v, m)| *v *= m);
+    }
     gt.iter_mut()
         .filter(|g| !g.is_finite())
         .for_each(|g| *g = 0.0);
@@ -368,18 +382,23 @@ pub fn batch_loss(
         Supervision::AllPixels => Some(batch_ground_truth(tape, items, false)?),
         Supervision::EventPixels => Some(batch_ground_truth(tape, items, true)?),
     };
-    let head = |tape: &mut Tape, f: Var| -> Result<flow_losses::Loss> {
-        let mut terms = flow_losses::total(tape, a, c, f, loss)?;
-        if let Some((g, m)) = gt {
-            terms.total = flow_losses::ground_truth_l1(tape, f, g, m)?;
-        }
-        Ok(terms)
+    let l1 = |tape: &mut Tape, f: Var| {
+        gt.map(|(g, m)| flow_losses::ground_truth_l1(tape, f, g, m))
+            .transpose()
     };
-    let mut terms = head(tape, out.flow)?;
+    // The main head's eq. (10) terms are reported either way; a side head's are computed
+    // only when they are its loss.
+    let mut terms = flow_losses::total(tape, a, c, out.flow, loss)?;
+    if let Some(t) = l1(tape, out.flow)? {
+        terms.total = t;
+    }
     let weight = net.config.side_heads.unwrap_or(0.0);
     for &f in &out.sides {
-        let side = head(tape, f)?;
-        let weighted = tape.scale(side.total, weight);
+        let side = match l1(tape, f)? {
+            Some(t) => t,
+            None => flow_losses::total(tape, a, c, f, loss)?.total,
+        };
+        let weighted = tape.scale(side, weight);
         terms.total = tape.add(terms.total, weighted)?;
     }
     if let Some((&first, rest)) = out.rates.split_first() {
