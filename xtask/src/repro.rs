@@ -70,7 +70,7 @@ pub fn converted_twin_config(root: &Path) -> Result<TrainConfig> {
 
 /// The twin as the shipped converted SNN: signed neurons, 34 empty steps after each
 /// slice (the twin's cap on its spikes, so every neuron can fire them all), and the
-/// event gate 4:15, the one the validation worlds picked (docs/reproduction.md, "Falling
+/// event gate 4:15, the one the validation worlds picked (docs/experiments.md, "Falling
 /// back to zero flow where events are few").
 pub fn convert(twin: &Trainer) -> Result<Trainer> {
     let gate = flow_net::config::EventGate {

@@ -153,6 +153,68 @@ fn resolution_or_extent(
 }
 
 impl Recording {
+    /// The recording seen in a mirror, left and right swapped: each event's `x` becomes
+    /// `width - 1 - x`, every frame and flow field is flipped column-wise and the flow's
+    /// horizontal component changes sign; the IMU turns with it (a reflection of the
+    /// camera's x axis negates `accel[0]`, `gyro[1]` and `gyro[2]`). The scene it shows is
+    /// as physical as the original, so a network that reads motion from the events scores
+    /// about as well on it, and one that has learnt the prevailing motion of its training
+    /// worlds does not. An event outside the sensor is an error naming its index.
+    pub fn mirrored(&self) -> Result<Self> {
+        let w = self.resolution.width;
+        let mut events = self.events.clone();
+        for (i, x) in events.x.iter_mut().enumerate() {
+            *x = w
+                .checked_sub(1)
+                .and_then(|m| m.checked_sub(*x))
+                .ok_or_else(|| Error::OutOfBounds {
+                    path: self.path.clone(),
+                    at: crate::error::Location::Event(i as u64),
+                    x: i64::from(*x),
+                    y: i64::from(self.events.y[i]),
+                    width: w,
+                    height: self.resolution.height,
+                })?;
+        }
+        let flip = |a: &ndarray::Array2<f32>| a.slice(ndarray::s![.., ..;-1]).to_owned();
+        let frames = self
+            .frames
+            .iter()
+            .map(|f| Frame {
+                image: f.image.slice(ndarray::s![.., ..;-1]).to_owned(),
+                ..f.clone()
+            })
+            .collect();
+        let flow = self
+            .flow
+            .iter()
+            .map(|g| FlowField {
+                t0: g.t0,
+                t1: g.t1,
+                u: -flip(&g.u),
+                v: flip(&g.v),
+            })
+            .collect();
+        let imu = self
+            .imu
+            .iter()
+            .map(|m| ImuSample {
+                t: m.t,
+                accel: [-m.accel[0], m.accel[1], m.accel[2]],
+                gyro: [m.gyro[0], -m.gyro[1], -m.gyro[2]],
+            })
+            .collect();
+        Ok(Recording {
+            path: self.path.clone(),
+            format: self.format,
+            resolution: self.resolution,
+            events,
+            frames,
+            imu,
+            flow,
+        })
+    }
+
     /// Loads a recording with the default options (decreasing timestamps are an error).
     pub fn open(path: &Path) -> Result<Self> {
         Self::open_with(path, &OpenOptions::default())
@@ -380,4 +442,74 @@ pub fn inspect(path: &Path) -> Result<RecordingInfo> {
         Format::Mvsec => return Err(no_hdf5(path)),
     }
     Ok(info)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::array;
+
+    fn tiny() -> Recording {
+        let events = EventBuffer::from_arrays(
+            vec![10, 20, 30],
+            vec![0, 1, 2],
+            vec![0, 1, 1],
+            vec![true, false, true],
+        )
+        .unwrap();
+        Recording {
+            path: PathBuf::from("tiny"),
+            format: Format::Rpg,
+            resolution: Resolution {
+                width: 3,
+                height: 2,
+            },
+            events,
+            frames: vec![Frame {
+                t: 0,
+                exposure: None,
+                image: array![[1u8, 2, 3], [4, 5, 6]],
+            }],
+            imu: vec![ImuSample {
+                t: 5,
+                accel: [1.0, 2.0, 3.0],
+                gyro: [4.0, 5.0, 6.0],
+            }],
+            flow: vec![FlowField {
+                t0: 0,
+                t1: 40,
+                u: array![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]],
+                v: array![[0.5, 0.0, -0.5], [1.0, 0.0, -1.0]],
+            }],
+        }
+    }
+
+    #[test]
+    fn a_mirror_swaps_left_and_right_and_the_horizontal_motion() {
+        let r = tiny();
+        let m = r.mirrored().unwrap();
+        assert_eq!(m.events.x, vec![2, 1, 0]);
+        assert_eq!(
+            (m.events.t.clone(), m.events.y.clone()),
+            (r.events.t.clone(), r.events.y.clone())
+        );
+        assert_eq!(m.frames[0].image, array![[3u8, 2, 1], [6, 5, 4]]);
+        assert_eq!(m.flow[0].u, array![[-3.0, -2.0, -1.0], [-6.0, -5.0, -4.0]]);
+        assert_eq!(m.flow[0].v, array![[-0.5, 0.0, 0.5], [-1.0, 0.0, 1.0]]);
+        assert_eq!(m.imu[0].accel, [-1.0, 2.0, 3.0]);
+        assert_eq!(m.imu[0].gyro, [4.0, -5.0, -6.0]);
+        let back = m.mirrored().unwrap();
+        assert_eq!(back.events, r.events);
+        assert_eq!(back.frames, r.frames);
+        assert_eq!(back.flow, r.flow);
+        assert_eq!(back.imu, r.imu);
+    }
+
+    #[test]
+    fn an_event_outside_the_sensor_is_an_error_that_names_it() {
+        let mut r = tiny();
+        r.events.x[1] = 3;
+        let e = r.mirrored().unwrap_err().to_string();
+        assert!(e.contains("event 1") && e.contains("(3, 1)"), "{e}");
+    }
 }

@@ -116,11 +116,23 @@ pub fn load(
     dir: &Path,
     data: DataConfig,
 ) -> Result<Vec<(Sequence, flow_eval::protocol::EvalConfig)>> {
+    load_seen(m, names, dir, data, false)
+}
+
+/// [`load`], each dataset seen in a mirror when `mirrored` ([`datasets::sequence_seen`]).
+pub fn load_seen(
+    m: &Manifest,
+    names: &[String],
+    dir: &Path,
+    data: DataConfig,
+    mirrored: bool,
+) -> Result<Vec<(Sequence, flow_eval::protocol::EvalConfig)>> {
     names
         .iter()
         .map(|n| {
             let t = Instant::now();
-            let s = datasets::sequence(m, n, dir, data).with_context(|| format!("loading {n}"))?;
+            let s = datasets::sequence_seen(m, n, dir, data, mirrored)
+                .with_context(|| format!("loading {n}"))?;
             let (per, most, ms) = s.0.slice_stats();
             eprintln!(
                 "{n}: {} samples of {}x{}, {per:.1} slices per sample (at most {most}), mean slice {ms:.2} ms, loaded in {:.1} s",
@@ -266,6 +278,11 @@ pub struct EvalArgs {
     /// within RADIUS (`NetConfig::event_gate`), or `none`.
     #[arg(long, value_parser = parse_gate)]
     event_gate: Option<GateArg>,
+    /// Evaluate each dataset seen in a mirror (left and right swapped, the horizontal
+    /// flow negated): a network that reads motion from the events scores about as well
+    /// there; one that learnt its training worlds' prevailing motion does not.
+    #[arg(long)]
+    mirror: bool,
 }
 
 /// The event gate `--event-gate` asks for (`None`: no gate).
@@ -314,7 +331,7 @@ pub fn evaluate(a: &EvalArgs) -> Result<Vec<SeqReport>> {
     }
     let engine = engine_for(a.engine, &net);
     let mut out = Vec::new();
-    for (seq, protocol) in load(&m, &a.data, &dir, data)? {
+    for (seq, protocol) in load_seen(&m, &a.data, &dir, data, a.mirror)? {
         out.push(eval::evaluate(
             &net,
             &seq,

@@ -163,14 +163,34 @@ pub fn sequence(
     m: &Manifest,
     name: &str,
     dir: &Path,
+    data: crate::data::DataConfig,
+) -> Result<(crate::data::Sequence, flow_eval::protocol::EvalConfig)> {
+    sequence_seen(m, name, dir, data, false)
+}
+
+/// [`sequence`], or with `mirrored` the dataset seen in a mirror
+/// ([`Recording::mirrored`]: left and right swapped, the horizontal flow negated), named
+/// `NAME (mirrored)`: a check that a network reads motion from the events rather than
+/// predicting its training worlds' prevailing motion, which scores well on a suite that
+/// moves mostly one way and badly on its mirror image.
+pub fn sequence_seen(
+    m: &Manifest,
+    name: &str,
+    dir: &Path,
     mut data: crate::data::DataConfig,
+    mirrored: bool,
 ) -> Result<(crate::data::Sequence, flow_eval::protocol::EvalConfig)> {
     let d = m.get(name)?;
     if d.kind == "mvsec" && data.crop.is_none() {
         data.crop = Some(crate::data::Crop::MVSEC);
     }
-    let rec = open(m, name, dir)?;
-    let seq = crate::data::Sequence::from_recording(name, &rec, data)?;
+    let mut rec = open(m, name, dir)?;
+    let mut label = name.to_string();
+    if mirrored {
+        rec = rec.mirrored()?;
+        label.push_str(" (mirrored)");
+    }
+    let seq = crate::data::Sequence::from_recording(&label, &rec, data)?;
     Ok((
         seq,
         crate::eval::protocol_for(&d.kind, name, data.dt_frames),
