@@ -155,8 +155,8 @@ fn resolution_or_extent(
 impl Recording {
     /// The recording seen in a mirror, left and right swapped: each event's `x` becomes
     /// `width - 1 - x`, every frame and flow field is flipped column-wise and the flow's
-    /// horizontal component changes sign; the IMU turns with it (a reflection of the
-    /// camera's x axis negates `accel[0]`, `gyro[1]` and `gyro[2]`). The scene it shows is
+    /// horizontal component changes sign; the IMU turns with it, its axes taken as the
+    /// camera's (a reflection of the x axis negates `accel[0]`, `gyro[1]` and `gyro[2]`). The scene it shows is
     /// as physical as the original, so a network that reads motion from the events scores
     /// about as well on it, and one that has learnt the prevailing motion of its training
     /// worlds does not. An event outside the sensor is an error naming its index.
