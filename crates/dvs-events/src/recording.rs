@@ -152,14 +152,20 @@ fn resolution_or_extent(
     }
 }
 
+/// `a` with its columns in reverse order (a left-right mirror image).
+fn flip_columns<T: Clone>(a: &ndarray::Array2<T>) -> ndarray::Array2<T> {
+    a.slice(ndarray::s![.., ..;-1]).to_owned()
+}
+
 impl Recording {
     /// The recording seen in a mirror, left and right swapped: each event's `x` becomes
     /// `width - 1 - x`, every frame and flow field is flipped column-wise and the flow's
     /// horizontal component changes sign; the IMU turns with it, its axes taken as the
-    /// camera's (a reflection of the x axis negates `accel[0]`, `gyro[1]` and `gyro[2]`). The scene it shows is
-    /// as physical as the original, so a network that reads motion from the events scores
-    /// about as well on it, and one that has learnt the prevailing motion of its training
-    /// worlds does not. An event outside the sensor is an error naming its index.
+    /// camera's (a reflection of the x axis negates `accel[0]`, `gyro[1]` and `gyro[2]`).
+    /// The scene it shows is as physical as the original, so a network that reads motion
+    /// from the events scores about as well on it, and one that has learnt the prevailing
+    /// motion of its training worlds does not. An event outside the sensor is an error
+    /// naming its index.
     pub fn mirrored(&self) -> Result<Self> {
         let w = self.resolution.width;
         let mut events = self.events.clone();
@@ -176,12 +182,11 @@ impl Recording {
                     height: self.resolution.height,
                 })?;
         }
-        let flip = |a: &ndarray::Array2<f32>| a.slice(ndarray::s![.., ..;-1]).to_owned();
         let frames = self
             .frames
             .iter()
             .map(|f| Frame {
-                image: f.image.slice(ndarray::s![.., ..;-1]).to_owned(),
+                image: flip_columns(&f.image),
                 ..f.clone()
             })
             .collect();
@@ -191,8 +196,8 @@ impl Recording {
             .map(|g| FlowField {
                 t0: g.t0,
                 t1: g.t1,
-                u: -flip(&g.u),
-                v: flip(&g.v),
+                u: -flip_columns(&g.u),
+                v: flip_columns(&g.v),
             })
             .collect();
         let imu = self
