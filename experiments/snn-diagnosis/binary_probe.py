@@ -66,6 +66,14 @@ def parse():
     ap.add_argument("--theta", type=float, default=0.5)
     ap.add_argument("--sg-width", type=float, default=1.0, help="the surrogate's width: 1 / (1 + (pi v / width)^2)")
     ap.add_argument("--gain", type=float, default=4.0, help="on the binary net's initial conv weights")
+    ap.add_argument("--time", type=int, default=1,
+                    help="--act binary: time steps per pass, LIF membranes carried over them")
+    ap.add_argument("--time-input", choices=["repeat", "split"], default="repeat",
+                    help="every step sees all bins (repeat) or step t its share of them (split)")
+    ap.add_argument("--decay", type=float, default=0.9, help="--time: the membranes' decay per step")
+    ap.add_argument("--reset", choices=["soft", "hard"], default="soft")
+    ap.add_argument("--detach-time", action="store_true",
+                    help="--time: no gradient through the membranes across steps (spatial only)")
     ap.add_argument("--eval-every", type=int, default=150)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
@@ -185,6 +193,8 @@ class UNet(nn.Module):
         return z
 
     def forward(self, x):
+        if self.cfg.time > 1:
+            return self.forward_lif(x)
         skips = []
         for k, conv in enumerate(self.enc):
             x = self.act(k, conv(x))
@@ -194,6 +204,43 @@ class UNet(nn.Module):
             if k < 2:
                 x = self.act(4 + k, x)
         return self.head(x)
+
+
+    def lif(self, k, u, current):
+        """One step of layer k's LIF neurons: u <- decay u + current; spike where u > theta;
+        reset by subtraction (soft) or to zero (hard), the reset itself not differentiated."""
+        cfg = self.cfg
+        u = (u.detach() if cfg.detach_time and torch.is_tensor(u) else u) * cfg.decay + self.norms[k](current)
+        s = Heaviside.apply(u - cfg.theta, cfg.sg_width)
+        r = s.detach()
+        u = u - cfg.theta * r if cfg.reset == "soft" else u * (1 - r)
+        self.rates[k] = self.rates.get(k, 0.0) + r.mean().item() / cfg.time
+        return u, s
+
+    def forward_lif(self, x):
+        """`--time` steps of LIF layers from rest; the last decoder layer's current (no spikes)
+        averaged over the steps feeds the head (the probe's integrating readout)."""
+        cfg = self.cfg
+        if cfg.time_input == "split":
+            b, c, h, w = x.shape
+            steps = x.view(b, 2, cfg.time, c // (2 * cfg.time), h, w).unbind(2)
+            steps = [s.reshape(b, -1, h, w) for s in steps]
+        else:
+            steps = [x] * cfg.time
+        u = [0.0] * 6
+        self.rates = {}
+        out = 0.0
+        for xt in steps:
+            skips = []
+            for k, conv in enumerate(self.enc):
+                u[k], xt = self.lif(k, u[k], conv(xt))
+                skips.append(xt)
+            for k, conv in enumerate(self.dec):
+                xt = conv(torch.cat([F.interpolate(xt, scale_factor=2, mode="nearest"), skips[2 - k]], 1))
+                if k < 2:
+                    u[4 + k], xt = self.lif(4 + k, u[4 + k], xt)
+            out = out + xt / cfg.time
+        return self.head(out)
 
 
 def scored(x, y):
@@ -232,7 +279,10 @@ def main():
     xtr, ytr = load(cfg.train, cfg.bins)
     xte, yte = load(cfg.test, cfg.bins)
     world = len(xtr) // len(cfg.train)  # the first training world's intervals
-    net = UNet(cfg, 2 * cfg.bins)
+    if cfg.time > 1 and (cfg.act != "binary" or (cfg.time_input == "split" and cfg.bins % cfg.time)):
+        raise SystemExit("--time needs --act binary, and with --time-input split, --bins a multiple of it")
+    c_in = 2 * cfg.bins // cfg.time if cfg.time_input == "split" else 2 * cfg.bins
+    net = UNet(cfg, c_in)
     features = [p for m in list(net.enc) + list(net.dec[:2]) + list(net.norms[:6]) for p in m.parameters()]
     readout = [p for m in (net.dec[2], net.head) for p in m.parameters()]
     opt = torch.optim.Adam([{"params": features, "lr": cfg.lr * cfg.feature_lr},

@@ -2,6 +2,7 @@
 
 mod ablation;
 mod fetch;
+mod parity;
 mod regress;
 mod repro;
 
@@ -64,6 +65,15 @@ enum Cmd {
         #[arg(long)]
         quick: bool,
         #[arg(long, default_value = "target/ablation-slicing")]
+        out: PathBuf,
+    },
+    /// Our STBP trainer beside a PyTorch one (xtask/torch_parity.py) on the same weights
+    /// and batches: step-0 gradients and the loss curve must agree. Skipped without torch
+    /// (the Python in TORCH_PYTHON, else python3).
+    TorchParity {
+        #[arg(long, default_value_t = 100)]
+        steps: usize,
+        #[arg(long, default_value = "target/torch-parity")]
         out: PathBuf,
     },
     /// Download datasets listed in datasets.toml (resumable, verified).
@@ -132,6 +142,11 @@ fn main() -> Result<()> {
         Cmd::TrainDefault => repro::train_default(&repo_root()),
         Cmd::TrainConverted => repro::train_converted(&repo_root()),
         Cmd::Regress { bless } => regress::run(&repo_root(), bless),
+        Cmd::TorchParity { steps, out } => {
+            let root = repo_root();
+            let python = std::env::var("TORCH_PYTHON").unwrap_or_else(|_| "python3".into());
+            parity::run(&root, steps, &absolute(&root, out), &python)
+        }
         Cmd::ReproduceTable1 {
             quick,
             checkpoint,

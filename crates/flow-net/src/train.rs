@@ -430,8 +430,9 @@ fn usable<'a>(seqs: impl IntoIterator<Item = &'a Sequence>) -> Vec<(usize, usize
         .collect()
 }
 
-/// A random view of the network's input size (the whole sample when it is smaller).
-fn random_view(seq: &Sequence, cfg: &TrainConfig, rng: &mut ChaCha8Rng) -> View {
+/// A random training view of the network's input size (the whole sample when it is
+/// smaller), with the configuration's augmentation.
+pub fn random_view(seq: &Sequence, cfg: &TrainConfig, rng: &mut ChaCha8Rng) -> View {
     let (h, w) = (cfg.net.height.min(seq.height), cfg.net.width.min(seq.width));
     View {
         y0: rng.random_range(0..=seq.height - h),
@@ -617,6 +618,16 @@ impl Trainer {
         &mut self,
         items: &[(&Sequence, &crate::data::Sample, View)],
     ) -> Result<Option<BatchLoss>> {
+        Ok(self.step_with_gradients(items)?.map(|(loss, _)| loss))
+    }
+
+    /// [`Trainer::step`], also returning each parameter's gradient before the update (in
+    /// the order of `net.params`; `None` where the loss does not reach a parameter), for
+    /// comparisons with another implementation (`cargo xtask torch-parity`).
+    pub fn step_with_gradients(
+        &mut self,
+        items: &[(&Sequence, &crate::data::Sample, View)],
+    ) -> Result<Option<(BatchLoss, Vec<Option<Tensor>>)>> {
         let mut tape = Tape::new().with_threads(self.config.threads).with_profile();
         let vars = self.net.params.bind(&mut tape);
         let Some((l, _)) =
@@ -634,7 +645,8 @@ impl Trainer {
             self.profile.merge(p);
         }
         self.adam.update(&mut self.net.params, &vars, &grads)?;
-        Ok(Some(out))
+        let gradients = vars.iter().map(|v| grads.get(*v).cloned()).collect();
+        Ok(Some((out, gradients)))
     }
 
     /// Mean loss over (at most `val_samples`) centred validation views, no gradients.

@@ -545,6 +545,45 @@ fn training_lowers_the_loss_on_a_fixed_batch() {
 }
 
 #[test]
+fn a_step_returns_the_gradients_it_applies() {
+    // Adam's first step moves each weight by lr g / (|g| + eps): by lr against the sign of
+    // the gradient wherever it is well above eps. So the returned gradients must be the
+    // applied ones, weight by weight.
+    let rec = recording(13, 0.25);
+    let seq = Sequence::from_recording("t", &rec, DataConfig::default()).unwrap();
+    let mut t = Trainer::new(train_config()).unwrap();
+    let lr = t.config.lr;
+    let before = t.net.params.clone();
+    let items: Vec<_> = seq
+        .samples
+        .iter()
+        .filter(|s| !s.slices.is_empty())
+        .take(2)
+        .map(|s| (&seq, s, View::full(&seq)))
+        .collect();
+    let (_, grads) = t.step_with_gradients(&items).unwrap().unwrap();
+    assert_eq!(grads.len(), before.len());
+    let mut checked = 0;
+    for (i, g) in grads.iter().enumerate() {
+        let g = g.as_ref().expect("every weight gets a gradient");
+        let (w0, w1) = (before.get(i).data(), t.net.params.get(i).data());
+        for k in 0..g.len() {
+            if g.data()[k].abs() > 1e-5 {
+                let moved = w1[k] - w0[k];
+                let want = -lr * g.data()[k].signum();
+                assert!(
+                    (moved - want).abs() < 1e-2 * lr,
+                    "{}[{k}]: {moved} vs {want}",
+                    before.name(i)
+                );
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked > 100, "only {checked} weights with a gradient");
+}
+
+#[test]
 fn supervised_training_scores_the_ground_truth_through_each_view_and_lowers_it() {
     let rec = recording(13, 0.25);
     let seq = Sequence::from_recording("t", &rec, DataConfig::default()).unwrap();

@@ -70,6 +70,10 @@ impl Params {
     pub fn name(&self, i: usize) -> &str {
         &self.names[i]
     }
+    /// The names, in order.
+    pub fn names(&self) -> impl Iterator<Item = &str> {
+        self.names.iter().map(String::as_str)
+    }
     pub fn get(&self, i: usize) -> &Tensor {
         &self.values[i]
     }

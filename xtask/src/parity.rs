@@ -1,0 +1,428 @@
+//! `cargo xtask torch-parity`: our STBP trainer beside an independent PyTorch one
+//! (`xtask/torch_parity.py`), which tells a bug in our training from a recipe that cannot
+//! learn (issue 35).
+//!
+//! For each preset (`small`, the shipped network's `[net]` of `configs/default.toml`,
+//! and `wide`, the same at widths 16, 32, 64, 64) it exports the initial weights
+//! (`init.safetensors`), draws `--steps` training batches of the default configuration
+//! from one training world (augmented views, adaptive slices: the network inputs of each
+//! slice position and the two gray frames, `batches.safetensors`), and takes one
+//! training step per batch with our trainer. The script trains the same weights on the
+//! same batches with the same loss (photometric + smoothness + activity regulariser) and
+//! torch's Adam. Then, per parameter, the relative L2 distance of the two step-0
+//! gradients must be at most 1e-4, and each step's loss must agree within 2 %.
+//! Without torch it is skipped with the reason printed.
+
+use anyhow::{Context, Result, bail};
+use flow_net::FlowNet;
+use flow_net::data::{Sample, Sequence, View, batch};
+use flow_net::datasets::{self, Manifest};
+use flow_net::train::{TrainConfig, Trainer, random_view};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use safetensors::tensor::{Dtype, TensorView};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::Command;
+use std::time::Instant;
+
+/// The training world the batches are drawn from (simulated when absent).
+const WORLD: &str = "sim-indoor_flying-train";
+/// Step 0: each parameter's gradient, relative L2 distance to torch's.
+const GRAD_TOLERANCE: f64 = 1e-4;
+/// Every step: relative distance of the two losses.
+const LOSS_TOLERANCE: f64 = 0.02;
+
+/// One training step as each side logs it.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct StepLog {
+    total: f64,
+    photometric: f64,
+    smoothness: f64,
+    /// L2 norm of each parameter's gradient, by name.
+    grad_norms: BTreeMap<String, f64>,
+    seconds: f64,
+}
+
+/// What the script writes: its steps and its step-0 gradients (flat, by name).
+#[derive(Debug, Deserialize)]
+struct TorchRun {
+    steps: Vec<StepLog>,
+    grad0: BTreeMap<String, Vec<f32>>,
+}
+
+/// What the script needs beyond the weights and batches.
+#[derive(Debug, Serialize)]
+struct Setup<'a> {
+    net: &'a flow_net::NetConfig,
+    lr: f32,
+    weight_decay: f32,
+    lambda: f32,
+    r: f32,
+    eta: f32,
+    photometric_mean: bool,
+    activity: f32,
+    steps: usize,
+    threads: usize,
+}
+
+/// Runs both trainers for `steps` steps on each preset into `out/<preset>`; an error
+/// names every check that failed.
+pub fn run(root: &Path, steps: usize, out: &Path, python: &str) -> Result<()> {
+    if !has_torch(python) {
+        println!(
+            "torch-parity: skipped: `{python} -c 'import torch'` failed \
+             (pip install torch, or name a Python that has it in TORCH_PYTHON)"
+        );
+        return Ok(());
+    }
+    let base = crate::repro::default_config(root)?;
+    let m = Manifest::repository()?;
+    let (seq, _) = datasets::sequence(&m, WORLD, &m.data_dir(None), base.data)?;
+    let script = root.join("xtask/torch_parity.py");
+    let mut failures = Vec::new();
+    for (name, widths) in [("small", base.net.widths), ("wide", [16, 32, 64, 64])] {
+        let mut cfg = base.clone();
+        cfg.net.widths = widths;
+        let dir = out.join(name);
+        failures.extend(preset(name, &cfg, &seq, steps, &dir, &script, python)?);
+    }
+    if failures.is_empty() {
+        println!("torch-parity: passed");
+        Ok(())
+    } else {
+        bail!("torch-parity failed:\n  {}", failures.join("\n  "))
+    }
+}
+
+fn has_torch(python: &str) -> bool {
+    Command::new(python)
+        .args(["-c", "import torch"])
+        .output()
+        .is_ok_and(|o| o.status.success())
+}
+
+/// One preset: export, train ours, run the script, compare; returns the failed checks.
+fn preset(
+    name: &str,
+    cfg: &TrainConfig,
+    seq: &Sequence,
+    steps: usize,
+    dir: &Path,
+    script: &Path,
+    python: &str,
+) -> Result<Vec<String>> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut trainer = Trainer::new(cfg.clone())?;
+    trainer.save(&dir.join("init"))?;
+    let samples: Vec<&Sample> = seq
+        .samples
+        .iter()
+        .filter(|s| !s.slices.is_empty())
+        .collect();
+    if samples.is_empty() {
+        bail!("{}: no sample has events", seq.name);
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    let mut exported = Vec::new();
+    let (mut ours, mut grad0) = (Vec::with_capacity(steps), Vec::new());
+    for k in 0..steps {
+        let items: Vec<(&Sequence, &Sample, View)> = (0..cfg.batch)
+            .map(|_| {
+                let s = samples[rng.random_range(0..samples.len())];
+                (seq, s, random_view(seq, cfg, &mut rng))
+            })
+            .collect();
+        export_batch(&trainer.net, &items, k, &mut exported)?;
+        let start = Instant::now();
+        let (loss, grads) = trainer
+            .step_with_gradients(&items)?
+            .context("a batch without slices")?;
+        let seconds = start.elapsed().as_secs_f64();
+        let grad_norms = trainer
+            .net
+            .params
+            .names()
+            .zip(&grads)
+            .map(|(n, g)| {
+                let norm = g.as_ref().map_or(0.0, |g| l2(g.data()));
+                (n.to_string(), norm)
+            })
+            .collect();
+        if k == 0 {
+            grad0 = grads;
+        }
+        ours.push(StepLog {
+            total: loss.total,
+            photometric: loss.photometric,
+            smoothness: loss.smoothness,
+            grad_norms,
+            seconds,
+        });
+    }
+    write_safetensors(&dir.join("batches.safetensors"), &exported)?;
+    let setup = Setup {
+        net: &cfg.net,
+        lr: cfg.lr,
+        weight_decay: cfg.weight_decay,
+        lambda: cfg.lambda,
+        r: cfg.loss().r,
+        eta: cfg.loss().eta,
+        photometric_mean: cfg.photometric_mean,
+        activity: cfg.activity,
+        steps,
+        threads: cfg.threads,
+    };
+    write_json(&dir.join("setup.json"), &setup)?;
+    write_json(&dir.join("ours.json"), &ours)?;
+    let status = Command::new(python)
+        .arg(script)
+        .arg(dir)
+        .status()
+        .with_context(|| format!("running {python} {}", script.display()))?;
+    if !status.success() {
+        bail!("{} {} failed ({status})", python, script.display());
+    }
+    let torch_path = dir.join("torch.json");
+    let text = std::fs::read_to_string(&torch_path)
+        .with_context(|| format!("reading {}", torch_path.display()))?;
+    let torch: TorchRun =
+        serde_json::from_str(&text).with_context(|| format!("parsing {}", torch_path.display()))?;
+    let names: Vec<String> = trainer.net.params.names().map(String::from).collect();
+    let report = compare(name, &names, &ours, &grad0, &torch)?;
+    println!("{}", report.text);
+    let md = dir.join("report.md");
+    dvs_events::write_file(&md, |w| {
+        std::io::Write::write_all(w, report.text.as_bytes())
+    })?;
+    Ok(report.failures)
+}
+
+/// `net`'s inputs for batch `k` (the network input of every slice position, as flat
+/// indices and values of its non-zero entries with its shape `[steps, N, C, H, W]`, and
+/// the frames `[N, 1, H, W]`), appended to `out` as named tensors.
+fn export_batch(
+    net: &FlowNet,
+    items: &[(&Sequence, &Sample, View)],
+    k: usize,
+    out: &mut Vec<(String, Dtype, Vec<usize>, Vec<u8>)>,
+) -> Result<()> {
+    let (h, w) = items.first().map_or((0, 0), |(_, _, v)| (v.h, v.w));
+    let (slots, i0, i1) = batch(items);
+    let n = items.len();
+    for (j, slot) in slots.iter().enumerate() {
+        let x = net.input(&slot.spikes, slot.steps, &slot.lengths, h, w)?;
+        let c = x.shape()[1];
+        let (index, value): (Vec<i32>, Vec<f32>) = x
+            .data()
+            .iter()
+            .enumerate()
+            .filter(|(_, v)| **v != 0.0)
+            .map(|(i, v)| (i as i32, *v))
+            .unzip();
+        let shape = [slot.steps, n, c, h, w].map(|d| d as i32);
+        let key = |what: &str| format!("b{k}.s{j}.{what}");
+        out.push(tensor_i32(key("index"), &index));
+        out.push(tensor_f32(key("value"), &[value.len()], &value));
+        out.push(tensor_i32(key("shape"), &shape));
+    }
+    out.push(tensor_i32(format!("b{k}.slots"), &[slots.len() as i32]));
+    out.push(tensor_f32(format!("b{k}.i0"), &[n, 1, h, w], &i0));
+    out.push(tensor_f32(format!("b{k}.i1"), &[n, 1, h, w], &i1));
+    Ok(())
+}
+
+fn tensor_i32(name: String, v: &[i32]) -> (String, Dtype, Vec<usize>, Vec<u8>) {
+    let bytes = v.iter().flat_map(|x| x.to_le_bytes()).collect();
+    (name, Dtype::I32, vec![v.len()], bytes)
+}
+
+fn tensor_f32(name: String, shape: &[usize], v: &[f32]) -> (String, Dtype, Vec<usize>, Vec<u8>) {
+    let bytes = v.iter().flat_map(|x| x.to_le_bytes()).collect();
+    (name, Dtype::F32, shape.to_vec(), bytes)
+}
+
+fn write_safetensors(path: &Path, tensors: &[(String, Dtype, Vec<usize>, Vec<u8>)]) -> Result<()> {
+    let views = tensors
+        .iter()
+        .map(|(n, d, s, b)| Ok((n.clone(), TensorView::new(*d, s.clone(), b)?)))
+        .collect::<Result<Vec<_>>>()?;
+    let bytes = safetensors::serialize(views, None)?;
+    dvs_events::write_file(path, |w| std::io::Write::write_all(w, &bytes))?;
+    Ok(())
+}
+
+fn write_json(path: &Path, v: &impl Serialize) -> Result<()> {
+    let text = serde_json::to_string_pretty(v)?;
+    dvs_events::write_file(path, |w| std::io::Write::write_all(w, text.as_bytes()))?;
+    Ok(())
+}
+
+fn l2(v: &[f32]) -> f64 {
+    v.iter().map(|x| f64::from(*x).powi(2)).sum::<f64>().sqrt()
+}
+
+/// `|a - b| / |b|` in L2 (`|a|` when `b` is 0).
+fn relative(a: &[f32], b: &[f32]) -> f64 {
+    let d: f64 = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (f64::from(*x) - f64::from(*y)).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    let r = l2(b);
+    if r > 0.0 { d / r } else { d }
+}
+
+struct Report {
+    text: String,
+    failures: Vec<String>,
+}
+
+/// The side-by-side report of one preset and the checks it failed.
+fn compare(
+    preset: &str,
+    names: &[String],
+    ours: &[StepLog],
+    grad0: &[Option<stbp_autograd::Tensor>],
+    torch: &TorchRun,
+) -> Result<Report> {
+    use std::fmt::Write;
+    if torch.steps.len() != ours.len() {
+        bail!(
+            "{preset}: the script took {} steps, ours {}",
+            torch.steps.len(),
+            ours.len()
+        );
+    }
+    let mut failures = Vec::new();
+    let mut t = String::new();
+    writeln!(t, "## torch-parity: `{preset}`\n")?;
+    writeln!(
+        t,
+        "Step 0, each parameter's gradient (L2 norm; relative L2 distance):\n"
+    )?;
+    writeln!(t, "| parameter | ours | PyTorch | distance |")?;
+    writeln!(t, "|---|---|---|---|")?;
+    for (name, g) in names.iter().zip(grad0) {
+        let ours_g: &[f32] = g.as_ref().map_or(&[], |g| g.data());
+        let theirs = torch
+            .grad0
+            .get(name)
+            .with_context(|| format!("{preset}: the script has no gradient for {name}"))?;
+        let zeros = vec![0f32; theirs.len()];
+        let ours_g = if ours_g.is_empty() {
+            &zeros[..]
+        } else {
+            ours_g
+        };
+        if ours_g.len() != theirs.len() {
+            bail!(
+                "{preset}: {name} has {} and {} values",
+                ours_g.len(),
+                theirs.len()
+            );
+        }
+        let d = relative(ours_g, theirs);
+        writeln!(
+            t,
+            "| {name} | {:.4e} | {:.4e} | {d:.1e} |",
+            l2(ours_g),
+            l2(theirs)
+        )?;
+        if d.is_nan() || d > GRAD_TOLERANCE {
+            failures.push(format!(
+                "{preset}: step-0 gradient of {name} differs by {d:.1e} (at most {GRAD_TOLERANCE:.0e})"
+            ));
+        }
+    }
+    writeln!(
+        t,
+        "\nLoss per step (total = photometric + λ smoothness + activity):\n"
+    )?;
+    writeln!(t, "| step | ours | PyTorch | relative |")?;
+    writeln!(t, "|---|---|---|---|")?;
+    let mut worst = (0usize, 0f64);
+    for (k, (a, b)) in ours.iter().zip(&torch.steps).enumerate() {
+        let d = (a.total - b.total).abs() / b.total.abs().max(1e-12);
+        if d > worst.1 || d.is_nan() {
+            worst = (k, d);
+        }
+        let last = ours.len() - 1;
+        if k < 3 || k % 10 == 9 || k == last {
+            writeln!(t, "| {k} | {:.5} | {:.5} | {d:.1e} |", a.total, b.total)?;
+        }
+    }
+    writeln!(
+        t,
+        "\nLargest loss difference: {:.2e} at step {}.",
+        worst.1, worst.0
+    )?;
+    if worst.1.is_nan() || worst.1 > LOSS_TOLERANCE {
+        failures.push(format!(
+            "{preset}: the losses differ by {:.1e} at step {} (at most {LOSS_TOLERANCE})",
+            worst.1, worst.0
+        ));
+    }
+    if let (Some(a), Some(b)) = (ours.last(), torch.steps.last()) {
+        writeln!(t, "\nLast step's gradient norms, ours / PyTorch:\n")?;
+        for name in names {
+            let (x, y) = (a.grad_norms.get(name), b.grad_norms.get(name));
+            writeln!(
+                t,
+                "- {name}: {:.3e} / {:.3e}",
+                x.copied().unwrap_or(f64::NAN),
+                y.copied().unwrap_or(f64::NAN)
+            )?;
+        }
+    }
+    let median = |v: &[StepLog]| {
+        let mut s: Vec<f64> = v.iter().map(|l| l.seconds).collect();
+        s.sort_by(f64::total_cmp);
+        s.get(s.len() / 2).copied().unwrap_or(f64::NAN)
+    };
+    let (a, b) = (median(ours), median(&torch.steps));
+    writeln!(
+        t,
+        "\nMedian step: ours {a:.3} s, PyTorch {b:.3} s ({:.2}x PyTorch's time).",
+        a / b
+    )?;
+    Ok(Report { text: t, failures })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn step(total: f64) -> StepLog {
+        StepLog {
+            total,
+            photometric: total,
+            smoothness: 0.0,
+            grad_norms: BTreeMap::new(),
+            seconds: 1.0,
+        }
+    }
+
+    #[test]
+    fn compare_fails_a_gradient_or_a_loss_beyond_its_tolerance() {
+        let names = vec!["enc0.weight".to_string()];
+        let g = vec![1.0f32, -2.0, 3.0];
+        let ours_g = vec![Some(stbp_autograd::Tensor::new(&[3], g.clone()).unwrap())];
+        let ours = vec![step(1.0), step(0.5)];
+        let run = |grad: Vec<f32>, last: f64| TorchRun {
+            steps: vec![step(1.0), step(last)],
+            grad0: BTreeMap::from([("enc0.weight".to_string(), grad)]),
+        };
+        let same = compare("p", &names, &ours, &ours_g, &run(g.clone(), 0.5)).unwrap();
+        assert!(same.failures.is_empty(), "{:?}", same.failures);
+        let off = vec![1.0f32, -2.0, 3.001];
+        let r = compare("p", &names, &ours, &ours_g, &run(off, 0.5)).unwrap();
+        assert_eq!(r.failures.len(), 1, "{:?}", r.failures);
+        assert!(r.failures[0].contains("enc0.weight"));
+        let r = compare("p", &names, &ours, &ours_g, &run(g, 0.52)).unwrap();
+        assert_eq!(r.failures.len(), 1, "{:?}", r.failures);
+        assert!(r.failures[0].contains("step 1"), "{:?}", r.failures);
+    }
+}

@@ -1,0 +1,202 @@
+"""The PyTorch side of `cargo xtask torch-parity` (xtask/src/parity.rs).
+
+    python torch_parity.py DIR
+
+DIR holds what the xtask exported: `setup.json` (the network and loss configuration),
+`init.safetensors` (the initial weights, PyTorch's layout) and `batches.safetensors` (per
+training step, each slice position's network input as the indices and values of its
+non-zero entries with its shape [steps, N, C, H, W], and the two gray frames). This script
+trains the same network on them, written from torch ops and independent of our code:
+
+- the encoder-decoder of flow-net's model.rs: four bias-free convs (stride 1, 2, 2, 2), a
+  decoder conv at 1/8 and three on the nearest x2 upsampling of the layer below
+  concatenated with the skip, a 1x1 head on the last decoder's spikes summed over the
+  steps, times `flow_gain`;
+- each conv followed by LIF neurons unrolled over the steps (SNN paper eq. 8-9; resets
+  "paper", "hard", "soft"), spikes where u > V_th, the rectangle surrogate of width a
+  (eq. 16-17), the reset path differentiated (as the STBP code);
+- the slices' flows composed (f = f1 + f2(x + f1) ...), each later flow sampled bilinearly
+  where the earlier ones carried the pixel, 0 (and no gradient) where any of the four
+  neighbours leaves the image: our warp, written with gathers, since grid_sample treats
+  the border differently;
+- the loss: the photometric penalty (x^2 + eta^2)^r at the pixels whose four neighbours
+  stay inside, averaged over them (or summed per sample), plus lambda times the
+  first-order smoothness (1/(N H W)) sum |grad f|, plus `activity` times the mean over
+  layers and slice positions of each spiking layer's mean output;
+- torch.optim.Adam at the configuration's rate.
+
+Writes DIR/torch.json: per step the loss terms, each parameter's gradient norm and the
+step's seconds, and the step-0 gradients (flat). Needs `pip install torch numpy`.
+"""
+
+import json
+import os
+import struct
+import sys
+import time
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+LAYERS = ["enc0", "enc1", "enc2", "enc3", "dec0", "dec1", "dec2", "dec3", "head"]
+DTYPES = {"F32": np.float32, "I32": np.int32}
+
+
+def read_safetensors(path):
+    """The tensors of a safetensors file as NumPy arrays (the format: an 8-byte header
+    length, a JSON header, the raw little-endian data)."""
+    with open(path, "rb") as f:
+        (n,) = struct.unpack("<Q", f.read(8))
+        header = json.loads(f.read(n))
+        data = f.read()
+    out = {}
+    for name, meta in header.items():
+        if name == "__metadata__":
+            continue
+        a, b = meta["data_offsets"]
+        out[name] = np.frombuffer(data[a:b], DTYPES[meta["dtype"]]).reshape(meta["shape"])
+    return out
+
+
+class Spike(torch.autograd.Function):
+    """1 where u > v_th; backward the rectangle 1/a on |u - v_th| < a/2."""
+
+    @staticmethod
+    def forward(ctx, u, v_th, a):
+        ctx.save_for_backward(u)
+        ctx.v_th, ctx.a = v_th, a
+        return (u > v_th).to(u.dtype)
+
+    @staticmethod
+    def backward(ctx, g):
+        (u,) = ctx.saved_tensors
+        return g * ((u - ctx.v_th).abs() < ctx.a / 2).to(u.dtype) / ctx.a, None, None
+
+
+def lif(y, steps, net):
+    tau, v_th, a, reset = net["tau"], net["v_th"], net["surrogate_width"], net["reset"]
+    x = y.reshape(steps, -1, *y.shape[1:])
+    u, o, out = torch.zeros_like(x[0]), torch.zeros_like(x[0]), []
+    for t in range(steps):
+        if t > 0:
+            if reset == "paper":
+                u = u * tau * torch.exp(-o / tau)
+            elif reset == "hard":
+                u = tau * u * (1 - o)
+            else:
+                u = tau * (u - v_th * o)
+        u = u + x[t]
+        o = Spike.apply(u, v_th, a)
+        out.append(o)
+    return torch.stack(out).reshape(y.shape)
+
+
+def forward(w, x, steps, net, rates):
+    k = net["kernel"]
+
+    def layer(name, x, stride):
+        o = lif(F.conv2d(x, w[name], stride=stride, padding=k // 2), steps, net)
+        rates.append(o.mean())
+        return o
+
+    e0 = layer("enc0", x, 1)
+    e1 = layer("enc1", e0, 2)
+    e2 = layer("enc2", e1, 2)
+    e3 = layer("enc3", e2, 2)
+    d = layer("dec0", e3, 1)
+    for name, skip in [("dec1", e2), ("dec2", e1), ("dec3", e0)]:
+        up = F.interpolate(d, scale_factor=2, mode="nearest")
+        d = layer(name, torch.cat([up, skip], dim=1), 1)
+    summed = d.reshape(steps, -1, *d.shape[1:]).sum(0)
+    return F.conv2d(summed, w["head"]) * net["flow_gain"]
+
+
+def sample_at(img, flow):
+    """img [N, C, H, W] sampled bilinearly at (x + u, y + v), and the mask [N, 1, H, W] of
+    the positions whose four neighbours are inside (0 there, without gradient, outside)."""
+    n, c, h, w = img.shape
+    ys, xs = torch.meshgrid(torch.arange(h, dtype=flow.dtype), torch.arange(w, dtype=flow.dtype), indexing="ij")
+    sx, sy = xs + flow[:, 0], ys + flow[:, 1]
+    inside = ((sx >= 0) & (sy >= 0) & (sx <= w - 1) & (sy <= h - 1)).to(flow.dtype).unsqueeze(1)
+    x0 = sx.detach().clamp(0, w - 1).floor().clamp(max=w - 2)
+    y0 = sy.detach().clamp(0, h - 1).floor().clamp(max=h - 2)
+    ax, ay = (sx - x0).unsqueeze(1), (sy - y0).unsqueeze(1)
+    flat = img.reshape(n, c, h * w)
+
+    def at(yy, xx):
+        idx = (yy * w + xx).long().reshape(n, 1, h * w).expand(n, c, h * w)
+        return flat.gather(2, idx).reshape(n, c, h, w)
+
+    top = at(y0, x0) * (1 - ax) + at(y0, x0 + 1) * ax
+    bot = at(y0 + 1, x0) * (1 - ax) + at(y0 + 1, x0 + 1) * ax
+    return (top * (1 - ay) + bot * ay) * inside, inside
+
+
+def loss_of(w, batch, setup, rates):
+    net = setup["net"]
+    flow = None
+    for x, steps in batch["slots"]:
+        f = forward(w, x, steps, net, rates)
+        flow = f if flow is None else flow + sample_at(f, flow)[0]
+    i0, i1 = batch["i0"], batch["i1"]
+    n, _, h, wd = i0.shape
+    warped, mask = sample_at(i1, flow)
+    rho = ((i0 - warped) ** 2 + setup["eta"] ** 2) ** setup["r"]
+    s = (rho * mask).sum()
+    photo = s / mask.sum().clamp(min=1) if setup["photometric_mean"] else s / n
+    smooth = ((flow[:, :, 1:] - flow[:, :, :-1]).abs().sum()
+              + (flow[:, :, :, 1:] - flow[:, :, :, :-1]).abs().sum()) / (h * wd * n)
+    total = photo + setup["lambda"] * smooth
+    if setup["activity"] > 0:
+        total = total + setup["activity"] * torch.stack(rates).mean()
+    return total, photo, smooth
+
+
+def batches(path, steps):
+    t = read_safetensors(path)
+    for k in range(steps):
+        slots = []
+        for j in range(int(t[f"b{k}.slots"][0])):
+            st, n, c, h, w = (int(v) for v in t[f"b{k}.s{j}.shape"])
+            x = torch.zeros(st * n * c * h * w)
+            x[torch.from_numpy(t[f"b{k}.s{j}.index"].astype(np.int64))] = torch.from_numpy(t[f"b{k}.s{j}.value"].copy())
+            slots.append((x.reshape(st * n, c, h, w), st))
+        yield {"slots": slots, "i0": torch.from_numpy(t[f"b{k}.i0"].copy()),
+               "i1": torch.from_numpy(t[f"b{k}.i1"].copy())}
+
+
+def main():
+    folder = sys.argv[1]
+    with open(os.path.join(folder, "setup.json")) as f:
+        setup = json.load(f)
+    net = setup["net"]
+    unsupported = {key: net.get(key) for key in ("drain_steps", "event_gate", "head_decay", "side_heads")
+                   if net.get(key) not in (None, 0)}
+    if net["kind"] != "spiking" or net["reset"] not in ("paper", "hard", "soft") or unsupported:
+        raise SystemExit(f"torch_parity.py: only spiking networks with the paper's, hard or soft "
+                         f"reset and none of {sorted(unsupported)} are written here: {net}")
+    torch.set_num_threads(setup["threads"])
+    init = read_safetensors(os.path.join(folder, "init.safetensors"))
+    w = {name: torch.from_numpy(init[f"{name}.weight"].copy()).requires_grad_(True) for name in LAYERS}
+    opt = torch.optim.Adam(list(w.values()), lr=setup["lr"], weight_decay=setup["weight_decay"])
+    steps, grad0 = [], {}
+    for k, batch in enumerate(batches(os.path.join(folder, "batches.safetensors"), setup["steps"])):
+        start = time.perf_counter()
+        opt.zero_grad()
+        total, photo, smooth = loss_of(w, batch, setup, [])
+        total.backward()
+        norms = {f"{n}.weight": p.grad.norm().item() for n, p in w.items()}
+        if k == 0:
+            grad0 = {f"{n}.weight": p.grad.flatten().tolist() for n, p in w.items()}
+        opt.step()
+        steps.append({"total": total.item(), "photometric": photo.item(), "smoothness": smooth.item(),
+                      "grad_norms": norms, "seconds": time.perf_counter() - start})
+    tmp = os.path.join(folder, "torch.json.tmp")
+    with open(tmp, "w") as f:
+        json.dump({"steps": steps, "grad0": grad0}, f)
+    os.replace(tmp, os.path.join(folder, "torch.json"))
+
+
+if __name__ == "__main__":
+    main()
