@@ -125,6 +125,16 @@ pub struct NetConfig {
     /// spikes (floored, capped). Only for the spike-count twin.
     #[serde(default = "one_u32", skip_serializing_if = "is_one_u32")]
     pub count_levels: u32,
+    /// Network time steps per slice (spiking only). `None` (the paper): one per `bin_us`
+    /// step of the spike tensor. `Some(k)`: the slice's steps are grouped into `k` equal
+    /// parts ([`crate::data::step_bin`]), each one step of the network, whose input holds
+    /// per temporal channel whether the pixel fired in it (binary; [`crate::data::grouped_channels`]).
+    /// With `k = 1` and `input_bins = B` the network sees a whole slice at once, the
+    /// timing of its events in the `B` channels per polarity, and each neuron fires at
+    /// most once per slice: the one-pass spiking network that learns to read motion in
+    /// `experiments/snn-diagnosis` (docs/experiments.md, 2026-12-18). Not in the paper.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slice_steps: Option<usize>,
     /// Flow drawn toward zero where the slice has few events ([`EventGate`]; not in the
     /// paper). `None` (the paper): the head's flow as it is.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -262,6 +272,7 @@ impl NetConfig {
             drain_steps: 0,
             max_spikes: None,
             count_levels: 1,
+            slice_steps: None,
             event_gate: None,
         }
     }
@@ -303,6 +314,15 @@ impl NetConfig {
     /// `head_decay`.
     pub fn head_groups(&self) -> usize {
         1 + usize::from(self.head_decay.is_some())
+    }
+    /// The network's time steps for a slice of `steps` spike-tensor steps (see
+    /// [`NetConfig::slice_steps`]; the analog twin runs one pass).
+    pub fn network_steps(&self, steps: usize) -> usize {
+        match (self.kind, self.slice_steps) {
+            (Kind::Analog, _) => 1,
+            (Kind::Spiking, Some(k)) => k,
+            (Kind::Spiking, None) => steps,
+        }
     }
     pub fn lif(&self) -> Lif {
         Lif {
@@ -379,6 +399,15 @@ impl NetConfig {
         if let Some(g) = self.event_gate {
             g.check()?;
         }
+        match (self.kind, self.slice_steps) {
+            (_, Some(0)) => return bad("slice_steps must be > 0".into()),
+            (Kind::Analog, Some(k)) => {
+                return bad(format!(
+                    "slice_steps {k} is for the spiking network; the analog twin runs one pass"
+                ));
+            }
+            _ => {}
+        }
         if self.kind == Kind::Spiking && self.twin_activation != TwinActivation::LeakyRelu {
             return bad(format!(
                 "twin_activation {:?} is for the analog twin; the spiking network fires LIF spikes",
@@ -414,6 +443,16 @@ mod tests {
         assert!(c.validate().is_err());
         c.input_bins = 3;
         c.validate().unwrap();
+        c.slice_steps = Some(0);
+        assert!(c.validate().is_err());
+        c.slice_steps = Some(1);
+        c.validate().unwrap();
+        assert_eq!(c.network_steps(33), 1);
+        c.kind = Kind::Analog;
+        assert!(c.validate().is_err(), "slice_steps on the analog twin");
+        c.kind = Kind::Spiking;
+        c.slice_steps = None;
+        assert_eq!(c.network_steps(33), 33);
         for bad in [-1.0, f32::NAN, f32::INFINITY] {
             c.side_heads = Some(bad);
             assert!(c.validate().is_err(), "side_heads {bad}");

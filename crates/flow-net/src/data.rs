@@ -667,6 +667,36 @@ pub fn temporal_channels(data: &[f32], steps: usize, lengths: &[usize], bins: us
     out
 }
 
+/// The spiking network's input with its slice's steps grouped into `groups` network steps
+/// (`NetConfig::slice_steps`), from a time-major spike tensor `[steps N, 2, h, w]` whose
+/// sample `i` fills the last `lengths[i]` steps: `[groups N, 2 bins, h, w]`, 1 in channel
+/// `polarity * bins + b` of network step `g` where the pixel fired in a step of its
+/// sample's own slice whose [`step_bin`] is `g` among `groups` and `b` among `bins`
+/// (binary: several spikes there are one).
+pub fn grouped_channels(
+    data: &[f32],
+    steps: usize,
+    lengths: &[usize],
+    bins: usize,
+    groups: usize,
+) -> Vec<f32> {
+    let n = lengths.len().max(1);
+    let plane = data.len() / (steps.max(1) * 2 * n);
+    let mut out = vec![0f32; groups * n * 2 * bins * plane];
+    for_each_own_step(data, steps, lengths, |p| {
+        let (g, b) = (
+            step_bin(p.local, p.len, groups),
+            step_bin(p.local, p.len, bins),
+        );
+        let at = ((g * n + p.sample) * 2 * bins + p.polarity * bins + b) * plane;
+        out[at..at + plane]
+            .iter_mut()
+            .zip(p.src)
+            .for_each(|(o, v)| *o = o.max(*v));
+    });
+    out
+}
+
 /// Sums a time-major buffer of `per` values per step over its steps.
 pub fn sum_over_steps(data: &[f32], per: usize) -> Vec<f32> {
     let mut out = vec![0f32; per];
@@ -791,6 +821,31 @@ mod tests {
             binned_counts(&alone, 2, &[2], bins),
             short[..2 * bins * plane]
         );
+    }
+
+    #[test]
+    fn grouped_channels_put_each_spike_in_its_group_and_bin_once() {
+        // 4 steps of 2 samples of one pixel per polarity plane, lengths [4, 2]: sample 0
+        // ON at steps 0, 1 and 3; sample 1 (front-padded, own steps 0 and 1 at padded 2
+        // and 3) OFF at both. One group, 2 bins: sample 0 ON in bins 0 (steps 0 and 1,
+        // one spike) and 1; sample 1 OFF in bins 0 and 1.
+        let (steps, n, plane) = (4, 2, 1);
+        let per = n * 2 * plane;
+        let mut x = vec![0f32; steps * per];
+        for t in [0, 1, 3] {
+            x[t * per] = 1.0;
+        }
+        for t in [2, 3] {
+            x[t * per + 2 + 1] = 1.0;
+        }
+        let one = grouped_channels(&x, steps, &[4, 2], 2, 1);
+        // [1 group, 2 samples, 2 polarities x 2 bins, 1 pixel]
+        assert_eq!(one, [1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0]);
+        // Two groups of one bin: each sample's halves.
+        let two = grouped_channels(&x, steps, &[4, 2], 1, 2);
+        assert_eq!(two, [1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0]);
+        // As many groups as steps and one bin: the input itself.
+        assert_eq!(grouped_channels(&x, steps, &[4, 4], 1, 4), x);
     }
 
     #[test]

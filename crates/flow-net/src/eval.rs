@@ -104,7 +104,7 @@ impl<'a> Predictor<'a> {
         };
         self.slice_seconds += start.elapsed().as_secs_f64();
         self.slices += 1;
-        self.steps += (steps + self.net.config.drain_steps) as u64;
+        self.steps += (self.net.config.network_steps(steps) + self.net.config.drain_steps) as u64;
         self.slice_duration_us += duration_us;
         Ok(flow)
     }

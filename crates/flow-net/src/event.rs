@@ -25,6 +25,8 @@ pub struct EventNet {
     bins: usize,
     /// Empty steps after each slice (`NetConfig::drain_steps`).
     drain: usize,
+    /// Network steps per slice (`NetConfig::slice_steps`; `None`: one per input step).
+    slice_steps: Option<usize>,
     gain: f32,
     /// `NetConfig::event_gate`, applied by [`EventNet::run`].
     gate: Option<crate::config::EventGate>,
@@ -129,6 +131,7 @@ impl EventNet {
             w,
             bins: net.config.input_bins,
             drain: net.config.drain_steps,
+            slice_steps: net.config.slice_steps,
             gain: net.config.flow_gain,
             gate: net.config.event_gate,
             acc: vec![0.0; h * w * 2],
@@ -211,22 +214,30 @@ impl EventNet {
     }
 
     /// Runs a slice's spikes: `active` are flat `[T, 2, H, W]` indices of `steps` steps
-    /// (any order), routed to their temporal channels with `input_bins`, then
+    /// (any order), routed to their temporal channels with `input_bins` (and grouped into
+    /// `slice_steps` network steps, several spikes of a pixel and channel there one), then
     /// `drain_steps` empty steps. Resets first; returns the flow `[2, H, W]`, times the
     /// event gate's factors if the network has one.
     pub fn run(&mut self, active: &[u32], steps: usize) -> Result<Vec<f32>> {
         self.reset();
         let plane = (self.h * self.w) as u32;
         let per = 2 * plane;
-        let mut by_step: Vec<Vec<u32>> = vec![Vec::new(); steps];
+        let groups = self.slice_steps.unwrap_or(steps);
+        let mut by_step: Vec<Vec<u32>> = vec![Vec::new(); groups];
         for &a in active {
             let t = (a / per) as usize;
-            let slot = by_step.get_mut(t).ok_or_else(|| {
+            let beyond = || {
                 Error::Data(format!(
                     "spike index {a} beyond {steps} steps of [2, {}, {}]",
                     self.h, self.w
                 ))
-            })?;
+            };
+            if t >= steps {
+                return Err(beyond());
+            }
+            let slot = by_step
+                .get_mut(step_bin(t, steps, groups))
+                .ok_or_else(beyond)?;
             let (pol, pixel) = ((a % per) / plane, a % plane);
             let channel = pol * self.bins as u32 + step_bin(t, steps, self.bins) as u32;
             slot.push(channel * plane + pixel);

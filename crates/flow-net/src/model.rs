@@ -292,7 +292,7 @@ impl FlowNet {
             )));
         }
         let spiking = self.config.kind == Kind::Spiking;
-        let steps = if spiking { steps.max(1) } else { 1 };
+        let steps = self.config.network_steps(steps).max(1);
         if !shape[0].is_multiple_of(steps) {
             return Err(Error::Config(format!(
                 "leading axis {} is not a multiple of {steps} steps",
@@ -453,12 +453,16 @@ impl FlowNet {
         w: usize,
     ) -> Result<stbp_autograd::Tensor> {
         let (bins, n) = (self.config.input_bins, lengths.len());
-        Ok(match self.config.kind {
-            Kind::Spiking => stbp_autograd::Tensor::new(
+        Ok(match (self.config.kind, self.config.slice_steps) {
+            (Kind::Spiking, None) => stbp_autograd::Tensor::new(
                 &[steps * n, 2 * bins, h, w],
                 crate::data::temporal_channels(spikes, steps, lengths, bins),
             )?,
-            Kind::Analog => stbp_autograd::Tensor::new(
+            (Kind::Spiking, Some(k)) => stbp_autograd::Tensor::new(
+                &[k * n, 2 * bins, h, w],
+                crate::data::grouped_channels(spikes, steps, lengths, bins, k),
+            )?,
+            (Kind::Analog, _) => stbp_autograd::Tensor::new(
                 &[n, 2 * bins, h, w],
                 match self.config.twin_activation {
                     TwinActivation::LeakyRelu => {

@@ -96,18 +96,30 @@ fn dense_and_event_driven_inference_agree() {
     // Exactly, when every sum is exact: weights on a 1/64 grid, hard reset with τ = 0.5
     // (and a leaky head group decaying by 0.5, or the input in 4 temporal channels per
     // polarity, each spike routed by its step).
-    for (head_decay, bins) in [(None, 1), (Some(0.5), 1), (None, 4)] {
+    // Also with the steps grouped into fewer network steps (`slice_steps`).
+    for (head_decay, bins, slice_steps) in [
+        (None, 1, None),
+        (Some(0.5), 1, None),
+        (None, 4, None),
+        (None, 3, Some(1)),
+        (None, 2, Some(2)),
+    ] {
         let mut cfg = tiny_net(Kind::Spiking);
         cfg.reset = Reset::Hard;
         cfg.v_th = 0.4;
         cfg.head_decay = head_decay;
         cfg.input_bins = bins;
+        cfg.slice_steps = slice_steps;
         let net = on_grid(FlowNet::new(cfg, 5).unwrap());
         let dense = net.predict_dense(&x, 6, h, w).unwrap();
         let mut ev = flow_net::EventNet::new(&net, h, w).unwrap();
         let sparse = ev.run(&active, 6).unwrap();
         assert!(dense.iter().any(|v| *v != 0.0));
-        assert_eq!(dense, sparse, "head_decay {head_decay:?}, bins {bins}");
+        assert_eq!(
+            dense, sparse,
+            "head_decay {head_decay:?}, bins {bins}, slice_steps {slice_steps:?}"
+        );
+        assert_eq!(ev.steps as usize, slice_steps.unwrap_or(6));
         assert!(
             ev.output_spikes.iter().all(|&s| s > 0),
             "{:?}",
