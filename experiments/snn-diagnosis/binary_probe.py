@@ -26,6 +26,11 @@ Options that tell explanations apart:
   --feature-lr         the layers before the readout at a fraction of the learning rate
   --ema                also score an exponential average of the weights
   --width              channels of enc0 (the others follow)
+  --time T             T time steps of LIF neurons (decay --decay, --reset soft or hard) from
+                       rest, each seeing the whole input (--time-input repeat) or its share
+                       of the bins (split); the last decoder layer's current averaged over them
+  --detach-time        no gradient through the membranes across steps (BPTT against spatial only)
+  --spiking-readout    the last decoder layer spikes too (as flow-net's dec3)
 
 Supervised by the simulator's exact flow (L1 at the pixels with events, the AEE's mask), the
 fastest signal; batch 8 of 64 x 64 crops, each batch flipped left-right with probability 0.5.
@@ -74,6 +79,8 @@ def parse():
     ap.add_argument("--reset", choices=["soft", "hard"], default="soft")
     ap.add_argument("--detach-time", action="store_true",
                     help="--time: no gradient through the membranes across steps (spatial only)")
+    ap.add_argument("--spiking-readout", action="store_true",
+                    help="the last decoder layer spikes too (as flow-net's dec3), the head reads its spikes")
     ap.add_argument("--eval-every", type=int, default=150)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
@@ -160,7 +167,7 @@ class UNet(nn.Module):
         self.enc = nn.ModuleList([nn.Conv2d(a, b, 3, s, 1, bias=False) for a, b, s in enc])
         self.dec = nn.ModuleList([nn.Conv2d(a, b, 3, 1, 1, bias=False) for a, b in dec])
         self.head = nn.Conv2d(w[0], 2, 1)
-        widths = w + [w[2], w[1]]
+        widths = w + [w[2], w[1], w[0]]
         self.norms = nn.ModuleList(
             [nn.BatchNorm2d(c) if cfg.norm == "bn" else nn.Identity() for c in widths]
         )
@@ -201,7 +208,7 @@ class UNet(nn.Module):
             skips.append(x)
         for k, conv in enumerate(self.dec):
             x = conv(torch.cat([F.interpolate(x, scale_factor=2, mode="nearest"), skips[2 - k]], 1))
-            if k < 2:
+            if k < 2 or self.cfg.spiking_readout:
                 x = self.act(4 + k, x)
         return self.head(x)
 
@@ -227,7 +234,7 @@ class UNet(nn.Module):
             steps = [s.reshape(b, -1, h, w) for s in steps]
         else:
             steps = [x] * cfg.time
-        u = [0.0] * 6
+        u = [0.0] * 7
         self.rates = {}
         out = 0.0
         for xt in steps:
@@ -237,7 +244,7 @@ class UNet(nn.Module):
                 skips.append(xt)
             for k, conv in enumerate(self.dec):
                 xt = conv(torch.cat([F.interpolate(xt, scale_factor=2, mode="nearest"), skips[2 - k]], 1))
-                if k < 2:
+                if k < 2 or cfg.spiking_readout:
                     u[4 + k], xt = self.lif(4 + k, u[4 + k], xt)
             out = out + xt / cfg.time
         return self.head(out)
