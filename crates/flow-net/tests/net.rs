@@ -938,10 +938,19 @@ fn the_shipped_network_infers_the_same_flow_dense_and_event_driven() {
 
 #[test]
 fn every_committed_training_config_parses_and_builds_its_network() {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+    // The shipped configs and the experiments' (`experiments/<name>/*.toml`).
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let mut dirs = vec![root.join("configs")];
+    for e in std::fs::read_dir(root.join("experiments")).unwrap() {
+        dirs.push(e.unwrap().path());
+    }
     let m = flow_net::datasets::Manifest::repository().unwrap();
     let mut seen = 0;
-    for entry in std::fs::read_dir(&dir).unwrap() {
+    let files = dirs
+        .iter()
+        .filter(|d| d.is_dir())
+        .flat_map(|d| std::fs::read_dir(d).unwrap());
+    for entry in files {
         let path = entry.unwrap().path();
         if path.extension().is_none_or(|e| e != "toml") {
             continue;
@@ -975,7 +984,10 @@ fn every_committed_training_config_parses_and_builds_its_network() {
         }
         seen += 1;
     }
-    assert!(seen >= 3, "configs/ holds {seen} configurations");
+    assert!(
+        seen >= 5,
+        "configs/ and experiments/ hold {seen} configurations"
+    );
 }
 
 #[test]
