@@ -27,6 +27,12 @@ trains the same network on them, written from torch ops and independent of our c
 
 Writes DIR/torch.json: per step the loss terms, each parameter's gradient norm and the
 step's seconds, and the step-0 gradients (flat). Needs `pip install torch numpy`.
+
+    python torch_parity.py DIR --perturb EPS
+
+instead trains from the initial weights times (1 + EPS n), n standard normal (seed 0), and
+writes DIR/torch-perturbed.json: how far two PyTorch runs drift apart over the steps when
+their starts differ by float rounding, against which the two implementations' drift reads.
 """
 
 import json
@@ -168,6 +174,7 @@ def batches(path, steps):
 
 def main():
     folder = sys.argv[1]
+    perturb = float(sys.argv[3]) if len(sys.argv) > 3 and sys.argv[2] == "--perturb" else None
     with open(os.path.join(folder, "setup.json")) as f:
         setup = json.load(f)
     net = setup["net"]
@@ -178,7 +185,11 @@ def main():
                          f"reset and none of {sorted(unsupported)} are written here: {net}")
     torch.set_num_threads(setup["threads"])
     init = read_safetensors(os.path.join(folder, "init.safetensors"))
-    w = {name: torch.from_numpy(init[f"{name}.weight"].copy()).requires_grad_(True) for name in LAYERS}
+    w = {name: torch.from_numpy(init[f"{name}.weight"].copy()) for name in LAYERS}
+    if perturb is not None:
+        gen = torch.Generator().manual_seed(0)
+        w = {n: p * (1 + perturb * torch.randn(p.shape, generator=gen)) for n, p in w.items()}
+    w = {n: p.requires_grad_(True) for n, p in w.items()}
     opt = torch.optim.Adam(list(w.values()), lr=setup["lr"], weight_decay=setup["weight_decay"])
     steps, grad0 = [], {}
     for k, batch in enumerate(batches(os.path.join(folder, "batches.safetensors"), setup["steps"])):
@@ -192,10 +203,11 @@ def main():
         opt.step()
         steps.append({"total": total.item(), "photometric": photo.item(), "smoothness": smooth.item(),
                       "grad_norms": norms, "seconds": time.perf_counter() - start})
-    tmp = os.path.join(folder, "torch.json.tmp")
+    name = "torch.json" if perturb is None else "torch-perturbed.json"
+    tmp = os.path.join(folder, name + ".tmp")
     with open(tmp, "w") as f:
         json.dump({"steps": steps, "grad0": grad0}, f)
-    os.replace(tmp, os.path.join(folder, "torch.json"))
+    os.replace(tmp, os.path.join(folder, name))
 
 
 if __name__ == "__main__":
