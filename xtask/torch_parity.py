@@ -33,6 +33,8 @@ step's seconds, and the step-0 gradients (flat). Needs `pip install torch numpy`
 instead trains from the initial weights times (1 + EPS n), n standard normal (seed 0), and
 writes DIR/torch-perturbed.json: how far two PyTorch runs drift apart over the steps when
 their starts differ by float rounding, against which the two implementations' drift reads.
+It then prints the largest and the median relative loss difference of that run against
+torch.json, and of ours.json against torch.json.
 """
 
 import json
@@ -172,6 +174,26 @@ def batches(path, steps):
                "i1": torch.from_numpy(t[f"b{k}.i1"].copy())}
 
 
+def loss_drift(folder, name):
+    """Largest (with its step) and median relative difference of the losses of DIR/name
+    against DIR/torch.json."""
+    with open(os.path.join(folder, "torch.json")) as f:
+        ref = json.load(f)["steps"]
+    with open(os.path.join(folder, name)) as f:
+        other = json.load(f)
+    other = other["steps"] if isinstance(other, dict) else other
+    d = [abs(a["total"] - b["total"]) / abs(b["total"]) for a, b in zip(other, ref)]
+    k = max(range(len(d)), key=d.__getitem__)
+    return d[k], k, sorted(d)[len(d) // 2]
+
+
+def report_drift(folder):
+    for name, what in [("torch-perturbed.json", "PyTorch from the perturbed start"), ("ours.json", "ours")]:
+        worst, k, median = loss_drift(folder, name)
+        print(f"{folder}: {what} against PyTorch: losses differ by {100 * worst:.2f} % at most "
+              f"(step {k}), {100 * median:.2f} % median")
+
+
 def main():
     folder = sys.argv[1]
     perturb = float(sys.argv[3]) if len(sys.argv) > 3 and sys.argv[2] == "--perturb" else None
@@ -208,6 +230,8 @@ def main():
     with open(tmp, "w") as f:
         json.dump({"steps": steps, "grad0": grad0}, f)
     os.replace(tmp, os.path.join(folder, name))
+    if perturb is not None and os.path.exists(os.path.join(folder, "torch.json")):
+        report_drift(folder)
 
 
 if __name__ == "__main__":

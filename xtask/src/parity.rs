@@ -162,13 +162,14 @@ fn preset(
         });
     }
     write_safetensors(&dir.join("batches.safetensors"), &exported)?;
+    let loss_config = cfg.loss();
     let setup = Setup {
         net: &cfg.net,
         lr: cfg.lr,
         weight_decay: cfg.weight_decay,
         lambda: cfg.lambda,
-        r: cfg.loss().r,
-        eta: cfg.loss().eta,
+        r: loss_config.r,
+        eta: loss_config.eta,
         photometric_mean: cfg.photometric_mean,
         activity: cfg.activity,
         steps,

@@ -104,7 +104,10 @@ impl<'a> Predictor<'a> {
         };
         self.slice_seconds += start.elapsed().as_secs_f64();
         self.slices += 1;
-        self.steps += (self.net.config.network_steps(steps) + self.net.config.drain_steps) as u64;
+        // The network's steps with `slice_steps` (as the event-driven engine counts them),
+        // else the spike tensor's.
+        let run = self.net.config.slice_steps.unwrap_or(steps);
+        self.steps += (run + self.net.config.drain_steps) as u64;
         self.slice_duration_us += duration_us;
         Ok(flow)
     }

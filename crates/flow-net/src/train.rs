@@ -618,7 +618,7 @@ impl Trainer {
         &mut self,
         items: &[(&Sequence, &crate::data::Sample, View)],
     ) -> Result<Option<BatchLoss>> {
-        Ok(self.step_with_gradients(items)?.map(|(loss, _)| loss))
+        Ok(self.descend(items)?.map(|(loss, _, _)| loss))
     }
 
     /// [`Trainer::step`], also returning each parameter's gradient before the update (in
@@ -628,6 +628,17 @@ impl Trainer {
         &mut self,
         items: &[(&Sequence, &crate::data::Sample, View)],
     ) -> Result<Option<(BatchLoss, Vec<Option<Tensor>>)>> {
+        Ok(self.descend(items)?.map(|(loss, vars, grads)| {
+            let gradients = vars.iter().map(|v| grads.get(*v).cloned()).collect();
+            (loss, gradients)
+        }))
+    }
+
+    /// The step itself: the loss, the parameters' tape variables and their gradients.
+    fn descend(
+        &mut self,
+        items: &[(&Sequence, &crate::data::Sample, View)],
+    ) -> Result<Option<(BatchLoss, Vec<Var>, stbp_autograd::Grads)>> {
         let mut tape = Tape::new().with_threads(self.config.threads).with_profile();
         let vars = self.net.params.bind(&mut tape);
         let Some((l, _)) =
@@ -645,8 +656,7 @@ impl Trainer {
             self.profile.merge(p);
         }
         self.adam.update(&mut self.net.params, &vars, &grads)?;
-        let gradients = vars.iter().map(|v| grads.get(*v).cloned()).collect();
-        Ok(Some((out, gradients)))
+        Ok(Some((out, vars, grads)))
     }
 
     /// Mean loss over (at most `val_samples`) centred validation views, no gradients.
