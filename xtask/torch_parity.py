@@ -48,6 +48,9 @@ import torch
 import torch.nn.functional as F
 
 LAYERS = ["enc0", "enc1", "enc2", "enc3", "dec0", "dec1", "dec2", "dec3", "head"]
+# The teacher-forced comparison recomputes every TEACHER_EVERY-th step (and the last) in
+# float32 and float64; float64 convolutions are slow on a CPU.
+TEACHER_EVERY = 5
 DTYPES = {"F32": np.float32, "I32": np.int32}
 
 
@@ -194,6 +197,40 @@ def report_drift(folder):
               f"(step {k}), {100 * median:.2f} % median")
 
 
+def teacher_forced(folder, setup, shapes):
+    """Every TEACHER_EVERY-th step k, the loss and gradients at OUR weights before step k (trajectory.safetensors:
+    w{k}.<name>, and our gradients g{k}.<name>) on batch k, in float32 and float64: each
+    parameter's relative L2 distance of ours to float64's and of float32's to float64's.
+    Ours as close to float64 as PyTorch's float32 is at every step means the loss curves
+    part by float rounding amplified over the steps, not by a path our gradient gets wrong."""
+    traj = read_safetensors(os.path.join(folder, "trajectory.safetensors"))
+    out = []
+    for k, batch in enumerate(batches(os.path.join(folder, "batches.safetensors"), setup["steps"])):
+        if k % TEACHER_EVERY != 0 and k != setup["steps"] - 1:
+            continue
+        grads, totals = {}, {}
+        for dtype in (torch.float32, torch.float64):
+            w = {n: torch.from_numpy(traj[f"w{k}.{n}.weight"].copy()).reshape(shape).to(dtype).requires_grad_(True)
+                 for n, shape in shapes.items()}
+            b = {"slots": [(x.to(dtype), st) for x, st in batch["slots"]],
+                 "i0": batch["i0"].to(dtype), "i1": batch["i1"].to(dtype)}
+            total, _, _ = loss_of(w, b, setup, [])
+            total.backward()
+            grads[dtype] = {f"{n}.weight": p.grad.flatten().double() for n, p in w.items()}
+            totals[dtype] = total.item()
+
+        def distance(a, b):
+            return ((a - b).norm() / b.norm().clamp(min=1e-30)).item()
+
+        exact = grads[torch.float64]
+        out.append({
+            "step": k, "total32": totals[torch.float32], "total64": totals[torch.float64],
+            "ours": {n: distance(torch.from_numpy(traj[f"g{k}.{n}"].astype(np.float64)), g) for n, g in exact.items()},
+            "torch32": {n: distance(grads[torch.float32][n], g) for n, g in exact.items()},
+        })
+    return out
+
+
 def main():
     folder = sys.argv[1]
     perturb = float(sys.argv[3]) if len(sys.argv) > 3 and sys.argv[2] == "--perturb" else None
@@ -226,9 +263,12 @@ def main():
         steps.append({"total": total.item(), "photometric": photo.item(), "smoothness": smooth.item(),
                       "grad_norms": norms, "seconds": time.perf_counter() - start})
     name = "torch.json" if perturb is None else "torch-perturbed.json"
+    result = {"steps": steps, "grad0": grad0}
+    if perturb is None and os.path.exists(os.path.join(folder, "trajectory.safetensors")):
+        result["teacher"] = teacher_forced(folder, setup, {n: p.shape for n, p in w.items()})
     tmp = os.path.join(folder, name + ".tmp")
     with open(tmp, "w") as f:
-        json.dump({"steps": steps, "grad0": grad0}, f)
+        json.dump(result, f)
     os.replace(tmp, os.path.join(folder, name))
     if perturb is not None and os.path.exists(os.path.join(folder, "torch.json")):
         report_drift(folder)

@@ -75,6 +75,9 @@ enum Cmd {
         steps: usize,
         #[arg(long, default_value = "target/torch-parity")]
         out: PathBuf,
+        /// Only this preset (small or wide); both when absent.
+        #[arg(long)]
+        preset: Option<String>,
     },
     /// Download datasets listed in datasets.toml (resumable, verified).
     Fetch {
@@ -142,10 +145,16 @@ fn main() -> Result<()> {
         Cmd::TrainDefault => repro::train_default(&repo_root()),
         Cmd::TrainConverted => repro::train_converted(&repo_root()),
         Cmd::Regress { bless } => regress::run(&repo_root(), bless),
-        Cmd::TorchParity { steps, out } => {
+        Cmd::TorchParity { steps, out, preset } => {
             let root = repo_root();
             let python = std::env::var("TORCH_PYTHON").unwrap_or_else(|_| "python3".into());
-            parity::run(&root, steps, &absolute(&root, out), &python)
+            parity::run(
+                &root,
+                steps,
+                &absolute(&root, out),
+                &python,
+                preset.as_deref(),
+            )
         }
         Cmd::ReproduceTable1 {
             quick,

@@ -2,7 +2,7 @@
 //! (`xtask/torch_parity.py`), which tells a bug in our training from a recipe that cannot
 //! learn (issue 35).
 //!
-//! For each preset (`small`, the shipped network's `[net]` of `configs/default.toml`,
+//! For each preset (`small`, the `[net]` of the paper's recipe, `configs/paper.toml`,
 //! and `wide`, the same at widths 16, 32, 64, 64) it exports the initial weights
 //! (`init.safetensors`), draws `--steps` training batches of the default configuration
 //! from one training world (augmented views, adaptive slices: the network inputs of each
@@ -33,6 +33,9 @@ const WORLD: &str = "sim-indoor_flying-train";
 const GRAD_TOLERANCE: f64 = 1e-4;
 /// Every step: relative distance of the two losses.
 const LOSS_TOLERANCE: f64 = 0.02;
+/// Every step from our weights: how much further from float64 our gradient may be than
+/// PyTorch's float32 one.
+const TEACHER_FACTOR: f64 = 10.0;
 
 /// One training step as each side logs it.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -45,11 +48,23 @@ struct StepLog {
     seconds: f64,
 }
 
-/// What the script writes: its steps and its step-0 gradients (flat, by name).
+/// What the script writes: its steps, its step-0 gradients (flat, by name) and the
+/// teacher-forced comparison.
 #[derive(Debug, Deserialize)]
 struct TorchRun {
     steps: Vec<StepLog>,
     grad0: BTreeMap<String, Vec<f32>>,
+    #[serde(default)]
+    teacher: Vec<TeacherStep>,
+}
+
+/// Step `step` recomputed by the script at our weights before it: each parameter's
+/// relative L2 distance to PyTorch's float64 gradient, of ours and of PyTorch's float32.
+#[derive(Debug, Deserialize)]
+struct TeacherStep {
+    step: usize,
+    ours: BTreeMap<String, f64>,
+    torch32: BTreeMap<String, f64>,
 }
 
 /// What the script needs beyond the weights and batches.
@@ -69,7 +84,7 @@ struct Setup<'a> {
 
 /// Runs both trainers for `steps` steps on each preset into `out/<preset>`; an error
 /// names every check that failed.
-pub fn run(root: &Path, steps: usize, out: &Path, python: &str) -> Result<()> {
+pub fn run(root: &Path, steps: usize, out: &Path, python: &str, only: Option<&str>) -> Result<()> {
     if !has_torch(python) {
         println!(
             "torch-parity: skipped: `{python} -c 'import torch'` failed \
@@ -77,12 +92,19 @@ pub fn run(root: &Path, steps: usize, out: &Path, python: &str) -> Result<()> {
         );
         return Ok(());
     }
-    let base = crate::repro::default_config(root)?;
+    let base = crate::repro::paper_config(root)?;
     let m = Manifest::repository()?;
     let (seq, _) = datasets::sequence(&m, WORLD, &m.data_dir(None), base.data)?;
     let script = root.join("xtask/torch_parity.py");
     let mut failures = Vec::new();
-    for (name, widths) in [("small", base.net.widths), ("wide", [16, 32, 64, 64])] {
+    let presets = [("small", base.net.widths), ("wide", [16, 32, 64, 64])];
+    if let Some(p) = only.filter(|p| !presets.iter().any(|(n, _)| n == p)) {
+        bail!("torch-parity: no preset {p} (small, wide)");
+    }
+    for (name, widths) in presets {
+        if only.is_some_and(|p| p != name) {
+            continue;
+        }
         let mut cfg = base.clone();
         cfg.net.widths = widths;
         let dir = out.join(name);
@@ -125,7 +147,7 @@ fn preset(
         bail!("{}: no sample has events", seq.name);
     }
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-    let mut exported = Vec::new();
+    let (mut exported, mut trajectory) = (Vec::new(), Vec::new());
     let (mut ours, mut grad0) = (Vec::with_capacity(steps), Vec::new());
     for k in 0..steps {
         let items: Vec<(&Sequence, &Sample, View)> = (0..cfg.batch)
@@ -135,6 +157,7 @@ fn preset(
             })
             .collect();
         export_batch(&trainer.net, &items, k, &mut exported)?;
+        export_params(&trainer.net, &format!("w{k}"), &mut trajectory);
         let start = Instant::now();
         let (loss, grads) = trainer
             .step_with_gradients(&items)?
@@ -150,6 +173,13 @@ fn preset(
                 (n.to_string(), norm)
             })
             .collect();
+        for (i, (n, g)) in trainer.net.params.names().zip(&grads).enumerate() {
+            let values = g.as_ref().map_or_else(
+                || vec![0.0; trainer.net.params.get(i).len()],
+                |g| g.data().to_vec(),
+            );
+            trajectory.push(tensor_f32(format!("g{k}.{n}"), &[values.len()], &values));
+        }
         if k == 0 {
             grad0 = grads;
         }
@@ -162,6 +192,7 @@ fn preset(
         });
     }
     write_safetensors(&dir.join("batches.safetensors"), &exported)?;
+    write_safetensors(&dir.join("trajectory.safetensors"), &trajectory)?;
     let loss_config = cfg.loss();
     let setup = Setup {
         net: &cfg.net,
@@ -232,6 +263,18 @@ fn export_batch(
     out.push(tensor_f32(format!("b{k}.i0"), &[n, 1, h, w], &i0));
     out.push(tensor_f32(format!("b{k}.i1"), &[n, 1, h, w], &i1));
     Ok(())
+}
+
+/// `net`'s parameters, flat, as `{prefix}.{name}`.
+fn export_params(net: &FlowNet, prefix: &str, out: &mut Vec<(String, Dtype, Vec<usize>, Vec<u8>)>) {
+    for (i, name) in net.params.names().enumerate() {
+        let values = net.params.get(i).data();
+        out.push(tensor_f32(
+            format!("{prefix}.{name}"),
+            &[values.len()],
+            values,
+        ));
+    }
 }
 
 fn tensor_i32(name: String, v: &[i32]) -> (String, Dtype, Vec<usize>, Vec<u8>) {
@@ -378,6 +421,7 @@ fn compare(
             )?;
         }
     }
+    failures.extend(teacher_section(preset, &torch.teacher, &mut t)?);
     let median = |v: &[StepLog]| {
         let mut s: Vec<f64> = v.iter().map(|l| l.seconds).collect();
         s.sort_by(f64::total_cmp);
@@ -390,6 +434,54 @@ fn compare(
         a / b
     )?;
     Ok(Report { text: t, failures })
+}
+
+/// The teacher-forced table: at every step the script recomputed (every fifth), from our
+/// weights, the largest distance of a
+/// parameter's gradient to PyTorch's float64 one, ours against PyTorch's float32. Fails a
+/// step where ours is further than `TEACHER_FACTOR` times float32's and than
+/// `GRAD_TOLERANCE`: a path our gradient gets wrong that the first batch does not reach.
+fn teacher_section(preset: &str, teacher: &[TeacherStep], t: &mut String) -> Result<Vec<String>> {
+    use std::fmt::Write;
+    if teacher.is_empty() {
+        return Ok(Vec::new());
+    }
+    let worst = |m: &BTreeMap<String, f64>| m.values().copied().fold(0.0, f64::max);
+    writeln!(
+        t,
+        "\nEvery fifth step from our weights before it (teacher-forced): the largest \
+         relative L2 distance of a parameter's gradient to PyTorch's float64 gradient:\n"
+    )?;
+    writeln!(t, "| step | ours | PyTorch float32 |")?;
+    writeln!(t, "|---|---|---|")?;
+    let mut failures = Vec::new();
+    let (mut ours_all, mut torch_all) = (Vec::new(), Vec::new());
+    for step in teacher {
+        let (k, a, b) = (step.step, worst(&step.ours), worst(&step.torch32));
+        ours_all.push(a);
+        torch_all.push(b);
+        writeln!(t, "| {k} | {a:.1e} | {b:.1e} |")?;
+        if a.is_nan() || a > GRAD_TOLERANCE.max(TEACHER_FACTOR * b) {
+            failures.push(format!(
+                "{preset}: at step {k} from our weights our gradient is {a:.1e} from float64's, \
+                 PyTorch's float32 {b:.1e}"
+            ));
+        }
+    }
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let max = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
+    writeln!(
+        t,
+        "\nLargest over the steps: ours {:.1e}, PyTorch float32 {:.1e}; median: {:.1e}, {:.1e}.",
+        max(&ours_all),
+        max(&torch_all),
+        median(ours_all),
+        median(torch_all)
+    )?;
+    Ok(failures)
 }
 
 #[cfg(test)]
@@ -415,6 +507,7 @@ mod tests {
         let run = |grad: Vec<f32>, last: f64| TorchRun {
             steps: vec![step(1.0), step(last)],
             grad0: BTreeMap::from([("enc0.weight".to_string(), grad)]),
+            teacher: Vec::new(),
         };
         let same = compare("p", &names, &ours, &ours_g, &run(g.clone(), 0.5)).unwrap();
         assert!(same.failures.is_empty(), "{:?}", same.failures);

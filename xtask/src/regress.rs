@@ -70,15 +70,18 @@ pub fn measure(root: &Path) -> Result<BTreeMap<String, Baseline>> {
     let shipped =
         Trainer::resume(&root.join("weights/default")).context("loading weights/default")?;
     let committed = crate::repro::default_config(root)?;
-    if shipped.config != committed {
+    if shipped.config != crate::repro::ship(Trainer::new(committed.clone())?)?.config {
         bail!(
-            "weights/default.* were not trained from configs/default.toml: run `cargo xtask train-default`"
+            "weights/default.* were not trained from configs/default.toml and shipped as \
+             `cargo xtask train-default` does: run it"
         );
     }
+    // The sequence as the shipped network slices it.
+    let shipped_seq = Sequence::from_recording("regress", &rec, committed.data)?;
     let protocol = eval::protocol_for("synthetic", "regress", 1);
     let r = eval::evaluate(
         &shipped.net,
-        &seq,
+        &shipped_seq,
         Engine::EventDriven,
         &protocol,
         None,
@@ -89,7 +92,7 @@ pub fn measure(root: &Path) -> Result<BTreeMap<String, Baseline>> {
         "eval.aee",
         aee,
         0.03,
-        "AEE of the shipped weights on that sequence",
+        "AEE of the shipped weights on that sequence, sliced as they are",
     );
     put(
         "eval.zero_aee",
@@ -146,8 +149,8 @@ pub fn measure(root: &Path) -> Result<BTreeMap<String, Baseline>> {
     cfg.threads = 1;
     let dir = tempfile_dir()?;
     let mut t = Trainer::new(cfg)?;
-    let val = [(seq.clone(), protocol.clone())];
-    t.train(std::slice::from_ref(&seq), &val, &dir, false)?;
+    let val = [(shipped_seq.clone(), protocol.clone())];
+    t.train(std::slice::from_ref(&shipped_seq), &val, &dir, false)?;
     let _ = std::fs::remove_dir_all(&dir);
     put(
         "train.loss",

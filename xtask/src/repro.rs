@@ -8,7 +8,7 @@ use flow_net::baseline::{HpfLk, LkConfig};
 use flow_net::data::{Sequence, Slicing};
 use flow_net::datasets::{self, Manifest};
 use flow_net::eval::{self, Engine, SeqReport};
-use flow_net::train::{TrainConfig, Trainer, checkpoint_stem};
+use flow_net::train::{Select, TrainConfig, Trainer, checkpoint_stem};
 use flow_net::{FlowNet, Kind};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -48,9 +48,30 @@ pub fn commit(root: &Path) -> String {
         .unwrap_or_default()
 }
 
-/// The committed default training configuration.
+/// The committed default training configuration (the shipped network's).
 pub fn default_config(root: &Path) -> Result<TrainConfig> {
     config(root, "configs/default.toml")
+}
+
+/// The paper's recipe as first shipped (adaptive slices, 1-ms steps): Table 1's and
+/// Table 3's SNN rows and torch-parity's presets.
+pub fn paper_config(root: &Path) -> Result<TrainConfig> {
+    config(root, "configs/paper.toml")
+}
+
+/// The default run as shipped: its flow zeroed at pixels without an event in their 3 x 3
+/// neighbourhood (event gate 1:1), which leaves the AEE at event pixels as it is and keeps
+/// the decoder's flow off the pixels no event supports (the real recording's photometric
+/// error; configs/default.toml).
+pub fn ship(mut t: Trainer) -> Result<Trainer> {
+    let gate = flow_net::config::EventGate {
+        radius: 1,
+        events: 1.0,
+    };
+    t.config.net.event_gate = Some(gate);
+    t.net.config.event_gate = Some(gate);
+    t.config.net.validate()?;
+    Ok(t)
 }
 
 /// A committed training configuration, by its path in the repository.
@@ -141,16 +162,16 @@ pub fn train_default(root: &Path) -> Result<()> {
     let cfg = default_config(root)?;
     let run = root.join("runs/default");
     train_or_load(&cfg, &run, &m.data_dir(None), &m)?;
-    let weights = root.join("weights");
-    std::fs::create_dir_all(&weights)?;
-    for (from, to) in flow_net::train::checkpoint_paths(&checkpoint_stem(&run))
-        .iter()
-        .zip(flow_net::train::checkpoint_paths(&weights.join("default")))
-    {
-        let bytes = std::fs::read(from).with_context(|| format!("reading {}", from.display()))?;
-        dvs_events::write_file(&to, |w| std::io::Write::write_all(w, &bytes))?;
-        println!("wrote {}", to.display());
-    }
+    let stem = if cfg.select == Select::Last {
+        checkpoint_stem(&run)
+    } else {
+        flow_net::train::best_stem(&run)
+    };
+    let chosen = Trainer::resume(&stem).with_context(|| format!("loading {}", stem.display()))?;
+    let out = root.join("weights/default");
+    std::fs::create_dir_all(root.join("weights"))?;
+    ship(chosen)?.save(&out)?;
+    println!("wrote {}.* from {}", out.display(), stem.display());
     Ok(())
 }
 
@@ -269,7 +290,7 @@ pub fn reproduce_table1(
     let m = Manifest::repository()?;
     let dir = m.data_dir(None);
     let (real, train_name, tests) = sequences(&m, &dir);
-    let mut base = default_config(root)?;
+    let mut base = paper_config(root)?;
     if real {
         base.train = vec![train_name.clone()];
     }
@@ -338,9 +359,26 @@ pub fn reproduce_table1(
         budget.max_eval,
     )?;
     for r in &ad_reports {
-        rows.push(row("SNN, adaptive slices", r));
+        rows.push(row("SNN, adaptive slices (configs/paper.toml)", r));
     }
     notes.push(format!("SNN adaptive: {ad_label}"));
+    // The shipped network (configs/default.toml), on its own slicing, as shipped.
+    let shipped =
+        Trainer::resume(&root.join("weights/default")).context("loading weights/default")?;
+    for r in eval_net(
+        &shipped.net,
+        shipped.config.data.slicing,
+        &shipped.config,
+        &tests,
+        &m,
+        &dir,
+        budget.max_eval,
+    )? {
+        rows.push(row(
+            "SNN, one pass per frame (shipped, weights/default)",
+            &r,
+        ));
+    }
     std::fs::create_dir_all(out)?;
     let label = if real {
         "MVSEC"
@@ -434,7 +472,7 @@ pub fn ablation_network(root: &Path, out: &Path, quick: bool) -> Result<PathBuf>
     let dir = m.data_dir(None);
     let (real, train_name, mut tests) = sequences(&m, &dir);
     tests.push("sim-speed-change".into());
-    let mut base = default_config(root)?;
+    let mut base = paper_config(root)?;
     if real {
         base.train = vec![train_name.clone()];
     }

@@ -1,5 +1,6 @@
-//! `spikeflow demo`, the README's main job: simulate a short test sequence, slice it
-//! adaptively, predict flow with the shipped weights (compiled into the binary) by
+//! `spikeflow demo`, the README's main job: simulate a short test sequence, slice it as
+//! the shipped network does (`configs/default.toml`: one slice per frame interval, seen in
+//! one pass), predict flow with the shipped weights (compiled into the binary) by
 //! event-driven inference, evaluate against the simulator's exact ground truth beside zero
 //! flow and a classical baseline, and write a report with pictures. Beside it, the
 //! shipped converted network (`weights/converted.*`, `cargo xtask train-converted`: the
@@ -106,7 +107,8 @@ pub fn run(out: &Path, seed: u64, train: bool) -> Result<()> {
         ];
         let t = unpack(&wdir, &files, "default")?;
         println!(
-            "      shipped weights ({} epochs, `cargo xtask train-default`), {:?} network, widths {:?}",
+            "      shipped weights (trained by STBP from fresh weights, self-supervised; epoch {} kept \
+             on validation, `cargo xtask train-default`), {:?} network, widths {:?}",
             t.epoch, t.net.config.kind, t.net.config.widths
         );
         (t.net, t.config)
@@ -123,7 +125,11 @@ pub fn run(out: &Path, seed: u64, train: bool) -> Result<()> {
     );
 
     println!("[3/6] slicing ({})", cfg.data.slicing.name());
-    let seq = Sequence::from_recording("demo, adaptive slices", &rec, cfg.data)?;
+    let seq = Sequence::from_recording(
+        &format!("demo, {} slices", cfg.data.slicing.name()),
+        &rec,
+        cfg.data,
+    )?;
     let (per, most, ms) = seq.slice_stats();
     println!(
         "      {} frame pairs, {per:.1} slices each (at most {most}), mean slice {ms:.2} ms",
@@ -244,7 +250,8 @@ pub fn run(out: &Path, seed: u64, train: bool) -> Result<()> {
         if train {
             "trained here for 3 x 8 batches (--train)"
         } else {
-            "the shipped weights, trained by STBP (weights/default.*)"
+            "the shipped weights (weights/default.*), trained by STBP from fresh weights, self-supervised \
+             (configs/default.toml)"
         },
         t0.elapsed().as_secs_f64(),
         fmt(report.zero_flow),

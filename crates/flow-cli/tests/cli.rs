@@ -83,7 +83,6 @@ fn demo_runs_and_writes_its_report_and_pictures() {
         "| HPF + Lucas-Kanade |",
         "| SNN (event-driven) |",
         "| converted SNN (event-driven, per-frame) |",
-        "| demo, adaptive slices |",
         "| demo, per-frame slices |",
         "spike activity",
     ] {
@@ -96,6 +95,12 @@ fn demo_runs_and_writes_its_report_and_pictures() {
         line.split('|').nth(2).unwrap().trim().parse().unwrap()
     };
     let (zero, conv) = (aee("| zero flow |"), aee("| converted SNN"));
+    // The shipped STBP network reads motion: below zero flow's AEE (0.72 x when shipped).
+    let snn = aee("| SNN (event-driven) |");
+    assert!(
+        snn < 0.9 * zero,
+        "shipped SNN {snn} against zero flow {zero}"
+    );
     assert!(
         conv <= 0.5 * zero,
         "converted {conv} against zero flow {zero}"
@@ -211,8 +216,8 @@ fn infer_writes_flow_per_slice_and_eval_scores_a_suite() {
     assert_eq!(flow.dim(), (2, 48, 64));
     assert_eq!(image_size(&out.join("flow_00004.png")), (64, 48));
     // With an event gate asking for more event pixels than a 3 x 3 window holds, every
-    // flow is at most 9 / 1000 of the plain one (zero where no event is near), and
-    // `none` leaves the network as it is.
+    // flow is at most 9 / 1000 of the shipped one (zero where no event is near); the
+    // shipped network's own gate is 1:1, and `none` keeps the flow it zeroes.
     let gated = |gate: &str| {
         let o = dir.path().join(format!("flow-{}", gate.replace(':', "-")));
         bin()
@@ -231,7 +236,15 @@ fn infer_writes_flow_per_slice_and_eval_scores_a_suite() {
         assert!(g.abs() <= f.abs() * 0.009 + 1e-9, "{g} vs {f}");
     }
     assert!(small.iter().any(|v| *v != 0.0));
-    assert_eq!(gated("none"), flow);
+    assert_eq!(gated("1:1"), flow);
+    let plain = gated("none");
+    assert!(
+        flow.iter()
+            .zip(plain.iter())
+            .all(|(f, p)| *f == *p || *f == 0.0)
+    );
+    let nonzero = |a: &ndarray::Array3<f32>| a.iter().filter(|v| **v != 0.0).count();
+    assert!(nonzero(&plain) > nonzero(&flow), "the gate zeroes no flow");
     for bad in ["4", "4:0", "x:3"] {
         let o = bin()
             .args([
