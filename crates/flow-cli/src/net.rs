@@ -218,11 +218,14 @@ pub fn train(a: TrainArgs) -> Result<()> {
         c.epochs,
         c.batch,
         c.lr,
-        match c.supervision {
-            flow_net::train::Supervision::Off => "photometric + smoothness (self-supervised)",
-            flow_net::train::Supervision::AllPixels =>
+        match (c.supervision, c.self_supervision) {
+            (flow_net::train::Supervision::Off, flow_net::train::SelfSupervision::Photometric) =>
+                "photometric + smoothness (self-supervised)",
+            (flow_net::train::Supervision::Off, _) =>
+                "contrast maximisation of the events + smoothness (self-supervised)",
+            (flow_net::train::Supervision::AllPixels, _) =>
                 "L1 to the ground-truth flow at every pixel (supervised)",
-            flow_net::train::Supervision::EventPixels =>
+            (flow_net::train::Supervision::EventPixels, _) =>
                 "L1 to the ground-truth flow at the event pixels (supervised)",
         }
     );

@@ -16,11 +16,17 @@
 //! - [`ground_truth_l1`]: the mean L1 distance to a ground-truth flow, the supervised
 //!   loss of RAFT that the thesis's chapter 4 trains with, for worlds that have exact flow
 //!   (a reference for what a network can learn from the events, not the paper's loss);
+//! - [`contrast_maximisation`]: the self-supervised loss of Zhu et al. 2019 (eq. 4-5) that
+//!   tudelft/event_flow trains its spiking flow networks with: the window's events warped
+//!   by the predicted flow to its end and to its start, each polarity's image of average
+//!   timestamps squared and summed over pixels, per sample divided by the pixels that
+//!   received an event; it needs no frames;
 //! - [`compose`]: flows of consecutive slices between two gray frames composed so the
 //!   loss sees the flow over the frame interval: `f(x) = f_1(x) + f_2(x + f_1(x))`, each
 //!   later flow sampled where the earlier ones carried the pixel (section 3.1).
 
-use stbp_autograd::{Result, Tape, Tensor, Var};
+use stbp_autograd::{Result, Tape, Tensor, Var, WarpEvent};
+use std::sync::Arc;
 
 /// How the photometric penalties are reduced.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -132,6 +138,43 @@ pub fn ground_truth_l1(tape: &mut Tape, flow: Var, gt: Var, valid: Var) -> Resul
     let masked = tape.mul(a, valid)?;
     let s = tape.sum(masked);
     Ok(tape.scale(s, 1.0 / count))
+}
+
+/// Contrast maximisation of `flow [N, 2, H, W]` (the displacement over each sample's
+/// window) on the window's `events` (times scaled to `[0, 1]`): for the forward
+/// (`t_ref = 1`) and backward (`t_ref = 0`) warps, `Σ_q T+(q)² + T-(q)²` over the images
+/// of average timestamps ([`Tape::warped_timestamps`]), divided per sample by its pixels
+/// where either image is nonzero, averaged over the batch; the two warps summed. A sample
+/// without events adds 0.
+pub fn contrast_maximisation(tape: &mut Tape, flow: Var, events: Arc<[WarpEvent]>) -> Result<Var> {
+    let n = tape.value(flow).shape()[0];
+    let warp = |tape: &mut Tape, t_ref: f32| -> Result<Var> {
+        let img = tape.warped_timestamps(flow, events.clone(), t_ref, 1e-9)?;
+        let scale = per_sample_scale(tape.value(img), n)?;
+        let sq = tape.mul(img, img)?;
+        let c = tape.leaf(scale, false);
+        let scaled = tape.mul(sq, c)?;
+        Ok(tape.sum(scaled))
+    };
+    let forward = warp(tape, 1.0)?;
+    let backward = warp(tape, 0.0)?;
+    let s = tape.add(forward, backward)?;
+    Ok(tape.scale(s, 1.0 / n.max(1) as f32))
+}
+
+/// `1 / (pixels of sample n where either polarity's image is nonzero)`, broadcast to
+/// the image's shape `[N, 2, H, W]`.
+fn per_sample_scale(img: &Tensor, n: usize) -> Result<Tensor> {
+    let per = img.len() / n.max(1);
+    let plane = per / 2;
+    let mut out = vec![0f32; img.len()];
+    for (o, d) in out.chunks_mut(per).zip(img.data().chunks(per)) {
+        let hit = (0..plane)
+            .filter(|&q| d[q] != 0.0 || d[plane + q] != 0.0)
+            .count();
+        o.fill(1.0 / hit.max(1) as f32);
+    }
+    Tensor::new(img.shape(), out)
 }
 
 /// Composes the flows of consecutive slices (each `[N, 2, H, W]`, in time order):

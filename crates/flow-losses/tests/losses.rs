@@ -260,3 +260,66 @@ fn ground_truth_l1_is_the_mean_distance_at_valid_entries_and_its_gradient_the_si
         }
     }
 }
+
+/// Events of 30 points moving by `(3, -2)` px over the window, each firing at ten times.
+fn moving_events() -> std::sync::Arc<[stbp_autograd::WarpEvent]> {
+    let mut s = 7u64;
+    let mut next = move || {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (s >> 40) as f32 / (1u64 << 24) as f32
+    };
+    let mut ev = Vec::new();
+    for _ in 0..30 {
+        let (x0, y0, positive) = (4.0 + 18.0 * next(), 6.0 + 14.0 * next(), next() < 0.5);
+        for k in 0..10 {
+            let t = (k as f32 + 0.5) / 10.0;
+            let (x, y) = ((x0 + 3.0 * t).round(), (y0 - 2.0 * t).round());
+            ev.push(stbp_autograd::WarpEvent {
+                n: 0,
+                x: x as u16,
+                y: y as u16,
+                t,
+                positive,
+            });
+        }
+    }
+    ev.into()
+}
+
+#[test]
+fn contrast_maximisation_is_lowest_at_the_true_flow() {
+    let events = moving_events();
+    let cm = |u: f32, v: f32| {
+        let mut t = Tape::no_grad();
+        let f = constant(&mut t, flow_field(|_, _| (u, v)));
+        let l = contrast_maximisation(&mut t, f, events.clone()).unwrap();
+        t.value(l).data()[0]
+    };
+    let at_true = cm(3.0, -2.0);
+    for (u, v) in [
+        (0.0, 0.0),
+        (1.5, -1.0),
+        (6.0, -4.0),
+        (-3.0, 2.0),
+        (3.0, 2.0),
+    ] {
+        // Normalised by the pixels hit, the loss is about the mean of T² there: 1/4 when
+        // each pixel averages a point's whole track, 1/3 when its timestamps spread, so
+        // the contrast between right and wrong flows is bounded near 0.75.
+        assert!(
+            at_true < 0.9 * cm(u, v),
+            "true {at_true} vs ({u}, {v}) {}",
+            cm(u, v)
+        );
+    }
+    // The gradient at zero flow points toward the true flow (descent along -grad).
+    let mut t = Tape::new();
+    let f = t.leaf(flow_field(|_, _| (0.0, 0.0)), true);
+    let l = contrast_maximisation(&mut t, f, events).unwrap();
+    let g = t.backward(l).unwrap();
+    let g = g.get(f).unwrap().data();
+    let (gu, gv): (f32, f32) = (g[..H * W].iter().sum(), g[H * W..].iter().sum());
+    assert!(gu < 0.0 && gv > 0.0, "summed gradient ({gu}, {gv})");
+}

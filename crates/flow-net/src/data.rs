@@ -13,6 +13,7 @@ use dvs_events::synthetic::SplitMix64;
 use dvs_events::{Event, EventBuffer, FlowField, Recording, Resolution};
 use ndarray::{Array2, s};
 use serde::{Deserialize, Serialize};
+use stbp_autograd::WarpEvent;
 
 /// How the event stream is cut.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
@@ -248,7 +249,9 @@ impl Sequence {
             }
             let mut pieces = Vec::new();
             if cfg.slicing == Slicing::PerFrame {
-                pieces.push((fa, fb));
+                // One slice per frame interval, also when a sample spans several.
+                pieces
+                    .extend((k..k + cfg.dt_frames).map(|i| (rec.frames[i].t, rec.frames[i + 1].t)));
             } else {
                 while cut < cuts.len() && cuts[cut].1 <= fa {
                     cut += 1;
@@ -473,6 +476,31 @@ impl View {
             }
         }
         out
+    }
+    /// The sample's events in the view, as sample `n` of a batch, their times scaled to
+    /// `[0, 1]` over its frame interval (the contrast-maximisation loss's input); a
+    /// dropped pixel's events are left out, as from the network's input.
+    pub fn events(&self, seq: &Sequence, s: &Sample, n: u32) -> Vec<WarpEvent> {
+        let Some(ev) = seq.events.get_range(s.events.clone()) else {
+            return Vec::new();
+        };
+        let span = (s.t1 - s.t0).max(1) as f64;
+        (0..ev.len())
+            .filter_map(|i| {
+                let (x, y) = (ev.x[i] as usize, ev.y[i] as usize);
+                if self.drop.is_some_and(|d| !d.keeps(y * seq.width + x)) {
+                    return None;
+                }
+                let (vy, vx) = self.map(y, x)?;
+                Some(WarpEvent {
+                    n,
+                    x: vx as u16,
+                    y: vy as u16,
+                    t: ((ev.t[i] - s.t0) as f64 / span).clamp(0.0, 1.0) as f32,
+                    positive: ev.on[i],
+                })
+            })
+            .collect()
     }
     /// A slice's active cells in the view, as flat `[steps, 2, h, w]` indices, with
     /// `shift` empty steps in front.

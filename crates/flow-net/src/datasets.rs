@@ -113,7 +113,8 @@ pub fn simulate(d: &Dataset) -> Result<dvs_sim::Simulation> {
     Ok(sim)
 }
 
-/// Simulates `d` and writes it under `dir/<name>` in the RPG layout with its GT.
+/// Simulates `d` and writes it under `dir/<name>` in the RPG layout with its GT,
+/// replacing what is there (`cargo xtask suite`).
 pub fn generate(d: &Dataset, dir: &Path) -> Result<PathBuf> {
     let sim = simulate(d)?;
     std::fs::create_dir_all(dir).map_err(|e| Error::file(dir, e))?;
@@ -122,6 +123,32 @@ pub fn generate(d: &Dataset, dir: &Path) -> Result<PathBuf> {
         &dir.join(&d.name),
         dvs_sim::output::OutFormat::Rpg,
     )?)
+}
+
+/// [`generate`] for a suite that is not on disk: the folder is written under a name of
+/// this writer's own and renamed into place, and a rename onto a folder that another
+/// process wrote meanwhile (the same seeded simulation) keeps theirs, so processes that
+/// open a suite at once never read a folder while it is replaced.
+fn generate_missing(d: &Dataset, dir: &Path) -> Result<PathBuf> {
+    static WRITES: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let n = WRITES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let own = format!(".{}.{}-{n}", d.name, std::process::id());
+    let written = generate(
+        &Dataset {
+            name: own,
+            ..d.clone()
+        },
+        dir,
+    )?;
+    let target = dir.join(&d.name);
+    match std::fs::rename(&written, &target) {
+        Ok(()) => Ok(target),
+        Err(_) if target.join("events.txt").exists() => {
+            let _ = std::fs::remove_dir_all(&written);
+            Ok(target)
+        }
+        Err(e) => Err(Error::file(&target, e)),
+    }
 }
 
 /// Where a dataset's recording is (or would be): the local path, the suite's folder, or
@@ -145,7 +172,7 @@ pub fn open(m: &Manifest, name: &str, dir: &Path) -> Result<Recording> {
     let d = m.get(name)?;
     let path = recording_path(d, dir);
     if d.kind == "synthetic" && !path.exists() {
-        generate(d, dir)?;
+        generate_missing(d, dir)?;
     }
     if !path.exists() {
         return Err(Error::file(
@@ -252,6 +279,28 @@ mod tests {
         assert_eq!(rec.flow.len(), rec.frames.len() - 1);
         let again = open(&m, "tiny", d.path()).unwrap();
         assert_eq!(again.events.len(), rec.events.len());
+        // Simulated again as missing, or by two openers at once, the folder in place stays and no
+        // folder of a writer is left behind.
+        use std::os::unix::fs::MetadataExt;
+        let inode = || std::fs::metadata(d.path().join("tiny")).unwrap().ino();
+        let before = inode();
+        generate_missing(m.get("tiny").unwrap(), d.path()).unwrap();
+        assert_eq!(inode(), before);
+        let fresh = tempfile::tempdir().unwrap();
+        let counts: Vec<usize> = std::thread::scope(|s| {
+            let runs: Vec<_> = (0..2)
+                .map(|_| s.spawn(|| open(&m, "tiny", fresh.path()).unwrap().events.len()))
+                .collect();
+            runs.into_iter().map(|r| r.join().unwrap()).collect()
+        });
+        assert_eq!(counts, vec![rec.events.len(); 2]);
+        for dir in [d.path(), fresh.path()] {
+            let names: Vec<_> = std::fs::read_dir(dir)
+                .unwrap()
+                .map(|e| e.unwrap().file_name())
+                .collect();
+            assert_eq!(names, vec![std::ffi::OsString::from("tiny")], "{dir:?}");
+        }
         let bad: Manifest =
             toml::from_str("[[dataset]]\nname = \"x\"\nkind = \"synthetic\"\n").unwrap();
         assert!(

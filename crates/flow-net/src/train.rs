@@ -66,6 +66,9 @@ pub struct TrainConfig {
     /// Train on the ground-truth flow instead of the paper's loss (see [`Supervision`]).
     #[serde(default)]
     pub supervision: Supervision,
+    /// The self-supervised data term beside the smoothness (see [`SelfSupervision`]).
+    #[serde(default)]
+    pub self_supervision: SelfSupervision,
     /// At most this many batches per epoch (all samples when absent).
     pub batches_per_epoch: Option<usize>,
     /// At most this many validation samples (per validation sequence for `val-aee`).
@@ -132,6 +135,7 @@ impl TrainConfig {
             photometric_mean: false,
             activity: 0.0,
             supervision: Supervision::Off,
+            self_supervision: SelfSupervision::Photometric,
             batches_per_epoch: None,
             val_samples: 64,
             threads: 2,
@@ -145,6 +149,7 @@ impl TrainConfig {
             loss: self.loss(),
             activity: self.activity,
             supervision: self.supervision,
+            self_supervision: self.self_supervision,
         }
     }
     pub fn loss(&self) -> LossConfig {
@@ -209,14 +214,28 @@ pub enum Supervision {
     EventPixels,
 }
 
-/// What [`batch_loss`] minimises: eq. (10) with `loss` (or, with `supervision`, the L1
-/// distance to the ground truth, eq. 10's terms still reported), plus `activity` times
-/// the spiking layers' mean firing rate.
+/// The self-supervised data term, beside `lambda` times the smoothness (eq. 13).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum SelfSupervision {
+    /// The SNN paper's photometric term (eq. 11-12) between the frame pair.
+    #[default]
+    Photometric,
+    /// Contrast maximisation of the frame interval's events warped by the flow
+    /// ([`flow_losses::contrast_maximisation`]; Zhu et al. 2019, the loss of
+    /// tudelft/event_flow): needs no frames, so it trains on event-only recordings too.
+    ContrastMaximisation,
+}
+
+/// What [`batch_loss`] minimises: eq. (10) with `loss` (its data term `self_supervision`;
+/// or, with `supervision`, the L1 distance to the ground truth; eq. 10's terms reported
+/// either way), plus `activity` times the spiking layers' mean firing rate.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Objective {
     pub loss: LossConfig,
     pub activity: f32,
     pub supervision: Supervision,
+    pub self_supervision: SelfSupervision,
 }
 
 impl From<LossConfig> for Objective {
@@ -226,6 +245,7 @@ impl From<LossConfig> for Objective {
             loss,
             activity: 0.0,
             supervision: Supervision::Off,
+            self_supervision: SelfSupervision::Photometric,
         }
     }
 }
@@ -391,6 +411,8 @@ pub fn batch_loss(
     let mut terms = flow_losses::total(tape, a, c, out.flow, loss)?;
     if let Some(t) = l1(tape, out.flow)? {
         terms.total = t;
+    } else if objective.self_supervision == SelfSupervision::ContrastMaximisation {
+        terms.total = contrast_total(tape, items, out.flow, terms.smoothness, loss.lambda)?;
     }
     let weight = net.config.side_heads.unwrap_or(0.0);
     for &f in &out.sides {
@@ -410,6 +432,24 @@ pub fn batch_loss(
         terms.total = tape.add(terms.total, penalty)?;
     }
     Ok(Some((terms, out.flow)))
+}
+
+/// Contrast maximisation of the batch's events under `flow` plus `lambda` smoothness.
+fn contrast_total(
+    tape: &mut Tape,
+    items: &[(&Sequence, &crate::data::Sample, View)],
+    flow: Var,
+    smoothness: Var,
+    lambda: f32,
+) -> Result<Var> {
+    let events: Vec<_> = items
+        .iter()
+        .enumerate()
+        .flat_map(|(n, (seq, s, v))| v.events(seq, s, n as u32))
+        .collect();
+    let cm = flow_losses::contrast_maximisation(tape, flow, events.into())?;
+    let s = tape.scale(smoothness, lambda);
+    Ok(tape.add(cm, s)?)
 }
 
 fn value(tape: &Tape, v: Var) -> f64 {
@@ -528,6 +568,13 @@ impl Trainer {
                 "event_dropout must lie in [0, 1), got {}",
                 config.event_dropout
             )));
+        }
+        if config.self_supervision == SelfSupervision::ContrastMaximisation
+            && config.net.side_heads.is_some()
+        {
+            return Err(Error::Config(
+                "self_supervision = \"contrast-maximisation\" scores the full-resolution flow only: side_heads must be off".into(),
+            ));
         }
         let net = match &config.init {
             None => FlowNet::new(config.net.clone(), config.seed)?,

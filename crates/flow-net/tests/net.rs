@@ -5,7 +5,7 @@
 use dvs_events::{Recording, Resolution};
 use flow_net::data::{DataConfig, Sequence, Slicing, View};
 use flow_net::eval::{Engine, Predictor, protocol_for};
-use flow_net::train::{Select, Supervision, TrainConfig, Trainer, best_stem};
+use flow_net::train::{Select, SelfSupervision, Supervision, TrainConfig, Trainer, best_stem};
 use flow_net::{FlowNet, Kind, NetConfig};
 use lif_core::Reset;
 
@@ -335,6 +335,45 @@ fn sequences_cut_slices_inside_frame_windows() {
     .unwrap();
     assert!(per_frame.samples.iter().all(|s| s.slices.len() <= 1));
     assert!(seq.slice_stats().0 >= per_frame.slice_stats().0);
+    // Over two frame intervals per sample, per-frame slicing cuts at the middle frame.
+    let two = Sequence::from_recording(
+        "t",
+        &rec,
+        DataConfig {
+            slicing: Slicing::PerFrame,
+            dt_frames: 2,
+            ..DataConfig::default()
+        },
+    )
+    .unwrap();
+    for s in two.samples.iter().filter(|s| s.slices.len() == 2) {
+        let mid = rec.frames[s.frame + 1].t;
+        assert_eq!(
+            (
+                s.slices[0].t0,
+                s.slices[0].t1,
+                s.slices[1].t0,
+                s.slices[1].t1
+            ),
+            (s.t0, mid, mid, s.t1)
+        );
+    }
+    assert!(two.samples.iter().any(|s| s.slices.len() == 2));
+    // A view's events: the window's, mapped like the spikes, times scaled to [0, 1].
+    let s = &per_frame.samples[3];
+    let flipped = View {
+        flip_x: true,
+        ..View::full(&per_frame)
+    };
+    let ev = flipped.events(&per_frame, s, 5);
+    assert_eq!(ev.len(), s.events.len());
+    let first = per_frame.events.as_slice().get(s.events.start).unwrap();
+    assert_eq!(
+        (ev[0].n, ev[0].x, ev[0].y, ev[0].positive),
+        (5, 47 - first.x, first.y, first.polarity.is_on())
+    );
+    assert!(ev.iter().all(|e| (0.0..=1.0).contains(&e.t)));
+    assert!(ev.windows(2).all(|w| w[0].t <= w[1].t) && ev.last().unwrap().t > 0.5);
     // A crop outside the sensor is refused.
     let bad = DataConfig {
         crop: Some(flow_net::data::Crop {
@@ -525,10 +564,16 @@ fn training_resumes_bit_for_bit_and_writes_its_log() {
 fn training_lowers_the_loss_on_a_fixed_batch() {
     let rec = recording(13, 0.25);
     let seq = Sequence::from_recording("t", &rec, DataConfig::default()).unwrap();
-    for kind in [Kind::Spiking, Kind::Analog] {
+    let cm = SelfSupervision::ContrastMaximisation;
+    for (kind, objective) in [
+        (Kind::Spiking, SelfSupervision::Photometric),
+        (Kind::Analog, SelfSupervision::Photometric),
+        (Kind::Spiking, cm),
+    ] {
         let mut c = train_config();
         c.net.kind = kind;
         c.lr = 3e-3;
+        c.self_supervision = objective;
         let mut t = Trainer::new(c).unwrap();
         let items: Vec<_> = seq
             .samples
@@ -552,8 +597,22 @@ fn training_lowers_the_loss_on_a_fixed_batch() {
         for _ in 0..15 {
             last = t.step(&items).unwrap().unwrap().total;
         }
-        assert!(last < first, "{kind:?}: loss {first} -> {last}");
+        assert!(
+            last < first,
+            "{kind:?} {objective:?}: loss {first} -> {last}"
+        );
+        // Contrast maximisation scores the mean squared average timestamp of the hit
+        // pixels (about 1/4 to 1/3 per warp and polarity): 0.5 to 1.5 for both warps,
+        // where the photometric sum here is in the hundreds.
+        if objective == cm {
+            assert!((0.5..1.5).contains(&first), "{objective:?}: loss {first}");
+        }
     }
+    let mut c = train_config();
+    c.self_supervision = cm;
+    c.net.side_heads = Some(0.5);
+    let e = Trainer::new(c).unwrap_err();
+    assert!(e.to_string().contains("side_heads"), "{e}");
 }
 
 #[test]

@@ -7,7 +7,9 @@
 //! nothing for inference. Operations: add, sub, mul, scale, add_scalar, powf, ReLU, the
 //! spike-count quantiser `spike_count` (straight-through backward), sum,
 //! mean, concat along channels, nearest x2 and bilinear upsampling, `warp` (bilinear sampling at
-//! flowed positions, the photometric loss's eq. 11), `conv2d` (im2col + faer product, time
+//! flowed positions, the photometric loss's eq. 11), `warped_timestamps` (events moved along
+//! the flow and splatted into per-polarity images of average timestamps, the
+//! contrast-maximisation loss), `conv2d` (im2col + faer product, time
 //! folded into the batch), its adjoint `conv_transpose2d` and the fused multi-step `lif` whose backward is STBP's
 //! (eq. 14-15) with the surrogate of eq. (16)-(17).
 //!
@@ -28,7 +30,7 @@ mod tape;
 mod tensor;
 
 pub use error::{Error, Result};
-pub use ops::{Conv2dSpec, ConvTransposeSpec};
+pub use ops::{Conv2dSpec, ConvTransposeSpec, WarpEvent};
 pub use param::{Adam, Init, Params, load_checkpoint, save_checkpoint};
 pub use tape::{Grads, Profile, Tape, Var};
 pub use tensor::Tensor;

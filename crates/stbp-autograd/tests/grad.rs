@@ -5,7 +5,8 @@
 
 use lif_core::{Lif, Reset, Surrogate};
 use proptest::prelude::*;
-use stbp_autograd::{Conv2dSpec, Tape, Tensor, Var};
+use stbp_autograd::{Conv2dSpec, Tape, Tensor, Var, WarpEvent};
+use std::sync::Arc;
 
 fn rand_vec(n: usize, seed: &mut u64) -> Vec<f32> {
     (0..n)
@@ -365,6 +366,115 @@ fn concat_upsample_pow_and_warp_gradients() {
         let q = t.mul(w, w).unwrap();
         t.sum(q)
     });
+}
+
+/// Events at distinct pixels of two 6 x 7 samples, with flows chosen so that every warped
+/// position keeps a fractional part in [0.25, 0.75] (bilinear splatting has kinks at
+/// integer positions) and lands where other events land too.
+fn warp_case(t_ref: f32, seed: &mut u64) -> (Tensor, Arc<[WarpEvent]>) {
+    let (n, h, w) = (2usize, 6usize, 7usize);
+    let mut flow = rand_vec(n * 2 * h * w, seed);
+    let mut events = Vec::new();
+    for (i, r) in rand_vec(n * h * w, seed).chunks(1).enumerate() {
+        if r[0] < 0.0 {
+            continue;
+        }
+        let (b, y, x) = (i / (h * w), (i / w) % h, i % w);
+        let t = 0.1 + 0.8 * ((i * 37) % 11) as f32 / 10.0;
+        let s = t_ref - t;
+        // Warped offsets of about one pixel toward the centre, fractional part in [0.25, 0.75].
+        let frac = rand_vec(2, seed);
+        let dx = if x < w / 2 { 1.0 } else { -1.0 } * (0.5 + 0.25 * frac[0]);
+        let dy = if y < h / 2 { 1.0 } else { -1.0 } * (0.5 + 0.25 * frac[1]);
+        flow[((2 * b) * h + y) * w + x] = dx / s;
+        flow[((2 * b + 1) * h + y) * w + x] = dy / s;
+        let positive = r[0] > 0.5;
+        events.push(WarpEvent {
+            n: b as u32,
+            x: x as u16,
+            y: y as u16,
+            t,
+            positive,
+        });
+    }
+    (Tensor::new(&[n, 2, h, w], flow).unwrap(), events.into())
+}
+
+#[test]
+fn warped_timestamps_gradients() {
+    let mut s = 21;
+    for t_ref in [1.0f32, 0.0] {
+        let (flow, events) = warp_case(t_ref, &mut s);
+        // A step of 1e-2 in the flow moves a position by at most 1e-2, inside the
+        // kink-free band; the checked loss weights each image by a ramp.
+        let ramp = Tensor::new(
+            &[2, 2, 6, 7],
+            (0..168).map(|i| 0.5 + (i % 13) as f32 / 13.0).collect(),
+        )
+        .unwrap();
+        fd_check(vec![flow], |t, v| {
+            let img = t
+                .warped_timestamps(v[0], events.clone(), t_ref, 1e-3)
+                .unwrap();
+            let r = t.leaf(ramp.clone(), false);
+            let q = t.mul(img, img).unwrap();
+            let q = t.mul(q, r).unwrap();
+            t.sum(q)
+        });
+    }
+}
+
+#[test]
+fn warped_timestamps_average_and_reject_bad_events() {
+    // Two positive events at (1, 1), t = 0 and t = 0.5, with flow (2, 0) over the window:
+    // to t_ref = 1 they land at x = 3 and x = 2 with τ = t; backward (t_ref = 0) both stay
+    // or move back, with τ = 1 - t.
+    let (h, w) = (3usize, 5usize);
+    let mut fl = vec![0f32; 2 * h * w];
+    fl[w + 1] = 2.0;
+    let flow = Tensor::new(&[1, 2, h, w], fl).unwrap();
+    let ev = |t| WarpEvent {
+        n: 0,
+        x: 1,
+        y: 1,
+        t,
+        positive: true,
+    };
+    let events: Arc<[WarpEvent]> = vec![ev(0.0), ev(0.5)].into();
+    let mut tape = Tape::no_grad();
+    let f = tape.leaf(flow, false);
+    let fw = tape
+        .warped_timestamps(f, events.clone(), 1.0, 1e-9)
+        .unwrap();
+    let o = tape.value(fw).data();
+    assert!(
+        (o[w + 3] - 0.0).abs() < 1e-6 && (o[w + 2] - 0.5).abs() < 1e-6,
+        "{o:?}"
+    );
+    assert_eq!(o[h * w + w + 2], 0.0, "no negative events");
+    let bw = tape.warped_timestamps(f, events, 0.0, 1e-9).unwrap();
+    let o = tape.value(bw).data();
+    // t = 0 stays at x = 1 (τ = 1); t = 0.5 moves back to x = 0 (τ = 0.5).
+    assert!(
+        (o[w + 1] - 1.0).abs() < 1e-6 && (o[w] - 0.5).abs() < 1e-6,
+        "{o:?}"
+    );
+    let outside: Arc<[WarpEvent]> = vec![WarpEvent {
+        n: 0,
+        x: 5,
+        y: 0,
+        t: 0.0,
+        positive: true,
+    }]
+    .into();
+    let err = tape
+        .warped_timestamps(f, outside, 1.0, 1e-9)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("(5, 0)") && err.contains("[1, 2, 3, 5]"),
+        "{err}"
+    );
 }
 
 #[test]

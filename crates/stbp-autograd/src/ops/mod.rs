@@ -4,6 +4,7 @@
 mod conv2d;
 mod conv_transpose2d;
 mod elementwise;
+mod event_warp;
 mod lif;
 mod reduce;
 mod shape_ops;
@@ -12,6 +13,7 @@ mod warp;
 
 pub use conv_transpose2d::ConvTransposeSpec;
 pub use conv2d::Conv2dSpec;
+pub use event_warp::WarpEvent;
 
 use crate::error::Result;
 use crate::tensor::Tensor;
@@ -97,6 +99,7 @@ pub(crate) enum Op {
     ConvTranspose2d(conv_transpose2d::Saved),
     UpsampleBilinear { factor: usize },
     Lif(lif::Saved),
+    EventWarp(event_warp::Saved),
 }
 
 impl Op {
@@ -131,6 +134,7 @@ impl Op {
             Op::ConvTranspose2d(..) => "conv_transpose2d",
             Op::UpsampleBilinear { .. } => "upsample_bilinear",
             Op::Lif(..) => "lif",
+            Op::EventWarp(..) => "warped_timestamps",
         }
     }
 
@@ -169,6 +173,7 @@ impl Op {
             Op::UpConv(s) => upconv::backward(s, g, parents),
             Op::ConvTranspose2d(s) => conv_transpose2d::backward(s, g, parents),
             Op::Lif(s) => lif::backward(s, g, out),
+            Op::EventWarp(s) => event_warp::backward(s, g, parents, out),
         }
     }
 }
