@@ -8,7 +8,7 @@ use flow_net::baseline::{HpfLk, LkConfig};
 use flow_net::data::{Sequence, Slicing};
 use flow_net::datasets::{self, Manifest};
 use flow_net::eval::{self, Engine, SeqReport};
-use flow_net::train::{Select, TrainConfig, Trainer, checkpoint_stem};
+use flow_net::train::{Select, SelfSupervision, TrainConfig, Trainer, checkpoint_stem};
 use flow_net::{FlowNet, Kind};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -362,6 +362,49 @@ pub fn reproduce_table1(
         rows.push(row("SNN, adaptive slices (configs/paper.toml)", r));
     }
     notes.push(format!("SNN adaptive: {ad_label}"));
+    // The recipes of configs/default.toml trained here at this budget: its photometric
+    // loss, and contrast maximisation (event_flow's loss) over four frame intervals, one
+    // pass per frame interval, the four flows composed (docs/experiments.md: over one
+    // frame interval the loss prefers zero flow on these worlds).
+    let default = default_config(root)?;
+    for (run, label, contrast) in [
+        (
+            "one-pass",
+            "SNN, one pass per frame (configs/default.toml)",
+            false,
+        ),
+        (
+            "one-pass-contrast",
+            "SNN, one pass per frame, contrast maximisation over 4 frames",
+            true,
+        ),
+    ] {
+        let mut c = default.clone();
+        c.epochs = budget.epochs;
+        c.batches_per_epoch = Some(budget.batches);
+        if real {
+            c.train = base.train.clone();
+            c.val = base.val.clone();
+            c.select = base.select;
+        }
+        if contrast {
+            c.self_supervision = SelfSupervision::ContrastMaximisation;
+            c.lambda = 0.5;
+            c.data.dt_frames = 4;
+        }
+        let net = train_or_load(&c, &runs.join(run), &dir, &m)?.net;
+        for r in eval_net(
+            &net,
+            Slicing::PerFrame,
+            &default,
+            &tests,
+            &m,
+            &dir,
+            budget.max_eval,
+        )? {
+            rows.push(row(label, &r));
+        }
+    }
     // The shipped network (configs/default.toml), on its own slicing, as shipped.
     let shipped =
         Trainer::resume(&root.join("weights/default")).context("loading weights/default")?;
@@ -387,7 +430,7 @@ pub fn reproduce_table1(
     };
     let mut md = format!(
         "# Table 1 — {label}\n\nCommit {}, {} mode, seed {}, wall time {:.0} s. Trained on `{train_name}`; \
-         evaluated at dt = 1 frame on {}. Training: {} epochs of {} batches of {} (configs/default.toml otherwise). \
+         evaluated at dt = 1 frame on {}. Training: {} epochs of {} batches of {} (configs/paper.toml otherwise; the one-pass rows configs/default.toml). \
          Protocol: {}. {}\n\n| method | {} |\n|---|{}\n",
         commit(root),
         if quick { "quick" } else { "full" },
