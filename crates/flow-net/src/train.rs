@@ -63,6 +63,10 @@ pub struct TrainConfig {
     /// push the network toward the paper's sparsity (0 = off, the paper's loss).
     #[serde(default)]
     pub activity: f32,
+    /// The activity regulariser joins the loss from this epoch (0-based) on: a start
+    /// without it, so that the spiking layers find the flow before they are made sparse.
+    #[serde(default)]
+    pub activity_from: usize,
     /// Train on the ground-truth flow instead of the paper's loss (see [`Supervision`]).
     #[serde(default)]
     pub supervision: Supervision,
@@ -134,6 +138,7 @@ impl TrainConfig {
             event_dropout: 0.0,
             photometric_mean: false,
             activity: 0.0,
+            activity_from: 0,
             supervision: Supervision::Off,
             self_supervision: SelfSupervision::Photometric,
             batches_per_epoch: None,
@@ -151,6 +156,15 @@ impl TrainConfig {
             supervision: self.supervision,
             self_supervision: self.self_supervision,
         }
+    }
+    /// The objective of epoch `epoch` (0-based): [`TrainConfig::objective`], without the
+    /// activity regulariser before `activity_from`.
+    pub fn objective_at(&self, epoch: usize) -> Objective {
+        let mut o = self.objective();
+        if epoch < self.activity_from {
+            o.activity = 0.0;
+        }
+        o
     }
     pub fn loss(&self) -> LossConfig {
         LossConfig {
@@ -688,8 +702,13 @@ impl Trainer {
     ) -> Result<Option<(BatchLoss, Vec<Var>, stbp_autograd::Grads)>> {
         let mut tape = Tape::new().with_threads(self.config.threads).with_profile();
         let vars = self.net.params.bind(&mut tape);
-        let Some((l, _)) =
-            batch_loss(&self.net, &mut tape, &vars, items, &self.config.objective())?
+        let Some((l, _)) = batch_loss(
+            &self.net,
+            &mut tape,
+            &vars,
+            items,
+            &self.config.objective_at(self.epoch),
+        )?
         else {
             return Ok(None);
         };

@@ -963,6 +963,15 @@ fn the_activity_regulariser_adds_the_mean_firing_rate_and_training_lowers_it() {
     }
     let (after, _) = rate_and_gap(&t.net);
     assert!(after < 0.5 * before, "firing rate {before} -> {after}");
+    // With `activity_from`, the regulariser waits for its epoch.
+    let mut late = t.config.clone();
+    late.activity_from = 1;
+    assert_eq!(late.objective_at(0).activity, 0.0);
+    assert_eq!(late.objective_at(1).activity, 10.0);
+    let lambda = late.lambda as f64;
+    let l = Trainer::new(late).unwrap().step(&items).unwrap().unwrap();
+    let unregularised = l.photometric + lambda * l.smoothness;
+    assert!((l.total - unregularised).abs() < 1e-6, "{l:?}");
 }
 
 #[test]
