@@ -313,6 +313,22 @@ pub fn reproduce_table1(
             sc.photometric,
         ));
     }
+    // Trains `cfg` into `runs/<run>` (or loads it); its rows, on one slice per frame
+    // interval with `scored`'s data configuration.
+    let per_frame_rows =
+        |cfg: &TrainConfig, scored: &TrainConfig, run: &str, label: &str| -> Result<Vec<Row>> {
+            let net = train_or_load(cfg, &runs.join(run), &dir, &m)?.net;
+            let reports = eval_net(
+                &net,
+                Slicing::PerFrame,
+                scored,
+                &tests,
+                &m,
+                &dir,
+                budget.max_eval,
+            )?;
+            Ok(reports.iter().map(|r| row(label, r)).collect())
+        };
     // The analog twin, the SNN on one slice per frame interval, the SNN on adaptive slices.
     for (kind, run, label) in [
         (Kind::Analog, "analog", "non-spiking twin (per-frame)"),
@@ -323,18 +339,7 @@ pub fn reproduce_table1(
         ),
     ] {
         let cfg = variant(&base, kind, Slicing::PerFrame, &budget);
-        let net = train_or_load(&cfg, &runs.join(run), &dir, &m)?.net;
-        for r in eval_net(
-            &net,
-            Slicing::PerFrame,
-            &base,
-            &tests,
-            &m,
-            &dir,
-            budget.max_eval,
-        )? {
-            rows.push(row(label, &r));
-        }
+        rows.extend(per_frame_rows(&cfg, &base, run, label)?);
     }
     let (snn_ad, ad_label) = match &checkpoint {
         Some(p) => {
@@ -392,18 +397,7 @@ pub fn reproduce_table1(
             c.lambda = 0.5;
             c.data.dt_frames = 4;
         }
-        let net = train_or_load(&c, &runs.join(run), &dir, &m)?.net;
-        for r in eval_net(
-            &net,
-            Slicing::PerFrame,
-            &default,
-            &tests,
-            &m,
-            &dir,
-            budget.max_eval,
-        )? {
-            rows.push(row(label, &r));
-        }
+        rows.extend(per_frame_rows(&c, &default, run, label)?);
     }
     // The shipped network (configs/default.toml), on its own slicing, as shipped.
     let shipped =

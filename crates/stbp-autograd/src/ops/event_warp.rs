@@ -61,9 +61,29 @@ fn splat(
     out
 }
 
-fn flow_at(e: &WarpEvent, h: usize, w: usize) -> (usize, usize) {
-    let (n, p) = (e.n as usize, e.y as usize * w + e.x as usize);
-    ((2 * n) * h * w + p, (2 * n + 1) * h * w + p)
+/// `[N, H, W]` of a flow `[N, 2, H, W]`.
+fn dims(flow: &Tensor) -> Result<[usize; 3]> {
+    match flow.shape() {
+        [n, 2, h, w] => Ok([*n, *h, *w]),
+        s => Err(Error::ShapeMismatch {
+            op: "warped_timestamps",
+            expected: "flow [N, 2, H, W]".into(),
+            got: s.to_vec(),
+        }),
+    }
+}
+
+/// Where an event reads and writes: the flat indices of its flow `(u, v)`, the start of
+/// its sample's and polarity's image, and its timestamp `τ` toward `t_ref`.
+fn placement(e: &WarpEvent, t_ref: f32, h: usize, w: usize) -> (usize, usize, usize, f32) {
+    let (n, p, plane) = (e.n as usize, e.y as usize * w + e.x as usize, h * w);
+    let image = (2 * n + usize::from(!e.positive)) * plane;
+    (
+        2 * n * plane + p,
+        (2 * n + 1) * plane + p,
+        image,
+        1.0 - (t_ref - e.t).abs(),
+    )
 }
 
 impl Tape {
@@ -78,16 +98,7 @@ impl Tape {
         eps: f32,
     ) -> Result<Var> {
         let ft = self.value(flow);
-        let [n, h, w] = match ft.shape() {
-            [n, 2, h, w] => [*n, *h, *w],
-            s => {
-                return Err(Error::ShapeMismatch {
-                    op: "warped_timestamps",
-                    expected: "flow [N, 2, H, W]".into(),
-                    got: s.to_vec(),
-                });
-            }
-        };
+        let [n, h, w] = dims(ft)?;
         if let Some(e) = events
             .iter()
             .find(|e| e.n as usize >= n || e.x as usize >= w || e.y as usize >= h)
@@ -108,9 +119,7 @@ impl Tape {
         let mut weight = vec![0f32; n * 2 * plane];
         let mut stamp = vec![0f32; n * 2 * plane];
         for e in events.iter() {
-            let (ui, vi) = flow_at(e, h, w);
-            let tau = 1.0 - (t_ref - e.t).abs();
-            let base = (2 * e.n as usize + usize::from(!e.positive)) * plane;
+            let (ui, vi, base, tau) = placement(e, t_ref, h, w);
             for (q, wq, _, _) in splat(e, fd[ui], fd[vi], t_ref, h, w).into_iter().flatten() {
                 weight[base + q] += wq;
                 stamp[base + q] += wq * tau;
@@ -141,23 +150,11 @@ pub(super) fn backward(
     out: &Tensor,
 ) -> Result<Vec<Option<Tensor>>> {
     let ft = p[0];
-    let [h, w] = match ft.shape() {
-        [_, 2, h, w] => [*h, *w],
-        sh => {
-            return Err(Error::ShapeMismatch {
-                op: "warped_timestamps",
-                expected: "flow [N, 2, H, W]".into(),
-                got: sh.to_vec(),
-            });
-        }
-    };
+    let [_, h, w] = dims(ft)?;
     let (fd, gd, od) = (ft.data(), g.data(), out.data());
-    let plane = h * w;
     let mut gf = vec![0f32; ft.len()];
     for e in s.events.iter() {
-        let (ui, vi) = flow_at(e, h, w);
-        let tau = 1.0 - (s.t_ref - e.t).abs();
-        let base = (2 * e.n as usize + usize::from(!e.positive)) * plane;
+        let (ui, vi, base, tau) = placement(e, s.t_ref, h, w);
         let (mut dx, mut dy) = (0f32, 0f32);
         for (q, _, gx, gy) in splat(e, fd[ui], fd[vi], s.t_ref, h, w)
             .into_iter()
