@@ -141,6 +141,34 @@ pub struct NetConfig {
     pub event_gate: Option<EventGate>,
 }
 
+/// What the network's neurons are: the one reading of `kind`, `twin_activation`, the LIF
+/// fields, `max_spikes` and `count_levels` that both engines act on
+/// ([`NetConfig::neuron`]), so that a new kind of neuron is one variant here and its op
+/// in each engine.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Neuron {
+    /// LIF neurons (SNN paper eq. 8-9) with their threshold, decay, reset (signed
+    /// neurons with their cap included) and surrogate (eq. 16).
+    Lif(Lif),
+    /// The analog twin's leaky ReLU with this negative slope.
+    LeakyRelu { slope: f32 },
+    /// The spike-count twin: `min(floor(levels max(y, 0) / v_th), max_spikes) / levels`
+    /// with a straight-through gradient.
+    SpikeCount {
+        v_th: f32,
+        max_spikes: Option<u32>,
+        levels: u32,
+    },
+}
+
+impl Neuron {
+    /// Whether the neurons fire spikes over time steps (the event-driven engine runs
+    /// only these).
+    pub fn spikes(&self) -> bool {
+        matches!(self, Neuron::Lif(_))
+    }
+}
+
 /// The network's flow at a pixel times `min(1, n / events)`, `n` the pixels with an event
 /// in the slice within the `(2 radius + 1)^2` window around it (clipped at the border).
 /// Where events are dense it passes the flow whole; where they are few or absent, the
@@ -324,6 +352,18 @@ impl NetConfig {
             (Kind::Spiking, None) => steps,
         }
     }
+    /// The neurons of every hidden layer (checked by [`NetConfig::validate`]).
+    pub fn neuron(&self) -> Neuron {
+        match (self.kind, self.twin_activation) {
+            (Kind::Spiking, _) => Neuron::Lif(self.lif()),
+            (Kind::Analog, TwinActivation::LeakyRelu) => Neuron::LeakyRelu { slope: self.leak },
+            (Kind::Analog, TwinActivation::SpikeCount) => Neuron::SpikeCount {
+                v_th: self.v_th,
+                max_spikes: self.max_spikes,
+                levels: self.count_levels,
+            },
+        }
+    }
     pub fn lif(&self) -> Lif {
         Lif {
             v_th: self.v_th,
@@ -426,6 +466,23 @@ mod tests {
     fn presets_are_valid_and_bad_configs_are_refused() {
         NetConfig::paper().validate().unwrap();
         NetConfig::small().validate().unwrap();
+        // One reading of the neuron flags.
+        let mut twin = NetConfig::small();
+        assert_eq!(twin.neuron(), Neuron::Lif(twin.lif()));
+        assert!(twin.neuron().spikes());
+        twin.kind = Kind::Analog;
+        assert_eq!(twin.neuron(), Neuron::LeakyRelu { slope: twin.leak });
+        twin.twin_activation = TwinActivation::SpikeCount;
+        twin.count_levels = 4;
+        assert_eq!(
+            twin.neuron(),
+            Neuron::SpikeCount {
+                v_th: twin.v_th,
+                max_spikes: None,
+                levels: 4
+            }
+        );
+        assert!(!twin.neuron().spikes());
         assert!(NetConfig::preset("huge").is_err());
         let mut c = NetConfig::small();
         c.height = 60;

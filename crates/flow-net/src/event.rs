@@ -6,17 +6,23 @@
 //! `-1` spikes travel in lists of their own and subtract their synapses' weights. Gives
 //! the same flow as the dense tape path (tested).
 
-use crate::config::Kind;
+use crate::config::Neuron;
 use crate::data::step_bin;
 use crate::error::{Error, Result};
 use crate::model::FlowNet;
+use crate::topology::{Role, Source};
 use lif_core::conv::{ConvShape, SparseConv, Spikes, SpikingConv};
+use std::borrow::Cow;
 
 /// A spiking network prepared for event-driven inference at one input size.
 #[derive(Debug, Clone)]
 pub struct EventNet {
     layers: Vec<SpikingConv>,
+    /// Where each of `layers` reads its spikes (the network's [`Topology`]).
+    wiring: Vec<Wire>,
     head: SparseConv,
+    /// The layer of `layers` whose spikes the head integrates.
+    head_source: usize,
     /// With `head_decay`: the head's weights on the leaky integration.
     leaky_head: Option<LeakyHead>,
     h: usize,
@@ -50,6 +56,22 @@ struct LeakyHead {
     acc: Vec<f32>,
 }
 
+/// A spiking layer's input, resolved to positions in `EventNet::layers`.
+#[derive(Debug, Clone, Copy)]
+enum Wire {
+    Input,
+    Layer(usize),
+    /// `from`'s spikes (a `[C, h, w]` map) upsampled x2, then `skip`'s after them,
+    /// their channel indices shifted by `offset` (the upsampled part's size).
+    UpSkip {
+        from: usize,
+        skip: usize,
+        h: usize,
+        w: usize,
+        offset: u32,
+    },
+}
+
 /// Nearest x2 upsampling of spike indices of a `[C, h, w]` map into `[C, 2h, 2w]`.
 fn upsample_indices(spikes: &[u32], h: usize, w: usize, out: &mut Vec<u32>) {
     let plane = h * w;
@@ -67,27 +89,35 @@ fn upsample_indices(spikes: &[u32], h: usize, w: usize, out: &mut Vec<u32>) {
 impl EventNet {
     /// Prepares `net` (spiking) for `h` x `w` inputs (multiples of 8).
     pub fn new(net: &FlowNet, h: usize, w: usize) -> Result<Self> {
-        if net.config.kind != Kind::Spiking {
+        let Neuron::Lif(lif) = net.config.neuron() else {
             return Err(Error::Config(
                 "event-driven inference needs a spiking network".into(),
             ));
-        }
+        };
         if h == 0 || w == 0 || !h.is_multiple_of(8) || !w.is_multiple_of(8) {
             return Err(Error::Config(format!(
                 "input {h}x{w} must be non-empty multiples of 8"
             )));
         }
-        let lif = net.config.lif();
-        let specs = net.layers();
+        let topology = net.topology();
+        let specs = topology.inference();
+        let spiking: Vec<&str> = specs
+            .iter()
+            .filter(|l| l.role == Role::Neurons)
+            .map(|l| l.name)
+            .collect();
+        let index = |name: &str| {
+            spiking
+                .iter()
+                .position(|n| *n == name)
+                .ok_or_else(|| Error::Config(format!("no spiking layer `{name}` to read")))
+        };
         let mut layers = Vec::new();
+        let mut wiring = Vec::new();
         let mut head = None;
         let mut leaky_head = None;
-        for (i, l) in specs.iter().enumerate() {
-            let in_scale = if l.upsampled || l.stride == 1 {
-                l.scale
-            } else {
-                l.scale / l.stride
-            };
+        for l in &specs {
+            let in_scale = topology.input_scale(l);
             let shape = ConvShape {
                 c_in: l.c_in,
                 c_out: l.c_out,
@@ -97,18 +127,40 @@ impl EventNet {
                 h_in: h / in_scale,
                 w_in: w / in_scale,
             };
-            if l.name == "head" {
+            let weights = net
+                .params
+                .get(net.params.lookup(&l.weight_name(), &l.weight_shape())?)
+                .data();
+            let wire = match l.source {
+                Source::Input => Wire::Input,
+                Source::Layer(from) => Wire::Layer(index(from)?),
+                Source::UpSkip { from, skip } => {
+                    let from = index(from)?;
+                    let (c, hs, ws) = (specs[from].c_out, h / in_scale / 2, w / in_scale / 2);
+                    Wire::UpSkip {
+                        from,
+                        skip: index(skip)?,
+                        h: hs,
+                        w: ws,
+                        offset: (c * 4 * hs * ws) as u32,
+                    }
+                }
+            };
+            if l.role == Role::Head {
+                let Wire::Layer(source) = wire else {
+                    return Err(Error::Config("the head must read one layer".into()));
+                };
                 // `[2, G C, 1, 1]` with G integrator groups: one 1x1 conv per group.
                 let groups = net.config.head_groups();
                 let c = l.c_in / groups;
-                let wts = net.params.get(i).data();
                 let group = |g: usize| -> Vec<f32> {
-                    wts.chunks(l.c_in)
+                    weights
+                        .chunks(l.c_in)
                         .flat_map(|row| row[g * c..(g + 1) * c].iter().copied())
                         .collect()
                 };
                 let one = ConvShape { c_in: c, ..shape };
-                head = Some(SparseConv::new(one, &group(0))?);
+                head = Some((SparseConv::new(one, &group(0))?, source));
                 if let Some(decay) = net.config.head_decay {
                     leaky_head = Some(LeakyHead {
                         conv: SparseConv::new(one, &group(1))?,
@@ -118,14 +170,17 @@ impl EventNet {
                 }
                 continue;
             }
-            let conv = SparseConv::new(shape, net.params.get(i).data())?;
-            layers.push(SpikingConv::new(conv, lif));
+            layers.push(SpikingConv::new(SparseConv::new(shape, weights)?, lif));
+            wiring.push(wire);
         }
-        let head = head.ok_or_else(|| Error::Config("network without a head".into()))?;
+        let (head, head_source) =
+            head.ok_or_else(|| Error::Config("network without a head".into()))?;
         let n = specs.len();
         Ok(EventNet {
             layers,
+            wiring,
             head,
+            head_source,
             leaky_head,
             h,
             w,
@@ -167,40 +222,37 @@ impl EventNet {
     /// `-1` spikes travel beside the `+1` ones and count as spikes too (each costs its
     /// accumulates).
     pub fn step(&mut self, input: &[u32]) -> Result<()> {
-        let (h, w) = (self.h, self.w);
-        let run = |me: &mut Self, i: usize, pos: &[u32], neg: &[u32]| -> Result<Spikes> {
-            me.input_spikes[i] += (pos.len() + neg.len()) as u64;
-            let before = me.layers[i].ops;
-            let o = me.layers[i].step_signed(pos, neg)?;
-            me.accumulates[i] += me.layers[i].ops - before;
-            me.output_spikes[i] += o.len() as u64;
-            Ok(o)
-        };
-        let e0 = run(self, 0, input, &[])?;
-        let e1 = run(self, 1, &e0.pos, &e0.neg)?;
-        let e2 = run(self, 2, &e1.pos, &e1.neg)?;
-        let e3 = run(self, 3, &e2.pos, &e2.neg)?;
-        let mut d = run(self, 4, &e3.pos, &e3.neg)?;
-        let widths = [
-            self.layers[4].conv.shape.c_out,
-            self.layers[5].conv.shape.c_out,
-            self.layers[6].conv.shape.c_out,
-        ];
-        for (j, (i, skip, scale)) in [(5, &e2, 8), (6, &e1, 4), (7, &e0, 2)]
-            .into_iter()
-            .enumerate()
-        {
-            let (hs, ws) = (h / scale, w / scale);
-            let offset = (widths[j] * 4 * hs * ws) as u32;
-            let cat = |d: &[u32], skip: &[u32]| {
-                let mut cat = Vec::with_capacity(4 * d.len() + skip.len());
-                upsample_indices(d, hs, ws, &mut cat);
-                cat.extend(skip.iter().map(|s| s + offset));
-                cat
+        let mut outs: Vec<Spikes> = Vec::with_capacity(self.layers.len());
+        for i in 0..self.layers.len() {
+            let (pos, neg): (Cow<'_, [u32]>, Cow<'_, [u32]>) = match self.wiring[i] {
+                Wire::Input => (Cow::Borrowed(input), Cow::Borrowed(&[])),
+                Wire::Layer(j) => (Cow::Borrowed(&outs[j].pos), Cow::Borrowed(&outs[j].neg)),
+                Wire::UpSkip {
+                    from,
+                    skip,
+                    h,
+                    w,
+                    offset,
+                } => {
+                    let cat = |d: &[u32], skip: &[u32]| {
+                        let mut cat = Vec::with_capacity(4 * d.len() + skip.len());
+                        upsample_indices(d, h, w, &mut cat);
+                        cat.extend(skip.iter().map(|s| s + offset));
+                        Cow::Owned(cat)
+                    };
+                    let (d, skip) = (&outs[from], &outs[skip]);
+                    (cat(&d.pos, &skip.pos), cat(&d.neg, &skip.neg))
+                }
             };
-            let (pos, neg) = (cat(&d.pos, &skip.pos), cat(&d.neg, &skip.neg));
-            d = run(self, i, &pos, &neg)?;
+            self.input_spikes[i] += (pos.len() + neg.len()) as u64;
+            let before = self.layers[i].ops;
+            let o = self.layers[i].step_signed(&pos, &neg)?;
+            self.accumulates[i] += self.layers[i].ops - before;
+            self.output_spikes[i] += o.len() as u64;
+            drop((pos, neg));
+            outs.push(o);
         }
+        let d = &outs[self.head_source];
         let last = self.input_spikes.len() - 1;
         self.input_spikes[last] += d.len() as u64;
         self.accumulates[last] += self.head.scatter_signed(&d.pos, &d.neg, &mut self.acc)?;

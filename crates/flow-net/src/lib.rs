@@ -7,6 +7,7 @@
 //! - [`model`]: four spiking encoder layers (1, 1/2, 1/4, 1/8), four spiking decoder
 //!   layers back up with skips, an integrating 2-channel flow head; no biases. The same
 //!   structure with leaky ReLU is the non-spiking twin;
+//! - [`topology`]: the wiring both engines interpret, layers and weights by name;
 //! - [`event`]: event-driven inference (spike scattering) that agrees with the dense path;
 //! - [`data`]: samples of (slices' spike tensors, the bracketing gray frames, GT) from any
 //!   recording, sliced adaptively (slicing paper) or at constant time;
@@ -23,9 +24,10 @@ pub mod eval;
 pub mod event;
 pub mod model;
 pub mod plot;
+pub mod topology;
 pub mod train;
 
-pub use config::{Kind, NetConfig, TwinActivation};
+pub use config::{Kind, NetConfig, Neuron, TwinActivation};
 pub use error::{Error, Result};
 pub use event::EventNet;
 pub use model::FlowNet;

@@ -13,39 +13,12 @@
 //! predictions, but read by the loss alone), which the training loss scores beside the
 //! main head's.
 
-use crate::config::{Kind, NetConfig, TwinActivation};
+use crate::config::{Kind, NetConfig, Neuron, TwinActivation};
 use crate::error::{Error, Result};
+use crate::topology::{Role, Source, Topology};
 use stbp_autograd::{Conv2dSpec, Init, Params, Tape, Var};
 
-/// One conv layer of the network.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct LayerSpec {
-    pub name: &'static str,
-    pub c_in: usize,
-    pub c_out: usize,
-    pub k: usize,
-    pub stride: usize,
-    /// The output's resolution divisor (1, 2, 4 or 8).
-    pub scale: usize,
-    /// Whether the input is the previous layer upsampled x2 and concatenated with a skip.
-    pub upsampled: bool,
-}
-
-impl LayerSpec {
-    /// Neurons in this layer's output for an `h` x `w` input (the denominator of its
-    /// spike activity, spikes per neuron per step).
-    pub fn neurons(&self, h: usize, w: usize) -> usize {
-        self.c_out * (h / self.scale) * (w / self.scale)
-    }
-}
-
-pub const LAYER_NAMES: [&str; 9] = [
-    "enc0", "enc1", "enc2", "enc3", "dec0", "dec1", "dec2", "dec3", "head",
-];
-
-/// The training-only side heads (`NetConfig::side_heads`) on `dec0`, `dec1`, `dec2`;
-/// their weights follow the head's.
-pub const SIDE_NAMES: [&str; 3] = ["side0", "side1", "side2"];
+pub use crate::topology::{LAYER_NAMES, LayerSpec, SIDE_NAMES};
 
 /// The network: its configuration and its weights (`<layer>.weight`, PyTorch's layout).
 #[derive(Debug, Clone, PartialEq)]
@@ -83,9 +56,8 @@ impl FlowNet {
     pub fn new(config: NetConfig, seed: u64) -> Result<Self> {
         config.validate()?;
         let mut params = Params::new();
-        let layers = Self::weights_of(&config);
-        for (i, l) in layers.iter().enumerate() {
-            let head = l.name == "head" || SIDE_NAMES.contains(&l.name);
+        for (i, l) in Topology::of(&config).weights().iter().enumerate() {
+            let head = l.role != Role::Neurons;
             let init = if head {
                 Init::Kaiming
             } else {
@@ -94,7 +66,7 @@ impl FlowNet {
             let mut p = Params::new();
             p.add(
                 "w",
-                &[l.c_out, l.c_in, l.k, l.k],
+                &l.weight_shape(),
                 init,
                 seed.wrapping_mul(1000).wrapping_add(i as u64),
             );
@@ -111,7 +83,7 @@ impl FlowNet {
             let t = p.get(0);
             let scaled: Vec<f32> = t.data().iter().map(|v| v * gain).collect();
             params.insert(
-                &format!("{}.weight", l.name),
+                &l.weight_name(),
                 stbp_autograd::Tensor::new(t.shape(), scaled)?,
             );
         }
@@ -168,81 +140,40 @@ impl FlowNet {
         Self::from_params(config, params)
     }
 
-    /// A network from loaded weights, checked against the configuration.
+    /// A network from loaded weights, checked against the configuration: each layer's
+    /// weight is found by its name (`<layer>.weight`) and shape, in any order, and none
+    /// may be left over. The weights are kept in [`Topology::weights`]' order.
     pub fn from_params(config: NetConfig, params: Params) -> Result<Self> {
         config.validate()?;
-        let layers = Self::weights_of(&config);
+        let layers = Topology::of(&config).weights();
         if params.len() != layers.len() {
             return Err(Error::Config(format!(
-                "{} weight tensors for a network of {} layers",
+                "{} weight tensors ({}) for a network of {} layers ({})",
                 params.len(),
-                layers.len()
+                params.names().collect::<Vec<_>>().join(", "),
+                layers.len(),
+                layers.iter().map(|l| l.name).collect::<Vec<_>>().join(", ")
             )));
         }
-        for (i, l) in layers.iter().enumerate() {
-            let want = [l.c_out, l.c_in, l.k, l.k];
-            if params.name(i) != format!("{}.weight", l.name) || params.get(i).shape() != want {
-                return Err(Error::Config(format!(
-                    "weight {i} is `{}` {:?}, the configuration wants `{}.weight` {want:?}",
-                    params.name(i),
-                    params.get(i).shape(),
-                    l.name
-                )));
-            }
+        let mut ordered = Params::new();
+        for l in &layers {
+            let i = params.lookup(&l.weight_name(), &l.weight_shape())?;
+            ordered.insert(params.name(i), params.get(i).clone());
         }
-        Ok(FlowNet { config, params })
+        Ok(FlowNet {
+            config,
+            params: ordered,
+        })
+    }
+
+    /// The network's wiring ([`Topology::of`] its configuration).
+    pub fn topology(&self) -> Topology {
+        Topology::of(&self.config)
     }
 
     /// The layers in order: enc0..enc3, dec0..dec3, head (what inference runs).
     pub fn layers(&self) -> Vec<LayerSpec> {
-        Self::layers_of(&self.config)
-    }
-
-    /// Every weight's layer: [`FlowNet::layers`], then the side heads if configured.
-    fn weights_of(c: &NetConfig) -> Vec<LayerSpec> {
-        let mut all = Self::layers_of(c);
-        if c.side_heads.is_some() {
-            let sides: Vec<LayerSpec> = all[4..7]
-                .iter()
-                .zip(SIDE_NAMES)
-                .map(|(dec, name)| LayerSpec {
-                    name,
-                    c_in: dec.c_out,
-                    c_out: 2,
-                    k: 1,
-                    stride: 1,
-                    scale: dec.scale,
-                    upsampled: false,
-                })
-                .collect();
-            all.extend(sides);
-        }
-        all
-    }
-
-    fn layers_of(c: &NetConfig) -> Vec<LayerSpec> {
-        let [w0, w1, w2, w3] = c.widths;
-        let k = c.kernel;
-        let l = |name, c_in, c_out, k, stride, scale, upsampled| LayerSpec {
-            name,
-            c_in,
-            c_out,
-            k,
-            stride,
-            scale,
-            upsampled,
-        };
-        vec![
-            l("enc0", c.input_channels(), w0, k, 1, 1, false),
-            l("enc1", w0, w1, k, 2, 2, false),
-            l("enc2", w1, w2, k, 2, 4, false),
-            l("enc3", w2, w3, k, 2, 8, false),
-            l("dec0", w3, w3, k, 1, 8, false),
-            l("dec1", w3 + w2, w2, k, 1, 4, true),
-            l("dec2", w2 + w1, w1, k, 1, 2, true),
-            l("dec3", w1 + w0, w0, k, 1, 1, true),
-            l("head", w0 * c.head_groups(), 2, 1, 1, 1, false),
-        ]
+        self.topology().inference()
     }
 
     /// The layers' shapes for the energy analysis at an `h` x `w` input.
@@ -282,16 +213,14 @@ impl FlowNet {
             && shape[1] == c_in
             && h.is_some_and(|h| h > 0 && h % 8 == 0)
             && w.is_some_and(|w| w > 0 && w % 8 == 0);
-        // The nine layers' weights, then the side heads' (as `weights_of` orders them).
-        let weights =
-            LAYER_NAMES.len() + usize::from(self.config.side_heads.is_some()) * SIDE_NAMES.len();
+        let weights = self.params.len();
         if !ok || vars.len() != weights {
             return Err(Error::Config(format!(
                 "network input must be [T N, {c_in}, H, W] with H, W multiples of 8 and {weights} weights, got {shape:?} and {} weights",
                 vars.len()
             )));
         }
-        let spiking = self.config.kind == Kind::Spiking;
+        let spiking = self.config.neuron().spikes();
         let steps = self.config.network_steps(steps).max(1);
         if !shape[0].is_multiple_of(steps) {
             return Err(Error::Config(format!(
@@ -323,9 +252,9 @@ impl FlowNet {
             (input, steps)
         };
         let step_samples = steps * samples;
-        let layers = self.layers();
-        let lif = self.config.lif();
-        let leak = self.config.leak;
+        let topology = self.topology();
+        let layers = topology.layers();
+        let neuron = self.config.neuron();
         let mut input_spikes = Vec::with_capacity(layers.len());
         let mut output_spikes = Vec::with_capacity(layers.len() - 1);
         let mut layer_outputs = Vec::with_capacity(layers.len() - 1);
@@ -338,13 +267,17 @@ impl FlowNet {
         let mut activate = |t: &mut Tape, y: Var, inputs: f64| -> Result<Var> {
             input_spikes.push(inputs);
             layer_inputs.push(y);
-            let o = match (spiking, self.config.twin_activation) {
-                (true, _) => t.lif_steps(y, lif, steps)?,
-                (false, TwinActivation::LeakyRelu) => t.leaky_relu(y, leak),
-                (false, TwinActivation::SpikeCount) => {
-                    let max = self.config.max_spikes.map_or(f32::INFINITY, |m| m as f32);
-                    let levels = self.config.count_levels as f32;
-                    let n = t.spike_count(y, lif.v_th / levels, max)?;
+            let o = match neuron {
+                Neuron::Lif(lif) => t.lif_steps(y, lif, steps)?,
+                Neuron::LeakyRelu { slope } => t.leaky_relu(y, slope),
+                Neuron::SpikeCount {
+                    v_th,
+                    max_spikes,
+                    levels,
+                } => {
+                    let max = max_spikes.map_or(f32::INFINITY, |m| m as f32);
+                    let levels = levels as f32;
+                    let n = t.spike_count(y, v_th / levels, max)?;
                     if levels == 1.0 {
                         n
                     } else {
@@ -356,72 +289,80 @@ impl FlowNet {
             layer_outputs.push(o);
             Ok(o)
         };
-        let conv = |t: &mut Tape, i: usize, x: Var| {
-            let l = layers[i];
+        // The head's and side heads' input: the spikes summed over the slice (the
+        // analog twin's single pass is its own sum).
+        let integrate = |t: &mut Tape, d: Var| -> Result<Var> {
+            Ok(if spiking { t.sum_steps(d, steps)? } else { d })
+        };
+        let mut outputs: Vec<Option<Var>> = vec![None; layers.len()];
+        let output_of = |outputs: &[Option<Var>], name: &str| -> Result<Var> {
+            outputs[Topology::position(layers, name)?]
+                .ok_or_else(|| Error::Config(format!("layer `{name}` is read before it has run")))
+        };
+        let mut side_flows = Vec::new();
+        let mut head = None;
+        for (i, l) in layers.iter().enumerate() {
+            let w = vars[self.params.lookup(&l.weight_name(), &l.weight_shape())?];
             let spec = Conv2dSpec {
                 stride: l.stride,
                 pad: l.k / 2,
             };
-            t.conv2d(x, vars[i], spec)
-        };
-        let mut e = input;
-        let mut skips = Vec::with_capacity(4);
-        for i in 0..4 {
-            let y = conv(tape, i, e)?;
-            let n = count(tape, e);
-            e = activate(tape, y, n)?;
-            skips.push(e);
-        }
-        let y = conv(tape, 4, e)?;
-        let n = count(tape, e);
-        let mut d = activate(tape, y, n)?;
-        let mut side_flows = Vec::new();
-        let side = |t: &mut Tape, k: usize, d: Var| -> Result<Var> {
-            let integrated = if spiking { t.sum_steps(d, steps)? } else { d };
-            let raw = t.conv2d(integrated, vars[9 + k], Conv2dSpec { stride: 1, pad: 0 })?;
-            let up = t.upsample_bilinear(raw, layers[4 + k].scale)?;
-            Ok(t.scale(up, self.config.flow_gain))
-        };
-        for (k, (i, skip)) in [(5, skips[2]), (6, skips[1]), (7, skips[0])]
-            .into_iter()
-            .enumerate()
-        {
-            if self.config.side_heads.is_some() {
-                side_flows.push(side(tape, k, d)?);
-            }
-            // Nearest upsampling replicates each value 4 times.
-            let n = 4.0 * count(tape, d) + count(tape, skip);
-            // 3x3 kernels: the fused op, without the upsampled and concatenated tensors.
-            let y = if layers[i].k == 3 {
-                tape.conv2d_up_skip(d, skip, vars[i])?
-            } else {
-                let up = tape.upsample2(d)?;
-                let cat = tape.concat_channels(up, skip)?;
-                conv(tape, i, cat)?
+            let x = match l.source {
+                Source::Input => input,
+                Source::Layer(from) => output_of(&outputs, from)?,
+                Source::UpSkip { from, skip } => {
+                    let (d, skip) = (output_of(&outputs, from)?, output_of(&outputs, skip)?);
+                    // Nearest upsampling replicates each value 4 times.
+                    let n = 4.0 * count(tape, d) + count(tape, skip);
+                    // 3x3 kernels: the fused op, without the upsampled and concatenated
+                    // tensors.
+                    let y = if l.k == 3 {
+                        tape.conv2d_up_skip(d, skip, w)?
+                    } else {
+                        let up = tape.upsample2(d)?;
+                        let cat = tape.concat_channels(up, skip)?;
+                        tape.conv2d(cat, w, spec)?
+                    };
+                    outputs[i] = Some(activate(tape, y, n)?);
+                    continue;
+                }
             };
-            d = activate(tape, y, n)?;
-        }
-        input_spikes.push(count(tape, d));
-        let integrated = if spiking {
-            tape.sum_steps(d, steps)?
-        } else {
-            d
-        };
-        // With `head_decay`, the head also reads a leaky integration of the same spikes
-        // (the analog twin's single pass is its own leaky sum).
-        let integrated = match self.config.head_decay {
-            Some(decay) => {
-                let leaky = if spiking {
-                    tape.leaky_sum_steps(d, steps, decay)?
-                } else {
-                    d
-                };
-                tape.concat_channels(integrated, leaky)?
+            match l.role {
+                Role::Neurons => {
+                    let y = tape.conv2d(x, w, spec)?;
+                    let n = count(tape, x);
+                    outputs[i] = Some(activate(tape, y, n)?);
+                }
+                Role::Side => {
+                    let integrated = integrate(tape, x)?;
+                    let raw = tape.conv2d(integrated, w, spec)?;
+                    let up = tape.upsample_bilinear(raw, l.scale)?;
+                    side_flows.push(tape.scale(up, self.config.flow_gain));
+                }
+                Role::Head => {
+                    let inputs = count(tape, x);
+                    let integrated = integrate(tape, x)?;
+                    // With `head_decay`, the head also reads a leaky integration of the
+                    // same spikes.
+                    let integrated = match self.config.head_decay {
+                        Some(decay) => {
+                            let leaky = if spiking {
+                                tape.leaky_sum_steps(x, steps, decay)?
+                            } else {
+                                x
+                            };
+                            tape.concat_channels(integrated, leaky)?
+                        }
+                        None => integrated,
+                    };
+                    let raw = tape.conv2d(integrated, w, spec)?;
+                    head = Some((tape.scale(raw, self.config.flow_gain), inputs));
+                }
             }
-            None => integrated,
-        };
-        let raw = tape.conv2d(integrated, vars[8], Conv2dSpec { stride: 1, pad: 0 })?;
-        let mut flow = tape.scale(raw, self.config.flow_gain);
+        }
+        let (mut flow, head_inputs) =
+            head.ok_or_else(|| Error::Config("the network has no head".into()))?;
+        input_spikes.push(head_inputs);
         if let Some(g) = gate {
             let g = tape.leaf(g, false);
             flow = tape.mul(flow, g)?;

@@ -9,6 +9,9 @@ use flow_net::train::{Select, SelfSupervision, Supervision, TrainConfig, Trainer
 use flow_net::{FlowNet, Kind, NetConfig};
 use lif_core::Reset;
 
+mod common;
+use common::{on_grid, spikes};
+
 fn tiny_net(kind: Kind) -> NetConfig {
     NetConfig {
         kind,
@@ -22,23 +25,6 @@ fn tiny_net(kind: Kind) -> NetConfig {
 fn recording(seed: u64, secs: f64) -> Recording {
     let sim = dvs_sim::Simulation::preset("driving", 48, 40, seed, secs, |_| {}).unwrap();
     sim.to_recording(&format!("sim-{seed}"))
-}
-
-/// A random binary spike tensor `[steps, 2, h, w]` at density `p`.
-fn spikes(steps: usize, h: usize, w: usize, p: f64, seed: u64) -> Vec<f32> {
-    let mut s = seed;
-    (0..steps * 2 * h * w)
-        .map(|_| {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            if ((s >> 33) as f64 / (1u64 << 31) as f64) < p {
-                1.0
-            } else {
-                0.0
-            }
-        })
-        .collect()
 }
 
 #[test]
@@ -270,21 +256,6 @@ fn the_event_gate_scales_the_flow_by_the_event_pixels_near_it_on_both_engines_an
         });
         assert!(FlowNet::new(cfg, 1).is_err(), "events {bad}");
     }
-}
-
-/// `net` with its weights rounded to a 1/64 grid, so that the sums of a few of them are
-/// exact in any order.
-fn on_grid(net: FlowNet) -> FlowNet {
-    let mut q = stbp_autograd::Params::new();
-    for i in 0..net.params.len() {
-        let t = net.params.get(i);
-        let data: Vec<f32> = t.data().iter().map(|v| (v * 64.0).round() / 64.0).collect();
-        q.insert(
-            net.params.name(i),
-            stbp_autograd::Tensor::new(t.shape(), data).unwrap(),
-        );
-    }
-    FlowNet::from_params(net.config.clone(), q).unwrap()
 }
 
 #[test]

@@ -17,6 +17,8 @@ pub enum Error {
     NotScalar(Vec<usize>),
     #[error("{0} was recorded in no-grad mode, or on another tape")]
     NotOnTape(String),
+    #[error("no parameter `{name}` (known: {known})")]
+    UnknownParam { name: String, known: String },
     #[error("{path}: {reason}")]
     Checkpoint {
         path: std::path::PathBuf,

@@ -77,6 +77,25 @@ impl Params {
     pub fn get(&self, i: usize) -> &Tensor {
         &self.values[i]
     }
+    /// The index of parameter `name`, checked to have `shape` (as candle's `VarBuilder`
+    /// looks weights up): an error names the parameter and both shapes, or the known
+    /// names when it is absent.
+    pub fn lookup(&self, name: &str, shape: &[usize]) -> Result<usize> {
+        let Some(i) = self.names.iter().position(|n| n == name) else {
+            return Err(Error::UnknownParam {
+                name: name.to_string(),
+                known: self.names.join(", "),
+            });
+        };
+        if self.values[i].shape() != shape {
+            return Err(Error::ShapeMismatch {
+                op: "parameter lookup",
+                expected: format!("`{name}` of shape {shape:?}"),
+                got: self.values[i].shape().to_vec(),
+            });
+        }
+        Ok(i)
+    }
     /// The `i`-th parameter's values, to rescale or overwrite in place (its shape stays).
     pub fn data_mut(&mut self, i: usize) -> &mut [f32] {
         self.values[i].data_mut()
