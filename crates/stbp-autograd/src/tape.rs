@@ -90,6 +90,29 @@ pub struct Tape {
     pool: Option<std::sync::Arc<rayon::ThreadPool>>,
 }
 
+/// The process's pool of `threads` threads, built on first use (none if the system
+/// refuses the threads: ops then run on the caller's thread).
+fn shared_pool(threads: usize) -> Option<std::sync::Arc<rayon::ThreadPool>> {
+    use std::collections::HashMap;
+    use std::sync::{Arc, Mutex, OnceLock};
+    static POOLS: OnceLock<Mutex<HashMap<usize, Arc<rayon::ThreadPool>>>> = OnceLock::new();
+    let mut pools = POOLS
+        .get_or_init(Mutex::default)
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    if let Some(p) = pools.get(&threads) {
+        return Some(Arc::clone(p));
+    }
+    let pool = Arc::new(
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .ok()?,
+    );
+    pools.insert(threads, Arc::clone(&pool));
+    Some(pool)
+}
+
 /// Gradients of the leaves that required them, by variable.
 #[derive(Debug, Default)]
 pub struct Grads(Vec<Option<Tensor>>);
@@ -112,13 +135,11 @@ impl Tape {
         }
     }
     /// Runs the ops of this tape on `threads` threads. Results do not depend on the
-    /// number: work is split by sample and reduced in a fixed order.
+    /// number: work is split by sample and reduced in a fixed order. The pool is built
+    /// once per thread count and held for the process, so a training run that makes a
+    /// tape per batch does not start new threads for each.
     pub fn with_threads(mut self, threads: usize) -> Self {
-        self.pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads.max(1))
-            .build()
-            .ok()
-            .map(std::sync::Arc::new);
+        self.pool = shared_pool(threads.max(1));
         self
     }
     /// Records the time each op takes (forward: since the previous node; backward: its
@@ -239,5 +260,26 @@ impl Tape {
             }
         }
         Ok(Grads(out))
+    }
+}
+
+#[cfg(test)]
+mod pool_tests {
+    use super::*;
+
+    #[test]
+    fn tapes_of_one_thread_count_share_one_pool() {
+        let (a, b) = (Tape::new().with_threads(2), Tape::no_grad().with_threads(2));
+        let (Some(a), Some(b)) = (a.pool, b.pool) else {
+            panic!("no pool of 2 threads");
+        };
+        assert!(std::sync::Arc::ptr_eq(&a, &b));
+        assert_eq!(a.current_num_threads(), 2);
+        let c = Tape::new()
+            .with_threads(3)
+            .pool
+            .expect("a pool of 3 threads");
+        assert!(!std::sync::Arc::ptr_eq(&a, &c));
+        assert_eq!(c.current_num_threads(), 3);
     }
 }
