@@ -40,7 +40,14 @@ fn rpg_to_aedat_to_rpg_is_lossless_and_spikes_match_events() {
     .unwrap();
     let back = Recording::open(&a).unwrap();
     let r2 = tmp.path().join("street-rpg");
-    rpg::write_rpg(&r2, &back.events, &back.frames, &back.imu).unwrap();
+    rpg::write_rpg(
+        &r2,
+        &back.events,
+        &back.frames,
+        &back.imu,
+        dvs_events::Overwrite::Refuse,
+    )
+    .unwrap();
     let again = Recording::open(&r2).unwrap();
     assert_eq!(again.events, rec.events);
     assert_eq!(again.frames, rec.frames);

@@ -75,7 +75,7 @@ fn main() {
     }
 
     let rdir = tmp.path().join("big-rpg");
-    write_rpg(&rdir, &big.events, &[], &[]).expect("write rpg");
+    write_rpg(&rdir, &big.events, &[], &[], dvs_events::Overwrite::Replace).expect("write rpg");
     let n = big.events.len();
     let ours = median_s(5, || {
         read_all(&mut RpgReader::open(&rdir, Some(res)).expect("open"))

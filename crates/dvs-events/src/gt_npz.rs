@@ -5,7 +5,7 @@
 //! it when present and MVSEC's tools ignore it. The simulator writes these files beside
 //! its recordings.
 
-use crate::atomic::temp_sibling;
+use crate::atomic::file_temp;
 use crate::error::{Error, Location, Result};
 use crate::types::FlowField;
 use ndarray::{Array1, Array3, Axis};
@@ -180,7 +180,7 @@ pub fn read_gt_npz(path: &Path, opts: GtOptions) -> Result<Vec<FlowField>> {
 /// Writes flow fields as a `*_gt_flow_dist.npz` file (float32 flow, float64 seconds), atomically.
 pub fn write_gt_npz(path: &Path, flows: &[FlowField]) -> Result<()> {
     let (ts, u, v) = flows_to_arrays(flows)?;
-    let tmp = temp_sibling(path);
+    let tmp = file_temp(path)?;
     let res = (|| -> std::result::Result<(), String> {
         let f = std::fs::File::create(&tmp).map_err(|e| e.to_string())?;
         let mut npz = NpzWriter::new_compressed(f);

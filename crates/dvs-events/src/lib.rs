@@ -21,7 +21,7 @@ pub mod synthetic;
 mod text;
 mod types;
 
-pub use atomic::{AtomicDir, temp_sibling, write_file};
+pub use atomic::{AtomicDir, Overwrite, stale_temps, temp_sibling, write_file};
 pub use buffer::{DEFAULT_CHUNK, EventBuffer, EventSlice, EventSource, TimeOrder};
 pub use error::{Error, Location, Result};
 pub use ndarray;

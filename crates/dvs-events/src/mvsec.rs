@@ -9,7 +9,7 @@
 //!
 //! Events are read by hyperslab, a chunk of rows at a time.
 
-use crate::atomic::temp_sibling;
+use crate::atomic::file_temp;
 use crate::buffer::{DEFAULT_CHUNK, EventBuffer, EventSource};
 use crate::error::{Error, Location, Result};
 use crate::gt_npz::{GtOptions, flows_from_arrays, flows_to_arrays};
@@ -395,7 +395,7 @@ fn atomic_h5<F>(path: &Path, fill: F) -> Result<()>
 where
     F: FnOnce(&hdf5::File) -> hdf5::Result<()>,
 {
-    let tmp = temp_sibling(path);
+    let tmp = file_temp(path)?;
     let r = (|| {
         let f = hdf5::File::create(&tmp)?;
         fill(&f)?;

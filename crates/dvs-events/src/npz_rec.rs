@@ -5,7 +5,7 @@
 //! this format is for recordings that fit in memory; the streaming readers are the RPG,
 //! AEDAT 4 and MVSEC ones.
 
-use crate::atomic::temp_sibling;
+use crate::atomic::file_temp;
 use crate::buffer::{EventBuffer, check_order};
 use crate::error::{Error, Location, Result};
 use crate::types::{Frame, ImuSample, Resolution};
@@ -53,7 +53,7 @@ pub fn write_npz_recording(
             im[[i, 3 + k]] = v.gyro[k];
         }
     }
-    let tmp = temp_sibling(path);
+    let tmp = file_temp(path)?;
     let r = (|| -> std::result::Result<(), String> {
         let f = std::fs::File::create(&tmp).map_err(|e| e.to_string())?;
         let mut z = NpzWriter::new_compressed(f);

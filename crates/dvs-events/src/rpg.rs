@@ -8,7 +8,7 @@
 //! Empty lines and lines starting with `#` are skipped. The layout stores no sensor size:
 //! it is taken from the caller, else from the first image, else left unknown.
 
-use crate::atomic::{AtomicDir, write_file};
+use crate::atomic::{AtomicDir, Overwrite, write_file};
 use crate::buffer::{DEFAULT_CHUNK, EventBuffer, EventSource};
 use crate::error::{Error, Location, Result};
 use crate::text::{format_seconds, parse_int, parse_seconds_us, skip_blanks};
@@ -365,14 +365,16 @@ pub fn load_gray_png(path: &Path, t: i64) -> Result<Frame> {
     })
 }
 
-/// Writes an RPG-layout directory atomically (built in a temporary sibling, then renamed).
+/// Writes an RPG-layout directory atomically (built in a temporary sibling, then renamed);
+/// a non-empty `dir` is refused unless `overwrite` replaces it ([`AtomicDir`]).
 pub fn write_rpg(
     dir: &Path,
     events: &EventBuffer,
     frames: &[Frame],
     imu: &[ImuSample],
+    overwrite: Overwrite,
 ) -> Result<()> {
-    let tmp = AtomicDir::create(dir)?;
+    let tmp = AtomicDir::create(dir, overwrite)?;
     let root = tmp.path().to_path_buf();
     write_file(&root.join("events.txt"), |w| {
         let mut line = Vec::with_capacity(48);

@@ -66,7 +66,7 @@ proptest! {
         let dir = d.path().join("rec");
         let t0 = ev.timestamps().first().copied().unwrap_or(0);
         let (fr, im) = (frames(3, t0), imu(5, t0));
-        write_rpg(&dir, &ev, &fr, &im).unwrap();
+        write_rpg(&dir, &ev, &fr, &im, dvs_events::Overwrite::Replace).unwrap();
         let mut r = RpgReader::open(&dir, None).unwrap().with_chunk_size(chunk);
         prop_assert_eq!(r.resolution(), Some(RES));
         prop_assert_eq!(r.read_all().unwrap(), ev.clone());

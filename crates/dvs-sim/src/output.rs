@@ -7,7 +7,7 @@ use crate::Simulation;
 use crate::error::{Error, Result};
 use dvs_events::aedat::{Compression, write_aedat};
 use dvs_events::gt_npz::write_gt_npz;
-use dvs_events::{AtomicDir, rpg::write_rpg, write_file};
+use dvs_events::{AtomicDir, Overwrite, rpg::write_rpg, write_file};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -29,10 +29,16 @@ fn text(dir: &Path, name: &str, s: &str) -> Result<()> {
     Ok(write_file(&dir.join(name), |w| w.write_all(s.as_bytes()))?)
 }
 
-/// Writes `sim` to `path` (a directory, replaced atomically). Returns the path a reader
-/// should open: the directory for RPG, the file inside it otherwise.
-pub fn write(sim: &Simulation, path: &Path, format: OutFormat) -> Result<PathBuf> {
-    let dir = AtomicDir::create(path)?;
+/// Writes `sim` to `path` (a directory, written atomically; a non-empty one is refused
+/// unless `overwrite` replaces it). Returns the path a reader should open: the directory
+/// for RPG, the file inside it otherwise.
+pub fn write(
+    sim: &Simulation,
+    path: &Path,
+    format: OutFormat,
+    overwrite: Overwrite,
+) -> Result<PathBuf> {
+    let dir = AtomicDir::create(path, overwrite)?;
     let root = dir.path().to_path_buf();
     let res = sim.resolution();
     let dt1 = sim.frame_flows(1);
@@ -45,7 +51,13 @@ pub fn write(sim: &Simulation, path: &Path, format: OutFormat) -> Result<PathBuf
         OutFormat::Rpg => {
             // Written in the temporary directory's own child, then the whole tree renamed.
             let inner = root.join("rec");
-            write_rpg(&inner, &sim.events, &sim.frames, &sim.imu)?;
+            write_rpg(
+                &inner,
+                &sim.events,
+                &sim.frames,
+                &sim.imu,
+                Overwrite::Refuse,
+            )?;
             for e in std::fs::read_dir(&inner).map_err(|e| dvs_events::Error::Io {
                 path: inner.clone(),
                 source: e,

@@ -2,7 +2,7 @@
 //! for the same seed.
 #![allow(clippy::unwrap_used)]
 
-use dvs_events::Recording;
+use dvs_events::{Overwrite, Recording};
 use dvs_sim::output::{OutFormat, write};
 use dvs_sim::{SensorConfig, Simulation};
 use std::path::Path;
@@ -44,12 +44,12 @@ fn run(seed: u64) -> Simulation {
 fn same_seed_gives_byte_identical_files() {
     let d = tempfile::tempdir().unwrap();
     for fmt in [OutFormat::Rpg, OutFormat::Aedat4, OutFormat::Npz] {
-        write(&run(5), &d.path().join("a"), fmt).unwrap();
-        write(&run(5), &d.path().join("b"), fmt).unwrap();
+        write(&run(5), &d.path().join("a"), fmt, Overwrite::Replace).unwrap();
+        write(&run(5), &d.path().join("b"), fmt, Overwrite::Replace).unwrap();
         let (a, b) = (files(&d.path().join("a")), files(&d.path().join("b")));
         assert!(a.len() >= 6);
         assert_eq!(a, b, "{fmt:?}");
-        write(&run(6), &d.path().join("c"), fmt).unwrap();
+        write(&run(6), &d.path().join("c"), fmt, Overwrite::Replace).unwrap();
         assert_ne!(files(&d.path().join("c")), a);
     }
 }
@@ -59,7 +59,13 @@ fn written_recordings_open_with_their_ground_truth() {
     let sim = run(2);
     let d = tempfile::tempdir().unwrap();
     for fmt in [OutFormat::Rpg, OutFormat::Aedat4, OutFormat::Npz] {
-        let p = write(&sim, &d.path().join(format!("{fmt:?}")), fmt).unwrap();
+        let p = write(
+            &sim,
+            &d.path().join(format!("{fmt:?}")),
+            fmt,
+            Overwrite::Refuse,
+        )
+        .unwrap();
         let rec = Recording::open(&p).unwrap();
         assert_eq!(rec.events, sim.events);
         assert_eq!(rec.frames.len(), sim.frames.len());
@@ -91,7 +97,13 @@ fn written_recordings_open_with_their_ground_truth() {
 fn mvsec_layout_output_opens_with_its_hdf5_ground_truth() {
     let sim = run(4);
     let d = tempfile::tempdir().unwrap();
-    let p = write(&sim, &d.path().join("street4"), OutFormat::Mvsec).unwrap();
+    let p = write(
+        &sim,
+        &d.path().join("street4"),
+        OutFormat::Mvsec,
+        Overwrite::Refuse,
+    )
+    .unwrap();
     assert!(p.ends_with("street4_data.hdf5"));
     let rec = Recording::open(&p).unwrap();
     assert_eq!(rec.events, sim.events);

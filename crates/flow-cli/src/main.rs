@@ -92,6 +92,10 @@ enum Cmd {
         /// Sort decreasing timestamps instead of rejecting them.
         #[arg(long)]
         sort: bool,
+        /// Replace a non-empty output folder (swapped in once written; without it such a
+        /// folder is refused). The input itself, or a folder holding it, is always refused.
+        #[arg(long)]
+        force: bool,
     },
     /// Simulate an event camera on a scene preset (or a scene TOML) with exact ground truth.
     Simulate {
@@ -117,6 +121,10 @@ enum Cmd {
         format: OutFormat,
         #[arg(long)]
         out: PathBuf,
+        /// Replace a non-empty output folder (swapped in once written; without it such a
+        /// folder is refused).
+        #[arg(long)]
+        force: bool,
     },
     /// Train the flow network (self-supervised, on datasets.toml names).
     Train(net::TrainArgs),
@@ -160,7 +168,9 @@ fn main() -> Result<()> {
             to,
             output,
             sort,
+            force,
         } => {
+            refuse_input_as_output(&input, &output)?;
             let opts = dvs_events::OpenOptions {
                 order: if sort {
                     dvs_events::TimeOrder::Sort
@@ -170,7 +180,7 @@ fn main() -> Result<()> {
                 ..Default::default()
             };
             let rec = Recording::open_with(&input, &opts)?;
-            write(&rec, to, &output)?;
+            write(&rec, to, &output, overwrite(force))?;
             println!(
                 "wrote {} ({} events, {} frames)",
                 output.display(),
@@ -294,6 +304,7 @@ fn main() -> Result<()> {
             height,
             format,
             out,
+            force,
         } => {
             let scene = match scene {
                 Some(p) => dvs_sim::Scene::from_toml(
@@ -329,7 +340,7 @@ fn main() -> Result<()> {
                 OutFormat::Npz => dvs_sim::output::OutFormat::Npz,
                 OutFormat::Mvsec => dvs_sim::output::OutFormat::Mvsec,
             };
-            let open = dvs_sim::output::write(&sim, &out, fmt)?;
+            let open = dvs_sim::output::write(&sim, &out, fmt, overwrite(force))?;
             let secs = t0.elapsed().as_secs_f64();
             println!(
                 "{} events, {} frames, {} IMU samples in {:.1} s ({:.2} M events/s); open {}",
@@ -345,9 +356,48 @@ fn main() -> Result<()> {
     Ok(())
 }
 
-fn write(rec: &Recording, to: OutFormat, out: &Path) -> Result<()> {
+/// `--force`: replace a non-empty output folder; without it, refuse one.
+fn overwrite(force: bool) -> dvs_events::Overwrite {
+    if force {
+        dvs_events::Overwrite::Replace
+    } else {
+        dvs_events::Overwrite::Refuse
+    }
+}
+
+/// Refuses an output that is the input or a folder holding it: writing it would destroy
+/// the recording being read.
+fn refuse_input_as_output(input: &Path, output: &Path) -> Result<()> {
+    // An output that does not exist yet is resolved through its parent.
+    let resolve = |p: &Path| -> Option<PathBuf> {
+        p.canonicalize().ok().or_else(|| {
+            let parent = match p.parent() {
+                Some(d) if !d.as_os_str().is_empty() => d,
+                _ => Path::new("."),
+            };
+            Some(parent.canonicalize().ok()?.join(p.file_name()?))
+        })
+    };
+    if let (Some(i), Some(o)) = (resolve(input), resolve(output))
+        && i.starts_with(&o)
+    {
+        bail!(
+            "the output {} is the input {} or holds it; choose another output",
+            output.display(),
+            input.display()
+        );
+    }
+    Ok(())
+}
+
+fn write(
+    rec: &Recording,
+    to: OutFormat,
+    out: &Path,
+    overwrite: dvs_events::Overwrite,
+) -> Result<()> {
     match to {
-        OutFormat::Rpg => rpg::write_rpg(out, &rec.events, &rec.frames, &rec.imu)?,
+        OutFormat::Rpg => rpg::write_rpg(out, &rec.events, &rec.frames, &rec.imu, overwrite)?,
         OutFormat::Npz => dvs_events::npz_rec::write_npz_recording(
             out,
             rec.resolution,
@@ -394,7 +444,14 @@ fn demo(out: &Path, seed: u64) -> Result<()> {
 
     println!("[2/4] writing and re-reading each format");
     let rpg_dir = out.join("bars-rpg");
-    rpg::write_rpg(&rpg_dir, &s.events, &s.frames, &[])?;
+    // The tour's own folder: replaced on every run.
+    rpg::write_rpg(
+        &rpg_dir,
+        &s.events,
+        &s.frames,
+        &[],
+        dvs_events::Overwrite::Replace,
+    )?;
     let aedat = out.join("bars.aedat4");
     write_aedat(&aedat, res, Compression::Lz4, &s.events, &s.frames, &[])?;
     let mut paths = vec![rpg_dir, aedat];

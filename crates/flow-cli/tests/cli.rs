@@ -372,3 +372,104 @@ fn to_spiking_writes_a_twin_as_integrate_and_fire_that_infer_runs() {
         "{e}"
     );
 }
+
+#[test]
+fn no_command_destroys_a_users_files_and_force_replaces_a_folder_whole() {
+    let dir = tempfile::tempdir().unwrap();
+    let mine = |d: &std::path::Path| {
+        std::fs::create_dir_all(d).unwrap();
+        std::fs::write(d.join("mine.txt"), "the user's").unwrap();
+    };
+    let kept = |d: &std::path::Path| {
+        std::fs::read_to_string(d.join("mine.txt")).is_ok_and(|s| s == "the user's")
+    };
+    let refused = |cmd: &mut Command, what: &str| {
+        let out = cmd.output().unwrap();
+        assert!(!out.status.success(), "{what} must be refused");
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let simulate = |out: &std::path::Path, force: bool| {
+        let mut c = bin();
+        c.args(["simulate", "--preset", "shapes", "--duration", "0.2"])
+            .args(["--width", "32", "--height", "32", "--out"])
+            .arg(out);
+        if force {
+            c.arg("--force");
+        }
+        c
+    };
+    let rec = dir.path().join("rec");
+    simulate(&rec, false).output().map(succeeded).unwrap();
+    let keep = dir.path().join("keep");
+    mine(&keep);
+    // Writing a recording into a folder that holds a user's file is refused.
+    let e = refused(
+        &mut simulate(&keep, false),
+        "simulate into a non-empty folder",
+    );
+    assert!(e.contains("not empty"), "{e}");
+    assert!(kept(&keep));
+    let convert = |input: &std::path::Path, output: &std::path::Path, force: bool| {
+        let mut c = bin();
+        c.arg("convert")
+            .arg(input)
+            .args(["--to", "rpg"])
+            .arg(output);
+        if force {
+            c.arg("--force");
+        }
+        c
+    };
+    refused(
+        &mut convert(&rec, &keep, false),
+        "convert into a non-empty folder",
+    );
+    assert!(kept(&keep));
+    // The input itself, or a folder holding it, is refused even with --force.
+    for (output, what) in [
+        (rec.clone(), "onto itself"),
+        (dir.path().to_path_buf(), "onto its parent"),
+    ] {
+        let e = refused(&mut convert(&rec, &output, true), what);
+        assert!(e.contains("holds it"), "{what}: {e}");
+        assert!(rec.join("events.txt").is_file(), "{what}");
+    }
+    // Commands that add their own files to a folder leave the user's in place.
+    let weights = concat!(env!("CARGO_MANIFEST_DIR"), "/../../weights/default");
+    bin()
+        .args([
+            "infer",
+            "--max-slices",
+            "1",
+            "--checkpoint",
+            weights,
+            "--out",
+        ])
+        .arg(&keep)
+        .arg(&rec)
+        .output()
+        .map(succeeded)
+        .unwrap();
+    bin()
+        .args(["slice", "--method", "constant-count", "--out"])
+        .arg(&keep)
+        .arg(&rec)
+        .output()
+        .map(succeeded)
+        .unwrap();
+    assert!(kept(&keep) && keep.join("slices.csv").is_file());
+    // --force replaces the folder whole: the new recording, nothing of the old, and no
+    // temporary folder left beside it.
+    simulate(&keep, true).output().map(succeeded).unwrap();
+    assert!(!kept(&keep) && keep.join("events.txt").is_file());
+    let stale = dvs_events::stale_temps(dir.path()).unwrap();
+    let hidden: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with('.'))
+        .collect();
+    assert!(
+        stale.is_empty() && hidden.is_empty(),
+        "{stale:?} {hidden:?}"
+    );
+}

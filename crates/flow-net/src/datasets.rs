@@ -122,6 +122,7 @@ pub fn generate(d: &Dataset, dir: &Path) -> Result<PathBuf> {
         &sim,
         &dir.join(&d.name),
         dvs_sim::output::OutFormat::Rpg,
+        dvs_events::Overwrite::Replace,
     )?)
 }
 

@@ -17,6 +17,7 @@ fn an_mvsec_layout_file_is_cropped_sliced_and_scored_by_the_protocol() {
         &sim,
         &d.path().join("outdoor_day1"),
         dvs_sim::output::OutFormat::Mvsec,
+        dvs_events::Overwrite::Refuse,
     )
     .unwrap();
     assert!(path.to_string_lossy().ends_with("_data.hdf5"));

@@ -10,7 +10,7 @@
 
 mod schema;
 
-use crate::atomic::temp_sibling;
+use crate::atomic::file_temp;
 use crate::buffer::{DEFAULT_CHUNK, EventBuffer, EventSource};
 use crate::error::{Error, Location, Result};
 use crate::types::{Frame, ImuSample, Resolution};
@@ -497,7 +497,7 @@ pub const EVENTS_PER_PACKET: usize = 4096;
 
 impl AedatWriter {
     pub fn create(path: &Path, resolution: Resolution, compression: Compression) -> Result<Self> {
-        let tmp = temp_sibling(path);
+        let tmp = file_temp(path)?;
         let f = File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
         let mut w = BufWriter::with_capacity(1 << 20, f);
         let (sx, sy) = (resolution.width, resolution.height);
