@@ -1,7 +1,8 @@
 """Per-frame flow errors of a network's `spikeflow infer` output against a simulated
 suite's exact flow, at the pixels with an event in the frame interval (the AEE's pixels):
 AEE, median angular error, the mean GT and predicted flow, and the AEE with the predicted
-flow scaled by 1.2 / 1.4 / 1.6 (does the network under- or mis-direct the flow?).
+flow scaled by 1.2 / 1.4 / 1.6 and averaged over the event pixels of a 15 x 15 window
+(does the network shorten, mis-direct or scatter the flow?).
 
     spikeflow infer --checkpoint RUN/best --event-gate 1:1 --out OUT data/SUITE
     python3 experiments/motion-coverage/direction_errors.py data/SUITE OUT [every=6]
@@ -11,6 +12,12 @@ import glob
 import sys
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+
+
+def box_sum(a, k):
+    p = k // 2
+    return sliding_window_view(np.pad(a, p), (k, k)).sum((2, 3))
 
 
 def frames(suite, out):
@@ -26,7 +33,11 @@ def frames(suite, out):
         g = np.stack([u[i], v[i]])
         valid = mask & np.isfinite(g).all(0) & (np.abs(g).sum(0) > 0)
         if valid.any():
-            yield i, np.load(f)[:, valid], g[:, valid]
+            flow = np.load(f)
+            # The flow averaged over the event pixels of a 15 x 15 window.
+            n = box_sum(mask.astype(float), 15) + 1e-9
+            smooth = np.stack([box_sum(flow[c] * mask, 15) / n for c in range(2)])
+            yield i, flow[:, valid], g[:, valid], smooth[:, valid]
 
 
 def angle(p, g):
@@ -38,13 +49,14 @@ def main():
     suite, out = sys.argv[1], sys.argv[2]
     every = int(sys.argv[3].split("=")[1]) if len(sys.argv) > 3 else 6
     rows = list(frames(suite, out))
-    aee = lambda s: np.mean([np.linalg.norm(s * p - g, axis=0).mean() for _, p, g in rows])
+    aee = lambda s: np.mean([np.linalg.norm(s * p - g, axis=0).mean() for _, p, g, _ in rows])
+    smoothed = np.mean([np.linalg.norm(q - g, axis=0).mean() for _, _, g, q in rows])
     p = np.concatenate([r[1] for r in rows], 1)
     g = np.concatenate([r[2] for r in rows], 1)
     print(f"{suite}: {len(rows)} frames, AEE {aee(1.0):.3f}, scaled x1.2 / 1.4 / 1.6: "
-          f"{aee(1.2):.3f} / {aee(1.4):.3f} / {aee(1.6):.3f}, median angular error "
+          f"{aee(1.2):.3f} / {aee(1.4):.3f} / {aee(1.6):.3f}, averaged 15 x 15: {smoothed:.3f}, median angular error "
           f"{angle(p, g):.1f} deg, |pred| / |GT| {np.linalg.norm(p, axis=0).mean() / np.linalg.norm(g, axis=0).mean():.2f}")
-    for i, p, g in rows[::every]:
+    for i, p, g, _ in rows[::every]:
         gm, pm = g.mean(1), p.mean(1)
         print(f"  frame {i:3d}: AEE {np.linalg.norm(p - g, axis=0).mean():.2f}, angle {angle(p, g):5.1f} deg, "
               f"GT ({gm[0]:+.2f}, {gm[1]:+.2f}), predicted ({pm[0]:+.2f}, {pm[1]:+.2f})")

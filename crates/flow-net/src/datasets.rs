@@ -131,9 +131,12 @@ pub fn generate(d: &Dataset, dir: &Path) -> Result<PathBuf> {
 /// process wrote meanwhile (the same seeded simulation) keeps theirs, so processes that
 /// open a suite at once never read a folder while it is replaced.
 fn generate_missing(d: &Dataset, dir: &Path) -> Result<PathBuf> {
-    static WRITES: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-    let n = WRITES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    let own = format!(".{}.{}-{n}", d.name, std::process::id());
+    // A temporary sibling's name, so that `dvs_events::stale_temps` finds what a killed
+    // writer left.
+    let own = dvs_events::temp_sibling(&dir.join(&d.name))
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .ok_or_else(|| Error::Config(format!("{}: no folder name", d.name)))?;
     let written = generate(
         &Dataset {
             name: own,

@@ -136,7 +136,10 @@ impl EventNet {
                 Source::Layer(from) => Wire::Layer(index(from)?),
                 Source::UpSkip { from, skip } => {
                     let from = index(from)?;
-                    let (c, hs, ws) = (specs[from].c_out, h / in_scale / 2, w / in_scale / 2);
+                    let c = layers
+                        .get(from)
+                        .map_or(0, |l: &SpikingConv| l.conv.shape.c_out);
+                    let (hs, ws) = (h / in_scale / 2, w / in_scale / 2);
                     Wire::UpSkip {
                         from,
                         skip: index(skip)?,
@@ -249,6 +252,7 @@ impl EventNet {
             let o = self.layers[i].step_signed(&pos, &neg)?;
             self.accumulates[i] += self.layers[i].ops - before;
             self.output_spikes[i] += o.len() as u64;
+            // `pos` and `neg` may borrow `outs`: end that before it grows.
             drop((pos, neg));
             outs.push(o);
         }

@@ -299,6 +299,16 @@ impl FlowNet {
             outputs[Topology::position(layers, name)?]
                 .ok_or_else(|| Error::Config(format!("layer `{name}` is read before it has run")))
         };
+        // The head and the side heads read one layer's spikes.
+        let read_one = |outputs: &[Option<Var>], l: &LayerSpec| -> Result<Var> {
+            match l.source {
+                Source::Layer(from) => output_of(outputs, from),
+                other => Err(Error::Config(format!(
+                    "{} must read one layer, not {other:?}",
+                    l.name
+                ))),
+            }
+        };
         let mut side_flows = Vec::new();
         let mut head = None;
         for (i, l) in layers.iter().enumerate() {
@@ -307,39 +317,41 @@ impl FlowNet {
                 stride: l.stride,
                 pad: l.k / 2,
             };
-            let x = match l.source {
-                Source::Input => input,
-                Source::Layer(from) => output_of(&outputs, from)?,
-                Source::UpSkip { from, skip } => {
-                    let (d, skip) = (output_of(&outputs, from)?, output_of(&outputs, skip)?);
-                    // Nearest upsampling replicates each value 4 times.
-                    let n = 4.0 * count(tape, d) + count(tape, skip);
-                    // 3x3 kernels: the fused op, without the upsampled and concatenated
-                    // tensors.
-                    let y = if l.k == 3 {
-                        tape.conv2d_up_skip(d, skip, w)?
-                    } else {
-                        let up = tape.upsample2(d)?;
-                        let cat = tape.concat_channels(up, skip)?;
-                        tape.conv2d(cat, w, spec)?
-                    };
-                    outputs[i] = Some(activate(tape, y, n)?);
-                    continue;
-                }
-            };
             match l.role {
                 Role::Neurons => {
-                    let y = tape.conv2d(x, w, spec)?;
-                    let n = count(tape, x);
+                    let (y, n) = match l.source {
+                        Source::Input => (tape.conv2d(input, w, spec)?, count(tape, input)),
+                        Source::Layer(from) => {
+                            let x = output_of(&outputs, from)?;
+                            (tape.conv2d(x, w, spec)?, count(tape, x))
+                        }
+                        Source::UpSkip { from, skip } => {
+                            let (d, skip) =
+                                (output_of(&outputs, from)?, output_of(&outputs, skip)?);
+                            // 3x3 kernels: the fused op, without the upsampled and
+                            // concatenated tensors.
+                            let y = if l.k == 3 {
+                                tape.conv2d_up_skip(d, skip, w)?
+                            } else {
+                                let up = tape.upsample2(d)?;
+                                let cat = tape.concat_channels(up, skip)?;
+                                tape.conv2d(cat, w, spec)?
+                            };
+                            // Nearest upsampling replicates each value 4 times.
+                            (y, 4.0 * count(tape, d) + count(tape, skip))
+                        }
+                    };
                     outputs[i] = Some(activate(tape, y, n)?);
                 }
                 Role::Side => {
+                    let x = read_one(&outputs, l)?;
                     let integrated = integrate(tape, x)?;
                     let raw = tape.conv2d(integrated, w, spec)?;
                     let up = tape.upsample_bilinear(raw, l.scale)?;
                     side_flows.push(tape.scale(up, self.config.flow_gain));
                 }
                 Role::Head => {
+                    let x = read_one(&outputs, l)?;
                     let inputs = count(tape, x);
                     let integrated = integrate(tape, x)?;
                     // With `head_decay`, the head also reads a leaky integration of the

@@ -65,10 +65,6 @@ impl LayerSpec {
     pub fn weight_shape(&self) -> [usize; 4] {
         [self.c_out, self.c_in, self.k, self.k]
     }
-    /// Whether the input is a layer upsampled x2 and concatenated with a skip.
-    pub fn upsampled(&self) -> bool {
-        matches!(self.source, Source::UpSkip { .. })
-    }
 }
 
 /// The inference layers' names in order (what [`Topology::inference`] gives).
@@ -209,10 +205,11 @@ mod tests {
             let before = |name: &str| Topology::position(&layers[..i], name).unwrap();
             let c_in = match l.source {
                 Source::Input => c.input_channels(),
-                Source::Layer(from) => {
-                    layers[before(from)].c_out
-                        * c.head_groups().pow(u32::from(l.role == Role::Head))
+                // The head reads its layer once per integrator group.
+                Source::Layer(from) if l.role == Role::Head => {
+                    layers[before(from)].c_out * c.head_groups()
                 }
+                Source::Layer(from) => layers[before(from)].c_out,
                 Source::UpSkip { from, skip } => {
                     layers[before(from)].c_out + layers[before(skip)].c_out
                 }

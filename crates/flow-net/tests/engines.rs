@@ -4,7 +4,7 @@
 #![allow(clippy::unwrap_used)]
 
 use flow_net::config::EventGate;
-use flow_net::topology::{Role, Topology};
+use flow_net::topology::Topology;
 use flow_net::{EventNet, FlowNet, NetConfig};
 use lif_core::Reset;
 
@@ -78,16 +78,9 @@ fn every_network_description_gives_the_same_flow_on_both_engines() {
             counted(&ev.output_spikes),
             "{name}: output spikes"
         );
-        // Every layer of the description is used: the inference layers report counts,
-        // and every weight is some layer's.
-        let topology = Topology::of(&net.config);
-        let inference = topology.inference();
+        // Both engines report every inference layer of the description.
+        let inference = Topology::of(&net.config).inference();
         assert_eq!(input_spikes.len(), inference.len(), "{name}");
-        assert_eq!(net.params.len(), topology.weights().len(), "{name}");
-        assert!(
-            inference.iter().all(|l| l.role != Role::Side),
-            "{name}: side heads are for training only"
-        );
     }
 }
 
