@@ -34,7 +34,7 @@ struct Input {
     events: EventBuffer,
     frames: Vec<Frame>,
     res: Resolution,
-    renderer: Option<dvs_sim::Renderer>,
+    renderer: Option<dvs_sim::World>,
 }
 
 fn inputs(root: &Path, quick: bool) -> Result<Vec<Input>> {

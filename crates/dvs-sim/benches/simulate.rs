@@ -1,4 +1,4 @@
-//! Simulator throughput: events generated per second of wall time at 346 x 260, single
+//! Simulator throughput, 2-D and 3-D presets: events generated per second of wall time at 346 x 260, single
 //! thread and on the rayon pool (all cores), median of runs. Also: the speed against
 //! sensor time (x real time), and the same run's render-only time (the renders the pixel
 //! model needed, without the pixel model) as the reference the model's overhead is read
@@ -6,7 +6,7 @@
 //!
 //! `cargo bench -p dvs-sim --bench simulate`
 
-use dvs_sim::{Renderer, SensorConfig, Simulation, presets};
+use dvs_sim::{SensorConfig, Simulation, World};
 use std::time::Instant;
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -17,8 +17,15 @@ fn median(mut v: Vec<f64>) -> f64 {
 fn main() {
     let dur = 0.5;
     let cfg = SensorConfig::default();
-    for name in ["driving", "indoor-flying", "street"] {
-        let scene = presets::preset(name, 346, 260, 1).expect("preset");
+    for name in [
+        "driving",
+        "indoor-flying",
+        "street",
+        "room-flying",
+        "street-driving",
+        "rotation",
+    ] {
+        let world = World::preset(name, 346, 260, 1).expect("preset");
         for threads in [1usize, rayon::current_num_threads()] {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(threads)
@@ -29,7 +36,7 @@ fn main() {
                 let (mut n, mut steps) = (0, 0);
                 for _ in 0..3 {
                     let t = Instant::now();
-                    let s = Simulation::run(scene.clone(), &cfg, dur).expect("sim");
+                    let s = Simulation::run_world(world.clone(), &cfg, dur, |_| {}).expect("sim");
                     times.push(t.elapsed().as_secs_f64());
                     n = s.events.len();
                     steps = s.steps;
@@ -37,7 +44,7 @@ fn main() {
                 (times, n, steps)
             });
             let t = median(times);
-            let r = Renderer::new(scene.clone());
+            let r = &world;
             let mut buf = vec![0f32; 346 * 260];
             let render = pool.install(|| {
                 let t0 = Instant::now();

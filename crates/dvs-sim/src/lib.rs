@@ -8,6 +8,10 @@
 //!   (translation, rotation, scale), depth order and appearance windows; [`presets`].
 //! - [`Renderer`]: anti-aliased intensity at any time, ground-truth flow between any two
 //!   times with NaN where the point leaves the view or is occluded, the sharp edge map.
+//! - [`world3d`]: a pinhole camera on a 6-DoF trajectory among textured planes and boxes
+//!   at real depths ([`Scene3d`], [`Renderer3d`]): parallax, a ground plane in
+//!   perspective, a focus of expansion, with ground truth from depth and relative motion.
+//! - [`World`]: either kind of scene behind one interface.
 //! - [`sensor::simulate`]: the DAVIS pixel model. Each pixel keeps a reference log
 //!   intensity `L = ln(255 I + eps)`; an ON (OFF) event fires each time `L` rises (falls)
 //!   a threshold `C_on` (`C_off`, default 0.2, per-pixel mismatch) from the reference,
@@ -29,18 +33,23 @@ mod render;
 pub mod scene;
 pub mod sensor;
 pub mod texture;
+mod world;
+pub mod world3d;
 
 pub use error::{Error, Result};
 pub use render::Renderer;
 pub use scene::{Object, Scene, Shape};
 pub use sensor::SensorConfig;
+pub use world::{World, preset_names};
+pub use world3d::{Renderer3d, Scene3d};
 
 use dvs_events::{EventBuffer, FlowField, Frame, ImuSample, Resolution};
 
 /// A finished simulation: the recording and the means to ask for ground truth.
 #[derive(Debug, Clone)]
 pub struct Simulation {
-    pub renderer: Renderer,
+    /// The scene, to render or ask for ground truth at any time.
+    pub renderer: World,
     pub config: SensorConfig,
     pub duration: f64,
     pub events: EventBuffer,
@@ -51,7 +60,7 @@ pub struct Simulation {
 }
 
 impl Simulation {
-    /// Simulates `duration` seconds of `scene`.
+    /// Simulates `duration` seconds of the 2-D `scene`.
     pub fn run(scene: Scene, cfg: &SensorConfig, duration: f64) -> Result<Self> {
         Self::run_with_progress(scene, cfg, duration, |_| {})
     }
@@ -63,8 +72,17 @@ impl Simulation {
         duration: f64,
         progress: impl FnMut(f64),
     ) -> Result<Self> {
-        scene.validate()?;
-        let renderer = Renderer::new(scene);
+        Self::run_world(World::flat(scene)?, cfg, duration, progress)
+    }
+
+    /// Simulates `duration` seconds of a scene of either kind, calling `progress` with the
+    /// completed fraction.
+    pub fn run_world(
+        renderer: World,
+        cfg: &SensorConfig,
+        duration: f64,
+        progress: impl FnMut(f64),
+    ) -> Result<Self> {
         let out = sensor::simulate(&renderer, cfg, duration, progress)?;
         Ok(Simulation {
             renderer,
@@ -87,12 +105,12 @@ impl Simulation {
         secs: f64,
         progress: impl FnMut(f64),
     ) -> Result<Self> {
-        let scene = presets::preset(name, width, height, seed)?;
+        let world = World::preset(name, width, height, seed)?;
         let cfg = SensorConfig {
             seed,
             ..SensorConfig::default()
         };
-        Self::run_with_progress(scene, &cfg, secs, progress)
+        Self::run_world(world, &cfg, secs, progress)
     }
 
     pub fn resolution(&self) -> Resolution {

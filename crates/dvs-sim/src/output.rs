@@ -1,7 +1,10 @@
 //! Writing a simulation in the formats the `dvs-events` readers open, with its ground
 //! truth (MVSEC's `flow_dist` conventions: displacement between consecutive APS frames for
 //! dt = 1, across four frame gaps for dt = 4; NaN where invalid), the scene and the sensor
-//! configuration as TOML, so a recording says how it was made.
+//! configuration as TOML, so a recording says how it was made. Beside them,
+//! `frame_truth.npz` holds per APS frame its timestamp `t` (µs), the sharp edge map
+//! `edges` (u8, log-intensity gradient above 0.2 per pixel) and, for 3-D scenes, the
+//! camera-frame `depth` in metres (float32, inf where the pixel sees the sky).
 
 use crate::Simulation;
 use crate::error::{Error, Result};
@@ -132,7 +135,8 @@ pub fn write(
         "flow_gt_dt4.npz".into()
     };
     write_gt_npz(&root.join(dt4_name), &dt4)?;
-    text(&root, "scene.toml", &sim.renderer.scene.to_toml()?)?;
+    write_frame_truth(&root.join("frame_truth.npz"), sim)?;
+    text(&root, "scene.toml", &sim.renderer.to_toml()?)?;
     text(
         &root,
         "sensor.toml",
@@ -151,4 +155,42 @@ pub fn write(
     )?;
     dir.commit()?;
     Ok(open)
+}
+
+/// Edge maps (and depth maps, for a 3-D scene) at every APS frame's time.
+fn write_frame_truth(path: &Path, sim: &Simulation) -> Result<()> {
+    use ndarray::{Array1, Array3, Axis};
+    let res = sim.resolution();
+    let (h, w, n) = (res.height as usize, res.width as usize, sim.frames.len());
+    let ts: Array1<i64> = sim.frames.iter().map(|f| f.t).collect();
+    let mut edges = Array3::<u8>::zeros((n, h, w));
+    let mut depth = sim
+        .renderer
+        .depth(0.0)
+        .map(|_| Array3::<f32>::zeros((n, h, w)));
+    for (i, f) in sim.frames.iter().enumerate() {
+        let t = f.t as f64 * 1e-6;
+        edges
+            .index_axis_mut(Axis(0), i)
+            .assign(&sim.renderer.edge_map(t, 0.2).mapv(u8::from));
+        if let (Some(d), Some(m)) = (depth.as_mut(), sim.renderer.depth(t)) {
+            d.index_axis_mut(Axis(0), i).assign(&m);
+        }
+    }
+    let io = |e: String| {
+        Error::Events(dvs_events::Error::Io {
+            path: path.to_path_buf(),
+            source: std::io::Error::other(e),
+        })
+    };
+    let file = std::fs::File::create(path).map_err(|e| io(e.to_string()))?;
+    let mut z = ndarray_npy::NpzWriter::new_compressed(file);
+    z.add_array("t", &ts).map_err(|e| io(e.to_string()))?;
+    z.add_array("edges", &edges)
+        .map_err(|e| io(e.to_string()))?;
+    if let Some(d) = &depth {
+        z.add_array("depth", d).map_err(|e| io(e.to_string()))?;
+    }
+    z.finish().map_err(|e| io(e.to_string()))?;
+    Ok(())
 }

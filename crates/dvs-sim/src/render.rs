@@ -285,15 +285,20 @@ impl Renderer {
         }
     }
 
-    /// The sharp edge map at `t`: pixels where the noise-free log intensity changes by more
-    /// than `threshold` per pixel (central differences).
+    /// The sharp edge map at `t` (see [`edges`]).
     pub fn edge_map(&self, t: f64, threshold: f32) -> Array2<bool> {
-        let img = self.render(t).mapv(|i| (255.0 * i + 1.0).ln());
-        let (h, w) = img.dim();
-        Array2::from_shape_fn((h, w), |(y, x)| {
-            let gx = (img[[y, (x + 1).min(w - 1)]] - img[[y, x.saturating_sub(1)]]) * 0.5;
-            let gy = (img[[(y + 1).min(h - 1), x]] - img[[y.saturating_sub(1), x]]) * 0.5;
-            (gx * gx + gy * gy).sqrt() > threshold
-        })
+        edges(&self.render(t), threshold)
     }
+}
+
+/// Pixels of an intensity image where the log intensity `ln(255 I + 1)` changes by more
+/// than `threshold` per pixel (central differences).
+pub(crate) fn edges(intensity: &Array2<f32>, threshold: f32) -> Array2<bool> {
+    let img = intensity.mapv(|i| (255.0 * i + 1.0).ln());
+    let (h, w) = img.dim();
+    Array2::from_shape_fn((h, w), |(y, x)| {
+        let gx = (img[[y, (x + 1).min(w - 1)]] - img[[y, x.saturating_sub(1)]]) * 0.5;
+        let gy = (img[[(y + 1).min(h - 1), x]] - img[[y.saturating_sub(1), x]]) * 0.5;
+        (gx * gx + gy * gy).sqrt() > threshold
+    })
 }

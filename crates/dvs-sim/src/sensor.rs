@@ -4,6 +4,8 @@
 
 use crate::error::{Error, Result};
 use crate::render::Renderer;
+use crate::world::World;
+use crate::world3d::Renderer3d;
 use dvs_events::{Event, EventBuffer, Frame, ImuSample, Polarity};
 use ndarray::Array2;
 use rand::{Rng, SeedableRng};
@@ -164,7 +166,7 @@ fn log_i(i: f32, eps: f64) -> f32 {
 /// Runs the pixel model over `[0, duration)` seconds. Deterministic for a given scene and
 /// `cfg.seed`, whatever the number of threads.
 pub fn simulate(
-    r: &Renderer,
+    r: &World,
     cfg: &SensorConfig,
     duration: f64,
     mut progress: impl FnMut(f64),
@@ -350,7 +352,7 @@ pub fn simulate(
 
 /// APS frames: each the mean of `blur_samples` renders over its exposure, plus read noise;
 /// stamped at mid-exposure.
-fn aps_frames(r: &Renderer, cfg: &SensorConfig, duration: f64, rng: &mut ChaCha8Rng) -> Vec<Frame> {
+fn aps_frames(r: &World, cfg: &SensorConfig, duration: f64, rng: &mut ChaCha8Rng) -> Vec<Frame> {
     if cfg.frame_rate_hz <= 0.0 {
         return Vec::new();
     }
@@ -400,16 +402,51 @@ fn aps_frames(r: &Renderer, cfg: &SensorConfig, duration: f64, rng: &mut ChaCha8
     out
 }
 
+/// IMU samples at `cfg.imu_rate_hz` over `[0, duration)`: from the planar camera model in
+/// a 2-D scene, from the camera's 6-DoF motion in a 3-D one.
+fn imu_samples(r: &World, cfg: &SensorConfig, duration: f64) -> Vec<ImuSample> {
+    if cfg.imu_rate_hz <= 0.0 {
+        return Vec::new();
+    }
+    match r {
+        World::Flat(f) => imu_planar(f, cfg, duration),
+        World::Solid(s) => imu_6dof(s, cfg, duration),
+    }
+}
+
+/// The IMU of a camera on a 6-DoF trajectory, in the camera frame (x right, y down, z
+/// forward): the gyro reads the body angular velocity, the accelerometer the world
+/// acceleration (central differences of the world velocity over one IMU period) minus
+/// gravity (9.81 m/s² down world z), rotated into the camera frame. A camera at rest,
+/// level, reads (0, -9.81, 0), as the planar model does.
+fn imu_6dof(r: &Renderer3d, cfg: &SensorConfig, duration: f64) -> Vec<ImuSample> {
+    let hstep = 0.5 / cfg.imu_rate_hz;
+    (0..)
+        .map(|i| f64::from(i) / cfg.imu_rate_hz)
+        .take_while(|&t| t < duration)
+        .map(|t| {
+            let t0 = (t - hstep).max(0.0);
+            let (a, b) = (r.camera_velocity(t0).1, r.camera_velocity(t + hstep).1);
+            let dt = t + hstep - t0;
+            let specific = [0, 1, 2].map(|j| (b[j] - a[j]) / dt + if j == 2 { 9.81 } else { 0.0 });
+            let acc = r.camera_pose(t).r.apply_t(specific);
+            let gyro = r.camera_velocity(t).0;
+            ImuSample {
+                t: (t * 1e6).round() as i64,
+                accel: acc.map(|v| v as f32),
+                gyro: gyro.map(|v| v as f32),
+            }
+        })
+        .collect()
+}
+
 /// IMU of the planar camera model: a camera at `depth_m` from a fronto-parallel scene with
 /// focal length `focal_px`. Image translation `v` px/s is a camera velocity `-v Z / f` m/s,
 /// zoom rate `z` is a forward velocity `z Z`, rotation about the optical axis is gyro z.
 /// The accelerometer reads the derivative of that velocity (central differences over one
 /// IMU period) minus gravity, gravity pointing along +y of the unrotated camera. Units are
 /// m/s² and rad/s, as in MVSEC.
-fn imu_samples(r: &Renderer, cfg: &SensorConfig, duration: f64) -> Vec<ImuSample> {
-    if cfg.imu_rate_hz <= 0.0 {
-        return Vec::new();
-    }
+fn imu_planar(r: &Renderer, cfg: &SensorConfig, duration: f64) -> Vec<ImuSample> {
     let cam = &r.scene.camera;
     let k = cfg.depth_m / cfg.focal_px;
     let vel = |t: f64| {

@@ -99,10 +99,12 @@ enum Cmd {
     },
     /// Simulate an event camera on a scene preset (or a scene TOML) with exact ground truth.
     Simulate {
-        /// One of: shapes, street, indoor-flying, driving, speed-change.
+        /// 2-D: shapes, street, indoor-flying, driving, driving-foe, speed-change, random;
+        /// 3-D (a pinhole camera among textured planes and boxes): room-flying,
+        /// street-driving, rotation, speed-change-3d.
         #[arg(long, default_value = "shapes")]
         preset: String,
-        /// A scene TOML instead of a preset.
+        /// A scene TOML instead of a preset (2-D, or 3-D when it has a `trajectory`).
         #[arg(long)]
         scene: Option<PathBuf>,
         /// A sensor TOML (fields of dvs_sim::SensorConfig; missing ones take defaults).
@@ -306,12 +308,13 @@ fn main() -> Result<()> {
             out,
             force,
         } => {
-            let scene = match scene {
-                Some(p) => dvs_sim::Scene::from_toml(
+            let world = match scene {
+                Some(p) => dvs_sim::World::from_toml(
                     &std::fs::read_to_string(&p)
                         .with_context(|| format!("reading {}", p.display()))?,
-                )?,
-                None => dvs_sim::presets::preset(&preset, width, height, seed)?,
+                )
+                .with_context(|| format!("scene {}", p.display()))?,
+                None => dvs_sim::World::preset(&preset, width, height, seed)?,
             };
             let mut cfg: dvs_sim::SensorConfig = match sensor {
                 Some(p) => toml::from_str(
@@ -330,7 +333,7 @@ fn main() -> Result<()> {
                 .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
             );
             let t0 = Instant::now();
-            let sim = dvs_sim::Simulation::run_with_progress(scene, &cfg, duration, |f| {
+            let sim = dvs_sim::Simulation::run_world(world, &cfg, duration, |f| {
                 bar.set_position((f * 1000.0) as u64)
             })?;
             bar.finish_and_clear();

@@ -255,7 +255,7 @@ mod tests {
         assert!(m.get("nope").is_err());
         for d in m.datasets.iter().filter(|d| d.kind == "synthetic") {
             let p = d.preset.as_deref().unwrap();
-            assert!(dvs_sim::presets::PRESETS.contains(&p), "{}: {p}", d.name);
+            assert!(dvs_sim::preset_names().contains(&p), "{}: {p}", d.name);
             assert!(
                 d.seed.is_some()
                     && d.duration.unwrap() > 0.0
