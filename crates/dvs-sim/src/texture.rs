@@ -3,6 +3,7 @@
 //! Hard edges (stripes, checker, blob rims) are drawn with a one-texel linear ramp, so
 //! the raster carries no aliasing of its own.
 
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// A texture description (intensities in [0, 1]: `mean ± contrast / 2`).
@@ -110,20 +111,23 @@ impl Texture {
                         .round()
                         .max(1.0) as i64;
                     let cell = n / cells as f64;
-                    for y in 0..size {
-                        for x in 0..size {
-                            let (u, v) = (x as f64 / cell, y as f64 / cell);
-                            let (ix, iy) = (u.floor() as i64, v.floor() as i64);
-                            let (fx, fy) = (smooth(u - ix as f64), smooth(v - iy as f64));
-                            let h = |a: i64, b: i64| {
-                                hash2(a.rem_euclid(cells), b.rem_euclid(cells), k as u64, seed)
-                            };
-                            let top = h(ix, iy) * (1.0 - fx) + h(ix + 1, iy) * fx;
-                            let bot = h(ix, iy + 1) * (1.0 - fx) + h(ix + 1, iy + 1) * fx;
-                            pattern[y * size + x] +=
-                                amp * (2.0 * (top * (1.0 - fy) + bot * fy) - 1.0);
-                        }
-                    }
+                    // Rows in parallel: each texel depends on its coordinates alone.
+                    pattern
+                        .par_chunks_mut(size)
+                        .enumerate()
+                        .for_each(|(y, row)| {
+                            for (x, p) in row.iter_mut().enumerate() {
+                                let (u, v) = (x as f64 / cell, y as f64 / cell);
+                                let (ix, iy) = (u.floor() as i64, v.floor() as i64);
+                                let (fx, fy) = (smooth(u - ix as f64), smooth(v - iy as f64));
+                                let h = |a: i64, b: i64| {
+                                    hash2(a.rem_euclid(cells), b.rem_euclid(cells), k as u64, seed)
+                                };
+                                let top = h(ix, iy) * (1.0 - fx) + h(ix + 1, iy) * fx;
+                                let bot = h(ix, iy + 1) * (1.0 - fx) + h(ix + 1, iy + 1) * fx;
+                                *p += amp * (2.0 * (top * (1.0 - fy) + bot * fy) - 1.0);
+                            }
+                        });
                     norm += amp;
                     amp *= 0.5;
                 }

@@ -34,7 +34,7 @@ impl Mip {
     #[inline]
     pub fn sample(&self, u: f64, v: f64, fp: f64) -> f32 {
         let top = self.levels.len() - 1;
-        let lod = fp.max(1.0).log2().min(top as f64);
+        let lod = log2_approx(fp.max(1.0)).min(top as f64);
         let l0 = lod as usize;
         let frac = (lod - l0 as f64) as f32;
         let at = |l: usize| {
@@ -50,9 +50,27 @@ impl Mip {
     }
 }
 
+/// `log2 x` for `x >= 1` to within 0.005 (exponent bits plus a quadratic in the
+/// mantissa): the level of detail needs no more, and libm's log2 was a tenth of a render.
+#[inline]
+fn log2_approx(x: f64) -> f64 {
+    let bits = x.to_bits();
+    let exp = ((bits >> 52) & 0x7ff) as f64 - 1023.0;
+    let m = f64::from_bits((bits & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000);
+    exp + (-0.344_848_43 * m + 2.024_665_78) * m - 1.674_877_59
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_fast_log2_is_close() {
+        for i in 0..2000 {
+            let x = 1.0 + i as f64 * 0.37;
+            assert!((log2_approx(x) - x.log2()).abs() < 5e-3, "{x}");
+        }
+    }
     use crate::texture::Texture;
 
     #[test]

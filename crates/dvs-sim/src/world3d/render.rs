@@ -63,6 +63,15 @@ const MISS: Hit = Hit {
     q: 0.0,
 };
 
+/// A face's plane and axes along one image row, as linear functions of x: the ray's
+/// `n · r`, and `a · r`, `b · r` beside `a · o`, `b · o`.
+struct RowLine {
+    face: u32,
+    den: [f64; 2],
+    s: [f64; 3],
+    q: [f64; 3],
+}
+
 /// Side of the square pixel tiles that hold the faces a ray there may hit.
 const TILE_PX: usize = 16;
 
@@ -115,11 +124,9 @@ impl Snapshot {
     /// The faces a ray through image point `(x, y)` may hit, nearest first.
     #[inline]
     fn candidates(&self, x: f64, y: f64) -> &[u32] {
-        let t = |v: f64, n: usize| {
-            ((v + 0.5) / TILE_PX as f64)
-                .floor()
-                .clamp(0.0, n as f64 - 1.0) as usize
-        };
+        // Truncation is floor for the non-negative values left after the clamp (and
+        // `floor` is a libm call on the baseline target).
+        let t = |v: f64, n: usize| (((v + 0.5).max(0.0) / TILE_PX as f64) as usize).min(n - 1);
         &self.tiles[t(y, self.tiles_y) * self.tiles_x + t(x, self.tiles_x)]
     }
 }
@@ -391,14 +398,7 @@ impl Renderer3d {
         out.par_chunks_mut(w)
             .zip(ids.par_chunks_mut(w))
             .enumerate()
-            .for_each(|(y, (row, id))| {
-                for x in 0..w {
-                    let (px, py) = (x as f64, y as f64);
-                    let hit = self.cast(&snap, px, py);
-                    row[x] = self.shade(&snap, &hit, px, py);
-                    id[x] = hit.face;
-                }
-            });
+            .for_each(|(y, (row, id))| self.centre_row(&snap, y, row, id));
         let ids = &ids;
         out.par_chunks_mut(w)
             .enumerate()
@@ -409,8 +409,8 @@ impl Renderer3d {
                         || (x + 1 < w && ids[y * w + x + 1] != me)
                         || (y > 0 && ids[(y - 1) * w + x] != me)
                         || (y + 1 < h && ids[(y + 1) * w + x] != me);
-                    if edge {
-                        row[x] = self.supersample(&snap, x as f64, y as f64);
+                    if edge && let Some(v) = self.supersample(&snap, x as f64, y as f64, me) {
+                        row[x] = v;
                     }
                 }
                 f(y, row)
@@ -418,17 +418,92 @@ impl Renderer3d {
             .reduce(|| 0.0, f32::max)
     }
 
-    fn supersample(&self, snap: &Snapshot, x: f64, y: f64) -> f32 {
+    /// Row `y` sampled at the pixel centres: the intensity and the face seen. As
+    /// [`Self::cast`], with each candidate face's plane and axes reduced once per tile to
+    /// linear functions of x along the row (the ray is `r0 + x (1 / fx, 0, 0)`).
+    fn centre_row(&self, snap: &Snapshot, y: usize, row: &mut [f32], id: &mut [u32]) {
+        let k = &self.scene.camera;
+        let r0 = k.ray(0.0, y as f64);
+        let e = [1.0 / k.fx, 0.0, 0.0];
+        let mut lines = Vec::new();
+        for (tx, chunk) in row.chunks_mut(TILE_PX).enumerate() {
+            let x0 = tx * TILE_PX;
+            let faces = snap.candidates(x0 as f64, y as f64);
+            lines.clear();
+            lines.extend(faces.iter().map(|&i| {
+                let f = &snap.placed[i as usize];
+                let (a, b, n) = (f.pose.r.column(0), f.pose.r.column(1), f.pose.r.column(2));
+                RowLine {
+                    face: i,
+                    den: [dot(n, r0), dot(n, e)],
+                    s: [dot(a, r0), dot(a, e), dot(a, f.pose.t)],
+                    q: [dot(b, r0), dot(b, e), dot(b, f.pose.t)],
+                }
+            }));
+            for (j, v) in chunk.iter_mut().enumerate() {
+                let x = (x0 + j) as f64;
+                let mut best = MISS;
+                for l in &lines {
+                    let f = &snap.placed[l.face as usize];
+                    if f.near >= best.depth {
+                        break;
+                    }
+                    if x < f.x0 || x > f.x1 {
+                        continue;
+                    }
+                    let den = l.den[0] + x * l.den[1];
+                    if den.abs() < 1e-12 {
+                        continue;
+                    }
+                    let depth = f.nd / den;
+                    if !(depth > NEAR && depth < best.depth) {
+                        continue;
+                    }
+                    let s = depth * (l.s[0] + x * l.s[1]) - l.s[2];
+                    let q = depth * (l.q[0] + x * l.q[1]) - l.q[2];
+                    if s.abs() <= f.half[0] && q.abs() <= f.half[1] {
+                        best = Hit {
+                            face: l.face,
+                            depth,
+                            s,
+                            q,
+                        };
+                    }
+                }
+                *v = self.shade(snap, &best, x, y as f64);
+                id[x0 + j] = best.face;
+            }
+        }
+    }
+
+    /// The pixel's mean over a 4 x 4 grid of sub-samples, or `None` when the grid's four
+    /// corner samples all see the face its centre sees (the boundary that flagged the
+    /// pixel passes through its neighbour instead): the centre sample then stands.
+    fn supersample(&self, snap: &Snapshot, x: f64, y: f64, centre: u32) -> Option<f32> {
+        let at = |i: usize, j: usize| {
+            let px = x + (i as f64 + 0.5) / SUPER as f64 - 0.5;
+            let py = y + (j as f64 + 0.5) / SUPER as f64 - 0.5;
+            (self.cast(snap, px, py), px, py)
+        };
+        let last = SUPER - 1;
+        let corners = [(0, 0), (last, 0), (0, last), (last, last)].map(|(i, j)| at(i, j));
+        if corners.iter().all(|(h, _, _)| h.face == centre) {
+            return None;
+        }
         let mut acc = 0f32;
         for j in 0..SUPER {
             for i in 0..SUPER {
-                let px = x + (i as f64 + 0.5) / SUPER as f64 - 0.5;
-                let py = y + (j as f64 + 0.5) / SUPER as f64 - 0.5;
-                let hit = self.cast(snap, px, py);
+                let k = [(0, 0), (last, 0), (0, last), (last, last)]
+                    .iter()
+                    .position(|&c| c == (i, j));
+                let (hit, px, py) = match k {
+                    Some(k) => corners[k],
+                    None => at(i, j),
+                };
                 acc += self.shade(snap, &hit, px, py);
             }
         }
-        acc / (SUPER * SUPER) as f32
+        Some(acc / (SUPER * SUPER) as f32)
     }
 
     /// The intensity image at `t`, shape (H, W).
