@@ -31,6 +31,11 @@ enum Cmd {
         #[arg(long)]
         dir: Option<PathBuf>,
     },
+    /// Zero flow and HPF + Lucas-Kanade on every frame pair of the named suites.
+    Baselines {
+        #[arg(required = true)]
+        names: Vec<String>,
+    },
     /// Fixed-seed quick runs against tests/baselines/regress.json; --bless rewrites it.
     Regress {
         #[arg(long)]
@@ -142,6 +147,7 @@ fn main() -> Result<()> {
             }
             Ok(())
         }
+        Cmd::Baselines { names } => repro::baselines(&repo_root(), &names),
         Cmd::TrainDefault => repro::train_default(&repo_root()),
         Cmd::TrainConverted => repro::train_converted(&repo_root()),
         Cmd::Regress { bless } => regress::run(&repo_root(), bless),

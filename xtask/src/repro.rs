@@ -205,6 +205,56 @@ fn row(method: &str, r: &SeqReport) -> Row {
     Row::new(method, &r.name, r.metrics, r.photometric)
 }
 
+/// Zero flow and the classical baseline (HPF + Lucas-Kanade) on each of `tests`, read
+/// with `cfg`'s data configuration, on at most `max_eval` frame pairs each.
+pub fn baseline_rows(
+    m: &Manifest,
+    dir: &Path,
+    tests: &[String],
+    cfg: &TrainConfig,
+    max_eval: Option<usize>,
+) -> Result<Vec<Row>> {
+    let mut rows = Vec::new();
+    for n in tests {
+        let (seq, protocol) = datasets::sequence(m, n, dir, cfg.data)?;
+        let chosen = eval::chosen(&seq, max_eval);
+        let mut lk = HpfLk::new(&seq, LkConfig::default());
+        let sc = eval::score(&seq, &protocol, &chosen, true, |s| lk.predict(&seq, s))?;
+        rows.push(Row::new("zero flow", n, sc.zero_flow, sc.photometric_zero));
+        rows.push(Row::new(
+            "HPF + Lucas-Kanade",
+            n,
+            sc.metrics,
+            sc.photometric,
+        ));
+    }
+    Ok(rows)
+}
+
+/// `cargo xtask baselines NAMES...`: zero flow and HPF + Lucas-Kanade on every frame pair
+/// of each suite, as a Markdown table.
+pub fn baselines(root: &Path, names: &[String]) -> Result<()> {
+    let m = Manifest::repository()?;
+    let dir = m.data_dir(None);
+    let cfg = default_config(root)?;
+    let rows = baseline_rows(&m, &dir, names, &cfg, None)?;
+    println!(
+        "| sequence | method | AEE | outliers % | photometric | frame pairs |\n|---|---|---|---|---|---|"
+    );
+    for r in rows {
+        println!(
+            "| {} | {} | {} | {} | {:.4} | {} |",
+            r.sequence,
+            r.method,
+            fmt(r.aee, 3),
+            fmt(r.outliers.map(|o| 100.0 * o), 1),
+            r.photometric,
+            r.windows
+        );
+    }
+    Ok(())
+}
+
 /// Evaluates a network on `tests` with its own slicing.
 pub fn eval_net(
     net: &FlowNet,
@@ -299,20 +349,7 @@ pub fn reproduce_table1(
     let runs = out.join("runs");
     let mut rows = Vec::new();
     let mut notes = Vec::new();
-    // Zero flow and the classical baseline.
-    for n in &tests {
-        let (seq, protocol) = datasets::sequence(&m, n, &dir, base.data)?;
-        let chosen = eval::chosen(&seq, budget.max_eval);
-        let mut lk = HpfLk::new(&seq, LkConfig::default());
-        let sc = eval::score(&seq, &protocol, &chosen, true, |s| lk.predict(&seq, s))?;
-        rows.push(Row::new("zero flow", n, sc.zero_flow, sc.photometric_zero));
-        rows.push(Row::new(
-            "HPF + Lucas-Kanade",
-            n,
-            sc.metrics,
-            sc.photometric,
-        ));
-    }
+    rows.extend(baseline_rows(&m, &dir, &tests, &base, budget.max_eval)?);
     // Trains `cfg` into `runs/<run>` (or loads it); its rows, on one slice per frame
     // interval with `scored`'s data configuration.
     let per_frame_rows =

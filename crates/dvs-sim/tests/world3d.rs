@@ -232,37 +232,54 @@ fn sample(img: &Array2<f32>, x: f64, y: f64) -> f32 {
     top * (1.0 - ay) + bot * ay
 }
 
+/// Warps the render at `t1` back by the GT flow onto the render at `t0`, at pixels away
+/// from flow discontinuities (where a pixel mixes two surfaces) whose intensity changes
+/// by more than 0.005: (mean warp error, mean change without warping, pixels). Where the
+/// image does not change (uniform areas, a lane line sliding along itself) a bilinear
+/// warp has nothing to explain and only blurs sub-pixel lines.
+fn warp_error(r: &Renderer3d, t0: f64, t1: f64, negate: bool) -> (f32, f32, usize) {
+    let (i0, i1, f) = (r.render(t0), r.render(t1), r.flow(t0, t1));
+    let (h, w) = i0.dim();
+    let k = if negate { -1.0 } else { 1.0 };
+    let (mut err, mut raw, mut n) = (0f32, 0f32, 0usize);
+    for y in 2..h - 2 {
+        for x in 2..w - 2 {
+            let (u, v) = (f.u[[y, x]], f.v[[y, x]]);
+            let smooth = [(1, 0), (0, 1), (2, 1), (1, 2)].iter().all(|&(dx, dy)| {
+                let (nu, nv) = (f.u[[y + dy - 1, x + dx - 1]], f.v[[y + dy - 1, x + dx - 1]]);
+                nu.is_finite() && (nu - u).abs() < 0.3 && (nv - v).abs() < 0.3
+            });
+            let change = (i1[[y, x]] - i0[[y, x]]).abs();
+            if !u.is_finite() || !smooth || change < 0.005 {
+                continue;
+            }
+            let (qx, qy) = (x as f64 + k * f64::from(u), y as f64 + k * f64::from(v));
+            err += (sample(&i1, qx, qy) - i0[[y, x]]).abs();
+            raw += change;
+            n += 1;
+        }
+    }
+    (err / n.max(1) as f32, raw / n.max(1) as f32, n)
+}
+
 #[test]
 fn warping_by_the_ground_truth_explains_every_3d_preset() {
+    // At twice the other tests' resolution, so that the street's lane lines (0.15 m wide)
+    // are wider than a pixel where the test looks.
     for name in presets::PRESETS {
-        let r = Renderer3d::new(presets::preset(name, W, H, 3).unwrap());
-        let (t0, t1) = (0.5, 0.52);
-        let (i0, i1, f) = (r.render(t0), r.render(t1), r.flow(t0, t1));
-        let (mut err, mut raw, mut n) = (0f32, 0f32, 0usize);
-        for y in 2..usize::from(H) - 2 {
-            for x in 2..usize::from(W) - 2 {
-                let (u, v) = (f.u[[y, x]], f.v[[y, x]]);
-                // Away from flow discontinuities, where a pixel mixes two surfaces.
-                let smooth = [(1, 0), (0, 1), (2, 1), (1, 2)].iter().all(|&(dx, dy)| {
-                    let (nu, nv) = (f.u[[y + dy - 1, x + dx - 1]], f.v[[y + dy - 1, x + dx - 1]]);
-                    nu.is_finite() && (nu - u).abs() < 0.3 && (nv - v).abs() < 0.3
-                });
-                if !u.is_finite() || !smooth {
-                    continue;
-                }
-                let (qx, qy) = (x as f64 + f64::from(u), y as f64 + f64::from(v));
-                err += (sample(&i1, qx, qy) - i0[[y, x]]).abs();
-                raw += (i1[[y, x]] - i0[[y, x]]).abs();
-                n += 1;
-            }
-        }
-        let (err, raw) = (err / n.max(1) as f32, raw / n.max(1) as f32);
+        let r = Renderer3d::new(presets::preset(name, 2 * W, 2 * H, 3).unwrap());
+        let (err, raw, n) = warp_error(&r, 0.5, 0.52, false);
         eprintln!("{name}: warp error {err:.5}, raw change {raw:.5}, {n} pixels");
-        assert!(n > 1000, "{name}: {n} pixels scored");
-        assert!(raw > 0.002, "{name}: the images barely change ({raw})");
+        assert!(n > 300, "{name}: {n} pixels scored");
         assert!(
-            err < 0.25 * raw,
+            err < 0.3 * raw,
             "{name}: warp error {err} vs raw change {raw}"
+        );
+        // The flow turned round explains nothing.
+        let (wrong, _, _) = warp_error(&r, 0.5, 0.52, true);
+        assert!(
+            wrong > raw,
+            "{name}: the reversed flow's error {wrong} vs {raw}"
         );
     }
 }

@@ -375,7 +375,7 @@ fn flight(rng: &mut ChaCha8Rng, s: V3) -> Trajectory {
 fn street(rng: &mut ChaCha8Rng, scene: &mut Scene3d) {
     const BLOCK: f64 = 36.0;
     const STREET: f64 = 14.0;
-    const N: i32 = 4;
+    const N: i32 = 3;
     let pitch = BLOCK + STREET;
     let extent = pitch * f64::from(N);
     let t = 0.02;
@@ -408,7 +408,7 @@ fn street(rng: &mut ChaCha8Rng, scene: &mut Scene3d) {
         [2.0 * extent, 2.0 * extent],
         [0.0, 0.0, 0.0],
         UP,
-        noise(40.0, 0.35, 0.2),
+        noise(40.0, 0.35, 0.3),
         t,
     ));
     for i in -N..N {
@@ -437,16 +437,42 @@ fn street(rng: &mut ChaCha8Rng, scene: &mut Scene3d) {
                     .bodies
                     .push(block([len - 0.5, inner, h], bx, cy, 0.0, facade, 0.06));
             }
-            // Parked cars along the block's two x-running kerbs.
-            for side in [-1.0, 1.0] {
-                let mut x = cx - BLOCK / 2.0 + rng.random_range(1.0..6.0);
-                while x < cx + BLOCK / 2.0 - 5.0 {
+            // Along each of the block's four kerbs: parked cars in the street and poles
+            // (lamp posts, trees) on the pavement, which keep a drive making events
+            // between the buildings' edges.
+            for (dx, dy) in [(0.0, -1.0), (0.0, 1.0), (-1.0, 0.0), (1.0, 0.0)] {
+                let along_x = dx == 0.0;
+                let yaw = if along_x { 0.0 } else { FRAC_PI_2 };
+                let at = |s: f64, out: f64| {
+                    let edge = BLOCK / 2.0 + out;
+                    if along_x {
+                        (cx + s, cy + dy * edge)
+                    } else {
+                        (cx + dx * edge, cy + s)
+                    }
+                };
+                let mut s = -BLOCK / 2.0 + rng.random_range(1.0..6.0);
+                while s < BLOCK / 2.0 - 5.0 {
                     let tex = paints[rng.random_range(0..paints.len())].clone();
-                    let y = cy + side * (BLOCK / 2.0 + 1.2);
+                    let (x, y) = at(s + 2.1, 1.2);
                     scene
                         .bodies
-                        .push(block([4.2, 1.8, 1.5], x + 2.1, y, 0.0, tex, 0.02));
-                    x += rng.random_range(5.0..14.0);
+                        .push(block([4.2, 1.8, 1.5], x, y, yaw, tex, 0.02));
+                    s += rng.random_range(5.0..14.0);
+                }
+                let mut s = -BLOCK / 2.0 + rng.random_range(1.0..4.0);
+                while s < BLOCK / 2.0 - 1.0 {
+                    let (x, y) = at(s, -1.5);
+                    let tex = paints[rng.random_range(0..paints.len())].clone();
+                    scene.bodies.push(block(
+                        [0.3, 0.3, rng.random_range(3.0..6.0)],
+                        x,
+                        y,
+                        yaw,
+                        tex,
+                        0.01,
+                    ));
+                    s += rng.random_range(4.0..8.0);
                 }
             }
         }
@@ -489,7 +515,8 @@ fn street(rng: &mut ChaCha8Rng, scene: &mut Scene3d) {
     }
     // The car's hood: a dark plane fixed to the camera over the lowest sixth of the rows.
     let k = scene.camera;
-    let top = (f64::from(k.height) * 5.0 / 6.0 - k.cy) / k.fy;
+    // Its edge between two pixel rows, so that no pixel centre sits on it.
+    let top = ((f64::from(k.height) * 5.0 / 6.0).round() - 0.5 - k.cy) / k.fy;
     let bottom = (f64::from(k.height) - k.cy) / k.fy + 0.5;
     let half_w = (f64::from(k.width) / k.fx).max(1.0) + 1.0;
     scene.bodies.push(Body {
@@ -514,10 +541,10 @@ fn street(rng: &mut ChaCha8Rng, scene: &mut Scene3d) {
 
 /// A drive through the grid: the camera 1.4 m above the road, level, 3.5 m right of a
 /// street's centre line. Each stretch to the next crossing is driven at 5-15 m/s; before a
-/// turn the car slows to 5 m/s over the last 15 m and turns 90° on an arc about the
+/// turn the car slows to 6 m/s over the last 8 m and turns 90° on an arc about the
 /// corner (centre-line radius 7 m), left, right or straight on, never out of the grid.
 fn drive(rng: &mut ChaCha8Rng, pitch: f64, n: i32) -> Trajectory {
-    let (lane, radius, slow) = (3.5, 7.0, 5.0);
+    let (lane, radius, slow) = (3.5, 7.0, 6.0);
     let limit = f64::from(n - 1) * pitch;
     let dot2 = |a: [f64; 2], b: [f64; 2]| a[0] * b[0] + a[1] * b[1];
     let step = |p: [f64; 2], h: [f64; 2], d: f64| [p[0] + d * h[0], p[1] + d * h[1]];
@@ -556,7 +583,7 @@ fn drive(rng: &mut ChaCha8Rng, pitch: f64, n: i32) -> Trajectory {
         if turn == 0 {
             push(c - a + radius, speed, 0.0);
         } else {
-            let brake = (c - a - radius).min(15.0);
+            let brake = (c - a - radius).min(8.0);
             push(c - a - radius - brake, speed, 0.0);
             push(brake, slow, 0.0);
             // Arc radius in the right lane; camera +y is down, so a left turn is -y.
