@@ -52,6 +52,23 @@ pub fn measure(root: &Path) -> Result<BTreeMap<String, Baseline>> {
         0.02,
         "share of ON events",
     );
+    let solid = recording("room-flying", 48, 7, 0.3)?;
+    put(
+        "sim3d.events",
+        solid.events.len() as f64,
+        0.02,
+        "events of 0.3 s of the 3-D room-flying preset at 48 x 48, seed 7",
+    );
+    let gt = solid.flow.iter().flat_map(|f| f.u.iter().chain(f.v.iter()));
+    let (sum, n) = gt
+        .filter(|v| v.is_finite())
+        .fold((0f64, 0usize), |(s, n), v| (s + f64::from(v.abs()), n + 1));
+    put(
+        "sim3d.gt_mean_abs",
+        sum / n.max(1) as f64,
+        0.01,
+        "mean |u|, |v| of its ground truth between frames, px",
+    );
     let seq = Sequence::from_recording("regress", &rec, DataConfig::default())?;
     let (per, _, ms) = seq.slice_stats();
     put(
