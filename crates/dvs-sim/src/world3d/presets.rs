@@ -198,6 +198,7 @@ pub fn preset(name: &str, width: u16, height: u16, seed: u64) -> Result<Scene3d>
         "room-flying" => {
             let (sx, sy, sz) = (6.0, 6.0, 3.0);
             scene.bodies = room(&mut rng, sx, sy, sz, 10);
+            let mut furniture = Vec::new();
             for _ in 0..rng.random_range(3..6) {
                 let size = [
                     rng.random_range(0.4..1.5),
@@ -213,8 +214,14 @@ pub fn preset(name: &str, width: u16, height: u16, seed: u64) -> Result<Scene3d>
                 scene
                     .bodies
                     .push(block(size, x, y, rng.random_range(0.0..PI), tex, 0.004));
+                furniture.push(Obstacle {
+                    x,
+                    y,
+                    radius: 0.5 * size[0].hypot(size[1]) + 0.3,
+                    top: size[2] + 0.3,
+                });
             }
-            scene.trajectory = flight(&mut rng, [sx, sy, sz]);
+            scene.trajectory = flight(&mut rng, [sx, sy, sz], &furniture);
         }
         "street-driving" => street(&mut rng, &mut scene),
         "rotation" => {
@@ -295,18 +302,41 @@ fn world_twist(pose: &Pose3, duration: f64, v: V3) -> Twist {
     twist(duration, pose.r.apply_t(v), [0.0; 3])
 }
 
+/// Room a flight keeps from a piece of furniture: a vertical cylinder up to `top`.
+struct Obstacle {
+    x: f64,
+    y: f64,
+    radius: f64,
+    top: f64,
+}
+
+impl Obstacle {
+    fn clear(&self, p: V3) -> bool {
+        p[2] > self.top || (p[0] - self.x).hypot(p[1] - self.y) > self.radius
+    }
+}
+
 /// A drone-like flight in a room `[0, s]`: segments of 0.3-0.8 s, speed 0.2-1.5 m/s along
 /// a random, mostly level direction of the camera frame, yaw rate up to 60 °/s and pitch
 /// and roll rates up to 6 °/s, slow values likelier than fast ones; each segment is redrawn until it ends at least 0.8 m from every
 /// wall, 0.5 m above the floor and 0.5 m below the ceiling, looking at most 35° up or down
-/// and rolled at most 20°, else the camera hovers and turns.
-fn flight(rng: &mut ChaCha8Rng, s: V3) -> Trajectory {
-    let mut tr = Trajectory {
-        position: [
+/// and rolled at most 20°, its path (sampled at quarters) 0.3 m clear of the furniture,
+/// else the camera hovers and turns. The start, too, is clear of the furniture.
+fn flight(rng: &mut ChaCha8Rng, s: V3, obstacles: &[Obstacle]) -> Trajectory {
+    let clear = |p: V3| obstacles.iter().all(|o| o.clear(p));
+    let mut position = [0.0; 3];
+    for _ in 0..100 {
+        position = [
             rng.random_range(1.5..s[0] - 1.5),
             rng.random_range(1.5..s[1] - 1.5),
             rng.random_range(1.0..1.8),
-        ],
+        ];
+        if clear(position) {
+            break;
+        }
+    }
+    let mut tr = Trajectory {
+        position,
         attitude: Attitude {
             yaw: rng.random_range(0.0..2.0 * PI),
             pitch: rng.random_range(-0.35..-0.1),
@@ -350,7 +380,8 @@ fn flight(rng: &mut ChaCha8Rng, s: V3) -> Trajectory {
                 0.1 * cube(rng.random_range(-1.0..1.0)),
             ];
             let end = pose.advance(v, w, d);
-            if inside(&end) {
+            let path_clear = (1..=4).all(|k| clear(pose.advance(v, w, d * f64::from(k) / 4.0).t));
+            if inside(&end) && path_clear {
                 chosen = Some((v, w, end));
                 break;
             }
