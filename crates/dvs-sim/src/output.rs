@@ -194,3 +194,41 @@ fn write_frame_truth(path: &Path, sim: &Simulation) -> Result<()> {
     z.finish().map_err(|e| io(e.to_string()))?;
     Ok(())
 }
+
+/// What `frame_truth.npz` holds: per APS frame its time, edge map and (3-D scenes) depth.
+#[derive(Debug, Clone)]
+pub struct FrameTruth {
+    pub t: ndarray::Array1<i64>,
+    pub edges: ndarray::Array3<u8>,
+    pub depth: Option<ndarray::Array3<f32>>,
+}
+
+/// Reads a `frame_truth.npz` written by [`write`]; the arrays must agree in their frame
+/// count and image size.
+pub fn read_frame_truth(path: &Path) -> Result<FrameTruth> {
+    let bad = |what: String| {
+        Error::Events(dvs_events::Error::Io {
+            path: path.to_path_buf(),
+            source: std::io::Error::other(what),
+        })
+    };
+    let file = std::fs::File::open(path).map_err(|e| bad(e.to_string()))?;
+    let mut z = ndarray_npy::NpzReader::new(file).map_err(|e| bad(e.to_string()))?;
+    let names = z.names().map_err(|e| bad(e.to_string()))?;
+    let t: ndarray::Array1<i64> = z.by_name("t").map_err(|e| bad(format!("t: {e}")))?;
+    let edges: ndarray::Array3<u8> = z.by_name("edges").map_err(|e| bad(format!("edges: {e}")))?;
+    let depth: Option<ndarray::Array3<f32>> = if names.iter().any(|n| n.starts_with("depth")) {
+        Some(z.by_name("depth").map_err(|e| bad(format!("depth: {e}")))?)
+    } else {
+        None
+    };
+    if edges.dim().0 != t.len() || depth.as_ref().is_some_and(|d| d.dim() != edges.dim()) {
+        return Err(bad(format!(
+            "{} times, edges {:?}, depth {:?}: shapes disagree",
+            t.len(),
+            edges.dim(),
+            depth.as_ref().map(|d| d.dim())
+        )));
+    }
+    Ok(FrameTruth { t, edges, depth })
+}

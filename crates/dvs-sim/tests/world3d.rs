@@ -370,12 +370,9 @@ fn a_written_3d_simulation_carries_its_depth_edges_and_scene() {
         dvs_events::Overwrite::Refuse,
     )
     .unwrap();
-    let mut npz =
-        ndarray_npy::NpzReader::new(std::fs::File::open(out.join("frame_truth.npz")).unwrap())
-            .unwrap();
-    let t: ndarray::Array1<i64> = npz.by_name("t").unwrap();
-    let depth: ndarray::Array3<f32> = npz.by_name("depth").unwrap();
-    let edges: ndarray::Array3<u8> = npz.by_name("edges").unwrap();
+    let truth = dvs_sim::output::read_frame_truth(&out.join("frame_truth.npz")).unwrap();
+    let (t, edges) = (truth.t, truth.edges);
+    let depth = truth.depth.unwrap();
     assert_eq!(t.len(), sim.frames.len());
     assert_eq!(depth.dim(), (sim.frames.len(), 24, 32));
     assert_eq!(edges.dim(), depth.dim());

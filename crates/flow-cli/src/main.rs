@@ -164,6 +164,7 @@ fn main() -> Result<()> {
             let info = dvs_events::inspect(&path)?;
             println!("{}", path.display());
             println!("{info}");
+            print_truth(&path, info.ground_truth.as_deref())?;
         }
         Cmd::Convert {
             input,
@@ -530,4 +531,49 @@ fn demo(out: &Path, seed: u64) -> Result<()> {
 
 fn ndarray_axis0() -> dvs_events::ndarray::Axis {
     dvs_events::ndarray::Axis(0)
+}
+
+/// What `spikeflow info` says of a recording's ground truth: the flow fields (count,
+/// span, share of valid pixels, mean magnitude) and the simulator's per-frame edge and
+/// depth maps when `frame_truth.npz` lies beside it.
+fn print_truth(path: &std::path::Path, gt: Option<&std::path::Path>) -> Result<()> {
+    if let Some(gt) = gt.filter(|p| p.extension().is_some_and(|e| e == "npz")) {
+        let flows = dvs_events::gt_npz::read_gt_npz(gt, Default::default())?;
+        let (mut valid, mut all, mut sum) = (0usize, 0usize, 0f64);
+        for f in &flows {
+            for (u, v) in f.u.iter().zip(f.v.iter()) {
+                all += 1;
+                if u.is_finite() && v.is_finite() {
+                    valid += 1;
+                    sum += f64::from(u.hypot(*v));
+                }
+            }
+        }
+        if let (Some(a), Some(b)) = (flows.first(), flows.last()) {
+            println!(
+                "GT flow       {} fields from {:.3} to {:.3} s, {:.1} % of pixels valid, mean |flow| {:.3} px",
+                flows.len(),
+                a.t0 as f64 * 1e-6,
+                b.t1 as f64 * 1e-6,
+                100.0 * valid as f64 / all.max(1) as f64,
+                sum / valid.max(1) as f64
+            );
+        }
+    }
+    let dir = if path.is_dir() {
+        path
+    } else {
+        path.parent().unwrap_or(path)
+    };
+    let truth = dir.join("frame_truth.npz");
+    if truth.is_file() {
+        let t = dvs_sim::output::read_frame_truth(&truth)?;
+        let depth = t.depth.map_or("no depth".to_string(), |d| {
+            let finite = d.iter().copied().filter(|v| v.is_finite());
+            let (lo, hi) = finite.fold((f32::INFINITY, 0f32), |(a, b), v| (a.min(v), b.max(v)));
+            format!("depth {lo:.2}-{hi:.2} m")
+        });
+        println!("frame truth   edge maps for {} frames, {depth}", t.t.len());
+    }
+    Ok(())
 }

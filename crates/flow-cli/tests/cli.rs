@@ -473,3 +473,46 @@ fn no_command_destroys_a_users_files_and_force_replaces_a_folder_whole() {
         "{stale:?} {hidden:?}"
     );
 }
+
+#[test]
+fn a_3d_preset_simulates_and_info_reports_its_ground_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("room");
+    bin()
+        .args(["simulate", "--preset", "room-flying", "--duration", "0.2"])
+        .args(["--width", "48", "--height", "36", "--out"])
+        .arg(&rec)
+        .output()
+        .map(succeeded)
+        .unwrap();
+    let scene = std::fs::read_to_string(rec.join("scene.toml")).unwrap();
+    assert!(
+        scene.contains("[trajectory]") && scene.contains("fx = "),
+        "{scene}"
+    );
+    let out = bin().arg("info").arg(&rec).output().map(succeeded).unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("resolution    48 x 36"), "{text}");
+    assert!(text.contains("GT flow       5 fields"), "{text}");
+    assert!(
+        text.contains("frame truth   edge maps for 6 frames, depth "),
+        "{text}"
+    );
+    // A scene TOML of the 3-D kind is taken back as one.
+    let again = dir.path().join("again");
+    let toml = dir.path().join("scene.toml");
+    std::fs::write(&toml, &scene).unwrap();
+    bin()
+        .args(["simulate", "--duration", "0.1", "--scene"])
+        .arg(&toml)
+        .arg("--out")
+        .arg(&again)
+        .output()
+        .map(succeeded)
+        .unwrap();
+    let text = std::fs::read_to_string(again.join("scene.toml")).unwrap();
+    assert_eq!(
+        dvs_sim::Scene3d::from_toml(&text).unwrap(),
+        dvs_sim::Scene3d::from_toml(&scene).unwrap()
+    );
+}

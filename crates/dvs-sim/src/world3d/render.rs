@@ -140,6 +140,8 @@ pub struct Renderer3d {
     textures: Vec<Mip>,
     /// Each body's index into `textures`.
     texture_of: Vec<usize>,
+    /// The pose of each body that never moves (no segments), computed once.
+    still: Vec<Option<Pose3>>,
 }
 
 fn faces_of(solid: &Solid) -> Vec<(Pose3, [f64; 2])> {
@@ -237,10 +239,16 @@ impl Renderer3d {
                 });
             }
         }
+        let still = scene
+            .bodies
+            .iter()
+            .map(|b| b.motion.segments.is_empty().then(|| b.motion.start()))
+            .collect();
         Renderer3d {
             faces,
             textures,
             texture_of,
+            still,
             scene,
         }
     }
@@ -272,15 +280,16 @@ impl Renderer3d {
             .scene
             .bodies
             .iter()
-            .map(|b| {
-                let m = b.motion.pose(t);
+            .zip(&self.still)
+            .map(|(b, still)| {
+                let m = still.unwrap_or_else(|| b.motion.pose(t));
                 if b.attached { m } else { to_cam.compose(&m) }
             })
             .collect();
         let k = &self.scene.camera;
         let (w, h) = (f64::from(k.width), f64::from(k.height));
         self.faces
-            .iter()
+            .par_iter()
             .map(|f| {
                 let pose = bodies[f.body].compose(&f.local);
                 let (a, b, n) = (pose.r.column(0), pose.r.column(1), pose.r.column(2));
