@@ -1,4 +1,5 @@
-//! Renders each 3-D preset at a few times to PNG, with its event rate and render cost:
+//! Renders each 3-D preset at a few times to PNG and simulates it, printing its event
+//! rate (render cost per preset: the `render_cost` example):
 //! `cargo run --release -p dvs-sim --example look3d -- OUT_DIR [WIDTH HEIGHT SECS]`.
 use dvs_sim::{SensorConfig, Simulation, World};
 use std::path::PathBuf;
@@ -18,16 +19,6 @@ fn main() {
             dvs_events::png::save_gray8(&out.join(format!("{name}-{t:.2}.png")), &img)
                 .expect("png");
         }
-        let mut buf = vec![0f32; usize::from(w) * usize::from(h)];
-        let t0 = std::time::Instant::now();
-        for i in 0..20 {
-            world.render_into(i as f64 * 0.01, &mut buf);
-        }
-        let render_ms = t0.elapsed().as_secs_f64() / 20.0 * 1e3;
-        let t0 = std::time::Instant::now();
-        let _ = world.flow(0.1, 0.13);
-        let flow_ms = t0.elapsed().as_secs_f64() * 1e3;
-        println!("{name:<16} render {render_ms:.1} ms, flow {flow_ms:.1} ms");
         let start = std::time::Instant::now();
         let cfg = SensorConfig::default();
         let sim = Simulation::run_world(world, &cfg, secs, |_| {}).expect("sim");

@@ -164,10 +164,8 @@ fn write_frame_truth(path: &Path, sim: &Simulation) -> Result<()> {
     let (h, w, n) = (res.height as usize, res.width as usize, sim.frames.len());
     let ts: Array1<i64> = sim.frames.iter().map(|f| f.t).collect();
     let mut edges = Array3::<u8>::zeros((n, h, w));
-    let mut depth = sim
-        .renderer
-        .depth(0.0)
-        .map(|_| Array3::<f32>::zeros((n, h, w)));
+    let solid = matches!(sim.renderer, crate::World::Solid(_));
+    let mut depth = solid.then(|| Array3::<f32>::zeros((n, h, w)));
     for (i, f) in sim.frames.iter().enumerate() {
         let t = f.t as f64 * 1e-6;
         edges

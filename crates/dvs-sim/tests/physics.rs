@@ -2,6 +2,8 @@
 //! events explain the log-intensity change, thresholds and noise rates do what they say.
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use dvs_sim::motion::{Motion, Segment};
 use dvs_sim::texture::Texture;
 use dvs_sim::{Object, Renderer, Scene, SensorConfig, Shape, Simulation};
@@ -49,21 +51,10 @@ fn object(motion: Motion) -> Object {
     }
 }
 
-/// Bilinear sample of `img` at (x, y) in pixel-centre coordinates.
+/// Bilinear sample of `img` at (x, y) in this file's coordinates (pixel centres at
+/// half-integers, as the 2-D renderer has them).
 fn sample(img: &Array2<f32>, x: f64, y: f64) -> f32 {
-    let (h, w) = img.dim();
-    let (u, v) = (x - 0.5, y - 0.5);
-    let (x0, y0) = (u.floor() as isize, v.floor() as isize);
-    let (ax, ay) = ((u - x0 as f64) as f32, (v - y0 as f64) as f32);
-    let at = |xx: isize, yy: isize| {
-        img[[
-            yy.clamp(0, h as isize - 1) as usize,
-            xx.clamp(0, w as isize - 1) as usize,
-        ]]
-    };
-    let top = at(x0, y0) * (1.0 - ax) + at(x0 + 1, y0) * ax;
-    let bot = at(x0, y0 + 1) * (1.0 - ax) + at(x0 + 1, y0 + 1) * ax;
-    top * (1.0 - ay) + bot * ay
+    common::bilinear(img, x - 0.5, y - 0.5)
 }
 
 /// Warps frame t1 back by the GT flow and compares with frame t0 on valid pixels away

@@ -4,11 +4,13 @@
 //! every preset; the IMU reads the motion; output is the same whatever the thread count.
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
+use common::bilinear as sample;
 use dvs_sim::texture::Texture;
 use dvs_sim::world3d::geometry::{Pose3, V3, add, dot, scale};
 use dvs_sim::world3d::{Attitude, Body, Intrinsics, Scene3d, Solid, Trajectory, Twist, presets};
 use dvs_sim::{Renderer3d, SensorConfig, Simulation, World};
-use ndarray::Array2;
 use std::f64::consts::PI;
 
 const W: u16 = 96;
@@ -174,10 +176,9 @@ fn points_hidden_at_t1_are_nan_and_a_moving_body_moves_exactly() {
         mean: 0.5,
         contrast: 0.9,
     };
-    board.motion.segments = forever([1.0, 0.0, 0.0], [0.0; 3]);
-    // The board faces the camera (yaw pi): its local x is world +y, image left; so +x
-    // velocity in its frame moves it left in the image. Turn it around by using -x.
-    board.motion.segments[0].velocity = [-1.0, 0.0, 0.0];
+    // The board faces the camera (yaw pi): its local x is world +y, image left, so -x in
+    // its own frame moves it right in the image.
+    board.motion.segments = forever([-1.0, 0.0, 0.0], [0.0; 3]);
     let cam = Trajectory::still([0.0; 3], Attitude::default());
     let r = Renderer3d::new(scene(
         cam,
@@ -214,22 +215,6 @@ fn points_hidden_at_t1_are_nan_and_a_moving_body_moves_exactly() {
             );
         }
     }
-}
-
-/// Bilinear sample of `img` at (x, y), pixel centres at integers.
-fn sample(img: &Array2<f32>, x: f64, y: f64) -> f32 {
-    let (h, w) = img.dim();
-    let (x0, y0) = (x.floor() as isize, y.floor() as isize);
-    let (ax, ay) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
-    let at = |xx: isize, yy: isize| {
-        img[[
-            yy.clamp(0, h as isize - 1) as usize,
-            xx.clamp(0, w as isize - 1) as usize,
-        ]]
-    };
-    let top = at(x0, y0) * (1.0 - ax) + at(x0 + 1, y0) * ax;
-    let bot = at(x0, y0 + 1) * (1.0 - ax) + at(x0 + 1, y0 + 1) * ax;
-    top * (1.0 - ay) + bot * ay
 }
 
 /// Warps the render at `t1` back by the GT flow onto the render at `t0`, at pixels away

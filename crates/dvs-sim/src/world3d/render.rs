@@ -75,6 +75,45 @@ struct RowLine {
 /// Side of the square pixel tiles that hold the faces a ray there may hit.
 const TILE_PX: usize = 16;
 
+/// The tile of `n` along one axis holding pixel coordinate `v` (pixel k spans
+/// `[k - 0.5, k + 0.5)`), clamped to the image. Truncation is floor for the non-negative
+/// values left after the clamp (and `floor` is a libm call on the baseline target).
+#[inline]
+fn tile_of(v: f64, n: usize) -> usize {
+    (((v + 0.5).max(0.0) / TILE_PX as f64) as usize).min(n - 1)
+}
+
+/// `best`, or the hit on face `i` when the ray meets its plane (`den = n · r`) nearer
+/// than `best` and inside the rectangle; `face_coords` gives the hit's face-frame
+/// coordinates at a depth. The one acceptance rule of both ways of casting.
+#[inline]
+fn nearer(
+    f: &Placed,
+    i: u32,
+    den: f64,
+    best: Hit,
+    face_coords: impl FnOnce(f64) -> (f64, f64),
+) -> Hit {
+    if den.abs() < 1e-12 {
+        return best;
+    }
+    let depth = f.nd / den;
+    if !(depth > NEAR && depth < best.depth) {
+        return best;
+    }
+    let (s, q) = face_coords(depth);
+    if s.abs() <= f.half[0] && q.abs() <= f.half[1] {
+        Hit {
+            face: i,
+            depth,
+            s,
+            q,
+        }
+    } else {
+        best
+    }
+}
+
 /// Every face at one instant, with per-tile lists of the faces whose image reaches each
 /// tile, nearest first.
 struct Snapshot {
@@ -92,14 +131,7 @@ impl Snapshot {
             .collect();
         order.sort_by(|&a, &b| placed[a as usize].near.total_cmp(&placed[b as usize].near));
         let mut tiles = vec![Vec::new(); tiles_x * tiles_y];
-        let span = |lo: f64, hi: f64, n: usize| {
-            let t = |v: f64| {
-                ((v + 0.5) / TILE_PX as f64)
-                    .floor()
-                    .clamp(0.0, n as f64 - 1.0) as usize
-            };
-            (t(lo), t(hi))
-        };
+        let span = |lo: f64, hi: f64, n: usize| (tile_of(lo, n), tile_of(hi, n));
         for &i in &order {
             let f = &placed[i as usize];
             if f.x1 < -0.5 || f.y1 < -0.5 || f.x0 > width as f64 || f.y0 > height as f64 {
@@ -124,10 +156,7 @@ impl Snapshot {
     /// The faces a ray through image point `(x, y)` may hit, nearest first.
     #[inline]
     fn candidates(&self, x: f64, y: f64) -> &[u32] {
-        // Truncation is floor for the non-negative values left after the clamp (and
-        // `floor` is a libm call on the baseline target).
-        let t = |v: f64, n: usize| (((v + 0.5).max(0.0) / TILE_PX as f64) as usize).min(n - 1);
-        &self.tiles[t(y, self.tiles_y) * self.tiles_x + t(x, self.tiles_x)]
+        &self.tiles[tile_of(y, self.tiles_y) * self.tiles_x + tile_of(x, self.tiles_x)]
     }
 }
 
@@ -341,25 +370,10 @@ impl Renderer3d {
             if x < f.x0 || x > f.x1 || y < f.y0 || y > f.y1 {
                 continue;
             }
-            let n = f.pose.r.column(2);
-            let den = dot(n, r);
-            if den.abs() < 1e-12 {
-                continue;
-            }
-            let depth = f.nd / den;
-            if !(depth > NEAR && depth < best.depth) {
-                continue;
-            }
-            let d = sub(scale(r, depth), f.pose.t);
-            let (s, q) = (dot(f.pose.r.column(0), d), dot(f.pose.r.column(1), d));
-            if s.abs() <= f.half[0] && q.abs() <= f.half[1] {
-                best = Hit {
-                    face: i,
-                    depth,
-                    s,
-                    q,
-                };
-            }
+            best = nearer(f, i, dot(f.pose.r.column(2), r), best, |depth| {
+                let d = sub(scale(r, depth), f.pose.t);
+                (dot(f.pose.r.column(0), d), dot(f.pose.r.column(1), d))
+            });
         }
         best
     }
@@ -460,24 +474,12 @@ impl Renderer3d {
                     if x < f.x0 || x > f.x1 {
                         continue;
                     }
-                    let den = l.den[0] + x * l.den[1];
-                    if den.abs() < 1e-12 {
-                        continue;
-                    }
-                    let depth = f.nd / den;
-                    if !(depth > NEAR && depth < best.depth) {
-                        continue;
-                    }
-                    let s = depth * (l.s[0] + x * l.s[1]) - l.s[2];
-                    let q = depth * (l.q[0] + x * l.q[1]) - l.q[2];
-                    if s.abs() <= f.half[0] && q.abs() <= f.half[1] {
-                        best = Hit {
-                            face: l.face,
-                            depth,
-                            s,
-                            q,
-                        };
-                    }
+                    best = nearer(f, l.face, l.den[0] + x * l.den[1], best, |depth| {
+                        (
+                            depth * (l.s[0] + x * l.s[1]) - l.s[2],
+                            depth * (l.q[0] + x * l.q[1]) - l.q[2],
+                        )
+                    });
                 }
                 *v = self.shade(snap, &best, x, y as f64);
                 id[x0 + j] = best.face;

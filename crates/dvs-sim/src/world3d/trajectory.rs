@@ -84,13 +84,4 @@ impl Trajectory {
             angular: [0.0; 3],
         }
     }
-
-    /// Total length of the finite segments, seconds.
-    pub fn span(&self) -> f64 {
-        self.segments
-            .iter()
-            .map(|s| s.duration)
-            .filter(|d| d.is_finite())
-            .sum()
-    }
 }
