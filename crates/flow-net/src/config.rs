@@ -31,6 +31,12 @@ pub enum TwinActivation {
     /// tells whether the threshold's quantisation or the spiking dynamics lose what the
     /// leaky-ReLU twin learns.
     SpikeCount,
+    /// The spike's smooth relative: `sigmoid(4 (y - v_th) / a)`, `a` the surrogate's
+    /// width (`surrogate_width`), whose slope at `v_th` is the rectangle surrogate's
+    /// height `1 / a`; with the spiking network's `init_gain`. Bounded and thresholded as
+    /// a one-pass spike is, but continuous, with its exact gradient: it tells what the
+    /// spike's binary forward costs from what its saturating, thresholded shape costs.
+    Sigmoid,
 }
 
 /// The architecture: four encoder layers at 1, 1/2, 1/4, 1/8 resolution, four decoder
@@ -139,6 +145,42 @@ pub struct NetConfig {
     /// paper). `None` (the paper): the head's flow as it is.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub event_gate: Option<EventGate>,
+    /// A learnable threshold per channel of every spiking layer (`<layer>.threshold`,
+    /// starting at `v_th`, kept at or above [`MIN_THRESHOLD`] times `v_th` so that a
+    /// neuron without input never fires), as tudelft/event_flow's LIF layers learn
+    /// theirs. One network step per slice only (`slice_steps = 1`, no drain steps):
+    /// each neuron then fires once at most, from rest, so the threshold is the one
+    /// parameter the layer's weights cannot set (with binary input, no bias). `false`
+    /// (the paper): `v_th` everywhere.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub learn_threshold: bool,
+    /// The analog twin's input: `voxel` (the default), the slice's events in
+    /// `input_bins` bins per polarity with the bilinear kernel in time; `presence`, the
+    /// spiking network's one-pass input (1 where a pixel fired in the bin, else 0;
+    /// [`crate::data::grouped_channels`]), to tell what the twin gains from its input
+    /// from what it gains from its activation.
+    #[serde(default, skip_serializing_if = "is_voxel")]
+    pub twin_input: TwinInput,
+}
+
+/// The lowest learnt threshold, as a share of `v_th` (`NetConfig::learn_threshold`).
+pub const MIN_THRESHOLD: f32 = 0.05;
+
+/// The analog twin's input (`NetConfig::twin_input`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum TwinInput {
+    #[default]
+    Voxel,
+    Presence,
+}
+
+fn is_voxel(t: &TwinInput) -> bool {
+    *t == TwinInput::Voxel
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
 }
 
 /// What the network's neurons are: the one reading of `kind`, `twin_activation`, the LIF
@@ -159,6 +201,8 @@ pub enum Neuron {
         max_spikes: Option<u32>,
         levels: u32,
     },
+    /// `sigmoid(4 (y - v_th) / width)` ([`TwinActivation::Sigmoid`]).
+    Sigmoid { v_th: f32, width: f32 },
 }
 
 impl Neuron {
@@ -302,6 +346,8 @@ impl NetConfig {
             count_levels: 1,
             slice_steps: None,
             event_gate: None,
+            learn_threshold: false,
+            twin_input: TwinInput::Voxel,
         }
     }
     /// A narrow network on 64 x 64 crops that trains in minutes on 2 cores.
@@ -361,6 +407,10 @@ impl NetConfig {
                 v_th: self.v_th,
                 max_spikes: self.max_spikes,
                 levels: self.count_levels,
+            },
+            (Kind::Analog, TwinActivation::Sigmoid) => Neuron::Sigmoid {
+                v_th: self.v_th,
+                width: self.surrogate_width,
             },
         }
     }
@@ -447,6 +497,20 @@ impl NetConfig {
                 ));
             }
             _ => {}
+        }
+        if self.learn_threshold
+            && !(self.kind == Kind::Spiking && self.slice_steps == Some(1) && self.drain_steps == 0)
+        {
+            return bad(format!(
+                "learn_threshold is for a spiking network of one step per slice (slice_steps = 1, no drain steps), not a {:?} network with slice_steps {:?} and {} drain steps",
+                self.kind, self.slice_steps, self.drain_steps
+            ));
+        }
+        if self.twin_input != TwinInput::Voxel && self.kind != Kind::Analog {
+            return bad(format!(
+                "twin_input {:?} is for the analog twin; the spiking network takes spikes",
+                self.twin_input
+            ));
         }
         if self.kind == Kind::Spiking && self.twin_activation != TwinActivation::LeakyRelu {
             return bad(format!(

@@ -173,7 +173,19 @@ impl EventNet {
                 }
                 continue;
             }
-            layers.push(SpikingConv::new(SparseConv::new(shape, weights)?, lif));
+            // Learnt thresholds θ per channel (one step from rest): firing at `u > θ` is
+            // firing at `u v_th / θ > v_th`, so each channel's weights take `v_th / θ`.
+            let weights: Cow<'_, [f32]> = match net.thresholds(l.name) {
+                Some(th) => Cow::Owned(
+                    weights
+                        .chunks((weights.len() / l.c_out.max(1)).max(1))
+                        .zip(&th)
+                        .flat_map(|(row, t)| row.iter().map(move |w| w * lif.v_th / t))
+                        .collect(),
+                ),
+                None => Cow::Borrowed(weights),
+            };
+            layers.push(SpikingConv::new(SparseConv::new(shape, &weights)?, lif));
             wiring.push(wire);
         }
         let (head, head_source) =

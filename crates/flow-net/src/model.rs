@@ -13,12 +13,17 @@
 //! predictions, but read by the loss alone), which the training loss scores beside the
 //! main head's.
 
-use crate::config::{Kind, NetConfig, Neuron, TwinActivation};
+use crate::config::{Kind, NetConfig, Neuron, TwinActivation, TwinInput};
 use crate::error::{Error, Result};
 use crate::topology::{Role, Source, Topology};
 use stbp_autograd::{Conv2dSpec, Init, Params, Tape, Var};
 
 pub use crate::topology::{LAYER_NAMES, LayerSpec, SIDE_NAMES};
+
+/// The name of layer `layer`'s learnt thresholds (`NetConfig::learn_threshold`).
+pub fn threshold_name(layer: &str) -> String {
+    format!("{layer}.threshold")
+}
 
 /// The network: its configuration and its weights (`<layer>.weight`, PyTorch's layout).
 #[derive(Debug, Clone, PartialEq)]
@@ -77,7 +82,7 @@ impl FlowNet {
                 (false, Kind::Spiking) => config.init_gain,
                 (false, Kind::Analog) => match config.twin_activation {
                     TwinActivation::LeakyRelu => 1.0,
-                    TwinActivation::SpikeCount => config.init_gain,
+                    TwinActivation::SpikeCount | TwinActivation::Sigmoid => config.init_gain,
                 },
             };
             let t = p.get(0);
@@ -87,7 +92,45 @@ impl FlowNet {
                 stbp_autograd::Tensor::new(t.shape(), scaled)?,
             );
         }
+        for l in Self::threshold_layers(&config) {
+            params.insert(
+                &threshold_name(l.name),
+                stbp_autograd::Tensor::new(&[l.c_out], vec![config.v_th; l.c_out])?,
+            );
+        }
         Ok(FlowNet { config, params })
+    }
+
+    /// The layers with a learnt threshold per channel (`NetConfig::learn_threshold`):
+    /// every spiking layer, or none.
+    fn threshold_layers(config: &NetConfig) -> Vec<LayerSpec> {
+        if !config.learn_threshold {
+            return Vec::new();
+        }
+        Topology::of(config)
+            .weights()
+            .into_iter()
+            .filter(|l| l.role == Role::Neurons)
+            .collect()
+    }
+
+    /// Layer `name`'s thresholds per channel as its neurons apply them (each at least
+    /// [`crate::config::MIN_THRESHOLD`] times `v_th`), or `None` without learnt
+    /// thresholds.
+    pub fn thresholds(&self, name: &str) -> Option<Vec<f32>> {
+        let i = self
+            .params
+            .names()
+            .position(|n| n == threshold_name(name))?;
+        let floor = crate::config::MIN_THRESHOLD * self.config.v_th;
+        Some(
+            self.params
+                .get(i)
+                .data()
+                .iter()
+                .map(|t| t.max(floor))
+                .collect(),
+        )
     }
 
     /// The spike-count twin's weights in a spiking network of integrate-and-fire neurons
@@ -146,7 +189,8 @@ impl FlowNet {
     pub fn from_params(config: NetConfig, params: Params) -> Result<Self> {
         config.validate()?;
         let layers = Topology::of(&config).weights();
-        if params.len() != layers.len() {
+        let thresholds = Self::threshold_layers(&config);
+        if params.len() != layers.len() + thresholds.len() {
             return Err(Error::Config(format!(
                 "{} weight tensors ({}) for a network of {} layers ({})",
                 params.len(),
@@ -158,6 +202,10 @@ impl FlowNet {
         let mut ordered = Params::new();
         for l in &layers {
             let i = params.lookup(&l.weight_name(), &l.weight_shape())?;
+            ordered.insert(params.name(i), params.get(i).clone());
+        }
+        for l in &thresholds {
+            let i = params.lookup(&threshold_name(l.name), &[l.c_out])?;
             ordered.insert(params.name(i), params.get(i).clone());
         }
         Ok(FlowNet {
@@ -264,31 +312,53 @@ impl FlowNet {
         };
         // A layer's activation after its convolution `y`; `inputs` counts the non-zero
         // values that entered the convolution.
-        let mut activate = |t: &mut Tape, y: Var, inputs: f64| -> Result<Var> {
-            input_spikes.push(inputs);
-            layer_inputs.push(y);
-            let o = match neuron {
-                Neuron::Lif(lif) => t.lif_steps(y, lif, steps)?,
-                Neuron::LeakyRelu { slope } => t.leaky_relu(y, slope),
-                Neuron::SpikeCount {
-                    v_th,
-                    max_spikes,
-                    levels,
-                } => {
-                    let max = max_spikes.map_or(f32::INFINITY, |m| m as f32);
-                    let levels = levels as f32;
-                    let n = t.spike_count(y, v_th / levels, max)?;
-                    if levels == 1.0 {
-                        n
-                    } else {
-                        t.scale(n, 1.0 / levels)
+        let mut activate =
+            |t: &mut Tape, y: Var, inputs: f64, threshold: Option<Var>| -> Result<Var> {
+                input_spikes.push(inputs);
+                // A learnt threshold θ per channel, kept at or above its floor: with one step
+                // from rest, firing at `u > θ` is firing at `u + v_th - θ > v_th`.
+                let y = match (threshold, neuron) {
+                    (Some(th), Neuron::Lif(lif)) => {
+                        let floor = crate::config::MIN_THRESHOLD * lif.v_th;
+                        let above = t.add_scalar(th, -floor);
+                        let above = t.relu(above);
+                        let offset = t.scale(above, -1.0);
+                        let offset = t.add_scalar(offset, lif.v_th - floor);
+                        t.add_channel_bias(y, offset)?
                     }
-                }
+                    _ => y,
+                };
+                layer_inputs.push(y);
+                let o = match neuron {
+                    Neuron::Lif(lif) => t.lif_steps(y, lif, steps)?,
+                    Neuron::LeakyRelu { slope } => t.leaky_relu(y, slope),
+                    Neuron::Sigmoid { v_th, width } => {
+                        // sigmoid(z) = (1 + tanh(z / 2)) / 2 with z = 4 (y - v_th) / width.
+                        let z = t.add_scalar(y, -v_th);
+                        let z = t.scale(z, 2.0 / width);
+                        let s = t.tanh(z);
+                        let s = t.add_scalar(s, 1.0);
+                        t.scale(s, 0.5)
+                    }
+                    Neuron::SpikeCount {
+                        v_th,
+                        max_spikes,
+                        levels,
+                    } => {
+                        let max = max_spikes.map_or(f32::INFINITY, |m| m as f32);
+                        let levels = levels as f32;
+                        let n = t.spike_count(y, v_th / levels, max)?;
+                        if levels == 1.0 {
+                            n
+                        } else {
+                            t.scale(n, 1.0 / levels)
+                        }
+                    }
+                };
+                output_spikes.push(count(t, o));
+                layer_outputs.push(o);
+                Ok(o)
             };
-            output_spikes.push(count(t, o));
-            layer_outputs.push(o);
-            Ok(o)
-        };
         // The head's and side heads' input: the spikes summed over the slice (the
         // analog twin's single pass is its own sum).
         let integrate = |t: &mut Tape, d: Var| -> Result<Var> {
@@ -341,7 +411,9 @@ impl FlowNet {
                             (y, 4.0 * count(tape, d) + count(tape, skip))
                         }
                     };
-                    outputs[i] = Some(activate(tape, y, n)?);
+                    let name = threshold_name(l.name);
+                    let threshold = self.params.names().position(|p| p == name).map(|k| vars[k]);
+                    outputs[i] = Some(activate(tape, y, n, threshold)?);
                 }
                 Role::Side => {
                     let x = read_one(&outputs, l)?;
@@ -417,11 +489,14 @@ impl FlowNet {
             )?,
             (Kind::Analog, _) => stbp_autograd::Tensor::new(
                 &[n, 2 * bins, h, w],
-                match self.config.twin_activation {
-                    TwinActivation::LeakyRelu => {
+                match (self.config.twin_activation, self.config.twin_input) {
+                    (_, TwinInput::Presence) => {
+                        crate::data::grouped_channels(spikes, steps, lengths, bins, 1)
+                    }
+                    (TwinActivation::LeakyRelu | TwinActivation::Sigmoid, TwinInput::Voxel) => {
                         crate::data::binned_counts(spikes, steps, lengths, bins)
                     }
-                    TwinActivation::SpikeCount => {
+                    (TwinActivation::SpikeCount, TwinInput::Voxel) => {
                         crate::data::step_binned_counts(spikes, steps, lengths, bins)
                     }
                 },

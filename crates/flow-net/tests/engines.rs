@@ -115,3 +115,123 @@ fn weights_are_found_by_name_in_any_order_and_a_wrong_one_is_named() {
     let e = FlowNet::from_params(net.config.clone(), renamed).unwrap_err();
     assert!(e.to_string().contains("enc2.weight"), "{e}");
 }
+
+#[test]
+fn learnt_thresholds_give_the_same_flow_on_both_engines_and_move_the_spikes() {
+    let (h, w, steps) = (16, 24, 6);
+    let x = spikes(steps, h, w, 0.2, 5);
+    let active = lif_core::conv::active(&x);
+    let mut config = NetConfig::small();
+    (config.v_th, config.height, config.width) = (0.375, 16, 16);
+    (config.input_bins, config.slice_steps) = (3, Some(1));
+    let plain = on_grid(FlowNet::new(config.clone(), 7).unwrap());
+    config.learn_threshold = true;
+    let mut net = on_grid(FlowNet::new(config, 7).unwrap());
+    // Thresholds start at v_th: the network is the plain one.
+    let run = |net: &FlowNet| net.infer_dense(&x, steps, h, w).unwrap();
+    assert_eq!(run(&net), run(&plain));
+    // Thresholds of v_th / 2, v_th and 2 v_th by channel (exact in both engines' sums),
+    // and one below the floor, which acts at the floor.
+    for i in 0..net.params.len() {
+        if net.params.name(i).ends_with(".threshold") {
+            for (c, t) in net.params.data_mut(i).iter_mut().enumerate() {
+                *t = [0.1875, 0.375, 0.75, -1.0][c % 4];
+            }
+        }
+    }
+    assert_eq!(
+        net.thresholds("enc0").unwrap()[..4],
+        [0.1875, 0.375, 0.75, 0.05 * 0.375]
+    );
+    for i in 0..net.params.len() {
+        if net.params.name(i).ends_with(".threshold") {
+            net.params
+                .data_mut(i)
+                .iter_mut()
+                .skip(3)
+                .step_by(4)
+                .for_each(|t| *t = 0.375);
+        }
+    }
+    let (dense, _, output_spikes) = run(&net);
+    assert_ne!(
+        output_spikes,
+        run(&plain).2,
+        "the thresholds change no spike"
+    );
+    let mut ev = EventNet::new(&net, h, w).unwrap();
+    assert_eq!(dense, ev.run(&active, steps).unwrap());
+    let counted: Vec<f64> = ev.output_spikes.iter().map(|&c| c as f64).collect();
+    assert_eq!(output_spikes, counted);
+    // Saved and loaded by name, in any order; refused without one pass per slice.
+    let mut reversed = stbp_autograd::Params::new();
+    for i in (0..net.params.len()).rev() {
+        reversed.insert(net.params.name(i), net.params.get(i).clone());
+    }
+    assert_eq!(
+        FlowNet::from_params(net.config.clone(), reversed).unwrap(),
+        net
+    );
+    let mut multi = net.config.clone();
+    multi.slice_steps = None;
+    let e = FlowNet::new(multi, 1).unwrap_err();
+    assert!(e.to_string().contains("learn_threshold"), "{e}");
+}
+
+#[test]
+fn learnt_thresholds_take_the_surrogate_gradient() {
+    let (h, w, steps) = (16, 16, 6);
+    let x = spikes(steps, h, w, 0.2, 9);
+    let mut config = NetConfig::small();
+    (config.height, config.width) = (16, 16);
+    (
+        config.input_bins,
+        config.slice_steps,
+        config.learn_threshold,
+    ) = (3, Some(1), true);
+    let net = FlowNet::new(config, 4).unwrap();
+    let mut tape = stbp_autograd::Tape::new();
+    let vars = net.params.bind(&mut tape);
+    let xv = tape.leaf(net.input(&x, steps, &[steps], h, w).unwrap(), false);
+    let flow = net.forward(&mut tape, &vars, xv, steps).unwrap().flow;
+    let sq = tape.mul(flow, flow).unwrap();
+    let loss = tape.sum(sq);
+    let grads = tape.backward(loss).unwrap();
+    // d loss / d threshold is minus the surrogate-weighted gradient of the input current:
+    // every layer's thresholds get one, and the head's input layer's is non-zero.
+    let mut named = 0;
+    for (i, v) in vars.iter().enumerate() {
+        if net.params.name(i).ends_with(".threshold") {
+            named += 1;
+            let g = grads.get(*v).unwrap();
+            assert!(g.data().iter().all(|v| v.is_finite()));
+            if net.params.name(i) == "dec3.threshold" {
+                assert!(g.data().iter().any(|v| *v != 0.0), "no gradient on dec3");
+            }
+        }
+    }
+    assert_eq!(named, 8);
+}
+
+#[test]
+fn the_twin_can_take_the_spiking_networks_input() {
+    let (h, w, steps) = (8, 8, 6);
+    let x = spikes(steps, h, w, 0.3, 2);
+    let mut config = NetConfig::small();
+    (config.height, config.width, config.input_bins) = (8, 8, 3);
+    config.kind = flow_net::Kind::Analog;
+    let voxel = FlowNet::new(config.clone(), 1).unwrap();
+    config.twin_input = flow_net::config::TwinInput::Presence;
+    let presence = FlowNet::new(config.clone(), 1).unwrap();
+    let got = presence.input(&x, steps, &[steps], h, w).unwrap();
+    let want = flow_net::data::grouped_channels(&x, steps, &[steps], 3, 1);
+    assert_eq!(got.data(), &want[..]);
+    assert_eq!(got.shape(), &[1, 6, h, w]);
+    // Binary where the voxel grid holds counts and bilinear weights.
+    assert!(got.data().iter().all(|v| *v == 0.0 || *v == 1.0));
+    let v = voxel.input(&x, steps, &[steps], h, w).unwrap();
+    assert!(v.data().iter().any(|v| *v != 0.0 && *v != 1.0));
+    // The spiking network refuses it.
+    config.kind = flow_net::Kind::Spiking;
+    assert!(FlowNet::new(config, 1).is_err());
+}

@@ -987,3 +987,26 @@ fn a_capped_spike_count_stops_at_its_cap_and_passes_no_gradient_there() {
     let want = [0.0, 1.0, 1.0, 1.0, 0.0, 0.0].map(|v: f32| v / 0.75);
     assert_eq!(g.get(a).unwrap().data(), &want);
 }
+
+#[test]
+fn channel_bias_values_and_gradients() {
+    let mut tape = Tape::new();
+    let a = tape.leaf(Tensor::new(&[2, 2, 1, 2], vec![0.0; 8]).unwrap(), false);
+    let b = tape.leaf(Tensor::new(&[2], vec![1.0, -2.0]).unwrap(), false);
+    let y = tape.add_channel_bias(a, b).unwrap();
+    // Each sample's channel 0 gets 1, its channel 1 gets -2.
+    assert_eq!(
+        tape.value(y).data(),
+        &[1.0, 1.0, -2.0, -2.0, 1.0, 1.0, -2.0, -2.0]
+    );
+    let wrong = tape.leaf(Tensor::new(&[3], vec![0.0; 3]).unwrap(), false);
+    assert!(tape.add_channel_bias(a, wrong).is_err());
+    let mut s = 41;
+    let x = Tensor::new(&[2, 3, 2, 3], rand_vec(36, &mut s)).unwrap();
+    let bias = Tensor::new(&[3], rand_vec(3, &mut s)).unwrap();
+    fd_check(vec![x, bias], |t, v| {
+        let y = t.add_channel_bias(v[0], v[1]).unwrap();
+        let q = t.mul(y, y).unwrap();
+        t.sum(q)
+    });
+}

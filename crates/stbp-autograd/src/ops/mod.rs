@@ -88,6 +88,7 @@ pub(crate) enum Op {
     SpikeCount { v_th: f32, max: f32 },
     Concat { c1: usize },
     Upsample2,
+    ChannelBias,
     Reshape,
     SumSteps,
     LeakySumSteps { decay: f32 },
@@ -123,6 +124,7 @@ impl Op {
             Op::SpikeCount { .. } => "spike_count",
             Op::Concat { .. } => "concat",
             Op::Upsample2 => "upsample2",
+            Op::ChannelBias => "add_channel_bias",
             Op::Reshape => "reshape",
             Op::SumSteps => "sum_steps",
             Op::LeakySumSteps { .. } => "leaky_sum_steps",
@@ -160,6 +162,7 @@ impl Op {
             | Op::Relu => elementwise::backward(self, g, parents, out),
             Op::Concat { .. }
             | Op::Upsample2
+            | Op::ChannelBias
             | Op::Reshape
             | Op::SumSteps
             | Op::LeakySumSteps { .. }

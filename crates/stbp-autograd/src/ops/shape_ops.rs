@@ -159,6 +159,28 @@ impl Tape {
         Ok(self.push(v, Op::PadT, vec![a.0]))
     }
 
+    /// `a [N, C, H, W]` plus `bias [C]` at every sample and pixel: a learnable
+    /// per-channel offset of a layer's input current.
+    pub fn add_channel_bias(&mut self, a: Var, bias: Var) -> Result<Var> {
+        let [_, c, h, w] = nchw(self.value(a), "add_channel_bias")?;
+        let b = self.value(bias);
+        if b.shape() != [c] {
+            return Err(Error::ShapeMismatch {
+                op: "add_channel_bias",
+                expected: format!("[{c}]"),
+                got: b.shape().to_vec(),
+            });
+        }
+        let plane = h * w;
+        let mut v = self.value(a).data().to_vec();
+        for (i, block) in v.chunks_mut(plane.max(1)).enumerate() {
+            let add = b.data()[i % c];
+            block.iter_mut().for_each(|x| *x += add);
+        }
+        let v = Tensor::new(self.value(a).shape(), v)?;
+        Ok(self.push(v, Op::ChannelBias, vec![a.0, bias.0]))
+    }
+
     /// Nearest-neighbour upsampling by 2: `[N, C, H, W]` to `[N, C, 2H, 2W]`.
     pub fn upsample2(&mut self, a: Var) -> Result<Var> {
         let [n, c, h, w] = nchw(self.value(a), "upsample2")?;
@@ -238,6 +260,14 @@ fn integrate_backward(g: &Tensor, a: &Tensor, decay: f32) -> Result<Vec<Option<T
 pub(super) fn backward(op: &Op, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Option<Tensor>>> {
     match op {
         Op::Reshape => Ok(vec![Some(g.clone().reshape(p[0].shape())?)]),
+        Op::ChannelBias => {
+            let [_, c, h, w] = nchw(p[0], "add_channel_bias")?;
+            let mut gb = vec![0f32; c];
+            for (i, block) in g.data().chunks((h * w).max(1)).enumerate() {
+                gb[i % c] += block.iter().sum::<f32>();
+            }
+            Ok(vec![Some(g.clone()), Some(Tensor::new(&[c], gb)?)])
+        }
         Op::SumSteps => integrate_backward(g, p[0], 1.0),
         Op::LeakySumSteps { decay } => integrate_backward(g, p[0], *decay),
         Op::UpsampleBilinear { factor } => {
