@@ -31,9 +31,10 @@ pub enum TwinActivation {
     /// tells whether the threshold's quantisation or the spiking dynamics lose what the
     /// leaky-ReLU twin learns.
     SpikeCount,
-    /// The spike's smooth relative: `sigmoid(4 (y - v_th) / a)`, `a` the surrogate's
-    /// width (`surrogate_width`), whose slope at `v_th` is the rectangle surrogate's
-    /// height `1 / a`; with the spiking network's `init_gain`. Bounded and thresholded as
+    /// The spike's smooth relative: `sigmoid(4 (y - v_th) / a) - sigmoid(-4 v_th / a)`,
+    /// `a` the surrogate's width (`surrogate_width`), whose slope at `v_th` is the
+    /// rectangle surrogate's height `1 / a` and whose value at rest is 0 (a unit without
+    /// input passes nothing on); with the spiking network's `init_gain`. Bounded and thresholded as
     /// a one-pass spike is, but continuous, with its exact gradient: it tells what the
     /// spike's binary forward costs from what its saturating, thresholded shape costs.
     Sigmoid,
@@ -201,7 +202,8 @@ pub enum Neuron {
         max_spikes: Option<u32>,
         levels: u32,
     },
-    /// `sigmoid(4 (y - v_th) / width)` ([`TwinActivation::Sigmoid`]).
+    /// `sigmoid(4 (y - v_th) / width) - sigmoid(-4 v_th / width)`
+    /// ([`TwinActivation::Sigmoid`]).
     Sigmoid { v_th: f32, width: f32 },
 }
 

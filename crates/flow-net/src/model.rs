@@ -333,11 +333,14 @@ impl FlowNet {
                     Neuron::Lif(lif) => t.lif_steps(y, lif, steps)?,
                     Neuron::LeakyRelu { slope } => t.leaky_relu(y, slope),
                     Neuron::Sigmoid { v_th, width } => {
-                        // sigmoid(z) = (1 + tanh(z / 2)) / 2 with z = 4 (y - v_th) / width.
+                        // sigmoid(z) = (1 + tanh(z / 2)) / 2 with z = 4 (y - v_th) / width,
+                        // less its value at rest (y = 0), so that a unit without input
+                        // passes nothing on, as a neuron without input does not fire.
                         let z = t.add_scalar(y, -v_th);
                         let z = t.scale(z, 2.0 / width);
                         let s = t.tanh(z);
-                        let s = t.add_scalar(s, 1.0);
+                        let rest = (-2.0 * v_th / width).tanh();
+                        let s = t.add_scalar(s, -rest);
                         t.scale(s, 0.5)
                     }
                     Neuron::SpikeCount {

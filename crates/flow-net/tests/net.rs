@@ -1001,19 +1001,13 @@ fn every_committed_training_config_parses_and_builds_its_network() {
             FlowNet::new(cfg.net.clone(), 1).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         // The network takes the input the data path builds for it (ON/OFF spikes or
         // binned counts), here an empty slice of 4 steps at the training size: no biases,
-        // so the flow is zero (but for the sigmoid twin, whose units pass on
-        // sigmoid(-4 v_th / a) at rest).
+        // so the flow is zero.
         let (h, w) = (cfg.net.height, cfg.net.width);
         let flow = net
             .predict_dense(&vec![0.0; 4 * 2 * h * w], 4, h, w)
             .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         assert_eq!(flow.len(), 2 * h * w);
-        let at_rest_silent = cfg.net.twin_activation != flow_net::TwinActivation::Sigmoid;
-        assert!(
-            !at_rest_silent || flow.iter().all(|v| *v == 0.0),
-            "{}",
-            path.display()
-        );
+        assert!(flow.iter().all(|v| *v == 0.0), "{}", path.display());
         // Every dataset it names is known, and a config that picks its epoch on
         // validation does not validate on a test suite.
         for name in cfg.train.iter().chain(&cfg.val) {
