@@ -192,7 +192,7 @@ fn main() {
             }
             let mut tape = Tape::new().with_threads(threads);
             let vars = net.params.bind(&mut tape);
-            let out = flow_net::train::batch_flows(&net, &mut tape, &vars, &items, false)
+            let out = flow_net::train::batch_flows(&net, &mut tape, &vars, &items, None)
                 .unwrap()
                 .unwrap();
             for (i, c) in gt.chunks(h * w).enumerate() {

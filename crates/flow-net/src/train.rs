@@ -67,6 +67,10 @@ pub struct TrainConfig {
     /// without it, so that the spiking layers find the flow before they are made sparse.
     #[serde(default)]
     pub activity_from: usize,
+    /// The spiking layers the activity regulariser covers, by name (`enc0`..`dec3`; the
+    /// mean is over these). `None`: all of them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub activity_layers: Option<Vec<String>>,
     /// Train on the ground-truth flow instead of the paper's loss (see [`Supervision`]).
     #[serde(default)]
     pub supervision: Supervision,
@@ -139,6 +143,7 @@ impl TrainConfig {
             photometric_mean: false,
             activity: 0.0,
             activity_from: 0,
+            activity_layers: None,
             supervision: Supervision::Off,
             self_supervision: SelfSupervision::Photometric,
             batches_per_epoch: None,
@@ -153,8 +158,21 @@ impl TrainConfig {
         Objective {
             loss: self.loss(),
             activity: self.activity,
+            activity_mask: self.activity_mask(),
             supervision: self.supervision,
             self_supervision: self.self_supervision,
+        }
+    }
+    /// Bit `i` set where the `i`-th spiking layer ([`crate::topology::LAYER_NAMES`]) is in
+    /// `activity_layers` (every bit without it). Bit 8, the head, is never read.
+    fn activity_mask(&self) -> u32 {
+        match &self.activity_layers {
+            None => u32::MAX,
+            Some(names) => crate::topology::LAYER_NAMES
+                .iter()
+                .enumerate()
+                .filter(|(_, n)| names.iter().any(|m| m == *n))
+                .fold(0, |m, (i, _)| m | 1 << i),
         }
     }
     /// The objective of epoch `epoch` (0-based): [`TrainConfig::objective`], without the
@@ -248,6 +266,8 @@ pub enum SelfSupervision {
 pub struct Objective {
     pub loss: LossConfig,
     pub activity: f32,
+    /// The layers the activity term covers (bit `i`: the `i`-th spiking layer).
+    pub activity_mask: u32,
     pub supervision: Supervision,
     pub self_supervision: SelfSupervision,
 }
@@ -258,6 +278,7 @@ impl From<LossConfig> for Objective {
         Objective {
             loss,
             activity: 0.0,
+            activity_mask: u32::MAX,
             supervision: Supervision::Off,
             self_supervision: SelfSupervision::Photometric,
         }
@@ -293,7 +314,7 @@ pub fn batch_flows(
     tape: &mut Tape,
     vars: &[Var],
     items: &[(&Sequence, &crate::data::Sample, View)],
-    rates: bool,
+    rates: Option<u32>,
 ) -> Result<Option<BatchFlows>> {
     let (slots, i0, i1) = batch(items);
     let b = items.len();
@@ -308,8 +329,20 @@ pub fn batch_flows(
         let input = net.input(&slot.spikes, slot.steps, &slot.lengths, h, w)?;
         let x = tape.leaf(input, false);
         let out = net.forward(tape, vars, x, slot.steps)?;
-        if rates && net.config.kind == Kind::Spiking {
-            for o in out.layer_outputs {
+        // The spiking layers' firing rates, and the sigmoid twin's mean activations.
+        let bounded = net.config.kind == Kind::Spiking
+            || net.config.neuron()
+                == (crate::config::Neuron::Sigmoid {
+                    v_th: net.config.v_th,
+                    width: net.config.surrogate_width,
+                });
+        if let Some(mask) = rates.filter(|_| bounded) {
+            let covered = out
+                .layer_outputs
+                .into_iter()
+                .enumerate()
+                .filter(|(i, _)| mask & (1 << i) != 0);
+            for (_, o) in covered {
                 let n = tape.value(o).len().max(1) as f32;
                 let s = tape.sum(o);
                 layer_rates.push(tape.scale(s, 1.0 / n));
@@ -406,7 +439,14 @@ pub fn batch_loss(
     items: &[(&Sequence, &crate::data::Sample, View)],
     objective: &Objective,
 ) -> Result<Option<(flow_losses::Loss, Var)>> {
-    let Some(out) = batch_flows(net, tape, vars, items, objective.activity > 0.0)? else {
+    let Some(out) = batch_flows(
+        net,
+        tape,
+        vars,
+        items,
+        (objective.activity > 0.0).then_some(objective.activity_mask),
+    )?
+    else {
         return Ok(None);
     };
     let (a, c) = out.frames;
@@ -581,6 +621,14 @@ impl Trainer {
             return Err(Error::Config(format!(
                 "event_dropout must lie in [0, 1), got {}",
                 config.event_dropout
+            )));
+        }
+        if let Some(bad) = config.activity_layers.iter().flatten().find(|n| {
+            !crate::topology::LAYER_NAMES[..crate::topology::LAYER_NAMES.len() - 1]
+                .contains(&n.as_str())
+        }) {
+            return Err(Error::Config(format!(
+                "activity_layers: no spiking layer `{bad}` (enc0..enc3, dec0..dec3)"
             )));
         }
         if config.self_supervision == SelfSupervision::ContrastMaximisation

@@ -943,6 +943,41 @@ fn the_activity_regulariser_adds_the_mean_firing_rate_and_training_lowers_it() {
     let l = Trainer::new(late).unwrap().step(&items).unwrap().unwrap();
     let unregularised = l.photometric + lambda * l.smoothness;
     assert!((l.total - unregularised).abs() < 1e-6, "{l:?}");
+    // With `activity_layers`, the penalty is the mean rate of the layers named alone.
+    let mut only = t.config.clone();
+    only.activity_layers = Some(vec!["enc0".into(), "dec3".into()]);
+    let mut tape = stbp_autograd::Tape::no_grad();
+    let vars = t.net.params.bind(&mut tape);
+    let objective = flow_net::train::Objective {
+        activity: 1.0,
+        ..only.objective()
+    };
+    let (with, _) = flow_net::train::batch_loss(&t.net, &mut tape, &vars, &items, &objective)
+        .unwrap()
+        .unwrap();
+    let (without, _) = flow_net::train::batch_loss(&t.net, &mut tape, &vars, &items, &loss.into())
+        .unwrap()
+        .unwrap();
+    let gap = (tape.value(with.total).data()[0] - tape.value(without.total).data()[0]) as f64;
+    let (slots, _, _) = flow_net::data::batch(&items);
+    let x = tape.leaf(
+        stbp_autograd::Tensor::new(&[slots[0].steps * 2, 2, 32, 40], slots[0].spikes.clone())
+            .unwrap(),
+        false,
+    );
+    let out = t.net.forward(&mut tape, &vars, x, slots[0].steps).unwrap();
+    let rate = |i: usize| {
+        let v = tape.value(out.layer_outputs[i]);
+        v.data().iter().map(|&s| s as f64).sum::<f64>() / v.len() as f64
+    };
+    let want = (rate(0) + rate(7)) / 2.0;
+    assert!(
+        (gap - want).abs() < 1e-5,
+        "penalty {gap} vs enc0 and dec3's {want}"
+    );
+    only.activity_layers = Some(vec!["enc9".into()]);
+    let e = Trainer::new(only).unwrap_err();
+    assert!(e.to_string().contains("enc9"), "{e}");
 }
 
 #[test]
@@ -1198,7 +1233,7 @@ fn side_heads_add_their_losses_on_a_short_path_and_leave_inference_alone() {
     let loss = flow_losses::LossConfig::default();
     let mut tape = stbp_autograd::Tape::new();
     let vars = side.params.bind(&mut tape);
-    let out = flow_net::train::batch_flows(&side, &mut tape, &vars, &items, false)
+    let out = flow_net::train::batch_flows(&side, &mut tape, &vars, &items, None)
         .unwrap()
         .unwrap();
     assert_eq!(out.sides.len(), 3);
