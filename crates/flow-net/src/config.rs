@@ -69,9 +69,12 @@ pub struct NetConfig {
     /// A fixed gain on the head's output (pixels per unit of integrated current).
     pub flow_gain: f32,
     /// Factor on the initial weights of the spiking layers (the leaky-ReLU twin keeps 1, the
-    /// spike-count twin takes it too) (Spike-FlowNet's
-    /// `N(0, sqrt(3 / fan_in))` times this): with sparse binary input a gain near 1
-    /// leaves the deep layers silent, so no surrogate gradient reaches them.
+    /// spike-count and sigmoid twins take it too) (Spike-FlowNet's
+    /// `N(0, sqrt(3 / fan_in))` times this). Over 1-ms steps a gain near 1 left the deep
+    /// layers silent and without gradient; in the one-pass network (`slice_steps = 1`) a
+    /// start at 1, nearly silent, learns from its tenth epoch, where 2, whose random
+    /// weights make the decoder fire at 20-25 %, sits near zero flow for 50 epochs
+    /// (docs/experiments.md, 2026-12-18, "What the SNN's first 50 epochs wait for").
     #[serde(default = "default_gain")]
     pub init_gain: f32,
     /// A second, leaky group of head neurons: with `Some(d)` the head reads the decoder's
