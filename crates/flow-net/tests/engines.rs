@@ -235,3 +235,32 @@ fn the_twin_can_take_the_spiking_networks_input() {
     config.kind = flow_net::Kind::Spiking;
     assert!(FlowNet::new(config, 1).is_err());
 }
+
+#[test]
+fn the_sigmoid_twin_passes_nothing_at_rest_and_the_surrogates_slope_at_threshold() {
+    let (h, w, steps) = (8, 8, 4);
+    let x = spikes(steps, h, w, 0.3, 6);
+    let mut config = NetConfig::small();
+    (config.height, config.width, config.input_bins) = (8, 8, 2);
+    config.kind = flow_net::Kind::Analog;
+    config.twin_activation = flow_net::TwinActivation::Sigmoid;
+    config.twin_input = flow_net::config::TwinInput::Presence;
+    let (v_th, a) = (config.v_th, config.surrogate_width);
+    let net = FlowNet::new(config, 3).unwrap();
+    let mut tape = stbp_autograd::Tape::new();
+    let vars = net.params.bind(&mut tape);
+    let xv = tape.leaf(net.input(&x, steps, &[steps], h, w).unwrap(), false);
+    let out = net.forward(&mut tape, &vars, xv, steps).unwrap();
+    let sigmoid = |z: f32| 1.0 / (1.0 + (-z).exp());
+    for (&y, &o) in out.layer_inputs.iter().zip(&out.layer_outputs) {
+        for (u, s) in tape.value(y).data().iter().zip(tape.value(o).data()) {
+            let want = sigmoid(4.0 * (u - v_th) / a) - sigmoid(-4.0 * v_th / a);
+            assert!((s - want).abs() < 1e-5, "{u}: {s} vs {want}");
+        }
+    }
+    // At rest, nothing; at threshold, slope 1 / a (the rectangle surrogate's height).
+    let f = |u: f32| sigmoid(4.0 * (u - v_th) / a) - sigmoid(-4.0 * v_th / a);
+    assert_eq!(f(0.0), 0.0);
+    let slope = (f(v_th + 1e-3) - f(v_th - 1e-3)) / 2e-3;
+    assert!((slope - 1.0 / a).abs() < 1e-2, "{slope}");
+}
