@@ -118,10 +118,7 @@ impl FlowNet {
     /// [`crate::config::MIN_THRESHOLD`] times `v_th`), or `None` without learnt
     /// thresholds.
     pub fn thresholds(&self, name: &str) -> Option<Vec<f32>> {
-        let i = self
-            .params
-            .names()
-            .position(|n| n == threshold_name(name))?;
+        let i = self.threshold_index(name)?;
         let floor = crate::config::MIN_THRESHOLD * self.config.v_th;
         Some(
             self.params
@@ -131,6 +128,12 @@ impl FlowNet {
                 .map(|t| t.max(floor))
                 .collect(),
         )
+    }
+
+    /// Where layer `name`'s learnt thresholds are in `params`, if it has any.
+    fn threshold_index(&self, name: &str) -> Option<usize> {
+        let wanted = threshold_name(name);
+        self.params.names().position(|n| n == wanted)
     }
 
     /// The spike-count twin's weights in a spiking network of integrate-and-fire neurons
@@ -414,8 +417,7 @@ impl FlowNet {
                             (y, 4.0 * count(tape, d) + count(tape, skip))
                         }
                     };
-                    let name = threshold_name(l.name);
-                    let threshold = self.params.names().position(|p| p == name).map(|k| vars[k]);
+                    let threshold = self.threshold_index(l.name).map(|k| vars[k]);
                     outputs[i] = Some(activate(tape, y, n, threshold)?);
                 }
                 Role::Side => {

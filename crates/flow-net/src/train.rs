@@ -330,12 +330,10 @@ pub fn batch_flows(
         let x = tape.leaf(input, false);
         let out = net.forward(tape, vars, x, slot.steps)?;
         // The spiking layers' firing rates, and the sigmoid twin's mean activations.
-        let bounded = net.config.kind == Kind::Spiking
-            || net.config.neuron()
-                == (crate::config::Neuron::Sigmoid {
-                    v_th: net.config.v_th,
-                    width: net.config.surrogate_width,
-                });
+        let bounded = matches!(
+            net.config.neuron(),
+            crate::config::Neuron::Lif(_) | crate::config::Neuron::Sigmoid { .. }
+        );
         if let Some(mask) = rates.filter(|_| bounded) {
             let covered = out
                 .layer_outputs

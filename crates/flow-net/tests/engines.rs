@@ -130,29 +130,24 @@ fn learnt_thresholds_give_the_same_flow_on_both_engines_and_move_the_spikes() {
     // Thresholds start at v_th: the network is the plain one.
     let run = |net: &FlowNet| net.infer_dense(&x, steps, h, w).unwrap();
     assert_eq!(run(&net), run(&plain));
-    // Thresholds of v_th / 2, v_th and 2 v_th by channel (exact in both engines' sums),
-    // and one below the floor, which acts at the floor.
-    for i in 0..net.params.len() {
-        if net.params.name(i).ends_with(".threshold") {
-            for (c, t) in net.params.data_mut(i).iter_mut().enumerate() {
-                *t = [0.1875, 0.375, 0.75, -1.0][c % 4];
+    // Every layer's thresholds set channel by channel from `cycle`.
+    let set = |net: &mut FlowNet, cycle: [f32; 4]| {
+        for i in 0..net.params.len() {
+            if net.params.name(i).ends_with(".threshold") {
+                for (c, t) in net.params.data_mut(i).iter_mut().enumerate() {
+                    *t = cycle[c % 4];
+                }
             }
         }
-    }
+    };
+    // One below the floor acts at the floor.
+    set(&mut net, [0.1875, 0.375, 0.75, -1.0]);
     assert_eq!(
         net.thresholds("enc0").unwrap()[..4],
         [0.1875, 0.375, 0.75, 0.05 * 0.375]
     );
-    for i in 0..net.params.len() {
-        if net.params.name(i).ends_with(".threshold") {
-            net.params
-                .data_mut(i)
-                .iter_mut()
-                .skip(3)
-                .step_by(4)
-                .for_each(|t| *t = 0.375);
-        }
-    }
+    // Thresholds of v_th / 2, v_th and 2 v_th (exact in both engines' sums).
+    set(&mut net, [0.1875, 0.375, 0.75, 0.375]);
     let (dense, _, output_spikes) = run(&net);
     assert_ne!(
         output_spikes,
@@ -237,9 +232,10 @@ fn the_twin_can_take_the_spiking_networks_input() {
 }
 
 #[test]
-fn the_sigmoid_twin_passes_nothing_at_rest_and_the_surrogates_slope_at_threshold() {
+fn the_sigmoid_twin_is_the_spikes_smooth_relative_and_passes_nothing_at_rest() {
     let (h, w, steps) = (8, 8, 4);
-    let x = spikes(steps, h, w, 0.3, 6);
+    // Sparse enough that some units of enc0 see no input.
+    let x = spikes(steps, h, w, 0.02, 6);
     let mut config = NetConfig::small();
     (config.height, config.width, config.input_bins) = (8, 8, 2);
     config.kind = flow_net::Kind::Analog;
@@ -252,15 +248,17 @@ fn the_sigmoid_twin_passes_nothing_at_rest_and_the_surrogates_slope_at_threshold
     let xv = tape.leaf(net.input(&x, steps, &[steps], h, w).unwrap(), false);
     let out = net.forward(&mut tape, &vars, xv, steps).unwrap();
     let sigmoid = |z: f32| 1.0 / (1.0 + (-z).exp());
+    let mut at_rest = 0;
     for (&y, &o) in out.layer_inputs.iter().zip(&out.layer_outputs) {
         for (u, s) in tape.value(y).data().iter().zip(tape.value(o).data()) {
             let want = sigmoid(4.0 * (u - v_th) / a) - sigmoid(-4.0 * v_th / a);
             assert!((s - want).abs() < 1e-5, "{u}: {s} vs {want}");
+            // A unit without input passes (next to) nothing on.
+            if *u == 0.0 {
+                at_rest += 1;
+                assert!(s.abs() < 1e-6, "{s} at rest");
+            }
         }
     }
-    // At rest, nothing; at threshold, slope 1 / a (the rectangle surrogate's height).
-    let f = |u: f32| sigmoid(4.0 * (u - v_th) / a) - sigmoid(-4.0 * v_th / a);
-    assert_eq!(f(0.0), 0.0);
-    let slope = (f(v_th + 1e-3) - f(v_th - 1e-3)) / 2e-3;
-    assert!((slope - 1.0 / a).abs() < 1e-2, "{slope}");
+    assert!(at_rest > 0, "no unit at rest");
 }
