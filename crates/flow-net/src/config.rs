@@ -45,9 +45,11 @@ pub enum TwinActivation {
 /// flow head with 2 channels at full resolution that integrates over time (no spikes).
 /// No biases anywhere, so empty time steps change nothing.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct NetConfig {
     pub kind: Kind,
-    /// Encoder widths at 1, 1/2, 1/4, 1/8; the decoder mirrors them.
+    /// Encoder widths at 1, 1/2, 1/4, 1/8; the decoder mirrors them. Exactly four.
+    #[serde(deserialize_with = "four_widths")]
     pub widths: [usize; 4],
     /// Kernel size of every conv but the head (odd).
     pub kernel: usize,
@@ -226,6 +228,7 @@ impl Neuron {
 /// head on both engines and in training (a constant factor, so the gradient is scaled
 /// by it). Not in the paper.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct EventGate {
     /// Half-width of the window, in pixels.
     pub radius: usize,
@@ -641,4 +644,18 @@ mod tests {
         c.count_levels = 2;
         assert!(c.validate().is_err(), "levels on a spiking network");
     }
+}
+
+/// `widths` as exactly four numbers: serde's fixed-size arrays take the first four of a
+/// longer list and drop the rest.
+fn four_widths<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> std::result::Result<[usize; 4], D::Error> {
+    let v = Vec::<usize>::deserialize(d)?;
+    <[usize; 4]>::try_from(v.as_slice()).map_err(|_| {
+        serde::de::Error::custom(format!(
+            "widths: 4 encoder widths (1, 1/2, 1/4, 1/8 resolution), got {}",
+            v.len()
+        ))
+    })
 }

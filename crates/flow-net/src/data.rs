@@ -76,6 +76,7 @@ impl Crop {
 
 /// How samples are made.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct DataConfig {
     pub slicing: Slicing,
     pub bin_us: i64,

@@ -23,8 +23,15 @@ use stbp_autograd::{Adam, Tape, Tensor, Var};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// Everything a training run depends on.
+/// The most epochs a configuration may ask for (a bound on impossible values, not a
+/// budget: the shipped runs take 300).
+pub const MAX_EPOCHS: usize = 1_000_000;
+/// The most threads a configuration may ask for.
+pub const MAX_THREADS: usize = 1024;
+
+/// Everything a training run depends on. Unknown keys are refused by name.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct TrainConfig {
     pub net: NetConfig,
     pub data: DataConfig,
@@ -127,8 +134,8 @@ impl TrainConfig {
         TrainConfig {
             net,
             data: DataConfig::default(),
-            train: vec!["sim-outdoor_day2".into()],
-            val: vec!["sim-outdoor_day1".into()],
+            train: vec!["sim3d-room_flying-train1".into()],
+            val: vec!["sim3d-room_flying-val1".into()],
             epochs: 100,
             batch: 8,
             lr: 1e-3,
@@ -609,11 +616,43 @@ impl Trainer {
         if config.batch == 0 || config.epochs == 0 {
             return Err(Error::Config("batch and epochs must be > 0".into()));
         }
-        if !(config.lr > 0.0 && config.lr_gamma > 0.0 && config.lr_gamma.is_finite()) {
+        if config.epochs > MAX_EPOCHS {
+            return Err(Error::Config(format!(
+                "epochs = {} is more than {MAX_EPOCHS}",
+                config.epochs
+            )));
+        }
+        if config.batches_per_epoch == Some(0) {
+            return Err(Error::Config(
+                "batches_per_epoch = 0 trains nothing: give at least 1, or leave it out for every sample".into(),
+            ));
+        }
+        if !(1..=MAX_THREADS).contains(&config.threads) {
+            return Err(Error::Config(format!(
+                "threads = {} must lie in 1..={MAX_THREADS}",
+                config.threads
+            )));
+        }
+        if !(config.lr > 0.0
+            && config.lr.is_finite()
+            && config.lr_gamma > 0.0
+            && config.lr_gamma.is_finite())
+        {
             return Err(Error::Config(format!(
                 "lr and lr_gamma must be > 0, got {} and {}",
                 config.lr, config.lr_gamma
             )));
+        }
+        for (key, v) in [
+            ("lambda", config.lambda),
+            ("weight_decay", config.weight_decay),
+            ("activity", config.activity),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(Error::Config(format!(
+                    "{key} must be finite and >= 0, got {v}"
+                )));
+            }
         }
         if !(0.0..1.0).contains(&config.event_dropout) {
             return Err(Error::Config(format!(

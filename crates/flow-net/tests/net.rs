@@ -1656,3 +1656,50 @@ fn drain_steps_are_empty_steps_after_the_slice_dense_event_driven_and_in_trainin
     let back: NetConfig = toml::from_str(&toml::to_string(&drained.config).unwrap()).unwrap();
     assert_eq!(back.drain_steps, 4);
 }
+
+#[test]
+fn a_training_config_with_an_unknown_key_or_an_impossible_value_is_refused_by_name() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let text = std::fs::read_to_string(root.join("configs/default.toml")).unwrap();
+    let parse = |t: &str| toml::from_str::<TrainConfig>(t);
+    let good = parse(&text).unwrap();
+    // A typo at the top level, in [net] and in [data] is an error that names it.
+    for (at, key) in [
+        ("epochs = 300", "learning_rate = 0.1\nepochs = 300"),
+        ("[net]", "[net]\nthreshold = 1.0"),
+        ("[data]", "[data]\nbins_us = 1000"),
+    ] {
+        let e = parse(&text.replacen(at, key, 1)).unwrap_err().to_string();
+        let name = key.lines().find(|l| l.contains(" = ")).unwrap();
+        let name = name.split(" = ").next().unwrap();
+        assert!(e.contains(name), "{name}: {e}");
+    }
+    // Ten widths for four stages are refused, not cut to four.
+    assert!(
+        parse(&text.replacen(
+            "widths = [16, 32, 64, 64]",
+            "widths = [16, 32, 64, 64, 1, 2, 3, 4, 5, 6]",
+            1
+        ))
+        .is_err()
+    );
+    // Values no run can use are refused by Trainer::new, naming the key.
+    let refused = |edit: &dyn Fn(&mut TrainConfig), key: &str| {
+        let mut c = good.clone();
+        edit(&mut c);
+        let e = Trainer::new(c)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(e.contains(key), "{key}: `{e}`");
+    };
+    refused(&|c| c.lr = f32::INFINITY, "lr");
+    refused(&|c| c.lr = f32::NAN, "lr");
+    refused(&|c| c.lambda = f32::NAN, "lambda");
+    refused(&|c| c.activity = -1.0, "activity");
+    refused(&|c| c.batches_per_epoch = Some(0), "batches_per_epoch");
+    refused(&|c| c.epochs = usize::MAX, "epochs");
+    refused(&|c| c.threads = 100_000, "threads");
+    refused(&|c| c.threads = 0, "threads");
+    assert!(Trainer::new(good).is_ok());
+}
