@@ -266,10 +266,12 @@ impl Adaptive {
         if cfg.step_us <= 0
             || cfg.samples < 2
             || cfg.max_slice_us < cfg.step_us
+            || cfg.max_slice_us > dvs_events::MAX_TIME_US
             || cfg.reference_window_us <= 0
+            || cfg.reference_window_us > dvs_events::MAX_TIME_US
         {
             return Err(Error::Config(format!(
-                "adaptive slicer needs step > 0, samples >= 2, max slice >= step, reference window > 0: {cfg:?}"
+                "adaptive slicer needs step > 0, samples >= 2, step <= max slice <= 2^60 us, 0 < reference window <= 2^60 us: {cfg:?}"
             )));
         }
         let dct = HighFreqDct::with_config(res, cfg.hash).ok_or_else(|| {
@@ -495,7 +497,11 @@ pub struct Atsltd {
 
 impl Atsltd {
     pub fn new(res: Resolution, cfg: AtsltdConfig) -> Result<Self> {
-        if cfg.step_us <= 0 || cfg.samples < 2 || cfg.max_slice_us < cfg.step_us {
+        if cfg.step_us <= 0
+            || cfg.samples < 2
+            || cfg.max_slice_us < cfg.step_us
+            || cfg.max_slice_us > dvs_events::MAX_TIME_US
+        {
             return Err(Error::Config(format!(
                 "ATSLTD needs step > 0, samples >= 2, max slice >= step: {cfg:?}"
             )));

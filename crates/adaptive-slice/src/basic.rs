@@ -28,9 +28,9 @@ pub struct ConstantTime {
 
 impl ConstantTime {
     pub fn new(dt_us: i64) -> Result<Self> {
-        if dt_us <= 0 {
+        if dt_us <= 0 || dt_us > dvs_events::MAX_TIME_US {
             return Err(Error::Config(format!(
-                "constant time interval must be > 0 us, got {dt_us}"
+                "constant time interval must lie in 1..=2^60 us, got {dt_us}"
             )));
         }
         Ok(ConstantTime {

@@ -8,6 +8,10 @@ pub enum Error {
         "event {index}: timestamp {t} us is earlier than the previous one ({prev} us); slicers need time order"
     )]
     Unordered { index: usize, prev: i64, t: i64 },
+    #[error(
+        "event {index}: timestamp {t} us lies beyond +-2^60 us (dvs_events::MAX_TIME_US); slicers refuse it"
+    )]
+    TimeOutOfRange { index: usize, t: i64 },
     #[error("event {index} at ({x}, {y}) lies outside the {width} x {height} sensor")]
     OutOfBounds {
         index: usize,

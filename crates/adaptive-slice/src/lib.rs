@@ -85,7 +85,7 @@ pub(crate) struct Cursor {
 }
 
 impl Cursor {
-    /// Checks time order and that `(x, y)` is on a sensor of `res`.
+    /// Checks time order and range and that `(x, y)` is on a sensor of `res`.
     #[inline]
     pub fn check_event(
         &mut self,
@@ -109,6 +109,14 @@ impl Cursor {
 
     #[inline]
     pub fn check(&mut self, t: i64) -> Result<()> {
+        // Within the range, `t_s + k * step` and `t - t_s` cannot overflow: a time near
+        // i64::MAX made them wrap and the slicers loop forever.
+        if t.unsigned_abs() > dvs_events::MAX_TIME_US as u64 {
+            return Err(Error::TimeOutOfRange {
+                index: self.seen,
+                t,
+            });
+        }
         if let Some(p) = self.last_t
             && t < p
         {

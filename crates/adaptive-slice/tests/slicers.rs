@@ -169,7 +169,31 @@ fn degenerate_streams_have_defined_results() {
             s.name()
         );
     }
+    // A timestamp beyond 2^60 us (i64::MAX, or a saturated conversion) is an error naming
+    // the event, where it made the slicers' time steps wrap and loop forever.
+    for t in [i64::MAX, i64::MIN, dvs_events::MAX_TIME_US + 1] {
+        for mut s in all(RES) {
+            let b: EventBuffer = [ev(5, 1, 1), ev(t, 1, 1)].into_iter().collect();
+            let e = slice_all(s.as_mut(), b.as_slice()).unwrap_err();
+            assert!(
+                matches!(e, Error::TimeOutOfRange { index: 1, .. }),
+                "{} {e}",
+                s.name()
+            );
+        }
+    }
+    for mut s in all(RES) {
+        // The range's two ends, one after the other: slices tile, each ends after it starts.
+        let m = dvs_events::MAX_TIME_US;
+        let b: EventBuffer = [ev(-m, 1, 1), ev(-m + 7, 2, 1), ev(m, 3, 1)]
+            .into_iter()
+            .collect();
+        let out = slice_all(s.as_mut(), b.as_slice()).unwrap();
+        check_tiling(&out, 3);
+        assert!(out.iter().all(|sl| sl.t1 >= sl.t0), "{} {out:?}", s.name());
+    }
     assert!(ConstantTime::new(0).is_err() && ConstantCount::new(0).is_err());
+    assert!(ConstantTime::new(i64::MAX).is_err());
     assert!(AreaEventNumber::new(RES, 0, 5).is_err());
     assert!(Adaptive::new(Resolution::new(4, 4), AdaptiveConfig::default()).is_err());
     let b: EventBuffer = [ev(5, 45, 1)].into_iter().collect();

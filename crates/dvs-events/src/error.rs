@@ -68,6 +68,16 @@ pub enum Error {
         prev: i64,
         t: i64,
     },
+    #[error(
+        "{path}, {at}: {what} {t} us lies beyond +-2^60 us (about 36,500 years): a corrupt field, \
+         not a time (crate::MAX_TIME_US)"
+    )]
+    TimeOutOfRange {
+        path: PathBuf,
+        at: Location,
+        what: &'static str,
+        t: i64,
+    },
     #[error("{path}, {at}: {what} is not a finite number")]
     NonFinite {
         path: PathBuf,

@@ -22,7 +22,7 @@ mod text;
 mod types;
 
 pub use atomic::{AtomicDir, Overwrite, stale_temps, temp_sibling, write_file};
-pub use buffer::{DEFAULT_CHUNK, EventBuffer, EventSlice, EventSource, TimeOrder};
+pub use buffer::{DEFAULT_CHUNK, EventBuffer, EventSlice, EventSource, MAX_TIME_US, TimeOrder};
 pub use error::{Error, Location, Result};
 pub use ndarray;
 pub use recording::{

@@ -80,7 +80,16 @@ fn seconds_to_us(path: &Path, row: usize, t: f64, what: &'static str) -> Result<
             what,
         });
     }
-    Ok(round_i64(t * 1e6))
+    let us = t * 1e6;
+    if us.is_nan() || us.abs() > crate::MAX_TIME_US as f64 {
+        return Err(Error::TimeOutOfRange {
+            path: path.to_path_buf(),
+            at: Location::Row(row as u64),
+            what,
+            t: us as i64,
+        });
+    }
+    Ok(round_i64(us))
 }
 
 /// Streaming reader of an MVSEC data file.
@@ -284,6 +293,9 @@ impl MvsecReader {
         if !(p == 1.0 || p == -1.0 || p == 0.0) {
             return Error::parse(&self.path, at, format!("polarity {p} is not ±1 or 0/1"));
         }
+        if let Err(e) = seconds_to_us(&self.path, row, t, "timestamp") {
+            return e;
+        }
         Error::Unordered {
             path: self.path.clone(),
             at,
@@ -332,6 +344,7 @@ impl EventSource for MvsecReader {
                 & (yi < h)
                 & ((p == 1.0) | (p == -1.0) | (p == 0.0))
                 & t.is_finite()
+                & (tu.unsigned_abs() <= crate::MAX_TIME_US as u64)
                 & (!self.check_order | (tu >= prev));
             if !ok {
                 bad = Some(k);

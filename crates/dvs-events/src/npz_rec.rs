@@ -6,7 +6,7 @@
 //! AEDAT 4 and MVSEC ones.
 
 use crate::atomic::file_temp;
-use crate::buffer::{EventBuffer, check_order};
+use crate::buffer::{EventBuffer, check_order, check_times};
 use crate::error::{Error, Location, Result};
 use crate::types::{Frame, ImuSample, Resolution};
 use ndarray::{Array1, Array2, Array3, Axis};
@@ -156,12 +156,24 @@ pub fn read_npz_recording_with(path: &Path, check_order_: bool) -> Result<NpzRec
         y.to_vec(),
         p.iter().map(|&v| v == 1).collect(),
     )?;
+    check_times(
+        path,
+        events.timestamps(),
+        |i| Location::Event(i as u64),
+        "timestamp",
+    )?;
     if check_order_ {
         check_order(path, events.timestamps(), 0, None)?;
     }
     events.check_bounds(path, res)?;
     let fr: Array3<u8> = get!("frames", Array3<u8>);
     let fts: Array1<i64> = get!("frame_ts", Array1<i64>);
+    check_times(
+        path,
+        fts.as_slice().unwrap_or(&fts.to_vec()),
+        |i| Location::Row(i as u64),
+        "frame_ts",
+    )?;
     if fr.dim().0 != fts.len()
         || (fr.dim().0 > 0 && (fr.dim().1, fr.dim().2) != (res.height as usize, res.width as usize))
     {
@@ -188,6 +200,7 @@ pub fn read_npz_recording_with(path: &Path, check_order_: bool) -> Result<NpzRec
         .collect();
     let im: Array2<f32> = get!("imu", Array2<f32>);
     let its: Array1<i64> = get!("imu_ts", Array1<i64>);
+    check_times(path, &its.to_vec(), |i| Location::Row(i as u64), "imu_ts")?;
     if im.dim() != (its.len(), 6) {
         return Err(Error::Shape {
             path: path.to_path_buf(),

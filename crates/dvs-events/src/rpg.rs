@@ -160,7 +160,9 @@ impl RpgReader {
         if s.is_empty() || s[0] == b'#' || s == b"\r" {
             return Ok(None);
         }
-        let (t, n) = parse_seconds_us(s).ok_or_else(|| bad("timestamp is not a decimal number"))?;
+        let (t, n) = parse_seconds_us(s).ok_or_else(|| {
+            bad("timestamp is not a decimal number of seconds within +-2^60 us (MAX_TIME_US)")
+        })?;
         s = &s[n..];
         let field = |s: &mut &[u8], what: &str| -> Result<i64> {
             let k = skip_blanks(s);
@@ -277,7 +279,7 @@ fn read_image_list(dir: &Path) -> Result<Vec<(i64, PathBuf)>> {
                 Error::parse(
                     &path,
                     Location::Line(n),
-                    "timestamp is not a decimal number",
+                    "timestamp is not a decimal number of seconds within +-2^60 us (MAX_TIME_US)",
                 )
             })?
             .0;
@@ -310,7 +312,13 @@ fn read_imu(path: &Path) -> Result<Vec<ImuSample>> {
         let t = it
             .next()
             .and_then(|s| parse_seconds_us(s.as_bytes()).filter(|v| v.1 == s.len()))
-            .ok_or_else(|| Error::parse(path, at, "timestamp is not a decimal number"))?
+            .ok_or_else(|| {
+                Error::parse(
+                    path,
+                    at,
+                    "timestamp is not a decimal number of seconds within +-2^60 us (MAX_TIME_US)",
+                )
+            })?
             .0;
         let mut v = [0f32; 6];
         for (k, slot) in v.iter_mut().enumerate() {

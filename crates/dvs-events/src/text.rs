@@ -7,7 +7,8 @@
 
 /// Parses a decimal number of seconds into microseconds. Accepts an optional sign, digits,
 /// an optional fraction and an optional exponent (the exponent form goes through `f64`).
-/// Returns the value and the number of bytes consumed.
+/// Returns the value and the number of bytes consumed; `None` for what is not such a
+/// number or lies beyond [`crate::MAX_TIME_US`] (`1e300`, `1e13`, `9223372036854.775807`).
 pub(crate) fn parse_seconds_us(s: &[u8]) -> Option<(i64, usize)> {
     let mut i = 0;
     let neg = match s.first() {
@@ -61,10 +62,11 @@ pub(crate) fn parse_seconds_us(s: &[u8]) -> Option<(i64, usize)> {
             .position(|c| c.is_ascii_whitespace())
             .map_or(s.len(), |p| i + p);
         let v: f64 = std::str::from_utf8(&s[..end]).ok()?.parse().ok()?;
-        if !v.is_finite() {
+        let us = (v * 1e6).round();
+        if !us.is_finite() || us.abs() > crate::MAX_TIME_US as f64 {
             return None;
         }
-        return Some(((v * 1e6).round() as i64, end));
+        return Some((us as i64, end));
     }
     for _ in frac_digits.min(6)..6 {
         frac *= 10;
@@ -72,6 +74,9 @@ pub(crate) fn parse_seconds_us(s: &[u8]) -> Option<(i64, usize)> {
     let mut us = int.checked_mul(1_000_000)?.checked_add(frac)?;
     if round_up {
         us += 1;
+    }
+    if us > crate::MAX_TIME_US {
+        return None;
     }
     Some((if neg { -us } else { us }, i))
 }
@@ -140,6 +145,21 @@ mod tests {
         assert_eq!(parse_seconds_us(b"abc"), None);
         assert_eq!(parse_seconds_us(b"."), None);
         assert_eq!(parse_seconds_us(b"1e999"), None);
+        // Beyond 2^60 us, where a saturating conversion would make i64::MAX.
+        for s in [
+            "1e300",
+            "1e13",
+            "-1e13",
+            "9223372036854.775807",
+            "1152921504607",
+            "nan",
+        ] {
+            assert_eq!(parse_seconds_us(s.as_bytes()), None, "{s}");
+        }
+        assert_eq!(
+            parse_seconds_us(b"1152921504606.846976"),
+            Some((crate::MAX_TIME_US, 20))
+        );
     }
 
     #[test]

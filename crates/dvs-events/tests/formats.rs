@@ -454,3 +454,62 @@ fn detect_rejects_unknown_files_by_name() {
     assert!(e.contains("x.bin") && e.contains("unknown format"), "{e}");
     assert!(dvs_events::detect(d.path()).is_err());
 }
+
+#[test]
+fn timestamps_beyond_2_to_the_60_us_are_errors_naming_the_place() {
+    // Text: exponents and digits that would saturate to i64::MAX (which made the slicers
+    // loop forever) name the line.
+    for t in ["1e300", "1e13", "9223372036854.775807", "-1e13"] {
+        let e = rpg_err(&format!("0.1 1 1 1\n{t} 5 2 1\n"));
+        assert!(
+            matches!(
+                e,
+                Error::Parse {
+                    at: Location::Line(2),
+                    ..
+                }
+            ),
+            "{t}: {e}"
+        );
+        assert!(e.to_string().contains("2^60"), "{t}: {e}");
+    }
+    // AEDAT 4 and npz: t = i64::MAX names the event.
+    let d = tempfile::tempdir().unwrap();
+    let far: EventBuffer = [0, i64::MAX]
+        .into_iter()
+        .map(|t| Event {
+            t,
+            x: 1,
+            y: 1,
+            polarity: Polarity::On,
+        })
+        .collect();
+    let p = d.path().join("far.aedat4");
+    write_aedat(&p, RES, Compression::None, &far, &[], &[]).unwrap();
+    let e = AedatReader::open(&p).unwrap().read_all().unwrap_err();
+    assert!(
+        matches!(
+            e,
+            Error::TimeOutOfRange {
+                at: Location::Event(1),
+                t: i64::MAX,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    let p = d.path().join("far.npz");
+    dvs_events::npz_rec::write_npz_recording(&p, RES, &far, &frames(1, 0), &[]).unwrap();
+    let e = dvs_events::npz_rec::read_npz_recording(&p).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            Error::TimeOutOfRange {
+                at: Location::Event(1),
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(e.to_string().contains("far.npz"), "{e}");
+}

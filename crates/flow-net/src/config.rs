@@ -530,6 +530,20 @@ impl NetConfig {
     }
 }
 
+/// `widths` as exactly four numbers: serde's fixed-size arrays take the first four of a
+/// longer list and drop the rest.
+fn four_widths<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> std::result::Result<[usize; 4], D::Error> {
+    let v = Vec::<usize>::deserialize(d)?;
+    <[usize; 4]>::try_from(v.as_slice()).map_err(|_| {
+        serde::de::Error::custom(format!(
+            "widths: 4 encoder widths (1, 1/2, 1/4, 1/8 resolution), got {}",
+            v.len()
+        ))
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -644,18 +658,4 @@ mod tests {
         c.count_levels = 2;
         assert!(c.validate().is_err(), "levels on a spiking network");
     }
-}
-
-/// `widths` as exactly four numbers: serde's fixed-size arrays take the first four of a
-/// longer list and drop the rest.
-fn four_widths<'de, D: serde::Deserializer<'de>>(
-    d: D,
-) -> std::result::Result<[usize; 4], D::Error> {
-    let v = Vec::<usize>::deserialize(d)?;
-    <[usize; 4]>::try_from(v.as_slice()).map_err(|_| {
-        serde::de::Error::custom(format!(
-            "widths: 4 encoder widths (1, 1/2, 1/4, 1/8 resolution), got {}",
-            v.len()
-        ))
-    })
 }

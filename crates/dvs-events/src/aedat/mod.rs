@@ -11,7 +11,7 @@
 mod schema;
 
 use crate::atomic::file_temp;
-use crate::buffer::{DEFAULT_CHUNK, EventBuffer, EventSource};
+use crate::buffer::{DEFAULT_CHUNK, EventBuffer, EventSource, check_times};
 use crate::error::{Error, Location, Result};
 use crate::types::{Frame, ImuSample, Resolution};
 use flatbuffers::FlatBufferBuilder;
@@ -371,6 +371,14 @@ impl AedatReader {
                         height: r.height,
                     });
                 }
+                if t.unsigned_abs() > crate::MAX_TIME_US as u64 {
+                    return Err(Error::TimeOutOfRange {
+                        path: self.path.clone(),
+                        at: Location::Event(idx),
+                        what: "timestamp",
+                        t,
+                    });
+                }
                 if self.check_order && t < prev {
                     return Err(Error::Unordered {
                         path: self.path.clone(),
@@ -423,6 +431,12 @@ impl AedatReader {
             };
             let image = Array2::from_shape_vec((h, w), gray).map_err(|e| bad(e.to_string()))?;
             let (eb, ee) = (f.exposure_begin_t(), f.exposure_end_t());
+            check_times(
+                &self.path,
+                &[f.t(), eb, ee],
+                |_| Location::Byte(at),
+                "frame time",
+            )?;
             let _ = (f.offset_x(), f.offset_y());
             return Ok(Some(Packet::Frame(Frame {
                 t: f.t(),
@@ -436,6 +450,7 @@ impl AedatReader {
         let mut out = Vec::new();
         if let Some(el) = p.elements() {
             for s in el.iter() {
+                check_times(&self.path, &[s.t()], |_| Location::Byte(at), "IMU time")?;
                 out.push(ImuSample {
                     t: s.t(),
                     accel: ImuTable::VT_ACC.map(|vt| s.f(vt)),
@@ -687,13 +702,14 @@ pub fn write_aedat(
     let mut imu_i = 0usize;
     // Interleave: before each frame, the events and IMU samples that precede it.
     for f in frames.iter().map(Some).chain(std::iter::once(None)) {
-        let until = f.map_or(i64::MAX, |f| f.t);
-        let ev_j = ev_i + all.t[ev_i..].partition_point(|&t| t < until);
+        // After the last frame, everything left (an event at i64::MAX included).
+        let before = |t: i64| f.is_none_or(|f| t < f.t);
+        let ev_j = ev_i + all.t[ev_i..].partition_point(|&t| before(t));
         if let Some(s) = all.get_range(ev_i..ev_j) {
             w.write_events(s)?;
         }
         ev_i = ev_j;
-        let imu_j = imu_i + imu[imu_i..].partition_point(|s| s.t < until);
+        let imu_j = imu_i + imu[imu_i..].partition_point(|s| before(s.t));
         if imu_j > imu_i {
             w.write_imu(&imu[imu_i..imu_j])?;
         }
