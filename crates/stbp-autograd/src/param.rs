@@ -238,6 +238,14 @@ fn from_safetensors(path: &Path) -> Result<(Vec<String>, Vec<Tensor>)> {
             .chunks_exact(4)
             .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
             .collect();
+        // A NaN or infinite weight is a corrupt checkpoint: the dense engine would give NaN
+        // flow and the event-driven one zeros, both silently.
+        if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+            return Err(ck(
+                path,
+                format!("tensor {name}, element {i}: {} is not finite", data[i]),
+            ));
+        }
         out.push((
             name.clone(),
             Tensor::new(view.shape(), data).map_err(|e| ck(path, e))?,

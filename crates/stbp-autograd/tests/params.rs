@@ -98,6 +98,14 @@ fn checkpoints_resume_bit_for_bit() {
         straight[3] < straight[0],
         "training lowers the loss: {straight:?}"
     );
+    // A weight that is not finite is an error naming the tensor and the element.
+    p.data_mut(0)[3] = f32::NAN;
+    save_checkpoint(&stem, &p, &opt, &cfg).unwrap();
+    let e = load_checkpoint(&stem).unwrap_err().to_string();
+    assert!(
+        e.contains("conv.weight") && e.contains("element 3") && e.contains("not finite"),
+        "{e}"
+    );
     // A corrupt weights file is an error naming it.
     std::fs::write(dir.path().join("ckpt.safetensors"), b"garbage").unwrap();
     let e = load_checkpoint(&stem).unwrap_err().to_string();
