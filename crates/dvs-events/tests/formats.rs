@@ -513,3 +513,43 @@ fn timestamps_beyond_2_to_the_60_us_are_errors_naming_the_place() {
     );
     assert!(e.to_string().contains("far.npz"), "{e}");
 }
+
+#[test]
+fn aedat_buffers_too_short_for_a_flatbuffer_are_errors_not_panics() {
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("ok.aedat4");
+    let ev: EventBuffer = (0..50)
+        .map(|i| Event {
+            t: i,
+            x: (i % 40) as u16,
+            y: 0,
+            polarity: Polarity::On,
+        })
+        .collect();
+    write_aedat(&p, RES, Compression::None, &ev, &frames(1, 10), &[]).unwrap();
+    let good = std::fs::read(&p).unwrap();
+    let hdr_len = u32::from_le_bytes([good[14], good[15], good[16], good[17]]) as usize;
+    let first = 18 + hdr_len;
+    for k in 0..12u32 {
+        for fill in [0u8, 0xFF, 0x04] {
+            // A header of k bytes.
+            let mut b = good[..14].to_vec();
+            b.extend_from_slice(&k.to_le_bytes());
+            b.extend(std::iter::repeat_n(fill, k as usize));
+            let e = aedat_err(d.path(), &b);
+            assert!(matches!(e, Error::Corrupt { .. }), "header of {k}: {e}");
+            // A packet of k bytes on each stream the file has (events 0, frames 1, IMU 2).
+            for stream in 0..3i32 {
+                let mut b = good[..first].to_vec();
+                b.extend_from_slice(&stream.to_le_bytes());
+                b.extend_from_slice(&k.to_le_bytes());
+                b.extend(std::iter::repeat_n(fill, k as usize));
+                let e = aedat_err(d.path(), &b);
+                assert!(
+                    matches!(e, Error::Corrupt { .. }),
+                    "packet of {k} on stream {stream}: {e}"
+                );
+            }
+        }
+    }
+}

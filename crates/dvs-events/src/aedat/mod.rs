@@ -82,8 +82,50 @@ fn xml_attr<'a>(node: roxmltree::Node<'a, 'a>, key: &str) -> Option<&'a str> {
         .and_then(|c| c.text())
 }
 
+/// Whether a size-prefixed flatbuffer carries `ident`. Buffers shorter than the size
+/// prefix, root offset and identifier (12 bytes) carry none: flatbuffers asserts on them.
+fn has_identifier(buf: &[u8], ident: &str) -> bool {
+    buf.len() >= 12 && flatbuffers::buffer_has_identifier(buf, ident, true)
+}
+
+/// The deepest header XML accepted: dv's headers nest about 5 deep, and the XML parser
+/// recurses, so a header nested 100,000 deep overflowed the stack.
+const MAX_XML_DEPTH: usize = 256;
+
+/// Whether element tags in `xml` nest deeper than `limit` (a scan of the tags, before
+/// the parser sees them; `<?`, `<!` and self-closing tags do not nest, tags inside a
+/// comment do: an over-estimate on headers no dv writes).
+fn xml_deeper_than(xml: &str, limit: usize) -> bool {
+    let b = xml.as_bytes();
+    let mut depth = 0usize;
+    let mut i = 0;
+    while let Some(p) = b[i..].iter().position(|&c| c == b'<') {
+        let j = i + p;
+        match b.get(j + 1) {
+            Some(b'/') => depth = depth.saturating_sub(1),
+            Some(b'?' | b'!') | None => {}
+            Some(_) => {
+                let end = b[j..].iter().position(|&c| c == b'>').map(|q| j + q);
+                if end.is_none_or(|e| b[e - 1] != b'/') {
+                    depth += 1;
+                    if depth > limit {
+                        return true;
+                    }
+                }
+            }
+        }
+        i = j + 1;
+    }
+    false
+}
+
 fn parse_streams(path: &Path, xml: &str) -> Result<Vec<StreamInfo>> {
     let bad = |r: String| Error::corrupt(path, Location::Byte(MAGIC.len() as u64 + 4), r);
+    if xml_deeper_than(xml, MAX_XML_DEPTH) {
+        return Err(bad(format!(
+            "header XML nests deeper than {MAX_XML_DEPTH} elements"
+        )));
+    }
     let doc = roxmltree::Document::parse(xml).map_err(|e| bad(format!("header XML: {e}")))?;
     let out_info = doc
         .descendants()
@@ -168,7 +210,7 @@ impl AedatReader {
         file.read_exact(&mut hdr[4..])
             .map_err(|e| Error::io(path, e))?;
         let bad_hdr = |r: String| Error::corrupt(path, Location::Byte(18), r);
-        if !flatbuffers::buffer_has_identifier(&hdr, "IOHE", true) {
+        if !has_identifier(&hdr, "IOHE") {
             return Err(bad_hdr("header is not an IOHE flatbuffer".into()));
         }
         let ioh = flatbuffers::size_prefixed_root::<IoHeader<'_>>(&hdr)
@@ -334,7 +376,7 @@ impl AedatReader {
         let buf = self.read_payload(size, at)?;
         let bad = |r: String| Error::corrupt(&self.path, Location::Byte(at), r);
         let check_id = |ident: &str| {
-            if flatbuffers::buffer_has_identifier(&buf, ident, true) {
+            if has_identifier(&buf, ident) {
                 Ok(())
             } else {
                 Err(bad(format!(
@@ -719,4 +761,22 @@ pub fn write_aedat(
         }
     }
     w.finish()
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn header_xml_nested_100000_deep_is_an_error_not_a_stack_overflow() {
+        let n = 100_000;
+        let xml = format!("{}{}", "<node>".repeat(n), "</node>".repeat(n));
+        let e = super::parse_streams(std::path::Path::new("deep.aedat4"), &xml).unwrap_err();
+        assert!(e.to_string().contains("deep.aedat4"), "{e}");
+        // Self-closing tags, declarations and closings do not nest; 256 levels are fine.
+        assert!(!super::xml_deeper_than(
+            "<?xml?><!DOCTYPE x><a><b/><b x=\"1\"/></a>",
+            1
+        ));
+        let ok = format!("{}{}", "<a>".repeat(256), "</a>".repeat(256));
+        assert!(!super::xml_deeper_than(&ok, 256) && super::xml_deeper_than(&ok, 255));
+    }
 }
