@@ -140,6 +140,7 @@ fn npz_err(path: &Path, e: impl std::fmt::Display) -> Error {
 
 /// Reads a `*_gt_flow_dist.npz` file.
 pub fn read_gt_npz(path: &Path, opts: GtOptions) -> Result<Vec<FlowField>> {
+    crate::npy_guard::check_npz_shapes(path)?;
     let f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let mut npz = NpzReader::new(f).map_err(|e| npz_err(path, e))?;
     let names = npz.names().map_err(|e| npz_err(path, e))?;

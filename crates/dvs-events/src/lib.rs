@@ -12,6 +12,7 @@ mod error;
 pub mod gt_npz;
 #[cfg(feature = "hdf5")]
 pub mod mvsec;
+mod npy_guard;
 pub mod npz_rec;
 pub mod png;
 mod recording;

@@ -107,6 +107,7 @@ pub fn read_npz_recording(path: &Path) -> Result<NpzRecording> {
 /// As [`read_npz_recording`]; `check_order` false accepts decreasing timestamps (for
 /// loads that sort afterwards).
 pub fn read_npz_recording_with(path: &Path, check_order_: bool) -> Result<NpzRecording> {
+    crate::npy_guard::check_npz_shapes(path)?;
     let f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let mut z = NpzReader::new(f).map_err(|e| bad(path, format!("npz: {e}")))?;
     macro_rules! get {

@@ -553,3 +553,61 @@ fn aedat_buffers_too_short_for_a_flatbuffer_are_errors_not_panics() {
         }
     }
 }
+
+#[test]
+fn npz_shapes_that_overflow_or_outgrow_their_entry_are_errors_not_panics() {
+    use std::io::Write;
+    let d = tempfile::tempdir().unwrap();
+    let good = d.path().join("good.npz");
+    let ev: EventBuffer = (0..20)
+        .map(|i| Event {
+            t: i,
+            x: 1,
+            y: 1,
+            polarity: Polarity::On,
+        })
+        .collect();
+    dvs_events::npz_rec::write_npz_recording(&good, RES, &ev, &frames(1, 0), &[]).unwrap();
+    // Rewrite the `t` array's header with each hostile shape, the rest as written.
+    for shape in [
+        "(0, 4611686018427387904, 4611686018427387904)",
+        "(1000000000000,)",
+        "(18446744073709551615, 2)",
+    ] {
+        let p = d.path().join("hostile.npz");
+        let mut zin = zip::ZipArchive::new(std::fs::File::open(&good).unwrap()).unwrap();
+        let mut zout = zip::ZipWriter::new(std::fs::File::create(&p).unwrap());
+        for i in 0..zin.len() {
+            let mut e = zin.by_index(i).unwrap();
+            let name = e.name().to_string();
+            let mut bytes = Vec::new();
+            std::io::Read::read_to_end(&mut e, &mut bytes).unwrap();
+            if name.starts_with("t.") {
+                let dict =
+                    format!("{{'descr': '<i8', 'fortran_order': False, 'shape': {shape}, }}\n");
+                let mut h = b"\x93NUMPY\x01\x00".to_vec();
+                h.extend_from_slice(&(dict.len() as u16).to_le_bytes());
+                h.extend_from_slice(dict.as_bytes());
+                // The data as written, none for the shape of no elements.
+                if !shape.starts_with("(0,") {
+                    h.extend_from_slice(
+                        &bytes[10 + u16::from_le_bytes([bytes[8], bytes[9]]) as usize..],
+                    );
+                }
+                bytes = h;
+            }
+            zout.start_file(name, zip::write::SimpleFileOptions::default())
+                .unwrap();
+            zout.write_all(&bytes).unwrap();
+        }
+        zout.finish().unwrap();
+        let e = dvs_events::npz_rec::read_npz_recording(&p).unwrap_err();
+        assert!(
+            matches!(e, Error::Corrupt { .. })
+                && e.to_string().contains("hostile.npz")
+                && e.to_string().contains("shape"),
+            "{shape}: {e}"
+        );
+    }
+    assert!(dvs_events::npz_rec::read_npz_recording(&good).is_ok());
+}
