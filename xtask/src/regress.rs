@@ -93,8 +93,9 @@ pub fn measure(root: &Path) -> Result<BTreeMap<String, Baseline>> {
              `cargo xtask train-default` does: run it"
         );
     }
-    // The sequence as the shipped network slices it.
-    let shipped_seq = Sequence::from_recording("regress", &rec, committed.data)?;
+    // A 3-D room-flying sequence (the test suites' preset) as the shipped network slices it.
+    let room = recording("room-flying", 64, 7, 1.0)?;
+    let shipped_seq = Sequence::from_recording("regress", &room, committed.data)?;
     let protocol = eval::protocol_for("synthetic", "regress", 1);
     let r = eval::evaluate(
         &shipped.net,
@@ -109,7 +110,7 @@ pub fn measure(root: &Path) -> Result<BTreeMap<String, Baseline>> {
         "eval.aee",
         aee,
         0.03,
-        "AEE of the shipped weights on that sequence, sliced as they are",
+        "AEE of the shipped weights on 1 s of room-flying at 64 x 64, seed 7, sliced as they are",
     );
     put(
         "eval.zero_aee",
@@ -134,7 +135,7 @@ pub fn measure(root: &Path) -> Result<BTreeMap<String, Baseline>> {
             crate::repro::CONVERTED_TWIN
         );
     }
-    let per_frame = Sequence::from_recording("regress", &rec, conv.config.data)?;
+    let per_frame = Sequence::from_recording("regress", &room, conv.config.data)?;
     let r = eval::evaluate(
         &conv.net,
         &per_frame,

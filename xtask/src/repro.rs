@@ -14,8 +14,19 @@ use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+/// The simulator's stand-ins for MVSEC's Table 1 test sequences: the 3-D suites, rooms
+/// for indoor_flying1-3 and a street for outdoor_day1 (the 2-D suites they replaced,
+/// `sim-indoor_flying1-3` and `sim-outdoor_day1`, stay in datasets.toml beside them).
+pub const SYNTHETIC_TESTS: [&str; 4] = [
+    "sim3d-room_flying1",
+    "sim3d-room_flying2",
+    "sim3d-room_flying3",
+    "sim3d-street_driving1",
+];
+
 /// The Table 1 sequences: (train, tests). MVSEC's when all five are fetched and this
-/// build reads HDF5, else the simulator's stand-ins.
+/// build reads HDF5, else the simulator's stand-ins ([`SYNTHETIC_TESTS`]; training then
+/// follows the configuration's own list).
 pub fn sequences(m: &Manifest, dir: &Path) -> (bool, String, Vec<String>) {
     let mvsec = [
         "outdoor_day2",
@@ -29,12 +40,13 @@ pub fn sequences(m: &Manifest, dir: &Path) -> (bool, String, Vec<String>) {
             m.get(n)
                 .is_ok_and(|d| d.files.iter().all(|f| dir.join(&f.name).exists()))
         });
-    let names: Vec<String> = if present {
-        mvsec.iter().map(|s| s.to_string()).collect()
+    if present {
+        let names: Vec<String> = mvsec.iter().map(|s| s.to_string()).collect();
+        (true, names[0].clone(), names[1..].to_vec())
     } else {
-        mvsec.iter().map(|s| format!("sim-{s}")).collect()
-    };
-    (present, names[0].clone(), names[1..].to_vec())
+        let tests = SYNTHETIC_TESTS.iter().map(|s| s.to_string()).collect();
+        (false, "sim3d-street_driving-train1".into(), tests)
+    }
 }
 
 pub fn commit(root: &Path) -> String {
@@ -106,15 +118,30 @@ pub fn convert(twin: &Trainer) -> Result<Trainer> {
 }
 
 /// `cargo xtask train-converted`: trains the twin of [`CONVERTED_TWIN`] (or loads its
-/// finished run), converts it with [`convert`] and writes `weights/converted.*`.
+/// finished run), converts the epoch its `select` keeps with [`convert`] and writes
+/// `weights/converted.*`.
 pub fn train_converted(root: &Path) -> Result<()> {
     let m = Manifest::repository()?;
     let cfg = converted_twin_config(root)?;
-    let twin = train_or_load(&cfg, &root.join("runs/count-levels"), &m.data_dir(None), &m)?;
+    let run = root.join("runs/count-levels");
+    train_or_load(&cfg, &run, &m.data_dir(None), &m)?;
+    let (twin, stem) = selected(&cfg, &run)?;
     let out = root.join("weights/converted");
     convert(&twin)?.save(&out)?;
-    println!("wrote {}.*", out.display());
+    println!("wrote {}.* from {}", out.display(), stem.display());
     Ok(())
+}
+
+/// The epoch of finished run `run` that `cfg.select` keeps: its `best` checkpoint, or
+/// the last epoch for `select = "last"`; returns it and its stem.
+fn selected(cfg: &TrainConfig, run: &Path) -> Result<(Trainer, PathBuf)> {
+    let stem = if cfg.select == Select::Last {
+        checkpoint_stem(run)
+    } else {
+        flow_net::train::best_stem(run)
+    };
+    let t = Trainer::resume(&stem).with_context(|| format!("loading {}", stem.display()))?;
+    Ok((t, stem))
 }
 
 /// Trains `cfg` into `dir`, or loads the finished checkpoint there when its
@@ -162,12 +189,7 @@ pub fn train_default(root: &Path) -> Result<()> {
     let cfg = default_config(root)?;
     let run = root.join("runs/default");
     train_or_load(&cfg, &run, &m.data_dir(None), &m)?;
-    let stem = if cfg.select == Select::Last {
-        checkpoint_stem(&run)
-    } else {
-        flow_net::train::best_stem(&run)
-    };
-    let chosen = Trainer::resume(&stem).with_context(|| format!("loading {}", stem.display()))?;
+    let (chosen, stem) = selected(&cfg, &run)?;
     let out = root.join("weights/default");
     std::fs::create_dir_all(root.join("weights"))?;
     ship(chosen)?.save(&out)?;

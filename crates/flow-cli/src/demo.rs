@@ -19,6 +19,11 @@ use ndarray::Array2;
 use std::path::Path;
 use std::time::Instant;
 
+/// The demo sequence's length: as long as a test suite's, since the room preset's
+/// first seconds differ from seed to seed (from near-still to fast turns), and 1.5 s
+/// scored the shipped networks anywhere from 0.8 to 1.2 x zero flow.
+const DEMO_SECS: f64 = 5.0;
+
 const WEIGHTS: &[u8] = include_bytes!("../../../weights/default.safetensors");
 const OPTIM: &[u8] = include_bytes!("../../../weights/default.optim.safetensors");
 const CONFIG: &[u8] = include_bytes!("../../../weights/default.toml");
@@ -68,9 +73,15 @@ pub fn run(out: &Path, seed: u64, train: bool) -> Result<()> {
     let t0 = Instant::now();
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     println!(
-        "[1/6] simulating 1.5 s of the indoor-flying scene at 128 x 128 (seed {seed}), exact ground truth"
+        "[1/6] simulating {DEMO_SECS} s of the 3-D room-flying scene at 128 x 128 (seed {seed}), exact ground truth"
     );
-    let rec = simulate("indoor-flying", 128, 300 + seed, 1.5, "demo test sequence")?;
+    let rec = simulate(
+        "room-flying",
+        128,
+        300 + seed,
+        DEMO_SECS,
+        "demo test sequence",
+    )?;
     println!(
         "      {} events, {} gray frames",
         rec.events.len(),
@@ -83,7 +94,7 @@ pub fn run(out: &Path, seed: u64, train: bool) -> Result<()> {
         let mut cfg: TrainConfig = toml::from_str(TRAIN_CONFIG)?;
         cfg.epochs = 3;
         cfg.batches_per_epoch = Some(8);
-        let tr = simulate("driving", 128, 100 + seed, 4.0, "training sequence")?;
+        let tr = simulate("room-flying", 128, 100 + seed, 4.0, "training sequence")?;
         let seqs = vec![Sequence::from_recording("demo-train", &tr, cfg.data)?];
         let val = [(
             seqs[0].clone(),
@@ -231,7 +242,7 @@ pub fn run(out: &Path, seed: u64, train: bool) -> Result<()> {
         })
     };
     let mut md = format!(
-        "# spikeflow demo\n\nA 1.5 s simulated indoor-flying sequence (128 x 128, seed {seed}), {} events, {} frame pairs; \
+        "# spikeflow demo\n\nA {DEMO_SECS} s simulated 3-D room-flying sequence (128 x 128, seed {seed}), {} events, {} frame pairs; \
          {} slicing: {per:.1} slices per frame pair, mean slice {ms:.2} ms. SNN: {}. Wall time {:.1} s.\n\n\
          ## Flow against the exact ground truth (dt = 1 frame, pixels with events)\n\n| method | AEE | outliers % | 1-px accuracy % |\n|---|---|---|---|\n\
          | zero flow | {} |\n| HPF + Lucas-Kanade | {} |\n| SNN (event-driven) | {} |\n\
