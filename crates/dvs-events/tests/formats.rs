@@ -611,3 +611,47 @@ fn npz_shapes_that_overflow_or_outgrow_their_entry_are_errors_not_panics() {
     }
     assert!(dvs_events::npz_rec::read_npz_recording(&good).is_ok());
 }
+
+#[test]
+fn aedat_packet_sizes_are_bounded_by_the_file_and_by_decompression() {
+    let d = tempfile::tempdir().unwrap();
+    for compression in [Compression::Zstd, Compression::Lz4] {
+        let p = d.path().join("ok.aedat4");
+        let ev: EventBuffer = (0..50)
+            .map(|i| Event {
+                t: i,
+                x: 1,
+                y: 0,
+                polarity: Polarity::On,
+            })
+            .collect();
+        write_aedat(&p, RES, compression, &ev, &[], &[]).unwrap();
+        let good = std::fs::read(&p).unwrap();
+        let hdr_len = u32::from_le_bytes([good[14], good[15], good[16], good[17]]) as usize;
+        let first = 18 + hdr_len;
+        let packet = |payload: &[u8], size: u32| {
+            let mut b = good[..first].to_vec();
+            b.extend_from_slice(&0i32.to_le_bytes());
+            b.extend_from_slice(&size.to_le_bytes());
+            b.extend_from_slice(payload);
+            b
+        };
+        // A packet claiming 4 GiB in a file of a few hundred bytes: refused before any
+        // allocation.
+        let e = aedat_err(d.path(), &packet(&[0; 16], u32::MAX));
+        assert!(e.to_string().contains("past the end of the file"), "{e}");
+        // 200 MiB of zeros compressed to a few KB: refused at 64 MiB.
+        let zeros = std::io::Read::take(std::io::repeat(0), 200 << 20);
+        let bomb = match compression {
+            Compression::Zstd => zstd::stream::encode_all(zeros, 3).unwrap(),
+            _ => {
+                let mut w = lz4_flex::frame::FrameEncoder::new(Vec::new());
+                std::io::copy(&mut { zeros }, &mut w).unwrap();
+                w.finish().unwrap()
+            }
+        };
+        assert!(bomb.len() < 2 << 20, "{}", bomb.len());
+        let e = aedat_err(d.path(), &packet(&bomb, bomb.len() as u32));
+        assert!(e.to_string().contains("decompresses to more than"), "{e}");
+    }
+}

@@ -88,6 +88,10 @@ fn has_identifier(buf: &[u8], ident: &str) -> bool {
     buf.len() >= 12 && flatbuffers::buffer_has_identifier(buf, ident, true)
 }
 
+/// The most bytes one packet may decompress to: 64 MiB, 4 M events (dv writes packets
+/// of a few thousand); a 525 KB zstd bomb expanded past 8 GB before this bound.
+const MAX_PACKET_BYTES: u64 = 64 << 20;
+
 /// The deepest header XML accepted: dv's headers nest about 5 deep, and the XML parser
 /// recurses, so a header nested 100,000 deep overflowed the stack.
 const MAX_XML_DEPTH: usize = 256;
@@ -305,6 +309,16 @@ impl AedatReader {
         let id = i32::from_le_bytes([h[0], h[1], h[2], h[3]]);
         let size = u32::from_le_bytes([h[4], h[5], h[6], h[7]]);
         self.pos += 8;
+        if self.pos + size as u64 > self.file_len {
+            return Err(Error::corrupt(
+                &self.path,
+                Location::Byte(at),
+                format!(
+                    "packet of {size} bytes runs past the end of the file ({} bytes)",
+                    self.file_len
+                ),
+            ));
+        }
         if let Some(end) = self.end
             && self.pos + size as u64 > end
         {
@@ -334,17 +348,27 @@ impl AedatReader {
                 format!("decompression: {e}"),
             )
         };
-        Ok(match self.compression {
-            Compression::None => self.raw.clone(),
-            Compression::Lz4 => {
-                let mut out = Vec::with_capacity(self.raw.len() * 3);
-                lz4_flex::frame::FrameDecoder::new(&self.raw[..])
-                    .read_to_end(&mut out)
-                    .map_err(bad)?;
-                out
-            }
-            Compression::Zstd => zstd::stream::decode_all(&self.raw[..]).map_err(bad)?,
-        })
+        let mut out = Vec::new();
+        let got = match self.compression {
+            Compression::None => return Ok(self.raw.clone()),
+            Compression::Lz4 => lz4_flex::frame::FrameDecoder::new(&self.raw[..])
+                .take(MAX_PACKET_BYTES + 1)
+                .read_to_end(&mut out),
+            Compression::Zstd => zstd::stream::read::Decoder::new(&self.raw[..])
+                .and_then(|d| d.take(MAX_PACKET_BYTES + 1).read_to_end(&mut out)),
+        }
+        .map_err(bad)?;
+        if got as u64 > MAX_PACKET_BYTES {
+            return Err(Error::corrupt(
+                &self.path,
+                Location::Byte(at),
+                format!(
+                    "packet of {size} bytes decompresses to more than {} MiB (a decompression bomb, or not dv's data)",
+                    MAX_PACKET_BYTES >> 20
+                ),
+            ));
+        }
+        Ok(out)
     }
 
     fn skip_payload(&mut self, size: u32, at: u64) -> Result<()> {
