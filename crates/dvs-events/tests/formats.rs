@@ -655,3 +655,30 @@ fn aedat_packet_sizes_are_bounded_by_the_file_and_by_decompression() {
         assert!(e.to_string().contains("decompresses to more than"), "{e}");
     }
 }
+
+#[test]
+fn aedat_packets_of_undeclared_streams_are_errors_not_dropped_events() {
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("ok.aedat4");
+    let ev: EventBuffer = (0..3000)
+        .map(|i| Event {
+            t: i,
+            x: (i % 40) as u16,
+            y: 0,
+            polarity: Polarity::On,
+        })
+        .collect();
+    write_aedat(&p, RES, Compression::None, &ev, &[], &[]).unwrap();
+    let good = std::fs::read(&p).unwrap();
+    let first = 18 + u32::from_le_bytes([good[14], good[15], good[16], good[17]]) as usize;
+    for id in [7i32, -1, 0x100] {
+        let mut b = good.clone();
+        b[first..first + 4].copy_from_slice(&id.to_le_bytes());
+        let e = aedat_err(d.path(), &b);
+        assert!(
+            e.to_string()
+                .contains(&format!("stream {id}, which the header does not declare")),
+            "{id}: {e}"
+        );
+    }
+}

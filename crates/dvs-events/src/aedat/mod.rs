@@ -391,6 +391,18 @@ impl AedatReader {
         let Some((id, size, at)) = self.next_header()? else {
             return Ok(None);
         };
+        if !self.streams.iter().any(|s| s.id == id) {
+            // A packet of a stream the header does not declare is corruption, not data to
+            // skip: a flipped stream id silently dropped events.
+            let known: Vec<i32> = self.streams.iter().map(|s| s.id).collect();
+            return Err(Error::corrupt(
+                &self.path,
+                Location::Byte(at),
+                format!(
+                    "packet of stream {id}, which the header does not declare (streams {known:?})"
+                ),
+            ));
+        }
         let wanted = Some(id) == self.events_id
             || (decode_aux && (Some(id) == self.frames_id || Some(id) == self.imu_id));
         if !wanted {
