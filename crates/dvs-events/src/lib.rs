@@ -4,6 +4,9 @@
 //! struct-of-arrays buffers with borrowed slices, gray frames, IMU samples and dense
 //! flow fields; streaming readers and writers for the RPG Event Camera Dataset text
 //! layout, AEDAT 4 and (feature `hdf5`) MVSEC; and the event representations the papers use.
+//! Readers refuse what no camera writes: timestamps beyond ±2^60 µs ([`MAX_TIME_US`]),
+//! sensor sides above 8192 px ([`Resolution::MAX_SIDE`]), AEDAT packets larger than the
+//! file or decompressing past 64 MiB, and `.npy` shapes larger than their zip entry.
 
 pub mod aedat;
 mod atomic;

@@ -125,7 +125,12 @@ impl MvsecReader {
             Ok(d) => {
                 let s = d.shape();
                 expect_shape(path, &img, &s, s.len() == 3, "(M, height, width)")?;
-                Resolution::new(s[2] as u16, s[1] as u16)
+                Resolution::checked(s[2] as u64, s[1] as u64).ok_or_else(|| Error::Shape {
+                    path: path.to_path_buf(),
+                    dataset: img.clone(),
+                    expected: format!("(M, height, width), sides in 1..={}", Resolution::MAX_SIDE),
+                    got: s.clone(),
+                })?
             }
             Err(_) => Resolution::DAVIS346,
         };

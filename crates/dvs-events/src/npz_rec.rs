@@ -120,15 +120,17 @@ pub fn read_npz_recording_with(path: &Path, check_order_: bool) -> Result<NpzRec
         }};
     }
     let r: Array1<u16> = get!("resolution", Array1<u16>);
-    if r.len() != 2 || r[0] == 0 || r[1] == 0 {
+    let Some(res) = (r.len() == 2)
+        .then(|| Resolution::checked(r[0].into(), r[1].into()))
+        .flatten()
+    else {
         return Err(Error::Shape {
             path: path.to_path_buf(),
             dataset: "resolution".into(),
-            expected: "[width, height], both > 0".into(),
-            got: r.shape().to_vec(),
+            expected: format!("[width, height], both in 1..={}", Resolution::MAX_SIDE),
+            got: r.to_vec().into_iter().map(usize::from).collect(),
         });
-    }
-    let res = Resolution::new(r[0], r[1]);
+    };
     let t: Array1<i64> = get!("t", Array1<i64>);
     let x: Array1<u16> = get!("x", Array1<u16>);
     let y: Array1<u16> = get!("y", Array1<u16>);

@@ -144,7 +144,16 @@ fn resolution_or_extent(
     }
     let s = ev.as_slice();
     match (s.x.iter().max(), s.y.iter().max()) {
-        (Some(&x), Some(&y)) if x < u16::MAX && y < u16::MAX => Ok(Resolution::new(x + 1, y + 1)),
+        (Some(&x), Some(&y)) => {
+            Resolution::checked(u64::from(x) + 1, u64::from(y) + 1).ok_or_else(|| Error::Missing {
+                path: path.to_path_buf(),
+                what: format!(
+                    "the sensor size: events reach ({x}, {y}), beyond a {0} x {0} sensor, and no \
+                     images give it (pass a resolution)",
+                    Resolution::MAX_SIDE
+                ),
+            })
+        }
         _ => Err(Error::Missing {
             path: path.to_path_buf(),
             what: "the sensor size (no images, no events; pass a resolution)".into(),

@@ -50,7 +50,15 @@ impl RpgReader {
                         path: p.clone(),
                         reason: e.to_string(),
                     })?;
-                    Some(Resolution::new(w as u16, h as u16))
+                    Some(
+                        Resolution::checked(w.into(), h.into()).ok_or_else(|| Error::Image {
+                            path: p.clone(),
+                            reason: format!(
+                                "{w} x {h} px: sensor sides must lie in 1..={}",
+                                Resolution::MAX_SIDE
+                            ),
+                        })?,
+                    )
                 }
                 None => None,
             },

@@ -51,8 +51,17 @@ impl Resolution {
         width: 346,
         height: 260,
     };
+    /// The longest sensor side a file may declare: 8192 px (the largest event sensors
+    /// today are 1280 x 720). Readers refuse larger ones, so a corrupt size cannot make
+    /// the per-pixel buffers of slicers and representations allocate gigabytes.
+    pub const MAX_SIDE: u16 = 8192;
     pub const fn new(width: u16, height: u16) -> Self {
         Resolution { width, height }
+    }
+    /// A resolution read from a file: `None` unless both sides lie in `1..=MAX_SIDE`.
+    pub fn checked(width: u64, height: u64) -> Option<Self> {
+        let side = |v: u64| (1..=Self::MAX_SIDE as u64).contains(&v).then_some(v as u16);
+        Some(Resolution::new(side(width)?, side(height)?))
     }
     /// Number of pixels.
     pub fn pixels(self) -> usize {

@@ -682,3 +682,52 @@ fn aedat_packets_of_undeclared_streams_are_errors_not_dropped_events() {
         );
     }
 }
+
+#[test]
+fn sensor_sizes_beyond_8192_px_are_refused_by_every_reader() {
+    let d = tempfile::tempdir().unwrap();
+    let max = Resolution::MAX_SIDE;
+    // Events only, one at x = 60000: no sensor size to infer (it allocated 225 MB).
+    let rpg = d.path().join("far");
+    std::fs::create_dir_all(&rpg).unwrap();
+    write(&rpg, "events.txt", "0.1 60000 2 1\n");
+    let e = Recording::open(&rpg).unwrap_err();
+    assert!(
+        e.to_string().contains("60000") && e.to_string().contains("8192"),
+        "{e}"
+    );
+    // An image 70000 px wide gives no sensor size (its width was cut to 16 bits).
+    let wide = d.path().join("wide");
+    std::fs::create_dir_all(wide.join("images")).unwrap();
+    image::GrayImage::new(70_000, 1)
+        .save(wide.join("images/0.png"))
+        .unwrap();
+    write(&wide, "images.txt", "0.0 images/0.png\n");
+    write(&wide, "events.txt", "0.1 1 0 1\n");
+    let e = Recording::open(&wide).unwrap_err();
+    assert!(e.to_string().contains("70000 x 1"), "{e}");
+    // AEDAT 4 and npz headers that declare a 40000 x 40000 sensor.
+    let big = Resolution::new(40_000, 40_000);
+    let ev: EventBuffer = [Event {
+        t: 0,
+        x: 1,
+        y: 1,
+        polarity: Polarity::On,
+    }]
+    .into_iter()
+    .collect();
+    let a = d.path().join("big.aedat4");
+    write_aedat(&a, big, Compression::None, &ev, &[], &[]).unwrap();
+    let e = AedatReader::open(&a).unwrap_err();
+    assert!(e.to_string().contains("40000 x 40000"), "{e}");
+    let z = d.path().join("big.npz");
+    dvs_events::npz_rec::write_npz_recording(&z, big, &ev, &[], &[]).unwrap();
+    let e = dvs_events::npz_rec::read_npz_recording(&z).unwrap_err();
+    assert!(e.to_string().contains(&format!("1..={max}")), "{e}");
+    // The largest accepted side reads back.
+    assert_eq!(
+        Resolution::checked(max.into(), 1),
+        Some(Resolution::new(max, 1))
+    );
+    assert_eq!(Resolution::checked(0, 5), None);
+}

@@ -152,10 +152,15 @@ fn parse_streams(path: &Path, xml: &str) -> Result<Vec<StreamInfo>> {
             .find(|c| c.has_tag_name("node") && c.attribute("name") == Some("info"));
         let dim = |k: &str| {
             info.and_then(|i| xml_attr(i, k))
-                .and_then(|s| s.trim().parse::<u16>().ok())
+                .and_then(|s| s.trim().parse::<u64>().ok())
         };
         let resolution = match (dim("sizeX"), dim("sizeY")) {
-            (Some(w), Some(h)) => Some(Resolution::new(w, h)),
+            (Some(w), Some(h)) => Some(Resolution::checked(w, h).ok_or_else(|| {
+                bad(format!(
+                    "stream {id} declares a {w} x {h} sensor: sides must lie in 1..={}",
+                    Resolution::MAX_SIDE
+                ))
+            })?),
             _ => None,
         };
         streams.push(StreamInfo {
