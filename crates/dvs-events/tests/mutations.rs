@@ -121,7 +121,7 @@ fn thousands_of_corrupt_recordings_give_errors_never_panics() {
     let d = tempfile::tempdir().unwrap();
     // A panic inside a reader is caught and counted; keep its message off the output.
     std::panic::set_hook(Box::new(|_| {}));
-    let mut report = Vec::new();
+    let (mut report, mut failed) = (Vec::new(), Vec::new());
     for (name, path) in valid_inputs(d.path()) {
         let good = std::fs::read(&path).unwrap();
         let ext = path.extension().unwrap().to_string_lossy().to_string();
@@ -150,7 +150,9 @@ fn thousands_of_corrupt_recordings_give_errors_never_panics() {
             panics.len(),
             slowest.as_secs_f64() * 1e3
         ));
-        assert!(panics.is_empty(), "{name}: mutants {panics:?} panicked");
+        if !panics.is_empty() {
+            failed.push(format!("{name}: mutants {panics:?} panicked"));
+        }
     }
     let _ = std::panic::take_hook();
     let peak = std::fs::read_to_string("/proc/self/status")
@@ -162,4 +164,5 @@ fn thousands_of_corrupt_recordings_give_errors_never_panics() {
         })
         .unwrap_or_default();
     println!("{}\npeak memory {peak}", report.join("\n"));
+    assert!(failed.is_empty(), "{}", failed.join("\n"));
 }
