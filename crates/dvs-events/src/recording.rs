@@ -3,7 +3,7 @@
 
 use crate::aedat::{AedatReader, Packet};
 use crate::buffer::{EventBuffer, EventSource, TimeOrder};
-use crate::error::{Error, Result};
+use crate::error::{Error, Location, Result};
 use crate::gt_npz::{GtOptions, read_gt_npz};
 use crate::rpg::RpgReader;
 use crate::types::{FlowField, Frame, ImuSample, Resolution};
@@ -286,6 +286,7 @@ impl Recording {
         if sort {
             events.sort_by_time();
         }
+        let (frames, imu) = check_frames_and_imu(path, resolution, frames, imu, sort)?;
         // MVSEC's reader rule (GT frame 0 replaced by frame 1) is for MVSEC's files only.
         let gt_opts = if format == Format::Mvsec {
             opts.gt
@@ -308,6 +309,60 @@ impl Recording {
             flow,
         })
     }
+}
+
+/// The checks every format's frames and IMU samples pass alike, so that what one reader
+/// accepts another's writer can write and read back: frames of the sensor's size, frame
+/// and IMU times in order (sorted instead under `TimeOrder::Sort`) and within
+/// [`crate::MAX_TIME_US`], finite IMU values.
+fn check_frames_and_imu(
+    path: &Path,
+    res: Resolution,
+    mut frames: Vec<Frame>,
+    mut imu: Vec<ImuSample>,
+    sort: bool,
+) -> Result<(Vec<Frame>, Vec<ImuSample>)> {
+    if let Some((i, f)) = frames
+        .iter()
+        .enumerate()
+        .find(|(_, f)| f.resolution() != res)
+    {
+        let (h, w) = f.image.dim();
+        return Err(Error::Shape {
+            path: path.to_path_buf(),
+            dataset: format!("frame {i}"),
+            expected: format!("{} x {} like the sensor", res.width, res.height),
+            got: vec![h, w],
+        });
+    }
+    if let Some(i) = imu
+        .iter()
+        .position(|s| !s.accel.iter().chain(&s.gyro).all(|v| v.is_finite()))
+    {
+        return Err(Error::NonFinite {
+            path: path.to_path_buf(),
+            at: Location::Row(i as u64),
+            what: "IMU value",
+        });
+    }
+    if sort {
+        frames.sort_by_key(|f| f.t);
+        imu.sort_by_key(|s| s.t);
+    }
+    let ft: Vec<i64> = frames.iter().map(|f| f.t).collect();
+    let it: Vec<i64> = imu.iter().map(|s| s.t).collect();
+    for (times, what) in [(&ft, "frame time"), (&it, "IMU time")] {
+        crate::buffer::check_times(path, times, |i| Location::Row(i as u64), what)?;
+        if let Some(i) = times.windows(2).position(|w| w[1] < w[0]) {
+            return Err(Error::Unordered {
+                path: path.to_path_buf(),
+                at: Location::Row(i as u64 + 1),
+                prev: times[i],
+                t: times[i + 1],
+            });
+        }
+    }
+    Ok((frames, imu))
 }
 
 /// A summary of a recording, computed in one streaming pass over its events.

@@ -731,3 +731,44 @@ fn sensor_sizes_beyond_8192_px_are_refused_by_every_reader() {
     );
     assert_eq!(Resolution::checked(0, 5), None);
 }
+
+#[test]
+fn aedat_and_npz_frames_and_imu_are_checked_as_the_rpg_reader_checks_them() {
+    let d = tempfile::tempdir().unwrap();
+    let ev: EventBuffer = (0..100)
+        .map(|i| Event {
+            t: i * 10,
+            x: 1,
+            y: 1,
+            polarity: Polarity::On,
+        })
+        .collect();
+    let mut nan_imu = imu(3, 0);
+    nan_imu[1].gyro[2] = f32::NAN;
+    let mut late_first = frames(3, 0);
+    late_first.swap(0, 2);
+    let mut small = frames(2, 0);
+    small[1].image = Array2::zeros((RES.height as usize - 1, RES.width as usize));
+    let cases: [(&str, Vec<Frame>, Vec<ImuSample>); 3] = [
+        ("IMU value is not a finite", frames(2, 0), nan_imu),
+        ("earlier than the previous", late_first, imu(3, 0)),
+        ("like the sensor", small, imu(3, 0)),
+    ];
+    for (want, fr, im) in cases {
+        let a = d.path().join("case.aedat4");
+        write_aedat(&a, RES, Compression::None, &ev, &fr, &im).unwrap();
+        let e = Recording::open(&a).unwrap_err().to_string();
+        assert!(
+            e.contains(want) && e.contains("case.aedat4"),
+            "aedat, {want}: {e}"
+        );
+        let z = d.path().join("case.npz");
+        if dvs_events::npz_rec::write_npz_recording(&z, RES, &ev, &fr, &im).is_ok() {
+            let e = Recording::open(&z).unwrap_err().to_string();
+            assert!(
+                e.contains(want) && e.contains("case.npz"),
+                "npz, {want}: {e}"
+            );
+        }
+    }
+}
