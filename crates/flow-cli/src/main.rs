@@ -394,12 +394,61 @@ fn refuse_input_as_output(input: &Path, output: &Path) -> Result<()> {
     Ok(())
 }
 
+/// Where the ground truth goes beside an output of format `to` at `out`, so that the
+/// readers find it again (`dvs_events::ground_truth_path`); `None` where no name works.
+fn gt_beside(to: OutFormat, out: &Path) -> Option<PathBuf> {
+    match to {
+        OutFormat::Rpg => Some(out.join("flow_gt.npz")),
+        OutFormat::Aedat4 | OutFormat::Npz => Some(out.with_file_name("flow_gt.npz")),
+        // MVSEC's reader replaces GT frame 0 by frame 1 (its files' rule), so a ground
+        // truth written beside an MVSEC output would not read back as it was.
+        OutFormat::Mvsec => None,
+    }
+}
+
+/// Writes `rec` as `to` at `out`, its ground truth beside it (refused, before anything is
+/// written, where a file of that name exists and `overwrite` does not replace), and says
+/// what the target format cannot hold.
 fn write(
     rec: &Recording,
     to: OutFormat,
     out: &Path,
     overwrite: dvs_events::Overwrite,
 ) -> Result<()> {
+    let gt = if rec.flow.is_empty() {
+        None
+    } else {
+        match gt_beside(to, out) {
+            Some(p) => {
+                // Inside an RPG folder the folder's own policy decides.
+                if !matches!(to, OutFormat::Rpg)
+                    && p.exists()
+                    && overwrite == dvs_events::Overwrite::Refuse
+                {
+                    bail!(
+                        "{} exists: the ground truth of {} goes there; --force replaces it",
+                        p.display(),
+                        rec.path.display()
+                    );
+                }
+                Some(p)
+            }
+            None => {
+                eprintln!(
+                    "note: the ground truth ({} flow fields) is not written: MVSEC's reader \
+                     applies its own rule to GT beside an MVSEC file (frame 0 replaced by frame 1)",
+                    rec.flow.len()
+                );
+                None
+            }
+        }
+    };
+    let exposed = rec.frames.iter().filter(|f| f.exposure.is_some()).count();
+    if exposed > 0 && matches!(to, OutFormat::Rpg | OutFormat::Npz | OutFormat::Mvsec) {
+        eprintln!(
+            "note: the exposure times of {exposed} frames are dropped: this layout has no field for them (AEDAT 4 keeps them)"
+        );
+    }
     match to {
         OutFormat::Rpg => rpg::write_rpg(out, &rec.events, &rec.frames, &rec.imu, overwrite)?,
         OutFormat::Npz => dvs_events::npz_rec::write_npz_recording(
@@ -429,8 +478,8 @@ fn write(
         #[cfg(not(feature = "hdf5"))]
         OutFormat::Mvsec => bail!("MVSEC output needs spikeflow built with `--features hdf5`"),
     }
-    if !rec.flow.is_empty() && matches!(to, OutFormat::Rpg) {
-        dvs_events::gt_npz::write_gt_npz(&out.join("flow_gt.npz"), &rec.flow)?;
+    if let Some(p) = gt {
+        dvs_events::gt_npz::write_gt_npz(&p, &rec.flow)?;
     }
     Ok(())
 }

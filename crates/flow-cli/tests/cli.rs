@@ -509,3 +509,58 @@ fn a_3d_preset_simulates_and_info_reports_its_ground_truth() {
         dvs_sim::Scene3d::from_toml(&scene).unwrap()
     );
 }
+
+#[test]
+fn convert_carries_the_ground_truth_beside_a_file_output_and_keeps_a_users_own() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("shapes");
+    bin()
+        .args(["simulate", "--preset", "shapes", "--duration", "0.2"])
+        .args(["--width", "40", "--height", "30", "--out"])
+        .arg(&rec)
+        .output()
+        .map(succeeded)
+        .unwrap();
+    let src = dvs_events::Recording::open(&rec).unwrap();
+    assert!(!src.flow.is_empty());
+    let outdir = dir.path().join("out");
+    std::fs::create_dir_all(&outdir).unwrap();
+    let convert = |to: &str, name: &str, force: bool| {
+        let mut c = bin();
+        c.arg("convert")
+            .arg(&rec)
+            .args(["--to", to])
+            .arg(outdir.join(name));
+        if force {
+            c.arg("--force");
+        }
+        c.output().unwrap()
+    };
+    // AEDAT 4: flow_gt.npz beside it, read back with the recording.
+    assert!(convert("aedat4", "rec.aedat4", false).status.success());
+    let a = dvs_events::Recording::open(&outdir.join("rec.aedat4")).unwrap();
+    assert!(same_flow(&a.flow, &src.flow));
+    // A second file output in that folder would overwrite that flow_gt.npz: refused
+    // without --force, before anything is written, and the file is left as it was.
+    let gt = outdir.join("flow_gt.npz");
+    std::fs::write(&gt, b"a user's file").unwrap();
+    let out = convert("npz", "rec.npz", false);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("flow_gt.npz exists"));
+    assert_eq!(std::fs::read(&gt).unwrap(), b"a user's file");
+    assert!(!outdir.join("rec.npz").exists());
+    assert!(convert("npz", "rec.npz", true).status.success());
+    let z = dvs_events::Recording::open(&outdir.join("rec.npz")).unwrap();
+    assert!(same_flow(&z.flow, &src.flow));
+}
+
+/// Flow fields equal bit for bit (NaN where the GT is undefined compares equal to NaN).
+fn same_flow(a: &[dvs_events::FlowField], b: &[dvs_events::FlowField]) -> bool {
+    let bits = |f: &dvs_events::FlowField| -> Vec<u32> {
+        f.u.iter().chain(f.v.iter()).map(|x| x.to_bits()).collect()
+    };
+    a.len() == b.len()
+        && a.iter()
+            .zip(b)
+            .all(|(x, y)| x.t0 == y.t0 && x.t1 == y.t1 && bits(x) == bits(y))
+}
