@@ -772,3 +772,39 @@ fn aedat_and_npz_frames_and_imu_are_checked_as_the_rpg_reader_checks_them() {
         }
     }
 }
+
+#[test]
+fn aedat_event_counts_cut_below_the_packet_are_errors_not_dropped_events() {
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("ok.aedat4");
+    let ev: EventBuffer = (0..3000)
+        .map(|i| Event {
+            t: i,
+            x: (i % 40) as u16,
+            y: 0,
+            polarity: Polarity::On,
+        })
+        .collect();
+    write_aedat(&p, RES, Compression::None, &ev, &[], &[]).unwrap();
+    let good = std::fs::read(&p).unwrap();
+    assert_eq!(Recording::open(&p).unwrap().events.len(), 3000);
+    // The vector length word sits just before the first event (t = 0, x = 0): find it
+    // by its value, the packet's event count.
+    let first = 18 + u32::from_le_bytes([good[14], good[15], good[16], good[17]]) as usize;
+    let size = u32::from_le_bytes(good[first + 4..first + 8].try_into().unwrap()) as usize;
+    let payload = &good[first + 8..first + 8 + size];
+    let n = (size - 32) / 16;
+    let at = payload
+        .windows(4)
+        .position(|w| u32::from_le_bytes(w.try_into().unwrap()) as usize == n)
+        .unwrap();
+    for cut in [1557u32, 0] {
+        let mut b = good.clone();
+        b[first + 8 + at..first + 12 + at].copy_from_slice(&cut.to_le_bytes());
+        let e = aedat_err(d.path(), &b);
+        assert!(
+            e.to_string().contains(&format!("declares {cut} events")),
+            "{cut}: {e}"
+        );
+    }
+}

@@ -92,6 +92,10 @@ fn has_identifier(buf: &[u8], ident: &str) -> bool {
 /// of a few thousand); a 525 KB zstd bomb expanded past 8 GB before this bound.
 const MAX_PACKET_BYTES: u64 = 64 << 20;
 
+/// The most bytes an event packet may hold beyond its events: dv's files and ours hold
+/// 32 (size prefix, root offset, identifier, table, vector length).
+const MAX_PACKET_SLACK: usize = 256;
+
 /// The deepest header XML accepted: dv's headers nest about 5 deep, and the XML parser
 /// recurses, so a header nested 100,000 deep overflowed the stack.
 const MAX_XML_DEPTH: usize = 256;
@@ -431,6 +435,15 @@ impl AedatReader {
                 .map_err(|e| bad(e.to_string()))?;
             let bytes = p.element_bytes();
             let n = bytes.len() / 16;
+            // dv's packets and ours hold 32 bytes besides the events; many more means the
+            // element count was cut (an edited count silently dropped events).
+            if buf.len() > 16 * n + MAX_PACKET_SLACK {
+                return Err(bad(format!(
+                    "packet of {} bytes declares {n} events ({} bytes)",
+                    buf.len(),
+                    16 * n
+                )));
+            }
             let mut out = EventBuffer::with_capacity(n);
             let res = self.resolution;
             let mut prev = self.prev_t.unwrap_or(i64::MIN);
