@@ -808,3 +808,23 @@ fn aedat_event_counts_cut_below_the_packet_are_errors_not_dropped_events() {
         );
     }
 }
+
+#[test]
+fn info_durations_are_never_negative_at_the_ends_of_the_time_range() {
+    // Two events at -1e12 s and +1e12 s, within the 2^60 us range: their span does not
+    // overflow (events near -2^63 and +2^63 us printed a negative duration).
+    let d = tempfile::tempdir().unwrap();
+    write(
+        d.path(),
+        "events.txt",
+        "-1000000000000 1 1 1\n1000000000000 2 1 0\n",
+    );
+    let info = dvs_events::inspect(d.path()).unwrap();
+    assert_eq!(info.duration_s(), 2e12);
+    write(
+        d.path(),
+        "events.txt",
+        "-9223372036854 1 1 1\n9223372036854 2 1 0\n",
+    );
+    assert!(dvs_events::inspect(d.path()).is_err());
+}
