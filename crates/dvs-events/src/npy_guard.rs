@@ -1,11 +1,17 @@
 //! Checks of the `.npy` headers inside an npz file before `ndarray-npy` reads them: a
 //! shape whose axes multiply past `isize` makes it panic (an unwrap on ndarray's
 //! `ShapeError`), and one claiming 10^12 rows makes it allocate them. Each array's shape
-//! must multiply without overflow to at most the bytes its zip entry says it holds.
+//! must multiply without overflow to at most the bytes its zip entry says it holds, and
+//! the entries together may expand to at most 50 times the file (or 512 MiB).
 
 use crate::error::{Error, Location, Result};
 use std::io::Read;
 use std::path::Path;
+
+/// An npz may expand to at most this many times its size, or [`MIN_EXPANDED`].
+const MAX_EXPANSION: u64 = 50;
+/// The expansion any npz may reach, whatever its size: 512 MiB.
+const MIN_EXPANDED: u64 = 512 << 20;
 
 /// The longest `.npy` header read (NumPy writes about 128 bytes).
 const MAX_HEADER: usize = 1 << 16;
@@ -31,8 +37,26 @@ fn shape_of(dict: &str) -> Option<Vec<u64>> {
 /// Verifies every `.npy` entry of the npz at `path` (see the module docs).
 pub(crate) fn check_npz_shapes(path: &Path) -> Result<()> {
     let f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let file_len = f.metadata().map_err(|e| Error::io(path, e))?.len();
     let mut zip = zip::ZipArchive::new(f)
         .map_err(|e| Error::corrupt(path, Location::Byte(0), format!("npz: {e}")))?;
+    // A zip bomb: entries that expand far beyond the file. Recordings compress a few
+    // times at most; the bound leaves room for ground truth that is mostly zeros.
+    let total: u64 = (0..zip.len())
+        .filter_map(|i| zip.by_index_raw(i).ok().map(|e| e.size()))
+        .fold(0u64, u64::saturating_add);
+    let bound = MAX_EXPANSION.saturating_mul(file_len).max(MIN_EXPANDED);
+    if total > bound {
+        return Err(Error::corrupt(
+            path,
+            Location::Byte(0),
+            format!(
+                "npz of {file_len} bytes expands to {total} bytes, more than {bound} \
+                 (max({MAX_EXPANSION} x its size, {} MiB)): a zip bomb, or not a recording",
+                MIN_EXPANDED >> 20
+            ),
+        ));
+    }
     for i in 0..zip.len() {
         let mut entry = zip
             .by_index(i)

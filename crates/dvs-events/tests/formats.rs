@@ -828,3 +828,25 @@ fn info_durations_are_never_negative_at_the_ends_of_the_time_range() {
     );
     assert!(dvs_events::inspect(d.path()).is_err());
 }
+
+#[test]
+fn an_npz_that_expands_far_beyond_its_size_is_refused_before_it_is_read() {
+    use std::io::Write;
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("bomb.npz");
+    let n: u64 = 80 << 20; // 640 MiB of i64 zeros, a few hundred KB deflated
+    let mut z = zip::ZipWriter::new(std::fs::File::create(&p).unwrap());
+    let opts = zip::write::SimpleFileOptions::default().large_file(true);
+    z.start_file("t.npy", opts).unwrap();
+    let dict = format!("{{'descr': '<i8', 'fortran_order': False, 'shape': ({n},), }}\n");
+    z.write_all(b"\x93NUMPY\x01\x00").unwrap();
+    z.write_all(&(dict.len() as u16).to_le_bytes()).unwrap();
+    z.write_all(dict.as_bytes()).unwrap();
+    std::io::copy(&mut std::io::Read::take(std::io::repeat(0), 8 * n), &mut z).unwrap();
+    z.finish().unwrap();
+    assert!(std::fs::metadata(&p).unwrap().len() < 4 << 20);
+    let e = dvs_events::npz_rec::read_npz_recording(&p).unwrap_err();
+    assert!(e.to_string().contains("zip bomb"), "{e}");
+    let e = read_gt_npz(&p, GtOptions::default()).unwrap_err();
+    assert!(e.to_string().contains("zip bomb"), "{e}");
+}
