@@ -83,6 +83,13 @@ enum Cmd {
         /// An RPG directory, an AEDAT 4 file or an MVSEC `_data.hdf5` file.
         path: PathBuf,
     },
+    /// List the temporary files a killed or failed run left in DIR (`.<name>.tmp-<pid>-<n>`
+    /// whose process is gone); `--remove` deletes them.
+    Temps {
+        dir: PathBuf,
+        #[arg(long)]
+        remove: bool,
+    },
     /// Convert a recording to another format.
     Convert {
         input: PathBuf,
@@ -165,6 +172,25 @@ fn main() -> Result<()> {
             println!("{}", path.display());
             println!("{info}");
             print_truth(&path, info.ground_truth.as_deref())?;
+        }
+        Cmd::Temps { dir, remove } => {
+            let stale = dvs_events::stale_temps(&dir)?;
+            for p in &stale {
+                let bytes = std::fs::metadata(p).map_or(0, |m| m.len());
+                if remove {
+                    std::fs::remove_file(p)
+                        .or_else(|_| std::fs::remove_dir_all(p))
+                        .with_context(|| format!("removing {}", p.display()))?;
+                }
+                println!(
+                    "{}{} ({bytes} bytes)",
+                    if remove { "removed " } else { "" },
+                    p.display()
+                );
+            }
+            if stale.is_empty() {
+                println!("no stale temporary files in {}", dir.display());
+            }
         }
         Cmd::Convert {
             input,

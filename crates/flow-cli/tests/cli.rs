@@ -564,3 +564,35 @@ fn same_flow(a: &[dvs_events::FlowField], b: &[dvs_events::FlowField]) -> bool {
             .zip(b)
             .all(|(x, y)| x.t0 == y.t0 && x.t1 == y.t1 && bits(x) == bits(y))
 }
+
+#[test]
+fn temps_lists_and_removes_what_a_killed_run_left_and_nothing_else() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // A temporary sibling of a process that no longer runs (pid 4194305 is above Linux's
+    // pid_max), one of this test's own process, and a user's file.
+    std::fs::write(d.join(".events.txt.tmp-4194305-0"), b"half written").unwrap();
+    let own = d.join(format!(".report.md.tmp-{}-3", std::process::id()));
+    std::fs::write(&own, b"being written").unwrap();
+    std::fs::write(d.join("notes.txt"), b"mine").unwrap();
+    let out = bin().arg("temps").arg(d).output().map(succeeded).unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains(".events.txt.tmp-4194305-0 (12 bytes)"),
+        "{text}"
+    );
+    assert!(
+        !text.contains("report.md") && !text.contains("notes.txt"),
+        "{text}"
+    );
+    assert!(d.join(".events.txt.tmp-4194305-0").exists());
+    bin()
+        .arg("temps")
+        .arg(d)
+        .arg("--remove")
+        .output()
+        .map(succeeded)
+        .unwrap();
+    assert!(!d.join(".events.txt.tmp-4194305-0").exists());
+    assert!(own.exists() && d.join("notes.txt").exists());
+}
