@@ -514,11 +514,11 @@ fn timestamps_beyond_2_to_the_60_us_are_errors_naming_the_place() {
     assert!(e.to_string().contains("far.npz"), "{e}");
 }
 
-#[test]
-fn aedat_buffers_too_short_for_a_flatbuffer_are_errors_not_panics() {
-    let d = tempfile::tempdir().unwrap();
-    let p = d.path().join("ok.aedat4");
-    let ev: EventBuffer = (0..50)
+/// `n` ON events along row 0 (one per microsecond) written as AEDAT 4 at `dir/ok.aedat4`
+/// with `frames`: the file's bytes and the byte offset of its first packet.
+fn aedat_with_row_events(dir: &Path, n: i64, c: Compression, frames: &[Frame]) -> (Vec<u8>, usize) {
+    let p = dir.join("ok.aedat4");
+    let ev: EventBuffer = (0..n)
         .map(|i| Event {
             t: i,
             x: (i % 40) as u16,
@@ -526,10 +526,16 @@ fn aedat_buffers_too_short_for_a_flatbuffer_are_errors_not_panics() {
             polarity: Polarity::On,
         })
         .collect();
-    write_aedat(&p, RES, Compression::None, &ev, &frames(1, 10), &[]).unwrap();
+    write_aedat(&p, RES, c, &ev, frames, &[]).unwrap();
     let good = std::fs::read(&p).unwrap();
-    let hdr_len = u32::from_le_bytes([good[14], good[15], good[16], good[17]]) as usize;
-    let first = 18 + hdr_len;
+    let first = 18 + u32::from_le_bytes([good[14], good[15], good[16], good[17]]) as usize;
+    (good, first)
+}
+
+#[test]
+fn aedat_buffers_too_short_for_a_flatbuffer_are_errors_not_panics() {
+    let d = tempfile::tempdir().unwrap();
+    let (good, first) = aedat_with_row_events(d.path(), 50, Compression::None, &frames(1, 10));
     for k in 0..12u32 {
         for fill in [0u8, 0xFF, 0x04] {
             // A header of k bytes.
@@ -616,19 +622,7 @@ fn npz_shapes_that_overflow_or_outgrow_their_entry_are_errors_not_panics() {
 fn aedat_packet_sizes_are_bounded_by_the_file_and_by_decompression() {
     let d = tempfile::tempdir().unwrap();
     for compression in [Compression::Zstd, Compression::Lz4] {
-        let p = d.path().join("ok.aedat4");
-        let ev: EventBuffer = (0..50)
-            .map(|i| Event {
-                t: i,
-                x: 1,
-                y: 0,
-                polarity: Polarity::On,
-            })
-            .collect();
-        write_aedat(&p, RES, compression, &ev, &[], &[]).unwrap();
-        let good = std::fs::read(&p).unwrap();
-        let hdr_len = u32::from_le_bytes([good[14], good[15], good[16], good[17]]) as usize;
-        let first = 18 + hdr_len;
+        let (good, first) = aedat_with_row_events(d.path(), 50, compression, &[]);
         let packet = |payload: &[u8], size: u32| {
             let mut b = good[..first].to_vec();
             b.extend_from_slice(&0i32.to_le_bytes());
@@ -659,18 +653,7 @@ fn aedat_packet_sizes_are_bounded_by_the_file_and_by_decompression() {
 #[test]
 fn aedat_packets_of_undeclared_streams_are_errors_not_dropped_events() {
     let d = tempfile::tempdir().unwrap();
-    let p = d.path().join("ok.aedat4");
-    let ev: EventBuffer = (0..3000)
-        .map(|i| Event {
-            t: i,
-            x: (i % 40) as u16,
-            y: 0,
-            polarity: Polarity::On,
-        })
-        .collect();
-    write_aedat(&p, RES, Compression::None, &ev, &[], &[]).unwrap();
-    let good = std::fs::read(&p).unwrap();
-    let first = 18 + u32::from_le_bytes([good[14], good[15], good[16], good[17]]) as usize;
+    let (good, first) = aedat_with_row_events(d.path(), 3000, Compression::None, &[]);
     for id in [7i32, -1, 0x100] {
         let mut b = good.clone();
         b[first..first + 4].copy_from_slice(&id.to_le_bytes());
@@ -776,21 +759,16 @@ fn aedat_and_npz_frames_and_imu_are_checked_as_the_rpg_reader_checks_them() {
 #[test]
 fn aedat_event_counts_cut_below_the_packet_are_errors_not_dropped_events() {
     let d = tempfile::tempdir().unwrap();
-    let p = d.path().join("ok.aedat4");
-    let ev: EventBuffer = (0..3000)
-        .map(|i| Event {
-            t: i,
-            x: (i % 40) as u16,
-            y: 0,
-            polarity: Polarity::On,
-        })
-        .collect();
-    write_aedat(&p, RES, Compression::None, &ev, &[], &[]).unwrap();
-    let good = std::fs::read(&p).unwrap();
-    assert_eq!(Recording::open(&p).unwrap().events.len(), 3000);
+    let (good, first) = aedat_with_row_events(d.path(), 3000, Compression::None, &[]);
+    assert_eq!(
+        Recording::open(&d.path().join("ok.aedat4"))
+            .unwrap()
+            .events
+            .len(),
+        3000
+    );
     // The vector length word sits just before the first event (t = 0, x = 0): find it
     // by its value, the packet's event count.
-    let first = 18 + u32::from_le_bytes([good[14], good[15], good[16], good[17]]) as usize;
     let size = u32::from_le_bytes(good[first + 4..first + 8].try_into().unwrap()) as usize;
     let payload = &good[first + 8..first + 8 + size];
     let n = (size - 32) / 16;
