@@ -24,10 +24,10 @@ pub const SYNTHETIC_TESTS: [&str; 4] = [
     "sim3d-street_driving1",
 ];
 
-/// The Table 1 sequences: (train, tests). MVSEC's when all five are fetched and this
-/// build reads HDF5, else the simulator's stand-ins ([`SYNTHETIC_TESTS`]; training then
-/// follows the configuration's own list).
-pub fn sequences(m: &Manifest, dir: &Path) -> (bool, String, Vec<String>) {
+/// The Table 1 sequences: MVSEC's training sequence and tests when all five are fetched
+/// and this build reads HDF5, else no training sequence (training follows the
+/// configuration's own list) and the simulator's stand-ins, [`SYNTHETIC_TESTS`].
+pub fn sequences(m: &Manifest, dir: &Path) -> (Option<String>, Vec<String>) {
     let mvsec = [
         "outdoor_day2",
         "indoor_flying1",
@@ -40,13 +40,13 @@ pub fn sequences(m: &Manifest, dir: &Path) -> (bool, String, Vec<String>) {
             m.get(n)
                 .is_ok_and(|d| d.files.iter().all(|f| dir.join(&f.name).exists()))
         });
-    if present {
-        let names: Vec<String> = mvsec.iter().map(|s| s.to_string()).collect();
-        (true, names[0].clone(), names[1..].to_vec())
+    let tests = if present {
+        &mvsec[1..]
     } else {
-        let tests = SYNTHETIC_TESTS.iter().map(|s| s.to_string()).collect();
-        (false, "sim3d-street_driving-train1".into(), tests)
-    }
+        &SYNTHETIC_TESTS[..]
+    };
+    let tests = tests.iter().map(|s| s.to_string()).collect();
+    (present.then(|| mvsec[0].to_string()), tests)
 }
 
 pub fn commit(root: &Path) -> String {
@@ -361,10 +361,11 @@ pub fn reproduce_table1(
     let start = Instant::now();
     let m = Manifest::repository()?;
     let dir = m.data_dir(None);
-    let (real, train_name, tests) = sequences(&m, &dir);
+    let (mvsec_train, tests) = sequences(&m, &dir);
+    let real = mvsec_train.is_some();
     let mut base = paper_config(root)?;
-    if real {
-        base.train = vec![train_name.clone()];
+    if let Some(t) = mvsec_train {
+        base.train = vec![t];
     }
     let train_name = base.train.join(" + ");
     let budget = Budget::new(&base, quick);
@@ -566,11 +567,11 @@ pub fn ablation_network(root: &Path, out: &Path, quick: bool) -> Result<PathBuf>
     let start = Instant::now();
     let m = Manifest::repository()?;
     let dir = m.data_dir(None);
-    let (real, train_name, mut tests) = sequences(&m, &dir);
+    let (mvsec_train, mut tests) = sequences(&m, &dir);
     tests.push("sim-speed-change".into());
     let mut base = paper_config(root)?;
-    if real {
-        base.train = vec![train_name.clone()];
+    if let Some(t) = mvsec_train {
+        base.train = vec![t];
     }
     let train_name = base.train.join(" + ");
     let budget = Budget::new(&base, quick);

@@ -234,31 +234,35 @@ impl<'a> EventSlice<'a> {
     }
 }
 
-/// Checks that `t` does not decrease, starting from `prev` (the last timestamp of the
-/// previous chunk, if any). `first_index` numbers the events in the error.
 /// The largest timestamp magnitude any reader accepts, in µs: 2^60 µs, about 36,500 years,
 /// far beyond any absolute (Unix) time. Within it, the sum or difference of two times and a
 /// step cannot overflow an `i64`, so the slicers' and samples' time arithmetic is exact.
 pub const MAX_TIME_US: i64 = 1 << 60;
 
 /// Verifies every time of `t` lies within [`MAX_TIME_US`]; `what` names them in the error.
-pub(crate) fn check_times(
+pub(crate) fn check_times<'a>(
     path: &Path,
-    t: &[i64],
+    t: impl IntoIterator<Item = &'a i64>,
     at: impl Fn(usize) -> Location,
     what: &'static str,
 ) -> Result<()> {
-    match t.iter().position(|v| v.unsigned_abs() > MAX_TIME_US as u64) {
-        Some(i) => Err(Error::TimeOutOfRange {
+    match t
+        .into_iter()
+        .enumerate()
+        .find(|(_, v)| v.unsigned_abs() > MAX_TIME_US as u64)
+    {
+        Some((i, &t)) => Err(Error::TimeOutOfRange {
             path: path.to_path_buf(),
             at: at(i),
             what,
-            t: t[i],
+            t,
         }),
         None => Ok(()),
     }
 }
 
+/// Checks that `t` does not decrease, starting from `prev` (the last timestamp of the
+/// previous chunk, if any). `first_index` numbers the events in the error.
 pub(crate) fn check_order(
     path: &Path,
     t: &[i64],

@@ -124,12 +124,14 @@ pub fn read_npz_recording_with(path: &Path, check_order_: bool) -> Result<NpzRec
         .then(|| Resolution::checked(r[0].into(), r[1].into()))
         .flatten()
     else {
-        return Err(Error::Shape {
-            path: path.to_path_buf(),
-            dataset: "resolution".into(),
-            expected: format!("[width, height], both in 1..={}", Resolution::MAX_SIDE),
-            got: r.to_vec().into_iter().map(usize::from).collect(),
-        });
+        return Err(bad(
+            path,
+            format!(
+                "resolution {}: expected [width, height], both in 1..={}",
+                r,
+                Resolution::MAX_SIDE
+            ),
+        ));
     };
     let t: Array1<i64> = get!("t", Array1<i64>);
     let x: Array1<u16> = get!("x", Array1<u16>);
@@ -171,12 +173,7 @@ pub fn read_npz_recording_with(path: &Path, check_order_: bool) -> Result<NpzRec
     events.check_bounds(path, res)?;
     let fr: Array3<u8> = get!("frames", Array3<u8>);
     let fts: Array1<i64> = get!("frame_ts", Array1<i64>);
-    check_times(
-        path,
-        fts.as_slice().unwrap_or(&fts.to_vec()),
-        |i| Location::Row(i as u64),
-        "frame_ts",
-    )?;
+    check_times(path, &fts, |i| Location::Row(i as u64), "frame_ts")?;
     if fr.dim().0 != fts.len()
         || (fr.dim().0 > 0 && (fr.dim().1, fr.dim().2) != (res.height as usize, res.width as usize))
     {
@@ -203,7 +200,7 @@ pub fn read_npz_recording_with(path: &Path, check_order_: bool) -> Result<NpzRec
         .collect();
     let im: Array2<f32> = get!("imu", Array2<f32>);
     let its: Array1<i64> = get!("imu_ts", Array1<i64>);
-    check_times(path, &its.to_vec(), |i| Location::Row(i as u64), "imu_ts")?;
+    check_times(path, &its, |i| Location::Row(i as u64), "imu_ts")?;
     if im.dim() != (its.len(), 6) {
         return Err(Error::Shape {
             path: path.to_path_buf(),

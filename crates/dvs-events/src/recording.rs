@@ -313,8 +313,8 @@ impl Recording {
 
 /// The checks every format's frames and IMU samples pass alike, so that what one reader
 /// accepts another's writer can write and read back: frames of the sensor's size, frame
-/// and IMU times in order (sorted instead under `TimeOrder::Sort`) and within
-/// [`crate::MAX_TIME_US`], finite IMU values.
+/// and IMU times in order (sorted instead under `TimeOrder::Sort`), finite IMU values.
+/// (Each reader bounds its own times by [`crate::MAX_TIME_US`], naming the place.)
 fn check_frames_and_imu(
     path: &Path,
     res: Resolution,
@@ -351,8 +351,7 @@ fn check_frames_and_imu(
     }
     let ft: Vec<i64> = frames.iter().map(|f| f.t).collect();
     let it: Vec<i64> = imu.iter().map(|s| s.t).collect();
-    for (times, what) in [(&ft, "frame time"), (&it, "IMU time")] {
-        crate::buffer::check_times(path, times, |i| Location::Row(i as u64), what)?;
+    for times in [&ft, &it] {
         if let Some(i) = times.windows(2).position(|w| w[1] < w[0]) {
             return Err(Error::Unordered {
                 path: path.to_path_buf(),

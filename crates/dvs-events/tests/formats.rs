@@ -732,12 +732,13 @@ fn aedat_and_npz_frames_and_imu_are_checked_as_the_rpg_reader_checks_them() {
     late_first.swap(0, 2);
     let mut small = frames(2, 0);
     small[1].image = Array2::zeros((RES.height as usize - 1, RES.width as usize));
-    let cases: [(&str, Vec<Frame>, Vec<ImuSample>); 3] = [
-        ("IMU value is not a finite", frames(2, 0), nan_imu),
-        ("earlier than the previous", late_first, imu(3, 0)),
-        ("like the sensor", small, imu(3, 0)),
+    // The npz writer itself refuses frames of another size than the sensor.
+    let cases: [(&str, Vec<Frame>, Vec<ImuSample>, bool); 3] = [
+        ("IMU value is not a finite", frames(2, 0), nan_imu, true),
+        ("earlier than the previous", late_first, imu(3, 0), true),
+        ("like the sensor", small, imu(3, 0), false),
     ];
-    for (want, fr, im) in cases {
+    for (want, fr, im, npz_writes) in cases {
         let a = d.path().join("case.aedat4");
         write_aedat(&a, RES, Compression::None, &ev, &fr, &im).unwrap();
         let e = Recording::open(&a).unwrap_err().to_string();
@@ -746,7 +747,9 @@ fn aedat_and_npz_frames_and_imu_are_checked_as_the_rpg_reader_checks_them() {
             "aedat, {want}: {e}"
         );
         let z = d.path().join("case.npz");
-        if dvs_events::npz_rec::write_npz_recording(&z, RES, &ev, &fr, &im).is_ok() {
+        let written = dvs_events::npz_rec::write_npz_recording(&z, RES, &ev, &fr, &im).is_ok();
+        assert_eq!(written, npz_writes, "npz writer, {want}");
+        if written {
             let e = Recording::open(&z).unwrap_err().to_string();
             assert!(
                 e.contains(want) && e.contains("case.npz"),

@@ -21,7 +21,7 @@ use std::time::Instant;
 
 /// The demo sequence's length: as long as a test suite's, since the room preset's
 /// first seconds differ from seed to seed (from near-still to fast turns), and 1.5 s
-/// scored the shipped networks anywhere from 0.8 to 1.2 x zero flow.
+/// scored the shipped networks anywhere from 0.46 to 1.17 x zero flow over seeds 1-5.
 const DEMO_SECS: f64 = 5.0;
 
 const WEIGHTS: &[u8] = include_bytes!("../../../weights/default.safetensors");
