@@ -11,6 +11,8 @@
 //!   explicit and stated in reports;
 //! - [`energy`]: the SNN paper's Table 2 (activity, accumulates vs multiply-accumulates by
 //!   eq. 21, energy at 0.9 / 4.6 pJ);
+//! - [`warp`]: flow quality without ground truth, FWL (Stoffregen et al. 2020) and RSAT
+//!   (Hagenaars et al. 2021), from the window's events warped by the flow;
 //! - [`colour`]: flow and error pictures.
 
 pub mod colour;
@@ -19,5 +21,6 @@ mod error;
 pub mod gt;
 pub mod metrics;
 pub mod protocol;
+pub mod warp;
 
 pub use error::{Error, Result};

@@ -237,6 +237,9 @@ pub struct SeqReport {
     /// (those whose masked flow stays inside the frame).
     pub photometric_events: f64,
     pub photometric_events_zero: f64,
+    /// Mean FWL and RSAT of the prediction and of the ground truth (see [`Scores`]).
+    pub warp: Option<(f64, f64)>,
+    pub warp_gt: Option<(f64, f64)>,
     pub layer_activity: Vec<(String, f64)>,
     pub energy: Option<EnergyReport>,
     pub slices: u64,
@@ -258,6 +261,10 @@ pub struct Scores {
     /// same pixels.
     pub photometric_events: f64,
     pub photometric_events_zero: f64,
+    /// Mean FWL and RSAT over the windows ([`flow_eval::warp`]; zero flow scores 1 and 1),
+    /// of the prediction and of the ground truth.
+    pub warp: Option<(f64, f64)>,
+    pub warp_gt: Option<(f64, f64)>,
 }
 
 /// The samples an evaluation of at most `max` samples uses: evenly spread, in order.
@@ -287,6 +294,7 @@ pub fn score(
     bar.set_message(format!("evaluating {}", seq.name));
     let (mut photo, mut photo0, mut np) = (0.0, 0.0, 0usize);
     let (mut photo_ev, mut photo_ev0) = (0.0, 0.0);
+    let (mut warp, mut warp_gt) = (Vec::new(), Vec::new());
     let zeros = Array2::<f32>::zeros((h, w));
     for &k in chosen {
         let s = &seq.samples[k];
@@ -303,17 +311,26 @@ pub fn score(
         photo_ev += pe;
         photo_ev0 += ze;
         np += 1;
+        let plane = |c: usize| {
+            Array2::from_shape_vec((h, w), f[c * h * w..(c + 1) * h * w].to_vec())
+                .map_err(|e| crate::Error::Data(e.to_string()))
+        };
+        let field = FlowField {
+            t0: s.t0,
+            t1: s.t1,
+            u: plane(0)?,
+            v: plane(1)?,
+        };
+        warp.extend(flow_eval::warp::warp_quality(&field, events)?);
         if !seq.gt.is_empty() {
-            let plane = |c: usize| {
-                Array2::from_shape_vec((h, w), f[c * h * w..(c + 1) * h * w].to_vec())
-                    .map_err(|e| crate::Error::Data(e.to_string()))
-            };
-            let field = FlowField {
-                t0: s.t0,
-                t1: s.t1,
-                u: plane(0)?,
-                v: plane(1)?,
-            };
+            if let Ok((u, v)) = flow_eval::gt::gt_for_window(&seq.gt, s.t0, s.t1)? {
+                let truth = FlowField {
+                    u,
+                    v,
+                    ..field.clone()
+                };
+                warp_gt.extend(flow_eval::warp::warp_quality(&truth, events)?);
+            }
             ev.add(&field, events, &seq.gt)?;
             let zf = FlowField {
                 t0: s.t0,
@@ -335,6 +352,8 @@ pub fn score(
         photometric_zero: photo0 / n,
         photometric_events: photo_ev / n,
         photometric_events_zero: photo_ev0 / n,
+        warp: flow_eval::warp::mean_quality(&warp),
+        warp_gt: flow_eval::warp::mean_quality(&warp_gt),
     })
 }
 
@@ -366,6 +385,8 @@ pub fn evaluate(
         photometric_zero: sc.photometric_zero,
         photometric_events: sc.photometric_events,
         photometric_events_zero: sc.photometric_events_zero,
+        warp: sc.warp,
+        warp_gt: sc.warp_gt,
         layer_activity: pred.layer_activity(),
         energy: pred.energy(),
         slices: pred.slices,
@@ -392,10 +413,10 @@ fn pct(v: f64) -> String {
 }
 
 /// Table 1 as Markdown: per sequence, AEE / outliers / 1-px accuracy of the network and
-/// of zero flow, and the photometric errors.
+/// of zero flow, the photometric errors, and FWL / RSAT (the ground truth's beside).
 pub fn table1_markdown(reports: &[SeqReport]) -> String {
     let mut s = String::from(
-        "| sequence | network | slicing | windows | AEE | outliers % | acc 1px % | zero-flow AEE | photometric (pred / zero) | at the event pixels (pred / zero) |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        "| sequence | network | slicing | windows | AEE | outliers % | acc 1px % | zero-flow AEE | photometric (pred / zero) | at the event pixels (pred / zero) | FWL / RSAT (GT's) |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in reports {
         let (aee, out, a1, w) = r
@@ -414,16 +435,26 @@ pub fn table1_markdown(reports: &[SeqReport]) -> String {
             None => format!("{:?}", r.kind),
         };
         s += &format!(
-            "| {} | {network} | {} | {w} | {aee} | {out} | {a1} | {z} | {:.4} / {:.4} | {:.4} / {:.4} |\n",
+            "| {} | {network} | {} | {w} | {aee} | {out} | {a1} | {z} | {:.4} / {:.4} | {:.4} / {:.4} | {} |\n",
             r.name,
             r.slicing,
             r.photometric,
             r.photometric_zero,
             r.photometric_events,
-            r.photometric_events_zero
+            r.photometric_events_zero,
+            warp_cell(r.warp, r.warp_gt),
         );
     }
     s
+}
+
+/// `FWL / RSAT (GT's FWL / RSAT)`, `-` where a window had no events.
+fn warp_cell(pred: Option<(f64, f64)>, gt: Option<(f64, f64)>) -> String {
+    let pair = |q: Option<(f64, f64)>| q.map_or("-".into(), |(f, r)| format!("{f:.3} / {r:.3}"));
+    match gt {
+        Some(_) => format!("{} ({})", pair(pred), pair(gt)),
+        None => pair(pred),
+    }
 }
 
 /// Table 2 as Markdown: spike activity, SNN accumulates, CNN multiply-accumulates per
