@@ -78,6 +78,14 @@ pub struct TrainConfig {
     /// mean is over these). `None`: all of them.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub activity_layers: Option<Vec<String>>,
+    /// How the activity regulariser averages the covered layers' firing rates.
+    #[serde(default)]
+    pub activity_weighting: ActivityWeighting,
+    /// Keep an exponential moving average of the weights with this decay per step
+    /// (Polyak averaging; e.g. 0.995, a horizon of about 200 steps) and validate, select
+    /// and save `best` with the averaged weights. `None`: the raw weights throughout.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weight_average: Option<f32>,
     /// Train on the ground-truth flow instead of the paper's loss (see [`Supervision`]).
     #[serde(default)]
     pub supervision: Supervision,
@@ -101,6 +109,19 @@ pub struct TrainConfig {
     /// checkpoint.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub init: Option<PathBuf>,
+}
+
+/// How the activity regulariser averages the spiking layers' firing rates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum ActivityWeighting {
+    /// The mean of the layers' rates: every layer counts alike, the bottleneck's few
+    /// neurons as much as a full-resolution layer's many.
+    #[default]
+    Layers,
+    /// Spikes over neurons across the layers: the figure `spikeflow energy` reports,
+    /// each layer weighted by its neuron count.
+    Neurons,
 }
 
 /// The validation score that picks the `best` checkpoint (lowest wins).
@@ -151,6 +172,8 @@ impl TrainConfig {
             activity: 0.0,
             activity_from: 0,
             activity_layers: None,
+            activity_weighting: ActivityWeighting::Layers,
+            weight_average: None,
             supervision: Supervision::Off,
             self_supervision: SelfSupervision::Photometric,
             batches_per_epoch: None,
@@ -166,6 +189,7 @@ impl TrainConfig {
             loss: self.loss(),
             activity: self.activity,
             activity_mask: self.activity_mask(),
+            activity_weighting: self.activity_weighting,
             supervision: self.supervision,
             self_supervision: self.self_supervision,
         }
@@ -229,6 +253,9 @@ pub struct Trainer {
     /// Epochs done.
     pub epoch: usize,
     pub log: Vec<EpochLog>,
+    /// The moving average of the weights (with `weight_average`), saved beside the
+    /// checkpoint as `<stem>.average.safetensors`.
+    pub average: Option<stbp_autograd::Params>,
     /// Time per op over the training steps of this process (not saved).
     pub profile: stbp_autograd::Profile,
 }
@@ -275,6 +302,7 @@ pub struct Objective {
     pub activity: f32,
     /// The layers the activity term covers (bit `i`: the `i`-th spiking layer).
     pub activity_mask: u32,
+    pub activity_weighting: ActivityWeighting,
     pub supervision: Supervision,
     pub self_supervision: SelfSupervision,
 }
@@ -286,6 +314,7 @@ impl From<LossConfig> for Objective {
             loss,
             activity: 0.0,
             activity_mask: u32::MAX,
+            activity_weighting: ActivityWeighting::Layers,
             supervision: Supervision::Off,
             self_supervision: SelfSupervision::Photometric,
         }
@@ -310,6 +339,8 @@ pub struct BatchFlows {
     pub sides: Vec<Var>,
     /// Each spiking layer's mean firing rate on each slot (with `rates` asked for).
     pub rates: Vec<Var>,
+    /// The neurons each of `rates` averages over.
+    pub neurons: Vec<f32>,
     /// The gray frames bracketing each sample, `[B, 1, h, w]`.
     pub frames: (Var, Var),
 }
@@ -332,6 +363,7 @@ pub fn batch_flows(
     let mut flows = Vec::with_capacity(slots.len());
     let mut sides: Vec<Vec<Var>> = Vec::new();
     let mut layer_rates = Vec::new();
+    let mut neurons = Vec::new();
     for slot in &slots {
         let input = net.input(&slot.spikes, slot.steps, &slot.lengths, h, w)?;
         let x = tape.leaf(input, false);
@@ -351,6 +383,7 @@ pub fn batch_flows(
                 let n = tape.value(o).len().max(1) as f32;
                 let s = tape.sum(o);
                 layer_rates.push(tape.scale(s, 1.0 / n));
+                neurons.push(n);
             }
         }
         sides.resize(out.side_flows.len(), Vec::new());
@@ -372,6 +405,7 @@ pub fn batch_flows(
         flow,
         sides: composed,
         rates: layer_rates,
+        neurons,
         frames: (a, c),
     }))
 }
@@ -482,15 +516,33 @@ pub fn batch_loss(
         let weighted = tape.scale(side, weight);
         terms.total = tape.add(terms.total, weighted)?;
     }
-    if let Some((&first, rest)) = out.rates.split_first() {
-        let mut sum = first;
-        for &r in rest {
-            sum = tape.add(sum, r)?;
-        }
-        let penalty = tape.scale(sum, objective.activity / out.rates.len() as f32);
+    if let Some(penalty) = activity_penalty(tape, &out, objective)? {
         terms.total = tape.add(terms.total, penalty)?;
     }
     Ok(Some((terms, out.flow)))
+}
+
+/// `activity` times the covered layers' firing rate, averaged as `activity_weighting`
+/// says; `None` without rates.
+fn activity_penalty(
+    tape: &mut Tape,
+    out: &BatchFlows,
+    objective: &Objective,
+) -> Result<Option<Var>> {
+    let total: f32 = out.neurons.iter().sum();
+    let weight = |n: f32| match objective.activity_weighting {
+        ActivityWeighting::Layers => 1.0 / out.rates.len() as f32,
+        ActivityWeighting::Neurons => n / total,
+    };
+    let mut sum: Option<Var> = None;
+    for (&r, &n) in out.rates.iter().zip(&out.neurons) {
+        let term = tape.scale(r, objective.activity * weight(n));
+        sum = Some(match sum {
+            Some(s) => tape.add(s, term)?,
+            None => term,
+        });
+    }
+    Ok(sum)
 }
 
 /// Contrast maximisation of the batch's events under `flow` plus `lambda` smoothness.
@@ -573,6 +625,11 @@ pub fn checkpoint_stem(dir: &Path) -> PathBuf {
 }
 
 /// Path stem of the `best` checkpoint of a run folder (see [`Select`]).
+/// The moving average's weights beside checkpoint `stem`.
+pub fn average_path(stem: &Path) -> PathBuf {
+    format!("{}.average.safetensors", stem.to_string_lossy()).into()
+}
+
 pub fn best_stem(dir: &Path) -> PathBuf {
     dir.join("best")
 }
@@ -675,12 +732,20 @@ impl Trainer {
                 "self_supervision = \"contrast-maximisation\" scores the full-resolution flow only: side_heads must be off".into(),
             ));
         }
+        if let Some(d) = config.weight_average
+            && !(d > 0.0 && d < 1.0)
+        {
+            return Err(Error::Config(format!(
+                "weight_average = {d}: the decay per step must lie in (0, 1)"
+            )));
+        }
         let net = match &config.init {
             None => FlowNet::new(config.net.clone(), config.seed)?,
             Some(path) => initial_network(path, &config.net)?,
         };
         Ok(Trainer {
             adam: optimizer(&config, &net),
+            average: config.weight_average.map(|_| net.params.clone()),
             config,
             net,
             epoch: 0,
@@ -711,12 +776,20 @@ impl Trainer {
             None => Vec::new(),
         };
         let net = FlowNet::from_params(config.net.clone(), params)?;
+        let average = match config.weight_average {
+            None => None,
+            Some(_) => Some(stbp_autograd::load_params(
+                &average_path(stem),
+                &net.params,
+            )?),
+        };
         Ok(Trainer {
             config,
             net,
             adam,
             epoch,
             log,
+            average,
             profile: Default::default(),
         })
     }
@@ -733,6 +806,7 @@ impl Trainer {
         };
         Ok(Trainer {
             adam: optimizer(&config, &net),
+            average: config.weight_average.map(|_| net.params.clone()),
             config,
             net,
             epoch: self.epoch,
@@ -751,12 +825,23 @@ impl Trainer {
         if let Some(dir) = stem.parent() {
             std::fs::create_dir_all(dir).map_err(|e| Error::file(dir, e))?;
         }
+        if let Some(avg) = &self.average {
+            stbp_autograd::save_params(&average_path(stem), avg)?;
+        }
         Ok(stbp_autograd::save_checkpoint(
             stem,
             &self.net.params,
             &self.adam,
             &t,
         )?)
+    }
+
+    /// Swaps the raw weights with their moving average (a no-op without one): called
+    /// twice, around validation and the `best` checkpoint, which then hold the average.
+    fn swap_average(&mut self) {
+        if let Some(avg) = &mut self.average {
+            std::mem::swap(avg, &mut self.net.params);
+        }
     }
 
     /// One optimisation step on `items`.
@@ -807,6 +892,9 @@ impl Trainer {
             self.profile.merge(p);
         }
         self.adam.update(&mut self.net.params, &vars, &grads)?;
+        if let (Some(avg), Some(d)) = (&mut self.average, self.config.weight_average) {
+            avg.average_toward(&self.net.params, d)?;
+        }
         Ok(Some((out, vars, grads)))
     }
 
@@ -961,6 +1049,7 @@ impl Trainer {
             }
             bar.finish_and_clear();
             let train_secs = start.elapsed().as_secs_f64();
+            self.swap_average();
             let val_loss = self.validate(val)?;
             let val_aee = match self.config.select {
                 Select::ValAee => self.validate_aee(val)?,
@@ -1003,7 +1092,7 @@ impl Trainer {
             if let Some(s) = self.score(&line)
                 && s < best_before
             {
-                self.save(&best_stem(dir))?;
+                self.save_best(&best_stem(dir))?;
                 if progress {
                     eprintln!(
                         "epoch {}: best on validation so far ({s:.4}), saved {}",
@@ -1012,10 +1101,32 @@ impl Trainer {
                     );
                 }
             }
+            self.swap_average();
             self.save(&checkpoint_stem(dir))?;
             self.write_log(dir)?;
         }
         Ok(())
+    }
+
+    /// The `best` checkpoint, written while the averaged weights (if any) are swapped in:
+    /// their average is the network, with no average file of its own.
+    fn save_best(&self, stem: &Path) -> Result<()> {
+        let plain = Trainer {
+            config: TrainConfig {
+                weight_average: None,
+                ..self.config.clone()
+            },
+            net: self.net.clone(),
+            adam: self.adam.clone(),
+            epoch: self.epoch,
+            log: self.log.clone(),
+            average: None,
+            profile: Default::default(),
+        };
+        match self.average {
+            None => self.save(stem),
+            Some(_) => plain.save(stem),
+        }
     }
 
     /// `train_log.csv`, `train_log.json` and the loss curve `loss.png`, atomically.

@@ -946,19 +946,25 @@ fn the_activity_regulariser_adds_the_mean_firing_rate_and_training_lowers_it() {
     // With `activity_layers`, the penalty is the mean rate of the layers named alone.
     let mut only = t.config.clone();
     only.activity_layers = Some(vec!["enc0".into(), "dec3".into()]);
+    // The loss with the regulariser at 1 under `config`'s coverage, less the loss without.
+    let penalty = |config: &TrainConfig| {
+        let mut tape = stbp_autograd::Tape::no_grad();
+        let vars = t.net.params.bind(&mut tape);
+        let objective = flow_net::train::Objective {
+            activity: 1.0,
+            ..config.objective()
+        };
+        let total = |tape: &mut stbp_autograd::Tape, o: &flow_net::train::Objective| {
+            let (l, _) = flow_net::train::batch_loss(&t.net, tape, &vars, &items, o)
+                .unwrap()
+                .unwrap();
+            tape.value(l.total).data()[0] as f64
+        };
+        total(&mut tape, &objective) - total(&mut tape, &loss.into())
+    };
+    let gap = penalty(&only);
     let mut tape = stbp_autograd::Tape::no_grad();
     let vars = t.net.params.bind(&mut tape);
-    let objective = flow_net::train::Objective {
-        activity: 1.0,
-        ..only.objective()
-    };
-    let (with, _) = flow_net::train::batch_loss(&t.net, &mut tape, &vars, &items, &objective)
-        .unwrap()
-        .unwrap();
-    let (without, _) = flow_net::train::batch_loss(&t.net, &mut tape, &vars, &items, &loss.into())
-        .unwrap()
-        .unwrap();
-    let gap = (tape.value(with.total).data()[0] - tape.value(without.total).data()[0]) as f64;
     let (slots, _, _) = flow_net::data::batch(&items);
     let x = tape.leaf(
         stbp_autograd::Tensor::new(&[slots[0].steps * 2, 2, 32, 40], slots[0].spikes.clone())
@@ -971,13 +977,80 @@ fn the_activity_regulariser_adds_the_mean_firing_rate_and_training_lowers_it() {
         v.data().iter().map(|&s| s as f64).sum::<f64>() / v.len() as f64
     };
     let want = (rate(0) + rate(7)) / 2.0;
+    let count = |i: usize| tape.value(out.layer_outputs[i]).len() as f64;
+    // enc0 and enc3 (four times fewer neurons at an eighth of the resolution, twice the
+    // channels): their mean rate and their spikes per neuron differ.
+    let spikes_per_neuron = (rate(0) * count(0) + rate(3) * count(3)) / (count(0) + count(3));
+    let mean_rate = (rate(0) + rate(3)) / 2.0;
     assert!(
         (gap - want).abs() < 1e-5,
         "penalty {gap} vs enc0 and dec3's {want}"
     );
+    // Weighted by neurons, the penalty is spikes over neurons across the layers covered
+    // (the energy figure), not the layers' mean rate.
+    only.activity_layers = Some(vec!["enc0".into(), "enc3".into()]);
+    only.activity_weighting = flow_net::train::ActivityWeighting::Neurons;
+    let gap = penalty(&only);
+    assert!(
+        (gap - spikes_per_neuron).abs() < 1e-5,
+        "penalty {gap} vs enc0 and enc3's spikes per neuron {spikes_per_neuron}"
+    );
+    assert!(
+        (mean_rate - spikes_per_neuron).abs() > 1e-4,
+        "the two weightings differ here: {mean_rate} {spikes_per_neuron}"
+    );
     only.activity_layers = Some(vec!["enc9".into()]);
     let e = Trainer::new(only).unwrap_err();
     assert!(e.to_string().contains("enc9"), "{e}");
+}
+
+/// With `weight_average`, the trainer keeps a moving average of the weights: validation
+/// and `best` use it, the last checkpoint keeps the raw weights with the average beside
+/// it, and a resumed run continues both bit for bit.
+#[test]
+fn weight_averaging_validates_on_the_average_and_resumes() {
+    let rec = recording(12, 0.25);
+    let seqs = vec![Sequence::from_recording("t", &rec, DataConfig::default()).unwrap()];
+    let val = [(seqs[0].clone(), protocol_for("synthetic", "t", 1))];
+    for bad in [0.0, 1.0, -0.5, f32::NAN] {
+        let c = TrainConfig {
+            weight_average: Some(bad),
+            ..train_config()
+        };
+        let e = Trainer::new(c).unwrap_err().to_string();
+        assert!(e.contains("weight_average"), "{e}");
+    }
+    let c = TrainConfig {
+        weight_average: Some(0.5),
+        select: Select::ValLoss,
+        ..train_config()
+    };
+    let d = tempfile::tempdir().unwrap();
+    let mut straight = Trainer::new(c.clone()).unwrap();
+    let start = straight.net.params.clone();
+    straight.train(&seqs, &val, d.path(), false).unwrap();
+    let avg = straight.average.clone().unwrap();
+    assert_ne!(avg, straight.net.params, "the average lags the weights");
+    assert_ne!(avg, start, "the average moves");
+    // The validation loss logged is the average's.
+    let mut probe = Trainer::new(train_config()).unwrap();
+    probe.net.params = avg.clone();
+    let last = straight.log.last().unwrap().val_loss;
+    assert_eq!(probe.validate(&val).unwrap(), last);
+    // `best` holds an average as its weights and needs no average file.
+    let best = Trainer::resume(&best_stem(d.path())).unwrap();
+    assert!(best.average.is_none() && best.config.weight_average.is_none());
+    let stem = flow_net::train::checkpoint_stem(d.path());
+    assert!(flow_net::train::average_path(&stem).exists());
+    // Resuming continues the raw weights and the average alike.
+    let d2 = tempfile::tempdir().unwrap();
+    let mut first = Trainer::new(TrainConfig { epochs: 1, ..c }).unwrap();
+    first.train(&seqs, &val, d2.path(), false).unwrap();
+    let mut resumed = Trainer::resume(&flow_net::train::checkpoint_stem(d2.path())).unwrap();
+    resumed.config.epochs = straight.config.epochs;
+    resumed.train(&seqs, &val, d2.path(), false).unwrap();
+    assert_eq!(resumed.net.params, straight.net.params);
+    assert_eq!(resumed.average, straight.average);
 }
 
 #[test]
@@ -1702,4 +1775,38 @@ fn a_training_config_with_an_unknown_key_or_an_impossible_value_is_refused_by_na
     refused(&|c| c.threads = 100_000, "threads");
     refused(&|c| c.threads = 0, "threads");
     assert!(Trainer::new(good).is_ok());
+}
+
+/// The evaluation scores FWL and RSAT of the prediction and of the ground truth: zero flow
+/// at exactly 1 and 1, the ground truth's the same whatever is predicted, and the ground
+/// truth predicted (zero in its holes) scores FWL above 1 and RSAT below.
+#[test]
+fn evaluation_reports_fwl_and_rsat_of_the_prediction_and_the_truth() {
+    let sim = dvs_sim::Simulation::preset("room-flying", 96, 72, 7, 0.3, |_| {}).unwrap();
+    let seq = Sequence::from_recording("t", &sim.to_recording("t"), DataConfig::default()).unwrap();
+    let cfg = protocol_for("synthetic", "t", 1);
+    let chosen = flow_net::eval::chosen(&seq, None);
+    let (h, w) = (seq.height, seq.width);
+    let zero =
+        flow_net::eval::score(&seq, &cfg, &chosen, false, |_| Ok(vec![0.0; 2 * h * w])).unwrap();
+    let (f0, r0) = zero.warp.unwrap();
+    assert!(
+        (f0 - 1.0).abs() < 1e-12 && (r0 - 1.0).abs() < 1e-12,
+        "{f0} {r0}"
+    );
+    let truth = flow_net::eval::score(&seq, &cfg, &chosen, false, |s| {
+        let Ok((u, v)) = flow_eval::gt::gt_for_window(&seq.gt, s.t0, s.t1).unwrap() else {
+            return Ok(vec![0.0; 2 * h * w]);
+        };
+        Ok(u.iter()
+            .chain(v.iter())
+            .map(|x| if x.is_finite() { *x } else { 0.0 })
+            .collect())
+    })
+    .unwrap();
+    assert_eq!(truth.warp_gt, zero.warp_gt);
+    let (fg, rg) = truth.warp_gt.unwrap();
+    let (fp, rp) = truth.warp.unwrap();
+    assert!(fg > 1.0 && rg < 1.0, "GT: FWL {fg}, RSAT {rg}");
+    assert!(fp > 1.0 && rp < 1.0, "GT predicted: FWL {fp}, RSAT {rp}");
 }

@@ -31,6 +31,6 @@ mod tensor;
 
 pub use error::{Error, Result};
 pub use ops::{Conv2dSpec, ConvTransposeSpec, WarpEvent};
-pub use param::{Adam, Init, Params, load_checkpoint, save_checkpoint};
+pub use param::{Adam, Init, Params, load_checkpoint, load_params, save_checkpoint, save_params};
 pub use tape::{Grads, Profile, Tape, Var};
 pub use tensor::Tensor;

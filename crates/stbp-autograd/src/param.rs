@@ -101,6 +101,30 @@ impl Params {
         self.values[i].data_mut()
     }
     /// Puts every parameter on `tape` as a leaf that requires a gradient.
+    /// Moves every value toward `other`'s (same names and shapes): `decay * self +
+    /// (1 - decay) * other`, one step of an exponential moving average.
+    pub fn average_toward(&mut self, other: &Params, decay: f32) -> Result<()> {
+        if self.names != other.names {
+            return Err(Error::Domain {
+                op: "average_toward",
+                reason: format!("parameters {:?} against {:?}", self.names, other.names),
+            });
+        }
+        for (a, b) in self.values.iter_mut().zip(&other.values) {
+            if a.shape() != b.shape() {
+                return Err(Error::ShapeMismatch {
+                    op: "average_toward",
+                    expected: format!("{:?}", a.shape()),
+                    got: b.shape().to_vec(),
+                });
+            }
+            for (x, &y) in a.data_mut().iter_mut().zip(b.data()) {
+                *x = decay * *x + (1.0 - decay) * y;
+            }
+        }
+        Ok(())
+    }
+
     pub fn bind(&self, tape: &mut Tape) -> Vec<Var> {
         self.values
             .iter()
@@ -252,6 +276,38 @@ fn from_safetensors(path: &Path) -> Result<(Vec<String>, Vec<Tensor>)> {
         ));
     }
     Ok(out.into_iter().unzip())
+}
+
+/// Writes `params` alone as one safetensors file, atomically.
+pub fn save_params(path: &Path, params: &Params) -> Result<()> {
+    atomic_write(
+        path,
+        &to_safetensors(&params.names, &params.values).map_err(|e| ck(path, e))?,
+    )
+}
+
+/// Reads a file [`save_params`] wrote, in the order of `like`'s names and with its shapes.
+pub fn load_params(path: &Path, like: &Params) -> Result<Params> {
+    let (names, ts) = from_safetensors(path)?;
+    let mut out = Params::new();
+    for (n, want) in like.names.iter().zip(&like.values) {
+        let i = names
+            .iter()
+            .position(|x| x == n)
+            .ok_or_else(|| ck(path, format!("missing tensor {n}")))?;
+        if ts[i].shape() != want.shape() {
+            return Err(ck(
+                path,
+                format!(
+                    "tensor {n} is {:?}, expected {:?}",
+                    ts[i].shape(),
+                    want.shape()
+                ),
+            ));
+        }
+        out.insert(n, ts[i].clone());
+    }
+    Ok(out)
 }
 
 /// The three files of checkpoint `stem`.
