@@ -5,6 +5,8 @@
 //! binary formats, reading the file's bytes (I/O bound).
 //!
 //! `cargo bench -p dvs-events --bench readers [--features hdf5]`
+//!
+//! Issue 34's bar: the EVT 3.0 reader at 100 M events/s or more on one thread.
 
 mod common;
 use common::{median_s, report, shared_data};
@@ -104,6 +106,33 @@ fn main() {
             Some(("file read", refr)),
         );
     }
+
+    // Prophesee RAW and DAT of the same stream, beside the AEDAT 4 rows above.
+    use dvs_events::prophesee::{DatReader, Encoding, RawReader, write_dat, write_raw};
+    for (enc, name) in [(Encoding::Evt3, "EVT 3.0"), (Encoding::Evt2, "EVT 2.0")] {
+        let f = tmp.path().join(format!("big-{name}.raw").replace(' ', ""));
+        write_raw(&f, enc, res, big.events.as_slice()).expect("write raw");
+        let ours = median_s(5, || read_all(&mut RawReader::open(&f).expect("open")));
+        let refr = median_s(5, || std::fs::read(&f).map(|b| b.len()).unwrap_or(0));
+        report(
+            &format!("Prophesee RAW {name}, generated"),
+            n,
+            ours,
+            Some(("file read", refr)),
+        );
+    }
+    let f = tmp.path().join("big.dat");
+    write_dat(&f, res, big.events.as_slice()).expect("write dat");
+    let ours = median_s(5, || {
+        read_all(&mut DatReader::open(&f, None).expect("open"))
+    });
+    let refr = median_s(5, || std::fs::read(&f).map(|b| b.len()).unwrap_or(0));
+    report(
+        "Prophesee DAT, generated",
+        n,
+        ours,
+        Some(("file read", refr)),
+    );
 
     #[cfg(feature = "hdf5")]
     {

@@ -21,6 +21,10 @@ pub enum Format {
     Mvsec,
     /// A whole recording in one `.npz` ([`crate::npz_rec`]).
     Npz,
+    /// Prophesee RAW, EVT 2.0 or EVT 3.0 words ([`crate::prophesee`]).
+    Raw,
+    /// Prophesee DAT ([`crate::prophesee`]).
+    Dat,
 }
 
 impl std::fmt::Display for Format {
@@ -30,6 +34,8 @@ impl std::fmt::Display for Format {
             Format::Aedat4 => "AEDAT 4",
             Format::Mvsec => "MVSEC HDF5",
             Format::Npz => "npz recording",
+            Format::Raw => "Prophesee RAW",
+            Format::Dat => "Prophesee DAT",
         })
     }
 }
@@ -58,6 +64,25 @@ pub fn detect(path: &Path) -> Result<Format> {
     if head[..n].starts_with(b"PK\x03\x04") && crate::npz_rec::is_npz_recording(path) {
         return Ok(Format::Npz);
     }
+    if head[..n].starts_with(b"%") {
+        let (_, text) = crate::prophesee::read_head(path)?;
+        let h = crate::prophesee::parse_header(path, &text)?;
+        if h.encoding.is_some() {
+            return Ok(Format::Raw);
+        }
+        if path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("dat"))
+        {
+            return Ok(Format::Dat);
+        }
+        return Err(Error::Unsupported {
+            path: path.to_path_buf(),
+            reason:
+                "a `%` header naming no encoding (`% evt 2.0` / `% evt 3.0`), and not a .dat file"
+                    .into(),
+        });
+    }
     if head[..n].starts_with(b"#!AER-DAT") {
         return Err(Error::Unsupported {
             path: path.to_path_buf(),
@@ -66,7 +91,7 @@ pub fn detect(path: &Path) -> Result<Format> {
     }
     Err(Error::Unsupported {
         path: path.to_path_buf(),
-        reason: "unknown format (expected an RPG directory, AEDAT 4 or MVSEC HDF5)".into(),
+        reason: "unknown format (expected an RPG directory, AEDAT 4, Prophesee RAW or DAT, an npz recording or MVSEC HDF5)".into(),
     })
 }
 
@@ -98,7 +123,7 @@ pub struct Recording {
 pub fn ground_truth_path(path: &Path, format: Format) -> Option<PathBuf> {
     match format {
         Format::Rpg => Some(path.join("flow_gt.npz")).filter(|p| p.is_file()),
-        Format::Aedat4 | Format::Npz => {
+        Format::Aedat4 | Format::Npz | Format::Raw | Format::Dat => {
             Some(path.with_file_name("flow_gt.npz")).filter(|p| p.is_file() && p != path)
         }
         Format::Mvsec => {
@@ -269,6 +294,15 @@ impl Recording {
             Format::Npz => {
                 let r = crate::npz_rec::read_npz_recording_with(path, !sort)?;
                 (r.resolution, r.events, r.frames, r.imu)
+            }
+            Format::Raw | Format::Dat => {
+                let mut r = prophesee_source(path, format, opts.resolution)?;
+                let ev = r.read_all()?;
+                if !sort {
+                    ev.check_order(path)?;
+                }
+                let res = resolution_or_extent(path, r.resolution(), &ev)?;
+                (res, ev, Vec::new(), Vec::new())
             }
             #[cfg(feature = "hdf5")]
             Format::Mvsec => {
@@ -458,6 +492,18 @@ fn count_stream(src: &mut dyn EventSource, info: &mut RecordingInfo) -> Result<(
     Ok(())
 }
 
+/// The streaming reader of a Prophesee file.
+fn prophesee_source(
+    path: &Path,
+    format: Format,
+    resolution: Option<Resolution>,
+) -> Result<Box<dyn EventSource>> {
+    Ok(match format {
+        Format::Raw => Box::new(crate::prophesee::RawReader::open(path)?),
+        _ => Box::new(crate::prophesee::DatReader::open(path, resolution)?),
+    })
+}
+
 /// Summarises a recording in one streaming pass (bounded memory).
 pub fn inspect(path: &Path) -> Result<RecordingInfo> {
     let format = detect(path)?;
@@ -490,6 +536,11 @@ pub fn inspect(path: &Path) -> Result<RecordingInfo> {
                     Packet::Skipped { .. } => {}
                 }
             }
+        }
+        Format::Raw | Format::Dat => {
+            let mut r = prophesee_source(path, format, None)?;
+            info.resolution = r.resolution();
+            count_stream(r.as_mut(), &mut info)?;
         }
         Format::Npz => {
             let r = crate::npz_rec::read_npz_recording(path)?;

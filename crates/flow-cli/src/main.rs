@@ -29,6 +29,12 @@ enum OutFormat {
     Aedat4,
     Npz,
     Mvsec,
+    /// Prophesee RAW, EVT 3.0 words (events only).
+    Evt3,
+    /// Prophesee RAW, EVT 2.0 words (events only).
+    Evt2,
+    /// Prophesee DAT (events only).
+    Dat,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -210,11 +216,14 @@ fn main() -> Result<()> {
             };
             let rec = Recording::open_with(&input, &opts)?;
             write(&rec, to, &output, overwrite(force))?;
+            let frames = match to {
+                OutFormat::Evt3 | OutFormat::Evt2 | OutFormat::Dat => 0,
+                _ => rec.frames.len(),
+            };
             println!(
-                "wrote {} ({} events, {} frames)",
+                "wrote {} ({} events, {frames} frames)",
                 output.display(),
                 rec.events.len(),
-                rec.frames.len()
             );
         }
         Cmd::Demo {
@@ -369,6 +378,9 @@ fn main() -> Result<()> {
                 OutFormat::Aedat4 => dvs_sim::output::OutFormat::Aedat4,
                 OutFormat::Npz => dvs_sim::output::OutFormat::Npz,
                 OutFormat::Mvsec => dvs_sim::output::OutFormat::Mvsec,
+                OutFormat::Evt3 | OutFormat::Evt2 | OutFormat::Dat => bail!(
+                    "simulate writes rpg, aedat4, npz or mvsec (with frames, IMU and ground truth); `spikeflow convert` turns its output into Prophesee RAW or DAT"
+                ),
             };
             let open = dvs_sim::output::write(&sim, &out, fmt, overwrite(force))?;
             let secs = t0.elapsed().as_secs_f64();
@@ -425,7 +437,9 @@ fn refuse_input_as_output(input: &Path, output: &Path) -> Result<()> {
 fn gt_beside(to: OutFormat, out: &Path) -> Option<PathBuf> {
     match to {
         OutFormat::Rpg => Some(out.join("flow_gt.npz")),
-        OutFormat::Aedat4 | OutFormat::Npz => Some(out.with_file_name("flow_gt.npz")),
+        OutFormat::Aedat4 | OutFormat::Npz | OutFormat::Evt3 | OutFormat::Evt2 | OutFormat::Dat => {
+            Some(out.with_file_name("flow_gt.npz"))
+        }
         // MVSEC's reader replaces GT frame 0 by frame 1 (its files' rule), so a ground
         // truth written beside an MVSEC output would not read back as it was.
         OutFormat::Mvsec => None,
@@ -475,6 +489,9 @@ fn write(
             "note: the exposure times of {exposed} frames are dropped: this layout has no field for them (AEDAT 4 keeps them)"
         );
     }
+    if matches!(to, OutFormat::Evt3 | OutFormat::Evt2 | OutFormat::Dat) {
+        return write_prophesee(rec, to, out, gt);
+    }
     match to {
         OutFormat::Rpg => rpg::write_rpg(out, &rec.events, &rec.frames, &rec.imu, overwrite)?,
         OutFormat::Npz => dvs_events::npz_rec::write_npz_recording(
@@ -503,9 +520,53 @@ fn write(
         )?,
         #[cfg(not(feature = "hdf5"))]
         OutFormat::Mvsec => bail!("MVSEC output needs spikeflow built with `--features hdf5`"),
+        OutFormat::Evt3 | OutFormat::Evt2 | OutFormat::Dat => {}
     }
     if let Some(p) = gt {
         dvs_events::gt_npz::write_gt_npz(&p, &rec.flow)?;
+    }
+    Ok(())
+}
+
+/// Writes `rec`'s events as Prophesee RAW or DAT, whose clocks count from 0: times (and
+/// the ground truth's, written to `gt`) shift by the first event's; frames and IMU, which
+/// these formats cannot hold, are dropped. Each loss is said.
+fn write_prophesee(rec: &Recording, to: OutFormat, out: &Path, gt: Option<PathBuf>) -> Result<()> {
+    let t0 = rec.events.timestamps().first().copied().unwrap_or(0);
+    let s = rec.events.as_slice();
+    let shifted: Vec<i64> = s.t.iter().map(|t| t - t0).collect();
+    let events =
+        dvs_events::EventBuffer::from_arrays(shifted, s.x.to_vec(), s.y.to_vec(), s.on.to_vec())?;
+    if t0 != 0 {
+        eprintln!(
+            "note: times are shifted by {} us so that they count from 0, as this format's clock does",
+            -t0
+        );
+    }
+    if !rec.frames.is_empty() || !rec.imu.is_empty() {
+        eprintln!(
+            "note: {} frames and {} IMU samples are dropped: this format holds events only",
+            rec.frames.len(),
+            rec.imu.len()
+        );
+    }
+    use dvs_events::prophesee::{Encoding, write_dat, write_raw};
+    match to {
+        OutFormat::Evt2 => write_raw(out, Encoding::Evt2, rec.resolution, events.as_slice())?,
+        OutFormat::Dat => write_dat(out, rec.resolution, events.as_slice())?,
+        _ => write_raw(out, Encoding::Evt3, rec.resolution, events.as_slice())?,
+    }
+    if let Some(p) = gt {
+        let flow: Vec<_> = rec
+            .flow
+            .iter()
+            .map(|f| dvs_events::FlowField {
+                t0: f.t0 - t0,
+                t1: f.t1 - t0,
+                ..f.clone()
+            })
+            .collect();
+        dvs_events::gt_npz::write_gt_npz(&p, &flow)?;
     }
     Ok(())
 }

@@ -596,3 +596,63 @@ fn temps_lists_and_removes_what_a_killed_run_left_and_nothing_else() {
     assert!(!d.join(".events.txt.tmp-4194305-0").exists());
     assert!(own.exists() && d.join("notes.txt").exists());
 }
+
+/// The real recording converted to Prophesee RAW (EVT 3.0, EVT 2.0) and DAT: `info` reads
+/// its events back, `slice` cuts it and `infer` runs the shipped network on it (events
+/// only: these formats hold no frames).
+#[test]
+fn prophesee_files_convert_and_work_with_info_slice_and_infer() {
+    let Some(d) = shared() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let src = d.join("davis346-street-1200ms.aedat4");
+    let weights = concat!(env!("CARGO_MANIFEST_DIR"), "/../../weights/default");
+    for (to, name) in [("evt3", "r3.raw"), ("evt2", "r2.raw"), ("dat", "r.dat")] {
+        let f = dir.path().join(name);
+        let out = bin()
+            .arg("convert")
+            .arg(&src)
+            .args(["--to", to])
+            .arg(&f)
+            .output()
+            .map(succeeded)
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("shifted") && err.contains("dropped"),
+            "{to}: {err}"
+        );
+        let said = String::from_utf8_lossy(&out.stdout);
+        assert!(said.contains("41309 events, 0 frames"), "{to}: {said}");
+        let info = bin().arg("info").arg(&f).output().map(succeeded).unwrap();
+        let s = String::from_utf8(info.stdout).unwrap();
+        assert!(s.contains("41309") || s.contains("41,309"), "{to}: {s}");
+        assert!(s.contains("346") && s.contains("260"), "{to}: {s}");
+        let sl = dir.path().join(format!("slices-{to}"));
+        bin()
+            .args(["slice", "--method", "constant-count", "--out"])
+            .arg(&sl)
+            .arg(&f)
+            .output()
+            .map(succeeded)
+            .unwrap();
+        assert!(sl.join("slices.csv").is_file(), "{to}");
+        let inf = bin()
+            .args([
+                "infer",
+                "--max-slices",
+                "2",
+                "--checkpoint",
+                weights,
+                "--out",
+            ])
+            .arg(dir.path().join(format!("flow-{to}")))
+            .arg(&f)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&inf.stderr);
+        assert!(
+            inf.status.success() || err.contains("frames"),
+            "{to}: infer fails for another reason than missing frames: {err}"
+        );
+    }
+}
