@@ -15,6 +15,10 @@
 //! outside the frame drop out. Events outside `[t0, t1]`, outside the frame, or at pixels
 //! where the flow is not finite (a GT field's holes) are left out of both images, so that a
 //! flow and zero flow are scored on the same events.
+//!
+//! Both assume motion along straight lines at constant speed over the window: where the
+//! velocity changes inside it, or the flow is below about a pixel (rounding), even the
+//! exact flow scores about 1.
 
 use dvs_events::{EventSlice, FlowField, Polarity};
 
