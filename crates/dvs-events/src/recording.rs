@@ -411,6 +411,8 @@ pub struct RecordingInfo {
     pub n_imu: usize,
     /// Ground-truth flow file, when one is beside the recording.
     pub ground_truth: Option<PathBuf>,
+    /// The events' largest x and y plus 1: the smallest sensor that holds them.
+    pub extent: Option<Resolution>,
 }
 
 impl RecordingInfo {
@@ -446,9 +448,13 @@ impl RecordingInfo {
 
 impl std::fmt::Display for RecordingInfo {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let res = self
-            .resolution
-            .map_or("unknown".to_string(), |r| r.to_string());
+        let res = match (self.resolution, self.extent) {
+            (Some(r), _) => r.to_string(),
+            (None, Some(e)) => format!(
+                "not stored; at least {e}, the events' largest coordinates + 1 (give --resolution WxH if the sensor is larger)"
+            ),
+            (None, None) => "unknown (no images, no events)".to_string(),
+        };
         writeln!(f, "format        {}", self.format)?;
         writeln!(f, "resolution    {res}")?;
         writeln!(f, "duration      {:.6} s", self.duration_s())?;
@@ -476,6 +482,11 @@ impl std::fmt::Display for RecordingInfo {
 
 impl RecordingInfo {
     fn add_events(&mut self, s: crate::EventSlice<'_>) {
+        if let (Some(&x), Some(&y)) = (s.x.iter().max(), s.y.iter().max()) {
+            let (w0, h0) = self.extent.map_or((0, 0), |e| (e.width, e.height));
+            let (w, h) = (w0.max(x.saturating_add(1)), h0.max(y.saturating_add(1)));
+            self.extent = Some(Resolution::new(w, h));
+        }
         self.n_events += s.len() as u64;
         self.n_on += s.count_on() as u64;
         if let Some((a, b)) = s.time_span() {
@@ -516,6 +527,7 @@ pub fn inspect(path: &Path) -> Result<RecordingInfo> {
         frame_times: Vec::new(),
         n_imu: 0,
         ground_truth: ground_truth_path(path, format),
+        extent: None,
     };
     match format {
         Format::Rpg => {

@@ -86,8 +86,11 @@ enum Cmd {
     },
     /// Print a recording's resolution, duration, event count and rate, frames, IMU, GT.
     Info {
-        /// An RPG directory, an AEDAT 4 file or an MVSEC `_data.hdf5` file.
+        /// An RPG directory, an AEDAT 4, Prophesee RAW or DAT, npz or MVSEC `_data.hdf5` file.
         path: PathBuf,
+        /// The sensor size where the recording stores none (an RPG folder without images).
+        #[arg(long, value_parser = parse_resolution)]
+        resolution: Option<Resolution>,
     },
     /// List the temporary files a killed or failed run left in DIR (`.<name>.tmp-<pid>-<n>`
     /// whose process is gone); `--remove` deletes them.
@@ -109,6 +112,10 @@ enum Cmd {
         /// folder is refused). The input itself, or a folder holding it, is always refused.
         #[arg(long)]
         force: bool,
+        /// The sensor size where the input stores none (an RPG folder without images);
+        /// without it, the events' largest coordinates + 1.
+        #[arg(long, value_parser = parse_resolution)]
+        resolution: Option<Resolution>,
     },
     /// Simulate an event camera on a scene preset (or a scene TOML) with exact ground truth.
     Simulate {
@@ -173,8 +180,11 @@ fn main() -> Result<()> {
         Cmd::Energy(a) => net::energy_cmd(a)?,
         Cmd::Infer(a) => net::infer(a)?,
         Cmd::ToSpiking(a) => net::to_spiking(a)?,
-        Cmd::Info { path } => {
-            let info = dvs_events::inspect(&path)?;
+        Cmd::Info { path, resolution } => {
+            let mut info = dvs_events::inspect(&path)?;
+            if info.resolution.is_none() {
+                info.resolution = resolution;
+            }
             println!("{}", path.display());
             println!("{info}");
             print_truth(&path, info.ground_truth.as_deref())?;
@@ -204,6 +214,7 @@ fn main() -> Result<()> {
             output,
             sort,
             force,
+            resolution,
         } => {
             refuse_input_as_output(&input, &output)?;
             let opts = dvs_events::OpenOptions {
@@ -212,6 +223,7 @@ fn main() -> Result<()> {
                 } else {
                     dvs_events::TimeOrder::Error
                 },
+                resolution,
                 ..Default::default()
             };
             let rec = Recording::open_with(&input, &opts)?;
@@ -396,6 +408,16 @@ fn main() -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// `WxH` (or `W x H`) as a sensor size.
+fn parse_resolution(s: &str) -> std::result::Result<Resolution, String> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("`{s}`: expected WxH, e.g. 346x260"))?;
+    let side = |v: &str| v.trim().parse::<u64>().map_err(|e| format!("`{s}`: {e}"));
+    Resolution::checked(side(w)?, side(h)?)
+        .ok_or_else(|| format!("`{s}`: sides must lie in 1..={}", Resolution::MAX_SIDE))
 }
 
 /// `--force`: replace a non-empty output folder; without it, refuse one.

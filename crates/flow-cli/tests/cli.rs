@@ -656,3 +656,38 @@ fn prophesee_files_convert_and_work_with_info_slice_and_infer() {
         );
     }
 }
+
+/// An RPG folder with events alone (no images, no calibration): `info` gives the events'
+/// extent as the least sensor and says how to give the real one, which `--resolution`
+/// does; a malformed size is refused.
+#[test]
+fn info_on_an_rpg_folder_without_images_gives_the_extent_or_the_given_size() {
+    let Some(d) = shared() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let rpg = dir.path().join("events-only");
+    std::fs::create_dir(&rpg).unwrap();
+    std::fs::copy(d.join("davis346-street/events.txt"), rpg.join("events.txt")).unwrap();
+    let out = bin().arg("info").arg(&rpg).output().map(succeeded).unwrap();
+    let s = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        s.contains("not stored; at least") && s.contains("--resolution"),
+        "{s}"
+    );
+    let out = bin()
+        .arg("info")
+        .arg(&rpg)
+        .args(["--resolution", "346x260"])
+        .output()
+        .map(succeeded)
+        .unwrap();
+    let s = String::from_utf8(out.stdout).unwrap();
+    assert!(s.contains("resolution    346 x 260"), "{s}");
+    let out = bin()
+        .arg("info")
+        .arg(&rpg)
+        .args(["--resolution", "346by260"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("WxH"));
+}
