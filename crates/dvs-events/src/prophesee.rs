@@ -560,7 +560,7 @@ const DAT_EVENT_BYTES: usize = 8;
 impl DatReader {
     /// Opens `path`; `resolution` stands in when the header has none.
     pub fn open(path: &Path, resolution: Option<Resolution>) -> Result<Self> {
-        let (_, head) = read_head(path)?;
+        let (mut file, head) = read_head(path)?;
         let h = parse_header(path, &head)?;
         let Some(&[kind, size]) = head.get(h.len..h.len + 2) else {
             return Err(corrupt(
@@ -576,7 +576,6 @@ impl DatReader {
                 &format!("event size {size} (type {kind}), expected {DAT_EVENT_BYTES}"),
             ));
         }
-        let mut file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
         use std::io::Seek;
         let start = h.len as u64 + 2;
         file.seek(std::io::SeekFrom::Start(start))

@@ -624,12 +624,12 @@ pub fn checkpoint_stem(dir: &Path) -> PathBuf {
     dir.join("checkpoint")
 }
 
-/// Path stem of the `best` checkpoint of a run folder (see [`Select`]).
 /// The moving average's weights beside checkpoint `stem`.
 pub fn average_path(stem: &Path) -> PathBuf {
     format!("{}.average.safetensors", stem.to_string_lossy()).into()
 }
 
+/// Path stem of the `best` checkpoint of a run folder (see [`Select`]).
 pub fn best_stem(dir: &Path) -> PathBuf {
     dir.join("best")
 }
@@ -815,17 +815,28 @@ impl Trainer {
         })
     }
 
-    /// Writes the checkpoint (weights, optimizer, configuration, epoch, log) atomically.
+    /// Writes the checkpoint (weights, optimizer, configuration, epoch, log) atomically,
+    /// with the moving average beside it.
     pub fn save(&self, stem: &Path) -> Result<()> {
+        self.save_as(stem, &self.config, self.average.as_ref())
+    }
+
+    /// [`Trainer::save`] under `config`, with `average` (if any) beside the weights.
+    fn save_as(
+        &self,
+        stem: &Path,
+        config: &TrainConfig,
+        average: Option<&stbp_autograd::Params>,
+    ) -> Result<()> {
         let mut t = toml::Table::new();
-        t.insert("train".into(), toml_value(&self.config)?);
+        t.insert("train".into(), toml_value(config)?);
         t.insert("net".into(), toml_value(&self.net.config)?);
         t.insert("epoch".into(), toml::Value::Integer(self.epoch as i64));
         t.insert("log".into(), toml_value(&self.log)?);
         if let Some(dir) = stem.parent() {
             std::fs::create_dir_all(dir).map_err(|e| Error::file(dir, e))?;
         }
-        if let Some(avg) = &self.average {
+        if let Some(avg) = average {
             stbp_autograd::save_params(&average_path(stem), avg)?;
         }
         Ok(stbp_autograd::save_checkpoint(
@@ -1111,21 +1122,15 @@ impl Trainer {
     /// The `best` checkpoint, written while the averaged weights (if any) are swapped in:
     /// their average is the network, with no average file of its own.
     fn save_best(&self, stem: &Path) -> Result<()> {
-        let plain = Trainer {
-            config: TrainConfig {
-                weight_average: None,
-                ..self.config.clone()
-            },
-            net: self.net.clone(),
-            adam: self.adam.clone(),
-            epoch: self.epoch,
-            log: self.log.clone(),
-            average: None,
-            profile: Default::default(),
-        };
         match self.average {
             None => self.save(stem),
-            Some(_) => plain.save(stem),
+            Some(_) => {
+                let plain = TrainConfig {
+                    weight_average: None,
+                    ..self.config.clone()
+                };
+                self.save_as(stem, &plain, None)
+            }
         }
     }
 

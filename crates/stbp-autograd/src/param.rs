@@ -100,7 +100,6 @@ impl Params {
     pub fn data_mut(&mut self, i: usize) -> &mut [f32] {
         self.values[i].data_mut()
     }
-    /// Puts every parameter on `tape` as a leaf that requires a gradient.
     /// Moves every value toward `other`'s (same names and shapes): `decay * self +
     /// (1 - decay) * other`, one step of an exponential moving average.
     pub fn average_toward(&mut self, other: &Params, decay: f32) -> Result<()> {
@@ -125,6 +124,7 @@ impl Params {
         Ok(())
     }
 
+    /// Puts every parameter on `tape` as a leaf that requires a gradient.
     pub fn bind(&self, tape: &mut Tape) -> Vec<Var> {
         self.values
             .iter()
