@@ -82,6 +82,90 @@ impl Slicer for ConstantTime {
     }
 }
 
+/// Slices between given times (the frame timestamps, for per-frame slicing of a stream):
+/// boundaries `b_0 < b_1 < ...` cut the stream into `[b_k, b_k+1)`. Events before `b_0`
+/// form a slice from the first of them, events after the last boundary one to just after
+/// the last event, so the slices still tile the stream; intervals without events give
+/// no slice.
+#[derive(Debug, Clone)]
+pub struct AtTimes {
+    bounds: Vec<i64>,
+    next: usize,
+    cur: Cursor,
+    start: usize,
+    t0: Option<i64>,
+}
+
+impl AtTimes {
+    pub fn new(bounds: Vec<i64>) -> Result<Self> {
+        if let Some(w) = bounds.windows(2).find(|w| w[1] <= w[0]) {
+            return Err(Error::Config(format!(
+                "slice boundaries must increase, got {} then {} us",
+                w[0], w[1]
+            )));
+        }
+        if let Some(b) = bounds
+            .iter()
+            .find(|b| b.unsigned_abs() > dvs_events::MAX_TIME_US as u64)
+        {
+            return Err(Error::Config(format!(
+                "slice boundary {b} us beyond +-2^60 us"
+            )));
+        }
+        Ok(AtTimes {
+            bounds,
+            next: 0,
+            cur: Cursor::default(),
+            start: 0,
+            t0: None,
+        })
+    }
+
+    fn emit(&mut self, out: &mut Vec<Slice>, t1: i64) {
+        if let Some(t0) = self.t0
+            && self.cur.seen > self.start
+        {
+            out.push(Slice {
+                start: self.start,
+                end: self.cur.seen,
+                t0,
+                t1,
+            });
+        }
+        self.start = self.cur.seen;
+    }
+}
+
+impl Slicer for AtTimes {
+    fn push(&mut self, ev: EventSlice<'_>, out: &mut Vec<Slice>) -> Result<()> {
+        for &t in ev.t {
+            self.cur.check(t)?;
+            self.t0.get_or_insert(t);
+            while let Some(&b) = self.bounds.get(self.next)
+                && t >= b
+            {
+                self.emit(out, b);
+                self.t0 = Some(b);
+                self.next += 1;
+            }
+            self.cur.seen += 1;
+        }
+        Ok(())
+    }
+    fn flush(&mut self, out: &mut Vec<Slice>) -> Result<()> {
+        let end = match (self.bounds.get(self.next), self.cur.last_t) {
+            (Some(&b), _) => b,
+            (None, Some(t)) => t + 1,
+            (None, None) => return Ok(()),
+        };
+        self.emit(out, end);
+        Ok(())
+    }
+    fn name(&self) -> &'static str {
+        "at-times"
+    }
+}
+
 /// Slices of a fixed number of events; the time range runs from the first event to just
 /// after the last.
 #[derive(Debug, Clone)]

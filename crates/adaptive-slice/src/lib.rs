@@ -5,6 +5,7 @@
 //! stream: every event is in exactly one slice, in order. Memory is bounded by the
 //! longest slice, whatever the stream's length.
 //!
+//! - [`AtTimes`]: slices between given times, such as the frame timestamps;
 //! - [`ConstantTime`], [`ConstantCount`], [`AreaEventNumber`] (Liu & Delbruck; a slice
 //!   ends when any 32 x 32 block reaches `k` events): the baselines;
 //! - [`Atsltd`]: a confidence interval on frame entropy, fixed once (after Chen et al. 2019);
@@ -31,7 +32,7 @@ mod error;
 pub mod quality;
 
 pub use adaptive::{Adaptive, AdaptiveConfig, Atsltd, AtsltdConfig, ZValue};
-pub use basic::{AreaEventNumber, ConstantCount, ConstantTime};
+pub use basic::{AreaEventNumber, AtTimes, ConstantCount, ConstantTime};
 pub use error::{Error, Result};
 
 use dvs_events::EventSlice;

@@ -10,6 +10,7 @@ const RES: Resolution = Resolution::new(40, 30);
 
 fn all(res: Resolution) -> Vec<Box<dyn Slicer>> {
     vec![
+        Box::new(AtTimes::new((0..40).map(|k| 500 + k * k * 300).collect()).unwrap()),
         Box::new(ConstantTime::new(3000).unwrap()),
         Box::new(ConstantCount::new(37).unwrap()),
         Box::new(AreaEventNumber::new(res, 8, 20).unwrap()),
@@ -141,7 +142,10 @@ fn degenerate_streams_have_defined_results() {
         }
         let out = slice_all(s.as_mut(), b.as_slice()).unwrap();
         check_tiling(&out, 400);
-        if !matches!(s.name(), "constant-count" | "area-event-number") {
+        if !matches!(
+            s.name(),
+            "constant-count" | "area-event-number" | "at-times"
+        ) {
             assert!(
                 out.iter().all(|sl| sl.duration_us() < 1_000_000),
                 "{} {:?}",
@@ -218,6 +222,36 @@ fn baselines_cut_where_they_say() {
     // All events in one 8 x 8 area: a slice every k = 20 events.
     let out = slice_all(&mut AreaEventNumber::new(RES, 8, 20).unwrap(), b.as_slice()).unwrap();
     assert_eq!(out.len(), 5);
+    // Frame times 2, 7, 8, 12 ms: events before the first and after the last get slices
+    // of their own.
+    let out = slice_all(
+        &mut AtTimes::new(vec![2000, 7000, 8000, 12_000]).unwrap(),
+        b.as_slice(),
+    )
+    .unwrap();
+    let cuts: Vec<_> = out.iter().map(|s| (s.start, s.end, s.t0, s.t1)).collect();
+    assert_eq!(
+        cuts,
+        vec![
+            (0, 8, 0, 2000),
+            (8, 28, 2000, 7000),
+            (28, 32, 7000, 8000),
+            (32, 48, 8000, 12_000),
+            (48, 100, 12_000, 24_751),
+        ]
+    );
+    // An interval without events gives no slice; boundaries must increase.
+    let sparse: EventBuffer = [ev(100, 0, 0), ev(9000, 0, 0)].into_iter().collect();
+    let out = slice_all(
+        &mut AtTimes::new(vec![0, 3000, 6000]).unwrap(),
+        sparse.as_slice(),
+    )
+    .unwrap();
+    assert_eq!(
+        out.iter().map(|s| (s.t0, s.t1)).collect::<Vec<_>>(),
+        vec![(0, 3000), (6000, 9001)]
+    );
+    assert!(AtTimes::new(vec![0, 3000, 3000]).is_err());
 }
 
 #[test]

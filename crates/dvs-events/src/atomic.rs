@@ -127,6 +127,69 @@ where
     Ok(())
 }
 
+/// A file written as a stream into a temporary sibling and renamed into place by
+/// [`AtomicFile::commit`], for outputs that grow while a long run goes on. Dropped
+/// without commit, the temporary file is removed.
+#[derive(Debug)]
+pub struct AtomicFile {
+    target: PathBuf,
+    tmp: PathBuf,
+    writer: Option<BufWriter<File>>,
+}
+
+impl AtomicFile {
+    /// Starts writing `target`; refuses a target that exists and is not a regular file.
+    pub fn create(target: &Path) -> Result<Self> {
+        let tmp = file_temp(target)?;
+        let f = File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+        Ok(AtomicFile {
+            target: target.to_path_buf(),
+            tmp,
+            writer: Some(BufWriter::with_capacity(1 << 16, f)),
+        })
+    }
+
+    /// Flushes, syncs and renames the file into place.
+    pub fn commit(mut self) -> Result<()> {
+        let result = (|| {
+            let w = self
+                .writer
+                .take()
+                .ok_or_else(|| std::io::Error::other("closed"))?;
+            let f = w.into_inner().map_err(|e| e.into_error())?;
+            f.sync_all()?;
+            std::fs::rename(&self.tmp, &self.target)
+        })();
+        if result.is_err() {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+        result.map_err(|e| Error::io(&self.target, e))
+    }
+}
+
+impl std::io::Write for AtomicFile {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        match &mut self.writer {
+            Some(w) => w.write(buf),
+            None => Err(std::io::Error::other("closed")),
+        }
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        match &mut self.writer {
+            Some(w) => w.flush(),
+            None => Ok(()),
+        }
+    }
+}
+
+impl Drop for AtomicFile {
+    fn drop(&mut self) {
+        if self.writer.take().is_some() {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
+}
+
 /// A directory written in a temporary sibling and renamed into place by [`AtomicDir::commit`].
 /// Dropped without commit, the temporary directory is removed.
 #[derive(Debug)]
@@ -206,6 +269,30 @@ mod tests {
             std::io::Write::write_all(w, text.as_bytes())
         })
         .unwrap();
+    }
+
+    #[test]
+    fn a_streamed_file_appears_only_at_commit_and_a_dropped_one_leaves_nothing() {
+        use std::io::Write;
+        let root = scratch("stream");
+        let target = root.join("index.csv");
+        std::fs::write(&target, "old").unwrap();
+        let mut f = AtomicFile::create(&target).unwrap();
+        f.write_all(b"new, ").unwrap();
+        f.write_all(b"grown").unwrap();
+        assert_eq!(std::fs::read_to_string(&target).unwrap(), "old");
+        f.commit().unwrap();
+        assert_eq!(std::fs::read_to_string(&target).unwrap(), "new, grown");
+        let mut f = AtomicFile::create(&target).unwrap();
+        f.write_all(b"abandoned").unwrap();
+        drop(f);
+        assert_eq!(std::fs::read_to_string(&target).unwrap(), "new, grown");
+        assert!(stale_temps(&root).unwrap().is_empty());
+        assert_eq!(std::fs::read_dir(&root).unwrap().count(), 1);
+        assert!(
+            AtomicFile::create(&root).is_err(),
+            "a directory is not written over"
+        );
     }
 
     #[test]

@@ -76,6 +76,15 @@ impl EventBuffer {
         self.y.clear();
         self.on.clear();
     }
+    /// Drops the first `n` events (all of them when `n` exceeds the length), keeping the
+    /// allocation: a streaming consumer's window moving on.
+    pub fn remove_front(&mut self, n: usize) {
+        let n = n.min(self.len());
+        self.t.drain(..n);
+        self.x.drain(..n);
+        self.y.drain(..n);
+        self.on.drain(..n);
+    }
     /// Appends every event of `s`.
     pub fn extend_from_slice(&mut self, s: EventSlice<'_>) {
         self.t.extend_from_slice(s.t);
@@ -329,6 +338,16 @@ mod tests {
             y: 0,
             polarity: Polarity::On,
         }
+    }
+
+    #[test]
+    fn remove_front_keeps_the_rest_in_order() {
+        let mut b: EventBuffer = (0..5).map(|i| ev(i * 10, i as u16)).collect();
+        b.remove_front(2);
+        assert_eq!(b.as_slice().x, &[2, 3, 4]);
+        assert_eq!(b.timestamps(), &[20, 30, 40]);
+        b.remove_front(9);
+        assert!(b.is_empty());
     }
 
     #[test]

@@ -26,11 +26,11 @@ pub mod synthetic;
 mod text;
 mod types;
 
-pub use atomic::{AtomicDir, Overwrite, stale_temps, temp_sibling, write_file};
+pub use atomic::{AtomicDir, AtomicFile, Overwrite, stale_temps, temp_sibling, write_file};
 pub use buffer::{DEFAULT_CHUNK, EventBuffer, EventSlice, EventSource, MAX_TIME_US, TimeOrder};
 pub use error::{Error, Location, Result};
 pub use ndarray;
 pub use recording::{
-    Format, OpenOptions, Recording, RecordingInfo, detect, ground_truth_path, inspect,
+    Format, OpenOptions, Recording, RecordingInfo, detect, ground_truth_path, inspect, open_events,
 };
 pub use types::{Event, FlowField, Frame, ImuSample, Polarity, Resolution};

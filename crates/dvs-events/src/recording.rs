@@ -515,6 +515,58 @@ fn prophesee_source(
     })
 }
 
+/// A streaming reader of the events of any supported recording, in time order (a
+/// decreasing timestamp is an error naming the file), in bounded memory; frames and IMU
+/// are skipped. `resolution` is the sensor size for formats that may store none (RPG
+/// folders without images, DAT). An `.npz` recording cannot be streamed and is loaded
+/// whole.
+pub fn open_events(path: &Path, resolution: Option<Resolution>) -> Result<Box<dyn EventSource>> {
+    let format = detect(path)?;
+    Ok(match format {
+        Format::Rpg => Box::new(RpgReader::open(path, resolution)?),
+        Format::Aedat4 => Box::new(AedatReader::open(path)?),
+        Format::Raw | Format::Dat => prophesee_source(path, format, resolution)?,
+        Format::Npz => {
+            let r = crate::npz_rec::read_npz_recording_with(path, true)?;
+            Box::new(Loaded {
+                resolution: r.resolution,
+                events: r.events,
+                pos: 0,
+            })
+        }
+        #[cfg(feature = "hdf5")]
+        Format::Mvsec => Box::new(crate::mvsec::MvsecReader::open(
+            path,
+            crate::mvsec::Camera::Left,
+        )?),
+        #[cfg(not(feature = "hdf5"))]
+        Format::Mvsec => return Err(no_hdf5(path)),
+    })
+}
+
+/// Events already in memory, handed out in chunks as a streaming reader would.
+struct Loaded {
+    resolution: Resolution,
+    events: EventBuffer,
+    pos: usize,
+}
+
+impl EventSource for Loaded {
+    fn resolution(&self) -> Option<Resolution> {
+        Some(self.resolution)
+    }
+
+    fn read_chunk(&mut self, buf: &mut EventBuffer) -> Result<usize> {
+        buf.clear();
+        let end = (self.pos + crate::DEFAULT_CHUNK).min(self.events.len());
+        if let Some(s) = self.events.get_range(self.pos..end) {
+            buf.extend_from_slice(s);
+        }
+        self.pos = end;
+        Ok(buf.len())
+    }
+}
+
 /// Summarises a recording in one streaming pass (bounded memory).
 pub fn inspect(path: &Path) -> Result<RecordingInfo> {
     let format = detect(path)?;

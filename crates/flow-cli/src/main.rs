@@ -2,7 +2,9 @@
 //! reports; the algorithms live in the library crates.
 
 mod demo;
+mod infer;
 mod net;
+mod slicing;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
@@ -37,47 +39,13 @@ enum OutFormat {
     Dat,
 }
 
-#[derive(Clone, Copy, ValueEnum)]
-enum SliceMethod {
-    Adaptive,
-    ConstantTime,
-    ConstantCount,
-    AreaEventNumber,
-    Atsltd,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum HashChoice {
-    /// The slicing paper: highest-frequency 8 x 8 block at full resolution.
-    Paper,
-    /// Classic pHash: lowest frequencies of a 32 x 32 grid.
-    Phash,
-}
-
 #[derive(Subcommand)]
 enum Cmd {
     /// Cut a recording into slices; writes slices.csv (and virtual frames with --png).
     Slice {
         path: PathBuf,
-        #[arg(long, value_enum, default_value = "adaptive")]
-        method: SliceMethod,
-        /// constant-time: interval in µs.
-        #[arg(long, default_value_t = 10_000)]
-        interval_us: i64,
-        /// constant-count: events per slice.
-        #[arg(long, default_value_t = 5_000)]
-        count: usize,
-        /// area-event-number: block side and events per block.
-        #[arg(long, default_value_t = 32)]
-        area: usize,
-        #[arg(long, default_value_t = 700)]
-        area_k: u32,
-        /// adaptive / atsltd: similarity samples per confidence interval.
-        #[arg(long, default_value_t = 10)]
-        samples: usize,
-        /// adaptive: the hash reading.
-        #[arg(long, value_enum, default_value = "paper")]
-        hash: HashChoice,
+        #[command(flatten)]
+        slicer: slicing::SlicerArgs,
         /// Write each slice's virtual frame as a PNG (at most this many).
         #[arg(long)]
         png: Option<usize>,
@@ -155,7 +123,7 @@ enum Cmd {
     /// The energy analysis of a checkpoint on datasets (Table 2).
     Energy(net::EvalArgs),
     /// Flow per slice of a recording as .npy plus colour PNGs.
-    Infer(net::InferArgs),
+    Infer(infer::InferArgs),
     /// A spike-count twin's checkpoint as integrate-and-fire neurons (ANN-to-SNN conversion).
     ToSpiking(net::ToSpikingArgs),
     /// Run the embedded demo: no downloads, no data from outside the repository.
@@ -178,7 +146,7 @@ fn main() -> Result<()> {
         Cmd::Train(a) => net::train(a)?,
         Cmd::Eval(a) => net::eval_cmd(a)?,
         Cmd::Energy(a) => net::energy_cmd(a)?,
-        Cmd::Infer(a) => net::infer(a)?,
+        Cmd::Infer(a) => infer::infer(a)?,
         Cmd::ToSpiking(a) => net::to_spiking(a)?,
         Cmd::Info { path, resolution } => {
             let mut info = dvs_events::inspect(&path)?;
@@ -252,50 +220,20 @@ fn main() -> Result<()> {
         }
         Cmd::Slice {
             path,
-            method,
-            interval_us,
-            count,
-            area,
-            area_k,
-            samples,
-            hash,
+            slicer,
             png: png_max,
             out,
         } => {
             use adaptive_slice as asl;
             let rec = Recording::open(&path)?;
             let res = rec.resolution;
-            let mut slicer: Box<dyn asl::Slicer> = match method {
-                SliceMethod::ConstantTime => Box::new(asl::ConstantTime::new(interval_us)?),
-                SliceMethod::ConstantCount => Box::new(asl::ConstantCount::new(count)?),
-                SliceMethod::AreaEventNumber => {
-                    Box::new(asl::AreaEventNumber::new(res, area, area_k)?)
-                }
-                SliceMethod::Atsltd => Box::new(asl::Atsltd::new(
-                    res,
-                    asl::AtsltdConfig {
-                        samples,
-                        ..Default::default()
-                    },
-                )?),
-                SliceMethod::Adaptive => {
-                    let hash = match hash {
-                        HashChoice::Paper => asl::dct::HashConfig::default(),
-                        HashChoice::Phash => asl::dct::HashConfig {
-                            block: asl::dct::Block::Lowest,
-                            grid: Some(32),
-                        },
-                    };
-                    Box::new(asl::Adaptive::new(
-                        res,
-                        asl::AdaptiveConfig {
-                            samples,
-                            hash,
-                            ..Default::default()
-                        },
-                    )?)
-                }
-            };
+            let frame_times: Vec<i64> = rec.frames.iter().map(|f| f.t).collect();
+            let mut slicer = slicer.build(
+                slicer.method.unwrap_or(slicing::SliceMethod::Adaptive),
+                res,
+                &frame_times,
+                slicer.interval_us.unwrap_or(10_000),
+            )?;
             let t0 = Instant::now();
             let slices = asl::slice_all(slicer.as_mut(), rec.events.as_slice())?;
             let secs = t0.elapsed().as_secs_f64();

@@ -5,7 +5,7 @@ use clap::{Args, ValueEnum};
 use flow_net::config::EventGate;
 use flow_net::data::{DataConfig, Sequence, Slicing};
 use flow_net::datasets::{self, Manifest};
-use flow_net::eval::{self, Engine, Predictor, SeqReport};
+use flow_net::eval::{self, Engine, SeqReport};
 use flow_net::train::{TrainConfig, Trainer, checkpoint_stem, resolve_checkpoint};
 use flow_net::{FlowNet, Kind, NetConfig};
 use std::path::{Path, PathBuf};
@@ -32,7 +32,7 @@ pub enum EngineArg {
 
 /// The engine asked for, or the dense one where the event-driven engine cannot run the
 /// network (the analog twin).
-fn engine_for(arg: EngineArg, net: &FlowNet) -> Engine {
+pub fn engine_for(arg: EngineArg, net: &FlowNet) -> Engine {
     match arg {
         EngineArg::EventDriven if net.config.runs_event_driven() => Engine::EventDriven,
         _ => Engine::Dense,
@@ -293,12 +293,12 @@ pub struct EvalArgs {
 pub struct GateArg(Option<EventGate>);
 
 /// `RADIUS:EVENTS` or `none`, for `--event-gate` ([`EventGate::parse`]).
-fn parse_gate(s: &str) -> std::result::Result<GateArg, String> {
+pub fn parse_gate(s: &str) -> std::result::Result<GateArg, String> {
     EventGate::parse(s).map(GateArg).map_err(|e| e.to_string())
 }
 
 /// The checkpoint's network, with the event gate `--event-gate` asked for.
-fn with_gate(mut net: FlowNet, gate: Option<GateArg>) -> FlowNet {
+pub fn with_gate(mut net: FlowNet, gate: Option<GateArg>) -> FlowNet {
     if let Some(GateArg(g)) = gate {
         net.config.event_gate = g;
     }
@@ -402,79 +402,6 @@ pub fn to_spiking(a: ToSpikingArgs) -> Result<()> {
         run.net.config.v_th,
         run.net.config.drain_steps,
         a.out.display()
-    );
-    Ok(())
-}
-
-#[derive(Args)]
-pub struct InferArgs {
-    #[arg(long)]
-    checkpoint: PathBuf,
-    /// A recording (RPG folder, AEDAT 4, MVSEC `_data.hdf5`, .npz) with gray frames.
-    recording: PathBuf,
-    #[arg(long)]
-    out: PathBuf,
-    #[arg(long, value_enum, default_value = "event-driven")]
-    engine: EngineArg,
-    /// At most this many slices.
-    #[arg(long)]
-    max_slices: Option<usize>,
-    /// As `eval --event-gate`.
-    #[arg(long, value_parser = parse_gate)]
-    event_gate: Option<GateArg>,
-}
-
-pub fn infer(a: InferArgs) -> Result<()> {
-    let (net, cfg) = load_checkpoint(&a.checkpoint)?;
-    let net = with_gate(net, a.event_gate);
-    let rec = dvs_events::Recording::open(&a.recording)?;
-    let seq = Sequence::from_recording(&a.recording.to_string_lossy(), &rec, cfg.data)?;
-    let engine = engine_for(a.engine, &net);
-    let (h, w) = (seq.height, seq.width);
-    let mut pred = Predictor::new(&net, engine, h, w)?;
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let slices: Vec<_> = seq.samples.iter().flat_map(|s| s.slices.iter()).collect();
-    let n = a.max_slices.unwrap_or(slices.len()).min(slices.len());
-    let bar = indicatif::ProgressBar::new(n as u64);
-    let mut index = String::from("slice,t0_us,t1_us,steps,spikes,file\n");
-    for (i, c) in slices.iter().take(n).enumerate() {
-        let f = pred.slice(&c.active, c.steps, c.t1 - c.t0)?;
-        let arr = ndarray::Array3::from_shape_vec((2, h, w), f)?;
-        let name = format!("flow_{i:05}");
-        let npy = a.out.join(format!("{name}.npy"));
-        let tmp = dvs_events::temp_sibling(&npy);
-        ndarray_npy::write_npy(&tmp, &arr).with_context(|| format!("writing {}", npy.display()))?;
-        std::fs::rename(&tmp, &npy)?;
-        let (u, v) = (
-            arr.index_axis(ndarray::Axis(0), 0).to_owned(),
-            arr.index_axis(ndarray::Axis(0), 1).to_owned(),
-        );
-        let max = u
-            .iter()
-            .zip(v.iter())
-            .map(|(a, b)| a.hypot(*b))
-            .fold(0.0f32, f32::max)
-            .max(1e-3);
-        let rgb = flow_eval::colour::flow_to_rgb(&u, &v, max);
-        dvs_events::png::save_rgb(&a.out.join(format!("{name}.png")), w as u32, h as u32, &rgb)?;
-        index += &format!(
-            "{i},{},{},{},{},{name}.npy\n",
-            c.t0,
-            c.t1,
-            c.steps,
-            c.active.len()
-        );
-        bar.inc(1);
-    }
-    bar.finish_and_clear();
-    let p = a.out.join("slices.csv");
-    dvs_events::write_file(&p, |w| std::io::Write::write_all(w, index.as_bytes()))?;
-    println!(
-        "{n} slices: flow as .npy [2, {h}, {w}] (u, v in pixels over the slice) and colour PNGs in {}; {:.2} ms per slice ({:?}) for slices of {:.2} ms on average",
-        a.out.display(),
-        pred.slice_seconds * 1e3 / pred.slices.max(1) as f64,
-        engine,
-        pred.slice_duration_us as f64 / 1e3 / pred.slices.max(1) as f64
     );
     Ok(())
 }

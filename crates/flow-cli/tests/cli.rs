@@ -649,12 +649,112 @@ fn prophesee_files_convert_and_work_with_info_slice_and_infer() {
             .arg(&f)
             .output()
             .unwrap();
-        let err = String::from_utf8_lossy(&inf.stderr);
+        let inf = succeeded(inf);
+        let said = String::from_utf8_lossy(&inf.stdout);
         assert!(
-            inf.status.success() || err.contains("frames"),
-            "{to}: infer fails for another reason than missing frames: {err}"
+            said.contains("2 slices (constant-time 33.3 ms"),
+            "{to}: {said}"
+        );
+        let csv = std::fs::read_to_string(dir.path().join(format!("flow-{to}/slices.csv")));
+        assert_eq!(csv.unwrap().lines().count(), 3, "{to}");
+    }
+}
+
+/// `infer` on events alone: the real recording as an RPG folder without images and as an
+/// AEDAT 4 file without frames gives flow per slice, the index with FWL and RSAT, an
+/// animated preview and a summary; both copies hold the same events, so their flows are
+/// equal. With the frames, per-frame slicing cuts at the frame times.
+#[test]
+fn infer_runs_on_events_alone_from_an_rpg_folder_and_an_aedat_file() {
+    let Some(d) = shared() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let rpg = dir.path().join("events-only");
+    std::fs::create_dir(&rpg).unwrap();
+    std::fs::copy(d.join("davis346-street/events.txt"), rpg.join("events.txt")).unwrap();
+    let full = dvs_events::Recording::open(&d.join("davis346-street")).unwrap();
+    let aedat = dir.path().join("events-only.aedat4");
+    dvs_events::aedat::write_aedat(
+        &aedat,
+        full.resolution,
+        dvs_events::aedat::Compression::Lz4,
+        &full.events,
+        &[],
+        &[],
+    )
+    .unwrap();
+    let weights = concat!(env!("CARGO_MANIFEST_DIR"), "/../../weights/default");
+    let run = |rec: &std::path::Path, name: &str, extra: &[&str]| {
+        let out = dir.path().join(name);
+        let o = bin()
+            .args(["infer", "--checkpoint", weights, "--max-slices", "6"])
+            .args(["--preview-frames", "100"])
+            .args(extra)
+            .arg("--out")
+            .arg(&out)
+            .arg(rec)
+            .output()
+            .map(succeeded)
+            .unwrap();
+        let said = String::from_utf8_lossy(&o.stdout).into_owned();
+        let csv = std::fs::read_to_string(out.join("slices.csv")).unwrap();
+        (
+            out,
+            said,
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+            csv,
+        )
+    };
+    let (a, said, err, csv) = run(&rpg, "rpg", &["--resolution", "346x260"]);
+    assert!(err.contains("no gray frames"), "{err}");
+    assert!(said.contains("6 slices (constant-time 33.3 ms"), "{said}");
+    assert!(said.contains("flow warp loss"), "{said}");
+    assert_eq!(csv.lines().count(), 7, "{csv}");
+    let row: Vec<&str> = csv.lines().nth(1).unwrap().split(',').collect();
+    let fwl: f64 = row[5].parse().unwrap();
+    assert!(fwl.is_finite() && fwl > 0.0, "{row:?}");
+    let gif = std::fs::read(a.join("preview.gif")).unwrap();
+    assert_eq!(&gif[..6], b"GIF89a");
+    assert_eq!(gif.last(), Some(&0x3b), "the GIF trailer");
+    let f0: ndarray::Array3<f32> = ndarray_npy::read_npy(a.join("flow_00000.npy")).unwrap();
+    assert_eq!(f0.dim(), (2, 256, 344));
+    assert_eq!(image_size(&a.join("flow_00005.png")), (344, 256));
+    let (b, _, err, csv_b) = run(&aedat, "aedat", &[]);
+    assert!(!err.contains("extent"), "AEDAT stores its size: {err}");
+    assert_eq!(
+        csv_b, csv,
+        "the same events give the same slices and scores"
+    );
+    for i in 0..6 {
+        let name = format!("flow_{i:05}.npy");
+        let fa: ndarray::Array3<f32> = ndarray_npy::read_npy(a.join(&name)).unwrap();
+        let fb: ndarray::Array3<f32> = ndarray_npy::read_npy(b.join(&name)).unwrap();
+        assert_eq!(fa, fb, "{name}");
+    }
+    // The folder with its frames: per-frame slices between the frame times.
+    let (_, said, _, csv) = run(&d.join("davis346-street"), "frames", &[]);
+    assert!(said.contains("(per-frame"), "{said}");
+    let times: Vec<i64> = full.frames.iter().map(|f| f.t).collect();
+    for line in csv.lines().skip(1) {
+        let t: Vec<i64> = line
+            .split(',')
+            .take(3)
+            .map(|v| v.parse().unwrap())
+            .collect();
+        assert!(
+            times.contains(&t[1]) && times.contains(&t[2]),
+            "{line} {times:?}"
         );
     }
+    // Per-frame slicing asked of a recording without frames is refused, naming them.
+    let o = bin()
+        .args(["infer", "--checkpoint", weights, "--method", "per-frame"])
+        .arg("--out")
+        .arg(dir.path().join("refused"))
+        .arg(&aedat)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("gray frames"));
 }
 
 /// An RPG folder with events alone (no images, no calibration): `info` gives the events'

@@ -10,7 +10,7 @@
 use crate::error::{Error, Result};
 use adaptive_slice::{Adaptive, AdaptiveConfig, ConstantTime, Slicer, slice_all};
 use dvs_events::synthetic::SplitMix64;
-use dvs_events::{Event, EventBuffer, FlowField, Recording, Resolution};
+use dvs_events::{Event, EventBuffer, EventSlice, FlowField, Recording, Resolution};
 use ndarray::{Array2, s};
 use serde::{Deserialize, Serialize};
 use stbp_autograd::WarpEvent;
@@ -68,6 +68,19 @@ impl Crop {
     };
     pub fn height(&self) -> usize {
         self.r1 - self.r0
+    }
+    /// Appends the events inside the crop to `out`, in crop coordinates.
+    pub fn append_events(&self, events: EventSlice<'_>, out: &mut EventBuffer) {
+        for e in events.iter() {
+            let (x, y) = (e.x as usize, e.y as usize);
+            if (self.r0..self.r1).contains(&y) && (self.c0..self.c1).contains(&x) {
+                out.push(Event {
+                    x: (x - self.c0) as u16,
+                    y: (y - self.r0) as u16,
+                    ..e
+                });
+            }
+        }
     }
     pub fn width(&self) -> usize {
         self.c1 - self.c0
@@ -204,16 +217,7 @@ impl Sequence {
         }
         let (h, w) = (crop.height(), crop.width());
         let mut events = EventBuffer::with_capacity(rec.events.len());
-        for e in rec.events.iter() {
-            let (x, y) = (e.x as usize, e.y as usize);
-            if (crop.r0..crop.r1).contains(&y) && (crop.c0..crop.c1).contains(&x) {
-                events.push(Event {
-                    x: (x - crop.c0) as u16,
-                    y: (y - crop.r0) as u16,
-                    ..e
-                });
-            }
-        }
+        crop.append_events(rec.events.as_slice(), &mut events);
         let res = Resolution::new(w as u16, h as u16);
         // Slice boundaries over the whole stream; the frame times cut them again.
         let cuts: Vec<(i64, i64)> = match cfg.slicing {
@@ -267,16 +271,8 @@ impl Sequence {
                 }
             }
             let mut slices = Vec::new();
-            let longest = cfg.bin_us * cfg.max_steps as i64;
             for (a, b) in pieces {
-                let mut t = a;
-                while t < b {
-                    let e = (t + longest).min(b);
-                    if let Some(s) = spikes(&events, t, e, h, w, cfg.bin_us) {
-                        slices.push(s);
-                    }
-                    t = e;
-                }
+                slices.extend(slice_spikes(events.as_slice(), a, b, h, w, &cfg));
             }
             let win = events.time_range(fa, fb);
             samples.push(Sample {
@@ -345,9 +341,30 @@ fn crop_arr(a: &Array2<f32>, c: Crop) -> Array2<f32> {
     }
 }
 
+/// The spikes of `events` (cropped to `h x w`) in `[a, b)`, in `cfg.bin_us` steps, cut
+/// into pieces of at most `cfg.max_steps` steps; pieces without events are left out.
+pub fn slice_spikes(
+    events: EventSlice<'_>,
+    a: i64,
+    b: i64,
+    h: usize,
+    w: usize,
+    cfg: &DataConfig,
+) -> Vec<SliceSpikes> {
+    let longest = cfg.bin_us.max(1) * cfg.max_steps.max(1) as i64;
+    let mut out = Vec::new();
+    let mut t = a;
+    while t < b {
+        let e = t.saturating_add(longest).min(b);
+        out.extend(spikes(events, t, e, h, w, cfg.bin_us.max(1)));
+        t = e;
+    }
+    out
+}
+
 /// The spikes of `[a, b)` in `bin_us` steps, or `None` without events.
 fn spikes(
-    events: &EventBuffer,
+    events: EventSlice<'_>,
     a: i64,
     b: i64,
     h: usize,

@@ -24,6 +24,7 @@ pub mod eval;
 pub mod event;
 pub mod model;
 pub mod plot;
+pub mod stream;
 pub mod topology;
 pub mod train;
 

@@ -1,0 +1,144 @@
+//! Streaming inference: chunk by chunk it gives what the whole-recording path gives.
+#![allow(clippy::unwrap_used)]
+
+use adaptive_slice::{AtTimes, ConstantCount};
+use dvs_events::Recording;
+use flow_net::data::{Crop, Sequence};
+use flow_net::eval::{Engine, Predictor};
+use flow_net::stream::{SliceFlow, StreamInference};
+use flow_net::train::Trainer;
+
+fn shipped() -> Trainer {
+    let stem = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../weights/default");
+    Trainer::resume(&stem).unwrap()
+}
+
+fn recording() -> Recording {
+    let sim = dvs_sim::Simulation::preset("driving", 48, 40, 23, 0.4, |_| {}).unwrap();
+    sim.to_recording("sim-23")
+}
+
+/// Streams `rec`'s events in chunks of `chunk` through `s`; every slice's flow.
+fn stream(rec: &Recording, mut s: StreamInference<'_>, chunk: usize) -> Vec<SliceFlow> {
+    let mut out = Vec::new();
+    for i in (0..rec.events.len()).step_by(chunk) {
+        let end = (i + chunk).min(rec.events.len());
+        let ev = rec.events.get_range(i..end).unwrap();
+        s.push(ev, |f| {
+            out.push(f);
+            Ok(())
+        })
+        .unwrap();
+    }
+    s.finish(|f| {
+        out.push(f);
+        Ok(())
+    })
+    .unwrap();
+    out
+}
+
+#[test]
+fn per_frame_streaming_gives_the_sequences_flows_whatever_the_chunks() {
+    let t = shipped();
+    let rec = recording();
+    let seq = Sequence::from_recording("t", &rec, t.config.data).unwrap();
+    let crop = Crop::centred(rec.resolution);
+    let (h, w) = (crop.height(), crop.width());
+    let mut pred = Predictor::new(&t.net, Engine::EventDriven, h, w).unwrap();
+    let expected: Vec<(i64, i64, Vec<f32>)> = seq
+        .samples
+        .iter()
+        .filter(|s| !s.slices.is_empty())
+        .map(|s| (s.t0, s.t1, pred.sample(s).unwrap()))
+        .collect();
+    assert!(expected.len() >= 8);
+    let times: Vec<i64> = rec.frames.iter().map(|f| f.t).collect();
+    let (first, last) = (times[0], *times.last().unwrap());
+    let mut runs = Vec::new();
+    for chunk in [rec.events.len(), 777, 50] {
+        let slicer = Box::new(AtTimes::new(times.clone()).unwrap());
+        let s = StreamInference::new(&t.net, Engine::EventDriven, crop, t.config.data, slicer)
+            .unwrap()
+            .only_within(first, last);
+        let got = stream(&rec, s, chunk);
+        assert_eq!(got.len(), expected.len(), "chunk {chunk}");
+        for (g, (t0, t1, f)) in got.iter().zip(&expected) {
+            assert_eq!((g.t0, g.t1), (*t0, *t1));
+            let off = g
+                .flow
+                .iter()
+                .zip(f)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f32::max);
+            assert!(off <= 1e-5, "slice [{t0}, {t1}]: {off}");
+        }
+        runs.push(got);
+    }
+    for r in &runs[1..] {
+        for (a, b) in r.iter().zip(&runs[0]) {
+            assert_eq!(a.flow, b.flow);
+            assert_eq!(a.quality, b.quality);
+            assert_eq!(a.events, b.events);
+        }
+    }
+}
+
+#[test]
+fn any_slicer_streams_and_each_slice_gets_its_events_and_a_warp_score() {
+    let t = shipped();
+    let rec = recording();
+    let crop = Crop::centred(rec.resolution);
+    let make = || {
+        let slicer = Box::new(ConstantCount::new(400).unwrap());
+        StreamInference::new(&t.net, Engine::EventDriven, crop, t.config.data, slicer).unwrap()
+    };
+    let whole = stream(&rec, make(), rec.events.len());
+    let chunked = stream(&rec, make(), 97);
+    assert_eq!(whole.len(), chunked.len());
+    for (a, b) in whole.iter().zip(&chunked) {
+        assert_eq!((a.t0, a.t1, a.events), (b.t0, b.t1, b.events));
+        assert_eq!(a.flow, b.flow);
+    }
+    // Every event inside the crop is in exactly one slice: 400 each but the last.
+    let mut inside = dvs_events::EventBuffer::new();
+    crop.append_events(rec.events.as_slice(), &mut inside);
+    assert_eq!(whole.iter().map(|s| s.events).sum::<usize>(), inside.len());
+    assert!(whole[..whole.len() - 1].iter().all(|s| s.events == 400));
+    assert!(
+        whole
+            .iter()
+            .all(|s| s.flow.len() == 2 * crop.height() * crop.width())
+    );
+    assert!(whole.iter().filter(|s| s.quality.is_some()).count() * 2 > whole.len());
+    // The streaming readers feed it as well: the same recording written and read back.
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("rec.aedat4");
+    dvs_events::aedat::write_aedat(
+        &p,
+        rec.resolution,
+        dvs_events::aedat::Compression::Lz4,
+        &rec.events,
+        &[],
+        &[],
+    )
+    .unwrap();
+    let mut src = dvs_events::open_events(&p, None).unwrap();
+    assert_eq!(src.resolution(), Some(rec.resolution));
+    let mut s = make();
+    let (mut buf, mut got) = (dvs_events::EventBuffer::new(), Vec::new());
+    while src.read_chunk(&mut buf).unwrap() > 0 {
+        s.push(buf.as_slice(), |f| {
+            got.push(f);
+            Ok(())
+        })
+        .unwrap();
+    }
+    s.finish(|f| {
+        got.push(f);
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!(got.len(), whole.len());
+    assert!(got.iter().zip(&whole).all(|(a, b)| a.flow == b.flow));
+}
