@@ -32,5 +32,6 @@ pub use error::{Error, Location, Result};
 pub use ndarray;
 pub use recording::{
     Format, OpenOptions, Recording, RecordingInfo, detect, ground_truth_path, inspect, open_events,
+    read_ground_truth,
 };
 pub use types::{Event, FlowField, Frame, ImuSample, Polarity, Resolution};

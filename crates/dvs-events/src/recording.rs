@@ -137,9 +137,26 @@ pub fn ground_truth_path(path: &Path, format: Format) -> Option<PathBuf> {
     }
 }
 
+/// Reads a ground-truth flow file: `.npz` (MVSEC's `*_gt_flow_dist.npz`, or the
+/// `flow_gt.npz` the simulator writes), otherwise MVSEC's `_gt.hdf5` (feature `hdf5`).
+pub fn read_ground_truth(path: &Path, opts: GtOptions) -> Result<Vec<FlowField>> {
+    read_gt(path, opts)
+}
+
 fn read_gt(path: &Path, opts: GtOptions) -> Result<Vec<FlowField>> {
     if path.extension().is_some_and(|e| e == "npz") {
         return read_gt_npz(path, opts);
+    }
+    if !path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("hdf5") || e.eq_ignore_ascii_case("h5"))
+    {
+        return Err(Error::Unsupported {
+            path: path.to_path_buf(),
+            reason: "a ground-truth flow file is an .npz (flow_gt.npz, *_gt_flow_dist.npz) \
+                     or MVSEC's _gt.hdf5"
+                .into(),
+        });
     }
     #[cfg(feature = "hdf5")]
     {

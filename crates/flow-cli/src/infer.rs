@@ -7,15 +7,11 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use dvs_events::{EventBuffer, Resolution};
 use flow_net::data::{Crop, Slicing};
-use flow_net::stream::{SliceFlow, StreamInference};
+use flow_net::stream::{FRAMELESS_SLICE_US, SliceFlow, StreamInference};
 use std::cell::RefCell;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::rc::Rc;
-
-/// The frame interval of the presets the shipped networks train on (30 Hz): constant-time
-/// slices of this length stand in for per-frame slicing on a recording without frames.
-const TRAINING_FRAME_US: i64 = 33_333;
 
 #[derive(Args)]
 pub struct InferArgs {
@@ -55,9 +51,9 @@ pub struct InferArgs {
 fn choose_slicing(a: &SlicerArgs, trained: Slicing, frames: usize) -> (SliceMethod, i64, String) {
     let (method, interval) = match (a.method, trained) {
         (Some(m), Slicing::ConstantTime { dt_us }) => (m, a.interval_us.unwrap_or(dt_us)),
-        (Some(m), _) => (m, a.interval_us.unwrap_or(TRAINING_FRAME_US)),
-        (None, Slicing::PerFrame) => (SliceMethod::PerFrame, TRAINING_FRAME_US),
-        (None, Slicing::Adaptive) => (SliceMethod::Adaptive, TRAINING_FRAME_US),
+        (Some(m), _) => (m, a.interval_us.unwrap_or(FRAMELESS_SLICE_US)),
+        (None, Slicing::PerFrame) => (SliceMethod::PerFrame, FRAMELESS_SLICE_US),
+        (None, Slicing::Adaptive) => (SliceMethod::Adaptive, FRAMELESS_SLICE_US),
         (None, Slicing::ConstantTime { dt_us }) => (SliceMethod::ConstantTime, dt_us),
     };
     let interval = a.interval_us.unwrap_or(interval);

@@ -47,12 +47,16 @@ pub struct TrainArgs {
     /// Network preset: small or paper.
     #[arg(long, default_value = "small")]
     preset: String,
-    /// Training datasets (names in datasets.toml).
+    /// Training datasets: names in datasets.toml (or --datasets), recording paths (with
+    /// gray frames), or list files of paths.
     #[arg(long, num_args = 1..)]
     data: Vec<String>,
-    /// Validation datasets.
+    /// Validation datasets, likewise.
     #[arg(long, num_args = 1..)]
     val: Vec<String>,
+    /// A datasets.toml of your own, for the names in --data, --val and the config.
+    #[arg(long)]
+    datasets: Option<PathBuf>,
     #[arg(long, value_enum)]
     kind: Option<KindArg>,
     #[arg(long, value_enum)]
@@ -109,45 +113,75 @@ fn slicing(s: SlicingArg, ms: f64) -> Slicing {
     }
 }
 
-/// Loads `names` as sequences with `data`'s slicing.
+/// The manifest `--datasets` gives, else the repository's `datasets.toml`.
+pub fn manifest(file: Option<&Path>) -> Result<Manifest> {
+    Ok(match file {
+        Some(f) => Manifest::load(f).with_context(|| format!("reading {}", f.display()))?,
+        None => Manifest::repository()?,
+    })
+}
+
+/// Opens every `--data` item: dataset names, recording paths and list files of them;
+/// `gt` (`--gt`) is the ground truth of the one recording given.
+pub fn open_all(
+    m: &Manifest,
+    items: &[String],
+    dir: &Path,
+    gt: Option<&Path>,
+) -> Result<Vec<datasets::Opened>> {
+    let mut sources = Vec::new();
+    for item in items {
+        sources.extend(m.resolve(item)?);
+    }
+    if gt.is_some() && sources.len() != 1 {
+        bail!(
+            "--gt gives the ground truth of one recording, and --data names {}",
+            sources.len()
+        );
+    }
+    sources
+        .iter()
+        .map(|s| {
+            datasets::open_source(m, s, dir, gt).with_context(|| format!("loading {}", s.label()))
+        })
+        .collect()
+}
+
+/// Loads `names` (names, paths, list files) as sequences with `data`'s slicing.
 pub fn load(
     m: &Manifest,
     names: &[String],
     dir: &Path,
     data: DataConfig,
 ) -> Result<Vec<(Sequence, flow_eval::protocol::EvalConfig)>> {
-    load_seen(m, names, dir, data, false)
-}
-
-/// [`load`], each dataset seen in a mirror when `mirrored` ([`datasets::sequence_seen`]).
-pub fn load_seen(
-    m: &Manifest,
-    names: &[String],
-    dir: &Path,
-    data: DataConfig,
-    mirrored: bool,
-) -> Result<Vec<(Sequence, flow_eval::protocol::EvalConfig)>> {
-    names
+    open_all(m, names, dir, None)?
         .iter()
-        .map(|n| {
-            let t = Instant::now();
-            let s = datasets::sequence_seen(m, n, dir, data, mirrored)
-                .with_context(|| format!("loading {n}"))?;
-            let (per, most, ms) = s.0.slice_stats();
-            eprintln!(
-                "{n}: {} samples of {}x{}, {per:.1} slices per sample (at most {most}), mean slice {ms:.2} ms, loaded in {:.1} s",
-                s.0.samples.len(),
-                s.0.width,
-                s.0.height,
-                t.elapsed().as_secs_f64()
-            );
-            Ok(s)
-        })
+        .map(|o| cut(o, data, false))
         .collect()
 }
 
+/// Cuts an opened source into samples, saying how it went.
+fn cut(
+    o: &datasets::Opened,
+    data: DataConfig,
+    mirrored: bool,
+) -> Result<(Sequence, flow_eval::protocol::EvalConfig)> {
+    let t = Instant::now();
+    let s = datasets::cut(o, data, mirrored).with_context(|| format!("loading {}", o.label))?;
+    let (per, most, ms) = s.0.slice_stats();
+    eprintln!(
+        "{}: {} samples of {}x{}, {per:.1} slices per sample (at most {most}), mean slice {ms:.2} ms, loaded in {:.1} s",
+        s.0.name,
+        s.0.samples.len(),
+        s.0.width,
+        s.0.height,
+        t.elapsed().as_secs_f64()
+    );
+    Ok(s)
+}
+
 pub fn train(a: TrainArgs) -> Result<()> {
-    let m = Manifest::repository()?;
+    let m = manifest(a.datasets.as_deref())?;
     let dir = m.data_dir(a.data_dir.as_deref());
     let mut trainer = if a.resume {
         let stem = checkpoint_stem(&a.out);
@@ -256,8 +290,17 @@ pub struct EvalArgs {
     /// a config with `select` kept.
     #[arg(long)]
     checkpoint: PathBuf,
+    /// Names in datasets.toml (or --datasets), recording paths (the GT found beside them:
+    /// `flow_gt.npz`, MVSEC's `_gt.hdf5` or `_gt_flow_dist.npz`), or list files of paths.
+    /// A recording without gray frames is scored by FWL and RSAT alone.
     #[arg(long, num_args = 1.., required = true)]
     data: Vec<String>,
+    /// A datasets.toml of your own.
+    #[arg(long)]
+    datasets: Option<PathBuf>,
+    /// The ground-truth flow of the one recording in --data (npz or MVSEC hdf5).
+    #[arg(long)]
+    gt: Option<PathBuf>,
     /// Prediction window in gray frames (1 or 4).
     #[arg(long, default_value_t = 1)]
     dt: usize,
@@ -325,7 +368,7 @@ pub fn evaluate(a: &EvalArgs) -> Result<Vec<SeqReport>> {
     }
     let (net, cfg) = load_checkpoint(&a.checkpoint)?;
     let net = with_gate(net, a.event_gate);
-    let m = Manifest::repository()?;
+    let m = manifest(a.datasets.as_deref())?;
     let dir = m.data_dir(a.data_dir.as_deref());
     let mut data = cfg.data;
     data.dt_frames = a.dt;
@@ -334,7 +377,27 @@ pub fn evaluate(a: &EvalArgs) -> Result<Vec<SeqReport>> {
     }
     let engine = engine_for(a.engine, &net);
     let mut out = Vec::new();
-    for (seq, protocol) in load_seen(&m, &a.data, &dir, data, a.mirror)? {
+    for o in open_all(&m, &a.data, &dir, a.gt.as_deref())? {
+        if o.recording.frames.len() < a.dt + 1 {
+            eprintln!(
+                "{}: no gray frame pairs; scoring FWL and RSAT per slice",
+                o.label
+            );
+            let mut label = o.label.clone();
+            let mirror;
+            let rec = if a.mirror {
+                mirror = o.recording.mirrored()?;
+                label.push_str(" (mirrored)");
+                &mirror
+            } else {
+                &o.recording
+            };
+            out.push(flow_net::stream::evaluate_events(
+                &net, &label, rec, engine, data,
+            )?);
+            continue;
+        }
+        let (seq, protocol) = cut(&o, data, a.mirror)?;
         out.push(eval::evaluate(
             &net,
             &seq,

@@ -791,3 +791,161 @@ fn info_on_an_rpg_folder_without_images_gives_the_extent_or_the_given_size() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("WxH"));
 }
+
+/// `eval` and `train` take recordings by path, in list files, under the names of a
+/// datasets.toml of the user's, with the ground truth beside them or given by `--gt`;
+/// a recording without frames is scored by FWL and RSAT, and training on one is refused
+/// with the reason.
+#[test]
+fn eval_and_train_take_recording_paths_list_files_and_a_users_datasets_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    bin()
+        .args(["simulate", "--preset", "indoor-flying", "--duration", "0.4"])
+        .args(["--width", "80", "--height", "72", "--seed", "9401", "--out"])
+        .arg(&rec)
+        .output()
+        .map(succeeded)
+        .unwrap();
+    let weights = concat!(env!("CARGO_MANIFEST_DIR"), "/../../weights/default");
+    let eval = |extra: &[&str], data: &[&std::path::Path]| {
+        let o = bin()
+            .args(["eval", "--checkpoint", weights, "--max-samples", "6"])
+            .args(extra)
+            .arg("--data")
+            .args(data)
+            .output()
+            .unwrap();
+        let out = String::from_utf8_lossy(&o.stdout).into_owned();
+        (
+            o.status.success(),
+            out,
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    // The AEE column of the table's row for `label`.
+    let aee = |table: &str, label: &str| -> String {
+        let row = table
+            .lines()
+            .find(|l| l.starts_with(&format!("| {label} |")))
+            .unwrap_or_else(|| panic!("no row {label} in {table}"));
+        row.split('|').nth(5).unwrap().trim().to_string()
+    };
+    let (ok, table, err) = eval(&[], &[&rec]);
+    assert!(ok, "{err}");
+    let by_path = aee(&table, &rec.display().to_string());
+    assert!(by_path.parse::<f64>().is_ok(), "{table}");
+    // The same recording without its GT beside it, given by --gt.
+    let bare = dir.path().join("bare");
+    std::fs::create_dir(&bare).unwrap();
+    std::fs::copy(rec.join("events.txt"), bare.join("events.txt")).unwrap();
+    std::fs::copy(rec.join("images.txt"), bare.join("images.txt")).unwrap();
+    std::fs::create_dir(bare.join("images")).unwrap();
+    for e in std::fs::read_dir(rec.join("images")).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), bare.join("images").join(e.file_name())).unwrap();
+    }
+    let (ok, table, err) = eval(&[], &[&bare]);
+    assert!(ok, "{err}");
+    assert_eq!(
+        aee(&table, &bare.display().to_string()),
+        "-",
+        "no GT beside it"
+    );
+    let gt = rec.join("flow_gt.npz");
+    let gt_arg = gt.to_str().unwrap();
+    let (ok, table, err) = eval(&["--gt", gt_arg], &[&bare]);
+    assert!(ok, "{err}");
+    assert_eq!(aee(&table, &bare.display().to_string()), by_path);
+    let (ok, _, err) = eval(&["--gt", gt_arg], &[&bare, &rec]);
+    assert!(!ok && err.contains("one recording"), "{err}");
+    let (ok, _, err) = eval(
+        &["--gt", rec.join("events.txt").to_str().unwrap()],
+        &[&bare],
+    );
+    assert!(!ok && err.contains("ground-truth flow file"), "{err}");
+    // A list file, relative to its folder, with a comment.
+    let list = dir.path().join("recordings.txt");
+    std::fs::write(&list, "# mine\nrec  # simulated\n\n").unwrap();
+    let (ok, table, err) = eval(&[], &[&list]);
+    assert!(ok, "{err}");
+    assert_eq!(
+        aee(&table, &dir.path().join("rec").display().to_string()),
+        by_path
+    );
+    std::fs::write(&list, "rec\nnot-there\n").unwrap();
+    let (ok, _, err) = eval(&[], &[&list]);
+    assert!(!ok && err.contains("line 2"), "{err}");
+    // A user's datasets.toml: names and paths relative to it.
+    let own = dir.path().join("mine.toml");
+    std::fs::write(
+        &own,
+        "[[dataset]]\nname = \"my-room\"\nkind = \"real\"\npath = \"rec\"\n",
+    )
+    .unwrap();
+    let (ok, table, err) = eval(
+        &["--datasets", own.to_str().unwrap()],
+        &[std::path::Path::new("my-room")],
+    );
+    assert!(ok, "{err}");
+    assert_eq!(aee(&table, "my-room"), by_path);
+    let (ok, _, err) = eval(&[], &[std::path::Path::new("my-room")]);
+    assert!(!ok && err.contains("no dataset named `my-room`"), "{err}");
+    // Events alone: FWL and RSAT only.
+    let events_only = dir.path().join("events-only");
+    std::fs::create_dir(&events_only).unwrap();
+    std::fs::copy(rec.join("events.txt"), events_only.join("events.txt")).unwrap();
+    let (ok, table, err) = eval(&[], &[&events_only]);
+    assert!(ok, "{err}");
+    let row = table
+        .lines()
+        .find(|l| l.contains("events-only"))
+        .unwrap()
+        .to_string();
+    assert!(row.contains("(no frames)"), "{row}");
+    let fwl: f64 = row
+        .split('|')
+        .nth(11)
+        .unwrap()
+        .split('/')
+        .next()
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
+    assert!(fwl.is_finite() && fwl > 0.5, "{row}");
+    // Training on paths; refused on events alone, saying why.
+    let train = |data: &std::path::Path, out: &str| {
+        bin()
+            .args([
+                "train",
+                "--epochs",
+                "1",
+                "--batches-per-epoch",
+                "1",
+                "--batch",
+                "2",
+            ])
+            .arg("--data")
+            .arg(data)
+            .arg("--val")
+            .arg(&rec)
+            .arg("--out")
+            .arg(dir.path().join(out))
+            .output()
+            .unwrap()
+    };
+    let o = succeeded(train(&list_of(&dir, &rec), "run"));
+    assert!(o.status.success());
+    assert!(dir.path().join("run/checkpoint.safetensors").is_file());
+    let o = train(&events_only, "refused");
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("gray frames"));
+}
+
+/// A list file naming `rec` alone, beside it.
+fn list_of(dir: &tempfile::TempDir, rec: &std::path::Path) -> std::path::PathBuf {
+    let p = dir.path().join("train.list");
+    std::fs::write(&p, format!("{}\n", rec.display())).unwrap();
+    p
+}

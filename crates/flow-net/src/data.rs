@@ -29,6 +29,16 @@ pub enum Slicing {
 }
 
 impl Slicing {
+    /// The streaming slicer that cuts a sensor of `res` this way; `None` for per-frame
+    /// slicing, which cuts at the frame times instead.
+    pub fn stream_slicer(&self, res: Resolution) -> Result<Option<Box<dyn Slicer>>> {
+        Ok(match *self {
+            Slicing::PerFrame => None,
+            Slicing::Adaptive => Some(Box::new(Adaptive::new(res, AdaptiveConfig::default())?)),
+            Slicing::ConstantTime { dt_us } => Some(Box::new(ConstantTime::new(dt_us)?)),
+        })
+    }
+
     pub fn name(&self) -> String {
         match self {
             Slicing::Adaptive => "adaptive".into(),
@@ -197,7 +207,9 @@ impl Sequence {
         }
         if rec.frames.len() < cfg.dt_frames + 1 {
             return Err(Error::Data(format!(
-                "{}: {} gray frames, a sample needs {}",
+                "{}: {} gray frames, a sample needs {}: training (whatever the loss) and \
+                 the AEE and photometric evaluation cut samples at frame pairs; `spikeflow \
+                 infer` and `eval` score a recording without frames by FWL and RSAT",
                 rec.path.display(),
                 rec.frames.len(),
                 cfg.dt_frames + 1
@@ -220,22 +232,12 @@ impl Sequence {
         crop.append_events(rec.events.as_slice(), &mut events);
         let res = Resolution::new(w as u16, h as u16);
         // Slice boundaries over the whole stream; the frame times cut them again.
-        let cuts: Vec<(i64, i64)> = match cfg.slicing {
-            Slicing::PerFrame => Vec::new(),
-            Slicing::Adaptive => {
-                let mut s = Adaptive::new(res, AdaptiveConfig::default())?;
-                slice_all(&mut s, events.as_slice())?
-                    .iter()
-                    .map(|s| (s.t0, s.t1))
-                    .collect()
-            }
-            Slicing::ConstantTime { dt_us } => {
-                let mut s = ConstantTime::new(dt_us)?;
-                slice_all(&mut s as &mut dyn Slicer, events.as_slice())?
-                    .iter()
-                    .map(|s| (s.t0, s.t1))
-                    .collect()
-            }
+        let cuts: Vec<(i64, i64)> = match cfg.slicing.stream_slicer(res)? {
+            None => Vec::new(),
+            Some(mut s) => slice_all(s.as_mut(), events.as_slice())?
+                .iter()
+                .map(|s| (s.t0, s.t1))
+                .collect(),
         };
         let frame = |i: usize| -> Vec<f32> {
             rec.frames[i]

@@ -1,6 +1,7 @@
 //! `datasets.toml`: the project's datasets (MVSEC sequences, the real recordings, the
-//! simulator's suites), and opening one by name. A synthetic suite is simulated on first
-//! use and written under the data folder in the RPG layout with its ground truth.
+//! simulator's suites), and opening one by name, or a user's recording by path (a file,
+//! a folder, or a list file of them). A synthetic suite is simulated on first use and
+//! written under the data folder in the RPG layout with its ground truth.
 
 use crate::error::{Error, Result};
 use dvs_events::Recording;
@@ -53,12 +54,25 @@ pub struct Manifest {
     pub defaults: Defaults,
     #[serde(rename = "dataset", default)]
     pub datasets: Vec<Dataset>,
+    /// The folder the manifest's relative paths (`path`, `defaults.dir`) start from: the
+    /// manifest file's own.
+    #[serde(skip)]
+    pub root: PathBuf,
+    /// The file it was read from, for messages.
+    #[serde(skip)]
+    pub file: PathBuf,
 }
 
 impl Manifest {
+    /// A manifest file (the repository's `datasets.toml`, or a user's of the same form).
     pub fn load(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::file(path, e))?;
-        toml::from_str(&text).map_err(|e| Error::file(path, e))
+        let mut m: Manifest = toml::from_str(&text).map_err(|e| Error::file(path, e))?;
+        m.root = path
+            .parent()
+            .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+        m.file = path.to_path_buf();
+        Ok(m)
     }
 
     /// The repository's `datasets.toml`.
@@ -73,16 +87,84 @@ impl Manifest {
             .ok_or_else(|| {
                 let names: Vec<_> = self.datasets.iter().map(|d| d.name.as_str()).collect();
                 Error::Config(format!(
-                    "no dataset named `{name}` in datasets.toml (known: {})",
+                    "no dataset named `{name}` in {} (known: {}), and no file or folder of \
+                     that name",
+                    self.source(),
                     names.join(", ")
                 ))
             })
     }
 
-    /// The data folder: `dir`, or `defaults.dir` relative to the repository.
+    /// The manifest's file for messages (`datasets.toml` when built in memory).
+    fn source(&self) -> String {
+        if self.file.as_os_str().is_empty() {
+            "datasets.toml".into()
+        } else {
+            self.file.display().to_string()
+        }
+    }
+
+    /// The data folder: `dir`, or `defaults.dir` relative to the manifest.
     pub fn data_dir(&self, dir: Option<&Path>) -> PathBuf {
-        dir.map(Path::to_path_buf)
-            .unwrap_or_else(|| repo_root().join(self.defaults.dir.as_deref().unwrap_or("data")))
+        dir.map(Path::to_path_buf).unwrap_or_else(|| {
+            self.root
+                .join(self.defaults.dir.as_deref().unwrap_or("data"))
+        })
+    }
+
+    /// What a `--data` item names: a dataset of this manifest, else an existing
+    /// recording (file or folder), else a list file (one recording per line, relative
+    /// to the list's folder; `#` starts a comment), expanded.
+    pub fn resolve(&self, item: &str) -> Result<Vec<Source>> {
+        if self.datasets.iter().any(|d| d.name == item) {
+            return Ok(vec![Source::Named(item.to_string())]);
+        }
+        let path = Path::new(item);
+        if !path.exists() {
+            self.get(item)?;
+        }
+        if path.is_dir() || dvs_events::detect(path).is_ok() {
+            return Ok(vec![Source::Path(path.to_path_buf())]);
+        }
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| Error::file(path, format!("neither a recording nor a list file: {e}")))?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        let mut out = Vec::new();
+        for (i, line) in text.lines().enumerate() {
+            let entry = line.split('#').next().unwrap_or("").trim();
+            if entry.is_empty() {
+                continue;
+            }
+            let p = base.join(entry);
+            if !(p.is_dir() || dvs_events::detect(&p).is_ok()) {
+                return Err(Error::file(
+                    path,
+                    format!("line {}: {} is not a recording", i + 1, p.display()),
+                ));
+            }
+            out.push(Source::Path(p));
+        }
+        if out.is_empty() {
+            return Err(Error::file(path, "a list file naming no recording"));
+        }
+        Ok(out)
+    }
+}
+
+/// A dataset named in a manifest, or a recording given by path.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Source {
+    Named(String),
+    Path(PathBuf),
+}
+
+impl Source {
+    /// The name reports give it: the dataset's, or the path.
+    pub fn label(&self) -> String {
+        match self {
+            Source::Named(n) => n.clone(),
+            Source::Path(p) => p.display().to_string(),
+        }
     }
 }
 
@@ -155,11 +237,11 @@ fn generate_missing(d: &Dataset, dir: &Path) -> Result<PathBuf> {
     }
 }
 
-/// Where a dataset's recording is (or would be): the local path, the suite's folder, or
-/// MVSEC's `<name>_data.hdf5` in the data folder.
-pub fn recording_path(d: &Dataset, dir: &Path) -> PathBuf {
+/// Where a dataset's recording is (or would be): the local path (relative to the
+/// manifest `root`), the suite's folder, or MVSEC's `<name>_data.hdf5` in the data folder.
+pub fn recording_path(d: &Dataset, root: &Path, dir: &Path) -> PathBuf {
     match (&d.path, d.kind.as_str()) {
-        (Some(p), _) => repo_root().join(p),
+        (Some(p), _) => root.join(p),
         (None, "synthetic") => dir.join(&d.name),
         _ => d
             .files
@@ -174,7 +256,7 @@ pub fn recording_path(d: &Dataset, dir: &Path) -> PathBuf {
 /// `hdf5` feature.
 pub fn open(m: &Manifest, name: &str, dir: &Path) -> Result<Recording> {
     let d = m.get(name)?;
-    let path = recording_path(d, dir);
+    let path = recording_path(d, &m.root, dir);
     if d.kind == "synthetic" && !path.exists() {
         generate_missing(d, dir)?;
     }
@@ -208,23 +290,99 @@ pub fn sequence_seen(
     m: &Manifest,
     name: &str,
     dir: &Path,
+    data: crate::data::DataConfig,
+    mirrored: bool,
+) -> Result<(crate::data::Sequence, flow_eval::protocol::EvalConfig)> {
+    let src = Source::Named(name.to_string());
+    let opened = open_source(m, &src, dir, None)?;
+    cut(&opened, data, mirrored)
+}
+
+/// A `--data` source opened: its recording, the label reports give it and its kind
+/// (`mvsec`, `synthetic`, `real`, ...: which protocol scores it).
+#[derive(Debug, Clone)]
+pub struct Opened {
+    pub label: String,
+    pub kind: String,
+    pub recording: Recording,
+}
+
+/// Opens a source: a named dataset as [`open`] does; a path as a recording, its ground
+/// truth found beside it ([`dvs_events::ground_truth_path`]) or read from `gt`, which
+/// must match the sensor's size.
+pub fn open_source(m: &Manifest, src: &Source, dir: &Path, gt: Option<&Path>) -> Result<Opened> {
+    let (label, kind, mut recording) = match src {
+        Source::Named(n) => (n.clone(), m.get(n)?.kind.clone(), open(m, n, dir)?),
+        Source::Path(p) => {
+            let rec = Recording::open(p)?;
+            let kind = match rec.format {
+                dvs_events::Format::Mvsec => "mvsec",
+                _ => "recording",
+            };
+            (src.label(), kind.to_string(), rec)
+        }
+    };
+    if let Some(g) = gt {
+        // MVSEC's reader rule (GT frame 0 replaced by frame 1) is for MVSEC's files only.
+        let opts = dvs_events::gt_npz::GtOptions {
+            replace_first: recording.format == dvs_events::Format::Mvsec,
+        };
+        let flow = dvs_events::read_ground_truth(g, opts)?;
+        let res = recording.resolution;
+        let want = (res.height as usize, res.width as usize);
+        if let Some((i, f)) = flow.iter().enumerate().find(|(_, f)| f.u.dim() != want) {
+            return Err(Error::file(
+                g,
+                format!(
+                    "flow field {i} is {:?} (rows, cols), the recording {label} {}x{}",
+                    f.u.dim(),
+                    res.width,
+                    res.height
+                ),
+            ));
+        }
+        recording.flow = flow;
+    }
+    Ok(Opened {
+        label,
+        kind,
+        recording,
+    })
+}
+
+/// Cuts an opened source into a [`crate::data::Sequence`] with `data`'s slicing (MVSEC
+/// gets the protocol's central 256 x 256 crop), with its evaluation protocol; with
+/// `mirrored` the recording is seen in a mirror first (see [`sequence_seen`]).
+pub fn cut(
+    o: &Opened,
     mut data: crate::data::DataConfig,
     mirrored: bool,
 ) -> Result<(crate::data::Sequence, flow_eval::protocol::EvalConfig)> {
-    let d = m.get(name)?;
-    if d.kind == "mvsec" && data.crop.is_none() {
+    if o.kind == "mvsec" && data.crop.is_none() {
         data.crop = Some(crate::data::Crop::MVSEC);
     }
-    let mut rec = open(m, name, dir)?;
-    let mut label = name.to_string();
-    if mirrored {
-        rec = rec.mirrored()?;
+    let mut label = o.label.clone();
+    let mirror;
+    let rec = if mirrored {
+        mirror = o.recording.mirrored()?;
         label.push_str(" (mirrored)");
-    }
-    let seq = crate::data::Sequence::from_recording(&label, &rec, data)?;
+        &mirror
+    } else {
+        &o.recording
+    };
+    let seq = crate::data::Sequence::from_recording(&label, rec, data)?;
+    // MVSEC's protocol tells outdoor sequences by name; a path gives its file's.
+    let name = match o.recording.format {
+        dvs_events::Format::Mvsec => o
+            .recording
+            .path
+            .file_name()
+            .map_or_else(String::new, |n| n.to_string_lossy().into_owned()),
+        _ => o.label.clone(),
+    };
     Ok((
         seq,
-        crate::eval::protocol_for(&d.kind, name, data.dt_frames),
+        crate::eval::protocol_for(&o.kind, &name, data.dt_frames),
     ))
 }
 

@@ -435,17 +435,26 @@ pub fn table1_markdown(reports: &[SeqReport]) -> String {
             None => format!("{:?}", r.kind),
         };
         s += &format!(
-            "| {} | {network} | {} | {w} | {aee} | {out} | {a1} | {z} | {:.4} / {:.4} | {:.4} / {:.4} | {} |\n",
+            "| {} | {network} | {} | {w} | {aee} | {out} | {a1} | {z} | {} / {} | {} / {} | {} |\n",
             r.name,
             r.slicing,
-            r.photometric,
-            r.photometric_zero,
-            r.photometric_events,
-            r.photometric_events_zero,
+            num4(r.photometric),
+            num4(r.photometric_zero),
+            num4(r.photometric_events),
+            num4(r.photometric_events_zero),
             warp_cell(r.warp, r.warp_gt),
         );
     }
     s
+}
+
+/// Four decimals, or `-` where the figure is undefined (NaN: no gray frames).
+fn num4(v: f64) -> String {
+    if v.is_finite() {
+        format!("{v:.4}")
+    } else {
+        "-".into()
+    }
 }
 
 /// `FWL / RSAT (GT's FWL / RSAT)`, `-` where a window had no events.

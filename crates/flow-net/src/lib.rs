@@ -13,7 +13,10 @@
 //!   recording, sliced adaptively (slicing paper) or at constant time;
 //! - [`train`]: self-supervised training, eq. (10)-(13), with Adam, augmentation,
 //!   validation, checkpoints and exact resume;
-//! - [`eval`]: AEE / outliers / n-px accuracy (Table 1) and the energy analysis (Table 2).
+//! - [`eval`]: AEE / outliers / n-px accuracy (Table 1) and the energy analysis (Table 2);
+//! - [`stream`]: inference over a stream of events in bounded memory, any slicer, FWL and
+//!   RSAT per slice; the GT-free evaluation of recordings without frames;
+//! - [`datasets`]: datasets.toml (the repository's or a user's) and recordings by path.
 
 pub mod baseline;
 pub mod config;
