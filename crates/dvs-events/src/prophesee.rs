@@ -188,6 +188,8 @@ pub struct RawReader {
     vector_on: bool,
     skipped: u64,
     done: bool,
+    /// Slots to prepare for the next run of plain EVT 3.0 words.
+    run_hint: usize,
 }
 
 impl RawReader {
@@ -223,6 +225,7 @@ impl RawReader {
             vector_on: false,
             skipped: 0,
             done: false,
+            run_hint: 64,
         })
     }
 
@@ -306,6 +309,142 @@ impl RawReader {
         }
     }
 
+    /// Decodes whole EVT 3.0 words starting at `self.offset`. The fast path: once the
+    /// clock runs, address and vector words append events directly, with the state in
+    /// locals; every other word, and anything off the sensor, goes through
+    /// [`Self::evt3_word`], which also names the byte offset of an error.
+    fn evt3_words(&mut self, bytes: &[u8], buf: &mut EventBuffer) -> Result<()> {
+        let (width, height) = (self.resolution.width, self.resolution.height);
+        let words = bytes.len() / 2;
+        let mut i = 0;
+        while i < words {
+            if self.now.is_some() {
+                let k = self.evt3_plain_run(&bytes[2 * i..], buf);
+                if k > 0 {
+                    i += k;
+                    continue;
+                }
+            }
+            let at = self.offset + (2 * i) as u64;
+            let w = u16::from_le_bytes([bytes[2 * i], bytes[2 * i + 1]]);
+            i += 1;
+            let payload = w & 0x0FFF;
+            let kind = w >> 12;
+            if let Some(t) = self.now {
+                let y = self.y;
+                match kind {
+                    0 => {
+                        self.y = payload & 0x7FF;
+                        continue;
+                    }
+                    2 if payload & 0x7FF < width && y < height => {
+                        buf.t.push(t);
+                        buf.x.push(payload & 0x7FF);
+                        buf.y.push(y);
+                        buf.on.push(payload & 0x800 != 0);
+                        continue;
+                    }
+                    4 | 5 if y < height => {
+                        let (span, mask) = if kind == 4 {
+                            (12, payload)
+                        } else {
+                            (8, payload & 0xFF)
+                        };
+                        let top = 16 - mask.leading_zeros() as u16;
+                        if self.base_x.saturating_add(top) <= width {
+                            let (x0, on) = (self.base_x, self.vector_on);
+                            let mut m = mask;
+                            while m != 0 {
+                                buf.t.push(t);
+                                buf.x.push(x0 + m.trailing_zeros() as u16);
+                                buf.y.push(y);
+                                buf.on.push(on);
+                                m &= m - 1;
+                            }
+                            self.base_x = x0.saturating_add(span);
+                            continue;
+                        }
+                    }
+                    6 => {
+                        self.clock.low = u64::from(payload);
+                        self.retime(12, 24);
+                        continue;
+                    }
+                    _ => {}
+                }
+            }
+            self.evt3_word(at, w, buf)?;
+        }
+        Ok(())
+    }
+
+    /// Decodes the run at the start of `bytes` (at most 4096 words) made of the three
+    /// commonest EVT 3.0 words alone, y address, x address and time low, once the clock
+    /// runs, without a branch per word kind: each word writes an event slot that only an
+    /// x address keeps. Returns the words decoded; 0 when the first word is another kind,
+    /// or when an event of the run lies off the sensor (which the word-by-word path then
+    /// reports with its offset).
+    fn evt3_plain_run(&mut self, bytes: &[u8], buf: &mut EventBuffer) -> usize {
+        const RUN: usize = 4096;
+        let Some(high) = self.clock.high else {
+            return 0;
+        };
+        let room = (bytes.len() / 2).min(self.run_hint.clamp(64, RUN));
+        let (width, height) = (self.resolution.width, self.resolution.height);
+        let top = ((self.clock.periods << 24) | (high << 12)) as i64;
+        let base = buf.len();
+        buf.t.resize(base + room, 0);
+        buf.x.resize(base + room, 0);
+        buf.y.resize(base + room, 0);
+        buf.on.resize(base + room, false);
+        let (ts, xs) = (&mut buf.t[base..], &mut buf.x[base..]);
+        let (ys, ons) = (&mut buf.y[base..], &mut buf.on[base..]);
+        let (mut y, mut low, mut n, mut off) = (self.y, self.clock.low as i64, 0usize, false);
+        let mut k = 0;
+        for c in bytes[..2 * room].chunks_exact(2) {
+            let w = u16::from_le_bytes([c[0], c[1]]);
+            let (kind, payload) = (w >> 12, w & 0x0FFF);
+            if !matches!(kind, 0 | 2 | 6) {
+                break;
+            }
+            k += 1;
+            // Selects by masks, not branches: the word kinds alternate unpredictably.
+            let is_y = u16::from(kind == 0).wrapping_neg();
+            y = (y & !is_y) | (payload & 0x7FF & is_y);
+            let is_low = i64::from(kind == 6).wrapping_neg();
+            low = (low & !is_low) | (i64::from(payload) & is_low);
+            let address = kind == 2;
+            let x = payload & 0x7FF;
+            if let (Some(t), Some(xv), Some(yv), Some(o)) =
+                (ts.get_mut(n), xs.get_mut(n), ys.get_mut(n), ons.get_mut(n))
+            {
+                *t = top | low;
+                *xv = x;
+                *yv = y;
+                *o = payload & 0x800 != 0;
+            }
+            off |= address & (x >= width || y >= height);
+            n += usize::from(address);
+        }
+        // The next run's slots: twice this one's when it filled them, else as long.
+        self.run_hint = if k == room { 2 * room } else { k.max(64) };
+        if k == 0 || off {
+            buf.t.truncate(base);
+            buf.x.truncate(base);
+            buf.y.truncate(base);
+            buf.on.truncate(base);
+            return 0;
+        }
+        buf.t.truncate(base + n);
+        buf.x.truncate(base + n);
+        buf.y.truncate(base + n);
+        buf.on.truncate(base + n);
+        self.y = y;
+        self.clock.low = low as u64;
+        self.retime(12, 24);
+        k
+    }
+
     fn evt3_word(&mut self, at: u64, w: u16, buf: &mut EventBuffer) -> Result<()> {
         let payload = w & 0x0FFF;
         match w >> 12 {
@@ -384,14 +523,14 @@ impl EventSource for RawReader {
             buf.x.reserve(whole / word);
             buf.y.reserve(whole / word);
             buf.on.reserve(whole / word);
-            for (i, c) in bytes[..whole].chunks_exact(word).enumerate() {
-                let at = self.offset + (i * word) as u64;
-                match self.encoding {
-                    Encoding::Evt2 => {
+            match self.encoding {
+                Encoding::Evt2 => {
+                    for (i, c) in bytes[..whole].chunks_exact(word).enumerate() {
+                        let at = self.offset + (i * word) as u64;
                         self.evt2_word(at, u32::from_le_bytes([c[0], c[1], c[2], c[3]]), buf)?
                     }
-                    Encoding::Evt3 => self.evt3_word(at, u16::from_le_bytes([c[0], c[1]]), buf)?,
                 }
+                Encoding::Evt3 => self.evt3_words(&bytes[..whole], buf)?,
             }
             self.offset += whole as u64;
             self.pending = bytes[whole..].to_vec();
