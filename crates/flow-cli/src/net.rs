@@ -47,8 +47,9 @@ pub struct TrainArgs {
     /// Network preset: small or paper.
     #[arg(long, default_value = "small")]
     preset: String,
-    /// Training datasets: names in datasets.toml (or --datasets), recording paths (with
-    /// gray frames), or list files of paths.
+    /// Training datasets: names in datasets.toml (or --datasets), recording paths, or list
+    /// files of paths. Recordings without gray frames are cut at 33.3 ms windows and train
+    /// with a loss that needs no frames (contrast maximisation, or supervised).
     #[arg(long, num_args = 1..)]
     data: Vec<String>,
     /// Validation datasets, likewise.
@@ -292,7 +293,8 @@ pub struct EvalArgs {
     checkpoint: PathBuf,
     /// Names in datasets.toml (or --datasets), recording paths (the GT found beside them:
     /// `flow_gt.npz`, MVSEC's `_gt.hdf5` or `_gt_flow_dist.npz`), or list files of paths.
-    /// A recording without gray frames is scored by FWL and RSAT alone.
+    /// A recording without gray frames is cut at 33.3 ms windows and scored without the
+    /// photometric error.
     #[arg(long, num_args = 1.., required = true)]
     data: Vec<String>,
     /// A datasets.toml of your own.
@@ -378,25 +380,6 @@ pub fn evaluate(a: &EvalArgs) -> Result<Vec<SeqReport>> {
     let engine = engine_for(a.engine, &net);
     let mut out = Vec::new();
     for o in open_all(&m, &a.data, &dir, a.gt.as_deref())? {
-        if o.recording.frames.len() < a.dt + 1 {
-            eprintln!(
-                "{}: no gray frame pairs; scoring FWL and RSAT per slice",
-                o.label
-            );
-            let mut label = o.label.clone();
-            let mirror;
-            let rec = if a.mirror {
-                mirror = o.recording.mirrored()?;
-                label.push_str(" (mirrored)");
-                &mirror
-            } else {
-                &o.recording
-            };
-            out.push(flow_net::stream::evaluate_events(
-                &net, &label, rec, engine, data,
-            )?);
-            continue;
-        }
         let (seq, protocol) = cut(&o, data, a.mirror)?;
         out.push(eval::evaluate(
             &net,

@@ -902,7 +902,12 @@ fn eval_and_train_take_recording_paths_list_files_and_a_users_datasets_file() {
         .find(|l| l.contains("events-only"))
         .unwrap()
         .to_string();
-    assert!(row.contains("(no frames)"), "{row}");
+    assert!(row.contains("(no frames"), "{row}");
+    assert_eq!(
+        row.split('|').nth(9).unwrap().trim(),
+        "- / -",
+        "no photometric error: {row}"
+    );
     let fwl: f64 = row
         .split('|')
         .nth(11)
@@ -940,7 +945,40 @@ fn eval_and_train_take_recording_paths_list_files_and_a_users_datasets_file() {
     assert!(dir.path().join("run/checkpoint.safetensors").is_file());
     let o = train(&events_only, "refused");
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("gray frames"));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("photometric loss needs gray frames"), "{err}");
+    // Contrast maximisation needs no frames: it trains on the events alone.
+    let cfg = dir.path().join("contrast.toml");
+    let shipped = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../configs/default.toml"
+    ))
+    .unwrap();
+    let quick = shipped
+        .replace("epochs = 300", "epochs = 1")
+        .replace("batches_per_epoch = 25", "batches_per_epoch = 1")
+        .replace("batch = 8", "batch = 2")
+        .replace(
+            "lambda = 0.02",
+            "lambda = 0.02\nself_supervision = \"contrast-maximisation\"",
+        );
+    assert!(quick.contains("contrast-maximisation") && quick.contains("epochs = 1\n"));
+    std::fs::write(&cfg, quick).unwrap();
+    let o = bin()
+        .arg("train")
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--data")
+        .arg(&events_only)
+        .arg("--val")
+        .arg(&rec)
+        .arg("--out")
+        .arg(dir.path().join("contrast"))
+        .output()
+        .map(succeeded)
+        .unwrap();
+    assert!(String::from_utf8_lossy(&o.stderr).contains("contrast maximisation"));
+    assert!(dir.path().join("contrast/checkpoint.safetensors").is_file());
 }
 
 /// A list file naming `rec` alone, beside it.

@@ -4,7 +4,8 @@
 //! MVSEC's central 256 x 256 by the protocol), cut into one [`Sample`] per pair of gray
 //! frames `k`, `k + dt`: the slices that fall between them (adaptive by default, cut
 //! again at the frame times and at `max_steps`), each as binary ON/OFF spikes in
-//! `bin_us` steps stored sparsely, and the two frames. When several slices fall between
+//! `bin_us` steps stored sparsely, and the two frames. A recording without frames is cut
+//! at windows of [`FRAMELESS_SLICE_US`] instead, its frames blank. When several slices fall between
 //! two frames their flows are composed for the loss and the evaluation (section 3.1).
 
 use crate::error::{Error, Result};
@@ -158,7 +159,14 @@ pub struct Sequence {
     pub events: EventBuffer,
     /// Cropped ground truth (empty when the recording has none).
     pub gt: Vec<FlowField>,
+    /// No gray frame pairs: samples at virtual frame times every [`FRAMELESS_SLICE_US`],
+    /// their frames blank.
+    pub frameless: bool,
 }
+
+/// The frame interval of the presets the shipped networks train on (30 Hz): windows of
+/// this length stand in for frame intervals in a recording without frames.
+pub const FRAMELESS_SLICE_US: i64 = 33_333;
 
 impl Sequence {
     /// The ground-truth displacement over sample `s`'s frame interval, `(u, v)` each
@@ -205,14 +213,26 @@ impl Sequence {
                 rec.path.display()
             )));
         }
-        if rec.frames.len() < cfg.dt_frames + 1 {
+        // Without gray frame pairs, samples are cut at virtual frame times every
+        // FRAMELESS_SLICE_US, their frames blank: losses and scores that need no frames
+        // (contrast maximisation, the ground truth, FWL) work on them.
+        let frameless = rec.frames.len() < cfg.dt_frames + 1;
+        let times: Vec<i64> = if frameless {
+            match rec.events.as_slice().time_span() {
+                Some((a, b)) => (0..)
+                    .map(|k| a + k * FRAMELESS_SLICE_US)
+                    .take_while(|&t| t <= b + FRAMELESS_SLICE_US)
+                    .collect(),
+                None => Vec::new(),
+            }
+        } else {
+            rec.frames.iter().map(|f| f.t).collect()
+        };
+        if times.len() < cfg.dt_frames + 1 {
             return Err(Error::Data(format!(
-                "{}: {} gray frames, a sample needs {}: training (whatever the loss) and \
-                 the AEE and photometric evaluation cut samples at frame pairs; `spikeflow \
-                 infer` and `eval` score a recording without frames by FWL and RSAT",
+                "{}: {} gray frames and too few events for a sample",
                 rec.path.display(),
                 rec.frames.len(),
-                cfg.dt_frames + 1
             )));
         }
         if let Some((i, f)) = rec
@@ -240,25 +260,27 @@ impl Sequence {
                 .collect(),
         };
         let frame = |i: usize| -> Vec<f32> {
-            rec.frames[i]
-                .image
-                .slice(s![crop.r0..crop.r1, crop.c0..crop.c1])
-                .iter()
-                .map(|&v| v as f32 / 255.0)
-                .collect()
+            match rec.frames.get(i).filter(|_| !frameless) {
+                Some(f) => f
+                    .image
+                    .slice(s![crop.r0..crop.r1, crop.c0..crop.c1])
+                    .iter()
+                    .map(|&v| v as f32 / 255.0)
+                    .collect(),
+                None => vec![0.0; h * w],
+            }
         };
         let mut samples = Vec::new();
         let mut cut = 0usize;
-        for k in 0..rec.frames.len() - cfg.dt_frames {
-            let (fa, fb) = (rec.frames[k].t, rec.frames[k + cfg.dt_frames].t);
+        for k in 0..times.len() - cfg.dt_frames {
+            let (fa, fb) = (times[k], times[k + cfg.dt_frames]);
             if fb <= fa {
                 continue;
             }
             let mut pieces = Vec::new();
             if cfg.slicing == Slicing::PerFrame {
                 // One slice per frame interval, also when a sample spans several.
-                pieces
-                    .extend((k..k + cfg.dt_frames).map(|i| (rec.frames[i].t, rec.frames[i + 1].t)));
+                pieces.extend((k..k + cfg.dt_frames).map(|i| (times[i], times[i + 1])));
             } else {
                 while cut < cuts.len() && cuts[cut].1 <= fa {
                     cut += 1;
@@ -299,6 +321,7 @@ impl Sequence {
             .filter(|f| f.u.dim() == (h, w))
             .collect();
         Ok(Sequence {
+            frameless,
             name: name.to_string(),
             height: h,
             width: w,

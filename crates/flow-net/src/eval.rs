@@ -343,7 +343,12 @@ pub fn score(
         bar.inc(1);
     }
     bar.finish_and_clear();
-    let n = np.max(1) as f64;
+    // Blank frames give no photometric error.
+    let n = if seq.frameless {
+        f64::NAN
+    } else {
+        np.max(1) as f64
+    };
     Ok(Scores {
         samples: np,
         metrics: ev.aggregate(),
@@ -376,7 +381,15 @@ pub fn evaluate(
         kind: net.config.kind,
         event_gate: net.config.event_gate,
         engine,
-        slicing: seq.config.slicing.name(),
+        slicing: if seq.frameless {
+            format!(
+                "{} (no frames: {:.1} ms windows)",
+                seq.config.slicing.name(),
+                crate::data::FRAMELESS_SLICE_US as f64 / 1e3
+            )
+        } else {
+            seq.config.slicing.name()
+        },
         samples: sc.samples,
         protocol: cfg.describe(),
         metrics: sc.metrics,

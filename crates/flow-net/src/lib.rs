@@ -15,7 +15,7 @@
 //!   validation, checkpoints and exact resume;
 //! - [`eval`]: AEE / outliers / n-px accuracy (Table 1) and the energy analysis (Table 2);
 //! - [`stream`]: inference over a stream of events in bounded memory, any slicer, FWL and
-//!   RSAT per slice; the GT-free evaluation of recordings without frames;
+//!   RSAT per slice;
 //! - [`datasets`]: datasets.toml (the repository's or a user's) and recordings by path.
 
 pub mod baseline;

@@ -9,84 +9,16 @@
 //! shipped recipe carries membrane state across slices, so carrying it would run the
 //! network outside what it learnt.
 
-use crate::data::{Crop, DataConfig, Slicing, slice_spikes};
+use crate::data::{Crop, DataConfig, slice_spikes};
 use crate::error::{Error, Result};
-use crate::eval::{Engine, Predictor, SeqReport, compose};
+use crate::eval::{Engine, Predictor, compose};
 use crate::model::FlowNet;
-use adaptive_slice::{ConstantTime, Slice, Slicer};
-use dvs_events::{EventBuffer, EventSlice, FlowField, Recording, Resolution};
+use adaptive_slice::{Slice, Slicer};
+use dvs_events::{EventBuffer, EventSlice, FlowField};
 use flow_eval::warp::{WarpQuality, warp_quality};
 use ndarray::{Array3, Axis};
 
-/// The frame interval of the presets the shipped networks train on (30 Hz): constant-time
-/// slices of this length stand in for per-frame slicing on a recording without frames.
-pub const FRAMELESS_SLICE_US: i64 = 33_333;
-
-/// The slicer `slicing` names for a stream without frames, and its name: per-frame
-/// slicing becomes constant time at [`FRAMELESS_SLICE_US`].
-pub fn frameless_slicer(slicing: Slicing, res: Resolution) -> Result<(Box<dyn Slicer>, String)> {
-    Ok(match slicing.stream_slicer(res)? {
-        Some(s) => (s, slicing.name()),
-        None => {
-            let s = Slicing::ConstantTime {
-                dt_us: FRAMELESS_SLICE_US,
-            };
-            (Box::new(ConstantTime::new(FRAMELESS_SLICE_US)?), s.name())
-        }
-    })
-}
-
-/// Scores `net` on a recording without gray frames, where neither the photometric error
-/// nor a frame-pair sample exists: its events streamed through [`StreamInference`] in
-/// the checkpoint's slicing ([`frameless_slicer`]), each slice's FWL and RSAT averaged.
-/// The photometric fields are NaN.
-pub fn evaluate_events(
-    net: &FlowNet,
-    label: &str,
-    rec: &Recording,
-    engine: Engine,
-    data: DataConfig,
-) -> Result<SeqReport> {
-    let start = std::time::Instant::now();
-    let crop = data.crop.unwrap_or_else(|| Crop::centred(rec.resolution));
-    let res = Resolution::new(crop.width() as u16, crop.height() as u16);
-    let (slicer, slicing) = frameless_slicer(data.slicing, res)?;
-    let mut s = StreamInference::new(net, engine, crop, data, slicer)?;
-    let mut scores = Vec::new();
-    let mut windows = 0;
-    let mut keep = |f: SliceFlow| {
-        windows += 1;
-        scores.extend(f.quality);
-        Ok(())
-    };
-    s.push(rec.events.as_slice(), &mut keep)?;
-    s.finish(&mut keep)?;
-    let p = s.predictor();
-    Ok(SeqReport {
-        name: label.to_string(),
-        kind: net.config.kind,
-        event_gate: net.config.event_gate,
-        engine,
-        slicing: format!("{slicing} (no frames)"),
-        samples: windows,
-        protocol: "no gray frames: FWL and RSAT per slice only".into(),
-        metrics: None,
-        zero_flow: None,
-        photometric: f64::NAN,
-        photometric_zero: f64::NAN,
-        photometric_events: f64::NAN,
-        photometric_events_zero: f64::NAN,
-        warp: flow_eval::warp::mean_quality(&scores),
-        warp_gt: None,
-        layer_activity: p.layer_activity(),
-        energy: p.energy(),
-        slices: p.slices,
-        mean_steps: p.steps as f64 / p.slices.max(1) as f64,
-        ms_per_slice: p.slice_seconds * 1e3 / p.slices.max(1) as f64,
-        mean_slice_ms: p.slice_duration_us as f64 / 1e3 / p.slices.max(1) as f64,
-        seconds: start.elapsed().as_secs_f64(),
-    })
-}
+pub use crate::data::FRAMELESS_SLICE_US;
 
 /// The flow of one slice.
 #[derive(Debug, Clone)]

@@ -1001,6 +1001,23 @@ impl Trainer {
                 )));
             }
         }
+        if self.config.supervision == Supervision::Off
+            && self.config.self_supervision == SelfSupervision::Photometric
+        {
+            let frameless: Vec<&str> = train
+                .iter()
+                .filter(|s| s.frameless)
+                .map(|s| s.name.as_str())
+                .collect();
+            if !frameless.is_empty() {
+                return Err(Error::Config(format!(
+                    "the photometric loss needs gray frames, which {} lack: train them with \
+                     self_supervision = \"contrast-maximisation\" (or supervised, with ground \
+                     truth)",
+                    frameless.join(", ")
+                )));
+            }
+        }
         if self.config.select == Select::ValAee && !val.iter().any(|(s, _)| !s.gt.is_empty()) {
             let names: Vec<&str> = val.iter().map(|(s, _)| s.name.as_str()).collect();
             return Err(Error::Config(format!(

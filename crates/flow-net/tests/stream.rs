@@ -142,3 +142,40 @@ fn any_slicer_streams_and_each_slice_gets_its_events_and_a_warp_score() {
     assert_eq!(got.len(), whole.len());
     assert!(got.iter().zip(&whole).all(|(a, b)| a.flow == b.flow));
 }
+
+#[test]
+fn a_recording_without_frames_is_cut_at_windows_with_blank_frames_and_scored_without_photometry() {
+    let t = shipped();
+    let mut rec = recording();
+    let with_frames = Sequence::from_recording("f", &rec, t.config.data).unwrap();
+    assert!(!with_frames.frameless);
+    rec.frames.clear();
+    let seq = Sequence::from_recording("events", &rec, t.config.data).unwrap();
+    assert!(seq.frameless);
+    let step = flow_net::data::FRAMELESS_SLICE_US;
+    let (a, b) = rec.events.as_slice().time_span().unwrap();
+    assert_eq!(seq.samples[0].t0, a);
+    assert!(seq.samples.iter().all(|s| s.t1 - s.t0 == step));
+    assert!(
+        seq.samples.last().unwrap().t1 > b,
+        "the last event is in a window"
+    );
+    assert!(seq.samples.iter().all(|s| s.i0.iter().all(|v| *v == 0.0)));
+    let windowed: usize = seq.samples.iter().map(|s| s.events.len()).sum();
+    assert_eq!(
+        windowed,
+        seq.events.len(),
+        "every cropped event in one window"
+    );
+    let protocol = flow_net::eval::protocol_for("recording", "events", 1);
+    let r = flow_net::eval::evaluate(&t.net, &seq, Engine::EventDriven, &protocol, None, false)
+        .unwrap();
+    assert!(r.photometric.is_nan() && r.slicing.contains("no frames"));
+    assert!(
+        r.metrics.is_some(),
+        "the ground truth still scores the windows"
+    );
+    assert!(r.warp.is_some());
+    let table = flow_net::eval::table1_markdown(&[r]);
+    assert!(table.contains("- / -"), "{table}");
+}
