@@ -745,6 +745,30 @@ fn infer_runs_on_events_alone_from_an_rpg_folder_and_an_aedat_file() {
             "{line} {times:?}"
         );
     }
+    // `slice` cuts per frame as well: interior slices run from frame time to frame time.
+    let sl = dir.path().join("per-frame-slices");
+    bin()
+        .args(["slice", "--method", "per-frame", "--out"])
+        .arg(&sl)
+        .arg(d.join("davis346-street"))
+        .output()
+        .map(succeeded)
+        .unwrap();
+    let csv = std::fs::read_to_string(sl.join("slices.csv")).unwrap();
+    let inner: Vec<&str> = csv.lines().skip(2).collect();
+    assert!(inner.len() > 20, "{csv}");
+    for line in &inner[..inner.len() - 1] {
+        let t0: i64 = line.split(',').nth(3).unwrap().parse().unwrap();
+        assert!(times.contains(&t0), "{line}");
+    }
+    let o = bin()
+        .args(["slice", "--method", "per-frame", "--out"])
+        .arg(dir.path().join("refused-slices"))
+        .arg(&rpg)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("gray frames"));
     // Per-frame slicing asked of a recording without frames is refused, naming them.
     let o = bin()
         .args(["infer", "--checkpoint", weights, "--method", "per-frame"])
