@@ -745,6 +745,34 @@ fn infer_runs_on_events_alone_from_an_rpg_folder_and_an_aedat_file() {
             "{line} {times:?}"
         );
     }
+    // `eval` scores both without ground truth or frames: FWL and RSAT, the same on both.
+    let o = bin()
+        .args([
+            "eval",
+            "--checkpoint",
+            weights,
+            "--max-samples",
+            "6",
+            "--data",
+        ])
+        .arg(&rpg)
+        .arg(&aedat)
+        .output()
+        .map(succeeded)
+        .unwrap();
+    let table = String::from_utf8_lossy(&o.stdout);
+    let rows: Vec<&str> = table
+        .lines()
+        .filter(|l| l.starts_with("| ") && l.contains("events-only"))
+        .collect();
+    assert_eq!(rows.len(), 2, "{table}");
+    let warp = |r: &str| r.split('|').nth(11).unwrap().trim().to_string();
+    assert!(rows.iter().all(|r| r.contains("(no frames")), "{table}");
+    assert_eq!(warp(rows[0]), warp(rows[1]));
+    assert!(
+        warp(rows[0]).split(" / ").all(|v| v.parse::<f64>().is_ok()),
+        "{table}"
+    );
     // `slice` cuts per frame as well: interior slices run from frame time to frame time.
     let sl = dir.path().join("per-frame-slices");
     bin()
