@@ -1748,14 +1748,12 @@ fn a_training_config_with_an_unknown_key_or_an_impossible_value_is_refused_by_na
         assert!(e.contains(name), "{name}: {e}");
     }
     // Ten widths for four stages are refused, not cut to four.
-    assert!(
-        parse(&text.replacen(
-            "widths = [16, 32, 64, 64]",
-            "widths = [16, 32, 64, 64, 1, 2, 3, 4, 5, 6]",
-            1
-        ))
-        .is_err()
-    );
+    let widths = text
+        .lines()
+        .find(|l| l.starts_with("widths = ["))
+        .expect("configs/default.toml gives widths");
+    let ten = widths.replace(']', ", 1, 2, 3, 4, 5, 6]");
+    assert!(parse(&text.replacen(widths, &ten, 1)).is_err(), "{ten}");
     // Values no run can use are refused by Trainer::new, naming the key.
     let refused = |edit: &dyn Fn(&mut TrainConfig), key: &str| {
         let mut c = good.clone();
