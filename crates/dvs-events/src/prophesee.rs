@@ -309,12 +309,10 @@ impl RawReader {
         }
     }
 
-    /// Decodes whole EVT 3.0 words starting at `self.offset`. The fast path: once the
-    /// clock runs, address and vector words append events directly, with the state in
-    /// locals; every other word, and anything off the sensor, goes through
-    /// [`Self::evt3_word`], which also names the byte offset of an error.
+    /// Decodes whole EVT 3.0 words starting at `self.offset`: runs of the commonest words
+    /// by [`Self::evt3_plain_run`], every other word by [`Self::evt3_word`], which also
+    /// names the byte offset of an error.
     fn evt3_words(&mut self, bytes: &[u8], buf: &mut EventBuffer) -> Result<()> {
-        let (width, height) = (self.resolution.width, self.resolution.height);
         let words = bytes.len() / 2;
         let mut i = 0;
         while i < words {
@@ -327,53 +325,8 @@ impl RawReader {
             }
             let at = self.offset + (2 * i) as u64;
             let w = u16::from_le_bytes([bytes[2 * i], bytes[2 * i + 1]]);
-            i += 1;
-            let payload = w & 0x0FFF;
-            let kind = w >> 12;
-            if let Some(t) = self.now {
-                let y = self.y;
-                match kind {
-                    0 => {
-                        self.y = payload & 0x7FF;
-                        continue;
-                    }
-                    2 if payload & 0x7FF < width && y < height => {
-                        buf.t.push(t);
-                        buf.x.push(payload & 0x7FF);
-                        buf.y.push(y);
-                        buf.on.push(payload & 0x800 != 0);
-                        continue;
-                    }
-                    4 | 5 if y < height => {
-                        let (span, mask) = if kind == 4 {
-                            (12, payload)
-                        } else {
-                            (8, payload & 0xFF)
-                        };
-                        let top = 16 - mask.leading_zeros() as u16;
-                        if self.base_x.saturating_add(top) <= width {
-                            let (x0, on) = (self.base_x, self.vector_on);
-                            let mut m = mask;
-                            while m != 0 {
-                                buf.t.push(t);
-                                buf.x.push(x0 + m.trailing_zeros() as u16);
-                                buf.y.push(y);
-                                buf.on.push(on);
-                                m &= m - 1;
-                            }
-                            self.base_x = x0.saturating_add(span);
-                            continue;
-                        }
-                    }
-                    6 => {
-                        self.clock.low = u64::from(payload);
-                        self.retime(12, 24);
-                        continue;
-                    }
-                    _ => {}
-                }
-            }
             self.evt3_word(at, w, buf)?;
+            i += 1;
         }
         Ok(())
     }

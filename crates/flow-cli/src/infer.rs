@@ -49,14 +49,13 @@ pub struct InferArgs {
 /// per-frame slicing falls back to constant time on a recording without frames (asked
 /// for, it is refused there).
 fn choose_slicing(a: &SlicerArgs, trained: Slicing, frames: usize) -> (SliceMethod, i64, String) {
-    let (method, interval) = match (a.method, trained) {
-        (Some(m), Slicing::ConstantTime { dt_us }) => (m, a.interval_us.unwrap_or(dt_us)),
-        (Some(m), _) => (m, a.interval_us.unwrap_or(FRAMELESS_SLICE_US)),
-        (None, Slicing::PerFrame) => (SliceMethod::PerFrame, FRAMELESS_SLICE_US),
-        (None, Slicing::Adaptive) => (SliceMethod::Adaptive, FRAMELESS_SLICE_US),
-        (None, Slicing::ConstantTime { dt_us }) => (SliceMethod::ConstantTime, dt_us),
+    let (trained_method, trained_interval) = match trained {
+        Slicing::PerFrame => (SliceMethod::PerFrame, FRAMELESS_SLICE_US),
+        Slicing::Adaptive => (SliceMethod::Adaptive, FRAMELESS_SLICE_US),
+        Slicing::ConstantTime { dt_us } => (SliceMethod::ConstantTime, dt_us),
     };
-    let interval = a.interval_us.unwrap_or(interval);
+    let method = a.method.unwrap_or(trained_method);
+    let interval = a.interval_us.unwrap_or(trained_interval);
     if a.method.is_none() && method == SliceMethod::PerFrame && frames < 2 {
         let note = format!(
             "no gray frames: constant-time slices of {:.1} ms stand in for the network's \
@@ -186,15 +185,29 @@ pub fn infer(a: InferArgs) -> Result<()> {
     Ok(())
 }
 
+/// The slicing as the summary names it: the method's CLI name, with the interval for
+/// constant time.
 fn method_name(m: SliceMethod, interval_us: i64) -> String {
+    let name = clap::ValueEnum::to_possible_value(&m)
+        .map_or_else(String::new, |v| v.get_name().to_string());
     match m {
-        SliceMethod::ConstantTime => format!("constant-time {:.1} ms", interval_us as f64 / 1e3),
-        SliceMethod::PerFrame => "per-frame".into(),
-        SliceMethod::Adaptive => "adaptive".into(),
-        SliceMethod::ConstantCount => "constant-count".into(),
-        SliceMethod::AreaEventNumber => "area-event-number".into(),
-        SliceMethod::Atsltd => "atsltd".into(),
+        SliceMethod::ConstantTime => format!("{name} {:.1} ms", interval_us as f64 / 1e3),
+        _ => name,
     }
+}
+
+/// A `[2, H, W]` flow as colour (hue the direction, saturation the magnitude over the
+/// slice's largest).
+fn colour(flow: &ndarray::Array3<f32>) -> Vec<u8> {
+    let u = flow.index_axis(ndarray::Axis(0), 0).to_owned();
+    let v = flow.index_axis(ndarray::Axis(0), 1).to_owned();
+    let max = u
+        .iter()
+        .zip(v.iter())
+        .map(|(a, b)| a.hypot(*b))
+        .fold(0.0f32, f32::max)
+        .max(1e-3);
+    flow_eval::colour::flow_to_rgb(&u, &v, max)
 }
 
 /// Where the slices' flows go: one `.npy` and PNG each, an index written as it grows,
@@ -251,39 +264,36 @@ impl Sink {
         if self.full() {
             return Ok(());
         }
-        self.write(&s).map_err(|e| flow_net::Error::File {
+        self.write(s).map_err(|e| flow_net::Error::File {
             path: self.out.clone(),
             reason: format!("{e:#}"),
         })
     }
 
-    fn write(&mut self, s: &SliceFlow) -> Result<()> {
+    fn write(&mut self, s: SliceFlow) -> Result<()> {
         let (h, w) = (self.h, self.w);
         let i = self.slices;
-        let arr = ndarray::Array3::from_shape_vec((2, h, w), s.flow.clone())?;
-        let u = arr.index_axis(ndarray::Axis(0), 0).to_owned();
-        let v = arr.index_axis(ndarray::Axis(0), 1).to_owned();
-        let max = u
-            .iter()
-            .zip(v.iter())
-            .map(|(a, b)| a.hypot(*b))
-            .fold(0.0f32, f32::max)
-            .max(1e-3);
-        let rgb = flow_eval::colour::flow_to_rgb(&u, &v, max);
+        let to_file = i.is_multiple_of(self.every);
+        let to_preview = self.preview.as_ref().is_some_and(|p| p.wants(s.t1));
         let mut file = String::new();
-        if i.is_multiple_of(self.every) {
-            let name = format!("flow_{i:05}");
-            let npy = self.out.join(format!("{name}.npy"));
-            let tmp = dvs_events::temp_sibling(&npy);
-            ndarray_npy::write_npy(&tmp, &arr)
-                .with_context(|| format!("writing {}", npy.display()))?;
-            std::fs::rename(&tmp, &npy).with_context(|| format!("writing {}", npy.display()))?;
-            let png = self.out.join(format!("{name}.png"));
-            dvs_events::png::save_rgb(&png, w as u32, h as u32, &rgb)?;
-            file = format!("{name}.npy");
-        }
-        if let Some(p) = &mut self.preview {
-            p.offer(s.t0, s.t1, w as u32, h as u32, &rgb)?;
+        if to_file || to_preview {
+            let arr = ndarray::Array3::from_shape_vec((2, h, w), s.flow)?;
+            let rgb = colour(&arr);
+            if to_file {
+                let name = format!("flow_{i:05}");
+                let npy = self.out.join(format!("{name}.npy"));
+                let tmp = dvs_events::temp_sibling(&npy);
+                ndarray_npy::write_npy(&tmp, &arr)
+                    .with_context(|| format!("writing {}", npy.display()))?;
+                std::fs::rename(&tmp, &npy)
+                    .with_context(|| format!("writing {}", npy.display()))?;
+                let png = self.out.join(format!("{name}.png"));
+                dvs_events::png::save_rgb(&png, w as u32, h as u32, &rgb)?;
+                file = format!("{name}.npy");
+            }
+            if let Some(p) = self.preview.as_mut().filter(|_| to_preview) {
+                p.add(s.t0, s.t1, w as u32, h as u32, &rgb)?;
+            }
         }
         let (fwl, rsat) = match s.quality {
             Some(q) => {
@@ -351,11 +361,13 @@ impl Preview {
         })
     }
 
-    /// Adds the slice `[t0, t1)` as a frame if the preview's clock has reached it.
-    fn offer(&mut self, t0: i64, t1: i64, w: u32, h: u32, rgb: &[u8]) -> Result<()> {
-        if (t1 as f64) <= self.next_t {
-            return Ok(());
-        }
+    /// Whether a slice ending at `t1` has reached the preview's clock.
+    fn wants(&self, t1: i64) -> bool {
+        (t1 as f64) > self.next_t
+    }
+
+    /// Adds the slice `[t0, t1)` as a frame and moves the clock past it.
+    fn add(&mut self, t0: i64, t1: i64, w: u32, h: u32, rgb: &[u8]) -> Result<()> {
         while self.next_t < t1 as f64 {
             self.next_t += self.step_us;
         }

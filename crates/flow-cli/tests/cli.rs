@@ -992,8 +992,7 @@ fn eval_and_train_take_recording_paths_list_files_and_a_users_datasets_file() {
             .output()
             .unwrap()
     };
-    let o = succeeded(train(&list_of(&dir, &rec), "run"));
-    assert!(o.status.success());
+    succeeded(train(&list_of(&dir, &rec), "run"));
     assert!(dir.path().join("run/checkpoint.safetensors").is_file());
     let o = train(&events_only, "refused");
     assert!(!o.status.success());
