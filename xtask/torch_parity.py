@@ -21,8 +21,9 @@ trains the same network on them, written from torch ops and independent of our c
   the border differently;
 - the loss: the photometric penalty (x^2 + eta^2)^r at the pixels whose four neighbours
   stay inside, averaged over them (or summed per sample), plus lambda times the
-  first-order smoothness (1/(N H W)) sum |grad f|, plus `activity` times the mean over
-  layers and slice positions of each spiking layer's mean output;
+  first-order smoothness (1/(N H W)) sum |grad f|, plus `activity` times the spiking
+  layers' rate over every slice position: the mean of the layers' rates, or all spikes
+  over all neurons (`activity_weighting` "neurons");
 - torch.optim.Adam at the configuration's rate.
 
 Writes DIR/torch.json: per step the loss terms, each parameter's gradient norm and the
@@ -108,7 +109,7 @@ def forward(w, x, steps, net, rates):
 
     def layer(name, x, stride):
         o = lif(F.conv2d(x, w[name], stride=stride, padding=k // 2), steps, net)
-        rates.append(o.mean())
+        rates.append((o.sum(), o.numel()))
         return o
 
     e0 = layer("enc0", x, 1)
@@ -160,8 +161,17 @@ def loss_of(w, batch, setup, rates):
               + (flow[:, :, :, 1:] - flow[:, :, :, :-1]).abs().sum()) / (h * wd * n)
     total = photo + setup["lambda"] * smooth
     if setup["activity"] > 0:
-        total = total + setup["activity"] * torch.stack(rates).mean()
+        total = total + setup["activity"] * activity(rates, setup.get("activity_weighting", "layers"))
     return total, photo, smooth
+
+
+def activity(rates, weighting):
+    """The regulariser's rate from each (spike sum, neurons) of every layer and slice
+    position: the mean of their rates ("layers"), or all spikes over all neurons
+    ("neurons", each rate weighted by its neurons)."""
+    if weighting == "neurons":
+        return torch.stack([s for s, _ in rates]).sum() / sum(n for _, n in rates)
+    return torch.stack([s / n for s, n in rates]).mean()
 
 
 def batches(path, steps):

@@ -2,12 +2,15 @@
 //! (`xtask/torch_parity.py`), which tells a bug in our training from a recipe that cannot
 //! learn (issue 35).
 //!
-//! For each preset (`small`, the `[net]` of the paper's recipe, `configs/paper.toml`,
-//! and `wide`, the same at widths 16, 32, 64, 64) it exports the initial weights
-//! (`init.safetensors`), draws `--steps` training batches of the default configuration
-//! from one training world (augmented views, adaptive slices: the network inputs of each
-//! slice position and the two gray frames, `batches.safetensors`), and takes one
-//! training step per batch with our trainer. The script trains the same weights on the
+//! For each preset (`small`, the `[net]` of the paper's recipe, `configs/paper.toml`;
+//! `wide`, the same at widths 16, 32, 64, 64; `shipped`, the recipe of
+//! `configs/default.toml` with its activity regulariser on from the first step, whose fresh
+//! start fires in few layers; `shipped-trained`, the same from the shipped weights
+//! `weights/default`, every layer firing, with a fresh Adam) it exports the initial weights
+//! (`init.safetensors`), draws `--steps` training batches of the
+//! preset's configuration from one training world (augmented views and its slicing: the
+//! network inputs of each slice position and the two gray frames, `batches.safetensors`),
+//! and takes one training step per batch with our trainer. The script trains the same weights on the
 //! same batches with the same loss (photometric + smoothness + activity regulariser) and
 //! torch's Adam. Then, per parameter, the relative L2 distance of the two step-0
 //! gradients must be at most 1e-4, and each step's loss must agree within 2 %.
@@ -27,7 +30,8 @@ use std::path::Path;
 use std::process::Command;
 use std::time::Instant;
 
-/// The training world the batches are drawn from (simulated when absent).
+/// The training world the paper recipe's batches are drawn from (simulated when absent);
+/// the shipped recipe's come from its first training world.
 const WORLD: &str = "sim-indoor_flying-train";
 /// Step 0: each parameter's gradient, relative L2 distance to torch's.
 const GRAD_TOLERANCE: f64 = 1e-4;
@@ -77,7 +81,9 @@ struct Setup<'a> {
     r: f32,
     eta: f32,
     photometric_mean: bool,
+    /// The regulariser's weight at the parity's steps (`TrainConfig::objective_at(0)`).
     activity: f32,
+    activity_weighting: flow_net::train::ActivityWeighting,
     steps: usize,
     threads: usize,
 }
@@ -87,28 +93,25 @@ struct Setup<'a> {
 pub fn run(root: &Path, steps: usize, out: &Path, python: &str, only: Option<&str>) -> Result<()> {
     if !has_torch(python) {
         println!(
-            "torch-parity: skipped: `{python} -c 'import torch'` failed \
-             (pip install torch, or name a Python that has it in TORCH_PYTHON)"
+            "torch-parity: skipped: `{python} -c 'import torch, numpy'` failed \
+             (pip install torch numpy, or name a Python that has them in TORCH_PYTHON)"
         );
         return Ok(());
     }
-    let base = crate::repro::paper_config(root)?;
     let m = Manifest::repository()?;
-    let (seq, _) = datasets::sequence(&m, WORLD, &m.data_dir(None), base.data)?;
     let script = root.join("xtask/torch_parity.py");
     let mut failures = Vec::new();
-    let presets = [("small", base.net.widths), ("wide", [16, 32, 64, 64])];
-    if let Some(p) = only.filter(|p| !presets.iter().any(|(n, _)| n == p)) {
-        bail!("torch-parity: no preset {p} (small, wide)");
+    let presets = presets(root)?;
+    if let Some(p) = only.filter(|p| !presets.iter().any(|s| s.name == *p)) {
+        bail!("torch-parity: no preset {p} (small, wide, shipped, shipped-trained)");
     }
-    for (name, widths) in presets {
-        if only.is_some_and(|p| p != name) {
+    for p in presets {
+        if only.is_some_and(|o| o != p.name) {
             continue;
         }
-        let mut cfg = base.clone();
-        cfg.net.widths = widths;
-        let dir = out.join(name);
-        failures.extend(preset(name, &cfg, &seq, steps, &dir, &script, python)?);
+        let (seq, _) = datasets::sequence(&m, &p.world, &m.data_dir(None), p.config.data)?;
+        let dir = out.join(p.name);
+        failures.extend(preset(&p, &seq, steps, &dir, &script, python)?);
     }
     if failures.is_empty() {
         println!("torch-parity: passed");
@@ -118,25 +121,74 @@ pub fn run(root: &Path, steps: usize, out: &Path, python: &str, only: Option<&st
     }
 }
 
+/// A parity run: its configuration, the world its batches come from and the checkpoint
+/// its weights start from (`None`: the configuration's fresh initialisation).
+struct Preset {
+    name: &'static str,
+    config: TrainConfig,
+    world: String,
+    init: Option<std::path::PathBuf>,
+}
+
+/// The presets, by name.
+fn presets(root: &Path) -> Result<Vec<Preset>> {
+    let small = crate::repro::paper_config(root)?;
+    let mut wide = small.clone();
+    wide.net.widths = [16, 32, 64, 64];
+    let mut shipped = crate::repro::default_config(root)?;
+    // The regulariser (on from epoch 50 in training) is part of what is checked.
+    shipped.activity_from = 0;
+    let world = shipped
+        .train
+        .first()
+        .cloned()
+        .context("configs/default.toml trains on no world")?;
+    let preset = |name, config, world: &str, init| Preset {
+        name,
+        config,
+        world: world.to_string(),
+        init,
+    };
+    Ok(vec![
+        preset("small", small, WORLD, None),
+        preset("wide", wide, WORLD, None),
+        preset("shipped", shipped.clone(), &world, None),
+        preset(
+            "shipped-trained",
+            shipped,
+            &world,
+            Some(root.join("weights/default")),
+        ),
+    ])
+}
+
 fn has_torch(python: &str) -> bool {
     Command::new(python)
-        .args(["-c", "import torch"])
+        .args(["-c", "import torch, numpy"])
         .output()
         .is_ok_and(|o| o.status.success())
 }
 
 /// One preset: export, train ours, run the script, compare; returns the failed checks.
 fn preset(
-    name: &str,
-    cfg: &TrainConfig,
+    p: &Preset,
     seq: &Sequence,
     steps: usize,
     dir: &Path,
     script: &Path,
     python: &str,
 ) -> Result<Vec<String>> {
+    let (name, cfg) = (p.name, &p.config);
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let mut trainer = Trainer::new(cfg.clone())?;
+    if let Some(init) = &p.init {
+        let from =
+            Trainer::resume(init).with_context(|| format!("{name}: loading {}", init.display()))?;
+        if !from.net.params.names().eq(trainer.net.params.names()) {
+            bail!("{name}: {} holds other parameters", init.display());
+        }
+        trainer.net.params = from.net.params;
+    }
     trainer.save(&dir.join("init"))?;
     let samples: Vec<&Sample> = seq
         .samples
@@ -202,7 +254,8 @@ fn preset(
         r: loss_config.r,
         eta: loss_config.eta,
         photometric_mean: cfg.photometric_mean,
-        activity: cfg.activity,
+        activity: cfg.objective_at(0).activity,
+        activity_weighting: cfg.activity_weighting,
         steps,
         threads: cfg.threads,
     };
@@ -245,7 +298,8 @@ fn export_batch(
     let n = items.len();
     for (j, slot) in slots.iter().enumerate() {
         let x = net.input(&slot.spikes, slot.steps, &slot.lengths, h, w)?;
-        let c = x.shape()[1];
+        // The network's steps: the slot's, or `slice_steps` where the input is grouped.
+        let (steps, c) = (x.shape()[0] / n.max(1), x.shape()[1]);
         let (index, value): (Vec<i32>, Vec<f32>) = x
             .data()
             .iter()
@@ -253,7 +307,7 @@ fn export_batch(
             .filter(|(_, v)| **v != 0.0)
             .map(|(i, v)| (i as i32, *v))
             .unzip();
-        let shape = [slot.steps, n, c, h, w].map(|d| d as i32);
+        let shape = [steps, n, c, h, w].map(|d| d as i32);
         let key = |what: &str| format!("b{k}.s{j}.{what}");
         out.push(tensor_i32(key("index"), &index));
         out.push(tensor_f32(key("value"), &[value.len()], &value));
