@@ -5,7 +5,7 @@
 //! constant-count and constant-time baselines take the adaptive slices' mean count and
 //! mean duration on the same recording.
 
-use adaptive_slice::quality::{edge_score, entropy_differences};
+use adaptive_slice::quality::{self, edge_score, entropy_differences};
 use adaptive_slice::*;
 use anyhow::{Context, Result};
 use dvs_events::{EventBuffer, Frame, Recording, Resolution};
@@ -24,9 +24,16 @@ pub struct Row {
     pub precision: Option<f64>,
     pub recall: Option<f64>,
     pub f1: Option<f64>,
+    /// Spearman's rank correlation of slice duration and ground-truth speed (simulated).
+    pub spearman: Option<f64>,
+    /// Mean duration of the fast slices over the slow ones' (`quality::Adaptation`).
+    pub fast_over_slow: Option<f64>,
     /// (slice mid-time in s, entropy difference), for the plot.
     #[serde(skip)]
     pub curve: Vec<(f64, f64)>,
+    /// (duration ms, ground-truth mean speed px/s) of the scored slices, for the plot.
+    #[serde(skip)]
+    pub speeds: Vec<(f64, f64)>,
 }
 
 struct Input {
@@ -53,6 +60,15 @@ fn inputs(root: &Path, quick: bool) -> Result<Vec<Input>> {
         println!("SKIPPED the real recording: {} not found", real.display());
     }
     let dur = if quick { 1.0 } else { 3.0 };
+    // The 3-D camera turning ever faster in a room (20 to 227 degrees/s over 5 s).
+    let sim = dvs_sim::Simulation::preset("rotation", 346, 260, 1, dur + 2.0, |_| {})?;
+    v.push(Input {
+        name: "simulated rotation (3-D)".into(),
+        res: sim.resolution(),
+        events: sim.events,
+        frames: sim.frames,
+        renderer: Some(sim.renderer),
+    });
     for p in ["shapes", "street", "speed-change"] {
         let scene = dvs_sim::presets::preset(p, 346, 260, 1)?;
         let sim = dvs_sim::Simulation::run(scene, &dvs_sim::SensorConfig::default(), dur)?;
@@ -84,6 +100,7 @@ fn evaluate(inp: &Input, name: &str, slices: &[Slice]) -> Row {
         (!ent.is_empty()).then(|| ent.iter().map(|r| r.diff).sum::<f64>() / ent.len() as f64);
     let curve = ent.iter().map(|r| (r.t as f64 * 1e-6, r.diff)).collect();
     let (mut p, mut r, mut f, mut n) = (0.0, 0.0, 0.0, 0usize);
+    let mut speeds = Vec::new();
     if let Some(rend) = &inp.renderer {
         // At most 150 slices, spread over the recording: each needs a render.
         let step = (slices.len() / 150).max(1);
@@ -96,7 +113,13 @@ fn evaluate(inp: &Input, name: &str, slices: &[Slice]) -> Row {
                 n += 1;
             }
         }
+        for s in spread_in_time(slices, 300) {
+            if let Some(v) = mean_speed(inp, rend, s) {
+                speeds.push((s.duration_us() as f64 / 1000.0, v));
+            }
+        }
     }
+    let adaptation = quality::adaptation(&speeds);
     let avg = |v: f64| (n > 0).then(|| v / n as f64);
     Row {
         recording: inp.name.clone(),
@@ -108,8 +131,32 @@ fn evaluate(inp: &Input, name: &str, slices: &[Slice]) -> Row {
         precision: avg(p),
         recall: avg(r),
         f1: avg(f),
+        spearman: adaptation.map(|a| a.spearman),
+        fast_over_slow: adaptation.and_then(|a| a.fast_over_slow),
         curve,
+        speeds,
     }
+}
+
+/// The slices covering `n` times spread evenly over the slices' span, each once: every
+/// phase of a recording weighs by its duration, not by how many slices cut it.
+fn spread_in_time(slices: &[Slice], n: i64) -> Vec<&Slice> {
+    let (Some(first), Some(last)) = (slices.first(), slices.last()) else {
+        return Vec::new();
+    };
+    let (t0, t1) = (first.t0, last.t1);
+    let mut chosen: Vec<usize> = (0..n)
+        .map(|k| t0 + (t1 - t0) * (2 * k + 1) / (2 * n))
+        .map(|t| slices.partition_point(|s| s.t1 <= t).min(slices.len() - 1))
+        .collect();
+    chosen.dedup();
+    chosen.into_iter().map(|i| &slices[i]).collect()
+}
+
+/// The ground-truth mean speed (px/s) over slice `s` (`quality::mean_speed`).
+fn mean_speed(inp: &Input, rend: &dvs_sim::World, s: &Slice) -> Option<f64> {
+    let flow = rend.flow(s.t0 as f64 * 1e-6, s.t1 as f64 * 1e-6);
+    quality::mean_speed(&inp.events, inp.res, s, &flow)
 }
 
 fn rows_for(inp: &Input) -> Result<Vec<Row>> {
@@ -144,6 +191,11 @@ fn rows_for(inp: &Input) -> Result<Vec<Row>> {
     ));
     rows.push(evaluate(
         inp,
+        "motion (ours, 1 px)",
+        &slice_all(&mut Motion::new(inp.res, MotionConfig::default())?, ev)?,
+    ));
+    rows.push(evaluate(
+        inp,
         "ATSLTD",
         &slice_all(&mut Atsltd::new(inp.res, AtsltdConfig::default())?, ev)?,
     ));
@@ -155,14 +207,51 @@ fn rows_for(inp: &Input) -> Result<Vec<Row>> {
     Ok(rows)
 }
 
-const COLOURS: [[u8; 3]; 6] = [
+const COLOURS: [[u8; 3]; 7] = [
     [220, 30, 30],
     [240, 140, 0],
     [30, 90, 220],
     [20, 160, 60],
+    [0, 180, 190],
     [140, 40, 170],
     [90, 90, 90],
 ];
+
+/// Slice duration against ground-truth speed, both on log axes (0.1-100 ms, 1-10^4 px/s):
+/// one panel per simulated recording, a dot per scored slice, colours as in `plot`.
+fn plot_speeds(rows: &[Row], recordings: &[String], path: &Path) -> Result<()> {
+    let side = 240usize;
+    let recordings: Vec<&String> = recordings
+        .iter()
+        .filter(|r| {
+            rows.iter()
+                .any(|x| &x.recording == *r && !x.speeds.is_empty())
+        })
+        .collect();
+    let (w, h) = (side * recordings.len().max(1), side);
+    let mut img = vec![255u8; w * h * 3];
+    let at = |v: f64, lo: f64, hi: f64| ((v.max(1e-12).log10() - lo) / (hi - lo)).clamp(0.0, 1.0);
+    for (k, rec) in recordings.iter().enumerate() {
+        let x0 = k * side;
+        for y in 0..h {
+            let o = (y * w + x0) * 3;
+            img[o..o + 3].copy_from_slice(&[180, 180, 180]);
+        }
+        let these = rows.iter().filter(|r| &r.recording == *rec);
+        for (i, r) in these.enumerate() {
+            for &(ms, speed) in &r.speeds {
+                let px = x0 + 2 + (at(speed, 0.0, 4.0) * (side - 5) as f64) as usize;
+                let py = h - 3 - (at(ms, -1.0, 2.0) * (h - 5) as f64) as usize;
+                for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                    let o = ((py + dy).min(h - 1) * w + (px + dx).min(w - 1)) * 3;
+                    img[o..o + 3].copy_from_slice(&COLOURS[i % COLOURS.len()]);
+                }
+            }
+        }
+    }
+    dvs_events::png::save_rgb(path, w as u32, h as u32, &img)?;
+    Ok(())
+}
 
 /// One panel per recording, a line per slicer (colours in the Markdown's legend).
 fn plot(rows: &[Row], recordings: &[String], path: &Path) -> Result<()> {
@@ -238,6 +327,7 @@ pub fn run(root: &Path, out: &Path, quick: bool) -> Result<PathBuf> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let names: Vec<String> = ins.iter().map(|i| i.name.clone()).collect();
     plot(&rows, &names, &out.join("slicing-quality.png"))?;
+    plot_speeds(&rows, &names, &out.join("slice-duration-vs-speed.png"))?;
     let commit = std::process::Command::new("git")
         .args(["rev-parse", "--short", "HEAD"])
         .current_dir(root)
@@ -247,13 +337,17 @@ pub fn run(root: &Path, out: &Path, quick: bool) -> Result<PathBuf> {
         .unwrap_or_default();
     let mut md = format!(
         "# Slice quality (slicing paper, Tables 1-3)\n\nCommit {}, {} mode, wall time {:.1} s. Simulated recordings: \
-         `dvs-sim` presets at 346 x 260, seed 1, default sensor, {} s each. Entropy difference: mean over slices of \
+         `dvs-sim` presets at 346 x 260, seed 1, default sensor, {} s each (the 3-D rotation 2 s more, to reach four times its starting speed). Entropy difference: mean over slices of \
          |H(virtual frame) − H(Sobel edges of the nearest APS frame)|, entropies of 8-bit images over 256 bins divided \
          by 8 (see `adaptive_slice::quality`). P / R / F1: slice event pixels against the simulator's edge map at the \
          slice end, 1 px tolerance, at most 150 slices per row. Constant time and constant count use the mean \
          duration and count of the adaptive (paper hash) slices. Published means (entropy difference): shapes data \
          constant count 0.0150, constant time 0.0390, ATSLTD 0.0186, adaptive 0.0064; own data 0.0061 / 0.0071.\n\n\
-         | recording | slicer | slices | duration ms (mean ± sd) | entropy diff | precision | recall | F1 |\n|---|---|---|---|---|---|---|---|\n",
+         Adaptation (simulated recordings, the same slices): ρ is Spearman's rank correlation of slice duration and \
+         the ground-truth mean flow speed at the slice's event pixels; fast / slow is the mean duration of the slices \
+         at least 4 x as fast as the slowest quartile's bound over that of the slowest quartile (issue 29 asks ρ ≤ -0.8 \
+         and fast / slow ≤ 0.5).\n\n\
+         | recording | slicer | slices | duration ms (mean ± sd) | entropy diff | precision | recall | F1 | ρ(duration, speed) | fast / slow |\n|---|---|---|---|---|---|---|---|---|---|\n",
         commit.trim(),
         if quick { "quick" } else { "full" },
         t0.elapsed().as_secs_f64(),
@@ -261,7 +355,7 @@ pub fn run(root: &Path, out: &Path, quick: bool) -> Result<PathBuf> {
     );
     for r in &rows {
         md.push_str(&format!(
-            "| {} | {} | {} | {:.2} ± {:.2} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {:.2} ± {:.2} | {} | {} | {} | {} | {} | {} |\n",
             r.recording,
             r.slicer,
             r.slices,
@@ -270,10 +364,14 @@ pub fn run(root: &Path, out: &Path, quick: bool) -> Result<PathBuf> {
             fmt(r.entropy_diff, 4),
             fmt(r.precision, 3),
             fmt(r.recall, 3),
-            fmt(r.f1, 3)
+            fmt(r.f1, 3),
+            fmt(r.spearman, 2),
+            fmt(r.fast_over_slow, 2)
         ));
     }
-    md.push_str("\n`slicing-quality.png`: entropy difference over time, one panel per recording, top to bottom in table order; colours per slicer in table order: red, orange, blue, green, purple, gray.\n");
+    md.push_str("\n`slicing-quality.png`: entropy difference over time, one panel per recording, top to bottom in table order; colours per slicer in table order: red, orange, blue, green, cyan, purple, gray. \
+         `slice-duration-vs-speed.png`: per simulated recording (left to right, table order), each scored slice's \
+         duration (up, 0.1-100 ms, log) against its ground-truth mean speed (right, 1-10^4 px/s, log), same colours.\n");
     dvs_events::write_file(&out.join("slicing-quality.md"), |w| {
         std::io::Write::write_all(w, md.as_bytes())
     })?;

@@ -69,6 +69,19 @@ enum Cmd {
         /// One simulated second per recording instead of three.
         #[arg(long)]
         quick: bool,
+        /// The network half's training recipe.
+        #[arg(long, value_enum, default_value = "shipped")]
+        recipe: repro::Recipe,
+        /// The network half's epochs (default: the recipe's own; `--quick`: 3).
+        #[arg(long)]
+        epochs: Option<usize>,
+        /// The network half's slicings (per-frame, adaptive, motion), comma-separated.
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "per-frame,adaptive,motion"
+        )]
+        slicings: Vec<String>,
         #[arg(long, default_value = "target/ablation-slicing")]
         out: PathBuf,
     },
@@ -80,7 +93,7 @@ enum Cmd {
         steps: usize,
         #[arg(long, default_value = "target/torch-parity")]
         out: PathBuf,
-        /// Only this preset (small or wide); both when absent.
+        /// Only this preset (small, wide, shipped or shipped-trained); all when absent.
         #[arg(long)]
         preset: Option<String>,
     },
@@ -174,6 +187,9 @@ fn main() -> Result<()> {
             quality,
             network,
             quick,
+            recipe,
+            epochs,
+            slicings,
             out,
         } => {
             let root = repo_root();
@@ -188,7 +204,9 @@ fn main() -> Result<()> {
                 parts.push(ablation::run(&root, &out, quick)?);
             }
             if n {
-                parts.push(repro::ablation_network(&root, &out, quick)?);
+                parts.push(repro::ablation_network(
+                    &root, &out, quick, recipe, epochs, &slicings,
+                )?);
             }
             let mut report = String::from("# Slicing ablation\n\n");
             for p in &parts {

@@ -560,39 +560,94 @@ pub fn reproduce_table1(
     Ok(md_path)
 }
 
+/// The slicings Table 3 can train on, by their names in `--slicings`.
+pub const TABLE3_SLICINGS: [(&str, &str, Slicing); 3] = [
+    ("per-frame", "constant time (1 frame)", Slicing::PerFrame),
+    ("adaptive", "adaptive (paper)", Slicing::Adaptive),
+    (
+        "motion",
+        "motion (ours, 1 px)",
+        Slicing::Motion {
+            displacement_px: 1.0,
+        },
+    ),
+];
+
+/// Which training recipe Table 3's networks follow.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Recipe {
+    /// `configs/default.toml`, the shipped network's (one pass per slice), its `best`
+    /// epoch on the validation worlds kept and the shipped event gate.
+    Shipped,
+    /// `configs/paper.toml` (1-ms steps), its last epoch kept.
+    Paper,
+}
+
 /// The network half of `ablation-slicing` (SNN paper Table 3): the same network and
 /// budget trained and evaluated on one slice per frame vs adaptive slices, on the test
-/// suites and on `speed-change`.
-pub fn ablation_network(root: &Path, out: &Path, quick: bool) -> Result<PathBuf> {
+/// suites and on `speed-change`, for each of `slicings` (names of [`TABLE3_SLICINGS`]).
+/// `epochs` replaces the recipe's own budget.
+pub fn ablation_network(
+    root: &Path,
+    out: &Path,
+    quick: bool,
+    recipe: Recipe,
+    epochs: Option<usize>,
+    slicings: &[String],
+) -> Result<PathBuf> {
+    let chosen = slicings
+        .iter()
+        .map(|s| {
+            TABLE3_SLICINGS
+                .iter()
+                .find(|(n, _, _)| n == s)
+                .with_context(|| format!("no slicing {s} (per-frame, adaptive, motion)"))
+        })
+        .collect::<Result<Vec<_>>>()?;
     let start = Instant::now();
     let m = Manifest::repository()?;
     let dir = m.data_dir(None);
     let (mvsec_train, mut tests) = sequences(&m, &dir);
     tests.push("sim-speed-change".into());
-    let mut base = paper_config(root)?;
+    let (mut base, recipe_name) = match recipe {
+        Recipe::Shipped => (default_config(root)?, "configs/default.toml"),
+        Recipe::Paper => (paper_config(root)?, "configs/paper.toml"),
+    };
     if let Some(t) = mvsec_train {
         base.train = vec![t];
     }
     let train_name = base.train.join(" + ");
-    let budget = Budget::new(&base, quick);
+    let mut budget = Budget::new(&base, quick);
+    if let Some(e) = epochs {
+        budget.epochs = e;
+    }
     let mut md = format!(
-        "# Table 3 — slicing ablation (same network, same budget: {} epochs of {} batches)\n\nCommit {}, trained on `{train_name}`.\n\n| slicing | sequence | AEE | outliers % | photometric (pred / zero) | slices per sample window | mean slice ms |\n|---|---|---|---|---|---|---|\n",
+        "# Table 3 — slicing ablation (same network, same budget: {} epochs of {} batches)\n\nCommit {}, the recipe of `{recipe_name}`, trained on `{train_name}`.\n\n| slicing | sequence | AEE | outliers % | photometric (pred / zero) | slices per sample window | mean slice ms |\n|---|---|---|---|---|---|---|\n",
         budget.epochs,
         budget.batches,
         commit(root)
     );
     let mut all = Vec::new();
-    for (name, slicing) in [
-        ("constant time (1 frame)", Slicing::PerFrame),
-        ("adaptive", Slicing::Adaptive),
-    ] {
-        let dir_name = if slicing == Slicing::Adaptive {
-            "snn-adaptive"
-        } else {
-            "snn-per-frame"
+    for &&(key, name, slicing) in &chosen {
+        let dir_name = match recipe {
+            Recipe::Paper => format!("snn-{key}"),
+            Recipe::Shipped => format!("shipped-{key}"),
         };
         let c = variant(&base, Kind::Spiking, slicing, &budget);
-        let net = train_or_load(&c, &out.join("runs").join(dir_name), &dir, &m)?.net;
+        let run = out.join("runs").join(dir_name);
+        let trained = train_or_load(&c, &run, &dir, &m)?;
+        let net = match recipe {
+            Recipe::Paper => trained.net,
+            Recipe::Shipped => {
+                let best = flow_net::train::best_stem(&run);
+                let kept = if best.with_extension("toml").exists() {
+                    Trainer::resume(&best).with_context(|| format!("loading {}", best.display()))?
+                } else {
+                    trained
+                };
+                ship(kept)?.net
+            }
+        };
         for r in eval_net(&net, slicing, &base, &tests, &m, &dir, budget.max_eval)? {
             md += &format!(
                 "| {name} | {} | {} | {} | {:.4} / {:.4} | {} | {:.2} |\n",

@@ -32,6 +32,7 @@ fn slicers(res: Resolution) -> Vec<Box<dyn Slicer>> {
         e(AreaEventNumber::new(res, 32, 700).map(|s| Box::new(s) as Box<dyn Slicer>)),
         e(Atsltd::new(res, AtsltdConfig::default()).map(|s| Box::new(s) as Box<dyn Slicer>)),
         e(Adaptive::new(res, AdaptiveConfig::default()).map(|s| Box::new(s) as Box<dyn Slicer>)),
+        e(Motion::new(res, MotionConfig::default()).map(|s| Box::new(s) as Box<dyn Slicer>)),
     ]
 }
 
@@ -41,7 +42,7 @@ fn run(label: &str, ev: &EventBuffer, res: Resolution, rate: f64) {
         ev.len(),
         rate / 1e6
     );
-    for i in 0..5 {
+    for i in 0..slicers(res).len() {
         let t = median(5, || {
             let mut s = slicers(res).remove(i);
             slice_all(s.as_mut(), ev.as_slice())

@@ -109,7 +109,7 @@ impl Default for AdaptiveConfig {
     }
 }
 
-const NONE: i64 = i64::MIN;
+pub(crate) const NONE: i64 = i64::MIN;
 
 /// The first step boundary (from `t_s`, every `step`) after time `last`: where a flushed
 /// slice ends.
@@ -160,60 +160,30 @@ impl Reference {
         let p = y * w + x;
         self.sae[p] = t;
         self.expire(t);
-        if x == 0 || y == 0 || x + 1 >= w || y + 1 >= h {
-            return; // no full neighbourhood: treated as noise
-        }
-        // Normal equations of t - t_i = a dx + b dy + c over the event and recent neighbours.
-        let (mut sxx, mut sxy, mut syy, mut sx, mut sy, mut n) =
-            (0f64, 0f64, 0f64, 0f64, 0f64, 1f64);
-        let (mut sxt, mut syt, mut st) = (0f64, 0f64, 0f64);
-        let mut flow_sum = [0f32; 2];
-        for dy in -1i64..=1 {
-            for dx in -1i64..=1 {
-                if dx == 0 && dy == 0 {
-                    continue;
-                }
-                let q = ((y as i64 + dy) as usize) * w + (x as i64 + dx) as usize;
-                let tq = self.sae[q];
-                if tq == NONE || self.noise_window.is_some_and(|nw| t - tq > nw) {
-                    return; // a neighbour missing from R: noise (eq. 7)
-                }
-                flow_sum[0] += self.flow[q][0];
-                flow_sum[1] += self.flow[q][1];
-                if t - tq <= self.fit_window {
-                    let (fx, fy, d) = (dx as f64, dy as f64, (tq - t) as f64);
-                    sxx += fx * fx;
-                    sxy += fx * fy;
-                    syy += fy * fy;
-                    sx += fx;
-                    sy += fy;
-                    n += 1.0;
-                    sxt += fx * d;
-                    syt += fy * d;
-                    st += d;
-                }
-            }
-        }
-        // Solve [sxx sxy sx; sxy syy sy; sx sy n] [a b c] = [sxt syt st] (Cramer's rule).
-        let det3 = |m: [[f64; 3]; 3]| {
-            m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
-                - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
-                + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+        // No full neighbourhood, or a neighbour missing from R: noise (eq. 7).
+        let Some(gradient) = plane_gradient(
+            &self.sae,
+            w,
+            (x, y),
+            t,
+            (self.fit_window, 3),
+            self.noise_window,
+        ) else {
+            return;
         };
-        let m = [[sxx, sxy, sx], [sxy, syy, sy], [sx, sy, n]];
-        let det = det3(m);
-        let own = if n >= 4.0 && det.abs() > 1e-9 {
-            let a = det3([[sxt, sxy, sx], [syt, syy, sy], [st, sy, n]]) / det;
-            let b = det3([[sxx, sxt, sx], [sxy, syt, sy], [sx, st, n]]) / det;
+        let mut flow_sum = [0f32; 2];
+        for q in neighbours(w, x, y) {
+            flow_sum[0] += self.flow[q][0];
+            flow_sum[1] += self.flow[q][1];
+        }
+        let own = gradient.map_or([0.0, 0.0], |[a, b]| {
             let g2 = a * a + b * b;
             if g2 > 0.0 {
                 [(a / g2) as f32, (b / g2) as f32]
             } else {
                 [0.0, 0.0]
             }
-        } else {
-            [0.0, 0.0]
-        };
+        });
         self.flow[p] = own;
         // Eq. (8): own flow plus the neighbours'.
         let v = [own[0] + flow_sum[0], own[1] + flow_sum[1]];
@@ -236,6 +206,79 @@ impl Reference {
         self.kept[p] = t;
         self.queue.push_back((t, p as u32));
     }
+}
+
+/// The 8 neighbours of interior pixel `(x, y)` of a sensor `w` wide, row by row.
+fn neighbours(w: usize, x: usize, y: usize) -> impl Iterator<Item = usize> {
+    (0..9)
+        .filter(|&k| k != 4)
+        .map(move |k| (y + k / 3 - 1) * w + x + k % 3 - 1)
+}
+
+/// Algorithm 1's local plane at the event `(x, y)` at time `t` on the surface of active
+/// events `sae` (the event's own pixel already set to `t`): `None` when the event is noise
+/// by eq. 7 (a neighbour that never fired, or not within `noise_window`) or lies on the
+/// border; else the least-squares plane `t_q - t = a dx + b dy + c` through the event and
+/// the neighbours that fired within `fit_window` (`None` inside when fewer than `min_fit`
+/// neighbours fit, the paper's 3, or the system is singular). The event's flow is
+/// `(a, b) / (a² + b²)` px/µs.
+pub(crate) fn plane_gradient(
+    sae: &[i64],
+    w: usize,
+    (x, y): (usize, usize),
+    t: i64,
+    (fit_window, min_fit): (i64, usize),
+    noise_window: Option<i64>,
+) -> Option<Option<[f64; 2]>> {
+    if x == 0 || y == 0 || x + 1 >= w || (y + 2) * w > sae.len() {
+        return None;
+    }
+    // Normal equations of t - t_i = a dx + b dy + c over the event and recent neighbours,
+    // the neighbours row by row.
+    const D: [(i64, i64); 8] = [
+        (-1, -1),
+        (0, -1),
+        (1, -1),
+        (-1, 0),
+        (1, 0),
+        (-1, 1),
+        (0, 1),
+        (1, 1),
+    ];
+    let (mut sxx, mut sxy, mut syy, mut sx, mut sy, mut n) = (0f64, 0f64, 0f64, 0f64, 0f64, 1f64);
+    let (mut sxt, mut syt, mut st) = (0f64, 0f64, 0f64);
+    let p = y * w + x;
+    for (dx, dy) in D {
+        let tq = sae[(p as i64 + dy * w as i64 + dx) as usize];
+        if tq == NONE || noise_window.is_some_and(|nw| t - tq > nw) {
+            return None;
+        }
+        if t - tq <= fit_window {
+            let (fx, fy, d) = (dx as f64, dy as f64, (tq - t) as f64);
+            sxx += fx * fx;
+            sxy += fx * fy;
+            syy += fy * fy;
+            sx += fx;
+            sy += fy;
+            n += 1.0;
+            sxt += fx * d;
+            syt += fy * d;
+            st += d;
+        }
+    }
+    // Solve [sxx sxy sx; sxy syy sy; sx sy n] [a b c] = [sxt syt st] (Cramer's rule).
+    let det3 = |m: [[f64; 3]; 3]| {
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    };
+    let det = det3([[sxx, sxy, sx], [sxy, syy, sy], [sx, sy, n]]);
+    if n < (min_fit + 1) as f64 || det.abs() <= 1e-9 {
+        return Some(None);
+    }
+    let a = det3([[sxt, sxy, sx], [syt, syy, sy], [st, sy, n]]) / det;
+    let b = det3([[sxx, sxt, sx], [sxy, syt, sy], [sx, st, n]]) / det;
+    Some(Some([a, b]))
 }
 
 /// The slicing paper's adaptive slicer. See the module documentation for its reading.

@@ -12,6 +12,9 @@
 //! - [`Adaptive`]: the slicing paper (Zhang et al. 2022): Algorithm 1 (reference frame by
 //!   local plane fits and past-event removal, eq. 7-9), Algorithm 3 (DCT hash similarity,
 //!   eq. 10-12, kept up to date per event) and Algorithm 2 (confidence interval, eq. 13-16);
+//! - [`Motion`] (ours): slices as long as the median edge takes to move a set number of
+//!   pixels, read from Algorithm 1's plane fits, where the paper's similarity signal does
+//!   not follow the motion;
 //! - [`quality`]: the paper's entropy-difference metric against APS frames, and
 //!   precision / recall / F1 against a simulator's edge map.
 //!
@@ -29,11 +32,13 @@ mod adaptive;
 mod basic;
 pub mod dct;
 mod error;
+mod motion;
 pub mod quality;
 
 pub use adaptive::{Adaptive, AdaptiveConfig, Atsltd, AtsltdConfig, ZValue};
 pub use basic::{AreaEventNumber, AtTimes, ConstantCount, ConstantTime};
 pub use error::{Error, Result};
+pub use motion::{Motion, MotionConfig};
 
 use dvs_events::EventSlice;
 

@@ -223,3 +223,87 @@ mod tests {
         assert!((sc.f1 - 2.0 / 3.0).abs() < 1e-12);
     }
 }
+
+/// Spearman's rank correlation of paired samples (ties take their mean rank; statrs),
+/// `None` for fewer than 3 pairs or a constant sample.
+pub fn spearman(a: &[f64], b: &[f64]) -> Option<f64> {
+    use statrs::statistics::{Data, OrderStatistics, RankTieBreaker};
+    let n = a.len().min(b.len());
+    if n < 3 {
+        return None;
+    }
+    let ra = Data::new(a[..n].to_vec()).ranks(RankTieBreaker::Average);
+    let rb = Data::new(b[..n].to_vec()).ranks(RankTieBreaker::Average);
+    let mean = (n as f64 + 1.0) / 2.0;
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for (x, y) in ra.iter().zip(&rb) {
+        sab += (x - mean) * (y - mean);
+        saa += (x - mean).powi(2);
+        sbb += (y - mean).powi(2);
+    }
+    (saa > 0.0 && sbb > 0.0).then(|| sab / (saa * sbb).sqrt())
+}
+
+/// How slice length follows the motion (issue 29), from each slice's duration and its
+/// ground-truth mean flow speed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Adaptation {
+    /// Spearman's rank correlation of duration and speed (-1: length falls with speed).
+    pub spearman: f64,
+    /// Mean duration of the fast slices (speed at least 4 x the slow quartile's upper
+    /// bound) over the slow ones' (speed at most that bound); `None` without both.
+    pub fast_over_slow: Option<f64>,
+}
+
+/// [`Adaptation`] of `(duration, speed)` pairs; `None` for fewer than 3 pairs or a
+/// constant sample.
+pub fn adaptation(pairs: &[(f64, f64)]) -> Option<Adaptation> {
+    let (d, s): (Vec<f64>, Vec<f64>) = pairs.iter().copied().unzip();
+    let spearman = spearman(&d, &s)?;
+    let mut sorted = s.clone();
+    sorted.sort_by(f64::total_cmp);
+    let slow = sorted[(sorted.len() - 1) / 4];
+    let mean_of = |keep: &dyn Fn(f64) -> bool| {
+        let v: Vec<f64> = pairs.iter().filter(|p| keep(p.1)).map(|p| p.0).collect();
+        (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+    };
+    let fast_over_slow = match (mean_of(&|v| v >= 4.0 * slow), mean_of(&|v| v <= slow)) {
+        (Some(f), Some(s)) if s > 0.0 && slow > 0.0 => Some(f / s),
+        _ => None,
+    };
+    Some(Adaptation {
+        spearman,
+        fast_over_slow,
+    })
+}
+
+/// The mean speed (px/s) of the ground-truth `flow` over slice `s` of `events` (a sensor
+/// of `res`), at the pixels its events hit, each once; `None` if none has a finite flow.
+/// `flow` is the displacement over the slice's time range.
+pub fn mean_speed(
+    events: &EventBuffer,
+    res: Resolution,
+    s: &Slice,
+    flow: &dvs_events::FlowField,
+) -> Option<f64> {
+    let seconds = s.duration_us() as f64 * 1e-6;
+    let ev = events.get_range(s.start..s.end)?;
+    if seconds <= 0.0 {
+        return None;
+    }
+    let w = res.width as usize;
+    let mut hit = vec![false; res.pixels()];
+    let (mut sum, mut n) = (0.0, 0usize);
+    for (&x, &y) in ev.x.iter().zip(ev.y) {
+        let (x, y) = (x as usize, y as usize);
+        if std::mem::replace(&mut hit[y * w + x], true) {
+            continue;
+        }
+        let (u, v) = (flow.u[[y, x]], flow.v[[y, x]]);
+        if u.is_finite() && v.is_finite() {
+            sum += f64::from(u.hypot(v));
+            n += 1;
+        }
+    }
+    (n > 0).then(|| sum / n as f64 / seconds)
+}

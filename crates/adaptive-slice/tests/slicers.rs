@@ -34,6 +34,7 @@ fn all(res: Resolution) -> Vec<Box<dyn Slicer>> {
             )
             .unwrap(),
         ),
+        Box::new(Motion::new(res, MotionConfig::default()).unwrap()),
     ]
 }
 
@@ -200,6 +201,22 @@ fn degenerate_streams_have_defined_results() {
     assert!(ConstantTime::new(i64::MAX).is_err());
     assert!(AreaEventNumber::new(RES, 0, 5).is_err());
     assert!(Adaptive::new(Resolution::new(4, 4), AdaptiveConfig::default()).is_err());
+    for bad in [
+        MotionConfig {
+            displacement_px: 0.0,
+            ..Default::default()
+        },
+        MotionConfig {
+            min_fit: 9,
+            ..Default::default()
+        },
+        MotionConfig {
+            min_slice_us: 200_000,
+            ..Default::default()
+        },
+    ] {
+        assert!(Motion::new(RES, bad).is_err());
+    }
     let b: EventBuffer = [ev(5, 45, 1)].into_iter().collect();
     let mut a = Adaptive::new(RES, AdaptiveConfig::default()).unwrap();
     assert!(matches!(
@@ -331,4 +348,119 @@ fn student_t_critical_values_follow_the_t_table_and_slicing_still_tiles() {
         let (lo, hi) = a.interval().unwrap();
         assert!(hi > lo, "interval [{lo}, {hi}] is empty");
     }
+}
+
+/// An edge sweeping the sensor column by column, `us_per_px[k]` apart for column `k + 1`,
+/// after one event at every pixel at t < 1 ms (so no neighbour is missing, eq. 7), the
+/// sweep starting at 200 ms. Returns the events and each column's time.
+fn sweep(us_per_px: &[i64]) -> (EventBuffer, Vec<i64>) {
+    let mut events: Vec<Event> = (0..RES.pixels())
+        .map(|p| ev(p as i64, (p % 40) as u16, (p / 40) as u16))
+        .collect();
+    let mut t = 200_000;
+    let mut times = Vec::new();
+    for (k, dt) in us_per_px.iter().enumerate() {
+        t += dt;
+        times.push(t);
+        for y in 0..RES.height {
+            events.push(ev(t, k as u16 + 1, y));
+        }
+    }
+    (events.into_iter().collect(), times)
+}
+
+#[test]
+fn motion_slices_last_as_long_as_the_edge_takes_to_move_the_displacement() {
+    // 10 ms per pixel over columns 1-18, then 2.5 ms (four times as fast) over 19-38.
+    let speeds: Vec<i64> = (0..38)
+        .map(|k| if k < 18 { 10_000 } else { 2_500 })
+        .collect();
+    let (b, times) = sweep(&speeds);
+    for (px, slow_ms) in [(1.0, 10.0), (2.0, 20.0)] {
+        let cfg = MotionConfig {
+            displacement_px: px,
+            fits: 60,
+            ..Default::default()
+        };
+        let out = slice_all(&mut Motion::new(RES, cfg).unwrap(), b.as_slice()).unwrap();
+        check_tiling(&out, b.len());
+        let mean = |lo: i64, hi: i64| {
+            let d: Vec<f64> = out
+                .iter()
+                .filter(|s| s.t0 >= lo && s.t1 <= hi)
+                .map(|s| s.duration_us() as f64 / 1000.0)
+                .collect();
+            assert!(d.len() >= 3, "{px} px: {out:?}");
+            d.iter().sum::<f64>() / d.len() as f64
+        };
+        // Each phase once the 60 latest fits (about two columns) hold only its speed.
+        let slow = mean(times[4], times[17]);
+        let fast = mean(times[24], times[37]);
+        assert!(
+            (slow - slow_ms).abs() < 0.2 * slow_ms,
+            "{px} px: slow slices {slow} ms, expected {slow_ms}"
+        );
+        assert!(
+            (fast / slow - 0.25).abs() < 0.08,
+            "{px} px: fast {fast} ms over slow {slow} ms"
+        );
+    }
+}
+
+#[test]
+fn adaptation_reads_the_rank_correlation_and_the_phase_ratio() {
+    // Durations halve as speed doubles: a perfect negative rank correlation; the slices at
+    // 4x the slowest quartile's bound last a quarter as long.
+    let pairs: Vec<(f64, f64)> = (0..16)
+        .map(|k| {
+            let speed = 2f64.powi(k / 4);
+            (8.0 / speed, speed)
+        })
+        .collect();
+    let a = quality::adaptation(&pairs).unwrap();
+    assert!((a.spearman + 1.0).abs() < 1e-12, "{a:?}");
+    assert!((a.fast_over_slow.unwrap() - 0.1875).abs() < 1e-12, "{a:?}");
+    assert!(quality::adaptation(&pairs[..2]).is_none());
+    assert!(quality::spearman(&[1.0, 1.0, 1.0], &[1.0, 2.0, 3.0]).is_none());
+    let r = quality::spearman(&[1.0, 2.0, 3.0, 4.0], &[10.0, 20.0, 40.0, 30.0]).unwrap();
+    assert!((r - 0.8).abs() < 1e-12, "{r}");
+}
+
+#[test]
+fn mean_speed_averages_the_flow_at_the_slice_pixels_once_each() {
+    // Flow (3, 4) px over a 10 ms slice: 500 px/s; a NaN pixel and repeats count nothing.
+    let (h, w) = (RES.height as usize, RES.width as usize);
+    let mut u = ndarray::Array2::from_elem((h, w), 3.0f32);
+    let v = ndarray::Array2::from_elem((h, w), 4.0f32);
+    u[[2, 2]] = f32::NAN;
+    u[[1, 1]] = 0.0; // (0, 4) here: 400 px/s
+    let flow = dvs_events::FlowField {
+        t0: 0,
+        t1: 10_000,
+        u,
+        v,
+    };
+    let b: EventBuffer = [
+        ev(0, 5, 5),
+        ev(1, 5, 5),
+        ev(2, 2, 2),
+        ev(3, 1, 1),
+        ev(4, 7, 3),
+    ]
+    .into_iter()
+    .collect();
+    let s = Slice {
+        start: 0,
+        end: 5,
+        t0: 0,
+        t1: 10_000,
+    };
+    let speed = quality::mean_speed(&b, RES, &s, &flow).unwrap();
+    assert!((speed - 1400.0 / 3.0).abs() < 1e-9, "{speed}");
+    let only_nan = Slice {
+        start: 2,
+        end: 3,
+        ..s
+    };
+    assert!(quality::mean_speed(&b, RES, &only_nan, &flow).is_none());
 }

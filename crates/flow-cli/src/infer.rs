@@ -53,6 +53,7 @@ fn choose_slicing(a: &SlicerArgs, trained: Slicing, frames: usize) -> (SliceMeth
         Slicing::PerFrame => (SliceMethod::PerFrame, FRAMELESS_SLICE_US),
         Slicing::Adaptive => (SliceMethod::Adaptive, FRAMELESS_SLICE_US),
         Slicing::ConstantTime { dt_us } => (SliceMethod::ConstantTime, dt_us),
+        Slicing::Motion { .. } => (SliceMethod::Motion, FRAMELESS_SLICE_US),
     };
     let method = a.method.unwrap_or(trained_method);
     let interval = a.interval_us.unwrap_or(trained_interval);
@@ -101,9 +102,11 @@ pub fn infer(a: InferArgs) -> Result<()> {
         eprintln!("{note}");
     }
     let crop_res = Resolution::new(w as u16, h as u16);
-    let slicer = a
-        .slicer
-        .build(method, crop_res, &info.frame_times, interval)?;
+    let mut slicer_args = a.slicer.clone();
+    if let Slicing::Motion { displacement_px } = cfg.data.slicing {
+        slicer_args.displacement_px.get_or_insert(displacement_px);
+    }
+    let slicer = slicer_args.build(method, crop_res, &info.frame_times, interval)?;
     let engine = engine_for(a.engine, &net);
     let mut stream = StreamInference::new(&net, engine, crop, cfg.data, slicer)?;
     if let (SliceMethod::PerFrame, Some(first), Some(last)) =

@@ -16,6 +16,8 @@ pub enum SlicingArg {
     Adaptive,
     PerFrame,
     ConstantTime,
+    /// Ours: slices of 1 px of the median edge's motion.
+    Motion,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -110,6 +112,9 @@ fn slicing(s: SlicingArg, ms: f64) -> Slicing {
         SlicingArg::PerFrame => Slicing::PerFrame,
         SlicingArg::ConstantTime => Slicing::ConstantTime {
             dt_us: (ms * 1e3).round() as i64,
+        },
+        SlicingArg::Motion => Slicing::Motion {
+            displacement_px: 1.0,
         },
     }
 }

@@ -14,6 +14,8 @@ pub enum SliceMethod {
     ConstantCount,
     AreaEventNumber,
     Atsltd,
+    /// Ours: slices as long as the median edge takes to move --displacement-px pixels.
+    Motion,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -48,6 +50,9 @@ pub struct SlicerArgs {
     /// adaptive: the hash reading.
     #[arg(long, value_enum, default_value = "paper")]
     pub hash: HashChoice,
+    /// motion: pixels the median edge moves per slice (`infer`: the checkpoint's, else 1).
+    #[arg(long)]
+    pub displacement_px: Option<f64>,
 }
 
 impl SlicerArgs {
@@ -72,6 +77,13 @@ impl SlicerArgs {
                 Box::new(asl::AtTimes::new(frame_times.to_vec())?)
             }
             SliceMethod::ConstantTime => Box::new(asl::ConstantTime::new(interval_us)?),
+            SliceMethod::Motion => Box::new(asl::Motion::new(
+                res,
+                asl::MotionConfig {
+                    displacement_px: self.displacement_px.unwrap_or(1.0),
+                    ..Default::default()
+                },
+            )?),
             SliceMethod::ConstantCount => Box::new(asl::ConstantCount::new(self.count)?),
             SliceMethod::AreaEventNumber => {
                 Box::new(asl::AreaEventNumber::new(res, self.area, self.area_k)?)

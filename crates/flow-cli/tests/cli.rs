@@ -1038,3 +1038,53 @@ fn list_of(dir: &tempfile::TempDir, rec: &std::path::Path) -> std::path::PathBuf
     std::fs::write(&p, format!("{}\n", rec.display())).unwrap();
     p
 }
+
+#[test]
+fn slice_by_motion_cuts_shorter_slices_when_the_scene_speeds_up() {
+    // speed-change: slow for 0.4 s, then 15 times as fast for 0.2 s. At full DAVIS346
+    // size: on small sensors the slow edges' events are too few to measure their speed.
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("speed");
+    bin()
+        .args(["simulate", "--preset", "speed-change", "--duration", "0.6"])
+        .args(["--width", "346", "--height", "260", "--out"])
+        .arg(&rec)
+        .output()
+        .map(succeeded)
+        .unwrap();
+    let out = dir.path().join("slices");
+    bin()
+        .args([
+            "slice",
+            "--method",
+            "motion",
+            "--displacement-px",
+            "2",
+            "--out",
+        ])
+        .arg(&out)
+        .arg(&rec)
+        .output()
+        .map(succeeded)
+        .unwrap();
+    let csv = std::fs::read_to_string(out.join("slices.csv")).unwrap();
+    let slices: Vec<(i64, i64)> = csv
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<i64> = l.split(',').map(|v| v.parse().unwrap()).collect();
+            (f[3], f[4])
+        })
+        .collect();
+    let mean_ms = |lo: i64, hi: i64| {
+        let d: Vec<f64> = slices
+            .iter()
+            .filter(|s| s.0 >= lo && s.1 <= hi)
+            .map(|s| (s.1 - s.0) as f64 / 1000.0)
+            .collect();
+        assert!(!d.is_empty(), "no slice in {lo}..{hi}: {slices:?}");
+        d.iter().sum::<f64>() / d.len() as f64
+    };
+    let (slow, fast) = (mean_ms(100_000, 400_000), mean_ms(450_000, 600_000));
+    assert!(fast < 0.5 * slow, "fast {fast} ms, slow {slow} ms");
+}

@@ -9,7 +9,9 @@
 //! two frames their flows are composed for the loss and the evaluation (section 3.1).
 
 use crate::error::{Error, Result};
-use adaptive_slice::{Adaptive, AdaptiveConfig, ConstantTime, Slicer, slice_all};
+use adaptive_slice::{
+    Adaptive, AdaptiveConfig, ConstantTime, Motion, MotionConfig, Slicer, slice_all,
+};
 use dvs_events::synthetic::SplitMix64;
 use dvs_events::{Event, EventBuffer, EventSlice, FlowField, Recording, Resolution};
 use ndarray::{Array2, s};
@@ -27,6 +29,9 @@ pub enum Slicing {
     ConstantTime { dt_us: i64 },
     /// One slice per frame interval (the SNN paper's "constant time interval, dt = 1").
     PerFrame,
+    /// Ours: slices as long as the median edge takes to move `displacement_px` pixels
+    /// (`adaptive_slice::Motion`, its other options at their defaults).
+    Motion { displacement_px: f64 },
 }
 
 impl Slicing {
@@ -37,6 +42,13 @@ impl Slicing {
             Slicing::PerFrame => None,
             Slicing::Adaptive => Some(Box::new(Adaptive::new(res, AdaptiveConfig::default())?)),
             Slicing::ConstantTime { dt_us } => Some(Box::new(ConstantTime::new(dt_us)?)),
+            Slicing::Motion { displacement_px } => Some(Box::new(Motion::new(
+                res,
+                MotionConfig {
+                    displacement_px,
+                    ..Default::default()
+                },
+            )?)),
         })
     }
 
@@ -45,6 +57,7 @@ impl Slicing {
             Slicing::Adaptive => "adaptive".into(),
             Slicing::ConstantTime { dt_us } => format!("constant-time {} ms", *dt_us as f64 / 1e3),
             Slicing::PerFrame => "per-frame".into(),
+            Slicing::Motion { displacement_px } => format!("motion {displacement_px} px"),
         }
     }
 }

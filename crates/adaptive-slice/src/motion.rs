@@ -1,0 +1,277 @@
+//! Ours, not the slicing paper's: slices as long as the scene's edges take to move a set
+//! number of pixels.
+//!
+//! The paper's similarity signal does not carry the motion on our recordings (issue 29:
+//! its slices last about 2 ms whatever the speed). The motion it is meant to follow is
+//! already measured in its own Algorithm 1: the plane `t = a dx + b dy + c` fitted to each
+//! event's neighbourhood on the surface of active events has the gradient `|(a, b)|`,
+//! the microseconds the local edge takes to move one pixel along its normal. This slicer
+//! keeps the latest `fits` of those gradients in a logarithmic histogram (8 bins per
+//! octave, 1 µs to 17 s per pixel) and ends a slice once it has lasted `displacement_px`
+//! times their median: a slice then holds about the same motion, `displacement_px`
+//! pixels of the median edge, whether the scene is slow or fast. The median of normal
+//! speeds reads the scene's typical motion, not its fastest object's; it does not see the
+//! motion along an edge, which blurs nothing.
+//!
+//! The fits follow Algorithm 1 (eq. 7's noise test and the same least squares, shared
+//! with [`crate::Adaptive`]), with a longer fit window by default (300 ms, three times the
+//! longest slice): a slow edge's neighbours fire tens of milliseconds apart, and with a
+//! window shorter than that the slow phases' only fits are the fast motion's and noise's
+//! (on `speed-change` at 346 x 260, 100 ms gave a rank correlation of -0.80 and a fast /
+//! slow ratio of 0.20, 300 ms -0.86 and 0.13; the 3-D rotation -0.81 either way). A slice lasts at least
+//! `min_slice_us` and at most `max_slice_us` (also before the first fit), a slice
+//! never ends between two events of the same timestamp, and it does not grow through a
+//! gap: after a pause longer than the slice's length the next slice starts at the next
+//! event.
+
+use crate::adaptive::{NONE, plane_gradient};
+use crate::{Cursor, Error, Result, Slice, Slicer};
+use dvs_events::{EventSlice, Resolution};
+use std::collections::VecDeque;
+
+/// Histogram bins per octave of µs per pixel (the top 3 bits of the mantissa).
+const BINS_PER_OCTAVE: usize = 8;
+/// Bins from 1 µs to 2^24 µs (17 s) per pixel.
+const BINS: usize = 24 * BINS_PER_OCTAVE;
+/// Fits between two recomputations of the median.
+const MEDIAN_EVERY: usize = 32;
+
+/// Options of [`Motion`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct MotionConfig {
+    /// Pixels the median edge moves per slice.
+    pub displacement_px: f64,
+    /// The latest plane fits whose median gradient sets the slice length.
+    pub fits: usize,
+    /// Neighbours enter the plane fit if they fired within this time.
+    pub fit_window_us: i64,
+    /// Neighbours count as present (not noise) only if they fired within this time;
+    /// `None` is the paper's reading (any earlier event).
+    pub noise_window_us: Option<i64>,
+    /// Neighbours a plane fit needs within the fit window (the paper: 3, of 8).
+    pub min_fit: usize,
+    /// One surface of active events per polarity (the paper: one for both).
+    pub per_polarity: bool,
+    pub min_slice_us: i64,
+    pub max_slice_us: i64,
+}
+
+impl Default for MotionConfig {
+    fn default() -> Self {
+        MotionConfig {
+            displacement_px: 1.0,
+            fits: 2000,
+            fit_window_us: 300_000,
+            noise_window_us: None,
+            min_fit: 3,
+            per_polarity: false,
+            min_slice_us: 1000,
+            max_slice_us: 100_000,
+        }
+    }
+}
+
+/// The latest fits' gradients as a histogram of `log10(µs per px)`, and their median.
+#[derive(Debug, Clone)]
+struct Gradients {
+    hist: [u32; BINS],
+    latest: VecDeque<u8>,
+    capacity: usize,
+    since: usize,
+    median_us_per_px: Option<f64>,
+}
+
+impl Gradients {
+    fn new(capacity: usize) -> Self {
+        Gradients {
+            hist: [0; BINS],
+            latest: VecDeque::with_capacity(capacity + 1),
+            capacity,
+            since: 0,
+            median_us_per_px: None,
+        }
+    }
+
+    /// The bin of `us_per_px`: its binary exponent and the top bits of its mantissa
+    /// (a logarithm without the cost of one).
+    fn bin(us_per_px: f64) -> usize {
+        let bits = us_per_px.clamp(1.0, (1u64 << 24) as f64 - 1.0).to_bits();
+        let exponent = ((bits >> 52) & 0x7ff) as usize - 1023;
+        let mantissa = ((bits >> (52 - 3)) & 0x7) as usize;
+        (exponent * BINS_PER_OCTAVE + mantissa).min(BINS - 1)
+    }
+
+    /// The middle of bin `bin`, µs per pixel.
+    fn centre(bin: usize) -> f64 {
+        let (exponent, mantissa) = (bin / BINS_PER_OCTAVE, bin % BINS_PER_OCTAVE);
+        (1u64 << exponent) as f64 * (1.0 + (mantissa as f64 + 0.5) / BINS_PER_OCTAVE as f64)
+    }
+
+    fn push(&mut self, us_per_px: f64) {
+        let bin = Self::bin(us_per_px);
+        self.hist[bin] += 1;
+        self.latest.push_back(bin as u8);
+        if self.latest.len() > self.capacity
+            && let Some(old) = self.latest.pop_front()
+        {
+            self.hist[old as usize] -= 1;
+        }
+        self.since += 1;
+        if self.since >= MEDIAN_EVERY || self.median_us_per_px.is_none() {
+            self.since = 0;
+            self.median_us_per_px = self.median();
+        }
+    }
+
+    /// The median bin's centre.
+    fn median(&self) -> Option<f64> {
+        let n = self.latest.len();
+        if n == 0 {
+            return None;
+        }
+        let mut seen = 0usize;
+        for (bin, &c) in self.hist.iter().enumerate() {
+            seen += c as usize;
+            if 2 * seen >= n {
+                return Some(Self::centre(bin));
+            }
+        }
+        None
+    }
+}
+
+/// Slices of about `displacement_px` pixels of the median edge's motion. See the module
+/// documentation.
+#[derive(Debug, Clone)]
+pub struct Motion {
+    cfg: MotionConfig,
+    res: Resolution,
+    cursor: Cursor,
+    sae: Vec<i64>,
+    gradients: Gradients,
+    start: usize,
+    n_cur: usize,
+    t_s: i64,
+    last_t: i64,
+    started: bool,
+}
+
+impl Motion {
+    pub fn new(res: Resolution, cfg: MotionConfig) -> Result<Self> {
+        let ok = cfg.displacement_px.is_finite()
+            && cfg.displacement_px > 0.0
+            && cfg.fits > 0
+            && cfg.fit_window_us > 0
+            && (3..=8).contains(&cfg.min_fit)
+            && cfg.min_slice_us > 0
+            && cfg.min_slice_us <= cfg.max_slice_us
+            && cfg.max_slice_us <= dvs_events::MAX_TIME_US;
+        if !ok {
+            return Err(Error::Config(format!(
+                "motion slicer needs displacement > 0 px, fits > 0, fit window > 0, 3 <= min fit <= 8, 0 < min slice <= max slice <= 2^60 us: {cfg:?}"
+            )));
+        }
+        Ok(Motion {
+            gradients: Gradients::new(cfg.fits),
+            sae: vec![NONE; res.pixels() * if cfg.per_polarity { 2 } else { 1 }],
+            cfg,
+            res,
+            cursor: Cursor::default(),
+            start: 0,
+            n_cur: 0,
+            t_s: 0,
+            last_t: 0,
+            started: false,
+        })
+    }
+
+    /// The current slice length: `displacement_px` times the median gradient, within the
+    /// bounds.
+    pub fn slice_us(&self) -> i64 {
+        let Some(g) = self.gradients.median_us_per_px else {
+            return self.cfg.max_slice_us;
+        };
+        ((self.cfg.displacement_px * g) as i64).clamp(self.cfg.min_slice_us, self.cfg.max_slice_us)
+    }
+
+    /// The median time the edges took per pixel over the latest fits (µs), if any.
+    pub fn median_us_per_px(&self) -> Option<f64> {
+        self.gradients.median_us_per_px
+    }
+
+    fn end(&mut self, t1: i64, out: &mut Vec<Slice>) {
+        out.push(Slice {
+            start: self.start,
+            end: self.start + self.n_cur,
+            t0: self.t_s,
+            t1,
+        });
+        self.start += self.n_cur;
+        self.n_cur = 0;
+        self.t_s = t1;
+    }
+}
+
+impl Slicer for Motion {
+    fn push(&mut self, ev: EventSlice<'_>, out: &mut Vec<Slice>) -> Result<()> {
+        let w = self.res.width as usize;
+        let n = self.res.pixels();
+        for i in 0..ev.len() {
+            let (t, x, y) = (ev.t[i], ev.x[i], ev.y[i]);
+            self.cursor.check_event(t, x, y, self.res)?;
+            if !self.started {
+                self.started = true;
+                self.t_s = t;
+            }
+            let length = self.slice_us();
+            if self.n_cur == 0 {
+                if t >= self.t_s + length {
+                    self.t_s = t; // a gap: the slice starts at this event
+                }
+            } else if t > self.last_t && t >= self.t_s + length {
+                let t1 = (self.t_s + length).max(self.last_t + 1).min(t);
+                self.end(t1, out);
+                if t >= self.t_s + length {
+                    self.t_s = t;
+                }
+            }
+            let (xu, yu) = (x as usize, y as usize);
+            let surface = if self.cfg.per_polarity && ev.on[i] {
+                &mut self.sae[n..]
+            } else {
+                &mut self.sae[..n]
+            };
+            surface[yu * w + xu] = t;
+            let fit = plane_gradient(
+                surface,
+                w,
+                (xu, yu),
+                t,
+                (self.cfg.fit_window_us, self.cfg.min_fit),
+                self.cfg.noise_window_us,
+            );
+            if let Some(Some([a, b])) = fit {
+                let g = (a * a + b * b).sqrt();
+                if g > 0.0 {
+                    self.gradients.push(g);
+                }
+            }
+            self.n_cur += 1;
+            self.last_t = t;
+            self.cursor.seen += 1;
+        }
+        Ok(())
+    }
+
+    fn flush(&mut self, out: &mut Vec<Slice>) -> Result<()> {
+        if self.n_cur > 0 {
+            let t1 = self.last_t + 1;
+            self.end(t1, out);
+        }
+        Ok(())
+    }
+
+    fn name(&self) -> &'static str {
+        "motion"
+    }
+}
