@@ -1,6 +1,6 @@
 //! Slice durations against the ground-truth speed on a simulated preset, for slicers:
 //! `cargo run --release -p adaptive-slice --example slice_motion -- PRESET SECONDS SPEC...`
-//! with SPEC `adaptive`, `count:N` or `motion:PX:MIN_FIT[:pol|both[:FITS[:FIT_WINDOW_US]]]`. Prints per slicer the
+//! with SPEC `adaptive`, `count:N` or `motion:PX:MIN_FIT[:pol|both[:FITS[:FIT_WINDOW_US[:WINDOW_FACTOR]]]]`. Prints per slicer the
 //! slice count, Spearman's rho of duration and GT mean speed (at the slice's event pixels,
 //! up to 300 slices) and the fast / slow duration ratio (`quality::adaptation`).
 use adaptive_slice::{
@@ -20,7 +20,8 @@ fn slicer(spec: &str, res: dvs_events::Resolution) -> adaptive_slice::Result<Box
                 min_fit: num(2, 3.0) as usize,
                 per_polarity: f.get(3) == Some(&"pol"),
                 fits: num(4, 2000.0) as usize,
-                fit_window_us: num(5, 100_000.0) as i64,
+                fit_window_us: num(5, 300_000.0) as i64,
+                window_factor: f.get(6).and_then(|s| s.parse().ok()),
                 ..Default::default()
             },
         )?)),

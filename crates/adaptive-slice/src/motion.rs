@@ -14,11 +14,14 @@
 //! motion along an edge, which blurs nothing.
 //!
 //! The fits follow Algorithm 1 (eq. 7's noise test and the same least squares, shared
-//! with [`crate::Adaptive`]), with a longer fit window by default (300 ms, three times the
-//! longest slice): a slow edge's neighbours fire tens of milliseconds apart, and with a
-//! window shorter than that the slow phases' only fits are the fast motion's and noise's
-//! (on `speed-change` at 346 x 260, 100 ms gave a rank correlation of -0.80 and a fast /
-//! slow ratio of 0.20, 300 ms -0.86 and 0.13; the 3-D rotation -0.81 either way). A slice lasts at least
+//! with [`crate::Adaptive`]), but with a fit window that follows the estimate: 10 times
+//! the current median gradient, at most 300 ms (`window_factor`, `fit_window_us`). A slow
+//! edge's neighbours fire tens of milliseconds apart: with a fixed 100 ms window the slow
+//! phases' only fits were the fast motion's and noise's (on `speed-change` a rank
+//! correlation of slice duration and speed of -0.68), while a fixed 300 ms window admits
+//! stale neighbours where the motion is fast and blurs the slices (edge F1 0.731 on
+//! `shapes` against 0.868 at 100 ms); the following window keeps both (-0.76 and 0.864;
+//! `docs/experiments.md`, "Slices whose length follows the motion"). A slice lasts at least
 //! `min_slice_us` and at most `max_slice_us` (also before the first fit), a slice
 //! never ends between two events of the same timestamp, and it does not grow through a
 //! gap: after a pause longer than the slice's length the next slice starts at the next
@@ -45,6 +48,9 @@ pub struct MotionConfig {
     pub fits: usize,
     /// Neighbours enter the plane fit if they fired within this time.
     pub fit_window_us: i64,
+    /// If set, the fit window follows the estimate: this many times the current median
+    /// gradient, within `min_slice_us..=fit_window_us`.
+    pub window_factor: Option<f64>,
     /// Neighbours count as present (not noise) only if they fired within this time;
     /// `None` is the paper's reading (any earlier event).
     pub noise_window_us: Option<i64>,
@@ -62,6 +68,7 @@ impl Default for MotionConfig {
             displacement_px: 1.0,
             fits: 2000,
             fit_window_us: 300_000,
+            window_factor: Some(10.0),
             noise_window_us: None,
             min_fit: 3,
             per_polarity: false,
@@ -107,7 +114,8 @@ impl Gradients {
         (1u64 << exponent) as f64 * (1.0 + (mantissa as f64 + 0.5) / BINS_PER_OCTAVE as f64)
     }
 
-    fn push(&mut self, us_per_px: f64) {
+    /// Adds a fit; true when the median was recomputed.
+    fn push(&mut self, us_per_px: f64) -> bool {
         let bin = Self::bin(us_per_px);
         self.hist[bin] += 1;
         self.latest.push_back(bin as u8);
@@ -120,7 +128,9 @@ impl Gradients {
         if self.since >= MEDIAN_EVERY || self.median_us_per_px.is_none() {
             self.since = 0;
             self.median_us_per_px = self.median();
+            return true;
         }
+        false
     }
 
     /// The median bin's centre.
@@ -149,6 +159,9 @@ pub struct Motion {
     cursor: Cursor,
     sae: Vec<i64>,
     gradients: Gradients,
+    /// The slice length and fit window the current median gives.
+    length_us: i64,
+    fit_window_us: i64,
     start: usize,
     n_cur: usize,
     t_s: i64,
@@ -173,6 +186,8 @@ impl Motion {
         }
         Ok(Motion {
             gradients: Gradients::new(cfg.fits),
+            length_us: cfg.max_slice_us,
+            fit_window_us: cfg.fit_window_us,
             sae: vec![NONE; res.pixels() * if cfg.per_polarity { 2 } else { 1 }],
             cfg,
             res,
@@ -188,10 +203,19 @@ impl Motion {
     /// The current slice length: `displacement_px` times the median gradient, within the
     /// bounds.
     pub fn slice_us(&self) -> i64 {
+        self.length_us
+    }
+
+    /// Sets the slice length and the fit window from the current median.
+    fn retune(&mut self) {
         let Some(g) = self.gradients.median_us_per_px else {
-            return self.cfg.max_slice_us;
+            return;
         };
-        ((self.cfg.displacement_px * g) as i64).clamp(self.cfg.min_slice_us, self.cfg.max_slice_us)
+        let c = &self.cfg;
+        self.length_us = ((c.displacement_px * g) as i64).clamp(c.min_slice_us, c.max_slice_us);
+        if let Some(k) = c.window_factor {
+            self.fit_window_us = ((k * g) as i64).clamp(c.min_slice_us, c.fit_window_us);
+        }
     }
 
     /// The median time the edges took per pixel over the latest fits (µs), if any.
@@ -223,7 +247,7 @@ impl Slicer for Motion {
                 self.started = true;
                 self.t_s = t;
             }
-            let length = self.slice_us();
+            let length = self.length_us;
             if self.n_cur == 0 {
                 if t >= self.t_s + length {
                     self.t_s = t; // a gap: the slice starts at this event
@@ -247,13 +271,13 @@ impl Slicer for Motion {
                 w,
                 (xu, yu),
                 t,
-                (self.cfg.fit_window_us, self.cfg.min_fit),
+                (self.fit_window_us, self.cfg.min_fit),
                 self.cfg.noise_window_us,
             );
             if let Some(Some([a, b])) = fit {
                 let g = (a * a + b * b).sqrt();
-                if g > 0.0 {
-                    self.gradients.push(g);
+                if g > 0.0 && self.gradients.push(g) {
+                    self.retune();
                 }
             }
             self.n_cur += 1;
