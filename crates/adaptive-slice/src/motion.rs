@@ -46,7 +46,8 @@ pub struct MotionConfig {
     pub displacement_px: f64,
     /// The latest plane fits whose median gradient sets the slice length.
     pub fits: usize,
-    /// Neighbours enter the plane fit if they fired within this time.
+    /// Neighbours enter the plane fit if they fired within this time (with
+    /// `window_factor`, the longest window it may follow).
     pub fit_window_us: i64,
     /// If set, the fit window follows the estimate: this many times the current median
     /// gradient, within `min_slice_us..=fit_window_us`.
@@ -173,15 +174,16 @@ impl Motion {
     pub fn new(res: Resolution, cfg: MotionConfig) -> Result<Self> {
         let ok = cfg.displacement_px.is_finite()
             && cfg.displacement_px > 0.0
-            && cfg.fits > 0
+            && (1..=1 << 24).contains(&cfg.fits)
             && cfg.fit_window_us > 0
+            && cfg.window_factor.is_none_or(|k| k.is_finite() && k > 0.0)
             && (3..=8).contains(&cfg.min_fit)
             && cfg.min_slice_us > 0
             && cfg.min_slice_us <= cfg.max_slice_us
             && cfg.max_slice_us <= dvs_events::MAX_TIME_US;
         if !ok {
             return Err(Error::Config(format!(
-                "motion slicer needs displacement > 0 px, fits > 0, fit window > 0, 3 <= min fit <= 8, 0 < min slice <= max slice <= 2^60 us: {cfg:?}"
+                "motion slicer needs displacement > 0 px, 1 <= fits <= 2^24, fit window > 0, window factor > 0, 3 <= min fit <= 8, 0 < min slice <= max slice <= 2^60 us: {cfg:?}"
             )));
         }
         Ok(Motion {

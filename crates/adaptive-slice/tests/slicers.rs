@@ -211,6 +211,14 @@ fn degenerate_streams_have_defined_results() {
             ..Default::default()
         },
         MotionConfig {
+            window_factor: Some(f64::NAN),
+            ..Default::default()
+        },
+        MotionConfig {
+            fits: 0,
+            ..Default::default()
+        },
+        MotionConfig {
             min_slice_us: 200_000,
             ..Default::default()
         },
