@@ -113,7 +113,7 @@ fn evaluate(inp: &Input, name: &str, slices: &[Slice]) -> Row {
                 n += 1;
             }
         }
-        for s in spread_in_time(slices, 300) {
+        for s in quality::spread_in_time(slices, 300) {
             if let Some(v) = mean_speed(inp, rend, s) {
                 speeds.push((s.duration_us() as f64 / 1000.0, v));
             }
@@ -136,21 +136,6 @@ fn evaluate(inp: &Input, name: &str, slices: &[Slice]) -> Row {
         curve,
         speeds,
     }
-}
-
-/// The slices covering `n` times spread evenly over the slices' span, each once: every
-/// phase of a recording weighs by its duration, not by how many slices cut it.
-fn spread_in_time(slices: &[Slice], n: i64) -> Vec<&Slice> {
-    let (Some(first), Some(last)) = (slices.first(), slices.last()) else {
-        return Vec::new();
-    };
-    let (t0, t1) = (first.t0, last.t1);
-    let mut chosen: Vec<usize> = (0..n)
-        .map(|k| t0 + (t1 - t0) * (2 * k + 1) / (2 * n))
-        .map(|t| slices.partition_point(|s| s.t1 <= t).min(slices.len() - 1))
-        .collect();
-    chosen.dedup();
-    chosen.into_iter().map(|i| &slices[i]).collect()
 }
 
 /// The ground-truth mean speed (px/s) over slice `s` (`quality::mean_speed`).

@@ -208,11 +208,24 @@ impl Reference {
     }
 }
 
+/// The 8 neighbours' offsets `(dx, dy)`, row by row.
+const NEIGHBOURS: [(i64, i64); 8] = [
+    (-1, -1),
+    (0, -1),
+    (1, -1),
+    (-1, 0),
+    (1, 0),
+    (-1, 1),
+    (0, 1),
+    (1, 1),
+];
+
 /// The 8 neighbours of interior pixel `(x, y)` of a sensor `w` wide, row by row.
 fn neighbours(w: usize, x: usize, y: usize) -> impl Iterator<Item = usize> {
-    (0..9)
-        .filter(|&k| k != 4)
-        .map(move |k| (y + k / 3 - 1) * w + x + k % 3 - 1)
+    let p = (y * w + x) as i64;
+    NEIGHBOURS
+        .iter()
+        .map(move |&(dx, dy)| (p + dy * w as i64 + dx) as usize)
 }
 
 /// Algorithm 1's local plane at the event `(x, y)` at time `t` on the surface of active
@@ -233,23 +246,11 @@ pub(crate) fn plane_gradient(
     if x == 0 || y == 0 || x + 1 >= w || (y + 2) * w > sae.len() {
         return None;
     }
-    // Normal equations of t - t_i = a dx + b dy + c over the event and recent neighbours,
-    // the neighbours row by row.
-    const D: [(i64, i64); 8] = [
-        (-1, -1),
-        (0, -1),
-        (1, -1),
-        (-1, 0),
-        (1, 0),
-        (-1, 1),
-        (0, 1),
-        (1, 1),
-    ];
+    // Normal equations of t - t_i = a dx + b dy + c over the event and recent neighbours.
     let (mut sxx, mut sxy, mut syy, mut sx, mut sy, mut n) = (0f64, 0f64, 0f64, 0f64, 0f64, 1f64);
     let (mut sxt, mut syt, mut st) = (0f64, 0f64, 0f64);
-    let p = y * w + x;
-    for (dx, dy) in D {
-        let tq = sae[(p as i64 + dy * w as i64 + dx) as usize];
+    for (&(dx, dy), q) in NEIGHBOURS.iter().zip(neighbours(w, x, y)) {
+        let tq = sae[q];
         if tq == NONE || noise_window.is_some_and(|nw| t - tq > nw) {
             return None;
         }

@@ -79,7 +79,7 @@ impl Default for MotionConfig {
     }
 }
 
-/// The latest fits' gradients as a histogram of `log10(µs per px)`, and their median.
+/// The latest fits' gradients as a histogram of `log2(µs per px)`, and their median.
 #[derive(Debug, Clone)]
 struct Gradients {
     hist: [u32; BINS],
@@ -220,11 +220,6 @@ impl Motion {
         }
     }
 
-    /// The median time the edges took per pixel over the latest fits (µs), if any.
-    pub fn median_us_per_px(&self) -> Option<f64> {
-        self.gradients.median_us_per_px
-    }
-
     fn end(&mut self, t1: i64, out: &mut Vec<Slice>) {
         out.push(Slice {
             start: self.start,
@@ -250,16 +245,12 @@ impl Slicer for Motion {
                 self.t_s = t;
             }
             let length = self.length_us;
-            if self.n_cur == 0 {
-                if t >= self.t_s + length {
-                    self.t_s = t; // a gap: the slice starts at this event
-                }
-            } else if t > self.last_t && t >= self.t_s + length {
+            if self.n_cur > 0 && t > self.last_t && t >= self.t_s + length {
                 let t1 = (self.t_s + length).max(self.last_t + 1).min(t);
                 self.end(t1, out);
-                if t >= self.t_s + length {
-                    self.t_s = t;
-                }
+            }
+            if self.n_cur == 0 && t >= self.t_s + length {
+                self.t_s = t; // a gap: the slice starts at this event
             }
             let (xu, yu) = (x as usize, y as usize);
             let surface = if self.cfg.per_polarity && ev.on[i] {

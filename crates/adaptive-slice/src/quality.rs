@@ -307,3 +307,18 @@ pub fn mean_speed(
     }
     (n > 0).then(|| sum / n as f64 / seconds)
 }
+
+/// The slices covering `n` times spread evenly over the slices' span, each once, in order:
+/// every phase of a recording weighs by its duration, not by how many slices cut it.
+pub fn spread_in_time(slices: &[Slice], n: i64) -> Vec<&Slice> {
+    let (Some(first), Some(last)) = (slices.first(), slices.last()) else {
+        return Vec::new();
+    };
+    let (t0, t1) = (first.t0, last.t1);
+    let mut chosen: Vec<usize> = (0..n.max(0))
+        .map(|k| t0 + (t1 - t0) * (2 * k + 1) / (2 * n))
+        .map(|t| slices.partition_point(|s| s.t1 <= t).min(slices.len() - 1))
+        .collect();
+    chosen.dedup();
+    chosen.into_iter().map(|i| &slices[i]).collect()
+}

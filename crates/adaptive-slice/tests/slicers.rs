@@ -390,8 +390,15 @@ fn motion_slices_last_as_long_as_the_edge_takes_to_move_the_displacement() {
             fits: 60,
             ..Default::default()
         };
-        let out = slice_all(&mut Motion::new(RES, cfg).unwrap(), b.as_slice()).unwrap();
+        let mut motion = Motion::new(RES, cfg).unwrap();
+        let out = slice_all(&mut motion, b.as_slice()).unwrap();
         check_tiling(&out, b.len());
+        // The length it ends on: the fast phase's displacement.
+        let last = motion.slice_us() as f64 / 1000.0;
+        assert!(
+            (last - slow_ms / 4.0).abs() < 0.2 * slow_ms / 4.0,
+            "{px} px: ends at {last} ms"
+        );
         let mean = |lo: i64, hi: i64| {
             let d: Vec<f64> = out
                 .iter()
@@ -471,4 +478,31 @@ fn mean_speed_averages_the_flow_at_the_slice_pixels_once_each() {
         ..s
     };
     assert!(quality::mean_speed(&b, RES, &only_nan, &flow).is_none());
+}
+
+#[test]
+fn spread_in_time_takes_each_phase_by_its_duration() {
+    // Ten 1-ms slices, then one of 90 ms: 10 of 100 evenly spread times fall in the short
+    // ones, each short slice once, and the other 90 in the long slice, taken once.
+    let mut slices: Vec<Slice> = (0..10)
+        .map(|k| Slice {
+            start: k,
+            end: k + 1,
+            t0: k as i64 * 1000,
+            t1: (k as i64 + 1) * 1000,
+        })
+        .collect();
+    slices.push(Slice {
+        start: 10,
+        end: 11,
+        t0: 10_000,
+        t1: 100_000,
+    });
+    let chosen = quality::spread_in_time(&slices, 100);
+    assert_eq!(chosen.len(), 11);
+    // Times 10, 30, 50, 70, 90 ms: all in the long slice.
+    let few = quality::spread_in_time(&slices, 5);
+    assert_eq!(few.len(), 1);
+    assert_eq!(few[0].t0, 10_000);
+    assert!(quality::spread_in_time(&[], 5).is_empty());
 }
