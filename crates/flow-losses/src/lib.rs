@@ -21,6 +21,9 @@
 //!   by the predicted flow to its end and to its start, each polarity's image of average
 //!   timestamps squared and summed over pixels, per sample divided by the pixels that
 //!   received an event; it needs no frames;
+//! - [`box_blur`]: frames blurred for the photometric term at coarser scales, kept at
+//!   full resolution (flow-net's `photometric_blurs`; ours, after the image pyramids of
+//!   EV-FlowNet's multi-scale loss);
 //! - [`compose`]: flows of consecutive slices between two gray frames composed so the
 //!   loss sees the flow over the frame interval: `f(x) = f_1(x) + f_2(x + f_1(x))`, each
 //!   later flow sampled where the earlier ones carried the pixel (section 3.1).
@@ -217,6 +220,58 @@ pub fn downsample(frame: &Tensor, factor: usize) -> Result<Tensor> {
         }
     }
     Tensor::new(&[n, c, ho, wo], out)
+}
+
+/// Box-blurs a frame `[N, C, H, W]` with a `(2 radius + 1)²` window, each output the mean
+/// of the window's pixels inside the image (frames are constants, so this is no tape op;
+/// separable, rows then columns). The photometric term on blurred frames
+/// (flow-net's `photometric_blurs`) is the coarse level of an image
+/// pyramid kept at full resolution: its gradient in the flow is the blurred image's, which
+/// reaches a few pixels further than the sharp frame's.
+pub fn box_blur(frame: &Tensor, radius: usize) -> Result<Tensor> {
+    let s = frame.shape();
+    let [n, c, h, w] = *s else {
+        return Err(stbp_autograd::Error::ShapeMismatch {
+            op: "box_blur",
+            expected: "[N, C, H, W]".into(),
+            got: s.to_vec(),
+        });
+    };
+    let mut rows = vec![0f32; frame.len()];
+    let mut out = vec![0f32; frame.len()];
+    for p in 0..n * c {
+        let plane = &frame.data()[p * h * w..(p + 1) * h * w];
+        for y in 0..h {
+            blur_line(
+                &plane[y * w..(y + 1) * w],
+                radius,
+                &mut rows[p * h * w + y * w..],
+            );
+        }
+        for x in 0..w {
+            let column: Vec<f32> = (0..h).map(|y| rows[p * h * w + y * w + x]).collect();
+            let mut blurred = vec![0f32; h];
+            blur_line(&column, radius, &mut blurred);
+            for (y, v) in blurred.into_iter().enumerate() {
+                out[p * h * w + y * w + x] = v;
+            }
+        }
+    }
+    Tensor::new(s, out)
+}
+
+/// The running mean of `line` over `[i - radius, i + radius]` clipped to the line, written
+/// to `out[i]`.
+fn blur_line(line: &[f32], radius: usize, out: &mut [f32]) {
+    let mut prefix = Vec::with_capacity(line.len() + 1);
+    prefix.push(0f64);
+    for &v in line {
+        prefix.push(prefix[prefix.len() - 1] + v as f64);
+    }
+    for (i, o) in out.iter_mut().take(line.len()).enumerate() {
+        let (a, b) = (i.saturating_sub(radius), (i + radius + 1).min(line.len()));
+        *o = ((prefix[b] - prefix[a]) / (b - a) as f64) as f32;
+    }
 }
 
 /// Multi-scale loss: `Σ_s w_s L(flow_s)` with the frames mean-pooled to each flow's size;

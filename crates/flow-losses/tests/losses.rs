@@ -323,3 +323,31 @@ fn contrast_maximisation_is_lowest_at_the_true_flow() {
     let (gu, gv): (f32, f32) = (g[..H * W].iter().sum(), g[H * W..].iter().sum());
     assert!(gu < 0.0 && gv > 0.0, "summed gradient ({gu}, {gv})");
 }
+
+#[test]
+fn box_blur_averages_the_window_inside_the_image() {
+    let (h, w) = (9, 11);
+    let constant = Tensor::new(&[2, 1, h, w], vec![0.3; 2 * h * w]).unwrap();
+    let blurred = box_blur(&constant, 2).unwrap();
+    assert!(blurred.data().iter().all(|v| (v - 0.3).abs() < 1e-6));
+    // An impulse in the middle spreads evenly over the 5 x 5 window (whose pixels' own
+    // windows lie inside the image).
+    let mut d = vec![0f32; h * w];
+    d[4 * w + 5] = 25.0;
+    let b = box_blur(&Tensor::new(&[1, 1, h, w], d).unwrap(), 2).unwrap();
+    for y in 0..h {
+        for x in 0..w {
+            let inside = y.abs_diff(4) <= 2 && x.abs_diff(5) <= 2;
+            let want = if inside { 1.0 } else { 0.0 };
+            assert!((b.data()[y * w + x] - want).abs() < 1e-5, "({x}, {y})");
+        }
+    }
+    // At a corner the window is clipped to the image: a 2 x 2 image at radius 1 gives every
+    // pixel the mean of all four.
+    let small = Tensor::new(&[1, 1, 2, 2], vec![1.0, 2.0, 3.0, 6.0]).unwrap();
+    let b = box_blur(&small, 1).unwrap();
+    assert!(b.data().iter().all(|v| (v - 3.0).abs() < 1e-6));
+    assert_eq!(box_blur(&small, 0).unwrap().data(), small.data());
+    let flat = Tensor::new(&[4], vec![0.0; 4]).unwrap();
+    assert!(box_blur(&flat, 1).is_err());
+}

@@ -65,6 +65,13 @@ pub struct TrainConfig {
     /// (which leaves the smoothness term, normalised by H W, almost without weight).
     #[serde(default)]
     pub photometric_mean: bool,
+    /// Ours: the photometric term again on both frames box-blurred with each of these
+    /// radii (`flow_losses::box_blur`), each added with weight 1: the coarse levels of an
+    /// image pyramid (EV-FlowNet's multi-scale loss) scored on the full-resolution flow,
+    /// whose gradient reaches beyond the sharp frames' pixel-wide one. Empty (the paper):
+    /// the sharp frames alone.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub photometric_blurs: Vec<usize>,
     /// Weight of the activity regulariser: this times the spiking layers' mean firing
     /// rate (spikes per neuron and step, averaged over the layers) joins the loss, to
     /// push the network toward the paper's sparsity (0 = off, the paper's loss).
@@ -169,6 +176,7 @@ impl TrainConfig {
             rotations: false,
             event_dropout: 0.0,
             photometric_mean: false,
+            photometric_blurs: Vec::new(),
             activity: 0.0,
             activity_from: 0,
             activity_layers: None,
@@ -192,6 +200,7 @@ impl TrainConfig {
             activity_weighting: self.activity_weighting,
             supervision: self.supervision,
             self_supervision: self.self_supervision,
+            photometric_blurs: self.photometric_blurs.clone(),
         }
     }
     /// Bit `i` set where the `i`-th spiking layer ([`crate::topology::LAYER_NAMES`]) is in
@@ -296,7 +305,7 @@ pub enum SelfSupervision {
 /// What [`batch_loss`] minimises: eq. (10) with `loss` (its data term `self_supervision`;
 /// or, with `supervision`, the L1 distance to the ground truth; eq. 10's terms reported
 /// either way), plus `activity` times the spiking layers' mean firing rate.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Objective {
     pub loss: LossConfig,
     pub activity: f32,
@@ -305,6 +314,8 @@ pub struct Objective {
     pub activity_weighting: ActivityWeighting,
     pub supervision: Supervision,
     pub self_supervision: SelfSupervision,
+    /// Radii of the blurred frames' photometric terms ([`TrainConfig::photometric_blurs`]).
+    pub photometric_blurs: Vec<usize>,
 }
 
 impl From<LossConfig> for Objective {
@@ -317,6 +328,7 @@ impl From<LossConfig> for Objective {
             activity_weighting: ActivityWeighting::Layers,
             supervision: Supervision::Off,
             self_supervision: SelfSupervision::Photometric,
+            photometric_blurs: Vec::new(),
         }
     }
 }
@@ -506,6 +518,16 @@ pub fn batch_loss(
         terms.total = t;
     } else if objective.self_supervision == SelfSupervision::ContrastMaximisation {
         terms.total = contrast_total(tape, items, out.flow, terms.smoothness, loss.lambda)?;
+    } else {
+        for &radius in &objective.photometric_blurs {
+            let blurred = |tape: &mut Tape, frame: Var| -> Result<Var> {
+                let b = flow_losses::box_blur(tape.value(frame), radius)?;
+                Ok(tape.leaf(b, false))
+            };
+            let (ab, cb) = (blurred(tape, a)?, blurred(tape, c)?);
+            let coarse = flow_losses::photometric(tape, ab, cb, out.flow, loss)?;
+            terms.total = tape.add(terms.total, coarse)?;
+        }
     }
     let weight = net.config.side_heads.unwrap_or(0.0);
     for &f in &out.sides {
@@ -731,6 +753,11 @@ impl Trainer {
             return Err(Error::Config(
                 "self_supervision = \"contrast-maximisation\" scores the full-resolution flow only: side_heads must be off".into(),
             ));
+        }
+        if let Some(r) = config.photometric_blurs.iter().find(|&&r| r == 0 || r > 32) {
+            return Err(Error::Config(format!(
+                "photometric_blurs: radius {r} must lie in 1..=32 px"
+            )));
         }
         if let Some(d) = config.weight_average
             && !(d > 0.0 && d < 1.0)

@@ -661,7 +661,7 @@ fn supervised_training_scores_the_ground_truth_through_each_view_and_lowers_it()
     let l1_of = |net: &FlowNet, supervision: Supervision| {
         let objective = flow_net::train::Objective {
             supervision,
-            ..base
+            ..base.clone()
         };
         let mut tape = stbp_autograd::Tape::no_grad();
         let vars = net.params.bind(&mut tape);
@@ -1807,4 +1807,56 @@ fn evaluation_reports_fwl_and_rsat_of_the_prediction_and_the_truth() {
     let (fp, rp) = truth.warp.unwrap();
     assert!(fg > 1.0 && rg < 1.0, "GT: FWL {fg}, RSAT {rg}");
     assert!(fp > 1.0 && rp < 1.0, "GT predicted: FWL {fp}, RSAT {rp}");
+}
+
+#[test]
+fn photometric_blurs_add_the_blurred_frames_photometric_term() {
+    let (seq, view) = per_frame_sequence(23);
+    let items: Vec<_> = seq
+        .samples
+        .iter()
+        .filter(|s| s.slices.len() == 1)
+        .take(2)
+        .map(|s| (&seq, s, view))
+        .collect();
+    let mut c = train_config();
+    c.photometric_mean = true;
+    c.net.flow_gain = 4.0;
+    let t = Trainer::new(c.clone()).unwrap();
+    let sharp = t.config.objective();
+    let blurred = flow_net::train::Objective {
+        photometric_blurs: vec![2, 4],
+        ..sharp.clone()
+    };
+    let mut tape = stbp_autograd::Tape::no_grad();
+    let vars = t.net.params.bind(&mut tape);
+    let (with, flow) = flow_net::train::batch_loss(&t.net, &mut tape, &vars, &items, &blurred)
+        .unwrap()
+        .unwrap();
+    let (without, _) = flow_net::train::batch_loss(&t.net, &mut tape, &vars, &items, &sharp)
+        .unwrap()
+        .unwrap();
+    let (_, i0, i1) = flow_net::data::batch(&items);
+    let frame = |d: Vec<f32>| stbp_autograd::Tensor::new(&[2, 1, 32, 40], d).unwrap();
+    let (i0, i1) = (frame(i0), frame(i1));
+    let mut want = 0.0;
+    for radius in [2, 4] {
+        let a = tape.leaf(flow_losses::box_blur(&i0, radius).unwrap(), false);
+        let b = tape.leaf(flow_losses::box_blur(&i1, radius).unwrap(), false);
+        let p = flow_losses::photometric(&mut tape, a, b, flow, &t.config.loss()).unwrap();
+        want += tape.value(p).data()[0];
+    }
+    assert!(want > 0.0);
+    let gap = tape.value(with.total).data()[0] - tape.value(without.total).data()[0];
+    assert!((gap - want).abs() < 1e-6 * want.max(1.0), "{gap} vs {want}");
+    // The reported photometric term stays the sharp frames'.
+    assert_eq!(
+        tape.value(with.photometric).data(),
+        tape.value(without.photometric).data()
+    );
+    for bad in [0, 33] {
+        c.photometric_blurs = vec![2, bad];
+        let err = Trainer::new(c.clone()).err().unwrap().to_string();
+        assert!(err.contains("photometric_blurs"), "{err}");
+    }
 }
