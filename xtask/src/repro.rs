@@ -88,9 +88,7 @@ pub fn ship(mut t: Trainer) -> Result<Trainer> {
 
 /// A committed training configuration, by its path in the repository.
 fn config(root: &Path, path: &str) -> Result<TrainConfig> {
-    let p = root.join(path);
-    let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
-    toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))
+    Ok(TrainConfig::from_file(&root.join(path))?)
 }
 
 /// The twin behind the shipped converted network: the 4-level spike-count twin.

@@ -43,7 +43,8 @@ pub fn engine_for(arg: EngineArg, net: &FlowNet) -> Engine {
 
 #[derive(Args)]
 pub struct TrainArgs {
-    /// A TOML of flow_net::train::TrainConfig (overrides --preset).
+    /// A TOML of flow_net::train::TrainConfig (overrides --preset); `base = "FILE"` in it
+    /// makes it an overlay of FILE (its keys replace FILE's)
     #[arg(long)]
     config: Option<PathBuf>,
     /// Network preset: small or paper.
@@ -200,12 +201,7 @@ pub fn train(a: TrainArgs) -> Result<()> {
         t
     } else {
         let mut c = match &a.config {
-            Some(p) => {
-                let text = std::fs::read_to_string(p)
-                    .with_context(|| format!("reading {}", p.display()))?;
-                toml::from_str::<TrainConfig>(&text)
-                    .with_context(|| format!("parsing {}", p.display()))?
-            }
+            Some(p) => TrainConfig::from_file(p)?,
             None => TrainConfig::new(NetConfig::preset(&a.preset)?),
         };
         if !a.data.is_empty() {

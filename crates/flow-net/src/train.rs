@@ -151,6 +151,18 @@ fn default_gamma() -> f32 {
 }
 
 impl TrainConfig {
+    /// Reads a training configuration from a TOML file. A top-level `base = "PATH"`
+    /// (relative to the file's folder) makes the file an overlay: the base is read first
+    /// (itself possibly an overlay, at most 8 deep) and the file's keys replace its keys,
+    /// tables merged key by key and arrays replaced whole, so an experiment states only
+    /// what it changes.
+    pub fn from_file(path: &Path) -> Result<TrainConfig> {
+        let table = overlaid_table(path, 0)?;
+        table
+            .try_into()
+            .map_err(|e: toml::de::Error| Error::file(path, e.message()))
+    }
+
     /// The learning rate of epoch `epoch` (0-based): `lr` times `lr_gamma` for each
     /// milestone at or before it.
     pub fn lr_at(&self, epoch: usize) -> f32 {
@@ -233,6 +245,42 @@ impl TrainConfig {
                 flow_losses::PhotometricReduction::Sum
             },
             ..LossConfig::default()
+        }
+    }
+}
+
+/// The TOML table of `path` with its `base` chain applied ([`TrainConfig::from_file`]).
+fn overlaid_table(path: &Path, depth: usize) -> Result<toml::Table> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::file(path, e))?;
+    let mut table: toml::Table = text
+        .parse()
+        .map_err(|e: toml::de::Error| Error::file(path, e.message()))?;
+    let Some(base) = table.remove("base") else {
+        return Ok(table);
+    };
+    let toml::Value::String(base) = base else {
+        return Err(Error::file(path, "`base` must be a path (a string)"));
+    };
+    if depth >= 8 {
+        return Err(Error::file(
+            path,
+            "more than 8 nested `base` files (a cycle?)",
+        ));
+    }
+    let base_path = path.parent().unwrap_or(Path::new(".")).join(base);
+    let mut merged = overlaid_table(&base_path, depth + 1)?;
+    merge_into(&mut merged, table);
+    Ok(merged)
+}
+
+/// `overlay`'s keys into `base`: tables merged recursively, anything else replaced.
+fn merge_into(base: &mut toml::Table, overlay: toml::Table) {
+    for (key, value) in overlay {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge_into(b, o),
+            (_, v) => {
+                base.insert(key, v);
+            }
         }
     }
 }

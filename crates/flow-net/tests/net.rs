@@ -1085,7 +1085,8 @@ fn the_shipped_network_infers_the_same_flow_dense_and_event_driven() {
 
 #[test]
 fn every_committed_training_config_parses_and_builds_its_network() {
-    // The shipped configs and the experiments' (`experiments/<name>/*.toml`).
+    // The shipped configs and the experiments' (`experiments/<name>/*.toml`, overlays
+    // read through their `base`).
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let mut dirs = vec![root.join("configs")];
     for e in std::fs::read_dir(root.join("experiments")).unwrap() {
@@ -1102,9 +1103,7 @@ fn every_committed_training_config_parses_and_builds_its_network() {
         if path.extension().is_none_or(|e| e != "toml") {
             continue;
         }
-        let text = std::fs::read_to_string(&path).unwrap();
-        let cfg: TrainConfig =
-            toml::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let cfg = TrainConfig::from_file(&path).unwrap_or_else(|e| panic!("{e}"));
         let net =
             FlowNet::new(cfg.net.clone(), 1).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         // The network takes the input the data path builds for it (ON/OFF spikes or

@@ -1,0 +1,72 @@
+//! Training configurations read from files: overlays on a `base` file.
+#![allow(clippy::unwrap_used)]
+
+use flow_net::train::TrainConfig;
+use std::path::Path;
+
+fn write(dir: &Path, name: &str, text: &str) -> std::path::PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn an_overlay_replaces_the_keys_it_states_and_keeps_the_rest() {
+    let dir = tempfile::tempdir().unwrap();
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/default.toml");
+    let base = TrainConfig::from_file(&shipped).unwrap();
+    std::fs::create_dir(dir.path().join("exp")).unwrap();
+    write(
+        dir.path(),
+        "base.toml",
+        &std::fs::read_to_string(&shipped).unwrap(),
+    );
+    // Relative to the overlay's folder; a nested table merged key by key, an array
+    // replaced whole; an overlay of an overlay.
+    write(
+        dir.path(),
+        "exp/a.toml",
+        "base = \"../base.toml\"\nlambda = 0.5\ntrain = [\"x\"]\n[net]\nv_th = 0.5\n",
+    );
+    let b = write(dir.path(), "exp/b.toml", "base = \"a.toml\"\nepochs = 7\n");
+    let c = TrainConfig::from_file(&b).unwrap();
+    let mut want = base.clone();
+    want.lambda = 0.5;
+    want.train = vec!["x".into()];
+    want.net.v_th = 0.5;
+    want.epochs = 7;
+    assert_eq!(c, want);
+    assert_eq!(c.net.widths, base.net.widths);
+}
+
+#[test]
+fn bad_overlays_are_errors_that_name_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = write(dir.path(), "m.toml", "base = \"nowhere.toml\"\n");
+    let err = TrainConfig::from_file(&missing).unwrap_err().to_string();
+    assert!(err.contains("nowhere.toml"), "{err}");
+    let cycle = write(dir.path(), "c.toml", "base = \"c.toml\"\n");
+    let err = TrainConfig::from_file(&cycle).unwrap_err().to_string();
+    assert!(err.contains("cycle"), "{err}");
+    let number = write(dir.path(), "n.toml", "base = 3\n");
+    let err = TrainConfig::from_file(&number).unwrap_err().to_string();
+    assert!(err.contains("n.toml") && err.contains("string"), "{err}");
+    let unknown = write(
+        dir.path(),
+        "u.toml",
+        "base = \"c2.toml\"\nno_such_key = 1\n",
+    );
+    write(
+        dir.path(),
+        "c2.toml",
+        &std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/default.toml"),
+        )
+        .unwrap(),
+    );
+    let err = TrainConfig::from_file(&unknown).unwrap_err().to_string();
+    assert!(
+        err.contains("u.toml") && err.contains("no_such_key"),
+        "{err}"
+    );
+}
