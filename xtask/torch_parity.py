@@ -23,7 +23,9 @@ trains the same network on them, written from torch ops and independent of our c
   stay inside, averaged over them (or summed per sample), plus lambda times the
   first-order smoothness (1/(N H W)) sum |grad f|, plus `activity` times the spiking
   layers' rate over every slice position: the mean of the layers' rates, or all spikes
-  over all neurons (`activity_weighting` "neurons");
+  over all neurons (`activity_weighting` "neurons"), plus the photometric penalty again on
+  both frames box-blurred with each of `photometric_blurs`' radii (the mean over the
+  window's pixels inside the image: avg_pool2d without the padding counted);
 - torch.optim.Adam at the configuration's rate.
 
 Writes DIR/torch.json: per step the loss terms, each parameter's gradient norm and the
@@ -153,16 +155,26 @@ def loss_of(w, batch, setup, rates):
         flow = f if flow is None else flow + sample_at(f, flow)[0]
     i0, i1 = batch["i0"], batch["i1"]
     n, _, h, wd = i0.shape
-    warped, mask = sample_at(i1, flow)
-    rho = ((i0 - warped) ** 2 + setup["eta"] ** 2) ** setup["r"]
-    s = (rho * mask).sum()
-    photo = s / mask.sum().clamp(min=1) if setup["photometric_mean"] else s / n
+    photo = photometric(i0, i1, flow, setup)
     smooth = ((flow[:, :, 1:] - flow[:, :, :-1]).abs().sum()
               + (flow[:, :, :, 1:] - flow[:, :, :, :-1]).abs().sum()) / (h * wd * n)
     total = photo + setup["lambda"] * smooth
+    for r in setup.get("photometric_blurs", []):
+        # The mean over the (2r + 1)^2 window's pixels inside the image.
+        blur = lambda img: F.avg_pool2d(img, 2 * r + 1, stride=1, padding=r, count_include_pad=False)
+        total = total + photometric(blur(i0), blur(i1), flow, setup)
     if setup["activity"] > 0:
         total = total + setup["activity"] * activity(rates, setup.get("activity_weighting", "layers"))
     return total, photo, smooth
+
+
+def photometric(i0, i1, flow, setup):
+    """The robust penalty of i0 against i1 sampled at the flowed positions, over the
+    positions whose neighbours stay inside (averaged over them, or summed per sample)."""
+    warped, mask = sample_at(i1, flow)
+    rho = ((i0 - warped) ** 2 + setup["eta"] ** 2) ** setup["r"]
+    s = (rho * mask).sum()
+    return s / mask.sum().clamp(min=1) if setup["photometric_mean"] else s / i0.shape[0]
 
 
 def activity(rates, weighting):

@@ -93,7 +93,8 @@ enum Cmd {
         steps: usize,
         #[arg(long, default_value = "target/torch-parity")]
         out: PathBuf,
-        /// Only this preset (small, wide, shipped or shipped-trained); all when absent.
+        /// Only this preset (small, wide, shipped, shipped-trained or blurred-trained); all
+        /// when absent.
         #[arg(long)]
         preset: Option<String>,
     },

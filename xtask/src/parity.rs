@@ -6,7 +6,8 @@
 //! `wide`, the same at widths 16, 32, 64, 64; `shipped`, the recipe of
 //! `configs/default.toml` with its activity regulariser on from the first step, whose fresh
 //! start fires in few layers; `shipped-trained`, the same from the shipped weights
-//! `weights/default`, every layer firing, with a fresh Adam) it exports the initial weights
+//! `weights/default`, every layer firing, with a fresh Adam; `blurred-trained`, the same
+//! with the photometric terms on frames blurred with radii 2 and 4) it exports the initial weights
 //! (`init.safetensors`), draws `--steps` training batches of the
 //! preset's configuration from one training world (augmented views and its slicing: the
 //! network inputs of each slice position and the two gray frames, `batches.safetensors`),
@@ -81,6 +82,8 @@ struct Setup<'a> {
     r: f32,
     eta: f32,
     photometric_mean: bool,
+    /// Radii of the photometric terms on box-blurred frames (`TrainConfig::photometric_blurs`).
+    photometric_blurs: &'a [usize],
     /// The regulariser's weight at the parity's steps (`TrainConfig::objective_at(0)`).
     activity: f32,
     activity_weighting: flow_net::train::ActivityWeighting,
@@ -103,7 +106,9 @@ pub fn run(root: &Path, steps: usize, out: &Path, python: &str, only: Option<&st
     let mut failures = Vec::new();
     let presets = presets(root)?;
     if let Some(p) = only.filter(|p| !presets.iter().any(|s| s.name == *p)) {
-        bail!("torch-parity: no preset {p} (small, wide, shipped, shipped-trained)");
+        bail!(
+            "torch-parity: no preset {p} (small, wide, shipped, shipped-trained, blurred-trained)"
+        );
     }
     for p in presets {
         if only.is_some_and(|o| o != p.name) {
@@ -155,7 +160,17 @@ fn presets(root: &Path) -> Result<Vec<Preset>> {
         preset("shipped", shipped.clone(), &world, None),
         preset(
             "shipped-trained",
-            shipped,
+            shipped.clone(),
+            &world,
+            Some(root.join("weights/default")),
+        ),
+        // The photometric terms on blurred frames (`photometric_blurs`) beside the sharp one.
+        preset(
+            "blurred-trained",
+            TrainConfig {
+                photometric_blurs: vec![2, 4],
+                ..shipped
+            },
             &world,
             Some(root.join("weights/default")),
         ),
@@ -254,6 +269,7 @@ fn preset(
         r: loss_config.r,
         eta: loss_config.eta,
         photometric_mean: cfg.photometric_mean,
+        photometric_blurs: &cfg.photometric_blurs,
         activity: cfg.objective_at(0).activity,
         activity_weighting: cfg.activity_weighting,
         steps,
