@@ -872,16 +872,23 @@ fn per_frame_sequence(seed: u64) -> (Sequence, View) {
     (seq, view)
 }
 
-#[test]
-fn the_activity_regulariser_adds_the_mean_firing_rate_and_training_lowers_it() {
-    let (seq, view) = per_frame_sequence(17);
-    let items: Vec<_> = seq
-        .samples
+/// The first two samples of `seq` that hold one slice each, seen through `view`.
+fn two_single_slice_items(
+    seq: &Sequence,
+    view: View,
+) -> Vec<(&Sequence, &flow_net::data::Sample, View)> {
+    seq.samples
         .iter()
         .filter(|s| s.slices.len() == 1)
         .take(2)
-        .map(|s| (&seq, s, view))
-        .collect();
+        .map(|s| (seq, s, view))
+        .collect()
+}
+
+#[test]
+fn the_activity_regulariser_adds_the_mean_firing_rate_and_training_lowers_it() {
+    let (seq, view) = per_frame_sequence(17);
+    let items = two_single_slice_items(&seq, view);
     assert_eq!(items.len(), 2, "two samples of one slice");
     let mut c = train_config();
     c.net.v_th = 0.4;
@@ -1811,13 +1818,7 @@ fn evaluation_reports_fwl_and_rsat_of_the_prediction_and_the_truth() {
 #[test]
 fn photometric_blurs_add_the_blurred_frames_photometric_term() {
     let (seq, view) = per_frame_sequence(23);
-    let items: Vec<_> = seq
-        .samples
-        .iter()
-        .filter(|s| s.slices.len() == 1)
-        .take(2)
-        .map(|s| (&seq, s, view))
-        .collect();
+    let items = two_single_slice_items(&seq, view);
     let mut c = train_config();
     c.photometric_mean = true;
     c.net.flow_gain = 4.0;
