@@ -29,7 +29,7 @@
 //! a gap: the next one starts at the next event.
 
 use crate::dct::{HashConfig, HighFreqDct, similarity};
-use crate::{Cursor, Error, Result, Slice, Slicer};
+use crate::{Cursor, Error, Open, Result, Slice, Slicer};
 use dvs_events::{EventSlice, Resolution};
 use std::collections::VecDeque;
 
@@ -530,9 +530,7 @@ pub struct Atsltd {
     cursor: Cursor,
     last: Vec<i64>,
     touched: Vec<u32>,
-    start: usize,
-    n_cur: usize,
-    t_s: i64,
+    open: Open,
     steps: usize,
     samples: Vec<f64>,
     interval: Option<(f64, f64)>,
@@ -556,9 +554,7 @@ impl Atsltd {
             cursor: Cursor::default(),
             last: vec![NONE; res.pixels()],
             touched: Vec::new(),
-            start: 0,
-            n_cur: 0,
-            t_s: 0,
+            open: Open::default(),
             steps: 0,
             samples: Vec::new(),
             interval: None,
@@ -567,30 +563,23 @@ impl Atsltd {
     }
 
     fn entropy(&self, now: i64) -> f64 {
-        let span = (now - self.t_s).max(1) as f64;
+        let span = (now - self.open.t0).max(1) as f64;
         let mut hist = [0u32; 256];
         for &p in &self.touched {
             let t = self.last[p as usize];
-            let v = (255.0 * (1.0 + ((t - self.t_s) as f64 / span).clamp(0.0, 1.0)) / 2.0) as usize;
+            let v =
+                (255.0 * (1.0 + ((t - self.open.t0) as f64 / span).clamp(0.0, 1.0)) / 2.0) as usize;
             hist[v.min(255)] += 1;
         }
         crate::quality::entropy_of_histogram(&hist)
     }
 
     fn end(&mut self, t1: i64, out: &mut Vec<Slice>) {
-        out.push(Slice {
-            start: self.start,
-            end: self.start + self.n_cur,
-            t0: self.t_s,
-            t1,
-        });
-        self.start += self.n_cur;
-        self.n_cur = 0;
+        out.push(self.open.close(t1));
         for &p in &self.touched {
             self.last[p as usize] = NONE;
         }
         self.touched.clear();
-        self.t_s = t1;
         self.steps = 0;
     }
 }
@@ -602,11 +591,12 @@ impl Slicer for Atsltd {
             self.cursor.check_event(t, x, y, self.res)?;
             if !self.started {
                 self.started = true;
-                self.t_s = t;
+                self.open.t0 = t;
             }
-            while self.n_cur > 0 && t >= self.t_s + (self.steps as i64 + 1) * self.cfg.step_us {
+            while self.open.n > 0 && t >= self.open.t0 + (self.steps as i64 + 1) * self.cfg.step_us
+            {
                 self.steps += 1;
-                let now = self.t_s + self.steps as i64 * self.cfg.step_us;
+                let now = self.open.t0 + self.steps as i64 * self.cfg.step_us;
                 let h = self.entropy(now);
                 let inside = match self.interval {
                     Some((a, b)) => a < h && h < b,
@@ -623,9 +613,9 @@ impl Slicer for Atsltd {
                     self.end(now, out);
                 }
             }
-            if self.n_cur == 0 && t >= self.t_s + self.cfg.step_us {
+            if self.open.n == 0 && t >= self.open.t0 + self.cfg.step_us {
                 // Nothing accumulated: the slice starts at this event's step.
-                self.t_s += (t - self.t_s) / self.cfg.step_us * self.cfg.step_us;
+                self.open.t0 += (t - self.open.t0) / self.cfg.step_us * self.cfg.step_us;
                 self.steps = 0;
             }
             let p = y as usize * self.res.width as usize + x as usize;
@@ -633,16 +623,16 @@ impl Slicer for Atsltd {
                 self.touched.push(p as u32);
             }
             self.last[p] = t;
-            self.n_cur += 1;
+            self.open.n += 1;
             self.cursor.seen += 1;
         }
         Ok(())
     }
 
     fn flush(&mut self, out: &mut Vec<Slice>) -> Result<()> {
-        if self.n_cur > 0 {
-            let last = self.cursor.last_t.unwrap_or(self.t_s);
-            let t1 = step_after(self.t_s, last, self.cfg.step_us);
+        if self.open.n > 0 {
+            let last = self.cursor.last_t.unwrap_or(self.open.t0);
+            let t1 = step_after(self.open.t0, last, self.cfg.step_us);
             self.end(t1, out);
         }
         Ok(())

@@ -83,6 +83,33 @@ pub fn slice_all(slicer: &mut dyn Slicer, events: EventSlice<'_>) -> Result<Vec<
     Ok(out)
 }
 
+/// The slice being accumulated: its first event's index, its event count and its start
+/// time.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Open {
+    pub start: usize,
+    pub n: usize,
+    pub t0: i64,
+}
+
+impl Open {
+    /// Ends the slice at `t1`; the next one starts there, after its last event.
+    pub fn close(&mut self, t1: i64) -> Slice {
+        let s = Slice {
+            start: self.start,
+            end: self.start + self.n,
+            t0: self.t0,
+            t1,
+        };
+        *self = Open {
+            start: s.end,
+            n: 0,
+            t0: t1,
+        };
+        s
+    }
+}
+
 /// Tracks stream position and time order for a slicer.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Cursor {

@@ -28,7 +28,7 @@
 //! event.
 
 use crate::adaptive::{NONE, plane_gradient};
-use crate::{Cursor, Error, Result, Slice, Slicer};
+use crate::{Cursor, Error, Open, Result, Slice, Slicer};
 use dvs_events::{EventSlice, Resolution};
 use std::collections::VecDeque;
 
@@ -163,11 +163,7 @@ pub struct Motion {
     /// The slice length and fit window the current median gives.
     length_us: i64,
     fit_window_us: i64,
-    start: usize,
-    n_cur: usize,
-    t_s: i64,
-    last_t: i64,
-    started: bool,
+    open: Open,
 }
 
 impl Motion {
@@ -194,11 +190,7 @@ impl Motion {
             cfg,
             res,
             cursor: Cursor::default(),
-            start: 0,
-            n_cur: 0,
-            t_s: 0,
-            last_t: 0,
-            started: false,
+            open: Open::default(),
         })
     }
 
@@ -219,18 +211,6 @@ impl Motion {
             self.fit_window_us = ((k * g) as i64).clamp(c.min_slice_us, c.fit_window_us);
         }
     }
-
-    fn end(&mut self, t1: i64, out: &mut Vec<Slice>) {
-        out.push(Slice {
-            start: self.start,
-            end: self.start + self.n_cur,
-            t0: self.t_s,
-            t1,
-        });
-        self.start += self.n_cur;
-        self.n_cur = 0;
-        self.t_s = t1;
-    }
 }
 
 impl Slicer for Motion {
@@ -239,18 +219,18 @@ impl Slicer for Motion {
         let n = self.res.pixels();
         for i in 0..ev.len() {
             let (t, x, y) = (ev.t[i], ev.x[i], ev.y[i]);
+            let prev = self.cursor.last_t;
             self.cursor.check_event(t, x, y, self.res)?;
-            if !self.started {
-                self.started = true;
-                self.t_s = t;
+            let prev = prev.unwrap_or_else(|| {
+                self.open.t0 = t;
+                t
+            });
+            let (length, open) = (self.length_us, &mut self.open);
+            if open.n > 0 && t > prev && t >= open.t0 + length {
+                out.push(open.close((open.t0 + length).max(prev + 1).min(t)));
             }
-            let length = self.length_us;
-            if self.n_cur > 0 && t > self.last_t && t >= self.t_s + length {
-                let t1 = (self.t_s + length).max(self.last_t + 1).min(t);
-                self.end(t1, out);
-            }
-            if self.n_cur == 0 && t >= self.t_s + length {
-                self.t_s = t; // a gap: the slice starts at this event
+            if open.n == 0 && t >= open.t0 + length {
+                open.t0 = t; // a gap: the slice starts at this event
             }
             let (xu, yu) = (x as usize, y as usize);
             let surface = if self.cfg.per_polarity && ev.on[i] {
@@ -273,17 +253,15 @@ impl Slicer for Motion {
                     self.retune();
                 }
             }
-            self.n_cur += 1;
-            self.last_t = t;
+            self.open.n += 1;
             self.cursor.seen += 1;
         }
         Ok(())
     }
 
     fn flush(&mut self, out: &mut Vec<Slice>) -> Result<()> {
-        if self.n_cur > 0 {
-            let t1 = self.last_t + 1;
-            self.end(t1, out);
+        if let (true, Some(last)) = (self.open.n > 0, self.cursor.last_t) {
+            out.push(self.open.close(last + 1));
         }
         Ok(())
     }

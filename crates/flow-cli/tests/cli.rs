@@ -1,7 +1,7 @@
 //! The `spikeflow` binary end to end.
 #![allow(clippy::unwrap_used)] // test helpers fail loudly
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn bin() -> Command {
@@ -16,6 +16,20 @@ fn succeeded(out: std::process::Output) -> std::process::Output {
         String::from_utf8_lossy(&out.stderr)
     );
     out
+}
+
+/// `spikeflow simulate` of `preset` for `duration` s at `size` (width, height) into `out`,
+/// with `extra` arguments; panics with its stderr if it fails.
+fn simulate(preset: &str, duration: &str, size: [&str; 2], extra: &[&str], out: &Path) {
+    bin()
+        .args(["simulate", "--preset", preset, "--duration", duration])
+        .args(["--width", size[0], "--height", size[1]])
+        .args(extra)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .map(succeeded)
+        .unwrap();
 }
 
 fn shared() -> Option<PathBuf> {
@@ -303,13 +317,7 @@ fn to_spiking_writes_a_twin_as_integrate_and_fire_that_infer_runs() {
     assert!(run.net.params == twin.net.params);
     // The converted checkpoint runs event-driven inference on a recording.
     let rec = dir.path().join("rec");
-    bin()
-        .args(["simulate", "--preset", "shapes", "--duration", "0.2"])
-        .args(["--width", "32", "--height", "32", "--out"])
-        .arg(&rec)
-        .output()
-        .map(succeeded)
-        .unwrap();
+    simulate("shapes", "0.2", ["32", "32"], &[], &rec);
     let flow = dir.path().join("flow");
     bin()
         .args(["infer", "--max-slices", "2", "--checkpoint"])
@@ -471,13 +479,7 @@ fn no_command_destroys_a_users_files_and_force_replaces_a_folder_whole() {
 fn a_3d_preset_simulates_and_info_reports_its_ground_truth() {
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("room");
-    bin()
-        .args(["simulate", "--preset", "room-flying", "--duration", "0.2"])
-        .args(["--width", "48", "--height", "36", "--out"])
-        .arg(&rec)
-        .output()
-        .map(succeeded)
-        .unwrap();
+    simulate("room-flying", "0.2", ["48", "36"], &[], &rec);
     let scene = std::fs::read_to_string(rec.join("scene.toml")).unwrap();
     assert!(
         scene.contains("[trajectory]") && scene.contains("fx = "),
@@ -514,13 +516,7 @@ fn a_3d_preset_simulates_and_info_reports_its_ground_truth() {
 fn convert_carries_the_ground_truth_beside_a_file_output_and_keeps_a_users_own() {
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("shapes");
-    bin()
-        .args(["simulate", "--preset", "shapes", "--duration", "0.2"])
-        .args(["--width", "40", "--height", "30", "--out"])
-        .arg(&rec)
-        .output()
-        .map(succeeded)
-        .unwrap();
+    simulate("shapes", "0.2", ["40", "30"], &[], &rec);
     let src = dvs_events::Recording::open(&rec).unwrap();
     assert!(!src.flow.is_empty());
     let outdir = dir.path().join("out");
@@ -852,13 +848,13 @@ fn info_on_an_rpg_folder_without_images_gives_the_extent_or_the_given_size() {
 fn eval_and_train_take_recording_paths_list_files_and_a_users_datasets_file() {
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("rec");
-    bin()
-        .args(["simulate", "--preset", "indoor-flying", "--duration", "0.4"])
-        .args(["--width", "80", "--height", "72", "--seed", "9401", "--out"])
-        .arg(&rec)
-        .output()
-        .map(succeeded)
-        .unwrap();
+    simulate(
+        "indoor-flying",
+        "0.4",
+        ["80", "72"],
+        &["--seed", "9401"],
+        &rec,
+    );
     let weights = concat!(env!("CARGO_MANIFEST_DIR"), "/../../weights/default");
     let eval = |extra: &[&str], data: &[&std::path::Path]| {
         let o = bin()
@@ -1045,13 +1041,7 @@ fn slice_by_motion_cuts_shorter_slices_when_the_scene_speeds_up() {
     // size: on small sensors the slow edges' events are too few to measure their speed.
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("speed");
-    bin()
-        .args(["simulate", "--preset", "speed-change", "--duration", "0.6"])
-        .args(["--width", "346", "--height", "260", "--out"])
-        .arg(&rec)
-        .output()
-        .map(succeeded)
-        .unwrap();
+    simulate("speed-change", "0.6", ["346", "260"], &[], &rec);
     let out = dir.path().join("slices");
     bin()
         .args([

@@ -239,38 +239,49 @@ pub fn box_blur(frame: &Tensor, radius: usize) -> Result<Tensor> {
     };
     let mut rows = vec![0f32; frame.len()];
     let mut out = vec![0f32; frame.len()];
+    let mut prefix = Vec::with_capacity(h.max(w) + 1);
     for p in 0..n * c {
-        let plane = &frame.data()[p * h * w..(p + 1) * h * w];
+        let o = p * h * w;
         for y in 0..h {
+            let line = o + y * w;
             blur_line(
-                &plane[y * w..(y + 1) * w],
+                &frame.data()[line..],
+                &mut rows[line..],
+                (w, 1),
                 radius,
-                &mut rows[p * h * w + y * w..],
+                &mut prefix,
             );
         }
         for x in 0..w {
-            let column: Vec<f32> = (0..h).map(|y| rows[p * h * w + y * w + x]).collect();
-            let mut blurred = vec![0f32; h];
-            blur_line(&column, radius, &mut blurred);
-            for (y, v) in blurred.into_iter().enumerate() {
-                out[p * h * w + y * w + x] = v;
-            }
+            blur_line(
+                &rows[o + x..],
+                &mut out[o + x..],
+                (h, w),
+                radius,
+                &mut prefix,
+            );
         }
     }
     Tensor::new(s, out)
 }
 
-/// The running mean of `line` over `[i - radius, i + radius]` clipped to the line, written
-/// to `out[i]`.
-fn blur_line(line: &[f32], radius: usize, out: &mut [f32]) {
-    let mut prefix = Vec::with_capacity(line.len() + 1);
-    prefix.push(0f64);
-    for &v in line {
-        prefix.push(prefix[prefix.len() - 1] + v as f64);
+/// The running mean over `[i - radius, i + radius]`, clipped to the line, of the line of
+/// `len` values `src[i * stride]`, written to `dst[i * stride]` (`prefix`: scratch).
+fn blur_line(
+    src: &[f32],
+    dst: &mut [f32],
+    (len, stride): (usize, usize),
+    radius: usize,
+    prefix: &mut Vec<f64>,
+) {
+    prefix.clear();
+    prefix.push(0.0);
+    for i in 0..len {
+        prefix.push(prefix[i] + src[i * stride] as f64);
     }
-    for (i, o) in out.iter_mut().take(line.len()).enumerate() {
-        let (a, b) = (i.saturating_sub(radius), (i + radius + 1).min(line.len()));
-        *o = ((prefix[b] - prefix[a]) / (b - a) as f64) as f32;
+    for i in 0..len {
+        let (a, b) = (i.saturating_sub(radius), (i + radius + 1).min(len));
+        dst[i * stride] = ((prefix[b] - prefix[a]) / (b - a) as f64) as f32;
     }
 }
 
