@@ -160,7 +160,7 @@ impl TrainConfig {
         let table = overlaid_table(path, 0)?;
         table
             .try_into()
-            .map_err(|e: toml::de::Error| Error::file(path, e.message()))
+            .map_err(|e: toml::de::Error| Error::file(path, e))
     }
 
     /// The learning rate of epoch `epoch` (0-based): `lr` times `lr_gamma` for each
@@ -254,7 +254,7 @@ fn overlaid_table(path: &Path, depth: usize) -> Result<toml::Table> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::file(path, e))?;
     let mut table: toml::Table = text
         .parse()
-        .map_err(|e: toml::de::Error| Error::file(path, e.message()))?;
+        .map_err(|e: toml::de::Error| Error::file(path, e))?;
     let Some(base) = table.remove("base") else {
         return Ok(table);
     };

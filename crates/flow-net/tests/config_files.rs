@@ -70,3 +70,11 @@ fn bad_overlays_are_errors_that_name_the_file() {
         "{err}"
     );
 }
+
+#[test]
+fn a_malformed_config_names_the_file_and_the_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = write(dir.path(), "bad.toml", "epochs = 3\nlambda = = 1\n");
+    let err = TrainConfig::from_file(&bad).unwrap_err().to_string();
+    assert!(err.contains("bad.toml") && err.contains("line 2"), "{err}");
+}
