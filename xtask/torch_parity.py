@@ -23,7 +23,7 @@ trains the same network on them, written from torch ops and independent of our c
   stay inside, averaged over them (or summed per sample), plus lambda times the
   first-order smoothness (1/(N H W)) sum |grad f|, plus `activity` times the spiking
   layers' rate over every slice position: the mean of the layers' rates, or all spikes
-  over all neurons (`activity_weighting` "neurons"), plus the photometric penalty again on
+  over all neurons (`activity_weighting` "neurons"), above `activity_target`, plus the photometric penalty again on
   both frames box-blurred with each of `photometric_blurs`' radii (the mean over the
   window's pixels inside the image: avg_pool2d without the padding counted);
 - torch.optim.Adam at the configuration's rate.
@@ -164,7 +164,9 @@ def loss_of(w, batch, setup, rates):
         blur = lambda img: F.avg_pool2d(img, 2 * r + 1, stride=1, padding=r, count_include_pad=False)
         total = total + photometric(blur(i0), blur(i1), flow, setup)
     if setup["activity"] > 0:
-        total = total + setup["activity"] * activity(rates, setup.get("activity_weighting", "layers"))
+        rate = activity(rates, setup.get("activity_weighting", "layers"))
+        # Above `activity_target` only (0: the rate itself).
+        total = total + setup["activity"] * (rate - setup.get("activity_target", 0.0)).clamp(min=0)
     return total, photo, smooth
 
 

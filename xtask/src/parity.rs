@@ -87,6 +87,8 @@ struct Setup<'a> {
     /// The regulariser's weight at the parity's steps (`TrainConfig::objective_at(0)`).
     activity: f32,
     activity_weighting: flow_net::train::ActivityWeighting,
+    /// The rate below which the regulariser is zero (`TrainConfig::activity_target`).
+    activity_target: f32,
     steps: usize,
     threads: usize,
 }
@@ -272,6 +274,7 @@ fn preset(
         photometric_blurs: &cfg.photometric_blurs,
         activity: cfg.objective_at(0).activity,
         activity_weighting: cfg.activity_weighting,
+        activity_target: cfg.activity_target,
         steps,
         threads: cfg.threads,
     };

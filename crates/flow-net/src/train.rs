@@ -88,6 +88,12 @@ pub struct TrainConfig {
     /// How the activity regulariser averages the covered layers' firing rates.
     #[serde(default)]
     pub activity_weighting: ActivityWeighting,
+    /// Ours: the activity regulariser acts only above this firing rate (spikes per
+    /// neuron per step, averaged as `activity_weighting` says): `activity` times
+    /// `max(0, rate - activity_target)` per batch, a budget rather than a pull toward
+    /// silence. 0 (the default): `activity` times the rate. Must lie in `[0, 1)`.
+    #[serde(default)]
+    pub activity_target: f32,
     /// Keep an exponential moving average of the weights with this decay per step
     /// (Polyak averaging; e.g. 0.995, a horizon of about 200 steps) and validate, select
     /// and save `best` with the averaged weights. `None`: the raw weights throughout.
@@ -193,6 +199,7 @@ impl TrainConfig {
             activity_from: 0,
             activity_layers: None,
             activity_weighting: ActivityWeighting::Layers,
+            activity_target: 0.0,
             weight_average: None,
             supervision: Supervision::Off,
             self_supervision: SelfSupervision::Photometric,
@@ -210,6 +217,7 @@ impl TrainConfig {
             activity: self.activity,
             activity_mask: self.activity_mask(),
             activity_weighting: self.activity_weighting,
+            activity_target: self.activity_target,
             supervision: self.supervision,
             self_supervision: self.self_supervision,
             photometric_blurs: self.photometric_blurs.clone(),
@@ -360,6 +368,8 @@ pub struct Objective {
     /// The layers the activity term covers (bit `i`: the `i`-th spiking layer).
     pub activity_mask: u32,
     pub activity_weighting: ActivityWeighting,
+    /// The rate below which the activity term is zero ([`TrainConfig::activity_target`]).
+    pub activity_target: f32,
     pub supervision: Supervision,
     pub self_supervision: SelfSupervision,
     /// Radii of the blurred frames' photometric terms ([`TrainConfig::photometric_blurs`]).
@@ -374,6 +384,7 @@ impl From<LossConfig> for Objective {
             activity: 0.0,
             activity_mask: u32::MAX,
             activity_weighting: ActivityWeighting::Layers,
+            activity_target: 0.0,
             supervision: Supervision::Off,
             self_supervision: SelfSupervision::Photometric,
             photometric_blurs: Vec::new(),
@@ -592,8 +603,8 @@ pub fn batch_loss(
     Ok(Some((terms, out.flow)))
 }
 
-/// `activity` times the covered layers' firing rate, averaged as `activity_weighting`
-/// says; `None` without rates.
+/// `activity` times the covered layers' firing rate (averaged as `activity_weighting`
+/// says) above `activity_target`, zero below it; `None` without rates or below it.
 fn activity_penalty(
     tape: &mut Tape,
     out: &BatchFlows,
@@ -604,15 +615,22 @@ fn activity_penalty(
         ActivityWeighting::Layers => 1.0 / out.rates.len() as f32,
         ActivityWeighting::Neurons => n / total,
     };
-    let mut sum: Option<Var> = None;
+    let rate: f32 = out
+        .rates
+        .iter()
+        .zip(&out.neurons)
+        .map(|(&r, &n)| tape.value(r).data()[0] * weight(n))
+        .sum();
+    let target = objective.activity_target;
+    if out.rates.is_empty() || (target > 0.0 && rate <= target) {
+        return Ok(None);
+    }
+    let mut sum = tape.leaf(Tensor::scalar(-objective.activity * target), false);
     for (&r, &n) in out.rates.iter().zip(&out.neurons) {
         let term = tape.scale(r, objective.activity * weight(n));
-        sum = Some(match sum {
-            Some(s) => tape.add(s, term)?,
-            None => term,
-        });
+        sum = tape.add(sum, term)?;
     }
-    Ok(sum)
+    Ok(Some(sum))
 }
 
 /// Contrast maximisation of the batch's events under `flow` plus `lambda` smoothness.
@@ -780,6 +798,12 @@ impl Trainer {
                     "{key} must be finite and >= 0, got {v}"
                 )));
             }
+        }
+        if !(0.0..1.0).contains(&config.activity_target) {
+            return Err(Error::Config(format!(
+                "activity_target must lie in [0, 1), got {}",
+                config.activity_target
+            )));
         }
         if !(0.0..1.0).contains(&config.event_dropout) {
             return Err(Error::Config(format!(

@@ -1006,6 +1006,19 @@ fn the_activity_regulariser_adds_the_mean_firing_rate_and_training_lowers_it() {
         (mean_rate - spikes_per_neuron).abs() > 1e-4,
         "the two weightings differ here: {mean_rate} {spikes_per_neuron}"
     );
+    // With `activity_target`, the penalty is the rate above the target, and none below.
+    only.activity_target = (spikes_per_neuron / 2.0) as f32;
+    let above = penalty(&only);
+    assert!(
+        (above - spikes_per_neuron / 2.0).abs() < 1e-5,
+        "penalty {above} vs half the rate {spikes_per_neuron}"
+    );
+    only.activity_target = (spikes_per_neuron * 1.5) as f32;
+    assert_eq!(penalty(&only), 0.0, "below the target");
+    only.activity_target = 1.0;
+    let e = Trainer::new(only.clone()).unwrap_err();
+    assert!(e.to_string().contains("activity_target"), "{e}");
+    only.activity_target = 0.0;
     only.activity_layers = Some(vec!["enc9".into()]);
     let e = Trainer::new(only).unwrap_err();
     assert!(e.to_string().contains("enc9"), "{e}");
