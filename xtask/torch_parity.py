@@ -51,6 +51,13 @@ import torch
 import torch.nn.functional as F
 
 LAYERS = ["enc0", "enc1", "enc2", "enc3", "dec0", "dec1", "dec2", "dec3", "head"]
+
+
+def layer_names(net):
+    """The weights' names (without `.weight`): the layers', and with `global_context`
+    each decoder layer's context weight."""
+    context = [f"dec{i}.context" for i in range(4)] if net.get("global_context", False) else []
+    return LAYERS + context
 # The teacher-forced comparison recomputes every TEACHER_EVERY-th step (and the last) in
 # float32 and float64; float64 convolutions are slow on a CPU.
 TEACHER_EVERY = 5
@@ -109,8 +116,12 @@ def lif(y, steps, net):
 def forward(w, x, steps, net, rates):
     k = net["kernel"]
 
-    def layer(name, x, stride):
-        o = lif(F.conv2d(x, w[name], stride=stride, padding=k // 2), steps, net)
+    def layer(name, x, stride, context=None):
+        y = F.conv2d(x, w[name], stride=stride, padding=k // 2)
+        if context is not None:
+            # `global_context`: a 1x1 conv of the context's channel means, at every pixel.
+            y = y + F.conv2d(context.mean(dim=(2, 3), keepdim=True), w[name + ".context"])
+        o = lif(y, steps, net)
         rates.append((o.sum(), o.numel()))
         return o
 
@@ -118,10 +129,11 @@ def forward(w, x, steps, net, rates):
     e1 = layer("enc1", e0, 2)
     e2 = layer("enc2", e1, 2)
     e3 = layer("enc3", e2, 2)
-    d = layer("dec0", e3, 1)
+    ctx = e3 if net.get("global_context", False) else None
+    d = layer("dec0", e3, 1, ctx)
     for name, skip in [("dec1", e2), ("dec2", e1), ("dec3", e0)]:
         up = F.interpolate(d, scale_factor=2, mode="nearest")
-        d = layer(name, torch.cat([up, skip], dim=1), 1)
+        d = layer(name, torch.cat([up, skip], dim=1), 1, ctx)
     summed = d.reshape(steps, -1, *d.shape[1:]).sum(0)
     return F.conv2d(summed, w["head"]) * net["flow_gain"]
 
@@ -268,7 +280,7 @@ def main():
                          f"reset and none of {sorted(unsupported)} are written here: {net}")
     torch.set_num_threads(setup["threads"])
     init = read_safetensors(os.path.join(folder, "init.safetensors"))
-    w = {name: torch.from_numpy(init[f"{name}.weight"].copy()) for name in LAYERS}
+    w = {name: torch.from_numpy(init[f"{name}.weight"].copy()) for name in layer_names(net)}
     if perturb is not None:
         gen = torch.Generator().manual_seed(0)
         w = {n: p * (1 + perturb * torch.randn(p.shape, generator=gen)) for n, p in w.items()}

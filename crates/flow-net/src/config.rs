@@ -105,6 +105,14 @@ pub struct NetConfig {
     /// paper): no side heads.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub side_heads: Option<f32>,
+    /// Ours: every decoder layer also reads a global context, the mean over the image of
+    /// each of `enc3`'s channels (its spikes' rate), through a 1x1 weight of its own
+    /// (`<layer>.context.weight`, zero at the start): a current the same at every pixel.
+    /// The encoder-decoder's receptive field (47 px) covers a third of a 128-px frame,
+    /// where the camera's motion, which sets most of the flow, is in the whole image.
+    /// `false` (the paper): none.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub global_context: bool,
     /// The analog twin's activation (the spiking network refuses any but the default).
     #[serde(default, skip_serializing_if = "is_leaky_relu")]
     pub twin_activation: TwinActivation,
@@ -348,6 +356,7 @@ impl NetConfig {
             head_decay: None,
             input_bins: 1,
             side_heads: None,
+            global_context: false,
             twin_activation: TwinActivation::LeakyRelu,
             drain_steps: 0,
             max_spikes: None,

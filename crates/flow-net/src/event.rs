@@ -20,6 +20,8 @@ pub struct EventNet {
     layers: Vec<SpikingConv>,
     /// Where each of `layers` reads its spikes (the network's [`Topology`]).
     wiring: Vec<Wire>,
+    /// Per layer of `layers`: the global context it reads, if any.
+    contexts: Vec<Option<ContextCurrent>>,
     head: SparseConv,
     /// The layer of `layers` whose spikes the head integrates.
     head_source: usize,
@@ -54,6 +56,37 @@ struct LeakyHead {
     conv: SparseConv,
     decay: f32,
     acc: Vec<f32>,
+}
+
+/// A layer's global context (`NetConfig::global_context`): the mean of each channel of
+/// layer `from`'s spikes over its `plane` pixels, through `weights` (`[C_out, C_in]`),
+/// as a current the same at every pixel. Each spike adds its column to the current:
+/// `C_out` accumulates.
+#[derive(Debug, Clone)]
+struct ContextCurrent {
+    from: usize,
+    plane: usize,
+    c_in: usize,
+    weights: Vec<f32>,
+}
+
+impl ContextCurrent {
+    /// The current per output channel for `from`'s spikes this step.
+    fn current(&self, from: &Spikes) -> Vec<f32> {
+        let co = self.weights.len() / self.c_in.max(1);
+        let mut current = vec![0f32; co];
+        for (spikes, sign) in [(&from.pos, 1.0f32), (&from.neg, -1.0)] {
+            for &s in spikes {
+                let k = s as usize / self.plane.max(1);
+                for (c, v) in current.iter_mut().enumerate() {
+                    *v += sign * self.weights[c * self.c_in + k];
+                }
+            }
+        }
+        let scale = 1.0 / self.plane.max(1) as f32;
+        current.iter_mut().for_each(|v| *v *= scale);
+        current
+    }
 }
 
 /// A spiking layer's input, resolved to positions in `EventNet::layers`.
@@ -114,6 +147,7 @@ impl EventNet {
         };
         let mut layers = Vec::new();
         let mut wiring = Vec::new();
+        let mut contexts = Vec::new();
         let mut head = None;
         let mut leaky_head = None;
         for l in &specs {
@@ -175,18 +209,39 @@ impl EventNet {
             }
             // Learnt thresholds θ per channel (one step from rest): firing at `u > θ` is
             // firing at `u v_th / θ > v_th`, so each channel's weights take `v_th / θ`.
-            let weights: Cow<'_, [f32]> = match net.thresholds(l.name) {
-                Some(th) => Cow::Owned(
-                    weights
+            let thresholds = net.thresholds(l.name);
+            let per_threshold = |weights: &[f32]| -> Vec<f32> {
+                match &thresholds {
+                    Some(th) => weights
                         .chunks((weights.len() / l.c_out.max(1)).max(1))
-                        .zip(&th)
+                        .zip(th)
                         .flat_map(|(row, t)| row.iter().map(move |w| w * lif.v_th / t))
                         .collect(),
-                ),
-                None => Cow::Borrowed(weights),
+                    None => weights.to_vec(),
+                }
             };
-            layers.push(SpikingConv::new(SparseConv::new(shape, &weights)?, lif));
+            let context = match (l.context, l.context_weight()) {
+                (Some(ctx), Some((name, shape))) => {
+                    let from_spec = specs
+                        .iter()
+                        .find(|s| s.name == ctx.from)
+                        .ok_or_else(|| Error::Config(format!("no layer `{}`", ctx.from)))?;
+                    let wc = net.params.get(net.params.lookup(&name, &shape)?).data();
+                    Some(ContextCurrent {
+                        from: index(ctx.from)?,
+                        plane: (h / from_spec.scale) * (w / from_spec.scale),
+                        c_in: ctx.c_in,
+                        weights: per_threshold(wc),
+                    })
+                }
+                _ => None,
+            };
+            layers.push(SpikingConv::new(
+                SparseConv::new(shape, &per_threshold(weights))?,
+                lif,
+            ));
             wiring.push(wire);
+            contexts.push(context);
         }
         let (head, head_source) =
             head.ok_or_else(|| Error::Config("network without a head".into()))?;
@@ -194,6 +249,7 @@ impl EventNet {
         Ok(EventNet {
             layers,
             wiring,
+            contexts,
             head,
             head_source,
             leaky_head,
@@ -261,7 +317,16 @@ impl EventNet {
             };
             self.input_spikes[i] += (pos.len() + neg.len()) as u64;
             let before = self.layers[i].ops;
-            let o = self.layers[i].step_signed(&pos, &neg)?;
+            let o = match &self.contexts[i] {
+                Some(ctx) => {
+                    let from = &outs[ctx.from];
+                    let co = self.layers[i].conv.shape.c_out;
+                    self.accumulates[i] += (from.len() * co) as u64;
+                    let current = ctx.current(from);
+                    self.layers[i].step_biased(&pos, &neg, &current)?
+                }
+                None => self.layers[i].step_signed(&pos, &neg)?,
+            };
             self.accumulates[i] += self.layers[i].ops - before;
             self.output_spikes[i] += o.len() as u64;
             // `pos` and `neg` may borrow `outs`: end that before it grows.

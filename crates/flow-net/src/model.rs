@@ -98,6 +98,11 @@ impl FlowNet {
                 stbp_autograd::Tensor::new(&[l.c_out], vec![config.v_th; l.c_out])?,
             );
         }
+        // The global context starts silent: the network begins as it would without it.
+        for (name, shape) in Self::context_weights(&config) {
+            let zeros = vec![0.0; shape.iter().product()];
+            params.insert(&name, stbp_autograd::Tensor::new(&shape, zeros)?);
+        }
         Ok(FlowNet { config, params })
     }
 
@@ -111,6 +116,16 @@ impl FlowNet {
             .weights()
             .into_iter()
             .filter(|l| l.role == Role::Neurons)
+            .collect()
+    }
+
+    /// The global context's weights (`NetConfig::global_context`), names and shapes, in
+    /// the layers' order.
+    fn context_weights(config: &NetConfig) -> Vec<(String, [usize; 4])> {
+        Topology::of(config)
+            .layers()
+            .iter()
+            .filter_map(LayerSpec::context_weight)
             .collect()
     }
 
@@ -193,7 +208,8 @@ impl FlowNet {
         config.validate()?;
         let layers = Topology::of(&config).weights();
         let thresholds = Self::threshold_layers(&config);
-        if params.len() != layers.len() + thresholds.len() {
+        let contexts = Self::context_weights(&config);
+        if params.len() != layers.len() + thresholds.len() + contexts.len() {
             return Err(Error::Config(format!(
                 "{} weight tensors ({}) for a network of {} layers ({})",
                 params.len(),
@@ -209,6 +225,10 @@ impl FlowNet {
         }
         for l in &thresholds {
             let i = params.lookup(&threshold_name(l.name), &[l.c_out])?;
+            ordered.insert(params.name(i), params.get(i).clone());
+        }
+        for (name, shape) in &contexts {
+            let i = params.lookup(name, shape)?;
             ordered.insert(params.name(i), params.get(i).clone());
         }
         Ok(FlowNet {
@@ -416,6 +436,21 @@ impl FlowNet {
                             // Nearest upsampling replicates each value 4 times.
                             (y, 4.0 * count(tape, d) + count(tape, skip))
                         }
+                    };
+                    // The global context: a 1x1 conv of the source's channel means, the
+                    // same current at every pixel. Its spikes are not counted among the
+                    // layer's input: the energy analysis gives each input spike the
+                    // layer's K² C_out synapses, the context's reach C_out.
+                    let y = match (l.context, l.context_weight()) {
+                        (Some(ctx), Some((name, shape))) => {
+                            let x = output_of(&outputs, ctx.from)?;
+                            let mean = tape.plane_mean(x)?;
+                            let wc = vars[self.params.lookup(&name, &shape)?];
+                            let one = Conv2dSpec { stride: 1, pad: 0 };
+                            let current = tape.conv2d(mean, wc, one)?;
+                            tape.add_plane_offset(y, current)?
+                        }
+                        _ => y,
                     };
                     let threshold = self.threshold_index(l.name).map(|k| vars[k]);
                     outputs[i] = Some(activate(tape, y, n, threshold)?);

@@ -37,6 +37,15 @@ pub enum Role {
     Side,
 }
 
+/// A global context a layer reads beside its source (`NetConfig::global_context`): the
+/// mean over the image of each of `from`'s `c_in` channels, through the 1x1 weight
+/// `<layer>.context.weight` (`[C_out, c_in, 1, 1]`), added to every pixel's current.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Context {
+    pub from: &'static str,
+    pub c_in: usize,
+}
+
 /// One conv layer of the network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct LayerSpec {
@@ -49,6 +58,7 @@ pub struct LayerSpec {
     pub scale: usize,
     pub source: Source,
     pub role: Role,
+    pub context: Option<Context>,
 }
 
 impl LayerSpec {
@@ -64,6 +74,15 @@ impl LayerSpec {
     /// The weight's shape, `[C_out, C_in, K, K]` (PyTorch's layout).
     pub fn weight_shape(&self) -> [usize; 4] {
         [self.c_out, self.c_in, self.k, self.k]
+    }
+    /// The name and shape of the global context's weight, if the layer reads one.
+    pub fn context_weight(&self) -> Option<(String, [usize; 4])> {
+        self.context.map(|c| {
+            (
+                format!("{}.context.weight", self.name),
+                [self.c_out, c.c_in, 1, 1],
+            )
+        })
     }
 }
 
@@ -98,6 +117,7 @@ impl Topology {
             scale,
             source,
             role: Role::Neurons,
+            context: None,
         };
         let up = |from, skip| Source::UpSkip { from, skip };
         let side = |name, from, c_in, scale| LayerSpec {
@@ -109,6 +129,7 @@ impl Topology {
             scale,
             source: Source::Layer(from),
             role: Role::Side,
+            context: None,
         };
         let sides = c.side_heads.is_some();
         let mut layers = vec![
@@ -139,7 +160,16 @@ impl Topology {
             scale: 1,
             source: Source::Layer("dec3"),
             role: Role::Head,
+            context: None,
         });
+        if c.global_context {
+            for l in layers.iter_mut().filter(|l| l.name.starts_with("dec")) {
+                l.context = Some(Context {
+                    from: "enc3",
+                    c_in: w3,
+                });
+            }
+        }
         Topology { layers }
     }
 

@@ -84,6 +84,65 @@ fn every_network_description_gives_the_same_flow_on_both_engines() {
     }
 }
 
+/// The global context (`NetConfig::global_context`): a weight per decoder layer, zero
+/// at the start (the network then infers as without it), gives the same flow and counts
+/// on both engines once set, and changes the flow.
+#[test]
+fn the_global_context_gives_the_same_flow_on_both_engines_and_moves_it() {
+    // 16 x 32: enc3's plane has 8 pixels, so its mean is exact in floats.
+    let (h, w, steps) = (16, 32, 6);
+    let x = spikes(steps, h, w, 0.2, 13);
+    let active = lif_core::conv::active(&x);
+    let (_, mut config) = variants().swap_remove(1);
+    config.height = h;
+    config.width = w;
+    let plain = on_grid(FlowNet::new(config.clone(), 7).unwrap());
+    config.global_context = true;
+    let fresh = FlowNet::new(config.clone(), 7).unwrap();
+    let names: Vec<&str> = fresh
+        .params
+        .names()
+        .filter(|n| n.contains("context"))
+        .collect();
+    assert_eq!(names.len(), 4, "one per decoder layer: {names:?}");
+    let zero = on_grid(fresh.clone());
+    let (before, ..) = plain.infer_dense(&x, steps, h, w).unwrap();
+    assert_eq!(
+        zero.infer_dense(&x, steps, h, w).unwrap().0,
+        before,
+        "silent at the start"
+    );
+    // Context weights on the grid, large enough to move spikes.
+    let mut params = stbp_autograd::Params::new();
+    let mut seed = 5u32;
+    for i in 0..fresh.params.len() {
+        let t = fresh.params.get(i).clone();
+        let t = if fresh.params.name(i).contains("context") {
+            let data = t
+                .data()
+                .iter()
+                .map(|_| {
+                    seed = seed.wrapping_mul(1_103_515_245).wrapping_add(12_345);
+                    ((seed >> 16) % 64) as f32 / 16.0 - 2.0
+                })
+                .collect();
+            stbp_autograd::Tensor::new(t.shape(), data).unwrap()
+        } else {
+            t
+        };
+        params.insert(fresh.params.name(i), t);
+    }
+    let net = on_grid(FlowNet::from_params(config, params).unwrap());
+    let (dense, input_spikes, output_spikes) = net.infer_dense(&x, steps, h, w).unwrap();
+    let mut ev = EventNet::new(&net, h, w).unwrap();
+    let sparse = ev.run(&active, steps).unwrap();
+    assert_eq!(dense, sparse, "flow");
+    let counted = |v: &[u64]| v.iter().map(|&c| c as f64).collect::<Vec<_>>();
+    assert_eq!(input_spikes, counted(&ev.input_spikes), "input spikes");
+    assert_eq!(output_spikes, counted(&ev.output_spikes), "output spikes");
+    assert_ne!(dense, before, "the context moves the flow");
+}
+
 #[test]
 fn weights_are_found_by_name_in_any_order_and_a_wrong_one_is_named() {
     let net = FlowNet::new(NetConfig::small(), 3).unwrap();

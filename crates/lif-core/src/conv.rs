@@ -412,6 +412,22 @@ impl SpikingConv {
     /// `[C_in, H, W]`), to the output's spikes (flat `[C_out, H_out, W_out]`): every
     /// reset form; only signed neurons fire `-1`.
     pub fn step_signed(&mut self, pos: &[u32], neg: &[u32]) -> Result<Spikes> {
+        self.step_inner(pos, neg, None)
+    }
+    /// [`SpikingConv::step_signed`] with `bias[c]` more input current at every neuron of
+    /// channel `c` this step (`C_out` values): a current the same across the image, such
+    /// as a global context's. Every neuron is updated.
+    pub fn step_biased(&mut self, pos: &[u32], neg: &[u32], bias: &[f32]) -> Result<Spikes> {
+        if bias.len() != self.conv.shape.c_out {
+            return Err(Error::Shape(format!(
+                "bias of {} values for {} output channels",
+                bias.len(),
+                self.conv.shape.c_out
+            )));
+        }
+        self.step_inner(pos, neg, Some(bias))
+    }
+    fn step_inner(&mut self, pos: &[u32], neg: &[u32], bias: Option<&[f32]>) -> Result<Spikes> {
         let s = self.conv.shape;
         let (hw, co) = (s.h_out() * s.w_out(), s.c_out);
         self.now += 1;
@@ -431,7 +447,8 @@ impl SpikingConv {
         let lazy_ok = tau > 0.0 && tau <= 1.0 && v_th > 0.0;
         // Fewer pixels reached (at most K² per spike) than the layer has: update those and
         // last step's spiking pixels only.
-        let sparse = lazy_ok && (pos.len() + neg.len()).saturating_mul(s.k * s.k) < hw;
+        let sparse =
+            lazy_ok && bias.is_none() && (pos.len() + neg.len()).saturating_mul(s.k * s.k) < hw;
         // Spikes found, channel-first `c * hw + p`.
         let (mut up, mut down) = (Vec::new(), Vec::new());
         let spiked = std::mem::take(&mut self.spiked);
@@ -494,6 +511,11 @@ impl SpikingConv {
         }
         self.all_dirty = true;
         self.ops += self.conv.scatter_signed(pos, neg, &mut self.x)?;
+        if let Some(b) = bias {
+            for x in self.x.chunks_exact_mut(co) {
+                x.iter_mut().zip(b).for_each(|(x, b)| *x += b);
+            }
+        }
         // Every neuron: first the decays of pixels skipped by sparse steps.
         for (p, st) in self.stamp.iter_mut().enumerate() {
             if *st + 1 < now {

@@ -370,3 +370,47 @@ fn bad_shapes_are_errors() {
     assert!(err.to_string().contains("step_signed"), "{err}");
     assert!(layer.step_signed(&[0], &[9]).is_err());
 }
+
+/// A bias current per output channel, the same at every pixel: with a zero bias the step
+/// is the unbiased one; with a bias above threshold on one channel, that channel fires at
+/// every pixel of a silent input and the other not at all.
+#[test]
+fn a_biased_step_adds_its_current_to_every_neuron_of_its_channel() {
+    let s = ConvShape {
+        c_in: 2,
+        c_out: 2,
+        k: 3,
+        stride: 1,
+        pad: 1,
+        h_in: 6,
+        w_in: 5,
+    };
+    let mut sd = 11u64;
+    let wts: Vec<f32> = (0..2 * 2 * 9).map(|_| lcg(&mut sd)).collect();
+    let lif = Lif {
+        reset: Reset::Paper,
+        ..Lif::default()
+    };
+    let conv = || SparseConv::new(s, &wts).unwrap();
+    let (mut plain, mut biased) = (SpikingConv::new(conv(), lif), SpikingConv::new(conv(), lif));
+    let input = [0u32, 7, 13, 30 + 4, 30 + 22];
+    for _ in 0..3 {
+        let a = plain.step_signed(&input, &[]).unwrap();
+        let b = biased.step_biased(&input, &[], &[0.0, 0.0]).unwrap();
+        assert_eq!(a, b);
+        assert!(close(&plain.membranes(), &biased.membranes()));
+    }
+    let mut layer = SpikingConv::new(conv(), lif);
+    let out = layer
+        .step_biased(&[], &[], &[lif.v_th + 0.1, lif.v_th - 0.1])
+        .unwrap();
+    assert_eq!(
+        out.pos,
+        (0..30).collect::<Vec<u32>>(),
+        "channel 0 everywhere"
+    );
+    assert!(
+        layer.step_biased(&[], &[], &[1.0]).is_err(),
+        "one value for two channels"
+    );
+}

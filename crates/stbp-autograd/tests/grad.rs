@@ -1010,3 +1010,31 @@ fn channel_bias_values_and_gradients() {
         t.sum(q)
     });
 }
+
+#[test]
+fn plane_mean_and_plane_offset_values_and_gradients() {
+    let mut tape = Tape::new();
+    let a = tape.leaf(
+        Tensor::new(&[1, 2, 1, 2], vec![1.0, 3.0, -2.0, 0.0]).unwrap(),
+        false,
+    );
+    let m = tape.plane_mean(a).unwrap();
+    assert_eq!(tape.value(m).shape(), &[1, 2, 1, 1]);
+    assert_eq!(tape.value(m).data(), &[2.0, -1.0]);
+    // The mean added back: each plane shifted by its own channel's offset.
+    let y = tape.add_plane_offset(a, m).unwrap();
+    assert_eq!(tape.value(y).data(), &[3.0, 5.0, -3.0, -1.0]);
+    let wrong = tape.leaf(Tensor::new(&[2, 1, 1, 1], vec![0.0; 2]).unwrap(), false);
+    assert!(tape.add_plane_offset(a, wrong).is_err());
+    let mut s = 43;
+    let x = Tensor::new(&[2, 3, 2, 3], rand_vec(36, &mut s)).unwrap();
+    let w = Tensor::new(&[3, 3, 1, 1], rand_vec(9, &mut s)).unwrap();
+    fd_check(vec![x, w], |t, v| {
+        // The global-context wiring: a 1x1 conv of the planes' means, added to every pixel.
+        let m = t.plane_mean(v[0]).unwrap();
+        let c = t.conv2d(m, v[1], Conv2dSpec { stride: 1, pad: 0 }).unwrap();
+        let y = t.add_plane_offset(v[0], c).unwrap();
+        let q = t.mul(y, y).unwrap();
+        t.sum(q)
+    });
+}

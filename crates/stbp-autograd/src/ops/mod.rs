@@ -89,6 +89,8 @@ pub(crate) enum Op {
     Concat { c1: usize },
     Upsample2,
     ChannelBias,
+    PlaneMean,
+    PlaneOffset,
     Reshape,
     SumSteps,
     LeakySumSteps { decay: f32 },
@@ -125,6 +127,8 @@ impl Op {
             Op::Concat { .. } => "concat",
             Op::Upsample2 => "upsample2",
             Op::ChannelBias => "add_channel_bias",
+            Op::PlaneMean => "plane_mean",
+            Op::PlaneOffset => "add_plane_offset",
             Op::Reshape => "reshape",
             Op::SumSteps => "sum_steps",
             Op::LeakySumSteps { .. } => "leaky_sum_steps",
@@ -163,6 +167,8 @@ impl Op {
             Op::Concat { .. }
             | Op::Upsample2
             | Op::ChannelBias
+            | Op::PlaneMean
+            | Op::PlaneOffset
             | Op::Reshape
             | Op::SumSteps
             | Op::LeakySumSteps { .. }

@@ -181,6 +181,41 @@ impl Tape {
         Ok(self.push(v, Op::ChannelBias, vec![a.0, bias.0]))
     }
 
+    /// The mean of each `[H, W]` plane: `[N, C, H, W]` to `[N, C, 1, 1]` (a layer's
+    /// firing rate per sample and channel, the global context of `NetConfig::global_context`).
+    pub fn plane_mean(&mut self, a: Var) -> Result<Var> {
+        let [n, c, h, w] = nchw(self.value(a), "plane_mean")?;
+        let plane = (h * w).max(1);
+        let v: Vec<f32> = self
+            .value(a)
+            .data()
+            .chunks(plane)
+            .map(|p| p.iter().sum::<f32>() / plane as f32)
+            .collect();
+        let v = Tensor::new(&[n, c, 1, 1], v)?;
+        Ok(self.push(v, Op::PlaneMean, vec![a.0]))
+    }
+
+    /// `a [N, C, H, W]` plus `offset [N, C, 1, 1]` at every pixel of its plane: a current
+    /// that is the same across the image, per sample and channel.
+    pub fn add_plane_offset(&mut self, a: Var, offset: Var) -> Result<Var> {
+        let [n, c, h, w] = nchw(self.value(a), "add_plane_offset")?;
+        let b = self.value(offset);
+        if b.shape() != [n, c, 1, 1] {
+            return Err(Error::ShapeMismatch {
+                op: "add_plane_offset",
+                expected: format!("[{n}, {c}, 1, 1]"),
+                got: b.shape().to_vec(),
+            });
+        }
+        let mut v = self.value(a).data().to_vec();
+        for (block, add) in v.chunks_mut((h * w).max(1)).zip(b.data()) {
+            block.iter_mut().for_each(|x| *x += add);
+        }
+        let v = Tensor::new(self.value(a).shape(), v)?;
+        Ok(self.push(v, Op::PlaneOffset, vec![a.0, offset.0]))
+    }
+
     /// Nearest-neighbour upsampling by 2: `[N, C, H, W]` to `[N, C, 2H, 2W]`.
     pub fn upsample2(&mut self, a: Var) -> Result<Var> {
         let [n, c, h, w] = nchw(self.value(a), "upsample2")?;
@@ -267,6 +302,24 @@ pub(super) fn backward(op: &Op, g: &Tensor, p: &[&Tensor]) -> Result<Vec<Option<
                 gb[i % c] += block.iter().sum::<f32>();
             }
             Ok(vec![Some(g.clone()), Some(Tensor::new(&[c], gb)?)])
+        }
+        Op::PlaneMean => {
+            let [n, c, h, w] = nchw(p[0], "plane_mean")?;
+            let plane = (h * w).max(1);
+            let mut ga = Vec::with_capacity(n * c * plane);
+            for &gi in g.data() {
+                ga.extend(std::iter::repeat_n(gi / plane as f32, plane));
+            }
+            Ok(vec![Some(Tensor::new(p[0].shape(), ga)?)])
+        }
+        Op::PlaneOffset => {
+            let [n, c, h, w] = nchw(p[0], "add_plane_offset")?;
+            let gb: Vec<f32> = g
+                .data()
+                .chunks((h * w).max(1))
+                .map(|b| b.iter().sum())
+                .collect();
+            Ok(vec![Some(g.clone()), Some(Tensor::new(&[n, c, 1, 1], gb)?)])
         }
         Op::SumSteps => integrate_backward(g, p[0], 1.0),
         Op::LeakySumSteps { decay } => integrate_backward(g, p[0], *decay),
