@@ -122,6 +122,13 @@ pub struct DataConfig {
     pub dt_frames: usize,
     /// Sensor crop; `None`: the largest centred multiple of 8.
     pub crop: Option<Crop>,
+    /// Ours, per-frame slicing only: each frame interval's slice also holds the events
+    /// of the `lookback_frames` intervals' length before it (the slice starts that much
+    /// earlier, its flow still scored over its own interval), so that the network sees
+    /// an edge's motion over a longer stretch: slow edges move under a pixel per
+    /// interval. `bin_us` times `max_steps` must hold the longer slice. 0: none.
+    #[serde(default)]
+    pub lookback_frames: usize,
 }
 
 impl Default for DataConfig {
@@ -132,6 +139,7 @@ impl Default for DataConfig {
             max_steps: 40,
             dt_frames: 1,
             crop: None,
+            lookback_frames: 0,
         }
     }
 }
@@ -292,8 +300,25 @@ impl Sequence {
             }
             let mut pieces = Vec::new();
             if cfg.slicing == Slicing::PerFrame {
-                // One slice per frame interval, also when a sample spans several.
-                pieces.extend((k..k + cfg.dt_frames).map(|i| (times[i], times[i + 1])));
+                // One slice per frame interval, also when a sample spans several, each
+                // begun `lookback_frames` intervals' length early.
+                for i in k..k + cfg.dt_frames {
+                    let (a, b) = (times[i], times[i + 1]);
+                    let early = a - cfg.lookback_frames as i64 * (b - a);
+                    if cfg.lookback_frames > 0 && b - early > cfg.bin_us * cfg.max_steps as i64 {
+                        return Err(Error::Config(format!(
+                            "{}: lookback_frames {} makes the slice before frame {} last {} µs, \
+                             more than bin_us {} times max_steps {}",
+                            rec.path.display(),
+                            cfg.lookback_frames,
+                            i + 1,
+                            b - early,
+                            cfg.bin_us,
+                            cfg.max_steps
+                        )));
+                    }
+                    pieces.push((early, b));
+                }
             } else {
                 while cut < cuts.len() && cuts[cut].1 <= fa {
                     cut += 1;

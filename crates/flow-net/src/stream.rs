@@ -81,6 +81,13 @@ impl<'a> StreamInference<'a> {
                 data.bin_us, data.max_steps
             )));
         }
+        if data.lookback_frames > 0 {
+            return Err(Error::Config(format!(
+                "data: lookback_frames {} (events before each slice) is not streamed yet; \
+                 `spikeflow eval` runs such a network",
+                data.lookback_frames
+            )));
+        }
         Ok(StreamInference {
             predictor: Predictor::new(net, engine, crop.height(), crop.width())?,
             slicer,

@@ -330,6 +330,37 @@ fn sequences_cut_slices_inside_frame_windows() {
         );
     }
     assert!(two.samples.iter().any(|s| s.slices.len() == 2));
+    // With a lookback of one interval, each slice begins an interval early, ends at its
+    // frame and holds the earlier events too; the window's events stay the interval's.
+    let lookback = |max_steps| {
+        Sequence::from_recording(
+            "t",
+            &rec,
+            DataConfig {
+                slicing: Slicing::PerFrame,
+                lookback_frames: 1,
+                max_steps,
+                ..DataConfig::default()
+            },
+        )
+    };
+    let back = lookback(200).unwrap();
+    let mut longer = 0;
+    for (b, p) in back.samples.iter().zip(&per_frame.samples) {
+        assert_eq!(
+            (b.t0, b.t1, b.events.clone()),
+            (p.t0, p.t1, p.events.clone())
+        );
+        let (Some(bs), Some(ps)) = (b.slices.first(), p.slices.first()) else {
+            continue;
+        };
+        assert_eq!((bs.t0, bs.t1), (2 * p.t0 - p.t1, p.t1));
+        assert!(bs.steps > ps.steps);
+        longer += usize::from(bs.active.len() > ps.active.len());
+    }
+    assert!(longer > 0, "the earlier events are in");
+    let e = lookback(40).unwrap_err();
+    assert!(e.to_string().contains("lookback_frames 1"), "{e}");
     // A view's events: the window's, mapped like the spikes, times scaled to [0, 1].
     let s = &per_frame.samples[3];
     let flipped = View {

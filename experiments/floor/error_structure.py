@@ -1,0 +1,78 @@
+"""Where a network's flow error is, on one simulated recording.
+
+Usage: python3 error_structure.py DATA_DIR INFER_DIR
+  DATA_DIR   a simulator folder (events.txt, flow_gt.npz), e.g. data/sim3d-unseen-room_flying1
+  INFER_DIR  `spikeflow infer --checkpoint RUN/best --out INFER_DIR DATA_DIR` (per-frame)
+
+Per frame interval, at the pixels with an event (the AEE's protocol, averaged over the
+windows as `spikeflow eval` does), it prints the AEE of:
+  net            the network's flow;
+  zero           zero flow;
+  gt-constant    the ground truth's median flow, the same at every pixel;
+  gt-affine      the least-squares affine fit of the ground truth (x, y -> flow);
+  net-affine     the least-squares affine fit of the network's flow;
+and, over all scored pixels, the network's error along the true flow (signed: < 0 is too
+slow) and across it, by true speed.
+"""
+import csv
+import sys
+
+import numpy as np
+
+
+def main(data, inf):
+    gt = np.load(f"{data}/flow_gt.npz")
+    ts = gt["timestamps"] * 1e6
+    ev = np.loadtxt(f"{data}/events.txt")
+    t_us = ev[:, 0] * 1e6
+    rows = list(csv.DictReader(open(f"{inf}/slices.csv")))
+    h, w = gt["x_flow_dist"].shape[1:]
+    yy, xx = np.mgrid[:h, :w]
+    scores = {k: [] for k in ("net", "zero", "gt-constant", "gt-affine", "net-affine")}
+    speed, along, across = [], [], []
+    for r in rows:
+        t0, t1 = int(r["t0_us"]), int(r["t1_us"])
+        k = int(np.argmin(np.abs(ts - t0)))
+        if abs(ts[k] - t0) > 2000:
+            continue
+        f = np.load(f"{inf}/{r['file']}")
+        g = np.stack([gt["x_flow_dist"][k], gt["y_flow_dist"][k]])
+        m = (t_us >= t0) & (t_us < t1)
+        hit = np.zeros((h, w), bool)
+        hit[ev[m, 2].astype(int), ev[m, 1].astype(int)] = True
+        mask = hit & np.isfinite(g).all(0) & ((g ** 2).sum(0) > 0)
+        if mask.sum() < 10:
+            continue
+        G, F = g[:, mask].T, f[:, mask].T
+        A = np.stack([np.ones(mask.sum()), xx[mask], yy[mask]], 1)
+
+        def aee(P):
+            return float(np.sqrt(((P - G) ** 2).sum(1)).mean())
+
+        def affine(V):
+            return A @ np.linalg.lstsq(A, V, rcond=None)[0]
+
+        scores["net"].append(aee(F))
+        scores["zero"].append(aee(0 * G))
+        scores["gt-constant"].append(aee(np.median(G, 0)[None]))
+        scores["gt-affine"].append(aee(affine(G)))
+        scores["net-affine"].append(aee(affine(F)))
+        s = np.sqrt((G ** 2).sum(1))
+        u = G / s[:, None]
+        d = F - G
+        speed.append(s)
+        along.append((d * u).sum(1))
+        across.append(d[:, 0] * -u[:, 1] + d[:, 1] * u[:, 0])
+    print(f"{data}: {len(scores['net'])} windows")
+    for k, v in scores.items():
+        print(f"  {k:12s} AEE {np.mean(v):.3f}")
+    speed, along, across = (np.concatenate(a) for a in (speed, along, across))
+    print("  true speed (px)  share   along (signed)  |across|")
+    for lo, hi in [(0, 0.5), (0.5, 1), (1, 2), (2, 3), (3, 5), (5, np.inf)]:
+        s = (speed >= lo) & (speed < hi)
+        if s.any():
+            print(f"  [{lo}, {hi})  {s.mean():6.2f}   {along[s].mean():+.3f}          {np.abs(across[s]).mean():.3f}")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1], sys.argv[2])
