@@ -7,7 +7,9 @@
 //!
 //! The network starts each slice from rest, as it was trained (eq. 8 per slice): no
 //! shipped recipe carries membrane state across slices, so carrying it would run the
-//! network outside what it learnt.
+//! network outside what it learnt. A network trained with `lookback_frames` gets each
+//! slice's input begun that many of its lengths early, as [`crate::data::Sequence`] cuts
+//! it; memory then also holds the events of the longest slice's span before the last.
 
 use crate::data::{Crop, DataConfig, slice_spikes};
 use crate::error::{Error, Result};
@@ -43,7 +45,8 @@ pub struct StreamInference<'a> {
     slicer: Box<dyn Slicer>,
     crop: Crop,
     data: DataConfig,
-    /// Cropped events from the start of the first unfinished slice on.
+    /// Cropped events from the start of the first unfinished slice on (with
+    /// `lookback_frames`, from the longest slice's span before the last slice's end).
     pending: EventBuffer,
     /// Index in the cropped stream of `pending`'s first event.
     base: usize,
@@ -79,13 +82,6 @@ impl<'a> StreamInference<'a> {
             return Err(Error::Config(format!(
                 "data: bin_us and max_steps must be > 0, got {} and {}",
                 data.bin_us, data.max_steps
-            )));
-        }
-        if data.lookback_frames > 0 {
-            return Err(Error::Config(format!(
-                "data: lookback_frames {} (events before each slice) is not streamed yet; \
-                 `spikeflow eval` runs such a network",
-                data.lookback_frames
             )));
         }
         Ok(StreamInference {
@@ -149,9 +145,17 @@ impl<'a> StreamInference<'a> {
                     self.base
                 ))
             })?;
+            // With `lookback_frames`, the network's input begins that many of the
+            // slice's lengths early, as `Sequence` cuts it.
+            let early = s.t0 - self.data.lookback_frames as i64 * (s.t1 - s.t0);
+            let input = if early < s.t0 {
+                pending.time_range(early, s.t1)
+            } else {
+                events
+            };
             let inside = s.t0 >= self.within.0 && s.t1 <= self.within.1;
             let out = if inside {
-                self.run_slice(s, events)?
+                self.run_slice(s, events, input, early)?
             } else {
                 None
             };
@@ -160,17 +164,33 @@ impl<'a> StreamInference<'a> {
                 each(out)?;
             }
         }
-        pending.remove_front(consumed - self.base);
+        // What a later slice's lookback may still read: the events within the longest
+        // slice's span before the last slice's end (a slice with its lookback is at
+        // most `bin_us` times `max_steps` long).
+        let mut drop = consumed - self.base;
+        if let (true, Some(last)) = (self.data.lookback_frames > 0, finished.last()) {
+            let from = last.t1 - self.data.bin_us * self.data.max_steps as i64;
+            drop = pending.timestamps()[..drop].partition_point(|&t| t < from);
+        }
+        pending.remove_front(drop);
         self.pending = pending;
-        self.base = consumed;
+        self.base += drop;
         self.finished = finished;
         self.finished.clear();
         Ok(())
     }
 
-    fn run_slice(&mut self, s: &Slice, events: EventSlice<'_>) -> Result<Option<SliceFlow>> {
+    /// The flow of slice `s` (its own `events`) from the network's `input`, the events
+    /// from `early` (the slice's start, or before it with `lookback_frames`) to its end.
+    fn run_slice(
+        &mut self,
+        s: &Slice,
+        events: EventSlice<'_>,
+        input: EventSlice<'_>,
+        early: i64,
+    ) -> Result<Option<SliceFlow>> {
         let (h, w) = (self.crop.height(), self.crop.width());
-        let pieces = slice_spikes(events, s.t0, s.t1, h, w, &self.data);
+        let pieces = slice_spikes(input, early, s.t1, h, w, &self.data);
         if pieces.is_empty() {
             return Ok(None);
         }

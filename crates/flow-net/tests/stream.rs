@@ -3,7 +3,7 @@
 
 use adaptive_slice::{AtTimes, ConstantCount};
 use dvs_events::Recording;
-use flow_net::data::{Crop, Sequence};
+use flow_net::data::{Crop, DataConfig, Sequence};
 use flow_net::eval::{Engine, Predictor};
 use flow_net::stream::{SliceFlow, StreamInference};
 use flow_net::train::Trainer;
@@ -41,8 +41,20 @@ fn stream(rec: &Recording, mut s: StreamInference<'_>, chunk: usize) -> Vec<Slic
 #[test]
 fn per_frame_streaming_gives_the_sequences_flows_whatever_the_chunks() {
     let t = shipped();
+    let plain = streams_as_the_sequence(&t, t.config.data);
+    // With a lookback, each slice's input begins an interval early in both.
+    let mut data = t.config.data;
+    data.lookback_frames = 1;
+    data.max_steps = 200;
+    let early = streams_as_the_sequence(&t, data);
+    assert_ne!(plain, early, "the earlier events move the flow");
+}
+
+/// Per-frame streaming of the test recording under `data` gives the flows of its
+/// `Sequence`, whatever the chunks; returns the flows.
+fn streams_as_the_sequence(t: &Trainer, data: DataConfig) -> Vec<Vec<f32>> {
     let rec = recording();
-    let seq = Sequence::from_recording("t", &rec, t.config.data).unwrap();
+    let seq = Sequence::from_recording("t", &rec, data).unwrap();
     let crop = Crop::centred(rec.resolution);
     let (h, w) = (crop.height(), crop.width());
     let mut pred = Predictor::new(&t.net, Engine::EventDriven, h, w).unwrap();
@@ -58,7 +70,7 @@ fn per_frame_streaming_gives_the_sequences_flows_whatever_the_chunks() {
     let mut runs = Vec::new();
     for chunk in [rec.events.len(), 777, 50] {
         let slicer = Box::new(AtTimes::new(times.clone()).unwrap());
-        let s = StreamInference::new(&t.net, Engine::EventDriven, crop, t.config.data, slicer)
+        let s = StreamInference::new(&t.net, Engine::EventDriven, crop, data, slicer)
             .unwrap()
             .only_within(first, last);
         let got = stream(&rec, s, chunk);
@@ -82,6 +94,7 @@ fn per_frame_streaming_gives_the_sequences_flows_whatever_the_chunks() {
             assert_eq!(a.events, b.events);
         }
     }
+    runs.swap_remove(0).into_iter().map(|s| s.flow).collect()
 }
 
 #[test]
