@@ -126,7 +126,8 @@ pub struct DataConfig {
     /// of the `lookback_frames` intervals' length before it (the slice starts that much
     /// earlier, its flow still scored over its own interval), so that the network sees
     /// an edge's motion over a longer stretch: slow edges move under a pixel per
-    /// interval. `bin_us` times `max_steps` must hold the longer slice. 0: none.
+    /// interval. The lookback is shortened where the slice would outgrow `bin_us` times
+    /// `max_steps` ([`lookback_start`]). 0: none.
     #[serde(default)]
     pub lookback_frames: usize,
 }
@@ -304,20 +305,7 @@ impl Sequence {
                 // begun `lookback_frames` intervals' length early.
                 for i in k..k + cfg.dt_frames {
                     let (a, b) = (times[i], times[i + 1]);
-                    let early = a - cfg.lookback_frames as i64 * (b - a);
-                    if cfg.lookback_frames > 0 && b - early > cfg.bin_us * cfg.max_steps as i64 {
-                        return Err(Error::Config(format!(
-                            "{}: lookback_frames {} makes the slice before frame {} last {} µs, \
-                             more than bin_us {} times max_steps {}",
-                            rec.path.display(),
-                            cfg.lookback_frames,
-                            i + 1,
-                            b - early,
-                            cfg.bin_us,
-                            cfg.max_steps
-                        )));
-                    }
-                    pieces.push((early, b));
+                    pieces.push((lookback_start(a, b, &cfg), b));
                 }
             } else {
                 while cut < cuts.len() && cuts[cut].1 <= fa {
@@ -423,6 +411,20 @@ pub fn slice_spikes(
         t = e;
     }
     out
+}
+
+/// Where the network's input for the slice `[a, b)` begins with `lookback_frames` L:
+/// L of its lengths early, but no earlier than the longest slice (`bin_us` times
+/// `max_steps`) before `b`, so that the slice stays one network input (a real camera's
+/// longer frame intervals get a shorter lookback), and never after `a`.
+pub fn lookback_start(a: i64, b: i64, cfg: &DataConfig) -> i64 {
+    if cfg.lookback_frames == 0 {
+        return a;
+    }
+    let longest = cfg.bin_us.max(1) * cfg.max_steps.max(1) as i64;
+    (a - cfg.lookback_frames as i64 * (b - a))
+        .max(b - longest)
+        .min(a)
 }
 
 /// The spikes of `[a, b)` in `bin_us` steps, or `None` without events.

@@ -11,7 +11,7 @@
 //! slice's input begun that many of its lengths early, as [`crate::data::Sequence`] cuts
 //! it; memory then also holds the events of the longest slice's span before the last.
 
-use crate::data::{Crop, DataConfig, slice_spikes};
+use crate::data::{Crop, DataConfig, lookback_start, slice_spikes};
 use crate::error::{Error, Result};
 use crate::eval::{Engine, Predictor, compose};
 use crate::model::FlowNet;
@@ -147,7 +147,7 @@ impl<'a> StreamInference<'a> {
             })?;
             // With `lookback_frames`, the network's input begins that many of the
             // slice's lengths early, as `Sequence` cuts it.
-            let early = s.t0 - self.data.lookback_frames as i64 * (s.t1 - s.t0);
+            let early = lookback_start(s.t0, s.t1, &self.data);
             let input = if early < s.t0 {
                 pending.time_range(early, s.t1)
             } else {

@@ -359,8 +359,16 @@ fn sequences_cut_slices_inside_frame_windows() {
         longer += usize::from(bs.active.len() > ps.active.len());
     }
     assert!(longer > 0, "the earlier events are in");
-    let e = lookback(40).unwrap_err();
-    assert!(e.to_string().contains("lookback_frames 1"), "{e}");
+    // Where the lookback would outgrow `max_steps`, it is shortened to fit.
+    let short = lookback(40).unwrap();
+    for (b, p) in short.samples.iter().zip(&per_frame.samples) {
+        if let (Some(bs), Some(_)) = (b.slices.first(), p.slices.first()) {
+            let want = (2 * p.t0 - p.t1).max(p.t1 - 40_000).min(p.t0);
+            assert_eq!((bs.t0, bs.t1), (want, p.t1));
+            assert_eq!(b.slices.len(), 1, "one network input per interval");
+        }
+    }
+    assert!(short.samples.iter().any(|s| s.slices.first().is_some_and(|c| c.t0 > 2 * s.t0 - s.t1)));
     // A view's events: the window's, mapped like the spikes, times scaled to [0, 1].
     let s = &per_frame.samples[3];
     let flipped = View {
