@@ -370,7 +370,7 @@ impl Sequence {
         let dur: i64 = self
             .samples
             .iter()
-            .flat_map(|s| s.slices.iter().map(|c| c.t1 - c.t0))
+            .flat_map(|s| s.slices.iter().map(|c| c.t1 - c.t0.max(s.t0)))
             .sum();
         (
             n as f64 / self.samples.len().max(1) as f64,

@@ -196,7 +196,11 @@ impl<'a> StreamInference<'a> {
         }
         let mut flows = Vec::with_capacity(pieces.len());
         for p in &pieces {
-            flows.push(self.predictor.slice(&p.active, p.steps, p.t1 - p.t0)?);
+            // The stream time the piece stands for, without a lookback's.
+            flows.push(
+                self.predictor
+                    .slice(&p.active, p.steps, p.t1 - p.t0.max(s.t0))?,
+            );
         }
         let flow = match flows.len() {
             1 => flows.pop().unwrap_or_default(),

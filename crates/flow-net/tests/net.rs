@@ -368,7 +368,12 @@ fn sequences_cut_slices_inside_frame_windows() {
             assert_eq!(b.slices.len(), 1, "one network input per interval");
         }
     }
-    assert!(short.samples.iter().any(|s| s.slices.first().is_some_and(|c| c.t0 > 2 * s.t0 - s.t1)));
+    assert!(
+        short
+            .samples
+            .iter()
+            .any(|s| s.slices.first().is_some_and(|c| c.t0 > 2 * s.t0 - s.t1))
+    );
     // A view's events: the window's, mapped like the spikes, times scaled to [0, 1].
     let s = &per_frame.samples[3];
     let flipped = View {

@@ -41,9 +41,11 @@ fn stream(rec: &Recording, mut s: StreamInference<'_>, chunk: usize) -> Vec<Slic
 #[test]
 fn per_frame_streaming_gives_the_sequences_flows_whatever_the_chunks() {
     let t = shipped();
-    let plain = streams_as_the_sequence(&t, t.config.data);
-    // With a lookback, each slice's input begins an interval early in both.
+    // Without a lookback and with one (the shipped network's), each slice's input
+    // begins at its start, or an interval early, in both.
     let mut data = t.config.data;
+    data.lookback_frames = 0;
+    let plain = streams_as_the_sequence(&t, data);
     data.lookback_frames = 1;
     data.max_steps = 200;
     let early = streams_as_the_sequence(&t, data);
