@@ -12,7 +12,9 @@ windows as `spikeflow eval` does), it prints the AEE of:
   gt-affine      the least-squares affine fit of the ground truth (x, y -> flow);
   net-affine     the least-squares affine fit of the network's flow;
 and, over all scored pixels, the network's error along the true flow (signed: < 0 is too
-slow) and across it, by true speed.
+slow) and across it, by true speed; the windows' AEE over zero flow's by fifths of their
+event counts; and the error at isolated event pixels (fewer than 3 others in the 5 x 5
+window).
 """
 import csv
 import sys
@@ -30,6 +32,7 @@ def main(data, inf):
     yy, xx = np.mgrid[:h, :w]
     scores = {k: [] for k in ("net", "zero", "gt-constant", "gt-affine", "net-affine")}
     speed, along, across = [], [], []
+    per_window, isolated = [], []
     for r in rows:
         t0, t1 = int(r["t0_us"]), int(r["t1_us"])
         k = int(np.argmin(np.abs(ts - t0)))
@@ -57,6 +60,9 @@ def main(data, inf):
         scores["gt-constant"].append(aee(np.median(G, 0)[None]))
         scores["gt-affine"].append(aee(affine(G)))
         scores["net-affine"].append(aee(affine(F)))
+        per_window.append((m.sum(), aee(F), aee(0 * G)))
+        near = np.lib.stride_tricks.sliding_window_view(np.pad(hit, 2), (5, 5)).sum((2, 3)) - 1
+        isolated.append((near[mask] < 3, np.sqrt(((F - G) ** 2).sum(1)), np.sqrt((G ** 2).sum(1))))
         s = np.sqrt((G ** 2).sum(1))
         u = G / s[:, None]
         d = F - G
@@ -72,6 +78,16 @@ def main(data, inf):
         s = (speed >= lo) & (speed < hi)
         if s.any():
             print(f"  [{lo}, {hi})  {s.mean():6.2f}   {along[s].mean():+.3f}          {np.abs(across[s]).mean():.3f}")
+
+
+    per_window = np.array(per_window)
+    print("  events per window   AEE / zero flow")
+    for idx in np.array_split(np.argsort(per_window[:, 0]), 5):
+        w = per_window[idx]
+        print(f"  {w[:, 0].min():6.0f}-{w[:, 0].max():6.0f}      {w[:, 1].mean():.3f} / {w[:, 2].mean():.3f}")
+    lone, err, zero = (np.concatenate(a) for a in zip(*isolated))
+    print(f"  isolated event pixels: {lone.mean():.2f} of the pixels, {err[lone].sum() / err.sum():.2f} of the error, "
+          f"AEE {err[lone].mean():.3f} / zero flow {zero[lone].mean():.3f}")
 
 
 if __name__ == "__main__":
