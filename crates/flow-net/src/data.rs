@@ -148,10 +148,19 @@ impl Default for DataConfig {
 /// One slice's spikes: flat `[steps, 2, H, W]` indices of the cells holding a spike.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SliceSpikes {
+    /// The input's time range in µs (with `lookback_frames`, begun before the window).
     pub t0: i64,
     pub t1: i64,
     pub steps: usize,
     pub active: Vec<u32>,
+}
+
+impl SliceSpikes {
+    /// The stream time in µs the slice stands for in a window that starts at `start`:
+    /// its input less any lookback before `start`, which was an earlier slice's time.
+    pub fn own_us(&self, start: i64) -> i64 {
+        self.t1 - self.t0.max(start)
+    }
 }
 
 /// A frame pair and the slices between.
@@ -370,7 +379,7 @@ impl Sequence {
         let dur: i64 = self
             .samples
             .iter()
-            .flat_map(|s| s.slices.iter().map(|c| c.t1 - c.t0.max(s.t0)))
+            .flat_map(|s| s.slices.iter().map(|c| c.own_us(s.t0)))
             .sum();
         (
             n as f64 / self.samples.len().max(1) as f64,

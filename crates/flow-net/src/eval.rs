@@ -117,9 +117,7 @@ impl<'a> Predictor<'a> {
         let (h, w) = (self.h, self.w);
         let mut flows = Vec::with_capacity(s.slices.len());
         for c in &s.slices {
-            // The stream time the slice stands for: its lookback (`lookback_frames`)
-            // was another slice's time.
-            flows.push(self.slice(&c.active, c.steps, c.t1 - c.t0.max(s.t0))?);
+            flows.push(self.slice(&c.active, c.steps, c.own_us(s.t0))?);
         }
         compose(&flows, h, w)
     }

@@ -89,6 +89,27 @@ impl ContextCurrent {
     }
 }
 
+/// `weights` (`C_out` rows) with row `c` times `v_th / thresholds[c]`: learnt thresholds
+/// θ per channel (one step from rest) fire at `u > θ` as the weights so scaled fire at
+/// `u v_th / θ > v_th`. Borrowed unchanged without thresholds.
+fn scaled_by_thresholds<'w>(
+    weights: &'w [f32],
+    thresholds: Option<&[f32]>,
+    c_out: usize,
+    v_th: f32,
+) -> Cow<'w, [f32]> {
+    match thresholds {
+        Some(th) => Cow::Owned(
+            weights
+                .chunks((weights.len() / c_out.max(1)).max(1))
+                .zip(th)
+                .flat_map(|(row, t)| row.iter().map(move |w| w * v_th / t))
+                .collect(),
+        ),
+        None => Cow::Borrowed(weights),
+    }
+}
+
 /// A spiking layer's input, resolved to positions in `EventNet::layers`.
 #[derive(Debug, Clone, Copy)]
 enum Wire {
@@ -207,19 +228,10 @@ impl EventNet {
                 }
                 continue;
             }
-            // Learnt thresholds θ per channel (one step from rest): firing at `u > θ` is
-            // firing at `u v_th / θ > v_th`, so each channel's weights take `v_th / θ`.
+            // Learnt thresholds scale each channel's weights (`scaled_by_thresholds`).
             let thresholds = net.thresholds(l.name);
-            let per_threshold = |weights: &[f32]| -> Vec<f32> {
-                match &thresholds {
-                    Some(th) => weights
-                        .chunks((weights.len() / l.c_out.max(1)).max(1))
-                        .zip(th)
-                        .flat_map(|(row, t)| row.iter().map(move |w| w * lif.v_th / t))
-                        .collect(),
-                    None => weights.to_vec(),
-                }
-            };
+            let per_threshold =
+                |weights| scaled_by_thresholds(weights, thresholds.as_deref(), l.c_out, lif.v_th);
             let context = match (l.context, l.context_weight()) {
                 (Some(ctx), Some((name, shape))) => {
                     let from_spec = specs
@@ -231,7 +243,7 @@ impl EventNet {
                         from: index(ctx.from)?,
                         plane: (h / from_spec.scale) * (w / from_spec.scale),
                         c_in: ctx.c_in,
-                        weights: per_threshold(wc),
+                        weights: per_threshold(wc).into_owned(),
                     })
                 }
                 _ => None,

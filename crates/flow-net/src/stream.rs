@@ -196,11 +196,7 @@ impl<'a> StreamInference<'a> {
         }
         let mut flows = Vec::with_capacity(pieces.len());
         for p in &pieces {
-            // The stream time the piece stands for, without a lookback's.
-            flows.push(
-                self.predictor
-                    .slice(&p.active, p.steps, p.t1 - p.t0.max(s.t0))?,
-            );
+            flows.push(self.predictor.slice(&p.active, p.steps, p.own_us(s.t0))?);
         }
         let flow = match flows.len() {
             1 => flows.pop().unwrap_or_default(),
