@@ -23,7 +23,8 @@ trains the same network on them, written from torch ops and independent of our c
   stay inside, averaged over them (or summed per sample), plus lambda times the
   first-order smoothness (1/(N H W)) sum |grad f|, plus `activity` times the spiking
   layers' rate over every slice position: the mean of the layers' rates, or all spikes
-  over all neurons (`activity_weighting` "neurons"), above `activity_target`, plus the photometric penalty again on
+  over all neurons (`activity_weighting` "neurons"), each layer's share times its
+  `activity_scales` factor, above `activity_target`, plus the photometric penalty again on
   both frames box-blurred with each of `photometric_blurs`' radii (the mean over the
   window's pixels inside the image: avg_pool2d without the padding counted);
 - torch.optim.Adam at the configuration's rate.
@@ -122,7 +123,7 @@ def forward(w, x, steps, net, rates):
             # `global_context`: a 1x1 conv of the context's channel means, at every pixel.
             y = y + F.conv2d(context.mean(dim=(2, 3), keepdim=True), w[name + ".context"])
         o = lif(y, steps, net)
-        rates.append((o.sum(), o.numel()))
+        rates.append((o.sum(), o.numel(), name))
         return o
 
     e0 = layer("enc0", x, 1)
@@ -159,10 +160,11 @@ def sample_at(img, flow):
     return (top * (1 - ay) + bot * ay) * inside, inside
 
 
-def loss_of(w, batch, setup, rates):
+def loss_of(w, batch, setup, rates, inputs):
     net = setup["net"]
     flow = None
     for x, steps in batch["slots"]:
+        inputs.append(x.numel())
         f = forward(w, x, steps, net, rates)
         flow = f if flow is None else flow + sample_at(f, flow)[0]
     i0, i1 = batch["i0"], batch["i1"]
@@ -176,7 +178,7 @@ def loss_of(w, batch, setup, rates):
         blur = lambda img: F.avg_pool2d(img, 2 * r + 1, stride=1, padding=r, count_include_pad=False)
         total = total + photometric(blur(i0), blur(i1), flow, setup)
     if setup["activity"] > 0:
-        rate = activity(rates, setup.get("activity_weighting", "layers"))
+        rate = activity(rates, inputs, setup)
         # Above `activity_target` only (0: the rate itself).
         total = total + setup["activity"] * (rate - setup.get("activity_target", 0.0)).clamp(min=0)
     return total, photo, smooth
@@ -191,13 +193,22 @@ def photometric(i0, i1, flow, setup):
     return s / mask.sum().clamp(min=1) if setup["photometric_mean"] else s / i0.shape[0]
 
 
-def activity(rates, weighting):
-    """The regulariser's rate from each (spike sum, neurons) of every layer and slice
-    position: the mean of their rates ("layers"), or all spikes over all neurons
-    ("neurons", each rate weighted by its neurons)."""
+def activity(rates, inputs, setup):
+    """The regulariser's rate from each (spike sum, neurons, layer) of every layer and
+    slice position: the mean of their rates ("layers"), all spikes over all neurons
+    ("neurons", each rate weighted by its neurons), or ("energy") each layer's spikes
+    times `activity_reads[layer]` (how often later layers read them) over every layer's
+    input neurons, the network's input (`inputs`, per slot) among them; each layer's share
+    times its factor in `activity_scales` (1 where absent)."""
+    weighting = setup.get("activity_weighting", "layers")
+    scales, reads = setup.get("activity_scales", {}), setup["activity_reads"]
+    f = lambda name: scales.get(name, 1.0)
+    if weighting == "energy":
+        den = sum(inputs) + sum(reads[m] * n for _, n, m in rates)
+        return torch.stack([s * reads[m] * f(m) for s, _, m in rates]).sum() / den
     if weighting == "neurons":
-        return torch.stack([s for s, _ in rates]).sum() / sum(n for _, n in rates)
-    return torch.stack([s / n for s, n in rates]).mean()
+        return torch.stack([s * f(m) for s, _, m in rates]).sum() / sum(n for _, n, _ in rates)
+    return torch.stack([s / n * f(m) for s, n, m in rates]).mean()
 
 
 def batches(path, steps):
@@ -250,7 +261,7 @@ def teacher_forced(folder, setup, shapes):
                  for n, shape in shapes.items()}
             b = {"slots": [(x.to(dtype), st) for x, st in batch["slots"]],
                  "i0": batch["i0"].to(dtype), "i1": batch["i1"].to(dtype)}
-            total, _, _ = loss_of(w, b, setup, [])
+            total, _, _ = loss_of(w, b, setup, [], [])
             total.backward()
             grads[dtype] = {f"{n}.weight": p.grad.flatten().double() for n, p in w.items()}
             totals[dtype] = total.item()
@@ -290,7 +301,7 @@ def main():
     for k, batch in enumerate(batches(os.path.join(folder, "batches.safetensors"), setup["steps"])):
         start = time.perf_counter()
         opt.zero_grad()
-        total, photo, smooth = loss_of(w, batch, setup, [])
+        total, photo, smooth = loss_of(w, batch, setup, [], [])
         total.backward()
         norms = {f"{n}.weight": p.grad.norm().item() for n, p in w.items()}
         if k == 0:

@@ -89,6 +89,11 @@ struct Setup<'a> {
     activity_weighting: flow_net::train::ActivityWeighting,
     /// The rate below which the regulariser is zero (`TrainConfig::activity_target`).
     activity_target: f32,
+    /// Each named layer's factor in the regulariser (`TrainConfig::activity_scales`).
+    activity_scales: &'a std::collections::BTreeMap<String, f32>,
+    /// How often the energy analysis counts each layer's spikes (`Topology::reads`), for
+    /// `activity_weighting = "energy"`.
+    activity_reads: std::collections::BTreeMap<String, f32>,
     steps: usize,
     threads: usize,
 }
@@ -275,6 +280,8 @@ fn preset(
         activity: cfg.objective_at(0).activity,
         activity_weighting: cfg.activity_weighting,
         activity_target: cfg.activity_target,
+        activity_scales: &cfg.activity_scales,
+        activity_reads: activity_reads(&cfg.net),
         steps,
         threads: cfg.threads,
     };
@@ -395,6 +402,15 @@ fn relative(a: &[f32], b: &[f32]) -> f64 {
 struct Report {
     text: String,
     failures: Vec<String>,
+}
+
+/// How often the energy analysis counts each spiking layer's spikes, by name.
+fn activity_reads(net: &flow_net::NetConfig) -> std::collections::BTreeMap<String, f32> {
+    let topology = flow_net::topology::Topology::of(net);
+    flow_net::topology::LAYER_NAMES[..8]
+        .iter()
+        .map(|n| (n.to_string(), topology.reads(n)))
+        .collect()
 }
 
 /// The side-by-side report of one preset and the checks it failed.

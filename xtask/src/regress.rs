@@ -25,10 +25,12 @@ fn recording(preset: &str, size: u16, seed: u64, secs: f64) -> Result<dvs_events
 }
 
 /// The measured values, by name, with their tolerance and meaning.
-pub fn measure(root: &Path) -> Result<BTreeMap<String, Baseline>> {
-    let mut m = BTreeMap::new();
-    let mut put = |k: &str, value: f64, rel_tol: f64, what: &str| {
-        m.insert(
+#[derive(Default)]
+struct Measures(BTreeMap<String, Baseline>);
+
+impl Measures {
+    fn put(&mut self, k: &str, value: f64, rel_tol: f64, what: &str) {
+        self.0.insert(
             k.to_string(),
             Baseline {
                 value,
@@ -36,24 +38,37 @@ pub fn measure(root: &Path) -> Result<BTreeMap<String, Baseline>> {
                 what: what.into(),
             },
         );
-    };
-    // Simulation and slicing.
+    }
+}
+
+/// The measured values, by name, with their tolerance and meaning.
+pub fn measure(root: &Path) -> Result<BTreeMap<String, Baseline>> {
+    let mut m = Measures::default();
+    simulation_and_slicing(&mut m)?;
+    let (committed, shipped_seq, protocol) = shipped(&mut m, root)?;
+    converted(&mut m, root, protocol.clone())?;
+    training(&mut m, committed, shipped_seq, protocol)?;
+    Ok(m.0)
+}
+
+/// Fixed-seed simulations (2-D and 3-D) and the adaptive slicing of one.
+fn simulation_and_slicing(m: &mut Measures) -> Result<()> {
     let rec = recording("indoor-flying", 64, 7, 0.5)?;
     let on = rec.events.iter().filter(|e| e.polarity.is_on()).count();
-    put(
+    m.put(
         "sim.events",
         rec.events.len() as f64,
         0.02,
         "events of 0.5 s of indoor-flying at 64 x 64, seed 7",
     );
-    put(
+    m.put(
         "sim.on_share",
         on as f64 / rec.events.len().max(1) as f64,
         0.02,
         "share of ON events",
     );
     let solid = recording("room-flying", 48, 7, 0.3)?;
-    put(
+    m.put(
         "sim3d.events",
         solid.events.len() as f64,
         0.02,
@@ -63,7 +78,7 @@ pub fn measure(root: &Path) -> Result<BTreeMap<String, Baseline>> {
     let (sum, n) = gt
         .filter(|v| v.is_finite())
         .fold((0f64, 0usize), |(s, n), v| (s + f64::from(v.abs()), n + 1));
-    put(
+    m.put(
         "sim3d.gt_mean_abs",
         sum / n.max(1) as f64,
         0.01,
@@ -71,19 +86,28 @@ pub fn measure(root: &Path) -> Result<BTreeMap<String, Baseline>> {
     );
     let seq = Sequence::from_recording("regress", &rec, DataConfig::default())?;
     let (per, _, ms) = seq.slice_stats();
-    put(
+    m.put(
         "slice.per_frame",
         per,
         0.05,
         "adaptive slices per frame pair",
     );
-    put(
+    m.put(
         "slice.mean_ms",
         ms,
         0.05,
         "mean adaptive slice duration, ms",
     );
-    // The shipped weights: their configuration is the committed one, and their accuracy.
+    Ok(())
+}
+
+/// The shipped weights: their configuration is the committed one, and their accuracy and
+/// activity on a fixed-seed 3-D room sliced as they slice; returns the committed
+/// configuration, that sequence and the protocol.
+fn shipped(
+    m: &mut Measures,
+    root: &Path,
+) -> Result<(TrainConfig, Sequence, flow_eval::protocol::EvalConfig)> {
     let shipped =
         Trainer::resume(&root.join("weights/default")).context("loading weights/default")?;
     let committed = crate::repro::default_config(root)?;
@@ -106,26 +130,35 @@ pub fn measure(root: &Path) -> Result<BTreeMap<String, Baseline>> {
         false,
     )?;
     let aee = r.metrics.map_or(f64::NAN, |a| a.aee);
-    put(
+    m.put(
         "eval.aee",
         aee,
         0.03,
         "AEE of the shipped weights on 1 s of room-flying at 64 x 64, seed 7, sliced as they are",
     );
-    put(
+    m.put(
         "eval.zero_aee",
         r.zero_flow.map_or(f64::NAN, |a| a.aee),
         0.02,
         "zero-flow AEE on it",
     );
-    put(
+    m.put(
         "eval.activity",
         r.energy.map_or(f64::NAN, |e| e.spike_activity),
         0.05,
         "spike activity",
     );
-    // The shipped converted network: the committed twin configuration, converted as
-    // `cargo xtask train-converted` does, and its accuracy on one slice per frame.
+    Ok((committed, shipped_seq, protocol))
+}
+
+/// The shipped converted network: the committed twin configuration, converted as
+/// `cargo xtask train-converted` does, and its accuracy on one slice per frame.
+fn converted(
+    m: &mut Measures,
+    root: &Path,
+    protocol: flow_eval::protocol::EvalConfig,
+) -> Result<()> {
+    let room = recording("room-flying", 64, 7, 1.0)?;
     let conv =
         Trainer::resume(&root.join("weights/converted")).context("loading weights/converted")?;
     let twin = Trainer::new(crate::repro::converted_twin_config(root)?)?;
@@ -144,20 +177,29 @@ pub fn measure(root: &Path) -> Result<BTreeMap<String, Baseline>> {
         None,
         false,
     )?;
-    put(
+    m.put(
         "eval.converted_aee",
         r.metrics.map_or(f64::NAN, |a| a.aee),
         0.03,
         "AEE of the shipped converted network on that sequence, one slice per frame",
     );
-    put(
+    m.put(
         "eval.converted_activity",
         r.energy.map_or(f64::NAN, |e| e.spike_activity),
         0.05,
         "spike activity of the shipped converted network",
     );
-    // A short fixed-seed training of a tiny network.
-    let mut cfg: TrainConfig = committed.clone();
+    Ok(())
+}
+
+/// A short fixed-seed training of a tiny network on the committed recipe.
+fn training(
+    m: &mut Measures,
+    committed: TrainConfig,
+    shipped_seq: Sequence,
+    protocol: flow_eval::protocol::EvalConfig,
+) -> Result<()> {
+    let mut cfg: TrainConfig = committed;
     cfg.net.widths = [4, 6, 8, 8];
     cfg.net.height = 32;
     cfg.net.width = 32;
@@ -167,22 +209,22 @@ pub fn measure(root: &Path) -> Result<BTreeMap<String, Baseline>> {
     cfg.threads = 1;
     let dir = tempfile_dir()?;
     let mut t = Trainer::new(cfg)?;
-    let val = [(shipped_seq.clone(), protocol.clone())];
+    let val = [(shipped_seq.clone(), protocol)];
     t.train(std::slice::from_ref(&shipped_seq), &val, &dir, false)?;
     let _ = std::fs::remove_dir_all(&dir);
-    put(
+    m.put(
         "train.loss",
         t.log[0].train_loss,
         0.03,
         "mean loss of 4 steps of a tiny network, seed 1",
     );
-    put(
+    m.put(
         "train.val_loss",
         t.log[0].val_loss,
         0.03,
         "its validation loss",
     );
-    Ok(m)
+    Ok(())
 }
 
 fn tempfile_dir() -> Result<std::path::PathBuf> {

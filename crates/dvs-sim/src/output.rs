@@ -52,34 +52,7 @@ pub fn write(
         .unwrap_or_else(|| "sim".into());
     let open = match format {
         OutFormat::Rpg => {
-            // Written in the temporary directory's own child, then the whole tree renamed.
-            let inner = root.join("rec");
-            write_rpg(
-                &inner,
-                &sim.events,
-                &sim.frames,
-                &sim.imu,
-                Overwrite::Refuse,
-            )?;
-            for e in std::fs::read_dir(&inner).map_err(|e| dvs_events::Error::Io {
-                path: inner.clone(),
-                source: e,
-            })? {
-                let e = e.map_err(|e| dvs_events::Error::Io {
-                    path: inner.clone(),
-                    source: e,
-                })?;
-                std::fs::rename(e.path(), root.join(e.file_name())).map_err(|err| {
-                    dvs_events::Error::Io {
-                        path: e.path(),
-                        source: err,
-                    }
-                })?;
-            }
-            std::fs::remove_dir(&inner).map_err(|e| dvs_events::Error::Io {
-                path: inner.clone(),
-                source: e,
-            })?;
+            write_rpg_into(&root, sim)?;
             write_gt_npz(&root.join("flow_gt.npz"), &dt1)?;
             path.to_path_buf()
         }
@@ -155,6 +128,29 @@ pub fn write(
     )?;
     dir.commit()?;
     Ok(open)
+}
+
+/// The RPG folder's files of `sim`, written in `root`'s own child (write_rpg refuses an
+/// existing folder) and moved up into `root`.
+fn write_rpg_into(root: &Path, sim: &Simulation) -> Result<()> {
+    let inner = root.join("rec");
+    write_rpg(
+        &inner,
+        &sim.events,
+        &sim.frames,
+        &sim.imu,
+        Overwrite::Refuse,
+    )?;
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| dvs_events::Error::Io { path, source }
+    };
+    for e in std::fs::read_dir(&inner).map_err(io(&inner))? {
+        let e = e.map_err(io(&inner))?;
+        std::fs::rename(e.path(), root.join(e.file_name())).map_err(io(&e.path()))?;
+    }
+    std::fs::remove_dir(&inner).map_err(io(&inner))?;
+    Ok(())
 }
 
 /// Edge maps (and depth maps, for a 3-D scene) at every APS frame's time.

@@ -181,35 +181,14 @@ pub fn simulate(
     let (w, h) = (res.width as usize, res.height as usize);
     let n = w * h;
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-    let normal = Normal::new(0.0, cfg.mismatch_sigma.max(1e-12))
-        .map_err(|e| Error::Config(e.to_string()))?;
-    let mut thr = |c: f64| -> Vec<f32> {
-        (0..n)
-            .map(|_| {
-                let d = if cfg.mismatch_sigma > 0.0 {
-                    normal.sample(&mut rng)
-                } else {
-                    0.0
-                };
-                (c + d).max(0.25 * c) as f32
-            })
-            .collect()
-    };
-    let c_on = thr(cfg.threshold_on);
-    let c_off = thr(cfg.threshold_off);
-    let leak: Vec<f32> = (0..n)
-        .map(|_| (cfg.leak_hz * (0.5 + rng.random::<f64>())) as f32)
-        .collect();
-    let hot: Vec<usize> = (0..cfg.hot_pixels.min(n))
-        .map(|_| rng.random_range(0..n))
-        .collect();
+    let pixels = Pixels::draw(cfg, n, &mut rng)?;
 
     let mut prev = vec![0f32; n];
     r.render_into(0.0, &mut prev);
     prev.iter_mut().for_each(|v| *v = log_i(*v, cfg.log_eps));
     let mut reference = prev.clone();
     if cfg.random_initial_reference {
-        for (r, c) in reference.iter_mut().zip(&c_on) {
+        for (r, c) in reference.iter_mut().zip(&pixels.c_on) {
             *r -= rng.random::<f32>() * c;
         }
     }
@@ -250,82 +229,14 @@ pub fn simulate(
             continue;
         }
         steps += 1;
-        // Threshold crossings, row by row in parallel, timestamps interpolated linearly.
-        let rows: Vec<Vec<(f64, u16, u16, bool)>> = reference
-            .par_chunks_mut(w)
-            .zip(last_t.par_chunks_mut(w))
-            .enumerate()
-            .map(|(y, (refs, lasts))| {
-                let mut out = Vec::new();
-                for x in 0..w {
-                    let k = y * w + x;
-                    let (l0, l1) = (prev[k], cur[k]);
-                    refs[x] -= leak[k] * c_on[k] * step as f32;
-                    let span = l1 - l0;
-                    loop {
-                        let d = l1 - refs[x];
-                        let (on, c) = if d >= c_on[k] {
-                            (true, c_on[k])
-                        } else if -d >= c_off[k] {
-                            (false, c_off[k])
-                        } else {
-                            break;
-                        };
-                        refs[x] += if on { c } else { -c };
-                        let frac = if span.abs() > 1e-9 {
-                            ((refs[x] - l0) / span).clamp(0.0, 1.0)
-                        } else {
-                            1.0
-                        };
-                        let te = t + step * frac as f64;
-                        if te - lasts[x] >= refr {
-                            out.push((te, x as u16, y as u16, on));
-                            lasts[x] = te;
-                        }
-                    }
-                }
-                out
-            })
-            .collect();
-        let mut step_ev: Vec<(i64, u16, u16, bool)> = rows
-            .into_iter()
-            .flatten()
-            .map(|(te, x, y, on)| ((te * 1e6).round() as i64, x, y, on))
-            .collect();
-        // Noise: shot noise anywhere, hot pixels at their rate (both Poisson in the step).
-        let mut poisson = |lambda: f64| -> u64 {
-            if lambda <= 0.0 {
-                0
-            } else {
-                Poisson::new(lambda).map_or(0, |p| p.sample(&mut rng) as u64)
-            }
-        };
-        let n_shot = poisson(cfg.shot_noise_hz * n as f64 * step);
-        let hot_counts: Vec<u64> = hot
-            .iter()
-            .map(|_| poisson(cfg.hot_pixel_hz * step))
-            .collect();
-        for _ in 0..n_shot {
-            let k = rng.random_range(0..n);
-            let te = t + step * rng.random::<f64>();
-            step_ev.push((
-                (te * 1e6).round() as i64,
-                (k % w) as u16,
-                (k / w) as u16,
-                rng.random::<bool>(),
-            ));
-        }
-        for (&k, &c) in hot.iter().zip(&hot_counts) {
-            for _ in 0..c {
-                let te = t + step * rng.random::<f64>();
-                step_ev.push((
-                    (te * 1e6).round() as i64,
-                    (k % w) as u16,
-                    (k / w) as u16,
-                    true,
-                ));
-            }
-        }
+        let mut step_ev = crossings(
+            (&prev, &cur),
+            (&mut reference, &mut last_t),
+            &pixels,
+            w,
+            (t, step, refr),
+        );
+        step_ev.extend(pixels.noise(cfg, w, (t, step), &mut rng));
         step_ev.sort_unstable_by_key(|e| (e.0, e.2, e.1, e.3));
         for (tu, x, y, on) in step_ev {
             events.push(Event {
@@ -348,6 +259,149 @@ pub fn simulate(
         imu,
         steps,
     })
+}
+
+/// Each pixel's fixed traits, drawn once per simulation: its ON and OFF thresholds (the
+/// nominal ones with Gaussian mismatch, at least a quarter of them), its leak rate, and
+/// the hot pixels.
+struct Pixels {
+    c_on: Vec<f32>,
+    c_off: Vec<f32>,
+    leak: Vec<f32>,
+    hot: Vec<usize>,
+}
+
+impl Pixels {
+    fn draw(cfg: &SensorConfig, n: usize, rng: &mut ChaCha8Rng) -> Result<Self> {
+        let normal = Normal::new(0.0, cfg.mismatch_sigma.max(1e-12))
+            .map_err(|e| Error::Config(e.to_string()))?;
+        let mut thr = |c: f64| -> Vec<f32> {
+            (0..n)
+                .map(|_| {
+                    let d = if cfg.mismatch_sigma > 0.0 {
+                        normal.sample(rng)
+                    } else {
+                        0.0
+                    };
+                    (c + d).max(0.25 * c) as f32
+                })
+                .collect()
+        };
+        let c_on = thr(cfg.threshold_on);
+        let c_off = thr(cfg.threshold_off);
+        let leak: Vec<f32> = (0..n)
+            .map(|_| (cfg.leak_hz * (0.5 + rng.random::<f64>())) as f32)
+            .collect();
+        let hot: Vec<usize> = (0..cfg.hot_pixels.min(n))
+            .map(|_| rng.random_range(0..n))
+            .collect();
+        Ok(Pixels {
+            c_on,
+            c_off,
+            leak,
+            hot,
+        })
+    }
+
+    /// The noise events of the step `(t, step)`: shot noise anywhere, hot pixels at their
+    /// rate (both Poisson in the step).
+    fn noise(
+        &self,
+        cfg: &SensorConfig,
+        w: usize,
+        (t, step): (f64, f64),
+        rng: &mut ChaCha8Rng,
+    ) -> Vec<(i64, u16, u16, bool)> {
+        let n = self.c_on.len();
+        let poisson = |lambda: f64, rng: &mut ChaCha8Rng| -> u64 {
+            if lambda <= 0.0 {
+                0
+            } else {
+                Poisson::new(lambda).map_or(0, |p| p.sample(rng) as u64)
+            }
+        };
+        let n_shot = poisson(cfg.shot_noise_hz * n as f64 * step, rng);
+        let hot_counts: Vec<u64> = self
+            .hot
+            .iter()
+            .map(|_| poisson(cfg.hot_pixel_hz * step, rng))
+            .collect();
+        let mut out = Vec::new();
+        for _ in 0..n_shot {
+            let k = rng.random_range(0..n);
+            let te = t + step * rng.random::<f64>();
+            out.push((
+                (te * 1e6).round() as i64,
+                (k % w) as u16,
+                (k / w) as u16,
+                rng.random::<bool>(),
+            ));
+        }
+        for (&k, &c) in self.hot.iter().zip(&hot_counts) {
+            for _ in 0..c {
+                let te = t + step * rng.random::<f64>();
+                out.push((
+                    (te * 1e6).round() as i64,
+                    (k % w) as u16,
+                    (k / w) as u16,
+                    true,
+                ));
+            }
+        }
+        out
+    }
+}
+
+/// The threshold crossings of one step from the log images `prev` to `cur`, row by row in
+/// parallel, timestamps interpolated linearly; updates each pixel's reference level and
+/// last event time (the refractory period `refr`).
+fn crossings(
+    (prev, cur): (&[f32], &[f32]),
+    (reference, last_t): (&mut [f32], &mut [f64]),
+    px: &Pixels,
+    w: usize,
+    (t, step, refr): (f64, f64, f64),
+) -> Vec<(i64, u16, u16, bool)> {
+    let rows: Vec<Vec<(f64, u16, u16, bool)>> = reference
+        .par_chunks_mut(w)
+        .zip(last_t.par_chunks_mut(w))
+        .enumerate()
+        .map(|(y, (refs, lasts))| {
+            let mut out = Vec::new();
+            for x in 0..w {
+                let k = y * w + x;
+                let (l0, l1) = (prev[k], cur[k]);
+                refs[x] -= px.leak[k] * px.c_on[k] * step as f32;
+                let span = l1 - l0;
+                loop {
+                    let d = l1 - refs[x];
+                    let (on, c) = if d >= px.c_on[k] {
+                        (true, px.c_on[k])
+                    } else if -d >= px.c_off[k] {
+                        (false, px.c_off[k])
+                    } else {
+                        break;
+                    };
+                    refs[x] += if on { c } else { -c };
+                    let frac = if span.abs() > 1e-9 {
+                        ((refs[x] - l0) / span).clamp(0.0, 1.0)
+                    } else {
+                        1.0
+                    };
+                    let te = t + step * frac as f64;
+                    if te - lasts[x] >= refr {
+                        out.push((te, x as u16, y as u16, on));
+                        lasts[x] = te;
+                    }
+                }
+            }
+            out
+        })
+        .collect();
+    rows.into_iter()
+        .flatten()
+        .map(|(te, x, y, on)| ((te * 1e6).round() as i64, x, y, on))
+        .collect()
 }
 
 /// APS frames: each the mean of `blur_samples` renders over its exposure, plus read noise;

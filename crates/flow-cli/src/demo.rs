@@ -14,6 +14,7 @@ use flow_eval::colour::{error_to_gray, flow_to_rgb};
 use flow_net::baseline::{HpfLk, LkConfig};
 use flow_net::data::Sequence;
 use flow_net::eval::{self, Engine};
+use flow_net::model::FlowNet;
 use flow_net::train::{TrainConfig, Trainer};
 use ndarray::Array2;
 use std::path::Path;
@@ -90,40 +91,7 @@ pub fn run(out: &Path, seed: u64, train: bool) -> Result<()> {
 
     println!("[2/6] loading the network");
     let wdir = out.join("weights");
-    let (net, cfg) = if train {
-        let mut cfg: TrainConfig = toml::from_str(TRAIN_CONFIG)?;
-        cfg.epochs = 3;
-        cfg.batches_per_epoch = Some(8);
-        let tr = simulate("room-flying", 128, 100 + seed, 4.0, "training sequence")?;
-        let seqs = vec![Sequence::from_recording("demo-train", &tr, cfg.data)?];
-        let val = [(
-            seqs[0].clone(),
-            eval::protocol_for("synthetic", "demo-train", cfg.data.dt_frames),
-        )];
-        let mut t = Trainer::new(cfg.clone())?;
-        t.train(&seqs, &val, &out.join("train"), true)?;
-        println!(
-            "      trained {} epochs of {} batches in {:.0} s (checkpoint in {})",
-            cfg.epochs,
-            8,
-            t0.elapsed().as_secs_f64(),
-            out.join("train").display()
-        );
-        (t.net, cfg)
-    } else {
-        let files = [
-            ("default.safetensors", WEIGHTS),
-            ("default.optim.safetensors", OPTIM),
-            ("default.toml", CONFIG),
-        ];
-        let t = unpack(&wdir, &files, "default")?;
-        println!(
-            "      shipped weights (trained by STBP from fresh weights, self-supervised; epoch {} kept \
-             on validation, `cargo xtask train-default`), {:?} network, widths {:?}",
-            t.epoch, t.net.config.kind, t.net.config.widths
-        );
-        (t.net, t.config)
-    };
+    let (net, cfg) = load_network(out, &wdir, seed, train, t0)?;
     let conv = unpack(&wdir, &CONVERTED, "converted")?;
     println!(
         "      beside it, the converted network ({} epochs of its twin, {}, signed neurons, event gate {})",
@@ -169,66 +137,7 @@ pub fn run(out: &Path, seed: u64, train: bool) -> Result<()> {
     })?;
 
     println!("[5/6] pictures");
-    let (h, w) = (seq.height, seq.width);
-    let res = Resolution::new(w as u16, h as u16);
-    let k = seq.samples.len() / 2;
-    let s = &seq.samples[k];
-    let window = seq.events.time_range(s.t0, s.t1);
-    png::save_polarity(
-        &out.join("events.png"),
-        repr::count_image(window, res)?.view(),
-    )?;
-    png::save_gray8(&out.join("aps.png"), &rec.frames[s.frame].image)?;
-    for (i, c) in s.slices.iter().take(3).enumerate() {
-        let vf = repr::virtual_frame(seq.events.time_range(c.t0, c.t1), res)?;
-        png::save_magnitude_gray(&out.join(format!("slice-{i}.png")), vf.view())?;
-    }
-    let mut pred = eval::Predictor::new(&net, Engine::EventDriven, h, w)?;
-    let f = pred.sample(s)?;
-    let (pu, pv) = (plane(&f, 0, h, w)?, plane(&f, 1, h, w)?);
-    let (gu, gv) = flow_eval::gt::gt_for_window(&seq.gt, s.t0, s.t1)?
-        .map_err(|e| anyhow::anyhow!("no ground truth for the pictured window: {e:?}"))?;
-    let max = gu
-        .iter()
-        .zip(gv.iter())
-        .filter(|(a, b)| a.is_finite() && b.is_finite())
-        .map(|(a, b)| a.hypot(*b))
-        .fold(0.5f32, f32::max);
-    png::save_rgb(
-        &out.join("flow-predicted.png"),
-        w as u32,
-        h as u32,
-        &flow_to_rgb(&pu, &pv, max),
-    )?;
-    // The converted network's flow for the same frame pair.
-    let conv_sample = conv_seq
-        .samples
-        .iter()
-        .find(|c| c.frame == s.frame)
-        .context("the pictured frame pair is missing from the per-frame slicing")?;
-    let f = eval::Predictor::new(&conv.net, Engine::EventDriven, h, w)?.sample(conv_sample)?;
-    png::save_rgb(
-        &out.join("flow-converted.png"),
-        w as u32,
-        h as u32,
-        &flow_to_rgb(&plane(&f, 0, h, w)?, &plane(&f, 1, h, w)?, max),
-    )?;
-    let gz = |a: &Array2<f32>| a.mapv(|x| if x.is_finite() { x } else { 0.0 });
-    png::save_rgb(
-        &out.join("flow-ground-truth.png"),
-        w as u32,
-        h as u32,
-        &flow_to_rgb(&gz(&gu), &gz(&gv), max),
-    )?;
-    let ee = Array2::from_shape_fn((h, w), |(y, x)| {
-        let (a, b) = (gu[[y, x]], gv[[y, x]]);
-        if a.is_finite() && b.is_finite() {
-            (pu[[y, x]] - a).hypot(pv[[y, x]] - b)
-        } else {
-            0.0
-        }
-    });
-    png::save_gray8(&out.join("error.png"), &error_to_gray(&ee, 2.0 * max))?;
+    let k = pictures(out, &rec, (&seq, &net), (&conv_seq, &conv.net))?;
 
     println!("[6/6] report");
     let fmt = |a: Option<flow_eval::metrics::Aggregate>| {
@@ -295,4 +204,121 @@ pub fn run(out: &Path, seed: u64, train: bool) -> Result<()> {
         t0.elapsed().as_secs_f64()
     );
     Ok(())
+}
+
+/// The network the demo runs: trained here for 3 x 8 batches (`train`), or the shipped
+/// weights, unpacked into `wdir`.
+fn load_network(
+    out: &Path,
+    wdir: &Path,
+    seed: u64,
+    train: bool,
+    t0: Instant,
+) -> Result<(FlowNet, TrainConfig)> {
+    Ok(if train {
+        let mut cfg: TrainConfig = toml::from_str(TRAIN_CONFIG)?;
+        cfg.epochs = 3;
+        cfg.batches_per_epoch = Some(8);
+        let tr = simulate("room-flying", 128, 100 + seed, 4.0, "training sequence")?;
+        let seqs = vec![Sequence::from_recording("demo-train", &tr, cfg.data)?];
+        let val = [(
+            seqs[0].clone(),
+            eval::protocol_for("synthetic", "demo-train", cfg.data.dt_frames),
+        )];
+        let mut t = Trainer::new(cfg.clone())?;
+        t.train(&seqs, &val, &out.join("train"), true)?;
+        println!(
+            "      trained {} epochs of {} batches in {:.0} s (checkpoint in {})",
+            cfg.epochs,
+            8,
+            t0.elapsed().as_secs_f64(),
+            out.join("train").display()
+        );
+        (t.net, cfg)
+    } else {
+        let files = [
+            ("default.safetensors", WEIGHTS),
+            ("default.optim.safetensors", OPTIM),
+            ("default.toml", CONFIG),
+        ];
+        let t = unpack(wdir, &files, "default")?;
+        println!(
+            "      shipped weights (trained by STBP from fresh weights, self-supervised; epoch {} kept \
+             on validation, `cargo xtask train-default`), {:?} network, widths {:?}",
+            t.epoch, t.net.config.kind, t.net.config.widths
+        );
+        (t.net, t.config)
+    })
+}
+
+/// The demo's pictures of the middle frame pair `k` (returned): its events, APS frame
+/// and first slices, the SNN's and the converted network's flow beside the ground truth
+/// on one colour scale, and the SNN's end-point error.
+fn pictures(
+    out: &Path,
+    rec: &Recording,
+    (seq, net): (&Sequence, &FlowNet),
+    (conv_seq, conv_net): (&Sequence, &FlowNet),
+) -> Result<usize> {
+    let (h, w) = (seq.height, seq.width);
+    let res = Resolution::new(w as u16, h as u16);
+    let k = seq.samples.len() / 2;
+    let s = &seq.samples[k];
+    let window = seq.events.time_range(s.t0, s.t1);
+    png::save_polarity(
+        &out.join("events.png"),
+        repr::count_image(window, res)?.view(),
+    )?;
+    png::save_gray8(&out.join("aps.png"), &rec.frames[s.frame].image)?;
+    for (i, c) in s.slices.iter().take(3).enumerate() {
+        let vf = repr::virtual_frame(seq.events.time_range(c.t0, c.t1), res)?;
+        png::save_magnitude_gray(&out.join(format!("slice-{i}.png")), vf.view())?;
+    }
+    let mut pred = eval::Predictor::new(net, Engine::EventDriven, h, w)?;
+    let f = pred.sample(s)?;
+    let (pu, pv) = (plane(&f, 0, h, w)?, plane(&f, 1, h, w)?);
+    let (gu, gv) = flow_eval::gt::gt_for_window(&seq.gt, s.t0, s.t1)?
+        .map_err(|e| anyhow::anyhow!("no ground truth for the pictured window: {e:?}"))?;
+    let max = gu
+        .iter()
+        .zip(gv.iter())
+        .filter(|(a, b)| a.is_finite() && b.is_finite())
+        .map(|(a, b)| a.hypot(*b))
+        .fold(0.5f32, f32::max);
+    png::save_rgb(
+        &out.join("flow-predicted.png"),
+        w as u32,
+        h as u32,
+        &flow_to_rgb(&pu, &pv, max),
+    )?;
+    // The converted network's flow for the same frame pair.
+    let conv_sample = conv_seq
+        .samples
+        .iter()
+        .find(|c| c.frame == s.frame)
+        .context("the pictured frame pair is missing from the per-frame slicing")?;
+    let f = eval::Predictor::new(conv_net, Engine::EventDriven, h, w)?.sample(conv_sample)?;
+    png::save_rgb(
+        &out.join("flow-converted.png"),
+        w as u32,
+        h as u32,
+        &flow_to_rgb(&plane(&f, 0, h, w)?, &plane(&f, 1, h, w)?, max),
+    )?;
+    let gz = |a: &Array2<f32>| a.mapv(|x| if x.is_finite() { x } else { 0.0 });
+    png::save_rgb(
+        &out.join("flow-ground-truth.png"),
+        w as u32,
+        h as u32,
+        &flow_to_rgb(&gz(&gu), &gz(&gv), max),
+    )?;
+    let ee = Array2::from_shape_fn((h, w), |(y, x)| {
+        let (a, b) = (gu[[y, x]], gv[[y, x]]);
+        if a.is_finite() && b.is_finite() {
+            (pu[[y, x]] - a).hypot(pv[[y, x]] - b)
+        } else {
+            0.0
+        }
+    });
+    png::save_gray8(&out.join("error.png"), &error_to_gray(&ee, 2.0 * max))?;
+    Ok(k)
 }

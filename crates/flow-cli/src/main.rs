@@ -42,16 +42,7 @@ enum OutFormat {
 #[derive(Subcommand)]
 enum Cmd {
     /// Cut a recording into slices; writes slices.csv (and virtual frames with --png).
-    Slice {
-        path: PathBuf,
-        #[command(flatten)]
-        slicer: slicing::SlicerArgs,
-        /// Write each slice's virtual frame as a PNG (at most this many).
-        #[arg(long)]
-        png: Option<usize>,
-        #[arg(long)]
-        out: PathBuf,
-    },
+    Slice(SliceArgs),
     /// Print a recording's resolution, duration, event count and rate, frames, IMU, GT.
     Info {
         /// An RPG directory, an AEDAT 4, Prophesee RAW or DAT, npz or MVSEC `_data.hdf5` file.
@@ -68,54 +59,9 @@ enum Cmd {
         remove: bool,
     },
     /// Convert a recording to another format.
-    Convert {
-        input: PathBuf,
-        #[arg(long, value_enum)]
-        to: OutFormat,
-        output: PathBuf,
-        /// Sort decreasing timestamps instead of rejecting them.
-        #[arg(long)]
-        sort: bool,
-        /// Replace a non-empty output folder (swapped in once written; without it such a
-        /// folder is refused). The input itself, or a folder holding it, is always refused.
-        #[arg(long)]
-        force: bool,
-        /// The sensor size where the input stores none (an RPG folder without images);
-        /// without it, the events' largest coordinates + 1.
-        #[arg(long, value_parser = parse_resolution)]
-        resolution: Option<Resolution>,
-    },
+    Convert(ConvertArgs),
     /// Simulate an event camera on a scene preset (or a scene TOML) with exact ground truth.
-    Simulate {
-        /// 2-D: shapes, street, indoor-flying, driving, driving-foe, speed-change, random;
-        /// 3-D (a pinhole camera among textured planes and boxes): room-flying,
-        /// street-driving, rotation, speed-change-3d.
-        #[arg(long, default_value = "shapes")]
-        preset: String,
-        /// A scene TOML instead of a preset (2-D, or 3-D when it has a `trajectory`).
-        #[arg(long)]
-        scene: Option<PathBuf>,
-        /// A sensor TOML (fields of dvs_sim::SensorConfig; missing ones take defaults).
-        #[arg(long)]
-        sensor: Option<PathBuf>,
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        /// Seconds of sensor time.
-        #[arg(long, default_value_t = 2.0)]
-        duration: f64,
-        #[arg(long, default_value_t = 346)]
-        width: u16,
-        #[arg(long, default_value_t = 260)]
-        height: u16,
-        #[arg(long, value_enum, default_value = "rpg")]
-        format: OutFormat,
-        #[arg(long)]
-        out: PathBuf,
-        /// Replace a non-empty output folder (swapped in once written; without it such a
-        /// folder is refused).
-        #[arg(long)]
-        force: bool,
-    },
+    Simulate(SimulateArgs),
     /// Train the flow network (self-supervised, on datasets.toml names).
     Train(net::TrainArgs),
     /// Evaluate a checkpoint: AEE, outliers, n-px accuracy vs ground truth (Table 1).
@@ -141,6 +87,72 @@ enum Cmd {
     },
 }
 
+/// The arguments of `spikeflow slice`.
+#[derive(clap::Args)]
+struct SliceArgs {
+    path: PathBuf,
+    #[command(flatten)]
+    slicer: slicing::SlicerArgs,
+    /// Write each slice's virtual frame as a PNG (at most this many).
+    #[arg(long)]
+    png: Option<usize>,
+    #[arg(long)]
+    out: PathBuf,
+}
+
+/// The arguments of `spikeflow convert`.
+#[derive(clap::Args)]
+struct ConvertArgs {
+    input: PathBuf,
+    #[arg(long, value_enum)]
+    to: OutFormat,
+    output: PathBuf,
+    /// Sort decreasing timestamps instead of rejecting them.
+    #[arg(long)]
+    sort: bool,
+    /// Replace a non-empty output folder (swapped in once written; without it such a
+    /// folder is refused). The input itself, or a folder holding it, is always refused.
+    #[arg(long)]
+    force: bool,
+    /// The sensor size where the input stores none (an RPG folder without images);
+    /// without it, the events' largest coordinates + 1.
+    #[arg(long, value_parser = parse_resolution)]
+    resolution: Option<Resolution>,
+}
+
+/// The arguments of `spikeflow simulate`.
+#[derive(clap::Args)]
+struct SimulateArgs {
+    /// 2-D: shapes, street, indoor-flying, driving, driving-foe, speed-change, random;
+    /// 3-D (a pinhole camera among textured planes and boxes): room-flying,
+    /// street-driving, rotation, speed-change-3d.
+    #[arg(long, default_value = "shapes")]
+    preset: String,
+    /// A scene TOML instead of a preset (2-D, or 3-D when it has a `trajectory`).
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    /// A sensor TOML (fields of dvs_sim::SensorConfig; missing ones take defaults).
+    #[arg(long)]
+    sensor: Option<PathBuf>,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Seconds of sensor time.
+    #[arg(long, default_value_t = 2.0)]
+    duration: f64,
+    #[arg(long, default_value_t = 346)]
+    width: u16,
+    #[arg(long, default_value_t = 260)]
+    height: u16,
+    #[arg(long, value_enum, default_value = "rpg")]
+    format: OutFormat,
+    #[arg(long)]
+    out: PathBuf,
+    /// Replace a non-empty output folder (swapped in once written; without it such a
+    /// folder is refused).
+    #[arg(long)]
+    force: bool,
+}
+
 fn main() -> Result<()> {
     match Cli::parse().cmd {
         Cmd::Train(a) => net::train(a)?,
@@ -148,64 +160,9 @@ fn main() -> Result<()> {
         Cmd::Energy(a) => net::energy_cmd(a)?,
         Cmd::Infer(a) => infer::infer(a)?,
         Cmd::ToSpiking(a) => net::to_spiking(a)?,
-        Cmd::Info { path, resolution } => {
-            let mut info = dvs_events::inspect(&path)?;
-            if info.resolution.is_none() {
-                info.resolution = resolution;
-            }
-            println!("{}", path.display());
-            println!("{info}");
-            print_truth(&path, info.ground_truth.as_deref())?;
-        }
-        Cmd::Temps { dir, remove } => {
-            let stale = dvs_events::stale_temps(&dir)?;
-            for p in &stale {
-                let bytes = std::fs::metadata(p).map_or(0, |m| m.len());
-                if remove {
-                    std::fs::remove_file(p)
-                        .or_else(|_| std::fs::remove_dir_all(p))
-                        .with_context(|| format!("removing {}", p.display()))?;
-                }
-                println!(
-                    "{}{} ({bytes} bytes)",
-                    if remove { "removed " } else { "" },
-                    p.display()
-                );
-            }
-            if stale.is_empty() {
-                println!("no stale temporary files in {}", dir.display());
-            }
-        }
-        Cmd::Convert {
-            input,
-            to,
-            output,
-            sort,
-            force,
-            resolution,
-        } => {
-            refuse_input_as_output(&input, &output)?;
-            let opts = dvs_events::OpenOptions {
-                order: if sort {
-                    dvs_events::TimeOrder::Sort
-                } else {
-                    dvs_events::TimeOrder::Error
-                },
-                resolution,
-                ..Default::default()
-            };
-            let rec = Recording::open_with(&input, &opts)?;
-            write(&rec, to, &output, overwrite(force))?;
-            let frames = match to {
-                OutFormat::Evt3 | OutFormat::Evt2 | OutFormat::Dat => 0,
-                _ => rec.frames.len(),
-            };
-            println!(
-                "wrote {} ({} events, {frames} frames)",
-                output.display(),
-                rec.events.len(),
-            );
-        }
+        Cmd::Info { path, resolution } => info(&path, resolution)?,
+        Cmd::Temps { dir, remove } => temps(&dir, remove)?,
+        Cmd::Convert(a) => convert(a)?,
         Cmd::Demo {
             out,
             seed,
@@ -218,132 +175,204 @@ fn main() -> Result<()> {
                 demo::run(&out, seed, train)?
             }
         }
-        Cmd::Slice {
-            path,
-            slicer,
-            png: png_max,
-            out,
-        } => {
-            use adaptive_slice as asl;
-            let rec = Recording::open(&path)?;
-            let res = rec.resolution;
-            let frame_times: Vec<i64> = rec.frames.iter().map(|f| f.t).collect();
-            let mut slicer = slicer.build(
-                slicer.method.unwrap_or(slicing::SliceMethod::Adaptive),
-                res,
-                &frame_times,
-                slicer.interval_us.unwrap_or(10_000),
-            )?;
-            let t0 = Instant::now();
-            let slices = asl::slice_all(slicer.as_mut(), rec.events.as_slice())?;
-            let secs = t0.elapsed().as_secs_f64();
-            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-            let mut csv = String::from("index,start,end,t0_us,t1_us,events\n");
-            for (i, s) in slices.iter().enumerate() {
-                csv.push_str(&format!(
-                    "{i},{},{},{},{},{}\n",
-                    s.start,
-                    s.end,
-                    s.t0,
-                    s.t1,
-                    s.len()
-                ));
+        Cmd::Slice(a) => slice(a)?,
+        Cmd::Simulate(a) => simulate(a)?,
+    }
+    Ok(())
+}
+
+/// `spikeflow slice`.
+fn slice(args: SliceArgs) -> Result<()> {
+    let SliceArgs {
+        path,
+        slicer,
+        png: png_max,
+        out,
+    } = args;
+    use adaptive_slice as asl;
+    let rec = Recording::open(&path)?;
+    let res = rec.resolution;
+    let frame_times: Vec<i64> = rec.frames.iter().map(|f| f.t).collect();
+    let mut slicer = slicer.build(
+        slicer.method.unwrap_or(slicing::SliceMethod::Adaptive),
+        res,
+        &frame_times,
+        slicer.interval_us.unwrap_or(10_000),
+    )?;
+    let t0 = Instant::now();
+    let slices = asl::slice_all(slicer.as_mut(), rec.events.as_slice())?;
+    let secs = t0.elapsed().as_secs_f64();
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let mut csv = String::from("index,start,end,t0_us,t1_us,events\n");
+    for (i, s) in slices.iter().enumerate() {
+        csv.push_str(&format!(
+            "{i},{},{},{},{},{}\n",
+            s.start,
+            s.end,
+            s.t0,
+            s.t1,
+            s.len()
+        ));
+    }
+    dvs_events::write_file(&out.join("slices.csv"), |w| {
+        std::io::Write::write_all(w, csv.as_bytes())
+    })?;
+    if let Some(k) = png_max {
+        for (i, s) in slices.iter().take(k).enumerate() {
+            if let Some(ev) = rec.events.get_range(s.start..s.end) {
+                let vf = repr::virtual_frame(ev, res)?;
+                png::save_magnitude_gray(&out.join(format!("slice_{i:06}.png")), vf.view())?;
             }
-            dvs_events::write_file(&out.join("slices.csv"), |w| {
-                std::io::Write::write_all(w, csv.as_bytes())
-            })?;
-            if let Some(k) = png_max {
-                for (i, s) in slices.iter().take(k).enumerate() {
-                    if let Some(ev) = rec.events.get_range(s.start..s.end) {
-                        let vf = repr::virtual_frame(ev, res)?;
-                        png::save_magnitude_gray(
-                            &out.join(format!("slice_{i:06}.png")),
-                            vf.view(),
-                        )?;
-                    }
-                }
-            }
-            let durs: Vec<f64> = slices
-                .iter()
-                .map(|s| s.duration_us() as f64 / 1000.0)
-                .collect();
-            let mean = durs.iter().sum::<f64>() / durs.len().max(1) as f64;
-            let sd = (durs.iter().map(|d| (d - mean).powi(2)).sum::<f64>()
-                / durs.len().max(1) as f64)
-                .sqrt();
-            println!(
-                "{}: {} slices of {} events, duration {:.2} ± {:.2} ms, {:.1} M events/s; wrote {}",
-                slicer.name(),
-                slices.len(),
-                rec.events.len(),
-                mean,
-                sd,
-                rec.events.len() as f64 / secs.max(1e-9) / 1e6,
-                out.join("slices.csv").display()
-            );
         }
-        Cmd::Simulate {
-            preset,
-            scene,
-            sensor,
-            seed,
-            duration,
-            width,
-            height,
-            format,
-            out,
-            force,
-        } => {
-            let world = match scene {
-                Some(p) => dvs_sim::World::from_toml(
-                    &std::fs::read_to_string(&p)
-                        .with_context(|| format!("reading {}", p.display()))?,
-                )
-                .with_context(|| format!("scene {}", p.display()))?,
-                None => dvs_sim::World::preset(&preset, width, height, seed)?,
-            };
-            let mut cfg: dvs_sim::SensorConfig = match sensor {
-                Some(p) => toml::from_str(
-                    &std::fs::read_to_string(&p)
-                        .with_context(|| format!("reading {}", p.display()))?,
-                )
-                .with_context(|| format!("parsing {}", p.display()))?,
-                None => dvs_sim::SensorConfig::default(),
-            };
-            cfg.seed = seed;
-            let bar = indicatif::ProgressBar::new(1000);
-            bar.set_style(
-                indicatif::ProgressStyle::with_template(
-                    "simulating {bar:40} {percent:>3}% {elapsed} eta {eta}",
-                )
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-            );
-            let t0 = Instant::now();
-            let sim = dvs_sim::Simulation::run_world(world, &cfg, duration, |f| {
-                bar.set_position((f * 1000.0) as u64)
-            })?;
-            bar.finish_and_clear();
-            let fmt = match format {
-                OutFormat::Rpg => dvs_sim::output::OutFormat::Rpg,
-                OutFormat::Aedat4 => dvs_sim::output::OutFormat::Aedat4,
-                OutFormat::Npz => dvs_sim::output::OutFormat::Npz,
-                OutFormat::Mvsec => dvs_sim::output::OutFormat::Mvsec,
-                OutFormat::Evt3 | OutFormat::Evt2 | OutFormat::Dat => bail!(
-                    "simulate writes rpg, aedat4, npz or mvsec (with frames, IMU and ground truth); `spikeflow convert` turns its output into Prophesee RAW or DAT"
-                ),
-            };
-            let open = dvs_sim::output::write(&sim, &out, fmt, overwrite(force))?;
-            let secs = t0.elapsed().as_secs_f64();
-            println!(
-                "{} events, {} frames, {} IMU samples in {:.1} s ({:.2} M events/s); open {}",
-                sim.events.len(),
-                sim.frames.len(),
-                sim.imu.len(),
-                secs,
-                sim.events.len() as f64 / secs / 1e6,
-                open.display()
-            );
+    }
+    let durs: Vec<f64> = slices
+        .iter()
+        .map(|s| s.duration_us() as f64 / 1000.0)
+        .collect();
+    let mean = durs.iter().sum::<f64>() / durs.len().max(1) as f64;
+    let sd =
+        (durs.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / durs.len().max(1) as f64).sqrt();
+    println!(
+        "{}: {} slices of {} events, duration {:.2} ± {:.2} ms, {:.1} M events/s; wrote {}",
+        slicer.name(),
+        slices.len(),
+        rec.events.len(),
+        mean,
+        sd,
+        rec.events.len() as f64 / secs.max(1e-9) / 1e6,
+        out.join("slices.csv").display()
+    );
+    Ok(())
+}
+
+/// `spikeflow convert`.
+fn convert(args: ConvertArgs) -> Result<()> {
+    let ConvertArgs {
+        input,
+        to,
+        output,
+        sort,
+        force,
+        resolution,
+    } = args;
+    refuse_input_as_output(&input, &output)?;
+    let opts = dvs_events::OpenOptions {
+        order: if sort {
+            dvs_events::TimeOrder::Sort
+        } else {
+            dvs_events::TimeOrder::Error
+        },
+        resolution,
+        ..Default::default()
+    };
+    let rec = Recording::open_with(&input, &opts)?;
+    write(&rec, to, &output, overwrite(force))?;
+    let frames = match to {
+        OutFormat::Evt3 | OutFormat::Evt2 | OutFormat::Dat => 0,
+        _ => rec.frames.len(),
+    };
+    println!(
+        "wrote {} ({} events, {frames} frames)",
+        output.display(),
+        rec.events.len(),
+    );
+    Ok(())
+}
+
+/// `spikeflow simulate`.
+fn simulate(args: SimulateArgs) -> Result<()> {
+    let SimulateArgs {
+        preset,
+        scene,
+        sensor,
+        seed,
+        duration,
+        width,
+        height,
+        format,
+        out,
+        force,
+    } = args;
+    let world = match scene {
+        Some(p) => dvs_sim::World::from_toml(
+            &std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?,
+        )
+        .with_context(|| format!("scene {}", p.display()))?,
+        None => dvs_sim::World::preset(&preset, width, height, seed)?,
+    };
+    let mut cfg: dvs_sim::SensorConfig = match sensor {
+        Some(p) => toml::from_str(
+            &std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?,
+        )
+        .with_context(|| format!("parsing {}", p.display()))?,
+        None => dvs_sim::SensorConfig::default(),
+    };
+    cfg.seed = seed;
+    let bar = indicatif::ProgressBar::new(1000);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "simulating {bar:40} {percent:>3}% {elapsed} eta {eta}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let t0 = Instant::now();
+    let sim = dvs_sim::Simulation::run_world(world, &cfg, duration, |f| {
+        bar.set_position((f * 1000.0) as u64)
+    })?;
+    bar.finish_and_clear();
+    let fmt = match format {
+        OutFormat::Rpg => dvs_sim::output::OutFormat::Rpg,
+        OutFormat::Aedat4 => dvs_sim::output::OutFormat::Aedat4,
+        OutFormat::Npz => dvs_sim::output::OutFormat::Npz,
+        OutFormat::Mvsec => dvs_sim::output::OutFormat::Mvsec,
+        OutFormat::Evt3 | OutFormat::Evt2 | OutFormat::Dat => bail!(
+            "simulate writes rpg, aedat4, npz or mvsec (with frames, IMU and ground truth); `spikeflow convert` turns its output into Prophesee RAW or DAT"
+        ),
+    };
+    let open = dvs_sim::output::write(&sim, &out, fmt, overwrite(force))?;
+    let secs = t0.elapsed().as_secs_f64();
+    println!(
+        "{} events, {} frames, {} IMU samples in {:.1} s ({:.2} M events/s); open {}",
+        sim.events.len(),
+        sim.frames.len(),
+        sim.imu.len(),
+        secs,
+        sim.events.len() as f64 / secs / 1e6,
+        open.display()
+    );
+    Ok(())
+}
+
+/// `spikeflow info`.
+fn info(path: &Path, resolution: Option<Resolution>) -> Result<()> {
+    let mut info = dvs_events::inspect(path)?;
+    if info.resolution.is_none() {
+        info.resolution = resolution;
+    }
+    println!("{}", path.display());
+    println!("{info}");
+    print_truth(path, info.ground_truth.as_deref())?;
+    Ok(())
+}
+
+/// `spikeflow temps`.
+fn temps(dir: &Path, remove: bool) -> Result<()> {
+    let stale = dvs_events::stale_temps(dir)?;
+    for p in &stale {
+        let bytes = std::fs::metadata(p).map_or(0, |m| m.len());
+        if remove {
+            std::fs::remove_file(p)
+                .or_else(|_| std::fs::remove_dir_all(p))
+                .with_context(|| format!("removing {}", p.display()))?;
         }
+        println!(
+            "{}{} ({bytes} bytes)",
+            if remove { "removed " } else { "" },
+            p.display()
+        );
+    }
+    if stale.is_empty() {
+        println!("no stale temporary files in {}", dir.display());
     }
     Ok(())
 }

@@ -227,45 +227,13 @@ impl Sequence {
                 "data: bin_us, max_steps and dt_frames must be > 0, got {cfg:?}"
             )));
         }
-        let crop = cfg.crop.unwrap_or_else(|| Crop::centred(rec.resolution));
+        let crop = checked_crop(rec, &cfg)?;
         let (sh, sw) = (
             rec.resolution.height as usize,
             rec.resolution.width as usize,
         );
-        if crop.r1 > sh
-            || crop.c1 > sw
-            || !crop.height().is_multiple_of(8)
-            || !crop.width().is_multiple_of(8)
-            || crop.height() == 0
-            || crop.width() == 0
-        {
-            return Err(Error::Config(format!(
-                "{}: crop {crop:?} must lie in the {sw}x{sh} sensor with sides multiples of 8",
-                rec.path.display()
-            )));
-        }
-        // Without gray frame pairs, samples are cut at virtual frame times every
-        // FRAMELESS_SLICE_US, their frames blank: losses and scores that need no frames
-        // (contrast maximisation, the ground truth, FWL) work on them.
         let frameless = rec.frames.len() < cfg.dt_frames + 1;
-        let times: Vec<i64> = if frameless {
-            match rec.events.as_slice().time_span() {
-                Some((a, b)) => (0..)
-                    .map(|k| a + k * FRAMELESS_SLICE_US)
-                    .take_while(|&t| t <= b + FRAMELESS_SLICE_US)
-                    .collect(),
-                None => Vec::new(),
-            }
-        } else {
-            rec.frames.iter().map(|f| f.t).collect()
-        };
-        if times.len() < cfg.dt_frames + 1 {
-            return Err(Error::Data(format!(
-                "{}: {} gray frames and too few events for a sample",
-                rec.path.display(),
-                rec.frames.len(),
-            )));
-        }
+        let times = sample_times(rec, &cfg, frameless)?;
         if let Some((i, f)) = rec
             .frames
             .iter()
@@ -308,27 +276,7 @@ impl Sequence {
             if fb <= fa {
                 continue;
             }
-            let mut pieces = Vec::new();
-            if cfg.slicing == Slicing::PerFrame {
-                // One slice per frame interval, also when a sample spans several, each
-                // begun `lookback_frames` intervals' length early.
-                for i in k..k + cfg.dt_frames {
-                    let (a, b) = (times[i], times[i + 1]);
-                    pieces.push((lookback_start(a, b, &cfg), b));
-                }
-            } else {
-                while cut < cuts.len() && cuts[cut].1 <= fa {
-                    cut += 1;
-                }
-                let mut j = cut;
-                while j < cuts.len() && cuts[j].0 < fb {
-                    let (a, b) = (cuts[j].0.max(fa), cuts[j].1.min(fb));
-                    if b > a {
-                        pieces.push((a, b));
-                    }
-                    j += 1;
-                }
-            }
+            let pieces = sample_pieces(&times, k, (&cuts, &mut cut), &cfg);
             let mut slices = Vec::new();
             for (a, b) in pieces {
                 slices.extend(slice_spikes(events.as_slice(), a, b, h, w, &cfg));
@@ -420,6 +368,86 @@ pub fn slice_spikes(
         t = e;
     }
     out
+}
+
+/// The crop of `rec` that `cfg` asks for (the centred one without), checked against the
+/// sensor: inside it, with sides multiples of 8.
+fn checked_crop(rec: &Recording, cfg: &DataConfig) -> Result<Crop> {
+    let crop = cfg.crop.unwrap_or_else(|| Crop::centred(rec.resolution));
+    let (sh, sw) = (
+        rec.resolution.height as usize,
+        rec.resolution.width as usize,
+    );
+    if crop.r1 > sh
+        || crop.c1 > sw
+        || !crop.height().is_multiple_of(8)
+        || !crop.width().is_multiple_of(8)
+        || crop.height() == 0
+        || crop.width() == 0
+    {
+        return Err(Error::Config(format!(
+            "{}: crop {crop:?} must lie in the {sw}x{sh} sensor with sides multiples of 8",
+            rec.path.display()
+        )));
+    }
+    Ok(crop)
+}
+
+/// The times samples are cut at: the gray frames' or, `frameless`, virtual frame times
+/// every FRAMELESS_SLICE_US over the events, so that losses and scores that need no
+/// frames (contrast maximisation, the ground truth, FWL) work on such recordings.
+fn sample_times(rec: &Recording, cfg: &DataConfig, frameless: bool) -> Result<Vec<i64>> {
+    let times: Vec<i64> = if frameless {
+        match rec.events.as_slice().time_span() {
+            Some((a, b)) => (0..)
+                .map(|k| a + k * FRAMELESS_SLICE_US)
+                .take_while(|&t| t <= b + FRAMELESS_SLICE_US)
+                .collect(),
+            None => Vec::new(),
+        }
+    } else {
+        rec.frames.iter().map(|f| f.t).collect()
+    };
+    if times.len() < cfg.dt_frames + 1 {
+        return Err(Error::Data(format!(
+            "{}: {} gray frames and too few events for a sample",
+            rec.path.display(),
+            rec.frames.len(),
+        )));
+    }
+    Ok(times)
+}
+
+/// The time spans of sample `k`'s slices: per-frame, one per frame interval, each begun
+/// `lookback_frames` intervals' length early; otherwise the stream slicer's `cuts` cut
+/// again at the sample's frame times (`cut`, the first cut not before it, moves on).
+fn sample_pieces(
+    times: &[i64],
+    k: usize,
+    (cuts, cut): (&[(i64, i64)], &mut usize),
+    cfg: &DataConfig,
+) -> Vec<(i64, i64)> {
+    let (fa, fb) = (times[k], times[k + cfg.dt_frames]);
+    let mut pieces = Vec::new();
+    if cfg.slicing == Slicing::PerFrame {
+        for i in k..k + cfg.dt_frames {
+            let (a, b) = (times[i], times[i + 1]);
+            pieces.push((lookback_start(a, b, cfg), b));
+        }
+    } else {
+        while *cut < cuts.len() && cuts[*cut].1 <= fa {
+            *cut += 1;
+        }
+        let mut j = *cut;
+        while j < cuts.len() && cuts[j].0 < fb {
+            let (a, b) = (cuts[j].0.max(fa), cuts[j].1.min(fb));
+            if b > a {
+                pieces.push((a, b));
+            }
+            j += 1;
+        }
+    }
+    pieces
 }
 
 /// Where the network's input for the slice `[a, b)` begins with `lookback_frames` L:

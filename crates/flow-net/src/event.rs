@@ -10,7 +10,7 @@ use crate::config::Neuron;
 use crate::data::step_bin;
 use crate::error::{Error, Result};
 use crate::model::FlowNet;
-use crate::topology::{Role, Source};
+use crate::topology::{LayerSpec, Role, Source};
 use lif_core::conv::{ConvShape, SparseConv, Spikes, SpikingConv};
 use std::borrow::Cow;
 
@@ -89,6 +89,44 @@ impl ContextCurrent {
     }
 }
 
+/// The position of spiking layer `name` among `spiking`.
+fn spiking_index(spiking: &[&str], name: &str) -> Result<usize> {
+    spiking
+        .iter()
+        .position(|n| *n == name)
+        .ok_or_else(|| Error::Config(format!("no spiking layer `{name}` to read")))
+}
+
+/// The head's convolutions from its weights `[2, G C, 1, 1]` with G integrator groups:
+/// one 1x1 conv per group, the plain integrator's and, with `head_decay`, the leaky
+/// one's (over `pixels` pixels).
+fn head_convs(
+    net: &FlowNet,
+    l: &LayerSpec,
+    shape: ConvShape,
+    weights: &[f32],
+    pixels: usize,
+) -> Result<(SparseConv, Option<LeakyHead>)> {
+    let groups = net.config.head_groups();
+    let c = l.c_in / groups;
+    let group = |g: usize| -> Vec<f32> {
+        weights
+            .chunks(l.c_in)
+            .flat_map(|row| row[g * c..(g + 1) * c].iter().copied())
+            .collect()
+    };
+    let one = ConvShape { c_in: c, ..shape };
+    let leaky = match net.config.head_decay {
+        Some(decay) => Some(LeakyHead {
+            conv: SparseConv::new(one, &group(1))?,
+            decay,
+            acc: vec![0.0; pixels * 2],
+        }),
+        None => None,
+    };
+    Ok((SparseConv::new(one, &group(0))?, leaky))
+}
+
 /// `weights` (`C_out` rows) with row `c` times `v_th / thresholds[c]`: learnt thresholds
 /// θ per channel (one step from rest) fire at `u > θ` as the weights so scaled fire at
 /// `u v_th / θ > v_th`. Borrowed unchanged without thresholds.
@@ -160,12 +198,7 @@ impl EventNet {
             .filter(|l| l.role == Role::Neurons)
             .map(|l| l.name)
             .collect();
-        let index = |name: &str| {
-            spiking
-                .iter()
-                .position(|n| *n == name)
-                .ok_or_else(|| Error::Config(format!("no spiking layer `{name}` to read")))
-        };
+        let index = |name: &str| spiking_index(&spiking, name);
         let mut layers = Vec::new();
         let mut wiring = Vec::new();
         let mut contexts = Vec::new();
@@ -208,24 +241,9 @@ impl EventNet {
                 let Wire::Layer(source) = wire else {
                     return Err(Error::Config("the head must read one layer".into()));
                 };
-                // `[2, G C, 1, 1]` with G integrator groups: one 1x1 conv per group.
-                let groups = net.config.head_groups();
-                let c = l.c_in / groups;
-                let group = |g: usize| -> Vec<f32> {
-                    weights
-                        .chunks(l.c_in)
-                        .flat_map(|row| row[g * c..(g + 1) * c].iter().copied())
-                        .collect()
-                };
-                let one = ConvShape { c_in: c, ..shape };
-                head = Some((SparseConv::new(one, &group(0))?, source));
-                if let Some(decay) = net.config.head_decay {
-                    leaky_head = Some(LeakyHead {
-                        conv: SparseConv::new(one, &group(1))?,
-                        decay,
-                        acc: vec![0.0; h * w * 2],
-                    });
-                }
+                let (conv, leaky) = head_convs(net, l, shape, weights, h * w)?;
+                head = Some((conv, source));
+                leaky_head = leaky;
                 continue;
             }
             // Learnt thresholds scale each channel's weights (`scaled_by_thresholds`).
@@ -234,14 +252,14 @@ impl EventNet {
                 |weights| scaled_by_thresholds(weights, thresholds.as_deref(), l.c_out, lif.v_th);
             let context = match (l.context, l.context_weight()) {
                 (Some(ctx), Some((name, shape))) => {
-                    let from_spec = specs
+                    let from = specs
                         .iter()
                         .find(|s| s.name == ctx.from)
                         .ok_or_else(|| Error::Config(format!("no layer `{}`", ctx.from)))?;
                     let wc = net.params.get(net.params.lookup(&name, &shape)?).data();
                     Some(ContextCurrent {
                         from: index(ctx.from)?,
-                        plane: (h / from_spec.scale) * (w / from_spec.scale),
+                        plane: (h / from.scale) * (w / from.scale),
                         c_in: ctx.c_in,
                         weights: per_threshold(wc).into_owned(),
                     })

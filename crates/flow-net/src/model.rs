@@ -277,134 +277,24 @@ impl FlowNet {
         input: Var,
         steps: usize,
     ) -> Result<Output> {
-        let shape = tape.value(input).shape().to_vec();
-        let (h, w) = (shape.get(2).copied(), shape.get(3).copied());
-        let c_in = self.config.input_channels();
-        let ok = shape.len() == 4
-            && shape[1] == c_in
-            && h.is_some_and(|h| h > 0 && h % 8 == 0)
-            && w.is_some_and(|w| w > 0 && w % 8 == 0);
-        let weights = self.params.len();
-        if !ok || vars.len() != weights {
-            return Err(Error::Config(format!(
-                "network input must be [T N, {c_in}, H, W] with H, W multiples of 8 and {weights} weights, got {shape:?} and {} weights",
-                vars.len()
-            )));
-        }
+        let (samples, steps) = self.check_input(tape, vars, input, steps)?;
         let spiking = self.config.neuron().spikes();
-        let steps = self.config.network_steps(steps).max(1);
-        if !shape[0].is_multiple_of(steps) {
-            return Err(Error::Config(format!(
-                "leading axis {} is not a multiple of {steps} steps",
-                shape[0]
-            )));
-        }
         // `drain_steps` empty steps after the slice, so the membranes fire what they hold.
         let drain = if spiking { self.config.drain_steps } else { 0 };
-        let samples = shape[0] / steps;
-        // The event gate's factors, `[N, 2, H, W]`, from the pixels with any input.
-        let gate = match self.config.event_gate {
-            Some(g) => {
-                let (h, w) = (shape[2], shape[3]);
-                let fired = fired_pixels(tape.value(input).data(), shape[0], samples, h * w);
-                let mut factors = Vec::with_capacity(samples * 2 * h * w);
-                for f in fired.chunks(h * w) {
-                    let g = g.factors(f, h, w);
-                    factors.extend_from_slice(&g);
-                    factors.extend_from_slice(&g);
-                }
-                Some(stbp_autograd::Tensor::new(&[samples, 2, h, w], factors)?)
-            }
-            None => None,
-        };
+        let gate = self.gate_factors(tape, input, samples)?;
         let (input, steps) = if drain > 0 {
             (tape.pad_t(input, drain * samples)?, steps + drain)
         } else {
             (input, steps)
         };
-        let step_samples = steps * samples;
         let topology = self.topology();
         let layers = topology.layers();
-        let neuron = self.config.neuron();
-        let mut input_spikes = Vec::with_capacity(layers.len());
-        let mut output_spikes = Vec::with_capacity(layers.len() - 1);
-        let mut layer_outputs = Vec::with_capacity(layers.len() - 1);
-        let mut layer_inputs = Vec::with_capacity(layers.len() - 1);
-        let count = |t: &Tape, v: Var| -> f64 {
-            t.value(v).data().iter().filter(|x| **x != 0.0).count() as f64
-        };
-        // A layer's activation after its convolution `y`; `inputs` counts the non-zero
-        // values that entered the convolution.
-        let mut activate =
-            |t: &mut Tape, y: Var, inputs: f64, threshold: Option<Var>| -> Result<Var> {
-                input_spikes.push(inputs);
-                // A learnt threshold θ per channel, kept at or above its floor: with one step
-                // from rest, firing at `u > θ` is firing at `u + v_th - θ > v_th`.
-                let y = match (threshold, neuron) {
-                    (Some(th), Neuron::Lif(lif)) => {
-                        let floor = crate::config::MIN_THRESHOLD * lif.v_th;
-                        let above = t.add_scalar(th, -floor);
-                        let above = t.relu(above);
-                        let offset = t.scale(above, -1.0);
-                        let offset = t.add_scalar(offset, lif.v_th - floor);
-                        t.add_channel_bias(y, offset)?
-                    }
-                    _ => y,
-                };
-                layer_inputs.push(y);
-                let o = match neuron {
-                    Neuron::Lif(lif) => t.lif_steps(y, lif, steps)?,
-                    Neuron::LeakyRelu { slope } => t.leaky_relu(y, slope),
-                    Neuron::Sigmoid { v_th, width } => {
-                        // sigmoid(z) = (1 + tanh(z / 2)) / 2 with z = 4 (y - v_th) / width,
-                        // less its value at rest (y = 0), so that a unit without input
-                        // passes nothing on, as a neuron without input does not fire.
-                        let z = t.add_scalar(y, -v_th);
-                        let z = t.scale(z, 2.0 / width);
-                        let s = t.tanh(z);
-                        let rest = (-2.0 * v_th / width).tanh();
-                        let s = t.add_scalar(s, -rest);
-                        t.scale(s, 0.5)
-                    }
-                    Neuron::SpikeCount {
-                        v_th,
-                        max_spikes,
-                        levels,
-                    } => {
-                        let max = max_spikes.map_or(f32::INFINITY, |m| m as f32);
-                        let levels = levels as f32;
-                        let n = t.spike_count(y, v_th / levels, max)?;
-                        if levels == 1.0 {
-                            n
-                        } else {
-                            t.scale(n, 1.0 / levels)
-                        }
-                    }
-                };
-                output_spikes.push(count(t, o));
-                layer_outputs.push(o);
-                Ok(o)
-            };
-        // The head's and side heads' input: the spikes summed over the slice (the
-        // analog twin's single pass is its own sum).
-        let integrate = |t: &mut Tape, d: Var| -> Result<Var> {
-            Ok(if spiking { t.sum_steps(d, steps)? } else { d })
-        };
-        let mut outputs: Vec<Option<Var>> = vec![None; layers.len()];
-        let output_of = |outputs: &[Option<Var>], name: &str| -> Result<Var> {
-            outputs[Topology::position(layers, name)?]
-                .ok_or_else(|| Error::Config(format!("layer `{name}` is read before it has run")))
-        };
-        // The head and the side heads read one layer's spikes.
-        let read_one = |outputs: &[Option<Var>], l: &LayerSpec| -> Result<Var> {
-            match l.source {
-                Source::Layer(from) => output_of(outputs, from),
-                other => Err(Error::Config(format!(
-                    "{} must read one layer, not {other:?}",
-                    l.name
-                ))),
-            }
-        };
+        let n = layers.len();
+        let mut outputs: Vec<Option<Var>> = vec![None; n];
+        let mut input_spikes = Vec::with_capacity(n);
+        let mut output_spikes = Vec::with_capacity(n - 1);
+        let mut layer_outputs = Vec::with_capacity(n - 1);
+        let mut layer_inputs = Vec::with_capacity(n - 1);
         let mut side_flows = Vec::new();
         let mut head = None;
         for (i, l) in layers.iter().enumerate() {
@@ -415,70 +305,28 @@ impl FlowNet {
             };
             match l.role {
                 Role::Neurons => {
-                    let (y, n) = match l.source {
-                        Source::Input => (tape.conv2d(input, w, spec)?, count(tape, input)),
-                        Source::Layer(from) => {
-                            let x = output_of(&outputs, from)?;
-                            (tape.conv2d(x, w, spec)?, count(tape, x))
-                        }
-                        Source::UpSkip { from, skip } => {
-                            let (d, skip) =
-                                (output_of(&outputs, from)?, output_of(&outputs, skip)?);
-                            // 3x3 kernels: the fused op, without the upsampled and
-                            // concatenated tensors.
-                            let y = if l.k == 3 {
-                                tape.conv2d_up_skip(d, skip, w)?
-                            } else {
-                                let up = tape.upsample2(d)?;
-                                let cat = tape.concat_channels(up, skip)?;
-                                tape.conv2d(cat, w, spec)?
-                            };
-                            // Nearest upsampling replicates each value 4 times.
-                            (y, 4.0 * count(tape, d) + count(tape, skip))
-                        }
-                    };
-                    // The global context: a 1x1 conv of the source's channel means, the
-                    // same current at every pixel. Its spikes are not counted among the
-                    // layer's input: the energy analysis gives each input spike the
-                    // layer's K² C_out synapses, the context's reach C_out.
-                    let y = match (l.context, l.context_weight()) {
-                        (Some(ctx), Some((name, shape))) => {
-                            let x = output_of(&outputs, ctx.from)?;
-                            let mean = tape.plane_mean(x)?;
-                            let wc = vars[self.params.lookup(&name, &shape)?];
-                            let one = Conv2dSpec { stride: 1, pad: 0 };
-                            let current = tape.conv2d(mean, wc, one)?;
-                            tape.add_plane_offset(y, current)?
-                        }
-                        _ => y,
-                    };
+                    let (y, inputs) =
+                        self.layer_current(tape, vars, (l, w, spec), input, layers, &outputs)?;
+                    input_spikes.push(inputs);
                     let threshold = self.threshold_index(l.name).map(|k| vars[k]);
-                    outputs[i] = Some(activate(tape, y, n, threshold)?);
+                    let y = self.thresholded(tape, y, threshold)?;
+                    layer_inputs.push(y);
+                    let o = self.activate(tape, y, steps)?;
+                    output_spikes.push(nonzero(tape, o));
+                    layer_outputs.push(o);
+                    outputs[i] = Some(o);
                 }
                 Role::Side => {
-                    let x = read_one(&outputs, l)?;
-                    let integrated = integrate(tape, x)?;
+                    let x = read_one(layers, &outputs, l)?;
+                    let integrated = self.integrate(tape, x, steps)?;
                     let raw = tape.conv2d(integrated, w, spec)?;
                     let up = tape.upsample_bilinear(raw, l.scale)?;
                     side_flows.push(tape.scale(up, self.config.flow_gain));
                 }
                 Role::Head => {
-                    let x = read_one(&outputs, l)?;
-                    let inputs = count(tape, x);
-                    let integrated = integrate(tape, x)?;
-                    // With `head_decay`, the head also reads a leaky integration of the
-                    // same spikes.
-                    let integrated = match self.config.head_decay {
-                        Some(decay) => {
-                            let leaky = if spiking {
-                                tape.leaky_sum_steps(x, steps, decay)?
-                            } else {
-                                x
-                            };
-                            tape.concat_channels(integrated, leaky)?
-                        }
-                        None => integrated,
-                    };
+                    let x = read_one(layers, &outputs, l)?;
+                    let inputs = nonzero(tape, x);
+                    let integrated = self.head_input(tape, x, steps)?;
                     let raw = tape.conv2d(integrated, w, spec)?;
                     head = Some((tape.scale(raw, self.config.flow_gain), inputs));
                 }
@@ -495,10 +343,198 @@ impl FlowNet {
             flow,
             input_spikes,
             output_spikes,
-            step_samples,
+            step_samples: steps * samples,
             layer_outputs,
             layer_inputs,
             side_flows,
+        })
+    }
+
+    /// Checks `forward`'s input against the network; returns the samples in it and the
+    /// network's steps per slice.
+    fn check_input(
+        &self,
+        tape: &Tape,
+        vars: &[Var],
+        input: Var,
+        steps: usize,
+    ) -> Result<(usize, usize)> {
+        let shape = tape.value(input).shape();
+        let (h, w) = (shape.get(2).copied(), shape.get(3).copied());
+        let c_in = self.config.input_channels();
+        let ok = shape.len() == 4
+            && shape[1] == c_in
+            && h.is_some_and(|h| h > 0 && h % 8 == 0)
+            && w.is_some_and(|w| w > 0 && w % 8 == 0);
+        let weights = self.params.len();
+        if !ok || vars.len() != weights {
+            return Err(Error::Config(format!(
+                "network input must be [T N, {c_in}, H, W] with H, W multiples of 8 and {weights} weights, got {shape:?} and {} weights",
+                vars.len()
+            )));
+        }
+        let steps = self.config.network_steps(steps).max(1);
+        if !shape[0].is_multiple_of(steps) {
+            return Err(Error::Config(format!(
+                "leading axis {} is not a multiple of {steps} steps",
+                shape[0]
+            )));
+        }
+        Ok((shape[0] / steps, steps))
+    }
+
+    /// The event gate's factors, `[N, 2, H, W]`, from the pixels with any input; `None`
+    /// without the gate.
+    fn gate_factors(
+        &self,
+        tape: &Tape,
+        input: Var,
+        samples: usize,
+    ) -> Result<Option<stbp_autograd::Tensor>> {
+        let Some(g) = self.config.event_gate else {
+            return Ok(None);
+        };
+        let x = tape.value(input);
+        let (rows, h, w) = (x.shape()[0], x.shape()[2], x.shape()[3]);
+        let fired = fired_pixels(x.data(), rows, samples, h * w);
+        let mut factors = Vec::with_capacity(samples * 2 * h * w);
+        for f in fired.chunks(h * w) {
+            let g = g.factors(f, h, w);
+            factors.extend_from_slice(&g);
+            factors.extend_from_slice(&g);
+        }
+        Ok(Some(stbp_autograd::Tensor::new(
+            &[samples, 2, h, w],
+            factors,
+        )?))
+    }
+
+    /// A spiking (or twin) layer's input current: its convolution of what it reads, plus
+    /// the global context's current; and the non-zero values that entered the
+    /// convolution.
+    fn layer_current(
+        &self,
+        tape: &mut Tape,
+        vars: &[Var],
+        (l, w, spec): (&LayerSpec, Var, Conv2dSpec),
+        input: Var,
+        layers: &[LayerSpec],
+        outputs: &[Option<Var>],
+    ) -> Result<(Var, f64)> {
+        let (y, n) = match l.source {
+            Source::Input => (tape.conv2d(input, w, spec)?, nonzero(tape, input)),
+            Source::Layer(from) => {
+                let x = output_of(layers, outputs, from)?;
+                (tape.conv2d(x, w, spec)?, nonzero(tape, x))
+            }
+            Source::UpSkip { from, skip } => {
+                let d = output_of(layers, outputs, from)?;
+                let skip = output_of(layers, outputs, skip)?;
+                // 3x3 kernels: the fused op, without the upsampled and concatenated
+                // tensors.
+                let y = if l.k == 3 {
+                    tape.conv2d_up_skip(d, skip, w)?
+                } else {
+                    let up = tape.upsample2(d)?;
+                    let cat = tape.concat_channels(up, skip)?;
+                    tape.conv2d(cat, w, spec)?
+                };
+                // Nearest upsampling replicates each value 4 times.
+                (y, 4.0 * nonzero(tape, d) + nonzero(tape, skip))
+            }
+        };
+        // The global context: a 1x1 conv of the source's channel means, the same current
+        // at every pixel. Its spikes are not counted among the layer's input: the energy
+        // analysis gives each input spike the layer's K² C_out synapses, the context's
+        // reach C_out.
+        let y = match (l.context, l.context_weight()) {
+            (Some(ctx), Some((name, shape))) => {
+                let x = output_of(layers, outputs, ctx.from)?;
+                let mean = tape.plane_mean(x)?;
+                let wc = vars[self.params.lookup(&name, &shape)?];
+                let one = Conv2dSpec { stride: 1, pad: 0 };
+                let current = tape.conv2d(mean, wc, one)?;
+                tape.add_plane_offset(y, current)?
+            }
+            _ => y,
+        };
+        Ok((y, n))
+    }
+
+    /// A learnt threshold θ per channel, kept at or above its floor: with one step from
+    /// rest, firing at `u > θ` is firing at `u + v_th - θ > v_th`.
+    fn thresholded(&self, t: &mut Tape, y: Var, threshold: Option<Var>) -> Result<Var> {
+        Ok(match (threshold, self.config.neuron()) {
+            (Some(th), Neuron::Lif(lif)) => {
+                let floor = crate::config::MIN_THRESHOLD * lif.v_th;
+                let above = t.add_scalar(th, -floor);
+                let above = t.relu(above);
+                let offset = t.scale(above, -1.0);
+                let offset = t.add_scalar(offset, lif.v_th - floor);
+                t.add_channel_bias(y, offset)?
+            }
+            _ => y,
+        })
+    }
+
+    /// A layer's neurons on their input current `y`: LIF over `steps` (eq. 8-9), or the
+    /// twin's activation.
+    fn activate(&self, t: &mut Tape, y: Var, steps: usize) -> Result<Var> {
+        Ok(match self.config.neuron() {
+            Neuron::Lif(lif) => t.lif_steps(y, lif, steps)?,
+            Neuron::LeakyRelu { slope } => t.leaky_relu(y, slope),
+            Neuron::Sigmoid { v_th, width } => {
+                // sigmoid(z) = (1 + tanh(z / 2)) / 2 with z = 4 (y - v_th) / width, less
+                // its value at rest (y = 0), so that a unit without input passes nothing
+                // on, as a neuron without input does not fire.
+                let z = t.add_scalar(y, -v_th);
+                let z = t.scale(z, 2.0 / width);
+                let s = t.tanh(z);
+                let rest = (-2.0 * v_th / width).tanh();
+                let s = t.add_scalar(s, -rest);
+                t.scale(s, 0.5)
+            }
+            Neuron::SpikeCount {
+                v_th,
+                max_spikes,
+                levels,
+            } => {
+                let max = max_spikes.map_or(f32::INFINITY, |m| m as f32);
+                let levels = levels as f32;
+                let n = t.spike_count(y, v_th / levels, max)?;
+                if levels == 1.0 {
+                    n
+                } else {
+                    t.scale(n, 1.0 / levels)
+                }
+            }
+        })
+    }
+
+    /// The head's and side heads' input: the spikes summed over the slice (the analog
+    /// twin's single pass is its own sum).
+    fn integrate(&self, t: &mut Tape, x: Var, steps: usize) -> Result<Var> {
+        Ok(if self.config.neuron().spikes() {
+            t.sum_steps(x, steps)?
+        } else {
+            x
+        })
+    }
+
+    /// The head's input: the summed spikes, and with `head_decay` beside them a leaky
+    /// integration of the same spikes.
+    fn head_input(&self, t: &mut Tape, x: Var, steps: usize) -> Result<Var> {
+        let integrated = self.integrate(t, x, steps)?;
+        Ok(match self.config.head_decay {
+            Some(decay) => {
+                let leaky = if self.config.neuron().spikes() {
+                    t.leaky_sum_steps(x, steps, decay)?
+                } else {
+                    x
+                };
+                t.concat_channels(integrated, leaky)?
+            }
+            None => integrated,
         })
     }
 
@@ -653,6 +689,28 @@ impl FlowNet {
 /// Per sample of a time-major input `[rows = T N, C, plane]` (flat, `N = samples`),
 /// whether each of its `plane` pixels has a non-zero value in any step and channel:
 /// `[N, plane]`, flat.
+/// The non-zero values of `v` (the spikes, or the twin's activations, a layer passes on).
+fn nonzero(t: &Tape, v: Var) -> f64 {
+    t.value(v).data().iter().filter(|x| **x != 0.0).count() as f64
+}
+
+/// The output of layer `name`, which must have run.
+fn output_of(layers: &[LayerSpec], outputs: &[Option<Var>], name: &str) -> Result<Var> {
+    outputs[Topology::position(layers, name)?]
+        .ok_or_else(|| Error::Config(format!("layer `{name}` is read before it has run")))
+}
+
+/// The one layer's output a head or side head reads.
+fn read_one(layers: &[LayerSpec], outputs: &[Option<Var>], l: &LayerSpec) -> Result<Var> {
+    match l.source {
+        Source::Layer(from) => output_of(layers, outputs, from),
+        other => Err(Error::Config(format!(
+            "{} must read one layer, not {other:?}",
+            l.name
+        ))),
+    }
+}
+
 fn fired_pixels(input: &[f32], rows: usize, samples: usize, plane: usize) -> Vec<bool> {
     let mut fired = vec![false; samples * plane];
     if rows == 0 || samples == 0 || plane == 0 {

@@ -204,6 +204,23 @@ impl Topology {
             .ok_or_else(|| Error::Config(format!("the network has no layer `{name}`")))
     }
 
+    /// How many input neurons of the inference layers each spike of layer `name` reaches:
+    /// one per layer that reads it, four for an upsampled read (nearest upsampling fills
+    /// four pixels), the head included, side heads (training only) and the global context
+    /// (its channel means) not. The energy analysis counts each spike this often.
+    pub fn reads(&self, name: &str) -> f32 {
+        self.inference()
+            .iter()
+            .map(|l| match l.source {
+                Source::Layer(from) if from == name => 1.0,
+                Source::UpSkip { from, skip } => {
+                    4.0 * f32::from(u8::from(from == name)) + f32::from(u8::from(skip == name))
+                }
+                _ => 0.0,
+            })
+            .sum()
+    }
+
     /// The resolution divisor of what `layer` reads, before its stride.
     pub fn input_scale(&self, layer: &LayerSpec) -> usize {
         let of = |name: &str| {
@@ -223,6 +240,19 @@ impl Topology {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_spike_is_read_once_per_reader_and_four_times_upsampled() {
+        let mut c = NetConfig::small();
+        // Side heads and the global context read layers too; the energy analysis does
+        // not count them.
+        c.side_heads = Some(0.5);
+        c.global_context = true;
+        let t = Topology::of(&c);
+        let reads: Vec<f32> = LAYER_NAMES[..8].iter().map(|n| t.reads(n)).collect();
+        assert_eq!(reads, [2.0, 2.0, 2.0, 1.0, 4.0, 4.0, 4.0, 1.0]);
+        assert_eq!(t.reads("head"), 0.0);
+    }
 
     #[test]
     fn every_layer_reads_what_runs_before_it_at_its_resolution() {

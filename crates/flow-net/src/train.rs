@@ -94,6 +94,12 @@ pub struct TrainConfig {
     /// silence. 0 (the default): `activity` times the rate. Must lie in `[0, 1)`.
     #[serde(default)]
     pub activity_target: f32,
+    /// Ours: a factor on each named spiking layer's share of the activity regulariser
+    /// (1 for a layer not named), so that one layer can be held sparser than the rest;
+    /// e.g. `{ dec3 = 2.0 }`, where `dec3`, at full resolution, fires most. The target
+    /// compares with the rate so weighed. Factors must be finite and >= 0.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub activity_scales: std::collections::BTreeMap<String, f32>,
     /// Keep an exponential moving average of the weights with this decay per step
     /// (Polyak averaging; e.g. 0.995, a horizon of about 200 steps) and validate, select
     /// and save `best` with the averaged weights. `None`: the raw weights throughout.
@@ -132,9 +138,14 @@ pub enum ActivityWeighting {
     /// neurons as much as a full-resolution layer's many.
     #[default]
     Layers,
-    /// Spikes over neurons across the layers: the figure `spikeflow energy` reports,
-    /// each layer weighted by its neuron count.
+    /// Spikes over neurons across the layers, each layer weighted by its neuron count.
     Neurons,
+    /// Ours: the figure `spikeflow energy` reports, spikes over input neurons across the
+    /// inference layers: each layer's spikes counted as often as later layers read them
+    /// ([`crate::topology::Topology::reads`]: twice for an encoder layer read again by a
+    /// skip, four times for an upsampled decoder layer, once for `dec3`), the network's
+    /// input among the neurons (its spikes are no weight's doing and stay out).
+    Energy,
 }
 
 /// The validation score that picks the `best` checkpoint (lowest wins).
@@ -200,6 +211,7 @@ impl TrainConfig {
             activity_layers: None,
             activity_weighting: ActivityWeighting::Layers,
             activity_target: 0.0,
+            activity_scales: Default::default(),
             weight_average: None,
             supervision: Supervision::Off,
             self_supervision: SelfSupervision::Photometric,
@@ -218,6 +230,7 @@ impl TrainConfig {
             activity_mask: self.activity_mask(),
             activity_weighting: self.activity_weighting,
             activity_target: self.activity_target,
+            activity_scales: self.activity_scales(),
             supervision: self.supervision,
             self_supervision: self.self_supervision,
             photometric_blurs: self.photometric_blurs.clone(),
@@ -234,6 +247,16 @@ impl TrainConfig {
                 .filter(|(_, n)| names.iter().any(|m| m == *n))
                 .fold(0, |m, (i, _)| m | 1 << i),
         }
+    }
+    /// Each spiking layer's factor in the activity regulariser (`activity_scales`).
+    fn activity_scales(&self) -> [f32; 8] {
+        let mut scales = [1.0; 8];
+        for (i, name) in crate::topology::LAYER_NAMES[..8].iter().enumerate() {
+            if let Some(&s) = self.activity_scales.get(*name) {
+                scales[i] = s;
+            }
+        }
+        scales
     }
     /// The objective of epoch `epoch` (0-based): [`TrainConfig::objective`], without the
     /// activity regulariser before `activity_from`.
@@ -370,6 +393,8 @@ pub struct Objective {
     pub activity_weighting: ActivityWeighting,
     /// The rate below which the activity term is zero ([`TrainConfig::activity_target`]).
     pub activity_target: f32,
+    /// Each spiking layer's factor in the activity term ([`TrainConfig::activity_scales`]).
+    pub activity_scales: [f32; 8],
     pub supervision: Supervision,
     pub self_supervision: SelfSupervision,
     /// Radii of the blurred frames' photometric terms ([`TrainConfig::photometric_blurs`]).
@@ -385,6 +410,7 @@ impl From<LossConfig> for Objective {
             activity_mask: u32::MAX,
             activity_weighting: ActivityWeighting::Layers,
             activity_target: 0.0,
+            activity_scales: [1.0; 8],
             supervision: Supervision::Off,
             self_supervision: SelfSupervision::Photometric,
             photometric_blurs: Vec::new(),
@@ -412,6 +438,13 @@ pub struct BatchFlows {
     pub rates: Vec<Var>,
     /// The neurons each of `rates` averages over.
     pub neurons: Vec<f32>,
+    /// The spiking layer (its index in `enc0`..`dec3`) each of `rates` belongs to.
+    pub rate_layers: Vec<usize>,
+    /// How often the energy analysis counts a spike of each of `rates`' layers.
+    pub reads: Vec<f32>,
+    /// The inference layers' input neurons over every slot and step, as the energy
+    /// analysis counts them (the network's input included).
+    pub input_neurons: f32,
     /// The gray frames bracketing each sample, `[B, 1, h, w]`.
     pub frames: (Var, Var),
 }
@@ -435,6 +468,14 @@ pub fn batch_flows(
     let mut sides: Vec<Vec<Var>> = Vec::new();
     let mut layer_rates = Vec::new();
     let mut neurons = Vec::new();
+    let mut rate_layers = Vec::new();
+    let mut reads = Vec::new();
+    let mut input_neurons = 0.0;
+    let topology = net.topology();
+    let read_factors: Vec<f32> = crate::topology::LAYER_NAMES[..8]
+        .iter()
+        .map(|n| topology.reads(n))
+        .collect();
     for slot in &slots {
         let input = net.input(&slot.spikes, slot.steps, &slot.lengths, h, w)?;
         let x = tape.leaf(input, false);
@@ -445,16 +486,22 @@ pub fn batch_flows(
             crate::config::Neuron::Lif(_) | crate::config::Neuron::Sigmoid { .. }
         );
         if let Some(mask) = rates.filter(|_| bounded) {
+            input_neurons += tape.value(x).len() as f32;
+            for (o, f) in out.layer_outputs.iter().zip(&read_factors) {
+                input_neurons += f * tape.value(*o).len() as f32;
+            }
             let covered = out
                 .layer_outputs
                 .into_iter()
                 .enumerate()
                 .filter(|(i, _)| mask & (1 << i) != 0);
-            for (_, o) in covered {
+            for (i, o) in covered {
                 let n = tape.value(o).len().max(1) as f32;
                 let s = tape.sum(o);
                 layer_rates.push(tape.scale(s, 1.0 / n));
                 neurons.push(n);
+                rate_layers.push(i);
+                reads.push(read_factors.get(i).copied().unwrap_or(1.0));
             }
         }
         sides.resize(out.side_flows.len(), Vec::new());
@@ -477,6 +524,9 @@ pub fn batch_flows(
         sides: composed,
         rates: layer_rates,
         neurons,
+        rate_layers,
+        reads,
+        input_neurons,
         frames: (a, c),
     }))
 }
@@ -604,30 +654,41 @@ pub fn batch_loss(
 }
 
 /// `activity` times the covered layers' firing rate (averaged as `activity_weighting`
-/// says) above `activity_target`, zero below it; `None` without rates or below it.
+/// says, each layer's share times its `activity_scales` factor) above `activity_target`,
+/// zero below it; `None` without rates or below it.
 fn activity_penalty(
     tape: &mut Tape,
     out: &BatchFlows,
     objective: &Objective,
 ) -> Result<Option<Var>> {
     let total: f32 = out.neurons.iter().sum();
-    let weight = |n: f32| match objective.activity_weighting {
-        ActivityWeighting::Layers => 1.0 / out.rates.len() as f32,
-        ActivityWeighting::Neurons => n / total,
-    };
+    let weights: Vec<f32> = out
+        .neurons
+        .iter()
+        .zip(&out.rate_layers)
+        .zip(&out.reads)
+        .map(|((&n, &layer), &reads)| {
+            let share = match objective.activity_weighting {
+                ActivityWeighting::Layers => 1.0 / out.rates.len() as f32,
+                ActivityWeighting::Neurons => n / total,
+                ActivityWeighting::Energy => reads * n / out.input_neurons.max(1.0),
+            };
+            share * objective.activity_scales.get(layer).copied().unwrap_or(1.0)
+        })
+        .collect();
     let rate: f32 = out
         .rates
         .iter()
-        .zip(&out.neurons)
-        .map(|(&r, &n)| tape.value(r).data()[0] * weight(n))
+        .zip(&weights)
+        .map(|(&r, &w)| tape.value(r).data()[0] * w)
         .sum();
     let target = objective.activity_target;
     if out.rates.is_empty() || (target > 0.0 && rate <= target) {
         return Ok(None);
     }
     let mut sum = tape.leaf(Tensor::scalar(-objective.activity * target), false);
-    for (&r, &n) in out.rates.iter().zip(&out.neurons) {
-        let term = tape.scale(r, objective.activity * weight(n));
+    for (&r, &w) in out.rates.iter().zip(&weights) {
+        let term = tape.scale(r, objective.activity * w);
         sum = tape.add(sum, term)?;
     }
     Ok(Some(sum))
@@ -653,6 +714,15 @@ fn contrast_total(
 
 fn value(tape: &Tape, v: Var) -> f64 {
     tape.value(v).data().first().copied().unwrap_or(0.0) as f64
+}
+
+/// An epoch's losses summed over its samples, each batch's weighted by its samples.
+#[derive(Debug, Default)]
+struct EpochSums {
+    total: f64,
+    photometric: f64,
+    smoothness: f64,
+    samples: usize,
 }
 
 /// The samples that have at least one slice, as (sequence, sample) indices.
@@ -811,12 +881,25 @@ impl Trainer {
                 config.event_dropout
             )));
         }
-        if let Some(bad) = config.activity_layers.iter().flatten().find(|n| {
-            !crate::topology::LAYER_NAMES[..crate::topology::LAYER_NAMES.len() - 1]
-                .contains(&n.as_str())
-        }) {
+        let spiking = &crate::topology::LAYER_NAMES[..crate::topology::LAYER_NAMES.len() - 1];
+        if let Some(bad) = config
+            .activity_layers
+            .iter()
+            .flatten()
+            .chain(config.activity_scales.keys())
+            .find(|n| !spiking.contains(&n.as_str()))
+        {
             return Err(Error::Config(format!(
-                "activity_layers: no spiking layer `{bad}` (enc0..enc3, dec0..dec3)"
+                "activity_layers / activity_scales: no spiking layer `{bad}` (enc0..enc3, dec0..dec3)"
+            )));
+        }
+        if let Some((name, s)) = config
+            .activity_scales
+            .iter()
+            .find(|(_, s)| !(s.is_finite() && **s >= 0.0))
+        {
+            return Err(Error::Config(format!(
+                "activity_scales: `{name}` must be finite and >= 0, got {s}"
             )));
         }
         if config.self_supervision == SelfSupervision::ContrastMaximisation
@@ -1086,6 +1169,54 @@ impl Trainer {
         if idx.is_empty() {
             return Err(Error::Data("no training sample has events".into()));
         }
+        self.check_data(train, val)?;
+        while self.epoch < self.config.epochs {
+            self.adam.set_lr(self.config.lr_at(self.epoch));
+            let start = Instant::now();
+            let sums = self.run_epoch(train, &idx, progress)?;
+            let train_secs = start.elapsed().as_secs_f64();
+            self.swap_average();
+            let val_loss = self.validate(val)?;
+            let val_aee = match self.config.select {
+                Select::ValAee => self.validate_aee(val)?,
+                _ => None,
+            };
+            let n = sums.samples;
+            let d = n.max(1) as f64;
+            self.epoch += 1;
+            let line = EpochLog {
+                epoch: self.epoch,
+                train_loss: sums.total / d,
+                train_photometric: sums.photometric / d,
+                train_smoothness: sums.smoothness / d,
+                val_loss,
+                val_aee,
+                samples: n,
+                samples_per_s: n as f64 / train_secs.max(1e-9),
+                seconds: start.elapsed().as_secs_f64(),
+            };
+            if progress {
+                eprintln!(
+                    "epoch {}: train loss {:.4} (photometric {:.4}, smoothness {:.4}), validation {:.4}{}, {:.2} samples/s",
+                    line.epoch,
+                    line.train_loss,
+                    line.train_photometric,
+                    line.train_smoothness,
+                    line.val_loss,
+                    line.val_aee
+                        .map_or(String::new(), |a| format!(" (AEE {a:.3})")),
+                    line.samples_per_s
+                );
+            }
+            self.log_epoch(line, dir, progress)?;
+        }
+        Ok(())
+    }
+
+    /// Refuses data the configured objective cannot train or select on: supervision
+    /// without ground truth, the photometric loss without frames, `val-aee` without
+    /// validation ground truth.
+    fn check_data(&self, train: &[Sequence], val: &[(Sequence, EvalConfig)]) -> Result<()> {
         if self.config.supervision != Supervision::Off {
             let missing: Vec<&str> = train
                 .iter()
@@ -1123,116 +1254,96 @@ impl Trainer {
                 "select = \"val-aee\" needs validation sequences with ground truth; {names:?} have none"
             )));
         }
-        let b = self.config.batch;
-        while self.epoch < self.config.epochs {
-            self.adam.set_lr(self.config.lr_at(self.epoch));
-            let start = Instant::now();
-            let mut rng = ChaCha8Rng::seed_from_u64(
-                self.config.seed ^ (self.epoch as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
-            );
-            let mut order = idx.clone();
-            order.shuffle(&mut rng);
-            let mut batches: Vec<&[(usize, usize)]> = order.chunks(b).collect();
-            if let Some(m) = self.config.batches_per_epoch {
-                batches.truncate(m);
+        Ok(())
+    }
+
+    /// One epoch's steps over the usable samples `idx` of `train`, shuffled by the
+    /// epoch's seed; the sample-weighted sums of their losses.
+    fn run_epoch(
+        &mut self,
+        train: &[Sequence],
+        idx: &[(usize, usize)],
+        progress: bool,
+    ) -> Result<EpochSums> {
+        let start = Instant::now();
+        let mut rng = ChaCha8Rng::seed_from_u64(
+            self.config.seed ^ (self.epoch as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+        );
+        let mut order = idx.to_vec();
+        order.shuffle(&mut rng);
+        let mut batches: Vec<&[(usize, usize)]> = order.chunks(self.config.batch).collect();
+        if let Some(m) = self.config.batches_per_epoch {
+            batches.truncate(m);
+        }
+        let bar = if progress {
+            indicatif::ProgressBar::new(batches.len() as u64)
+        } else {
+            indicatif::ProgressBar::hidden()
+        };
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "epoch {prefix} [{bar:30}] {pos}/{len} {msg} ({eta})",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        bar.set_prefix(format!("{}/{}", self.epoch + 1, self.config.epochs));
+        let mut sums = EpochSums::default();
+        for chunk in batches {
+            let views: Vec<View> = chunk
+                .iter()
+                .map(|&(i, _)| random_view(&train[i], &self.config, &mut rng))
+                .collect();
+            let items: Vec<_> = chunk
+                .iter()
+                .zip(&views)
+                .map(|(&(i, j), v)| (&train[i], &train[i].samples[j], *v))
+                .collect();
+            if let Some(l) = self.step(&items)? {
+                let k = items.len() as f64;
+                sums.total += l.total * k;
+                sums.photometric += l.photometric * k;
+                sums.smoothness += l.smoothness * k;
+                sums.samples += items.len();
             }
-            let bar = if progress {
-                indicatif::ProgressBar::new(batches.len() as u64)
-            } else {
-                indicatif::ProgressBar::hidden()
-            };
-            bar.set_style(
-                indicatif::ProgressStyle::with_template(
-                    "epoch {prefix} [{bar:30}] {pos}/{len} {msg} ({eta})",
-                )
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-            );
-            bar.set_prefix(format!("{}/{}", self.epoch + 1, self.config.epochs));
-            let (mut sum, mut photo, mut smooth, mut n) = (0.0, 0.0, 0.0, 0usize);
-            for chunk in batches {
-                let views: Vec<View> = chunk
-                    .iter()
-                    .map(|&(i, _)| random_view(&train[i], &self.config, &mut rng))
-                    .collect();
-                let items: Vec<_> = chunk
-                    .iter()
-                    .zip(&views)
-                    .map(|(&(i, j), v)| (&train[i], &train[i].samples[j], *v))
-                    .collect();
-                if let Some(l) = self.step(&items)? {
-                    let k = items.len() as f64;
-                    sum += l.total * k;
-                    photo += l.photometric * k;
-                    smooth += l.smoothness * k;
-                    n += items.len();
-                }
-                let secs = start.elapsed().as_secs_f64();
-                bar.set_message(format!(
-                    "loss {:.4}, {:.2} samples/s",
-                    sum / n.max(1) as f64,
-                    n as f64 / secs.max(1e-9)
-                ));
-                bar.inc(1);
-            }
-            bar.finish_and_clear();
-            let train_secs = start.elapsed().as_secs_f64();
-            self.swap_average();
-            let val_loss = self.validate(val)?;
-            let val_aee = match self.config.select {
-                Select::ValAee => self.validate_aee(val)?,
-                _ => None,
-            };
-            let d = n.max(1) as f64;
-            self.epoch += 1;
-            let line = EpochLog {
-                epoch: self.epoch,
-                train_loss: sum / d,
-                train_photometric: photo / d,
-                train_smoothness: smooth / d,
-                val_loss,
-                val_aee,
-                samples: n,
-                samples_per_s: n as f64 / train_secs.max(1e-9),
-                seconds: start.elapsed().as_secs_f64(),
-            };
+            let secs = start.elapsed().as_secs_f64();
+            bar.set_message(format!(
+                "loss {:.4}, {:.2} samples/s",
+                sums.total / sums.samples.max(1) as f64,
+                sums.samples as f64 / secs.max(1e-9)
+            ));
+            bar.inc(1);
+        }
+        bar.finish_and_clear();
+        Ok(sums)
+    }
+
+    /// Logs a finished epoch (validated on the averaged weights, which are swapped in):
+    /// saves `best` if it is the best so far, then swaps the raw weights back and writes
+    /// the checkpoint and the log.
+    fn log_epoch(&mut self, line: EpochLog, dir: &Path, progress: bool) -> Result<()> {
+        let best_before = self
+            .log
+            .iter()
+            .filter_map(|l| self.score(l))
+            .fold(f64::INFINITY, f64::min);
+        self.log.push(line);
+        // `best` before the last checkpoint: a run stopped between the two redoes this
+        // epoch on resume (the same weights) and writes `best` again.
+        if let Some(s) = self.score(&line)
+            && s < best_before
+        {
+            self.save_best(&best_stem(dir))?;
             if progress {
                 eprintln!(
-                    "epoch {}: train loss {:.4} (photometric {:.4}, smoothness {:.4}), validation {:.4}{}, {:.2} samples/s",
+                    "epoch {}: best on validation so far ({s:.4}), saved {}",
                     line.epoch,
-                    line.train_loss,
-                    line.train_photometric,
-                    line.train_smoothness,
-                    line.val_loss,
-                    line.val_aee
-                        .map_or(String::new(), |a| format!(" (AEE {a:.3})")),
-                    line.samples_per_s
+                    best_stem(dir).display()
                 );
             }
-            let best_before = self
-                .log
-                .iter()
-                .filter_map(|l| self.score(l))
-                .fold(f64::INFINITY, f64::min);
-            self.log.push(line);
-            // `best` before the last checkpoint: a run stopped between the two redoes
-            // this epoch on resume (the same weights) and writes `best` again.
-            if let Some(s) = self.score(&line)
-                && s < best_before
-            {
-                self.save_best(&best_stem(dir))?;
-                if progress {
-                    eprintln!(
-                        "epoch {}: best on validation so far ({s:.4}), saved {}",
-                        line.epoch,
-                        best_stem(dir).display()
-                    );
-                }
-            }
-            self.swap_average();
-            self.save(&checkpoint_stem(dir))?;
-            self.write_log(dir)?;
         }
-        Ok(())
+        self.swap_average();
+        self.save(&checkpoint_stem(dir))?;
+        self.write_log(dir)
     }
 
     /// The `best` checkpoint, written while the averaged weights (if any) are swapped in:

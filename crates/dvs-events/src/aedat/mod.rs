@@ -419,129 +419,146 @@ impl AedatReader {
             return Ok(Some(Packet::Skipped { stream: id }));
         }
         let buf = self.read_payload(size, at)?;
-        let bad = |r: String| Error::corrupt(&self.path, Location::Byte(at), r);
-        let check_id = |ident: &str| {
-            if has_identifier(&buf, ident) {
-                Ok(())
-            } else {
-                Err(bad(format!(
-                    "packet of stream {id} is not a {ident} flatbuffer"
-                )))
-            }
+        let ident = if Some(id) == self.events_id {
+            "EVTS"
+        } else if Some(id) == self.frames_id {
+            "FRME"
+        } else {
+            "IMUS"
         };
-        if Some(id) == self.events_id {
-            check_id("EVTS")?;
-            let p = flatbuffers::size_prefixed_root::<EventPacket<'_>>(&buf)
-                .map_err(|e| bad(e.to_string()))?;
-            let bytes = p.element_bytes();
-            let n = bytes.len() / 16;
-            // dv's packets and ours hold 32 bytes besides the events; many more means the
-            // element count was cut (an edited count silently dropped events).
-            if buf.len() > 16 * n + MAX_PACKET_SLACK {
-                return Err(bad(format!(
-                    "packet of {} bytes declares {n} events ({} bytes)",
-                    buf.len(),
-                    16 * n
-                )));
-            }
-            let mut out = EventBuffer::with_capacity(n);
-            let res = self.resolution;
-            let mut prev = self.prev_t.unwrap_or(i64::MIN);
-            for (k, e) in bytes.chunks_exact(16).enumerate() {
-                let t = i64::from_le_bytes([e[0], e[1], e[2], e[3], e[4], e[5], e[6], e[7]]);
-                let x = i16::from_le_bytes([e[8], e[9]]);
-                let y = i16::from_le_bytes([e[10], e[11]]);
-                let idx = self.n_events + k as u64;
-                let inside = match res {
-                    Some(r) => r.contains(x as i64, y as i64),
-                    None => x >= 0 && y >= 0,
-                };
-                if !inside {
-                    let r = res.unwrap_or(Resolution::new(u16::MAX, u16::MAX));
-                    return Err(Error::OutOfBounds {
-                        path: self.path.clone(),
-                        at: Location::Event(idx),
-                        x: x as i64,
-                        y: y as i64,
-                        width: r.width,
-                        height: r.height,
-                    });
-                }
-                if t.unsigned_abs() > crate::MAX_TIME_US as u64 {
-                    return Err(Error::TimeOutOfRange {
-                        path: self.path.clone(),
-                        at: Location::Event(idx),
-                        what: "timestamp",
-                        t,
-                    });
-                }
-                if self.check_order && t < prev {
-                    return Err(Error::Unordered {
-                        path: self.path.clone(),
-                        at: Location::Event(idx),
-                        prev,
-                        t,
-                    });
-                }
-                prev = t;
-                out.t.push(t);
-                out.x.push(x as u16);
-                out.y.push(y as u16);
-                out.on.push(e[12] != 0);
-            }
-            self.n_events += n as u64;
-            if n > 0 {
-                self.prev_t = Some(prev);
-            }
-            return Ok(Some(Packet::Events(out)));
-        }
-        if Some(id) == self.frames_id {
-            check_id("FRME")?;
-            let f = flatbuffers::size_prefixed_root::<FrameTable<'_>>(&buf)
-                .map_err(|e| bad(e.to_string()))?;
-            let (w, h) = (f.width().max(0) as usize, f.height().max(0) as usize);
-            let ch = match f.format() {
-                0 => 1,
-                16 => 3,
-                24 => 4,
-                other => return Err(bad(format!("unknown frame format {other}"))),
-            };
-            let px = f.pixels();
-            if px.len() != w * h * ch {
-                return Err(bad(format!(
-                    "frame of {w} x {h} x {ch} needs {} pixels bytes, has {}",
-                    w * h * ch,
-                    px.len()
-                )));
-            }
-            let gray: Vec<u8> = if ch == 1 {
-                px.to_vec()
-            } else {
-                // BGR(A) to luma, ITU-R BT.601 weights.
-                px.chunks_exact(ch)
-                    .map(|c| {
-                        (0.114 * c[0] as f32 + 0.587 * c[1] as f32 + 0.299 * c[2] as f32).round()
-                            as u8
-                    })
-                    .collect()
-            };
-            let image = Array2::from_shape_vec((h, w), gray).map_err(|e| bad(e.to_string()))?;
-            let (eb, ee) = (f.exposure_begin_t(), f.exposure_end_t());
-            check_times(
+        if !has_identifier(&buf, ident) {
+            return Err(Error::corrupt(
                 &self.path,
-                &[f.t(), eb, ee],
-                |_| Location::Byte(at),
-                "frame time",
-            )?;
-            let _ = (f.offset_x(), f.offset_y());
-            return Ok(Some(Packet::Frame(Frame {
-                t: f.t(),
-                exposure: (ee > eb || eb != 0).then_some((eb, ee)),
-                image,
-            })));
+                Location::Byte(at),
+                format!("packet of stream {id} is not a {ident} flatbuffer"),
+            ));
         }
-        check_id("IMUS")?;
-        let p = flatbuffers::size_prefixed_root::<ImuPacket<'_>>(&buf)
+        Ok(Some(match ident {
+            "EVTS" => self.event_packet(&buf, at)?,
+            "FRME" => self.frame_packet(&buf, at)?,
+            _ => self.imu_packet(&buf, at)?,
+        }))
+    }
+
+    /// An events packet's events, checked against the sensor, the time range and (with
+    /// `check_order`) the time order; `at` is the packet's byte offset.
+    fn event_packet(&mut self, buf: &[u8], at: u64) -> Result<Packet> {
+        let bad = |r: String| Error::corrupt(&self.path, Location::Byte(at), r);
+        let p = flatbuffers::size_prefixed_root::<EventPacket<'_>>(buf)
+            .map_err(|e| bad(e.to_string()))?;
+        let bytes = p.element_bytes();
+        let n = bytes.len() / 16;
+        // dv's packets and ours hold 32 bytes besides the events; many more means the
+        // element count was cut (an edited count silently dropped events).
+        if buf.len() > 16 * n + MAX_PACKET_SLACK {
+            return Err(bad(format!(
+                "packet of {} bytes declares {n} events ({} bytes)",
+                buf.len(),
+                16 * n
+            )));
+        }
+        let mut out = EventBuffer::with_capacity(n);
+        let res = self.resolution;
+        let mut prev = self.prev_t.unwrap_or(i64::MIN);
+        for (k, e) in bytes.chunks_exact(16).enumerate() {
+            let t = i64::from_le_bytes([e[0], e[1], e[2], e[3], e[4], e[5], e[6], e[7]]);
+            let x = i16::from_le_bytes([e[8], e[9]]);
+            let y = i16::from_le_bytes([e[10], e[11]]);
+            let idx = self.n_events + k as u64;
+            let inside = match res {
+                Some(r) => r.contains(x as i64, y as i64),
+                None => x >= 0 && y >= 0,
+            };
+            if !inside {
+                let r = res.unwrap_or(Resolution::new(u16::MAX, u16::MAX));
+                return Err(Error::OutOfBounds {
+                    path: self.path.clone(),
+                    at: Location::Event(idx),
+                    x: x as i64,
+                    y: y as i64,
+                    width: r.width,
+                    height: r.height,
+                });
+            }
+            if t.unsigned_abs() > crate::MAX_TIME_US as u64 {
+                return Err(Error::TimeOutOfRange {
+                    path: self.path.clone(),
+                    at: Location::Event(idx),
+                    what: "timestamp",
+                    t,
+                });
+            }
+            if self.check_order && t < prev {
+                return Err(Error::Unordered {
+                    path: self.path.clone(),
+                    at: Location::Event(idx),
+                    prev,
+                    t,
+                });
+            }
+            prev = t;
+            out.t.push(t);
+            out.x.push(x as u16);
+            out.y.push(y as u16);
+            out.on.push(e[12] != 0);
+        }
+        self.n_events += n as u64;
+        if n > 0 {
+            self.prev_t = Some(prev);
+        }
+        Ok(Packet::Events(out))
+    }
+
+    /// A frame packet's image, as gray (BGR(A) to luma); `at` is its byte offset.
+    fn frame_packet(&self, buf: &[u8], at: u64) -> Result<Packet> {
+        let bad = |r: String| Error::corrupt(&self.path, Location::Byte(at), r);
+        let f = flatbuffers::size_prefixed_root::<FrameTable<'_>>(buf)
+            .map_err(|e| bad(e.to_string()))?;
+        let (w, h) = (f.width().max(0) as usize, f.height().max(0) as usize);
+        let ch = match f.format() {
+            0 => 1,
+            16 => 3,
+            24 => 4,
+            other => return Err(bad(format!("unknown frame format {other}"))),
+        };
+        let px = f.pixels();
+        if px.len() != w * h * ch {
+            return Err(bad(format!(
+                "frame of {w} x {h} x {ch} needs {} pixels bytes, has {}",
+                w * h * ch,
+                px.len()
+            )));
+        }
+        let gray: Vec<u8> = if ch == 1 {
+            px.to_vec()
+        } else {
+            // BGR(A) to luma, ITU-R BT.601 weights.
+            px.chunks_exact(ch)
+                .map(|c| {
+                    (0.114 * c[0] as f32 + 0.587 * c[1] as f32 + 0.299 * c[2] as f32).round() as u8
+                })
+                .collect()
+        };
+        let image = Array2::from_shape_vec((h, w), gray).map_err(|e| bad(e.to_string()))?;
+        let (eb, ee) = (f.exposure_begin_t(), f.exposure_end_t());
+        check_times(
+            &self.path,
+            &[f.t(), eb, ee],
+            |_| Location::Byte(at),
+            "frame time",
+        )?;
+        let _ = (f.offset_x(), f.offset_y());
+        Ok(Packet::Frame(Frame {
+            t: f.t(),
+            exposure: (ee > eb || eb != 0).then_some((eb, ee)),
+            image,
+        }))
+    }
+
+    /// An IMU packet's samples; `at` is its byte offset.
+    fn imu_packet(&self, buf: &[u8], at: u64) -> Result<Packet> {
+        let bad = |r: String| Error::corrupt(&self.path, Location::Byte(at), r);
+        let p = flatbuffers::size_prefixed_root::<ImuPacket<'_>>(buf)
             .map_err(|e| bad(e.to_string()))?;
         let mut out = Vec::new();
         if let Some(el) = p.elements() {
@@ -554,7 +571,7 @@ impl AedatReader {
                 });
             }
         }
-        Ok(Some(Packet::Imu(out)))
+        Ok(Packet::Imu(out))
     }
 
     /// The next packet of any stream, decoded where this reader knows the stream.

@@ -401,10 +401,12 @@ fn flight(rng: &mut ChaCha8Rng, s: V3, obstacles: &[Obstacle]) -> Trajectory {
     tr
 }
 
+/// The side of a street-driving block of buildings, m.
+const BLOCK: f64 = 36.0;
+
 /// The street grid: blocks of buildings `BLOCK` m a side between streets `STREET` m wide;
 /// the car drives on the right half of each street's centre line.
 fn street(rng: &mut ChaCha8Rng, scene: &mut Scene3d) {
-    const BLOCK: f64 = 36.0;
     const STREET: f64 = 14.0;
     const N: i32 = 3;
     let pitch = BLOCK + STREET;
@@ -468,48 +470,60 @@ fn street(rng: &mut ChaCha8Rng, scene: &mut Scene3d) {
                     .bodies
                     .push(block([len - 0.5, inner, h], bx, cy, 0.0, facade, 0.06));
             }
-            // Along each of the block's four kerbs: parked cars in the street and poles
-            // (lamp posts, trees) on the pavement, which keep a drive making events
-            // between the buildings' edges.
-            for (dx, dy) in [(0.0, -1.0), (0.0, 1.0), (-1.0, 0.0), (1.0, 0.0)] {
-                let along_x = dx == 0.0;
-                let yaw = if along_x { 0.0 } else { FRAC_PI_2 };
-                let at = |s: f64, out: f64| {
-                    let edge = BLOCK / 2.0 + out;
-                    if along_x {
-                        (cx + s, cy + dy * edge)
-                    } else {
-                        (cx + dx * edge, cy + s)
-                    }
-                };
-                let mut s = -BLOCK / 2.0 + rng.random_range(1.0..6.0);
-                while s < BLOCK / 2.0 - 5.0 {
-                    let tex = paints[rng.random_range(0..paints.len())].clone();
-                    let (x, y) = at(s + 2.1, 1.2);
-                    scene
-                        .bodies
-                        .push(block([4.2, 1.8, 1.5], x, y, yaw, tex, 0.02));
-                    s += rng.random_range(5.0..14.0);
-                }
-                let mut s = -BLOCK / 2.0 + rng.random_range(1.0..4.0);
-                while s < BLOCK / 2.0 - 1.0 {
-                    let (x, y) = at(s, -1.5);
-                    let tex = paints[rng.random_range(0..paints.len())].clone();
-                    scene.bodies.push(block(
-                        [0.3, 0.3, rng.random_range(3.0..6.0)],
-                        x,
-                        y,
-                        yaw,
-                        tex,
-                        0.01,
-                    ));
-                    s += rng.random_range(4.0..8.0);
-                }
-            }
+            kerbside(rng, scene, (cx, cy), &paints);
         }
     }
-    // Dashed centre lines along every street: one strip each, its dashes a stripe texture.
-    for k in -N..=N {
+    centre_lines(scene, pitch, N);
+    scene.trajectory = drive(rng, pitch, N);
+    oncoming_cars(rng, scene, &paints);
+    hood(scene);
+}
+
+/// Along each of the block's four kerbs: parked cars in the street and poles
+/// (lamp posts, trees) on the pavement, which keep a drive making events
+/// between the buildings' edges.
+fn kerbside(rng: &mut ChaCha8Rng, scene: &mut Scene3d, (cx, cy): (f64, f64), paints: &[Texture]) {
+    for (dx, dy) in [(0.0, -1.0), (0.0, 1.0), (-1.0, 0.0), (1.0, 0.0)] {
+        let along_x = dx == 0.0;
+        let yaw = if along_x { 0.0 } else { FRAC_PI_2 };
+        let at = |s: f64, out: f64| {
+            let edge = BLOCK / 2.0 + out;
+            if along_x {
+                (cx + s, cy + dy * edge)
+            } else {
+                (cx + dx * edge, cy + s)
+            }
+        };
+        let mut s = -BLOCK / 2.0 + rng.random_range(1.0..6.0);
+        while s < BLOCK / 2.0 - 5.0 {
+            let tex = paints[rng.random_range(0..paints.len())].clone();
+            let (x, y) = at(s + 2.1, 1.2);
+            scene
+                .bodies
+                .push(block([4.2, 1.8, 1.5], x, y, yaw, tex, 0.02));
+            s += rng.random_range(5.0..14.0);
+        }
+        let mut s = -BLOCK / 2.0 + rng.random_range(1.0..4.0);
+        while s < BLOCK / 2.0 - 1.0 {
+            let (x, y) = at(s, -1.5);
+            let tex = paints[rng.random_range(0..paints.len())].clone();
+            scene.bodies.push(block(
+                [0.3, 0.3, rng.random_range(3.0..6.0)],
+                x,
+                y,
+                yaw,
+                tex,
+                0.01,
+            ));
+            s += rng.random_range(4.0..8.0);
+        }
+    }
+}
+
+/// Dashed centre lines along every street: one strip each, its dashes a stripe texture.
+fn centre_lines(scene: &mut Scene3d, pitch: f64, n: i32) {
+    let extent = pitch * f64::from(n);
+    for k in -n..=n {
         let c = f64::from(k) * pitch;
         for (x, y, yaw) in [(0.0, c, 0.0), (c, 0.0, FRAC_PI_2)] {
             let mut b = quad(
@@ -528,8 +542,10 @@ fn street(rng: &mut ChaCha8Rng, scene: &mut Scene3d) {
             scene.bodies.push(b);
         }
     }
-    scene.trajectory = drive(rng, pitch, N);
-    // Oncoming cars, each holding its lane at its own speed from a point ahead.
+}
+
+/// Oncoming cars, each holding its lane at its own speed from a point ahead.
+fn oncoming_cars(rng: &mut ChaCha8Rng, scene: &mut Scene3d, paints: &[Texture]) {
     let start = scene.trajectory.start();
     let fwd = start.r.column(2);
     for k in 0..3 {
@@ -544,7 +560,10 @@ fn street(rng: &mut ChaCha8Rng, scene: &mut Scene3d) {
         car.motion.segments = vec![world_twist(&car.motion.start(), f64::INFINITY, v)];
         scene.bodies.push(car);
     }
-    // The car's hood: a dark plane fixed to the camera over the lowest sixth of the rows.
+}
+
+/// The car's hood: a dark plane fixed to the camera over the lowest sixth of the rows.
+fn hood(scene: &mut Scene3d) {
     let k = scene.camera;
     // Its edge between two pixel rows, so that no pixel centre sits on it.
     let top = ((f64::from(k.height) * 5.0 / 6.0).round() - 0.5 - k.cy) / k.fy;

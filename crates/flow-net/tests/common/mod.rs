@@ -1,7 +1,10 @@
 //! Helpers shared by the network's test files.
 #![allow(dead_code, clippy::unwrap_used)]
 
-use flow_net::FlowNet;
+use dvs_events::Recording;
+use flow_net::data::{DataConfig, Sequence, Slicing, View};
+use flow_net::train::TrainConfig;
+use flow_net::{FlowNet, Kind, NetConfig};
 
 /// A random binary spike tensor `[steps, 2, h, w]` at density `p`.
 pub fn spikes(steps: usize, h: usize, w: usize, p: f64, seed: u64) -> Vec<f32> {
@@ -29,4 +32,67 @@ pub fn on_grid(net: FlowNet) -> FlowNet {
         );
     }
     FlowNet::from_params(net.config.clone(), q).unwrap()
+}
+
+pub fn tiny_net(kind: Kind) -> NetConfig {
+    NetConfig {
+        kind,
+        widths: [4, 6, 8, 8],
+        height: 32,
+        width: 32,
+        ..NetConfig::small()
+    }
+}
+
+pub fn recording(seed: u64, secs: f64) -> Recording {
+    let sim = dvs_sim::Simulation::preset("driving", 48, 40, seed, secs, |_| {}).unwrap();
+    sim.to_recording(&format!("sim-{seed}"))
+}
+
+pub fn train_config() -> TrainConfig {
+    let mut c = TrainConfig::new(tiny_net(Kind::Spiking));
+    c.net.v_th = 0.5;
+    c.epochs = 2;
+    c.batch = 2;
+    c.batches_per_epoch = Some(3);
+    c.val_samples = 2;
+    c.threads = 1;
+    c
+}
+
+/// A simulated recording cut one slice per frame interval, and a 32 x 40 view of it.
+pub fn per_frame_sequence(seed: u64) -> (Sequence, View) {
+    let per_frame = DataConfig {
+        slicing: Slicing::PerFrame,
+        ..DataConfig::default()
+    };
+    let seq = Sequence::from_recording("t", &recording(seed, 0.25), per_frame).unwrap();
+    let view = View {
+        h: 32,
+        w: 40,
+        ..View::full(&seq)
+    };
+    (seq, view)
+}
+
+/// The first two samples of `seq` that hold one slice each, seen through `view`.
+pub fn two_single_slice_items(
+    seq: &Sequence,
+    view: View,
+) -> Vec<(&Sequence, &flow_net::data::Sample, View)> {
+    seq.samples
+        .iter()
+        .filter(|s| s.slices.len() == 1)
+        .take(2)
+        .map(|s| (seq, s, view))
+        .collect()
+}
+
+/// [`train_config`] for the spike-count twin.
+pub fn twin_train_config() -> TrainConfig {
+    let mut c = train_config();
+    c.net.kind = Kind::Analog;
+    c.net.twin_activation = flow_net::TwinActivation::SpikeCount;
+    c.net.init_gain = 1.0;
+    c
 }
