@@ -406,10 +406,11 @@ struct Report {
 
 /// How often the energy analysis counts each spiking layer's spikes, by name.
 fn activity_reads(net: &flow_net::NetConfig) -> std::collections::BTreeMap<String, f32> {
-    let topology = flow_net::topology::Topology::of(net);
-    flow_net::topology::LAYER_NAMES[..8]
+    let reads = flow_net::topology::Topology::of(net).spike_reads();
+    flow_net::topology::LAYER_NAMES
         .iter()
-        .map(|n| (n.to_string(), topology.reads(n)))
+        .zip(reads)
+        .map(|(n, r)| (n.to_string(), r))
         .collect()
 }
 

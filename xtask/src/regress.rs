@@ -45,8 +45,11 @@ impl Measures {
 pub fn measure(root: &Path) -> Result<BTreeMap<String, Baseline>> {
     let mut m = Measures::default();
     simulation_and_slicing(&mut m)?;
-    let (committed, shipped_seq, protocol) = shipped(&mut m, root)?;
-    converted(&mut m, root, protocol.clone())?;
+    // A 3-D room-flying sequence (the test suites' preset) both shipped networks run on.
+    let room = recording("room-flying", 64, 7, 1.0)?;
+    let protocol = eval::protocol_for("synthetic", "regress", 1);
+    let (committed, shipped_seq) = shipped(&mut m, root, &room, &protocol)?;
+    converted(&mut m, root, &room, &protocol)?;
     training(&mut m, committed, shipped_seq, protocol)?;
     Ok(m.0)
 }
@@ -102,12 +105,14 @@ fn simulation_and_slicing(m: &mut Measures) -> Result<()> {
 }
 
 /// The shipped weights: their configuration is the committed one, and their accuracy and
-/// activity on a fixed-seed 3-D room sliced as they slice; returns the committed
-/// configuration, that sequence and the protocol.
+/// activity on `room` sliced as they slice; returns the committed configuration and that
+/// sequence.
 fn shipped(
     m: &mut Measures,
     root: &Path,
-) -> Result<(TrainConfig, Sequence, flow_eval::protocol::EvalConfig)> {
+    room: &dvs_events::Recording,
+    protocol: &flow_eval::protocol::EvalConfig,
+) -> Result<(TrainConfig, Sequence)> {
     let shipped =
         Trainer::resume(&root.join("weights/default")).context("loading weights/default")?;
     let committed = crate::repro::default_config(root)?;
@@ -117,15 +122,12 @@ fn shipped(
              `cargo xtask train-default` does: run it"
         );
     }
-    // A 3-D room-flying sequence (the test suites' preset) as the shipped network slices it.
-    let room = recording("room-flying", 64, 7, 1.0)?;
-    let shipped_seq = Sequence::from_recording("regress", &room, committed.data)?;
-    let protocol = eval::protocol_for("synthetic", "regress", 1);
+    let shipped_seq = Sequence::from_recording("regress", room, committed.data)?;
     let r = eval::evaluate(
         &shipped.net,
         &shipped_seq,
         Engine::EventDriven,
-        &protocol,
+        protocol,
         None,
         false,
     )?;
@@ -148,7 +150,7 @@ fn shipped(
         0.05,
         "spike activity",
     );
-    Ok((committed, shipped_seq, protocol))
+    Ok((committed, shipped_seq))
 }
 
 /// The shipped converted network: the committed twin configuration, converted as
@@ -156,9 +158,9 @@ fn shipped(
 fn converted(
     m: &mut Measures,
     root: &Path,
-    protocol: flow_eval::protocol::EvalConfig,
+    room: &dvs_events::Recording,
+    protocol: &flow_eval::protocol::EvalConfig,
 ) -> Result<()> {
-    let room = recording("room-flying", 64, 7, 1.0)?;
     let conv =
         Trainer::resume(&root.join("weights/converted")).context("loading weights/converted")?;
     let twin = Trainer::new(crate::repro::converted_twin_config(root)?)?;
@@ -168,12 +170,12 @@ fn converted(
             crate::repro::CONVERTED_TWIN
         );
     }
-    let per_frame = Sequence::from_recording("regress", &room, conv.config.data)?;
+    let per_frame = Sequence::from_recording("regress", room, conv.config.data)?;
     let r = eval::evaluate(
         &conv.net,
         &per_frame,
         Engine::EventDriven,
-        &protocol,
+        protocol,
         None,
         false,
     )?;

@@ -213,12 +213,16 @@ impl Topology {
             .iter()
             .map(|l| match l.source {
                 Source::Layer(from) if from == name => 1.0,
-                Source::UpSkip { from, skip } => {
-                    4.0 * f32::from(u8::from(from == name)) + f32::from(u8::from(skip == name))
-                }
+                Source::UpSkip { from, .. } if from == name => 4.0,
+                Source::UpSkip { skip, .. } if skip == name => 1.0,
                 _ => 0.0,
             })
             .sum()
+    }
+
+    /// [`Topology::reads`] of each spiking layer, `enc0`..`dec3` in order.
+    pub fn spike_reads(&self) -> [f32; 8] {
+        std::array::from_fn(|i| self.reads(LAYER_NAMES[i]))
     }
 
     /// The resolution divisor of what `layer` reads, before its stride.
@@ -249,8 +253,7 @@ mod tests {
         c.side_heads = Some(0.5);
         c.global_context = true;
         let t = Topology::of(&c);
-        let reads: Vec<f32> = LAYER_NAMES[..8].iter().map(|n| t.reads(n)).collect();
-        assert_eq!(reads, [2.0, 2.0, 2.0, 1.0, 4.0, 4.0, 4.0, 1.0]);
+        assert_eq!(t.spike_reads(), [2.0, 2.0, 2.0, 1.0, 4.0, 4.0, 4.0, 1.0]);
         assert_eq!(t.reads("head"), 0.0);
     }
 

@@ -250,13 +250,10 @@ impl TrainConfig {
     }
     /// Each spiking layer's factor in the activity regulariser (`activity_scales`).
     fn activity_scales(&self) -> [f32; 8] {
-        let mut scales = [1.0; 8];
-        for (i, name) in crate::topology::LAYER_NAMES[..8].iter().enumerate() {
-            if let Some(&s) = self.activity_scales.get(*name) {
-                scales[i] = s;
-            }
-        }
-        scales
+        std::array::from_fn(|i| {
+            let name = crate::topology::LAYER_NAMES[i];
+            self.activity_scales.get(name).copied().unwrap_or(1.0)
+        })
     }
     /// The objective of epoch `epoch` (0-based): [`TrainConfig::objective`], without the
     /// activity regulariser before `activity_from`.
@@ -440,8 +437,9 @@ pub struct BatchFlows {
     pub neurons: Vec<f32>,
     /// The spiking layer (its index in `enc0`..`dec3`) each of `rates` belongs to.
     pub rate_layers: Vec<usize>,
-    /// How often the energy analysis counts a spike of each of `rates`' layers.
-    pub reads: Vec<f32>,
+    /// How often the energy analysis counts a spike of each spiking layer
+    /// ([`crate::topology::Topology::spike_reads`]).
+    pub layer_reads: [f32; 8],
     /// The inference layers' input neurons over every slot and step, as the energy
     /// analysis counts them (the network's input included).
     pub input_neurons: f32,
@@ -469,13 +467,8 @@ pub fn batch_flows(
     let mut layer_rates = Vec::new();
     let mut neurons = Vec::new();
     let mut rate_layers = Vec::new();
-    let mut reads = Vec::new();
     let mut input_neurons = 0.0;
-    let topology = net.topology();
-    let read_factors: Vec<f32> = crate::topology::LAYER_NAMES[..8]
-        .iter()
-        .map(|n| topology.reads(n))
-        .collect();
+    let layer_reads = net.topology().spike_reads();
     for slot in &slots {
         let input = net.input(&slot.spikes, slot.steps, &slot.lengths, h, w)?;
         let x = tape.leaf(input, false);
@@ -487,7 +480,7 @@ pub fn batch_flows(
         );
         if let Some(mask) = rates.filter(|_| bounded) {
             input_neurons += tape.value(x).len() as f32;
-            for (o, f) in out.layer_outputs.iter().zip(&read_factors) {
+            for (o, f) in out.layer_outputs.iter().zip(&layer_reads) {
                 input_neurons += f * tape.value(*o).len() as f32;
             }
             let covered = out
@@ -501,7 +494,6 @@ pub fn batch_flows(
                 layer_rates.push(tape.scale(s, 1.0 / n));
                 neurons.push(n);
                 rate_layers.push(i);
-                reads.push(read_factors.get(i).copied().unwrap_or(1.0));
             }
         }
         sides.resize(out.side_flows.len(), Vec::new());
@@ -525,7 +517,7 @@ pub fn batch_flows(
         rates: layer_rates,
         neurons,
         rate_layers,
-        reads,
+        layer_reads,
         input_neurons,
         frames: (a, c),
     }))
@@ -666,14 +658,15 @@ fn activity_penalty(
         .neurons
         .iter()
         .zip(&out.rate_layers)
-        .zip(&out.reads)
-        .map(|((&n, &layer), &reads)| {
+        .map(|(&n, &layer)| {
             let share = match objective.activity_weighting {
                 ActivityWeighting::Layers => 1.0 / out.rates.len() as f32,
                 ActivityWeighting::Neurons => n / total,
-                ActivityWeighting::Energy => reads * n / out.input_neurons.max(1.0),
+                ActivityWeighting::Energy => {
+                    out.layer_reads[layer] * n / out.input_neurons.max(1.0)
+                }
             };
-            share * objective.activity_scales.get(layer).copied().unwrap_or(1.0)
+            share * objective.activity_scales[layer]
         })
         .collect();
     let rate: f32 = out
