@@ -100,6 +100,25 @@ pub struct TrainConfig {
     /// compares with the rate so weighed. Factors must be finite and >= 0.
     #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
     pub activity_scales: std::collections::BTreeMap<String, f32>,
+    /// Ours: the spike activity the regulariser's weight is steered to, in the figure
+    /// `spikeflow energy` reports (input spikes over input neurons of every inference
+    /// layer, the network's input included; `activity_weighting = "energy"` only). After
+    /// each epoch from `activity_from` on, the weight is multiplied by `exp(gain min(a /
+    /// B - 1, 1))`, `a` the epoch's mean activity over its training batches, `B` this
+    /// budget, `gain` [`TrainConfig::activity_budget_gain`], and kept within 1/100 and 100
+    /// times `activity` (its start): a multiplier of a constraint `a <= B`, raised while
+    /// the network spends more and lowered while it spends less, where a fixed weight
+    /// lets the activity drift as training goes on. Each epoch's weight and activity are in
+    /// the log, from which `--resume` takes them up. `None` (the default): `activity`
+    /// throughout.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub activity_budget: Option<f32>,
+    /// How fast the budget's multiplier moves ([`TrainConfig::activity_budget`]): at
+    /// 1, an epoch 10 % over the budget raises the weight by 10.5 %. The activity follows
+    /// a new weight over tens of epochs, so a gain much above `1 / epochs of that lag`
+    /// overshoots; the default is 0.05. Finite and > 0.
+    #[serde(default = "default_budget_gain")]
+    pub activity_budget_gain: f32,
     /// Keep an exponential moving average of the weights with this decay per step
     /// (Polyak averaging; e.g. 0.995, a horizon of about 200 steps) and validate, select
     /// and save `best` with the averaged weights. `None`: the raw weights throughout.
@@ -167,6 +186,10 @@ fn default_gamma() -> f32 {
     0.5
 }
 
+fn default_budget_gain() -> f32 {
+    0.05
+}
+
 impl TrainConfig {
     /// Reads a training configuration from a TOML file. A top-level `base = "PATH"`
     /// (relative to the file's folder) makes the file an overlay: the base is read first
@@ -212,6 +235,8 @@ impl TrainConfig {
             activity_weighting: ActivityWeighting::Layers,
             activity_target: 0.0,
             activity_scales: Default::default(),
+            activity_budget: None,
+            activity_budget_gain: default_budget_gain(),
             weight_average: None,
             supervision: Supervision::Off,
             self_supervision: SelfSupervision::Photometric,
@@ -263,6 +288,18 @@ impl TrainConfig {
             o.activity = 0.0;
         }
         o
+    }
+    /// The regulariser's weight after an epoch at weight `weight` whose training batches
+    /// fired at `activity` ([`TrainConfig::activity_budget`]); `weight` itself without
+    /// a budget.
+    pub fn budget_step(&self, weight: f32, activity: f64) -> f32 {
+        let Some(budget) = self.activity_budget else {
+            return weight;
+        };
+        let off = (activity / f64::from(budget) - 1.0).min(1.0);
+        let factor = (f64::from(self.activity_budget_gain) * off).exp();
+        let (lo, hi) = (self.activity / 100.0, self.activity * 100.0);
+        ((f64::from(weight) * factor) as f32).clamp(lo, hi)
     }
     pub fn loss(&self) -> LossConfig {
         LossConfig {
@@ -327,6 +364,13 @@ pub struct EpochLog {
     pub samples: usize,
     pub samples_per_s: f64,
     pub seconds: f64,
+    /// The training batches' mean spike activity, as `spikeflow energy` figures it,
+    /// in epochs with the activity regulariser on.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub train_activity: Option<f64>,
+    /// The activity regulariser's weight in this epoch (steered with an activity budget).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub activity_weight: Option<f64>,
 }
 
 /// A network, its optimizer and its history.
@@ -421,6 +465,19 @@ pub struct BatchLoss {
     pub total: f64,
     pub photometric: f64,
     pub smoothness: f64,
+    /// The batch's spike activity as `spikeflow energy` figures it
+    /// ([`BatchFlows::input_spikes`]), where the activity term was computed.
+    pub activity: Option<f64>,
+}
+
+/// What [`batch_loss`] builds: the loss terms, the composed flow `[B, 2, h, w]`, and the
+/// batch's spike activity as `spikeflow energy` figures it (where the activity term is
+/// on).
+#[derive(Debug, Clone, Copy)]
+pub struct BatchTerms {
+    pub loss: flow_losses::Loss,
+    pub flow: Var,
+    pub activity: Option<f32>,
 }
 
 /// A batch's flows on the tape.
@@ -443,6 +500,10 @@ pub struct BatchFlows {
     /// The inference layers' input neurons over every slot and step, as the energy
     /// analysis counts them (the network's input included).
     pub input_neurons: f32,
+    /// The spikes those input neurons receive, as the energy analysis counts them (each
+    /// spike of either sign as often as it is read, the network's input included):
+    /// over `input_neurons`, the batch's figure of `spikeflow energy`.
+    pub input_spikes: f32,
     /// The gray frames bracketing each sample, `[B, 1, h, w]`.
     pub frames: (Var, Var),
 }
@@ -467,7 +528,8 @@ pub fn batch_flows(
     let mut layer_rates = Vec::new();
     let mut neurons = Vec::new();
     let mut rate_layers = Vec::new();
-    let mut input_neurons = 0.0;
+    let (mut input_neurons, mut input_spikes) = (0.0, 0.0);
+    let spikes = |t: &Tensor| t.data().iter().map(|v| v.abs()).sum::<f32>();
     let layer_reads = net.topology().spike_reads();
     for slot in &slots {
         let input = net.input(&slot.spikes, slot.steps, &slot.lengths, h, w)?;
@@ -480,8 +542,10 @@ pub fn batch_flows(
         );
         if let Some(mask) = rates.filter(|_| bounded) {
             input_neurons += tape.value(x).len() as f32;
+            input_spikes += spikes(tape.value(x));
             for (o, f) in out.layer_outputs.iter().zip(&layer_reads) {
                 input_neurons += f * tape.value(*o).len() as f32;
+                input_spikes += f * spikes(tape.value(*o));
             }
             let covered = out
                 .layer_outputs
@@ -519,6 +583,7 @@ pub fn batch_flows(
         rate_layers,
         layer_reads,
         input_neurons,
+        input_spikes,
         frames: (a, c),
     }))
 }
@@ -577,8 +642,8 @@ fn batch_ground_truth(
     Ok((g, m))
 }
 
-/// Runs the network on a batch and builds its loss on `tape`; returns the loss terms
-/// and the composed flow `[B, 2, h, w]` (or `None` when no sample has a slice). With
+/// Runs the network on a batch and builds its loss on `tape` (`None` when no sample has
+/// a slice). With
 /// side heads the total also holds their losses times their weight (the reported
 /// photometric and smoothness terms stay the main head's); with `activity > 0`
 /// (spiking only), `activity` times the mean firing rate of the spiking layers. With
@@ -590,7 +655,7 @@ pub fn batch_loss(
     vars: &[Var],
     items: &[(&Sequence, &crate::data::Sample, View)],
     objective: &Objective,
-) -> Result<Option<(flow_losses::Loss, Var)>> {
+) -> Result<Option<BatchTerms>> {
     let Some(out) = batch_flows(
         net,
         tape,
@@ -642,7 +707,12 @@ pub fn batch_loss(
     if let Some(penalty) = activity_penalty(tape, &out, objective)? {
         terms.total = tape.add(terms.total, penalty)?;
     }
-    Ok(Some((terms, out.flow)))
+    let activity = (!out.rates.is_empty()).then(|| out.input_spikes / out.input_neurons.max(1.0));
+    Ok(Some(BatchTerms {
+        loss: terms,
+        flow: out.flow,
+        activity,
+    }))
 }
 
 /// `activity` times the covered layers' firing rate (averaged as `activity_weighting`
@@ -716,6 +786,32 @@ struct EpochSums {
     photometric: f64,
     smoothness: f64,
     samples: usize,
+    /// Spike activity summed over the batches that measured it, and their number.
+    activity: f64,
+    activity_batches: usize,
+}
+
+/// Refuses an activity budget outside (0, 1), without a regulariser to steer, or over
+/// another figure than the energy one it is stated in.
+fn check_budget(config: &TrainConfig) -> Result<()> {
+    let Some(b) = config.activity_budget else {
+        return Ok(());
+    };
+    let gain = config.activity_budget_gain;
+    let why = if !(b > 0.0 && b < 1.0) {
+        format!("must lie in (0, 1), got {b}")
+    } else if !(gain > 0.0 && gain.is_finite()) {
+        format!("needs activity_budget_gain finite and > 0, got {gain}")
+    } else if config.activity <= 0.0 {
+        "needs activity > 0, the weight it starts from".into()
+    } else if config.activity_weighting != ActivityWeighting::Energy {
+        "needs activity_weighting = \"energy\", the figure it is stated in".into()
+    } else if config.activity_target > 0.0 {
+        "and activity_target are two ways to a budget; give one".into()
+    } else {
+        return Ok(());
+    };
+    Err(Error::Config(format!("activity_budget {why}")))
 }
 
 /// The samples that have at least one slice, as (sequence, sample) indices.
@@ -868,6 +964,7 @@ impl Trainer {
                 config.activity_target
             )));
         }
+        check_budget(&config)?;
         if !(0.0..1.0).contains(&config.event_dropout) {
             return Err(Error::Config(format!(
                 "event_dropout must lie in [0, 1), got {}",
@@ -1058,20 +1155,15 @@ impl Trainer {
     ) -> Result<Option<(BatchLoss, Vec<Var>, stbp_autograd::Grads)>> {
         let mut tape = Tape::new().with_threads(self.config.threads).with_profile();
         let vars = self.net.params.bind(&mut tape);
-        let Some((l, _)) = batch_loss(
-            &self.net,
-            &mut tape,
-            &vars,
-            items,
-            &self.config.objective_at(self.epoch),
-        )?
-        else {
+        let Some(terms) = batch_loss(&self.net, &mut tape, &vars, items, &self.objective())? else {
             return Ok(None);
         };
+        let l = terms.loss;
         let out = BatchLoss {
             total: value(&tape, l.total),
             photometric: value(&tape, l.photometric),
             smoothness: value(&tape, l.smoothness),
+            activity: terms.activity.map(f64::from),
         };
         let grads = tape.backward(l.total)?;
         if let Some(p) = tape.profile() {
@@ -1082,6 +1174,26 @@ impl Trainer {
             avg.average_toward(&self.net.params, d)?;
         }
         Ok(Some((out, vars, grads)))
+    }
+
+    /// The objective of the next epoch: [`TrainConfig::objective_at`], its activity
+    /// weight steered by the epochs logged so far when there is an activity budget.
+    pub fn objective(&self) -> Objective {
+        let mut o = self.config.objective_at(self.epoch);
+        if o.activity > 0.0 {
+            o.activity = self.activity_weight();
+        }
+        o
+    }
+
+    /// The activity regulariser's weight for the next epoch (from `activity_from` on):
+    /// `activity`, moved by [`TrainConfig::budget_step`] after each logged epoch that
+    /// measured its activity.
+    pub fn activity_weight(&self) -> f32 {
+        self.log
+            .iter()
+            .filter_map(|l| l.train_activity)
+            .fold(self.config.activity, |w, a| self.config.budget_step(w, a))
     }
 
     /// Mean loss over (at most `val_samples`) centred validation views, no gradients.
@@ -1109,8 +1221,8 @@ impl Trainer {
                 activity: 0.0,
                 ..self.config.objective()
             };
-            if let Some((l, _)) = batch_loss(&self.net, &mut tape, &vars, &items, &objective)? {
-                sum += value(&tape, l.total) * items.len() as f64;
+            if let Some(t) = batch_loss(&self.net, &mut tape, &vars, &items, &objective)? {
+                sum += value(&tape, t.loss.total) * items.len() as f64;
                 n += items.len();
             }
         }
@@ -1166,6 +1278,7 @@ impl Trainer {
         while self.epoch < self.config.epochs {
             self.adam.set_lr(self.config.lr_at(self.epoch));
             let start = Instant::now();
+            let weight = self.objective().activity;
             let sums = self.run_epoch(train, &idx, progress)?;
             let train_secs = start.elapsed().as_secs_f64();
             self.swap_average();
@@ -1187,10 +1300,13 @@ impl Trainer {
                 samples: n,
                 samples_per_s: n as f64 / train_secs.max(1e-9),
                 seconds: start.elapsed().as_secs_f64(),
+                train_activity: (sums.activity_batches > 0)
+                    .then(|| sums.activity / sums.activity_batches as f64),
+                activity_weight: (weight > 0.0).then_some(f64::from(weight)),
             };
             if progress {
                 eprintln!(
-                    "epoch {}: train loss {:.4} (photometric {:.4}, smoothness {:.4}), validation {:.4}{}, {:.2} samples/s",
+                    "epoch {}: train loss {:.4} (photometric {:.4}, smoothness {:.4}), validation {:.4}{}, {:.2} samples/s{}",
                     line.epoch,
                     line.train_loss,
                     line.train_photometric,
@@ -1198,7 +1314,12 @@ impl Trainer {
                     line.val_loss,
                     line.val_aee
                         .map_or(String::new(), |a| format!(" (AEE {a:.3})")),
-                    line.samples_per_s
+                    line.samples_per_s,
+                    line.train_activity
+                        .zip(line.activity_weight)
+                        .map_or(String::new(), |(a, w)| {
+                            format!(", activity {:.2} % at weight {w:.3}", 100.0 * a)
+                        })
                 );
             }
             self.log_epoch(line, dir, progress)?;
@@ -1297,6 +1418,10 @@ impl Trainer {
                 sums.photometric += l.photometric * k;
                 sums.smoothness += l.smoothness * k;
                 sums.samples += items.len();
+                if let Some(a) = l.activity {
+                    sums.activity += a;
+                    sums.activity_batches += 1;
+                }
             }
             let secs = start.elapsed().as_secs_f64();
             bar.set_message(format!(
@@ -1357,20 +1482,23 @@ impl Trainer {
     /// `train_log.csv`, `train_log.json` and the loss curve `loss.png`, atomically.
     pub fn write_log(&self, dir: &Path) -> Result<()> {
         let mut csv = String::from(
-            "epoch,train_loss,train_photometric,train_smoothness,val_loss,val_aee,samples,samples_per_s,seconds\n",
+            "epoch,train_loss,train_photometric,train_smoothness,val_loss,val_aee,samples,samples_per_s,seconds,train_activity,activity_weight\n",
         );
+        let opt = |v: Option<f64>| v.map_or(String::new(), |a| a.to_string());
         for l in &self.log {
             csv += &format!(
-                "{},{},{},{},{},{},{},{},{}\n",
+                "{},{},{},{},{},{},{},{},{},{},{}\n",
                 l.epoch,
                 l.train_loss,
                 l.train_photometric,
                 l.train_smoothness,
                 l.val_loss,
-                l.val_aee.map_or(String::new(), |a| a.to_string()),
+                opt(l.val_aee),
                 l.samples,
                 l.samples_per_s,
-                l.seconds
+                l.seconds,
+                opt(l.train_activity),
+                opt(l.activity_weight)
             );
         }
         let p = dir.join("train_log.csv");

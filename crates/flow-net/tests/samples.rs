@@ -361,9 +361,10 @@ fn a_sample_in_a_batch_gets_the_flow_it_gets_alone() {
             let mut tape = stbp_autograd::Tape::no_grad();
             let vars = net.params.bind(&mut tape);
             let loss = flow_losses::LossConfig::default();
-            let (_, f) = flow_net::train::batch_loss(&net, &mut tape, &vars, items, &loss.into())
-                .unwrap()
-                .unwrap();
+            let flow_net::train::BatchTerms { flow: f, .. } =
+                flow_net::train::batch_loss(&net, &mut tape, &vars, items, &loss.into())
+                    .unwrap()
+                    .unwrap();
             tape.value(f).data().to_vec()
         };
         let alone = flow_of(&[(&seq, a, view)]);

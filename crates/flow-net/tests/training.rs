@@ -200,7 +200,9 @@ fn supervised_training_scores_the_ground_truth_through_each_view_and_lowers_it()
         };
         let mut tape = stbp_autograd::Tape::no_grad();
         let vars = net.params.bind(&mut tape);
-        let (l, f) = flow_net::train::batch_loss(net, &mut tape, &vars, &items, &objective)
+        let flow_net::train::BatchTerms {
+            loss: l, flow: f, ..
+        } = flow_net::train::batch_loss(net, &mut tape, &vars, &items, &objective)
             .unwrap()
             .unwrap();
         let flow = tape.value(f).data().to_vec();
@@ -287,12 +289,14 @@ fn the_activity_regulariser_adds_the_mean_firing_rate_and_training_lowers_it() {
             activity: 1.0,
             ..loss.into()
         };
-        let (with, _) = flow_net::train::batch_loss(net, &mut tape, &vars, &items, &with_rate)
-            .unwrap()
-            .unwrap();
-        let (without, _) = flow_net::train::batch_loss(net, &mut tape, &vars, &items, &loss.into())
-            .unwrap()
-            .unwrap();
+        let flow_net::train::BatchTerms { loss: with, .. } =
+            flow_net::train::batch_loss(net, &mut tape, &vars, &items, &with_rate)
+                .unwrap()
+                .unwrap();
+        let flow_net::train::BatchTerms { loss: without, .. } =
+            flow_net::train::batch_loss(net, &mut tape, &vars, &items, &loss.into())
+                .unwrap()
+                .unwrap();
         let (slots, _, _) = flow_net::data::batch(&items);
         let x = tape.leaf(
             stbp_autograd::Tensor::new(&[slots[0].steps * 2, 2, 32, 40], slots[0].spikes.clone())
@@ -344,9 +348,10 @@ fn the_activity_regulariser_adds_the_mean_firing_rate_and_training_lowers_it() {
             ..config.objective()
         };
         let total = |tape: &mut stbp_autograd::Tape, o: &flow_net::train::Objective| {
-            let (l, _) = flow_net::train::batch_loss(&t.net, tape, &vars, &items, o)
-                .unwrap()
-                .unwrap();
+            let flow_net::train::BatchTerms { loss: l, .. } =
+                flow_net::train::batch_loss(&t.net, tape, &vars, &items, o)
+                    .unwrap()
+                    .unwrap();
             tape.value(l.total).data()[0] as f64
         };
         total(&mut tape, &objective) - total(&mut tape, &loss.into())
@@ -439,10 +444,111 @@ fn the_activity_regulariser_adds_the_mean_firing_rate_and_training_lowers_it() {
         (gap - want).abs() < 1e-5,
         "penalty {gap} vs the energy figure less the input's {want}"
     );
+    // The batch's activity is that figure with the input's share: `spikeflow energy`'s.
+    let mut tape2 = stbp_autograd::Tape::no_grad();
+    let vars2 = t.net.params.bind(&mut tape2);
+    let objective = flow_net::train::Objective {
+        activity: 1.0,
+        ..only.objective()
+    };
+    let terms = flow_net::train::batch_loss(&t.net, &mut tape2, &vars2, &items, &objective)
+        .unwrap()
+        .unwrap();
+    let figure = out.input_spikes.iter().sum::<f64>() / (inputs * rows);
+    let got = f64::from(terms.activity.unwrap());
+    assert!(
+        (got - figure).abs() < 1e-6 && out.input_spikes[0] > 0.0,
+        "activity {got} vs the energy figure {figure}"
+    );
     only.activity_weighting = flow_net::train::ActivityWeighting::Neurons;
     only.activity_layers = Some(vec!["enc9".into()]);
     let e = Trainer::new(only).unwrap_err();
     assert!(e.to_string().contains("enc9"), "{e}");
+}
+
+/// With `activity_budget`, the regulariser's weight moves by `exp(gain (a / B - 1))`
+/// after each epoch, from what that epoch's batches fired; the log holds both, a resumed
+/// run takes the weight up from it, and a budget it cannot serve is refused.
+#[test]
+fn an_activity_budget_steers_the_regulariser_weight_epoch_by_epoch() {
+    let (seq, _) = per_frame_sequence(17);
+    let seqs = [seq];
+    let mut c = train_config();
+    c.epochs = 3;
+    c.activity = 0.5;
+    c.activity_from = 1;
+    c.activity_weighting = flow_net::train::ActivityWeighting::Energy;
+    c.activity_budget = Some(0.01);
+    c.activity_budget_gain = 2.0;
+    // The step: none at the budget, the exponential off it (at most e^gain up), within
+    // 100 x `activity` either way.
+    assert_eq!(c.budget_step(0.5, 0.01), 0.5);
+    assert!((c.budget_step(0.5, 0.011) - 0.5 * 0.2f32.exp()).abs() < 1e-6);
+    assert!((c.budget_step(0.5, 1.0) - 0.5 * 2.0f32.exp()).abs() < 1e-5);
+    assert!((c.budget_step(0.5, 0.0) - 0.5 * (-2.0f32).exp()).abs() < 1e-6);
+    assert_eq!(c.budget_step(40.0, 1.0), 50.0);
+    assert_eq!(c.budget_step(0.006, 0.0), 0.005);
+    let d = tempfile::tempdir().unwrap();
+    let mut t = Trainer::new(c.clone()).unwrap();
+    t.train(&seqs, &[], d.path(), false).unwrap();
+    let log = &t.log;
+    assert!(
+        log[0].train_activity.is_none() && log[0].activity_weight.is_none(),
+        "off in epoch 0"
+    );
+    let (a1, w1) = (
+        log[1].train_activity.unwrap(),
+        log[1].activity_weight.unwrap(),
+    );
+    assert!(
+        a1 > 0.0 && a1 < 1.0,
+        "the first regularised epoch's activity {a1}"
+    );
+    assert_eq!(w1, 0.5, "it starts at `activity`");
+    let w2 = log[2].activity_weight.unwrap();
+    assert_eq!(
+        w2,
+        f64::from(c.budget_step(0.5, a1)),
+        "then moves by the first epoch's activity"
+    );
+    assert!(
+        (w2 - 0.5).abs() > 1e-3,
+        "off the budget, the weight moves: {a1} -> {w2}"
+    );
+    let csv = std::fs::read_to_string(d.path().join("train_log.csv")).unwrap();
+    assert!(
+        csv.lines()
+            .next()
+            .unwrap()
+            .ends_with("train_activity,activity_weight"),
+        "{csv}"
+    );
+    // Resumed after two epochs, the third runs at the same weight.
+    let d2 = tempfile::tempdir().unwrap();
+    let mut first = Trainer::new(TrainConfig {
+        epochs: 2,
+        ..c.clone()
+    })
+    .unwrap();
+    first.train(&seqs, &[], d2.path(), false).unwrap();
+    let resumed = Trainer::resume(&flow_net::train::checkpoint_stem(d2.path())).unwrap();
+    assert_eq!(f64::from(resumed.objective().activity), w2);
+    // Refused: outside (0, 1), without a weight to start from, over another figure, or
+    // beside a target.
+    let refuse = |f: &dyn Fn(&mut TrainConfig), what: &str| {
+        let mut bad = c.clone();
+        f(&mut bad);
+        let e = Trainer::new(bad).unwrap_err().to_string();
+        assert!(e.contains("activity_budget") && e.contains(what), "{e}");
+    };
+    refuse(&|b| b.activity_budget = Some(1.5), "(0, 1)");
+    refuse(&|b| b.activity = 0.0, "activity > 0");
+    refuse(
+        &|b| b.activity_weighting = flow_net::train::ActivityWeighting::Neurons,
+        "energy",
+    );
+    refuse(&|b| b.activity_target = 0.01, "activity_target");
+    refuse(&|b| b.activity_budget_gain = 0.0, "gain");
 }
 
 /// With `weight_average`, the trainer keeps a moving average of the weights: validation
@@ -674,9 +780,10 @@ fn side_heads_add_their_losses_on_a_short_path_and_leave_inference_alone() {
     let total = |net: &FlowNet| {
         let mut tape = stbp_autograd::Tape::no_grad();
         let vars = net.params.bind(&mut tape);
-        let (l, _) = flow_net::train::batch_loss(net, &mut tape, &vars, &items, &loss.into())
-            .unwrap()
-            .unwrap();
+        let flow_net::train::BatchTerms { loss: l, .. } =
+            flow_net::train::batch_loss(net, &mut tape, &vars, &items, &loss.into())
+                .unwrap()
+                .unwrap();
         f64::from(tape.value(l.total).data()[0])
     };
     let gap = total(&side) - total(&plain);
@@ -762,12 +869,15 @@ fn photometric_blurs_add_the_blurred_frames_photometric_term() {
     };
     let mut tape = stbp_autograd::Tape::no_grad();
     let vars = t.net.params.bind(&mut tape);
-    let (with, flow) = flow_net::train::batch_loss(&t.net, &mut tape, &vars, &items, &blurred)
+    let flow_net::train::BatchTerms {
+        loss: with, flow, ..
+    } = flow_net::train::batch_loss(&t.net, &mut tape, &vars, &items, &blurred)
         .unwrap()
         .unwrap();
-    let (without, _) = flow_net::train::batch_loss(&t.net, &mut tape, &vars, &items, &sharp)
-        .unwrap()
-        .unwrap();
+    let flow_net::train::BatchTerms { loss: without, .. } =
+        flow_net::train::batch_loss(&t.net, &mut tape, &vars, &items, &sharp)
+            .unwrap()
+            .unwrap();
     let (_, i0, i1) = flow_net::data::batch(&items);
     let frame = |d: Vec<f32>| stbp_autograd::Tensor::new(&[2, 1, 32, 40], d).unwrap();
     let (i0, i1) = (frame(i0), frame(i1));

@@ -6,6 +6,7 @@
 //! the plain reference, channel-first, that it is tested and benchmarked against.
 
 use crate::error::{Error, Result};
+use crate::neuron::{Carry, HardCarry, PaperCarry};
 
 /// A 2-D convolution's shape (square kernel, equal stride and padding on both axes).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -256,9 +257,9 @@ impl SparseConv {
 
 /// One LIF step of neurons: `u = carry(u, o) + x`, `o = 1[u > V_th]`; the input is
 /// consumed (cleared for the next step).
-fn update(u: &mut [f32], o: &mut [f32], x: &mut [f32], v_th: f32, carry: impl Fn(f32, f32) -> f32) {
+fn update(u: &mut [f32], o: &mut [f32], x: &mut [f32], v_th: f32, carry: impl Carry) {
     for ((u, o), x) in u.iter_mut().zip(o.iter_mut()).zip(x.iter_mut()) {
-        *u = carry(*u, *o) + *x;
+        *u = carry.carry(*u, *o) + *x;
         *o = if *u > v_th { 1.0 } else { 0.0 };
         *x = 0.0;
     }
@@ -434,14 +435,12 @@ impl SpikingConv {
         let now = self.now;
         let lif = self.lif;
         let (tau, v_th) = (lif.tau, lif.v_th);
-        let after_spike = tau * (-1.0 / tau).exp();
+        let paper = PaperCarry::new(tau);
         // The carry of `Lif::carry`, bit for bit, one branch-free pass per reset form.
         let run = |u: &mut [f32], o: &mut [f32], x: &mut [f32], fired: &mut [f32]| match lif.reset {
-            crate::Reset::Paper => update(u, o, x, v_th, |u, o| {
-                u * if o == 0.0 { tau } else { after_spike }
-            }),
-            crate::Reset::Hard => update(u, o, x, v_th, |u, o| tau * u * (1.0 - o)),
-            crate::Reset::Soft => update(u, o, x, v_th, |u, o| tau * (u - v_th * o)),
+            crate::Reset::Paper => update(u, o, x, v_th, paper),
+            crate::Reset::Hard => update(u, o, x, v_th, HardCarry { tau }),
+            crate::Reset::Soft => update(u, o, x, v_th, lif.soft_carry()),
             crate::Reset::Signed => update_signed(u, o, x, fired, &lif),
         };
         let lazy_ok = tau > 0.0 && tau <= 1.0 && v_th > 0.0;

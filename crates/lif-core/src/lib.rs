@@ -21,4 +21,4 @@ mod neuron;
 pub mod stats;
 
 pub use error::{Error, Result};
-pub use neuron::{Lif, Reset, Surrogate};
+pub use neuron::{Carry, HardCarry, Lif, PaperCarry, Reset, SoftCarry, Surrogate};

@@ -99,17 +99,105 @@ impl Default for Lif {
     }
 }
 
+/// One reset form's carry of the previous step into the membrane, `u_t = g(u_{t-1},
+/// o_{t-1}) + x_t`, with its partial derivatives for STBP's backward pass (eq. 14-15):
+/// written once here and monomorphised by lif-core's neurons and event-driven layers and
+/// by stbp-autograd's fused op, so that the three run the same recurrence bit for bit.
+pub trait Carry: Copy + Send + Sync {
+    /// `g(u, o)` for the previous membrane `u` and spike `o`.
+    fn carry(self, u: f32, o: f32) -> f32;
+    /// `(∂g/∂u, ∂g/∂o)` at `(u, o)`.
+    fn partials(self, u: f32, o: f32) -> (f32, f32);
+}
+
+/// [`Reset::Paper`]: `g = u τ e^{-o/τ}`. Spikes are 0 or 1, so the factor takes one of
+/// two precomputed values.
+#[derive(Debug, Clone, Copy)]
+pub struct PaperCarry {
+    tau: f32,
+    /// `τ e^{-1/τ}`, the factor after a spike.
+    after_spike: f32,
+    /// `e^{-1/τ}`.
+    decay: f32,
+}
+
+impl PaperCarry {
+    pub fn new(tau: f32) -> Self {
+        let decay = (-1.0 / tau).exp();
+        PaperCarry {
+            tau,
+            after_spike: tau * decay,
+            decay,
+        }
+    }
+}
+
+impl Carry for PaperCarry {
+    #[inline]
+    fn carry(self, u: f32, o: f32) -> f32 {
+        u * if o == 0.0 { self.tau } else { self.after_spike }
+    }
+    #[inline]
+    fn partials(self, u: f32, o: f32) -> (f32, f32) {
+        if o == 0.0 {
+            (self.tau, -u)
+        } else {
+            (self.after_spike, -u * self.decay)
+        }
+    }
+}
+
+/// [`Reset::Hard`]: `g = τ u (1 - o)`.
+#[derive(Debug, Clone, Copy)]
+pub struct HardCarry {
+    pub tau: f32,
+}
+
+impl Carry for HardCarry {
+    #[inline]
+    fn carry(self, u: f32, o: f32) -> f32 {
+        self.tau * u * (1.0 - o)
+    }
+    #[inline]
+    fn partials(self, u: f32, o: f32) -> (f32, f32) {
+        (self.tau * (1.0 - o), -self.tau * u)
+    }
+}
+
+/// [`Reset::Soft`] and [`Reset::Signed`]: `g = τ (u - V_th o)`.
+#[derive(Debug, Clone, Copy)]
+pub struct SoftCarry {
+    pub tau: f32,
+    pub v_th: f32,
+}
+
+impl Carry for SoftCarry {
+    #[inline]
+    fn carry(self, u: f32, o: f32) -> f32 {
+        self.tau * (u - self.v_th * o)
+    }
+    #[inline]
+    fn partials(self, _u: f32, _o: f32) -> (f32, f32) {
+        (self.tau, -self.tau * self.v_th)
+    }
+}
+
 impl Lif {
-    /// The factor and offset of the previous membrane: `u_t = g(o_{t-1}) u_{t-1} - h(o_{t-1}) + x_t`.
+    /// `g(u_{t-1}, o_{t-1})` of this neuron's reset form ([`Carry`]): `u_t = g + x_t`.
     #[inline]
     pub fn carry(&self, u_prev: f32, o_prev: f32) -> f32 {
         match self.reset {
-            // o is 0 or 1: the factor is τ without a spike, τ e^{-o/τ} after one (computed
-            // as one factor, so that the autograd op's precomputed τ e^{-1/τ} matches).
             Reset::Paper if o_prev == 0.0 => u_prev * self.tau,
-            Reset::Paper => u_prev * (self.tau * (-o_prev / self.tau).exp()),
-            Reset::Hard => self.tau * u_prev * (1.0 - o_prev),
-            Reset::Soft | Reset::Signed => self.tau * (u_prev - self.v_th * o_prev),
+            Reset::Paper => PaperCarry::new(self.tau).carry(u_prev, o_prev),
+            Reset::Hard => HardCarry { tau: self.tau }.carry(u_prev, o_prev),
+            Reset::Soft | Reset::Signed => self.soft_carry().carry(u_prev, o_prev),
+        }
+    }
+    /// The soft reset's carry with this neuron's decay and threshold.
+    pub fn soft_carry(&self) -> SoftCarry {
+        SoftCarry {
+            tau: self.tau,
+            v_th: self.v_th,
         }
     }
     /// Whether a neuron that has fired a net `fired` spikes may fire a positive one (a

@@ -414,3 +414,71 @@ fn a_biased_step_adds_its_current_to_every_neuron_of_its_channel() {
         "one value for two channels"
     );
 }
+
+/// `carry`'s partials against finite differences: in u always, in o where the form is
+/// linear in it (`o_exact`, else the paper form's `-u e^{-o/τ}`, given).
+fn check_partials(
+    name: &str,
+    c: impl lif_core::Carry,
+    d_o_exact: Option<&dyn Fn(f32, f32) -> f32>,
+) {
+    let h = 1e-2f32;
+    for &u in &[-0.4f32, 0.3, 1.2] {
+        for &o in &[0.0f32, 1.0] {
+            let (du, d_o) = c.partials(u, o);
+            let fd_u = (c.carry(u + h, o) - c.carry(u - h, o)) / (2.0 * h);
+            assert!(
+                (du - fd_u).abs() < 1e-3,
+                "{name}: ∂g/∂u {du} against {fd_u} at ({u}, {o})"
+            );
+            let want_o = match d_o_exact {
+                Some(f) => f(u, o),
+                None => (c.carry(u, o + h) - c.carry(u, o - h)) / (2.0 * h),
+            };
+            assert!(
+                (d_o - want_o).abs() < 1e-3,
+                "{name}: ∂g/∂o {d_o} against {want_o} at ({u}, {o})"
+            );
+        }
+    }
+}
+
+/// Each reset form's carry is its eq. (8)-(9) formula, its partials are the carry's
+/// derivatives, and `Lif::carry` is the same recurrence bit for bit.
+#[test]
+fn each_reset_forms_partials_are_its_carrys_derivatives() {
+    use lif_core::{Carry, HardCarry, PaperCarry, SoftCarry};
+    let (tau, v_th) = (0.6f32, 0.75f32);
+    let (paper, hard, soft) = (
+        PaperCarry::new(tau),
+        HardCarry { tau },
+        SoftCarry { tau, v_th },
+    );
+    check_partials("paper", paper, Some(&|u, o| -u * (-o / tau).exp()));
+    check_partials("hard", hard, None);
+    check_partials("soft", soft, None);
+    for &(u, o) in &[(0.3f32, 0.0f32), (1.2, 1.0), (-0.4, 1.0)] {
+        assert!((paper.carry(u, o) - u * tau * (-o / tau).exp()).abs() < 1e-6);
+        assert_eq!(hard.carry(u, o), tau * u * (1.0 - o));
+        assert_eq!(soft.carry(u, o), tau * (u - v_th * o));
+        let want = [
+            (Reset::Paper, paper.carry(u, o)),
+            (Reset::Hard, hard.carry(u, o)),
+            (Reset::Soft, soft.carry(u, o)),
+            (Reset::Signed, soft.carry(u, o)),
+        ];
+        for (reset, want) in want {
+            let lif = Lif {
+                tau,
+                v_th,
+                reset,
+                ..Lif::default()
+            };
+            assert_eq!(
+                lif.carry(u, o).to_bits(),
+                want.to_bits(),
+                "{reset:?} at ({u}, {o})"
+            );
+        }
+    }
+}

@@ -17,7 +17,7 @@ use super::Op;
 use crate::error::{Error, Result};
 use crate::tape::{Tape, Var};
 use crate::tensor::Tensor;
-use lif_core::{Lif, Reset};
+use lif_core::{Carry, HardCarry, Lif, PaperCarry, Reset};
 
 #[derive(Debug)]
 pub(crate) struct Saved {
@@ -102,13 +102,10 @@ fn blocks1(a: &mut [f32], f: impl Fn(usize, &mut [f32]) + Sync + Send) {
 /// or 1, so the paper's reset factor `τ e^{-o/τ}` takes one of two precomputed values.
 fn forward(lif: &Lif, x: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
     let (tau, v_th) = (lif.tau, lif.v_th);
-    let after_spike = tau * (-1.0 / tau).exp();
     match lif.reset {
-        Reset::Paper => forward_with(x, n, v_th, |u, o| {
-            u * if o == 0.0 { tau } else { after_spike }
-        }),
-        Reset::Hard => forward_with(x, n, v_th, |u, o| tau * u * (1.0 - o)),
-        Reset::Soft => forward_with(x, n, v_th, |u, o| tau * (u - v_th * o)),
+        Reset::Paper => forward_with(x, n, v_th, PaperCarry::new(tau)),
+        Reset::Hard => forward_with(x, n, v_th, HardCarry { tau }),
+        Reset::Soft => forward_with(x, n, v_th, lif.soft_carry()),
         Reset::Signed => forward_signed(lif, x, n),
     }
 }
@@ -187,12 +184,7 @@ fn forward_signed(lif: &Lif, x: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
     (u, o)
 }
 
-fn forward_with(
-    x: &[f32],
-    n: usize,
-    v_th: f32,
-    carry: impl Fn(f32, f32) -> f32 + Sync + Send,
-) -> (Vec<f32>, Vec<f32>) {
+fn forward_with(x: &[f32], n: usize, v_th: f32, carry: impl Carry) -> (Vec<f32>, Vec<f32>) {
     let mut u = vec![0f32; x.len()];
     let mut o = vec![0f32; x.len()];
     let steps = x.len().checked_div(n).unwrap_or(0);
@@ -204,7 +196,7 @@ fn forward_with(
                 Some((up, op)) => {
                     let (up, op) = (&up[lo..lo + ub.len()], &op[lo..lo + ub.len()]);
                     for j in 0..ub.len() {
-                        ub[j] = carry(up[j], op[j]) + xb[j];
+                        ub[j] = carry.carry(up[j], op[j]) + xb[j];
                     }
                 }
                 None => ub.copy_from_slice(xb),
@@ -221,22 +213,13 @@ fn forward_with(
 pub(super) fn backward(s: &Saved, g: &Tensor, out: &Tensor) -> Result<Vec<Option<Tensor>>> {
     let lif = s.lif;
     let (tau, v_th) = (lif.tau, lif.v_th);
-    let e1 = (-1.0 / tau).exp();
     // The surrogate at neuron-step `i` (flat `t n + j`), from its saved membrane.
     let sg = |i: usize| lif.surrogate.grad(s.u[i], v_th);
-    // Partial derivatives (∂g/∂u, ∂g/∂o) of the carry g(u_t, o_t) into u_{t+1}.
+    let (grad, spikes) = (g.data(), out.data());
     let gx = match lif.reset {
-        Reset::Paper => backward_with(s, g.data(), out.data(), sg, |u, o| {
-            if o == 0.0 {
-                (tau, -u)
-            } else {
-                (tau * e1, -u * e1)
-            }
-        }),
-        Reset::Hard => backward_with(s, g.data(), out.data(), sg, |u, o| {
-            (tau * (1.0 - o), -tau * u)
-        }),
-        Reset::Soft => backward_with(s, g.data(), out.data(), sg, |_, _| (tau, -tau * v_th)),
+        Reset::Paper => backward_with(s, grad, spikes, sg, PaperCarry::new(tau)),
+        Reset::Hard => backward_with(s, grad, spikes, sg, HardCarry { tau }),
+        Reset::Soft => backward_with(s, grad, spikes, sg, lif.soft_carry()),
         Reset::Signed => {
             // A neuron that has fired may also fire at 0: its surrogate has a second
             // rectangle there; one at its `max_spikes` cannot fire at V_th, and loses
@@ -245,7 +228,7 @@ pub(super) fn backward(s: &Saved, g: &Tensor, out: &Tensor) -> Result<Vec<Option
             let mut fired = vec![0f32; s.u.len()];
             for t in 1..s.t {
                 for j in 0..n {
-                    fired[t * n + j] = fired[(t - 1) * n + j] + out.data()[(t - 1) * n + j];
+                    fired[t * n + j] = fired[(t - 1) * n + j] + spikes[(t - 1) * n + j];
                 }
             }
             let u = &s.u;
@@ -258,7 +241,7 @@ pub(super) fn backward(s: &Saved, g: &Tensor, out: &Tensor) -> Result<Vec<Option
                 let pos = if lif.below_cap(fired[i]) { sg(i) } else { 0.0 };
                 pos + neg
             };
-            backward_with(s, g.data(), out.data(), sg_at, |_, _| (tau, -tau * v_th))
+            backward_with(s, grad, spikes, sg_at, lif.soft_carry())
         }
     };
     Ok(vec![Some(Tensor::new(g.shape(), gx)?)])
@@ -271,7 +254,7 @@ fn backward_with(
     g: &[f32],
     spikes: &[f32],
     sg: impl Fn(usize) -> f32 + Sync + Send,
-    dg: impl Fn(f32, f32) -> (f32, f32) + Sync + Send,
+    carry: impl Carry,
 ) -> Vec<f32> {
     let n = s.u.len().checked_div(s.t).unwrap_or(0);
     let mut gx = vec![0f32; s.u.len()];
@@ -291,7 +274,7 @@ fn backward_with(
                 Some(next) => {
                     let next = &next[r];
                     for j in 0..part.len() {
-                        let (dg_du, dg_do) = dg(u[j], o[j]);
+                        let (dg_du, dg_do) = carry.partials(u[j], o[j]);
                         let go = g[j] + next[j] * dg_do;
                         part[j] = go * sg(t * n + lo + j) + next[j] * dg_du;
                     }
