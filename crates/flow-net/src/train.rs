@@ -108,9 +108,11 @@ pub struct TrainConfig {
     /// budget, `gain` [`TrainConfig::activity_budget_gain`], and kept within 1/100 and 100
     /// times `activity` (its start): a multiplier of a constraint `a <= B`, raised while
     /// the network spends more and lowered while it spends less, where a fixed weight
-    /// lets the activity drift as training goes on. Each epoch's weight and activity are in
-    /// the log, from which `--resume` takes them up. `None` (the default): `activity`
-    /// throughout.
+    /// lets the activity drift as training goes on. The activity is measured on the
+    /// training crops, whose borders fire less than whole frames do (64 x 64 crops of the
+    /// 3-D rooms: about 0.8 x the figure on their whole 128 x 128 frames). Each epoch's
+    /// weight and activity are in the log, from which `--resume` takes them up. `None`
+    /// (the default): `activity` throughout.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub activity_budget: Option<f32>,
     /// How fast the budget's multiplier moves ([`TrainConfig::activity_budget`]): at
