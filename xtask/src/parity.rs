@@ -19,7 +19,7 @@
 
 use anyhow::{Context, Result, bail};
 use flow_net::FlowNet;
-use flow_net::data::{Sample, Sequence, View, batch};
+use flow_net::data::{Batch, BatchItem, Sample, Sequence, batch};
 use flow_net::datasets::{self, Manifest};
 use flow_net::train::{TrainConfig, Trainer, random_view};
 use rand::{Rng, SeedableRng};
@@ -224,10 +224,10 @@ fn preset(
     let (mut exported, mut trajectory) = (Vec::new(), Vec::new());
     let (mut ours, mut grad0) = (Vec::with_capacity(steps), Vec::new());
     for k in 0..steps {
-        let items: Vec<(&Sequence, &Sample, View)> = (0..cfg.batch)
+        let items: Vec<BatchItem<'_>> = (0..cfg.batch)
             .map(|_| {
                 let s = samples[rng.random_range(0..samples.len())];
-                (seq, s, random_view(seq, cfg, &mut rng))
+                BatchItem::new(seq, s, random_view(seq, cfg, &mut rng))
             })
             .collect();
         export_batch(&trainer.net, &items, k, &mut exported)?;
@@ -315,12 +315,16 @@ fn preset(
 /// the frames `[N, 1, H, W]`), appended to `out` as named tensors.
 fn export_batch(
     net: &FlowNet,
-    items: &[(&Sequence, &Sample, View)],
+    items: &[BatchItem<'_>],
     k: usize,
     out: &mut Vec<(String, Dtype, Vec<usize>, Vec<u8>)>,
 ) -> Result<()> {
-    let (h, w) = items.first().map_or((0, 0), |(_, _, v)| (v.h, v.w));
-    let (slots, i0, i1) = batch(items);
+    let (h, w) = items.first().map_or((0, 0), |x| (x.view.h, x.view.w));
+    let Batch {
+        slots,
+        first_frames: i0,
+        second_frames: i1,
+    } = batch(items);
     let n = items.len();
     for (j, slot) in slots.iter().enumerate() {
         let x = net.input(&slot.spikes, slot.steps, &slot.lengths, h, w)?;

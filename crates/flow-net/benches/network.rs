@@ -54,7 +54,9 @@ fn train_throughput(
     let mut times = Vec::new();
     for r in 0..runs {
         let items: Vec<_> = (0..batch)
-            .map(|i| (seq, samples[(r * batch + i) % samples.len()], view))
+            .map(|i| {
+                flow_net::data::BatchItem::new(seq, samples[(r * batch + i) % samples.len()], view)
+            })
             .collect();
         let start = Instant::now();
         t.step(&items).expect("step");

@@ -81,7 +81,7 @@ fn main() {
         let (mut epe, mut mag, mut pixels) = (0f64, 0f64, 0usize);
         for s in seq.samples.iter().step_by(every).take(max) {
             let view = View::full(&seq);
-            let (slots, _, _) = batch(&[(&seq, s, view)]);
+            let slots = batch(&[flow_net::data::BatchItem::new(&seq, s, view)]).slots;
             // Per-frame slicing (checked above): one slot, one slice per sample.
             let slot = &slots[0];
             let (h, w) = (seq.height, seq.width);

@@ -173,12 +173,12 @@ fn main() {
                     continue;
                 }
                 if let Some(g) = gt_in_view(seq, s, v) {
-                    items.push((seq, s, v));
+                    items.push(flow_net::data::BatchItem::new(seq, s, v));
                     gt.extend(g);
                 }
             }
             if let Some(target) = calibrate.take() {
-                let (slots, _, _) = flow_net::data::batch(&items);
+                let slots = flow_net::data::batch(&items).slots;
                 let slot = &slots[0];
                 let x = net
                     .input(&slot.spikes, slot.steps, &slot.lengths, h, w)

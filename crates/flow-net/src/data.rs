@@ -652,37 +652,63 @@ pub struct SlotInput {
     pub lengths: Vec<usize>,
 }
 
+/// One sample of a batch: its sequence, the sample, and the view it is seen through.
+#[derive(Debug, Clone, Copy)]
+pub struct BatchItem<'a> {
+    pub seq: &'a Sequence,
+    pub sample: &'a Sample,
+    pub view: View,
+}
+
+impl<'a> BatchItem<'a> {
+    pub fn new(seq: &'a Sequence, sample: &'a Sample, view: View) -> Self {
+        BatchItem { seq, sample, view }
+    }
+}
+
+/// A batch's network inputs ([`batch`]).
+#[derive(Debug, Clone)]
+pub struct Batch {
+    /// Per slice position, the spike tensors of all samples.
+    pub slots: Vec<SlotInput>,
+    /// The gray frames bracketing each sample, `[B, 1, h, w]` flat.
+    pub first_frames: Vec<f32>,
+    pub second_frames: Vec<f32>,
+}
+
 /// Builds the network inputs of a batch: per slice position, the spike tensors of all
 /// samples (a sample with fewer slices gets an empty one, which yields zero flow and
 /// leaves the composition unchanged), and the frames `[B, 1, h, w]`.
-pub fn batch(seq_of: &[(&Sequence, &Sample, View)]) -> (Vec<SlotInput>, Vec<f32>, Vec<f32>) {
-    let b = seq_of.len();
-    let k = seq_of
+pub fn batch(items: &[BatchItem<'_>]) -> Batch {
+    let b = items.len();
+    let k = items
         .iter()
-        .map(|(_, s, _)| s.slices.len())
+        .map(|x| x.sample.slices.len())
         .max()
         .unwrap_or(0);
-    let (h, w) = seq_of.first().map_or((0, 0), |(_, _, v)| (v.h, v.w));
+    let (h, w) = items.first().map_or((0, 0), |x| (x.view.h, x.view.w));
     let plane = 2 * h * w;
     let mut slots = Vec::with_capacity(k);
     for j in 0..k {
-        let steps = seq_of
+        let steps = items
             .iter()
-            .filter_map(|(_, s, _)| s.slices.get(j).map(|c| c.steps))
+            .filter_map(|x| x.sample.slices.get(j).map(|c| c.steps))
             .max()
             .unwrap_or(1);
         let mut data = vec![0f32; steps * b * plane];
-        for (bi, (seq, s, v)) in seq_of.iter().enumerate() {
-            let Some(c) = s.slices.get(j) else { continue };
-            for a in v.spikes(c, seq.height, seq.width, steps - c.steps) {
+        for (bi, x) in items.iter().enumerate() {
+            let Some(c) = x.sample.slices.get(j) else {
+                continue;
+            };
+            for a in x.view.spikes(c, x.seq.height, x.seq.width, steps - c.steps) {
                 let a = a as usize;
                 let (t, rest) = (a / plane, a % plane);
                 data[(t * b + bi) * plane + rest] = 1.0;
             }
         }
-        let lengths = seq_of
+        let lengths = items
             .iter()
-            .map(|(_, s, _)| s.slices.get(j).map_or(0, |c| c.steps))
+            .map(|x| x.sample.slices.get(j).map_or(0, |c| c.steps))
             .collect();
         slots.push(SlotInput {
             steps,
@@ -690,13 +716,17 @@ pub fn batch(seq_of: &[(&Sequence, &Sample, View)]) -> (Vec<SlotInput>, Vec<f32>
             lengths,
         });
     }
-    let mut i0 = Vec::with_capacity(b * h * w);
-    let mut i1 = Vec::with_capacity(b * h * w);
-    for (seq, s, v) in seq_of {
-        i0.extend(v.frame(&s.i0, seq.width));
-        i1.extend(v.frame(&s.i1, seq.width));
+    let mut first_frames = Vec::with_capacity(b * h * w);
+    let mut second_frames = Vec::with_capacity(b * h * w);
+    for x in items {
+        first_frames.extend(x.view.frame(&x.sample.i0, x.seq.width));
+        second_frames.extend(x.view.frame(&x.sample.i1, x.seq.width));
     }
-    (slots, i0, i1)
+    Batch {
+        slots,
+        first_frames,
+        second_frames,
+    }
 }
 
 /// The analog twin's input from a time-major spike tensor `[steps N, 2, h, w]` whose

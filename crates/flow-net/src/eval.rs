@@ -92,14 +92,14 @@ impl<'a> Predictor<'a> {
                         *c = 1.0;
                     }
                 }
-                let (flow, inputs, outputs) = self.net.infer_dense(&dense, steps, h, w)?;
-                for (a, b) in self.input_spikes.iter_mut().zip(&inputs) {
+                let out = self.net.infer_dense(&dense, steps, h, w)?;
+                for (a, b) in self.input_spikes.iter_mut().zip(&out.input_spikes) {
                     *a += b;
                 }
-                for (a, b) in self.output_spikes.iter_mut().zip(&outputs) {
+                for (a, b) in self.output_spikes.iter_mut().zip(&out.output_spikes) {
                     *a += b;
                 }
-                flow
+                out.flow
             }
         };
         self.slice_seconds += start.elapsed().as_secs_f64();

@@ -55,6 +55,16 @@ pub struct Output {
     pub side_flows: Vec<Var>,
 }
 
+/// One slice through the dense path ([`FlowNet::infer_dense`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DenseInference {
+    /// `[2, H, W]`.
+    pub flow: Vec<f32>,
+    /// The spike counts of [`Output`].
+    pub input_spikes: Vec<f64>,
+    pub output_spikes: Vec<f64>,
+}
+
 impl FlowNet {
     /// A fresh network, weights drawn with `seed`: Spike-FlowNet's initialiser times
     /// `init_gain` for the hidden layers, a tenth of Kaiming for the head.
@@ -581,24 +591,23 @@ impl FlowNet {
     }
 
     /// One slice's spike tensor `[T, 2, H, W]` (flat) through the dense tape path, no
-    /// grad (the analog twin sees its count image). Returns the flow `[2, H, W]` and the
-    /// spike counts of [`Output`].
+    /// grad (the analog twin sees its count image): its flow and spike counts.
     pub fn infer_dense(
         &self,
         spikes: &[f32],
         steps: usize,
         h: usize,
         w: usize,
-    ) -> Result<(Vec<f32>, Vec<f64>, Vec<f64>)> {
+    ) -> Result<DenseInference> {
         let mut tape = Tape::no_grad();
         let vars = self.params.bind(&mut tape);
         let x = tape.leaf(self.input(spikes, steps, &[steps], h, w)?, false);
         let out = self.forward(&mut tape, &vars, x, steps)?;
-        Ok((
-            tape.value(out.flow).data().to_vec(),
-            out.input_spikes,
-            out.output_spikes,
-        ))
+        Ok(DenseInference {
+            flow: tape.value(out.flow).data().to_vec(),
+            input_spikes: out.input_spikes,
+            output_spikes: out.output_spikes,
+        })
     }
 
     /// Data-driven initialisation of a spiking network: scales each spiking layer's
@@ -682,7 +691,7 @@ impl FlowNet {
         h: usize,
         w: usize,
     ) -> Result<Vec<f32>> {
-        Ok(self.infer_dense(spikes, steps, h, w)?.0)
+        Ok(self.infer_dense(spikes, steps, h, w)?.flow)
     }
 }
 

@@ -9,7 +9,7 @@
 //! (its loss, or its AEE when the validation worlds have ground truth).
 
 use crate::config::{Kind, NetConfig};
-use crate::data::{DataConfig, PixelDrop, Sequence, View, batch};
+use crate::data::{BatchItem, DataConfig, PixelDrop, Sequence, View, batch};
 use crate::error::{Error, Result};
 use crate::model::FlowNet;
 use flow_eval::protocol::EvalConfig;
@@ -516,12 +516,16 @@ pub fn batch_flows(
     net: &FlowNet,
     tape: &mut Tape,
     vars: &[Var],
-    items: &[(&Sequence, &crate::data::Sample, View)],
+    items: &[BatchItem<'_>],
     rates: Option<u32>,
 ) -> Result<Option<BatchFlows>> {
-    let (slots, i0, i1) = batch(items);
+    let crate::data::Batch {
+        slots,
+        first_frames,
+        second_frames,
+    } = batch(items);
     let b = items.len();
-    let Some(v0) = items.first().map(|x| x.2) else {
+    let Some(v0) = items.first().map(|x| x.view) else {
         return Ok(None);
     };
     let (h, w) = (v0.h, v0.w);
@@ -575,8 +579,8 @@ pub fn batch_flows(
     for k in &sides {
         composed.extend(flow_losses::compose(tape, k)?);
     }
-    let a = tape.leaf(Tensor::new(&[b, 1, h, w], i0)?, false);
-    let c = tape.leaf(Tensor::new(&[b, 1, h, w], i1)?, false);
+    let a = tape.leaf(Tensor::new(&[b, 1, h, w], first_frames)?, false);
+    let c = tape.leaf(Tensor::new(&[b, 1, h, w], second_frames)?, false);
     Ok(Some(BatchFlows {
         flow,
         sides: composed,
@@ -593,12 +597,12 @@ pub fn batch_flows(
 /// 1 where a batch's sample has an event in its view (any slice, after any dropout),
 /// else 0, for both flow components: `[B, 2, h, w]` flat, the pixels the evaluation's AEE
 /// reads.
-pub fn event_pixel_mask(items: &[(&Sequence, &crate::data::Sample, View)]) -> Vec<f32> {
+pub fn event_pixel_mask(items: &[BatchItem<'_>]) -> Vec<f32> {
     let mut mask = Vec::new();
-    for (seq, s, view) in items {
+    for &BatchItem { seq, sample, view } in items {
         let plane = view.h * view.w;
         let mut m = vec![0f32; 2 * plane];
-        for c in &s.slices {
+        for c in &sample.slices {
             for a in view.spikes(c, seq.height, seq.width, 0) {
                 let p = a as usize % plane;
                 (m[p], m[plane + p]) = (1.0, 1.0);
@@ -614,14 +618,14 @@ pub fn event_pixel_mask(items: &[(&Sequence, &crate::data::Sample, View)]) -> Ve
 /// over a sample whose interval the ground truth does not cover), on `tape`.
 fn batch_ground_truth(
     tape: &mut Tape,
-    items: &[(&Sequence, &crate::data::Sample, View)],
+    items: &[BatchItem<'_>],
     at_events: bool,
 ) -> Result<(Var, Var)> {
     let mut gt = Vec::new();
     let mut shape = [items.len(), 2, 0, 0];
-    for (seq, s, view) in items {
+    for &BatchItem { seq, sample, view } in items {
         (shape[2], shape[3]) = (view.h, view.w);
-        match seq.ground_truth(s)? {
+        match seq.ground_truth(sample)? {
             Some((u, v)) => gt.extend(view.flow(&u, &v)),
             None => gt.extend(std::iter::repeat_n(f32::NAN, 2 * view.h * view.w)),
         }
@@ -655,7 +659,7 @@ pub fn batch_loss(
     net: &FlowNet,
     tape: &mut Tape,
     vars: &[Var],
-    items: &[(&Sequence, &crate::data::Sample, View)],
+    items: &[BatchItem<'_>],
     objective: &Objective,
 ) -> Result<Option<BatchTerms>> {
     let Some(out) = batch_flows(
@@ -762,7 +766,7 @@ fn activity_penalty(
 /// Contrast maximisation of the batch's events under `flow` plus `lambda` smoothness.
 fn contrast_total(
     tape: &mut Tape,
-    items: &[(&Sequence, &crate::data::Sample, View)],
+    items: &[BatchItem<'_>],
     flow: Var,
     smoothness: Var,
     lambda: f32,
@@ -770,7 +774,7 @@ fn contrast_total(
     let events: Vec<_> = items
         .iter()
         .enumerate()
-        .flat_map(|(n, (seq, s, v))| v.events(seq, s, n as u32))
+        .flat_map(|(n, x)| x.view.events(x.seq, x.sample, n as u32))
         .collect();
     let cm = flow_losses::contrast_maximisation(tape, flow, events.into())?;
     let s = tape.scale(smoothness, lambda);
@@ -1130,10 +1134,7 @@ impl Trainer {
     }
 
     /// One optimisation step on `items`.
-    pub fn step(
-        &mut self,
-        items: &[(&Sequence, &crate::data::Sample, View)],
-    ) -> Result<Option<BatchLoss>> {
+    pub fn step(&mut self, items: &[BatchItem<'_>]) -> Result<Option<BatchLoss>> {
         Ok(self.descend(items)?.map(|(loss, _, _)| loss))
     }
 
@@ -1142,7 +1143,7 @@ impl Trainer {
     /// comparisons with another implementation (`cargo xtask torch-parity`).
     pub fn step_with_gradients(
         &mut self,
-        items: &[(&Sequence, &crate::data::Sample, View)],
+        items: &[BatchItem<'_>],
     ) -> Result<Option<(BatchLoss, Vec<Option<Tensor>>)>> {
         Ok(self.descend(items)?.map(|(loss, vars, grads)| {
             let gradients = vars.iter().map(|v| grads.get(*v).cloned()).collect();
@@ -1153,7 +1154,7 @@ impl Trainer {
     /// The step itself: the loss, the parameters' tape variables and their gradients.
     fn descend(
         &mut self,
-        items: &[(&Sequence, &crate::data::Sample, View)],
+        items: &[BatchItem<'_>],
     ) -> Result<Option<(BatchLoss, Vec<Var>, stbp_autograd::Grads)>> {
         let mut tape = Tape::new().with_threads(self.config.threads).with_profile();
         let vars = self.net.params.bind(&mut tape);
@@ -1214,7 +1215,11 @@ impl Trainer {
                 .iter()
                 .map(|&(i, j)| {
                     let seq = &seqs[i].0;
-                    (seq, &seq.samples[j], centre_view(seq, &self.config))
+                    BatchItem {
+                        seq,
+                        sample: &seq.samples[j],
+                        view: centre_view(seq, &self.config),
+                    }
                 })
                 .collect();
             let mut tape = Tape::no_grad().with_threads(self.config.threads);
@@ -1412,7 +1417,11 @@ impl Trainer {
             let items: Vec<_> = chunk
                 .iter()
                 .zip(&views)
-                .map(|(&(i, j), v)| (&train[i], &train[i].samples[j], *v))
+                .map(|(&(i, j), &view)| BatchItem {
+                    seq: &train[i],
+                    sample: &train[i].samples[j],
+                    view,
+                })
                 .collect();
             if let Some(l) = self.step(&items)? {
                 let k = items.len() as f64;

@@ -62,7 +62,11 @@ fn every_network_description_gives_the_same_flow_on_both_engines() {
     let active = lif_core::conv::active(&x);
     for (name, config) in variants() {
         let net = on_grid(FlowNet::new(config, 7).unwrap());
-        let (dense, input_spikes, output_spikes) = net.infer_dense(&x, steps, h, w).unwrap();
+        let flow_net::model::DenseInference {
+            flow: dense,
+            input_spikes,
+            output_spikes,
+        } = net.infer_dense(&x, steps, h, w).unwrap();
         let mut ev = EventNet::new(&net, h, w).unwrap();
         let sparse = ev.run(&active, steps).unwrap();
         assert!(dense.iter().any(|v| *v != 0.0), "{name}: no flow");
@@ -106,9 +110,9 @@ fn the_global_context_gives_the_same_flow_on_both_engines_and_moves_it() {
         .collect();
     assert_eq!(names.len(), 4, "one per decoder layer: {names:?}");
     let zero = on_grid(fresh.clone());
-    let (before, ..) = plain.infer_dense(&x, steps, h, w).unwrap();
+    let before = plain.infer_dense(&x, steps, h, w).unwrap().flow;
     assert_eq!(
-        zero.infer_dense(&x, steps, h, w).unwrap().0,
+        zero.infer_dense(&x, steps, h, w).unwrap().flow,
         before,
         "silent at the start"
     );
@@ -133,7 +137,11 @@ fn the_global_context_gives_the_same_flow_on_both_engines_and_moves_it() {
         params.insert(fresh.params.name(i), t);
     }
     let net = on_grid(FlowNet::from_params(config, params).unwrap());
-    let (dense, input_spikes, output_spikes) = net.infer_dense(&x, steps, h, w).unwrap();
+    let flow_net::model::DenseInference {
+        flow: dense,
+        input_spikes,
+        output_spikes,
+    } = net.infer_dense(&x, steps, h, w).unwrap();
     let mut ev = EventNet::new(&net, h, w).unwrap();
     let sparse = ev.run(&active, steps).unwrap();
     assert_eq!(dense, sparse, "flow");
@@ -207,10 +215,14 @@ fn learnt_thresholds_give_the_same_flow_on_both_engines_and_move_the_spikes() {
     );
     // Thresholds of v_th / 2, v_th and 2 v_th (exact in both engines' sums).
     set(&mut net, [0.1875, 0.375, 0.75, 0.375]);
-    let (dense, _, output_spikes) = run(&net);
+    let flow_net::model::DenseInference {
+        flow: dense,
+        output_spikes,
+        ..
+    } = run(&net);
     assert_ne!(
         output_spikes,
-        run(&plain).2,
+        run(&plain).output_spikes,
         "the thresholds change no spike"
     );
     let mut ev = EventNet::new(&net, h, w).unwrap();

@@ -357,7 +357,7 @@ fn a_sample_in_a_batch_gets_the_flow_it_gets_alone() {
         cfg.v_th = 0.4;
         cfg.input_bins = bins;
         let net = FlowNet::new(cfg, 8).unwrap();
-        let flow_of = |items: &[(&Sequence, &flow_net::data::Sample, View)]| {
+        let flow_of = |items: &[flow_net::data::BatchItem<'_>]| {
             let mut tape = stbp_autograd::Tape::no_grad();
             let vars = net.params.bind(&mut tape);
             let loss = flow_losses::LossConfig::default();
@@ -367,8 +367,11 @@ fn a_sample_in_a_batch_gets_the_flow_it_gets_alone() {
                     .unwrap();
             tape.value(f).data().to_vec()
         };
-        let alone = flow_of(&[(&seq, a, view)]);
-        let together = flow_of(&[(&seq, a, view), (&seq, b, view)]);
+        let alone = flow_of(&[flow_net::data::BatchItem::new(&seq, a, view)]);
+        let together = flow_of(&[
+            flow_net::data::BatchItem::new(&seq, a, view),
+            flow_net::data::BatchItem::new(&seq, b, view),
+        ]);
         assert!(alone.iter().any(|v| *v != 0.0));
         assert_eq!(alone, together[..alone.len()].to_vec(), "bins {bins}");
     }

@@ -4,7 +4,7 @@
 #![allow(clippy::unwrap_used)]
 
 use common::spikes;
-use flow_net::data::{DataConfig, Sequence, View};
+use flow_net::data::{BatchItem, DataConfig, Sequence, View};
 use flow_net::eval::protocol_for;
 use flow_net::train::{Select, SelfSupervision, Supervision, TrainConfig, Trainer, best_stem};
 use flow_net::{FlowNet, Kind};
@@ -87,15 +87,12 @@ fn training_lowers_the_loss_on_a_fixed_batch() {
             .filter(|s| !s.slices.is_empty())
             .take(2)
             .map(|s| {
-                (
-                    &seq,
-                    s,
-                    View {
-                        h: 32,
-                        w: 40,
-                        ..View::full(&seq)
-                    },
-                )
+                let view = View {
+                    h: 32,
+                    w: 40,
+                    ..View::full(&seq)
+                };
+                BatchItem::new(&seq, s, view)
             })
             .collect();
         let first = t.step(&items).unwrap().unwrap().total;
@@ -136,7 +133,7 @@ fn a_step_returns_the_gradients_it_applies() {
         .iter()
         .filter(|s| !s.slices.is_empty())
         .take(2)
-        .map(|s| (&seq, s, View::full(&seq)))
+        .map(|s| BatchItem::new(&seq, s, View::full(&seq)))
         .collect();
     let (_, grads) = t.step_with_gradients(&items).unwrap().unwrap();
     assert_eq!(grads.len(), before.len());
@@ -187,7 +184,7 @@ fn supervised_training_scores_the_ground_truth_through_each_view_and_lowers_it()
         .filter(|s| !s.slices.is_empty())
         .take(2)
         .zip([view, turned])
-        .map(|(s, v)| (&seq, s, v))
+        .map(|(s, v)| BatchItem::new(&seq, s, v))
         .collect();
     // The loss is the mean |flow - gt| over the views' pixels, the ground truth carried
     // through each view; the photometric term is still reported.
@@ -207,7 +204,15 @@ fn supervised_training_scores_the_ground_truth_through_each_view_and_lowers_it()
             .unwrap();
         let flow = tape.value(f).data().to_vec();
         let (mut want, mut n) = (0.0f64, 0usize);
-        for (b, (sq, s, v)) in items.iter().enumerate() {
+        for (
+            b,
+            &BatchItem {
+                seq: sq,
+                sample: s,
+                view: v,
+            },
+        ) in items.iter().enumerate()
+        {
             let (u, w) = sq.ground_truth(s).unwrap().unwrap();
             let g = v.flow(&u, &w);
             let plane = v.h * v.w;
@@ -297,7 +302,7 @@ fn the_activity_regulariser_adds_the_mean_firing_rate_and_training_lowers_it() {
             flow_net::train::batch_loss(net, &mut tape, &vars, &items, &loss.into())
                 .unwrap()
                 .unwrap();
-        let (slots, _, _) = flow_net::data::batch(&items);
+        let slots = flow_net::data::batch(&items).slots;
         let x = tape.leaf(
             stbp_autograd::Tensor::new(&[slots[0].steps * 2, 2, 32, 40], slots[0].spikes.clone())
                 .unwrap(),
@@ -359,7 +364,7 @@ fn the_activity_regulariser_adds_the_mean_firing_rate_and_training_lowers_it() {
     let gap = penalty(&only);
     let mut tape = stbp_autograd::Tape::no_grad();
     let vars = t.net.params.bind(&mut tape);
-    let (slots, _, _) = flow_net::data::batch(&items);
+    let slots = flow_net::data::batch(&items).slots;
     let x = tape.leaf(
         stbp_autograd::Tensor::new(&[slots[0].steps * 2, 2, 32, 40], slots[0].spikes.clone())
             .unwrap(),
@@ -723,7 +728,7 @@ fn side_heads_add_their_losses_on_a_short_path_and_leave_inference_alone() {
         .iter()
         .filter(|s| !s.slices.is_empty())
         .take(2)
-        .map(|s| (&seq, s, view))
+        .map(|s| BatchItem::new(&seq, s, view))
         .collect();
     let mut cfg = tiny_net(Kind::Spiking);
     cfg.v_th = 0.4;
@@ -878,9 +883,9 @@ fn photometric_blurs_add_the_blurred_frames_photometric_term() {
         flow_net::train::batch_loss(&t.net, &mut tape, &vars, &items, &sharp)
             .unwrap()
             .unwrap();
-    let (_, i0, i1) = flow_net::data::batch(&items);
+    let frames = flow_net::data::batch(&items);
     let frame = |d: Vec<f32>| stbp_autograd::Tensor::new(&[2, 1, 32, 40], d).unwrap();
-    let (i0, i1) = (frame(i0), frame(i1));
+    let (i0, i1) = (frame(frames.first_frames), frame(frames.second_frames));
     let mut want = 0.0;
     for radius in [2, 4] {
         let a = tape.leaf(flow_losses::box_blur(&i0, radius).unwrap(), false);

@@ -17,7 +17,7 @@ fn calibration_brings_every_spiking_layer_to_the_target_activity() {
     let x = spikes(steps, h, w, 0.01, 5);
     let mut net = FlowNet::new(tiny_net(Kind::Spiking), 3).unwrap();
     let activity = |net: &FlowNet| -> Vec<f64> {
-        let (_, _, out) = net.infer_dense(&x, steps, h, w).unwrap();
+        let out = net.infer_dense(&x, steps, h, w).unwrap().output_spikes;
         net.layers()
             .iter()
             .zip(out)
@@ -119,7 +119,7 @@ fn the_spike_count_twin_passes_whole_counts_and_a_straight_through_gradient() {
         .collect();
     let mut pd = Predictor::new(&count, Engine::Dense, h, w).unwrap();
     pd.slice(&active, steps, 6000).unwrap();
-    let (_, _, outputs) = count.infer_dense(&x, steps, h, w).unwrap();
+    let outputs = count.infer_dense(&x, steps, h, w).unwrap().output_spikes;
     for ((l, a), (spec, o)) in pd
         .layer_activity()
         .iter()

@@ -76,15 +76,12 @@ pub fn per_frame_sequence(seed: u64) -> (Sequence, View) {
 }
 
 /// The first two samples of `seq` that hold one slice each, seen through `view`.
-pub fn two_single_slice_items(
-    seq: &Sequence,
-    view: View,
-) -> Vec<(&Sequence, &flow_net::data::Sample, View)> {
+pub fn two_single_slice_items(seq: &Sequence, view: View) -> Vec<flow_net::data::BatchItem<'_>> {
     seq.samples
         .iter()
         .filter(|s| s.slices.len() == 1)
         .take(2)
-        .map(|s| (seq, s, view))
+        .map(|s| flow_net::data::BatchItem::new(seq, s, view))
         .collect()
 }
 
