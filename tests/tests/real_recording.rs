@@ -93,7 +93,7 @@ fn the_shipped_network_runs_on_the_real_recording() {
         flow_net::eval::Engine::EventDriven,
         &protocol,
         Some(4),
-        false,
+        &flow_net::progress::Quiet,
     )
     .unwrap();
     assert!(r.metrics.is_none());

@@ -156,7 +156,7 @@ fn main() -> Result<()> {
             let m = flow_net::datasets::Manifest::load(&root.join("datasets.toml"))?;
             let dir = dir.unwrap_or_else(|| root.join(m.defaults.dir.as_deref().unwrap_or("data")));
             for n in &names {
-                let p = flow_net::datasets::generate(m.get(n)?, &dir)?;
+                let p = flow_net::datasets::generate(m.get(n)?, &dir, &flow_net::progress::Lines)?;
                 println!("{n}: {}", p.display());
             }
             Ok(())

@@ -6,6 +6,7 @@
 use anyhow::{Context, Result, bail};
 use flow_net::data::{DataConfig, Sequence};
 use flow_net::eval::{self, Engine};
+use flow_net::progress::Quiet;
 use flow_net::train::{TrainConfig, Trainer};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -129,7 +130,7 @@ fn shipped(
         Engine::EventDriven,
         protocol,
         None,
-        false,
+        &Quiet,
     )?;
     let aee = r.metrics.map_or(f64::NAN, |a| a.aee);
     m.put(
@@ -177,7 +178,7 @@ fn converted(
         Engine::EventDriven,
         protocol,
         None,
-        false,
+        &Quiet,
     )?;
     m.put(
         "eval.converted_aee",
@@ -212,7 +213,7 @@ fn training(
     let dir = tempfile_dir()?;
     let mut t = Trainer::new(cfg)?;
     let val = [(shipped_seq.clone(), protocol)];
-    t.train(std::slice::from_ref(&shipped_seq), &val, &dir, false)?;
+    t.train(std::slice::from_ref(&shipped_seq), &val, &dir, &Quiet)?;
     let _ = std::fs::remove_dir_all(&dir);
     m.put(
         "train.loss",

@@ -8,6 +8,7 @@ use flow_net::baseline::{HpfLk, LkConfig};
 use flow_net::data::{Sequence, Slicing};
 use flow_net::datasets::{self, Manifest};
 use flow_net::eval::{self, Engine, SeqReport};
+use flow_net::progress::Lines;
 use flow_net::train::{Select, SelfSupervision, TrainConfig, Trainer, checkpoint_stem};
 use flow_net::{FlowNet, Kind};
 use serde::Serialize;
@@ -168,7 +169,7 @@ pub fn train_or_load(
     let val = load(&cfg.val)?;
     let mut t = Trainer::new(cfg.clone())?;
     let start = Instant::now();
-    t.train(&train, &val, dir, true)?;
+    t.train(&train, &val, dir, &Lines)?;
     println!(
         "{}: {:?} network, {} slicing, {} epochs in {:.0} s",
         dir.display(),
@@ -239,7 +240,7 @@ pub fn baseline_rows(
         let (seq, protocol) = datasets::sequence(m, n, dir, cfg.data)?;
         let chosen = eval::chosen(&seq, max_eval);
         let mut lk = HpfLk::new(&seq, LkConfig::default());
-        let sc = eval::score(&seq, &protocol, &chosen, true, |s| lk.predict(&seq, s))?;
+        let sc = eval::score(&seq, &protocol, &chosen, &Lines, |s| lk.predict(&seq, s))?;
         rows.push(Row::new("zero flow", n, sc.zero_flow, sc.photometric_zero));
         rows.push(Row::new(
             "HPF + Lucas-Kanade",
@@ -296,7 +297,7 @@ pub fn eval_net(
         .iter()
         .map(|n| {
             let (seq, protocol) = datasets::sequence(m, n, dir, data)?;
-            Ok(eval::evaluate(net, &seq, engine, &protocol, max, true)?)
+            Ok(eval::evaluate(net, &seq, engine, &protocol, max, &Lines)?)
         })
         .collect()
 }

@@ -8,6 +8,7 @@
 //! the same events. `--train` trains a network for a short budget instead of loading the
 //! shipped STBP one.
 
+use crate::bars::Bars;
 use anyhow::{Context, Result};
 use dvs_events::{Recording, Resolution, png, repr};
 use flow_eval::colour::{error_to_gray, flow_to_rgb};
@@ -15,6 +16,7 @@ use flow_net::baseline::{HpfLk, LkConfig};
 use flow_net::data::Sequence;
 use flow_net::eval::{self, Engine};
 use flow_net::model::FlowNet;
+use flow_net::progress::Quiet;
 use flow_net::train::{TrainConfig, Trainer};
 use ndarray::Array2;
 use std::path::Path;
@@ -122,17 +124,24 @@ pub fn run(out: &Path, seed: u64, train: bool) -> Result<()> {
 
     println!("[4/6] event-driven inference and evaluation against the ground truth");
     let protocol = eval::protocol_for("synthetic", "demo", 1);
-    let report = eval::evaluate(&net, &seq, Engine::EventDriven, &protocol, None, true)?;
+    let report = eval::evaluate(
+        &net,
+        &seq,
+        Engine::EventDriven,
+        &protocol,
+        None,
+        &Bars::default(),
+    )?;
     let conv_report = eval::evaluate(
         &conv.net,
         &conv_seq,
         Engine::EventDriven,
         &protocol,
         None,
-        true,
+        &Bars::default(),
     )?;
     let mut lk = HpfLk::new(&seq, LkConfig::default());
-    let lk_scores = eval::score(&seq, &protocol, &eval::chosen(&seq, None), false, |s| {
+    let lk_scores = eval::score(&seq, &protocol, &eval::chosen(&seq, None), &Quiet, |s| {
         lk.predict(&seq, s)
     })?;
 
@@ -226,7 +235,7 @@ fn load_network(
             eval::protocol_for("synthetic", "demo-train", cfg.data.dt_frames),
         )];
         let mut t = Trainer::new(cfg.clone())?;
-        t.train(&seqs, &val, &out.join("train"), true)?;
+        t.train(&seqs, &val, &out.join("train"), &Bars::default())?;
         println!(
             "      trained {} epochs of {} batches in {:.0} s (checkpoint in {})",
             cfg.epochs,

@@ -1,6 +1,7 @@
 //! `spikeflow`: the command-line front of the workspace. Parses arguments, moves files,
 //! reports; the algorithms live in the library crates.
 
+mod bars;
 mod demo;
 mod infer;
 mod net;

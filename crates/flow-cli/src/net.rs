@@ -1,5 +1,6 @@
 //! `spikeflow train`, `eval`, `infer` and `energy`: the network commands.
 
+use crate::bars::Bars;
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use flow_net::config::EventGate;
@@ -266,7 +267,7 @@ pub fn train(a: TrainArgs) -> Result<()> {
         }
     );
     let t = Instant::now();
-    trainer.train(&train, &val, &a.out, true)?;
+    trainer.train(&train, &val, &a.out, &Bars::default())?;
     let total = trainer.profile.total();
     if total > 0.0 {
         eprintln!("time per op over the training steps ({total:.1} s on the tape):");
@@ -388,7 +389,7 @@ pub fn evaluate(a: &EvalArgs) -> Result<Vec<SeqReport>> {
             engine,
             &protocol,
             a.max_samples,
-            true,
+            &Bars::default(),
         )?);
     }
     if let Some(p) = &a.json {

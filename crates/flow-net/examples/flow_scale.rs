@@ -130,7 +130,7 @@ fn main() {
     );
     println!("  scale  photometric  at event pixels only  AEE (outliers %)");
     for &a in &scales {
-        let sc = score(&seq, &cfg, &picked, false, |s| {
+        let sc = score(&seq, &cfg, &picked, &flow_net::progress::Quiet, |s| {
             Ok(flows[&(s.t0, s.t1)].iter().map(|v| v * a).collect())
         })
         .unwrap();

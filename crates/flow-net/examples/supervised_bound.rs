@@ -271,7 +271,15 @@ fn main() {
     let [mut su, mut sv] = seen_gt;
     let (cu, cv) = (median(&mut su), median(&mut sv));
     for (seq, protocol) in load(test) {
-        let r = evaluate(&net, &seq, Engine::Dense, &protocol, None, false).unwrap();
+        let r = evaluate(
+            &net,
+            &seq,
+            Engine::Dense,
+            &protocol,
+            None,
+            &flow_net::progress::Quiet,
+        )
+        .unwrap();
         let (a, z) = (r.metrics.unwrap(), r.zero_flow.unwrap());
         println!(
             "{}: supervised {:?} AEE {:.3} against zero flow's {:.3} ({} frame pairs)",
@@ -281,7 +289,7 @@ fn main() {
             &seq,
             &protocol,
             &flow_net::eval::chosen(&seq, None),
-            false,
+            &flow_net::progress::Quiet,
             |_| {
                 let plane = seq.height * seq.width;
                 let mut f = vec![cu; 2 * plane];
@@ -313,7 +321,15 @@ fn main() {
         }
         if convert && counting {
             let snn = net.to_integrate_and_fire(drain, false).unwrap();
-            let rs = evaluate(&snn, &seq, Engine::EventDriven, &protocol, None, false).unwrap();
+            let rs = evaluate(
+                &snn,
+                &seq,
+                Engine::EventDriven,
+                &protocol,
+                None,
+                &flow_net::progress::Quiet,
+            )
+            .unwrap();
             println!(
                 "  converted to integrate-and-fire: AEE {:.3}; spike activity: {}",
                 rs.metrics.as_ref().unwrap().aee,

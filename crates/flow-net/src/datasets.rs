@@ -4,6 +4,7 @@
 //! written under the data folder in the RPG layout with its ground truth.
 
 use crate::error::{Error, Result};
+use crate::progress::Progress;
 use dvs_events::Recording;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
@@ -173,8 +174,8 @@ pub fn repo_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
-/// Simulates a synthetic suite entry.
-pub fn simulate(d: &Dataset) -> Result<dvs_sim::Simulation> {
+/// Simulates a synthetic suite entry, reporting to `progress`.
+pub fn simulate(d: &Dataset, progress: &dyn Progress) -> Result<dvs_sim::Simulation> {
     if d.kind != "synthetic" {
         return Err(Error::Config(format!(
             "{} is not a synthetic suite (kind = {})",
@@ -186,19 +187,18 @@ pub fn simulate(d: &Dataset) -> Result<dvs_sim::Simulation> {
     let seed = d.seed.ok_or_else(|| need("seed"))?;
     let duration = d.duration.ok_or_else(|| need("duration"))?;
     let (w, h) = (d.width.unwrap_or(346), d.height.unwrap_or(260));
-    let bar = indicatif::ProgressBar::new(1000);
-    bar.set_message(format!("simulating {}", d.name));
+    progress.begin(&format!("simulating {}", d.name), 1000);
     let sim = dvs_sim::Simulation::preset(preset, w, h, seed, duration, |f| {
-        bar.set_position((f * 1000.0) as u64)
+        progress.at((f * 1000.0) as u64, "")
     })?;
-    bar.finish_and_clear();
+    progress.end();
     Ok(sim)
 }
 
 /// Simulates `d` and writes it under `dir/<name>` in the RPG layout with its GT,
 /// replacing what is there (`cargo xtask suite`).
-pub fn generate(d: &Dataset, dir: &Path) -> Result<PathBuf> {
-    let sim = simulate(d)?;
+pub fn generate(d: &Dataset, dir: &Path, progress: &dyn Progress) -> Result<PathBuf> {
+    let sim = simulate(d, progress)?;
     std::fs::create_dir_all(dir).map_err(|e| Error::file(dir, e))?;
     Ok(dvs_sim::output::write(
         &sim,
@@ -219,12 +219,14 @@ fn generate_missing(d: &Dataset, dir: &Path) -> Result<PathBuf> {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .ok_or_else(|| Error::Config(format!("{}: no folder name", d.name)))?;
+    crate::progress::Lines.note(&format!("simulating {} (first use)", d.name));
     let written = generate(
         &Dataset {
             name: own,
             ..d.clone()
         },
         dir,
+        &crate::progress::Quiet,
     )?;
     let target = dir.join(&d.name);
     match std::fs::rename(&written, &target) {
@@ -466,7 +468,7 @@ mod tests {
         let bad: Manifest =
             toml::from_str("[[dataset]]\nname = \"x\"\nkind = \"synthetic\"\n").unwrap();
         assert!(
-            generate(bad.get("x").unwrap(), d.path())
+            generate(bad.get("x").unwrap(), d.path(), &crate::progress::Quiet)
                 .unwrap_err()
                 .to_string()
                 .contains("preset")

@@ -11,6 +11,7 @@ use crate::data::{Sample, Sequence};
 use crate::error::Result;
 use crate::event::EventNet;
 use crate::model::FlowNet;
+use crate::progress::Progress;
 use dvs_events::FlowField;
 use flow_eval::energy::EnergyReport;
 use flow_eval::metrics::Aggregate;
@@ -280,23 +281,19 @@ pub fn score(
     seq: &Sequence,
     cfg: &EvalConfig,
     chosen: &[usize],
-    progress: bool,
+    progress: &dyn Progress,
     mut predict: impl FnMut(&Sample) -> Result<Vec<f32>>,
 ) -> Result<Scores> {
     let (h, w) = (seq.height, seq.width);
     let mut ev = Evaluator::new(cfg.clone());
     let mut zero = Evaluator::new(cfg.clone());
-    let bar = if progress {
-        indicatif::ProgressBar::new(chosen.len() as u64)
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
-    bar.set_message(format!("evaluating {}", seq.name));
+    progress.begin(&format!("evaluating {}", seq.name), chosen.len() as u64);
+
     let (mut photo, mut photo0, mut np) = (0.0, 0.0, 0usize);
     let (mut photo_ev, mut photo_ev0) = (0.0, 0.0);
     let (mut warp, mut warp_gt) = (Vec::new(), Vec::new());
     let zeros = Array2::<f32>::zeros((h, w));
-    for &k in chosen {
+    for (done, &k) in chosen.iter().enumerate() {
         let s = &seq.samples[k];
         let f = predict(s)?;
         let (p, z) = photometric_errors(&s.i0, &s.i1, &f, h, w)?;
@@ -340,9 +337,9 @@ pub fn score(
             };
             zero.add(&zf, events, &seq.gt)?;
         }
-        bar.inc(1);
+        progress.at(done as u64 + 1, "");
     }
-    bar.finish_and_clear();
+    progress.end();
     // Blank frames give no photometric error.
     let n = if seq.frameless {
         f64::NAN
@@ -369,7 +366,7 @@ pub fn evaluate(
     engine: Engine,
     cfg: &EvalConfig,
     max_samples: Option<usize>,
-    progress: bool,
+    progress: &dyn Progress,
 ) -> Result<SeqReport> {
     let start = Instant::now();
     let mut pred = Predictor::new(net, engine, seq.height, seq.width)?;

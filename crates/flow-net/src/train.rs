@@ -12,6 +12,7 @@ use crate::config::{Kind, NetConfig};
 use crate::data::{BatchItem, DataConfig, PixelDrop, Sequence, View, batch};
 use crate::error::{Error, Result};
 use crate::model::FlowNet;
+use crate::progress::Progress;
 use flow_eval::protocol::EvalConfig;
 use flow_losses::LossConfig;
 use rand::seq::SliceRandom;
@@ -373,6 +374,30 @@ pub struct EpochLog {
     /// The activity regulariser's weight in this epoch (steered with an activity budget).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub activity_weight: Option<f64>,
+}
+
+impl EpochLog {
+    /// The line a training run prints after the epoch.
+    pub fn summary(&self) -> String {
+        let aee = self
+            .val_aee
+            .map_or(String::new(), |a| format!(" (AEE {a:.3})"));
+        let activity = self
+            .train_activity
+            .zip(self.activity_weight)
+            .map_or(String::new(), |(a, w)| {
+                format!(", activity {:.2} % at weight {w:.3}", 100.0 * a)
+            });
+        format!(
+            "epoch {}: train loss {:.4} (photometric {:.4}, smoothness {:.4}), validation {:.4}{aee}, {:.2} samples/s{activity}",
+            self.epoch,
+            self.train_loss,
+            self.train_photometric,
+            self.train_smoothness,
+            self.val_loss,
+            self.samples_per_s,
+        )
+    }
 }
 
 /// A network, its optimizer and its history.
@@ -1247,7 +1272,7 @@ impl Trainer {
                 crate::eval::Engine::Dense,
                 protocol,
                 Some(self.config.val_samples),
-                false,
+                &crate::progress::Quiet,
             )?;
             if let Some(m) = r.metrics {
                 sum += m.aee * m.windows as f64;
@@ -1275,7 +1300,7 @@ impl Trainer {
         train: &[Sequence],
         val: &[(Sequence, EvalConfig)],
         dir: &Path,
-        progress: bool,
+        progress: &dyn Progress,
     ) -> Result<()> {
         let idx = usable(train.iter());
         if idx.is_empty() {
@@ -1311,24 +1336,7 @@ impl Trainer {
                     .then(|| sums.activity / sums.activity_batches as f64),
                 activity_weight: (weight > 0.0).then_some(f64::from(weight)),
             };
-            if progress {
-                eprintln!(
-                    "epoch {}: train loss {:.4} (photometric {:.4}, smoothness {:.4}), validation {:.4}{}, {:.2} samples/s{}",
-                    line.epoch,
-                    line.train_loss,
-                    line.train_photometric,
-                    line.train_smoothness,
-                    line.val_loss,
-                    line.val_aee
-                        .map_or(String::new(), |a| format!(" (AEE {a:.3})")),
-                    line.samples_per_s,
-                    line.train_activity
-                        .zip(line.activity_weight)
-                        .map_or(String::new(), |(a, w)| {
-                            format!(", activity {:.2} % at weight {w:.3}", 100.0 * a)
-                        })
-                );
-            }
+            progress.note(&line.summary());
             self.log_epoch(line, dir, progress)?;
         }
         Ok(())
@@ -1384,7 +1392,7 @@ impl Trainer {
         &mut self,
         train: &[Sequence],
         idx: &[(usize, usize)],
-        progress: bool,
+        progress: &dyn Progress,
     ) -> Result<EpochSums> {
         let start = Instant::now();
         let mut rng = ChaCha8Rng::seed_from_u64(
@@ -1396,20 +1404,10 @@ impl Trainer {
         if let Some(m) = self.config.batches_per_epoch {
             batches.truncate(m);
         }
-        let bar = if progress {
-            indicatif::ProgressBar::new(batches.len() as u64)
-        } else {
-            indicatif::ProgressBar::hidden()
-        };
-        bar.set_style(
-            indicatif::ProgressStyle::with_template(
-                "epoch {prefix} [{bar:30}] {pos}/{len} {msg} ({eta})",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-        bar.set_prefix(format!("{}/{}", self.epoch + 1, self.config.epochs));
+        let what = format!("epoch {}/{}", self.epoch + 1, self.config.epochs);
+        progress.begin(&what, batches.len() as u64);
         let mut sums = EpochSums::default();
-        for chunk in batches {
+        for (done, chunk) in batches.into_iter().enumerate() {
             let views: Vec<View> = chunk
                 .iter()
                 .map(|&(i, _)| random_view(&train[i], &self.config, &mut rng))
@@ -1435,21 +1433,21 @@ impl Trainer {
                 }
             }
             let secs = start.elapsed().as_secs_f64();
-            bar.set_message(format!(
+            let status = format!(
                 "loss {:.4}, {:.2} samples/s",
                 sums.total / sums.samples.max(1) as f64,
                 sums.samples as f64 / secs.max(1e-9)
-            ));
-            bar.inc(1);
+            );
+            progress.at(done as u64 + 1, &status);
         }
-        bar.finish_and_clear();
+        progress.end();
         Ok(sums)
     }
 
     /// Logs a finished epoch (validated on the averaged weights, which are swapped in):
     /// saves `best` if it is the best so far, then swaps the raw weights back and writes
     /// the checkpoint and the log.
-    fn log_epoch(&mut self, line: EpochLog, dir: &Path, progress: bool) -> Result<()> {
+    fn log_epoch(&mut self, line: EpochLog, dir: &Path, progress: &dyn Progress) -> Result<()> {
         let best_before = self
             .log
             .iter()
@@ -1462,13 +1460,11 @@ impl Trainer {
             && s < best_before
         {
             self.save_best(&best_stem(dir))?;
-            if progress {
-                eprintln!(
-                    "epoch {}: best on validation so far ({s:.4}), saved {}",
-                    line.epoch,
-                    best_stem(dir).display()
-                );
-            }
+            progress.note(&format!(
+                "epoch {}: best on validation so far ({s:.4}), saved {}",
+                line.epoch,
+                best_stem(dir).display()
+            ));
         }
         self.swap_average();
         self.save(&checkpoint_stem(dir))?;

@@ -226,8 +226,15 @@ fn the_event_gate_scales_the_flow_by_the_event_pixels_near_it_on_both_engines_an
     let mut net = tiny_net(Kind::Spiking);
     let table = |net: &NetConfig| {
         let net = FlowNet::new(net.clone(), 1).unwrap();
-        let r = flow_net::eval::evaluate(&net, &seq, Engine::EventDriven, &cfg, Some(2), false)
-            .unwrap();
+        let r = flow_net::eval::evaluate(
+            &net,
+            &seq,
+            Engine::EventDriven,
+            &cfg,
+            Some(2),
+            &flow_net::progress::Quiet,
+        )
+        .unwrap();
         flow_net::eval::table1_markdown(&[r])
     };
     assert!(!table(&net).contains("gate"));
@@ -363,14 +370,16 @@ fn evaluation_reports_fwl_and_rsat_of_the_prediction_and_the_truth() {
     let cfg = protocol_for("synthetic", "t", 1);
     let chosen = flow_net::eval::chosen(&seq, None);
     let (h, w) = (seq.height, seq.width);
-    let zero =
-        flow_net::eval::score(&seq, &cfg, &chosen, false, |_| Ok(vec![0.0; 2 * h * w])).unwrap();
+    let zero = flow_net::eval::score(&seq, &cfg, &chosen, &flow_net::progress::Quiet, |_| {
+        Ok(vec![0.0; 2 * h * w])
+    })
+    .unwrap();
     let (f0, r0) = zero.warp.unwrap();
     assert!(
         (f0 - 1.0).abs() < 1e-12 && (r0 - 1.0).abs() < 1e-12,
         "{f0} {r0}"
     );
-    let truth = flow_net::eval::score(&seq, &cfg, &chosen, false, |s| {
+    let truth = flow_net::eval::score(&seq, &cfg, &chosen, &flow_net::progress::Quiet, |s| {
         let Ok((u, v)) = flow_eval::gt::gt_for_window(&seq.gt, s.t0, s.t1).unwrap() else {
             return Ok(vec![0.0; 2 * h * w]);
         };

@@ -44,7 +44,15 @@ fn an_mvsec_layout_file_is_cropped_sliced_and_scored_by_the_protocol() {
     let protocol = eval::protocol_for("mvsec", "outdoor_day1", 1);
     assert_eq!(protocol.top_rows, Some(190));
     let net = FlowNet::new(NetConfig::small(), 1).unwrap();
-    let r = eval::evaluate(&net, &seq, Engine::EventDriven, &protocol, Some(2), false).unwrap();
+    let r = eval::evaluate(
+        &net,
+        &seq,
+        Engine::EventDriven,
+        &protocol,
+        Some(2),
+        &flow_net::progress::Quiet,
+    )
+    .unwrap();
     assert!(r.zero_flow.is_some_and(|z| z.aee > 0.0));
     assert!(r.metrics.is_some());
 }

@@ -312,15 +312,17 @@ fn the_sparse_photometric_check_keeps_the_flow_at_event_pixels_only() {
             .collect();
         Ok(f)
     };
-    let sc = flow_net::eval::score(&seq, &cfg, &picked, false, gt).unwrap();
+    let sc = flow_net::eval::score(&seq, &cfg, &picked, &flow_net::progress::Quiet, gt).unwrap();
     eprintln!(
         "photometric: GT {:.5}, GT at events {:.5}, zero {:.5}",
         sc.photometric, sc.photometric_events, sc.photometric_zero
     );
     assert!(sc.photometric_events < sc.photometric_events_zero);
     assert!(sc.photometric < sc.photometric_events);
-    let zero =
-        flow_net::eval::score(&seq, &cfg, &picked, false, |_| Ok(vec![0.0; 2 * h * w])).unwrap();
+    let zero = flow_net::eval::score(&seq, &cfg, &picked, &flow_net::progress::Quiet, |_| {
+        Ok(vec![0.0; 2 * h * w])
+    })
+    .unwrap();
     assert_eq!(zero.photometric, zero.photometric_zero);
     assert_eq!(zero.photometric_events, zero.photometric_zero);
     assert_eq!(zero.photometric_events_zero, zero.photometric_zero);

@@ -183,8 +183,15 @@ fn a_recording_without_frames_is_cut_at_windows_with_blank_frames_and_scored_wit
         "every cropped event in one window"
     );
     let protocol = flow_net::eval::protocol_for("recording", "events", 1);
-    let r = flow_net::eval::evaluate(&t.net, &seq, Engine::EventDriven, &protocol, None, false)
-        .unwrap();
+    let r = flow_net::eval::evaluate(
+        &t.net,
+        &seq,
+        Engine::EventDriven,
+        &protocol,
+        None,
+        &flow_net::progress::Quiet,
+    )
+    .unwrap();
     assert!(r.photometric.is_nan() && r.slicing.contains("no frames"));
     assert!(
         r.metrics.is_some(),

@@ -29,11 +29,18 @@ fn training_resumes_bit_for_bit_and_writes_its_log() {
     assert_eq!(decayed.lr_at(0), decayed.lr);
     assert_eq!(decayed.lr_at(1), decayed.lr * 0.1);
     let mut straight = Trainer::new(decayed.clone()).unwrap();
-    straight.train(&seqs, &val, d.path(), false).unwrap();
+    straight
+        .train(&seqs, &val, d.path(), &flow_net::progress::Quiet)
+        .unwrap();
     assert_eq!(straight.adam.lr, decayed.lr * 0.1);
     let mut constant = Trainer::new(train_config()).unwrap();
     constant
-        .train(&seqs, &val, tempfile::tempdir().unwrap().path(), false)
+        .train(
+            &seqs,
+            &val,
+            tempfile::tempdir().unwrap().path(),
+            &flow_net::progress::Quiet,
+        )
         .unwrap();
     assert_ne!(
         constant.net.params, straight.net.params,
@@ -45,11 +52,15 @@ fn training_resumes_bit_for_bit_and_writes_its_log() {
     })
     .unwrap();
     let d2 = tempfile::tempdir().unwrap();
-    first.train(&seqs, &val, d2.path(), false).unwrap();
+    first
+        .train(&seqs, &val, d2.path(), &flow_net::progress::Quiet)
+        .unwrap();
     let mut resumed = Trainer::resume(&flow_net::train::checkpoint_stem(d2.path())).unwrap();
     assert_eq!(resumed.epoch, 1);
     resumed.config.epochs = 2;
-    resumed.train(&seqs, &val, d2.path(), false).unwrap();
+    resumed
+        .train(&seqs, &val, d2.path(), &flow_net::progress::Quiet)
+        .unwrap();
     assert_eq!(resumed.net.params, straight.net.params);
     assert_eq!(resumed.log.len(), 2);
     assert_eq!(resumed.log[1].train_loss, straight.log[1].train_loss);
@@ -265,7 +276,12 @@ fn supervised_training_scores_the_ground_truth_through_each_view_and_lowers_it()
     bare.name = "no-gt".into();
     bare.gt.clear();
     let err = t
-        .train(&[bare], &[], tempfile::tempdir().unwrap().path(), false)
+        .train(
+            &[bare],
+            &[],
+            tempfile::tempdir().unwrap().path(),
+            &flow_net::progress::Quiet,
+        )
         .unwrap_err()
         .to_string();
     assert!(
@@ -495,7 +511,8 @@ fn an_activity_budget_steers_the_regulariser_weight_epoch_by_epoch() {
     assert_eq!(c.budget_step(0.006, 0.0), 0.005);
     let d = tempfile::tempdir().unwrap();
     let mut t = Trainer::new(c.clone()).unwrap();
-    t.train(&seqs, &[], d.path(), false).unwrap();
+    t.train(&seqs, &[], d.path(), &flow_net::progress::Quiet)
+        .unwrap();
     let log = &t.log;
     assert!(
         log[0].train_activity.is_none() && log[0].activity_weight.is_none(),
@@ -535,7 +552,9 @@ fn an_activity_budget_steers_the_regulariser_weight_epoch_by_epoch() {
         ..c.clone()
     })
     .unwrap();
-    first.train(&seqs, &[], d2.path(), false).unwrap();
+    first
+        .train(&seqs, &[], d2.path(), &flow_net::progress::Quiet)
+        .unwrap();
     let resumed = Trainer::resume(&flow_net::train::checkpoint_stem(d2.path())).unwrap();
     assert_eq!(f64::from(resumed.objective().activity), w2);
     // Refused: outside (0, 1), without a weight to start from, over another figure, or
@@ -580,7 +599,9 @@ fn weight_averaging_validates_on_the_average_and_resumes() {
     let d = tempfile::tempdir().unwrap();
     let mut straight = Trainer::new(c.clone()).unwrap();
     let start = straight.net.params.clone();
-    straight.train(&seqs, &val, d.path(), false).unwrap();
+    straight
+        .train(&seqs, &val, d.path(), &flow_net::progress::Quiet)
+        .unwrap();
     let avg = straight.average.clone().unwrap();
     assert_ne!(avg, straight.net.params, "the average lags the weights");
     assert_ne!(avg, start, "the average moves");
@@ -597,10 +618,14 @@ fn weight_averaging_validates_on_the_average_and_resumes() {
     // Resuming continues the raw weights and the average alike.
     let d2 = tempfile::tempdir().unwrap();
     let mut first = Trainer::new(TrainConfig { epochs: 1, ..c }).unwrap();
-    first.train(&seqs, &val, d2.path(), false).unwrap();
+    first
+        .train(&seqs, &val, d2.path(), &flow_net::progress::Quiet)
+        .unwrap();
     let mut resumed = Trainer::resume(&flow_net::train::checkpoint_stem(d2.path())).unwrap();
     resumed.config.epochs = straight.config.epochs;
-    resumed.train(&seqs, &val, d2.path(), false).unwrap();
+    resumed
+        .train(&seqs, &val, d2.path(), &flow_net::progress::Quiet)
+        .unwrap();
     assert_eq!(resumed.net.params, straight.net.params);
     assert_eq!(resumed.average, straight.average);
 }
@@ -673,7 +698,8 @@ fn the_best_checkpoint_is_the_epoch_with_the_lowest_validation_aee() {
     };
     let d = tempfile::tempdir().unwrap();
     let mut t = Trainer::new(cfg.clone()).unwrap();
-    t.train(&seqs, &val, d.path(), false).unwrap();
+    t.train(&seqs, &val, d.path(), &flow_net::progress::Quiet)
+        .unwrap();
     let aee: Vec<f64> = t.log.iter().map(|l| l.val_aee.unwrap()).collect();
     let best = (0..aee.len())
         .min_by(|&a, &b| aee[a].total_cmp(&aee[b]))
@@ -696,7 +722,9 @@ fn the_best_checkpoint_is_the_epoch_with_the_lowest_validation_aee() {
         ..cfg.clone()
     })
     .unwrap();
-    by_loss.train(&seqs, &val, d3.path(), false).unwrap();
+    by_loss
+        .train(&seqs, &val, d3.path(), &flow_net::progress::Quiet)
+        .unwrap();
     let loss: Vec<f64> = by_loss.log.iter().map(|l| l.val_loss).collect();
     let lowest = (0..loss.len())
         .min_by(|&a, &b| loss[a].total_cmp(&loss[b]))
@@ -708,14 +736,16 @@ fn the_best_checkpoint_is_the_epoch_with_the_lowest_validation_aee() {
     // Without a selection there is no `best`; without ground truth `val-aee` is refused.
     let d2 = tempfile::tempdir().unwrap();
     let mut plain = Trainer::new(train_config()).unwrap();
-    plain.train(&seqs, &val, d2.path(), false).unwrap();
+    plain
+        .train(&seqs, &val, d2.path(), &flow_net::progress::Quiet)
+        .unwrap();
     assert!(!best_stem(d2.path()).with_extension("toml").exists());
     assert!(plain.log.iter().all(|l| l.val_aee.is_none()));
     let mut blind = val[0].clone();
     blind.0.gt.clear();
     let err = Trainer::new(cfg)
         .unwrap()
-        .train(&seqs, &[blind], d2.path(), false)
+        .train(&seqs, &[blind], d2.path(), &flow_net::progress::Quiet)
         .unwrap_err();
     assert!(err.to_string().contains("ground truth"), "{err}");
 }
