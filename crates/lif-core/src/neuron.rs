@@ -187,7 +187,6 @@ impl Lif {
     #[inline]
     pub fn carry(&self, u_prev: f32, o_prev: f32) -> f32 {
         match self.reset {
-            Reset::Paper if o_prev == 0.0 => u_prev * self.tau,
             Reset::Paper => PaperCarry::new(self.tau).carry(u_prev, o_prev),
             Reset::Hard => HardCarry { tau: self.tau }.carry(u_prev, o_prev),
             Reset::Soft | Reset::Signed => self.soft_carry().carry(u_prev, o_prev),
