@@ -254,7 +254,9 @@ fn load_network(
         println!(
             "      shipped weights (trained by STBP from fresh weights, self-supervised; epoch {} kept \
              on validation, `cargo xtask train-default`), {:?} network, widths {:?}",
-            t.epoch, t.net.config.kind, t.net.config.widths
+            t.epoch,
+            t.net.config.kind(),
+            t.net.config.widths
         );
         (t.net, t.config)
     })

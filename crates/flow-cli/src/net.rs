@@ -212,10 +212,10 @@ pub fn train(a: TrainArgs) -> Result<()> {
             c.val = a.val.clone();
         }
         if let Some(k) = a.kind {
-            c.net.kind = match k {
+            c.net = c.net.with_kind(match k {
                 KindArg::Spiking => Kind::Spiking,
                 KindArg::Analog => Kind::Analog,
-            };
+            });
         }
         if let Some(s) = a.slicing {
             c.data.slicing = slicing(s, a.slice_ms);
@@ -246,7 +246,7 @@ pub fn train(a: TrainArgs) -> Result<()> {
     let net = &trainer.net;
     eprintln!(
         "{:?} network, widths {:?}, {} weights, {:.3e} dense MACs per step at {}x{}; training {} epochs, batch {}, lr {}, loss: {}",
-        c.net.kind,
+        c.net.kind(),
         c.net.widths,
         net.params.count(),
         net.dense_macs(c.net.height, c.net.width) as f64,
@@ -447,8 +447,8 @@ pub fn to_spiking(a: ToSpikingArgs) -> Result<()> {
         stem.display(),
         run.epoch,
         if a.signed { ", signed spikes" } else { "" },
-        run.net.config.v_th,
-        run.net.config.drain_steps,
+        run.net.config.spiking().map_or(f32::NAN, |s| s.lif.v_th),
+        run.net.config.drain_steps(),
         a.out.display()
     );
     Ok(())

@@ -286,16 +286,19 @@ fn infer_writes_flow_per_slice_and_eval_scores_a_suite() {
 #[test]
 fn to_spiking_writes_a_twin_as_integrate_and_fire_that_infer_runs() {
     use flow_net::train::{TrainConfig, Trainer};
-    use flow_net::{Kind, NetConfig, TwinActivation};
+    use flow_net::{Activation, Kind, NetConfig};
     let dir = tempfile::tempdir().unwrap();
+    let counts = Activation::SpikeCount {
+        v_th: 0.75,
+        max_spikes: None,
+        levels: 1,
+    };
     let net = NetConfig {
-        kind: Kind::Analog,
-        twin_activation: TwinActivation::SpikeCount,
         init_gain: 1.0,
         widths: [2, 2, 2, 2],
         height: 32,
         width: 32,
-        ..NetConfig::small()
+        ..NetConfig::small().with_twin(counts)
     };
     let twin = Trainer::new(TrainConfig::new(net)).unwrap();
     let twin_dir = dir.path().join("twin");
@@ -312,8 +315,8 @@ fn to_spiking_writes_a_twin_as_integrate_and_fire_that_infer_runs() {
         .unwrap();
     assert!(String::from_utf8_lossy(&out.stdout).contains("integrate-and-fire"));
     let run = Trainer::resume(&stem).unwrap();
-    assert_eq!(run.net.config.kind, Kind::Spiking);
-    assert_eq!(run.net.config.tau, 1.0);
+    assert_eq!(run.net.config.kind(), Kind::Spiking);
+    assert_eq!(run.net.config.spiking().unwrap().lif.tau, 1.0);
     assert!(run.net.params == twin.net.params);
     // The converted checkpoint runs event-driven inference on a recording.
     let rec = dir.path().join("rec");
@@ -346,8 +349,11 @@ fn to_spiking_writes_a_twin_as_integrate_and_fire_that_infer_runs() {
         .map(succeeded)
         .unwrap();
     let run = Trainer::resume(&signed).unwrap();
-    assert_eq!(run.net.config.reset, lif_core::Reset::Signed);
-    assert_eq!(run.net.config.drain_steps, 3);
+    assert_eq!(
+        run.net.config.spiking().unwrap().lif.reset,
+        lif_core::Reset::Signed
+    );
+    assert_eq!(run.net.config.drain_steps(), 3);
     let out = bin()
         .args(["infer", "--max-slices", "2", "--checkpoint"])
         .arg(dir.path().join("signed"))

@@ -91,10 +91,20 @@ fn train_throughput(
 fn torch_step(net: &NetConfig, steps: &[usize], density: f64, runs: usize) -> Result<f64, String> {
     let python = std::env::var("TORCH_PYTHON").unwrap_or_else(|_| "python3".into());
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/torch_network.py");
+    let lif = net
+        .spiking()
+        .ok_or("PyTorch's step is the spiking network's")?
+        .lif;
+    let lif_core::Surrogate::Rectangle {
+        width: surrogate_width,
+    } = lif.surrogate
+    else {
+        return Err("PyTorch's step takes the rectangle surrogate".into());
+    };
     let arg = serde_json::json!({"threads": 2, "h": net.height, "w": net.width,
         "widths": net.widths, "kernel": net.kernel, "steps": steps, "density": density,
-        "runs": runs, "v_th": net.v_th, "tau": net.tau,
-        "surrogate_width": net.surrogate_width, "lambda": 0.5})
+        "runs": runs, "v_th": lif.v_th, "tau": lif.tau,
+        "surrogate_width": surrogate_width, "lambda": 0.5})
     .to_string();
     let out = std::process::Command::new(&python)
         .arg(script)

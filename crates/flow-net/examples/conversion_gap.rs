@@ -66,11 +66,22 @@ fn main() {
     }
     let twin = run.net.clone();
     let snn = twin.to_integrate_and_fire(drain, signed).unwrap();
-    let v_th = f64::from(snn.config.v_th);
     // A twin with `count_levels` L passes on its counts divided by L; a neuron at its
     // `max_spikes` holds the rest of its charge by design.
-    let levels = f64::from(twin.config.count_levels);
-    let cap = snn.config.max_spikes.map_or(f64::INFINITY, f64::from);
+    let flow_net::Neurons::Twin(flow_net::Twin {
+        activation:
+            flow_net::Activation::SpikeCount {
+                v_th,
+                max_spikes,
+                levels,
+            },
+        ..
+    }) = twin.config.neurons
+    else {
+        unreachable!("to_integrate_and_fire converts the spike-count twin only")
+    };
+    let (v_th, levels) = (f64::from(v_th), f64::from(levels));
+    let cap = max_spikes.map_or(f64::INFINITY, f64::from);
     let names: Vec<String> = twin.layers().iter().map(|l| l.name.to_string()).collect();
     let m = Manifest::repository().unwrap();
     let dir = m.data_dir(None);

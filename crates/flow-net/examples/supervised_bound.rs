@@ -36,7 +36,7 @@
 //! activity.
 #![allow(clippy::unwrap_used)]
 
-use flow_net::config::{Kind, NetConfig, TwinActivation};
+use flow_net::config::{Kind, NetConfig};
 use flow_net::data::{DataConfig, Sample, Sequence, Slicing, View};
 use flow_net::datasets::{Manifest, sequence};
 use flow_net::eval::{Engine, evaluate};
@@ -69,29 +69,33 @@ fn main() {
     let mut net_cfg = small.clone();
     let (mut lr, mut threads, mut calibrate, mut masked, mut convert, mut finetune) =
         (1e-3, 2, None::<Vec<Option<f64>>>, false, false, 0);
-    let mut drain = 0;
+    let (mut drain, mut bin_us, mut counts) = (0, 1000, false);
     for o in options {
         match o.split_once('=') {
-            Some(("tau", v)) => net_cfg.tau = v.parse().unwrap(),
+            Some(("tau", v)) => net_cfg.spiking_mut().unwrap().lif.tau = v.parse().unwrap(),
             Some(("head_decay", v)) => net_cfg.head_decay = Some(v.parse().unwrap()),
             Some(("bins", v)) => net_cfg.input_bins = v.parse().unwrap(),
             Some(("lr", v)) => lr = v.parse().unwrap(),
             Some(("reset", v)) => {
-                net_cfg.reset = match v {
+                net_cfg.spiking_mut().unwrap().lif.reset = match v {
                     "paper" => lif_core::Reset::Paper,
                     "hard" => lif_core::Reset::Hard,
                     "soft" => lif_core::Reset::Soft,
                     _ => usage(),
                 }
             }
-            Some(("surrogate", v)) => net_cfg.surrogate_width = v.parse().unwrap(),
+            Some(("surrogate", v)) => {
+                net_cfg.spiking_mut().unwrap().lif.surrogate = lif_core::Surrogate::Rectangle {
+                    width: v.parse().unwrap(),
+                }
+            }
             Some(("gain", v)) => net_cfg.init_gain = v.parse().unwrap(),
             Some(("flow_gain", v)) => net_cfg.flow_gain = v.parse().unwrap(),
-            Some(("bin_us", v)) => net_cfg.bin_us = v.parse().unwrap(),
+            Some(("bin_us", v)) => bin_us = v.parse().unwrap(),
             Some(("threads", v)) => threads = v.parse().unwrap(),
             Some(("mask", "events")) => masked = true,
             Some(("side", v)) => net_cfg.side_heads = Some(v.parse().unwrap()),
-            Some(("act", "count")) => net_cfg.twin_activation = TwinActivation::SpikeCount,
+            Some(("act", "count")) => counts = true,
             None if o == "convert" => convert = true,
             Some(("finetune", v)) => finetune = v.parse().unwrap(),
             Some(("drain", v)) => drain = v.parse().unwrap(),
@@ -124,7 +128,7 @@ fn main() {
         } else {
             Slicing::Adaptive
         },
-        bin_us: net_cfg.bin_us,
+        bin_us,
         ..DataConfig::default()
     };
     let load = |names: &str| -> Vec<_> {
@@ -134,9 +138,16 @@ fn main() {
             .collect()
     };
     let train = load(train);
-    net_cfg.kind = kind;
-    if kind == Kind::Spiking {
-        net_cfg.drain_steps = drain;
+    match (kind, net_cfg.spiking_mut()) {
+        (Kind::Spiking, Some(s)) => s.drain_steps = drain,
+        _ if counts => {
+            net_cfg = net_cfg.with_twin(flow_net::Activation::SpikeCount {
+                v_th: 0.75,
+                max_spikes: None,
+                levels: 1,
+            })
+        }
+        _ => net_cfg = net_cfg.with_kind(kind),
     }
     let (h, w) = (net_cfg.height, net_cfg.width);
     let mut net = FlowNet::new(net_cfg, 1).unwrap();
@@ -283,7 +294,11 @@ fn main() {
         let (a, z) = (r.metrics.unwrap(), r.zero_flow.unwrap());
         println!(
             "{}: supervised {:?} AEE {:.3} against zero flow's {:.3} ({} frame pairs)",
-            seq.name, net.config.kind, a.aee, z.aee, a.windows
+            seq.name,
+            net.config.kind(),
+            a.aee,
+            z.aee,
+            a.windows
         );
         let constant = flow_net::eval::score(
             &seq,
@@ -311,7 +326,7 @@ fn main() {
             act.join(", ")
         };
         let counting = net.config.is_spike_count_twin();
-        if net.config.kind == Kind::Spiking || counting {
+        if net.config.kind() == Kind::Spiking || counting {
             let what = if counting {
                 "neurons with a spike"
             } else {

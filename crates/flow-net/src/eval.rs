@@ -51,7 +51,7 @@ pub struct Predictor<'a> {
 
 impl<'a> Predictor<'a> {
     pub fn new(net: &'a FlowNet, engine: Engine, h: usize, w: usize) -> Result<Self> {
-        let event = match (net.config.kind, engine) {
+        let event = match (net.config.kind(), engine) {
             (Kind::Spiking, Engine::EventDriven) => Some(EventNet::new(net, h, w)?),
             _ => None,
         };
@@ -107,8 +107,8 @@ impl<'a> Predictor<'a> {
         self.slices += 1;
         // The network's steps with `slice_steps` (as the event-driven engine counts them),
         // else the spike tensor's.
-        let run = self.net.config.slice_steps.unwrap_or(steps);
-        self.steps += (run + self.net.config.drain_steps) as u64;
+        let run = self.net.config.network_steps(steps);
+        self.steps += (run + self.net.config.drain_steps()) as u64;
         self.slice_duration_us += duration_us;
         Ok(flow)
     }
@@ -126,7 +126,7 @@ impl<'a> Predictor<'a> {
     /// Spike activity per spiking layer: spikes per neuron per time step. For the analog
     /// twin, which runs once per slice: the share of non-zero activations per slice.
     pub fn layer_activity(&self) -> Vec<(String, f64)> {
-        let passes = if self.net.config.kind == Kind::Spiking {
+        let passes = if self.net.config.kind() == Kind::Spiking {
             self.steps
         } else {
             self.slices
@@ -145,7 +145,7 @@ impl<'a> Predictor<'a> {
 
     /// Table 2 figures for the slices run so far (spiking networks).
     pub fn energy(&self) -> Option<EnergyReport> {
-        if self.net.config.kind != Kind::Spiking || self.steps == 0 {
+        if self.net.config.kind() != Kind::Spiking || self.steps == 0 {
             return None;
         }
         let per_step: Vec<f64> = self
@@ -375,7 +375,7 @@ pub fn evaluate(
     })?;
     Ok(SeqReport {
         name: seq.name.clone(),
-        kind: net.config.kind,
+        kind: net.config.kind(),
         event_gate: net.config.event_gate,
         engine,
         slicing: if seq.frameless {

@@ -6,7 +6,6 @@
 //! `-1` spikes travel in lists of their own and subtract their synapses' weights. Gives
 //! the same flow as the dense tape path (tested).
 
-use crate::config::Neuron;
 use crate::data::step_bin;
 use crate::error::{Error, Result};
 use crate::model::FlowNet;
@@ -181,7 +180,13 @@ fn upsample_indices(spikes: &[u32], h: usize, w: usize, out: &mut Vec<u32>) {
 impl EventNet {
     /// Prepares `net` (spiking) for `h` x `w` inputs (multiples of 8).
     pub fn new(net: &FlowNet, h: usize, w: usize) -> Result<Self> {
-        let Neuron::Lif(lif) = net.config.neuron() else {
+        let Some(&crate::config::Spiking {
+            lif,
+            drain_steps,
+            slice_steps,
+            ..
+        }) = net.config.spiking()
+        else {
             return Err(Error::Config(
                 "event-driven inference needs a spiking network".into(),
             ));
@@ -286,8 +291,8 @@ impl EventNet {
             h,
             w,
             bins: net.config.input_bins,
-            drain: net.config.drain_steps,
-            slice_steps: net.config.slice_steps,
+            drain: drain_steps,
+            slice_steps,
             gain: net.config.flow_gain,
             gate: net.config.event_gate,
             acc: vec![0.0; h * w * 2],

@@ -33,7 +33,7 @@ pub mod stream;
 pub mod topology;
 pub mod train;
 
-pub use config::{Kind, NetConfig, Neuron, TwinActivation};
+pub use config::{Activation, Kind, NetConfig, Neurons, Spiking, Twin, TwinActivation};
 pub use error::{Error, Result};
 pub use event::EventNet;
 pub use model::FlowNet;

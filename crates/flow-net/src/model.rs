@@ -13,7 +13,7 @@
 //! predictions, but read by the loss alone), which the training loss scores beside the
 //! main head's.
 
-use crate::config::{Kind, NetConfig, Neuron, TwinActivation, TwinInput};
+use crate::config::{Activation, NetConfig, Neurons, Spiking, Twin, TwinInput};
 use crate::error::{Error, Result};
 use crate::topology::{Role, Source, Topology};
 use stbp_autograd::{Conv2dSpec, Init, Params, Tape, Var};
@@ -87,13 +87,16 @@ impl FlowNet {
             );
             // The head starts near zero flow: composed over a frame's slices, full-size
             // initial flows would throw the photometric loss far from its basin.
-            let gain = match (head, config.kind) {
+            let gain = match (head, config.neurons) {
                 (true, _) => 0.1,
-                (false, Kind::Spiking) => config.init_gain,
-                (false, Kind::Analog) => match config.twin_activation {
-                    TwinActivation::LeakyRelu => 1.0,
-                    TwinActivation::SpikeCount | TwinActivation::Sigmoid => config.init_gain,
-                },
+                (
+                    false,
+                    Neurons::Twin(Twin {
+                        activation: Activation::LeakyRelu { .. },
+                        ..
+                    }),
+                ) => 1.0,
+                (false, _) => config.init_gain,
             };
             let t = p.get(0);
             let scaled: Vec<f32> = t.data().iter().map(|v| v * gain).collect();
@@ -102,11 +105,13 @@ impl FlowNet {
                 stbp_autograd::Tensor::new(t.shape(), scaled)?,
             );
         }
-        for l in Self::threshold_layers(&config) {
-            params.insert(
-                &threshold_name(l.name),
-                stbp_autograd::Tensor::new(&[l.c_out], vec![config.v_th; l.c_out])?,
-            );
+        if let Some(s) = config.spiking() {
+            for l in Self::threshold_layers(&config) {
+                params.insert(
+                    &threshold_name(l.name),
+                    stbp_autograd::Tensor::new(&[l.c_out], vec![s.lif.v_th; l.c_out])?,
+                );
+            }
         }
         // The global context starts silent: the network begins as it would without it.
         for (name, shape) in Self::context_weights(&config) {
@@ -119,7 +124,7 @@ impl FlowNet {
     /// The layers with a learnt threshold per channel (`NetConfig::learn_threshold`):
     /// every spiking layer, or none.
     fn threshold_layers(config: &NetConfig) -> Vec<LayerSpec> {
-        if !config.learn_threshold {
+        if !config.learns_thresholds() {
             return Vec::new();
         }
         Topology::of(config)
@@ -144,7 +149,7 @@ impl FlowNet {
     /// thresholds.
     pub fn thresholds(&self, name: &str) -> Option<Vec<f32>> {
         let i = self.threshold_index(name)?;
-        let floor = crate::config::MIN_THRESHOLD * self.config.v_th;
+        let floor = crate::config::MIN_THRESHOLD * self.config.spiking()?.lif.v_th;
         Some(
             self.params
                 .get(i)
@@ -174,29 +179,45 @@ impl FlowNet {
     /// which keep its cap; one with `count_levels` L takes L times `enc0`'s weights and
     /// 1 / L times the head's. Refuses any other network.
     pub fn to_integrate_and_fire(&self, drain_steps: usize, signed: bool) -> Result<Self> {
-        if !self.config.is_spike_count_twin() {
+        let Neurons::Twin(Twin {
+            activation:
+                Activation::SpikeCount {
+                    v_th,
+                    max_spikes,
+                    levels,
+                },
+            ..
+        }) = self.config.neurons
+        else {
             return Err(Error::Config(format!(
-                "only the spike-count twin converts to integrate-and-fire neurons, not a {:?} network with {:?}",
-                self.config.kind, self.config.twin_activation
+                "only the spike-count twin converts to integrate-and-fire neurons, not a network of {:?}",
+                self.config.neurons
             )));
-        }
-        let config = NetConfig {
-            kind: Kind::Spiking,
+        };
+        let lif = lif_core::Lif {
+            v_th,
             tau: 1.0,
             reset: if signed {
                 lif_core::Reset::Signed
             } else {
                 lif_core::Reset::Soft
             },
-            twin_activation: TwinActivation::LeakyRelu,
-            drain_steps,
-            count_levels: 1,
+            surrogate: lif_core::Surrogate::default(),
+            max_spikes,
+        };
+        let config = NetConfig {
+            neurons: Neurons::Spiking(Spiking {
+                lif,
+                slice_steps: None,
+                drain_steps,
+                learn_threshold: false,
+            }),
             ..self.config.clone()
         };
         // `count_levels` L: enc0 fires L spikes per unit of the twin's activation, and
         // the heads read each as 1 / L of one (every other layer sees L times the twin's
         // input and fires L times its activation at the same threshold).
-        let levels = self.config.count_levels as f32;
+        let levels = levels as f32;
         let mut params = self.params.clone();
         for i in 0..params.len() {
             let name = params.name(i).trim_end_matches(".weight");
@@ -288,9 +309,8 @@ impl FlowNet {
         steps: usize,
     ) -> Result<Output> {
         let (samples, steps) = self.check_input(tape, vars, input, steps)?;
-        let spiking = self.config.neuron().spikes();
         // `drain_steps` empty steps after the slice, so the membranes fire what they hold.
-        let drain = if spiking { self.config.drain_steps } else { 0 };
+        let drain = self.config.drain_steps();
         let gate = self.gate_factors(tape, input, samples)?;
         let (input, steps) = if drain > 0 {
             (tape.pad_t(input, drain * samples)?, steps + drain)
@@ -474,8 +494,8 @@ impl FlowNet {
     /// A learnt threshold θ per channel, kept at or above its floor: with one step from
     /// rest, firing at `u > θ` is firing at `u + v_th - θ > v_th`.
     fn thresholded(&self, t: &mut Tape, y: Var, threshold: Option<Var>) -> Result<Var> {
-        Ok(match (threshold, self.config.neuron()) {
-            (Some(th), Neuron::Lif(lif)) => {
+        Ok(match (threshold, self.config.spiking()) {
+            (Some(th), Some(&Spiking { lif, .. })) => {
                 let floor = crate::config::MIN_THRESHOLD * lif.v_th;
                 let above = t.add_scalar(th, -floor);
                 let above = t.relu(above);
@@ -490,10 +510,13 @@ impl FlowNet {
     /// A layer's neurons on their input current `y`: LIF over `steps` (eq. 8-9), or the
     /// twin's activation.
     fn activate(&self, t: &mut Tape, y: Var, steps: usize) -> Result<Var> {
-        Ok(match self.config.neuron() {
-            Neuron::Lif(lif) => t.lif_steps(y, lif, steps)?,
-            Neuron::LeakyRelu { slope } => t.leaky_relu(y, slope),
-            Neuron::Sigmoid { v_th, width } => {
+        let activation = match self.config.neurons {
+            Neurons::Spiking(s) => return Ok(t.lif_steps(y, s.lif, steps)?),
+            Neurons::Twin(twin) => twin.activation,
+        };
+        Ok(match activation {
+            Activation::LeakyRelu { slope } => t.leaky_relu(y, slope),
+            Activation::Sigmoid { v_th, width } => {
                 // sigmoid(z) = (1 + tanh(z / 2)) / 2 with z = 4 (y - v_th) / width, less
                 // its value at rest (y = 0), so that a unit without input passes nothing
                 // on, as a neuron without input does not fire.
@@ -504,7 +527,7 @@ impl FlowNet {
                 let s = t.add_scalar(s, -rest);
                 t.scale(s, 0.5)
             }
-            Neuron::SpikeCount {
+            Activation::SpikeCount {
                 v_th,
                 max_spikes,
                 levels,
@@ -524,7 +547,7 @@ impl FlowNet {
     /// The head's and side heads' input: the spikes summed over the slice (the analog
     /// twin's single pass is its own sum).
     fn integrate(&self, t: &mut Tape, x: Var, steps: usize) -> Result<Var> {
-        Ok(if self.config.neuron().spikes() {
+        Ok(if self.config.neurons.spikes() {
             t.sum_steps(x, steps)?
         } else {
             x
@@ -537,7 +560,7 @@ impl FlowNet {
         let integrated = self.integrate(t, x, steps)?;
         Ok(match self.config.head_decay {
             Some(decay) => {
-                let leaky = if self.config.neuron().spikes() {
+                let leaky = if self.config.neurons.spikes() {
                     t.leaky_sum_steps(x, steps, decay)?
                 } else {
                     x
@@ -564,30 +587,40 @@ impl FlowNet {
         w: usize,
     ) -> Result<stbp_autograd::Tensor> {
         let (bins, n) = (self.config.input_bins, lengths.len());
-        Ok(match (self.config.kind, self.config.slice_steps) {
-            (Kind::Spiking, None) => stbp_autograd::Tensor::new(
-                &[steps * n, 2 * bins, h, w],
-                crate::data::temporal_channels(spikes, steps, lengths, bins),
-            )?,
-            (Kind::Spiking, Some(k)) => stbp_autograd::Tensor::new(
-                &[k * n, 2 * bins, h, w],
-                crate::data::grouped_channels(spikes, steps, lengths, bins, k),
-            )?,
-            (Kind::Analog, _) => stbp_autograd::Tensor::new(
-                &[n, 2 * bins, h, w],
-                match (self.config.twin_activation, self.config.twin_input) {
-                    (_, TwinInput::Presence) => {
-                        crate::data::grouped_channels(spikes, steps, lengths, bins, 1)
-                    }
-                    (TwinActivation::LeakyRelu | TwinActivation::Sigmoid, TwinInput::Voxel) => {
-                        crate::data::binned_counts(spikes, steps, lengths, bins)
-                    }
-                    (TwinActivation::SpikeCount, TwinInput::Voxel) => {
-                        crate::data::step_binned_counts(spikes, steps, lengths, bins)
-                    }
-                },
-            )?,
-        })
+        let twin = match self.config.neurons {
+            Neurons::Spiking(Spiking {
+                slice_steps: None, ..
+            }) => {
+                return Ok(stbp_autograd::Tensor::new(
+                    &[steps * n, 2 * bins, h, w],
+                    crate::data::temporal_channels(spikes, steps, lengths, bins),
+                )?);
+            }
+            Neurons::Spiking(Spiking {
+                slice_steps: Some(k),
+                ..
+            }) => {
+                return Ok(stbp_autograd::Tensor::new(
+                    &[k * n, 2 * bins, h, w],
+                    crate::data::grouped_channels(spikes, steps, lengths, bins, k),
+                )?);
+            }
+            Neurons::Twin(twin) => twin,
+        };
+        Ok(stbp_autograd::Tensor::new(
+            &[n, 2 * bins, h, w],
+            match (twin.activation, twin.input) {
+                (_, TwinInput::Presence) => {
+                    crate::data::grouped_channels(spikes, steps, lengths, bins, 1)
+                }
+                (Activation::LeakyRelu { .. } | Activation::Sigmoid { .. }, TwinInput::Voxel) => {
+                    crate::data::binned_counts(spikes, steps, lengths, bins)
+                }
+                (Activation::SpikeCount { .. }, TwinInput::Voxel) => {
+                    crate::data::step_binned_counts(spikes, steps, lengths, bins)
+                }
+            },
+        )?)
     }
 
     /// One slice's spike tensor `[T, 2, H, W]` (flat) through the dense tape path, no
@@ -636,7 +669,7 @@ impl FlowNet {
                 "calibration wants {spiking_layers} target activities in (0, 1) or none, got {targets:?}"
             )));
         }
-        if self.config.kind != Kind::Spiking {
+        if !self.config.runs_event_driven() {
             return Ok(Vec::new());
         }
         let shape = input.shape().to_vec();

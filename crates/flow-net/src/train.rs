@@ -8,7 +8,7 @@
 //! optionally a second checkpoint, `best`, of the epoch that scored best on validation
 //! (its loss, or its AEE when the validation worlds have ground truth).
 
-use crate::config::{Kind, NetConfig};
+use crate::config::{Activation, NetConfig, Neurons, Twin};
 use crate::data::{BatchItem, DataConfig, PixelDrop, Sequence, View, batch};
 use crate::error::{Error, Result};
 use crate::model::FlowNet;
@@ -568,8 +568,12 @@ pub fn batch_flows(
         let out = net.forward(tape, vars, x, slot.steps)?;
         // The spiking layers' firing rates, and the sigmoid twin's mean activations.
         let bounded = matches!(
-            net.config.neuron(),
-            crate::config::Neuron::Lif(_) | crate::config::Neuron::Sigmoid { .. }
+            net.config.neurons,
+            Neurons::Spiking(_)
+                | Neurons::Twin(Twin {
+                    activation: Activation::Sigmoid { .. },
+                    ..
+                })
         );
         if let Some(mask) = rates.filter(|_| bounded) {
             input_neurons += tape.value(x).len() as f32;
@@ -923,11 +927,12 @@ fn optimizer(config: &TrainConfig, net: &FlowNet) -> Adam {
 fn initial_network(path: &Path, want: &NetConfig) -> Result<FlowNet> {
     let stem = resolve_checkpoint(path);
     let loaded = Trainer::resume(&stem)?.net;
-    let convert = loaded.config.is_spike_count_twin() && want.kind == Kind::Spiking;
-    let net = if convert {
-        loaded.to_integrate_and_fire(want.drain_steps, want.reset == lif_core::Reset::Signed)?
-    } else {
-        loaded
+    let convert = loaded.config.is_spike_count_twin() && want.runs_event_driven();
+    let net = match want.spiking() {
+        Some(s) if convert => {
+            loaded.to_integrate_and_fire(s.drain_steps, s.lif.reset == lif_core::Reset::Signed)?
+        }
+        _ => loaded,
     };
     if net.config != *want {
         return Err(Error::file(

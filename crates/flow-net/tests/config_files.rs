@@ -33,7 +33,7 @@ fn an_overlay_replaces_the_keys_it_states_and_keeps_the_rest() {
     let mut want = base.clone();
     want.lambda = 0.5;
     want.train = vec!["x".into()];
-    want.net.v_th = 0.5;
+    want.net.spiking_mut().unwrap().lif.v_th = 0.5;
     want.epochs = 7;
     assert_eq!(c, want);
     assert_eq!(c.net.widths, base.net.widths);

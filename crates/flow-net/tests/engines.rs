@@ -15,8 +15,8 @@ use common::{on_grid, spikes};
 fn variants() -> Vec<(String, NetConfig)> {
     let grid = |mut c: NetConfig| {
         // Hard reset with tau 0.5 and thresholds on the grid keep the membranes exact.
-        c.reset = Reset::Hard;
-        c.v_th = 0.375;
+        c.spiking_mut().unwrap().lif.reset = Reset::Hard;
+        c.spiking_mut().unwrap().lif.v_th = 0.375;
         c.height = 16;
         c.width = 16;
         c
@@ -34,11 +34,11 @@ fn variants() -> Vec<(String, NetConfig)> {
         with("leaky head", &|c| c.head_decay = Some(0.5)),
         with("temporal bins, one pass", &|c| {
             c.input_bins = 4;
-            c.slice_steps = Some(1);
+            c.spiking_mut().unwrap().slice_steps = Some(1);
         }),
         with("two network steps", &|c| {
             c.input_bins = 2;
-            c.slice_steps = Some(2);
+            c.spiking_mut().unwrap().slice_steps = Some(2);
         }),
         with("side heads", &|c| c.side_heads = Some(0.5)),
         with("event gate", &|c| {
@@ -48,9 +48,9 @@ fn variants() -> Vec<(String, NetConfig)> {
             })
         }),
         with("signed neurons, drain steps", &|c| {
-            c.reset = Reset::Signed;
-            c.tau = 1.0;
-            c.drain_steps = 2;
+            c.spiking_mut().unwrap().lif.reset = Reset::Signed;
+            c.spiking_mut().unwrap().lif.tau = 1.0;
+            c.spiking_mut().unwrap().drain_steps = 2;
         }),
     ]
 }
@@ -189,10 +189,11 @@ fn learnt_thresholds_give_the_same_flow_on_both_engines_and_move_the_spikes() {
     let x = spikes(steps, h, w, 0.2, 5);
     let active = lif_core::conv::active(&x);
     let mut config = NetConfig::small();
-    (config.v_th, config.height, config.width) = (0.375, 16, 16);
-    (config.input_bins, config.slice_steps) = (3, Some(1));
+    (config.height, config.width, config.input_bins) = (16, 16, 3);
+    let s = config.spiking_mut().unwrap();
+    (s.lif.v_th, s.slice_steps) = (0.375, Some(1));
     let plain = on_grid(FlowNet::new(config.clone(), 7).unwrap());
-    config.learn_threshold = true;
+    config.spiking_mut().unwrap().learn_threshold = true;
     let mut net = on_grid(FlowNet::new(config, 7).unwrap());
     // Thresholds start at v_th: the network is the plain one.
     let run = |net: &FlowNet| net.infer_dense(&x, steps, h, w).unwrap();
@@ -239,7 +240,7 @@ fn learnt_thresholds_give_the_same_flow_on_both_engines_and_move_the_spikes() {
         net
     );
     let mut multi = net.config.clone();
-    multi.slice_steps = None;
+    multi.spiking_mut().unwrap().slice_steps = None;
     let e = FlowNet::new(multi, 1).unwrap_err();
     assert!(e.to_string().contains("learn_threshold"), "{e}");
 }
@@ -249,12 +250,9 @@ fn learnt_thresholds_take_the_surrogate_gradient() {
     let (h, w, steps) = (16, 16, 6);
     let x = spikes(steps, h, w, 0.2, 9);
     let mut config = NetConfig::small();
-    (config.height, config.width) = (16, 16);
-    (
-        config.input_bins,
-        config.slice_steps,
-        config.learn_threshold,
-    ) = (3, Some(1), true);
+    (config.height, config.width, config.input_bins) = (16, 16, 3);
+    let s = config.spiking_mut().unwrap();
+    (s.slice_steps, s.learn_threshold) = (Some(1), true);
     let net = FlowNet::new(config, 4).unwrap();
     let mut tape = stbp_autograd::Tape::new();
     let vars = net.params.bind(&mut tape);
@@ -285,9 +283,11 @@ fn the_twin_can_take_the_spiking_networks_input() {
     let x = spikes(steps, h, w, 0.3, 2);
     let mut config = NetConfig::small();
     (config.height, config.width, config.input_bins) = (8, 8, 3);
-    config.kind = flow_net::Kind::Analog;
+    config = config.clone().with_kind(flow_net::Kind::Analog);
     let voxel = FlowNet::new(config.clone(), 1).unwrap();
-    config.twin_input = flow_net::config::TwinInput::Presence;
+    if let flow_net::Neurons::Twin(t) = &mut config.neurons {
+        t.input = flow_net::config::TwinInput::Presence;
+    }
     let presence = FlowNet::new(config.clone(), 1).unwrap();
     let got = presence.input(&x, steps, &[steps], h, w).unwrap();
     let want = flow_net::data::grouped_channels(&x, steps, &[steps], 3, 1);
@@ -298,8 +298,11 @@ fn the_twin_can_take_the_spiking_networks_input() {
     let v = voxel.input(&x, steps, &[steps], h, w).unwrap();
     assert!(v.data().iter().any(|v| *v != 0.0 && *v != 1.0));
     // The spiking network refuses it.
-    config.kind = flow_net::Kind::Spiking;
-    assert!(FlowNet::new(config, 1).is_err());
+    let text = toml::to_string(&config).unwrap();
+    assert!(text.contains("twin_input = \"presence\""));
+    let spiking = text.replace("kind = \"analog\"", "kind = \"spiking\"");
+    let e = toml::from_str::<NetConfig>(&spiking).unwrap_err();
+    assert!(e.to_string().contains("twin_input"), "{e}");
 }
 
 #[test]
@@ -309,10 +312,13 @@ fn the_sigmoid_twin_is_the_spikes_smooth_relative_and_passes_nothing_at_rest() {
     let x = spikes(steps, h, w, 0.02, 6);
     let mut config = NetConfig::small();
     (config.height, config.width, config.input_bins) = (8, 8, 2);
-    config.kind = flow_net::Kind::Analog;
-    config.twin_activation = flow_net::TwinActivation::Sigmoid;
-    config.twin_input = flow_net::config::TwinInput::Presence;
-    let (v_th, a) = (config.v_th, config.surrogate_width);
+    let (v_th, a) = (0.75, 1.0);
+    config = config
+        .clone()
+        .with_twin(flow_net::Activation::Sigmoid { v_th, width: a });
+    if let flow_net::Neurons::Twin(t) = &mut config.neurons {
+        t.input = flow_net::config::TwinInput::Presence;
+    }
     let net = FlowNet::new(config, 3).unwrap();
     let mut tape = stbp_autograd::Tape::new();
     let vars = net.params.bind(&mut tape);

@@ -38,7 +38,7 @@ fn empty_steps_change_nothing_in_front_and_only_the_leaky_head_at_the_end() {
     };
     for head_decay in [None, Some(0.8)] {
         let mut cfg = tiny_net(Kind::Spiking);
-        cfg.v_th = 0.3;
+        cfg.spiking_mut().unwrap().lif.v_th = 0.3;
         cfg.head_decay = head_decay;
         let net = FlowNet::new(cfg, 3).unwrap();
         let a = net.predict_dense(&x, 5, h, w).unwrap();
@@ -52,7 +52,7 @@ fn empty_steps_change_nothing_in_front_and_only_the_leaky_head_at_the_end() {
         // stops, so the plain integrator keeps its sum and the leaky one decays; only a
         // head with a leaky group tells early spikes from late ones.
         let mut cfg = net.config.clone();
-        cfg.reset = Reset::Hard;
+        cfg.spiking_mut().unwrap().lif.reset = Reset::Hard;
         let net = FlowNet::from_params(cfg, net.params.clone()).unwrap();
         let a = net.predict_dense(&x, 5, h, w).unwrap();
         let c = net.predict_dense(&pad(0, 3), 8, h, w).unwrap();
@@ -77,11 +77,11 @@ fn dense_and_event_driven_inference_agree() {
         (None, 2, Some(2)),
     ] {
         let mut cfg = tiny_net(Kind::Spiking);
-        cfg.reset = Reset::Hard;
-        cfg.v_th = 0.4;
+        cfg.spiking_mut().unwrap().lif.reset = Reset::Hard;
+        cfg.spiking_mut().unwrap().lif.v_th = 0.4;
         cfg.head_decay = head_decay;
         cfg.input_bins = bins;
-        cfg.slice_steps = slice_steps;
+        cfg.spiking_mut().unwrap().slice_steps = slice_steps;
         let net = on_grid(FlowNet::new(cfg, 5).unwrap());
         let dense = net.predict_dense(&x, 6, h, w).unwrap();
         let mut ev = flow_net::EventNet::new(&net, h, w).unwrap();
@@ -100,7 +100,7 @@ fn dense_and_event_driven_inference_agree() {
     }
     // Closely, with the paper's reset and unrounded weights.
     let mut cfg = tiny_net(Kind::Spiking);
-    cfg.v_th = 0.4;
+    cfg.spiking_mut().unwrap().lif.v_th = 0.4;
     let net = FlowNet::new(cfg, 6).unwrap();
     let dense = net.predict_dense(&x, 6, h, w).unwrap();
     let sparse = flow_net::EventNet::new(&net, h, w)
@@ -175,8 +175,9 @@ fn the_event_gate_scales_the_flow_by_the_event_pixels_near_it_on_both_engines_an
     assert!(want.iter().any(|g| *g > 0.0 && *g < 1.0));
     for kind in [Kind::Spiking, Kind::Analog] {
         let mut cfg = tiny_net(kind);
-        cfg.reset = Reset::Hard;
-        cfg.v_th = 0.4;
+        if let Some(s) = cfg.spiking_mut() {
+            (s.lif.reset, s.lif.v_th) = (Reset::Hard, 0.4);
+        }
         let plain = on_grid(FlowNet::new(cfg, 5).unwrap());
         let mut cfg = plain.config.clone();
         cfg.event_gate = Some(gate);
@@ -304,18 +305,13 @@ fn drain_steps_are_empty_steps_after_the_slice_dense_event_driven_and_in_trainin
     // Integrate-and-fire neurons with reset by subtraction, weights on a 1/64 grid so
     // that dense and event-driven sums are exact.
     let mut cfg = tiny_net(Kind::Spiking);
-    cfg.tau = 1.0;
-    cfg.reset = Reset::Soft;
-    cfg.v_th = 0.4;
+    cfg.spiking_mut().unwrap().lif.tau = 1.0;
+    cfg.spiking_mut().unwrap().lif.reset = Reset::Soft;
+    cfg.spiking_mut().unwrap().lif.v_th = 0.4;
     let plain = on_grid(FlowNet::new(cfg.clone(), 5).unwrap());
-    let drained = FlowNet::from_params(
-        NetConfig {
-            drain_steps: 4,
-            ..cfg.clone()
-        },
-        plain.params.clone(),
-    )
-    .unwrap();
+    let mut drained_cfg = cfg.clone();
+    drained_cfg.spiking_mut().unwrap().drain_steps = 4;
+    let drained = FlowNet::from_params(drained_cfg, plain.params.clone()).unwrap();
     // The same as four empty steps written after the slice's own.
     let mut padded = x.clone();
     padded.resize(x.len() + 4 * 2 * h * w, 0.0);
@@ -346,18 +342,15 @@ fn drain_steps_are_empty_steps_after_the_slice_dense_event_driven_and_in_trainin
     let g = tape.backward(l).unwrap();
     assert!(g.get(vars[0]).unwrap().data().iter().any(|v| *v != 0.0));
     // The analog twin runs one pass: no drain steps.
-    let mut twin = NetConfig {
-        drain_steps: 4,
-        ..cfg
-    };
-    twin.kind = Kind::Analog;
-    let e = twin.validate().err().unwrap().to_string();
+    let drained_text = toml::to_string(&drained.config).unwrap();
+    let twin = drained_text.replace("kind = \"spiking\"", "kind = \"analog\"");
+    let e = toml::from_str::<NetConfig>(&twin).unwrap_err().to_string();
     assert!(e.contains("drain_steps"), "{e}");
     // A configuration without the field reads as none.
     let text = toml::to_string(&plain.config).unwrap();
     assert!(!text.contains("drain_steps"));
-    let back: NetConfig = toml::from_str(&toml::to_string(&drained.config).unwrap()).unwrap();
-    assert_eq!(back.drain_steps, 4);
+    let back: NetConfig = toml::from_str(&drained_text).unwrap();
+    assert_eq!(back.drain_steps(), 4);
 }
 
 /// The evaluation scores FWL and RSAT of the prediction and of the ground truth: zero flow

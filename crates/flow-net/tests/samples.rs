@@ -356,7 +356,7 @@ fn a_sample_in_a_batch_gets_the_flow_it_gets_alone() {
     // Temporal input channels go by each slice's own steps, not the padded slot's.
     for bins in [1, 3] {
         let mut cfg = tiny_net(Kind::Spiking);
-        cfg.v_th = 0.4;
+        cfg.spiking_mut().unwrap().lif.v_th = 0.4;
         cfg.input_bins = bins;
         let net = FlowNet::new(cfg, 8).unwrap();
         let flow_of = |items: &[flow_net::data::BatchItem<'_>]| {

@@ -88,7 +88,7 @@ fn training_lowers_the_loss_on_a_fixed_batch() {
         (Kind::Spiking, cm),
     ] {
         let mut c = train_config();
-        c.net.kind = kind;
+        c.net = c.net.clone().with_kind(kind);
         c.lr = 3e-3;
         c.self_supervision = objective;
         let mut t = Trainer::new(c).unwrap();
@@ -173,7 +173,7 @@ fn supervised_training_scores_the_ground_truth_through_each_view_and_lowers_it()
     let rec = recording(13, 0.25);
     let seq = Sequence::from_recording("t", &rec, DataConfig::default()).unwrap();
     let mut c = train_config();
-    c.net.kind = Kind::Analog;
+    c.net = c.net.clone().with_kind(Kind::Analog);
     c.lr = 3e-3;
     c.supervision = Supervision::AllPixels;
     let mut t = Trainer::new(c).unwrap();
@@ -296,7 +296,7 @@ fn the_activity_regulariser_adds_the_mean_firing_rate_and_training_lowers_it() {
     let items = two_single_slice_items(&seq, view);
     assert_eq!(items.len(), 2, "two samples of one slice");
     let mut c = train_config();
-    c.net.v_th = 0.4;
+    c.net.spiking_mut().unwrap().lif.v_th = 0.4;
     c.lr = 1e-2;
     c.activity = 10.0;
     c.photometric_mean = true;
@@ -761,7 +761,7 @@ fn side_heads_add_their_losses_on_a_short_path_and_leave_inference_alone() {
         .map(|s| BatchItem::new(&seq, s, view))
         .collect();
     let mut cfg = tiny_net(Kind::Spiking);
-    cfg.v_th = 0.4;
+    cfg.spiking_mut().unwrap().lif.v_th = 0.4;
     let plain = FlowNet::new(cfg.clone(), 5).unwrap();
     cfg.side_heads = Some(0.7);
     let side = FlowNet::new(cfg.clone(), 5).unwrap();

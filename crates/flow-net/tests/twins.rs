@@ -74,9 +74,7 @@ fn calibration_brings_every_spiking_layer_to_the_target_activity() {
 
 #[test]
 fn the_spike_count_twin_passes_whole_counts_and_a_straight_through_gradient() {
-    use flow_net::TwinActivation;
-    let mut cfg = tiny_net(Kind::Analog);
-    cfg.twin_activation = TwinActivation::SpikeCount;
+    let mut cfg = tiny_net(Kind::Analog).with_twin(counts(0.75, None, 1));
     cfg.init_gain = 1.5;
     let count = FlowNet::new(cfg.clone(), 3).unwrap();
     let relu = FlowNet::new(tiny_net(Kind::Analog), 3).unwrap();
@@ -142,36 +140,30 @@ fn the_spike_count_twin_passes_whole_counts_and_a_straight_through_gradient() {
     let snn = count.to_integrate_and_fire(0, false).unwrap();
     assert_eq!(snn.params, count.params);
     assert_eq!(
-        (snn.config.kind, snn.config.tau, snn.config.reset),
+        (
+            snn.config.kind(),
+            lif(&snn.config).tau,
+            lif(&snn.config).reset
+        ),
         (Kind::Spiking, 1.0, Reset::Soft)
     );
     assert_eq!(snn.config.input_bins, count.config.input_bins);
     assert!(relu.to_integrate_and_fire(0, false).is_err());
     assert!(snn.to_integrate_and_fire(0, false).is_err());
     // The spiking network fires LIF spikes; the count activation is the twin's alone.
-    let mut spiking = cfg;
-    spiking.kind = Kind::Spiking;
-    assert!(FlowNet::new(spiking, 3).is_err());
-    let parsed: NetConfig = toml::from_str(
-        &toml::to_string(&NetConfig {
-            twin_activation: TwinActivation::SpikeCount,
-            ..tiny_net(Kind::Analog)
-        })
-        .unwrap(),
-    )
-    .unwrap();
-    assert_eq!(parsed.twin_activation, TwinActivation::SpikeCount);
+    let text = toml::to_string(&cfg).unwrap();
+    assert!(text.contains("twin_activation = \"spike-count\""), "{text}");
+    assert_eq!(toml::from_str::<NetConfig>(&text).unwrap(), cfg);
+    let spiking = text.replace("kind = \"analog\"", "kind = \"spiking\"");
+    assert!(toml::from_str::<NetConfig>(&spiking).is_err());
 }
 
 #[test]
 fn signed_neurons_fire_the_spike_count_twins_counts_where_the_soft_reset_does_not() {
-    use flow_net::TwinActivation;
-    let mut cfg = tiny_net(Kind::Analog);
-    cfg.twin_activation = TwinActivation::SpikeCount;
     // Weights on a 1/64 grid make every sum exact in any order; a threshold off the grid
     // keeps sums off its multiples (where the twin counts and a neuron, firing above it,
     // does not).
-    cfg.v_th = 0.74;
+    let mut cfg = tiny_net(Kind::Analog).with_twin(counts(0.74, None, 1));
     cfg.init_gain = 1.0;
     let twin = on_grid(FlowNet::new(cfg, 3).unwrap());
     let (h, w, steps) = (16, 16, 6);
@@ -190,7 +182,7 @@ fn signed_neurons_fire_the_spike_count_twins_counts_where_the_soft_reset_does_no
                 let v = tape.value(o).data();
                 negative += v.iter().filter(|s| **s < 0.0).count();
                 let per = v.len() / (out.step_samples.max(1));
-                let per = if net.config.kind == Kind::Spiking {
+                let per = if net.config.kind() == Kind::Spiking {
                     per
                 } else {
                     v.len()
@@ -207,7 +199,7 @@ fn signed_neurons_fire_the_spike_count_twins_counts_where_the_soft_reset_does_no
     );
     // Enough empty steps after the slice that no neuron is still above threshold.
     let signed = twin.to_integrate_and_fire(300, true).unwrap();
-    assert_eq!(signed.config.reset, Reset::Signed);
+    assert_eq!(lif(&signed.config).reset, Reset::Signed);
     let (got, flow, negative) = run(&signed);
     assert!(
         negative > 0,
@@ -243,8 +235,7 @@ fn signed_neurons_fire_the_spike_count_twins_counts_where_the_soft_reset_does_no
         );
     }
     // A cap of 2 spikes per neuron: the capped twin's counts, exactly, on both engines.
-    let mut capped_cfg = twin.config.clone();
-    capped_cfg.max_spikes = Some(2);
+    let capped_cfg = twin.config.clone().with_twin(counts(0.74, Some(2), 1));
     let capped_twin = FlowNet::from_params(capped_cfg, twin.params.clone()).unwrap();
     let (want_capped, want_capped_flow, _) = run(&capped_twin);
     assert!(
@@ -252,7 +243,7 @@ fn signed_neurons_fire_the_spike_count_twins_counts_where_the_soft_reset_does_no
         "the cap does not bite"
     );
     let capped = capped_twin.to_integrate_and_fire(300, true).unwrap();
-    assert_eq!(capped.config.max_spikes, Some(2));
+    assert_eq!(lif(&capped.config).max_spikes, Some(2));
     let (got, flow, _) = run(&capped);
     assert_eq!(got, want_capped);
     assert_eq!(flow, want_capped_flow);
@@ -262,12 +253,11 @@ fn signed_neurons_fire_the_spike_count_twins_counts_where_the_soft_reset_does_no
     assert!(capped_twin.to_integrate_and_fire(300, false).is_err());
     // Four levels per threshold (and the cap at 8 spikes): the SNN fires 4 times the
     // twin's activations, and its flow is the twin's.
-    let mut fine_cfg = twin.config.clone();
-    (fine_cfg.count_levels, fine_cfg.max_spikes) = (4, Some(8));
+    let fine_cfg = twin.config.clone().with_twin(counts(0.74, Some(8), 4));
     let fine_twin = FlowNet::from_params(fine_cfg, twin.params.clone()).unwrap();
     let (want_fine, want_fine_flow, _) = run(&fine_twin);
     let fine = fine_twin.to_integrate_and_fire(300, true).unwrap();
-    assert_eq!(fine.config.count_levels, 1);
+    assert!(fine.config.runs_event_driven());
     let (got, flow, _) = run(&fine);
     let levels: Vec<Vec<f32>> = want_fine
         .iter()
@@ -302,7 +292,7 @@ fn a_run_starts_from_a_converted_spike_count_twin_when_init_names_one() {
     c.init = Some(d.path().to_path_buf());
     let t = Trainer::new(c.clone()).unwrap();
     assert!(t.net.params == twin.net.params);
-    assert_eq!(t.net.config.kind, Kind::Spiking);
+    assert_eq!(t.net.config.kind(), Kind::Spiking);
     // Not the fresh weights the run's own seed would give.
     let fresh = Trainer::new(TrainConfig {
         init: None,
@@ -312,15 +302,15 @@ fn a_run_starts_from_a_converted_spike_count_twin_when_init_names_one() {
     assert!(fresh.net.params != t.net.params);
     // The run chooses its own empty steps after each slice.
     let mut drained = c.clone();
-    drained.net.drain_steps = 2;
+    drained.net.spiking_mut().unwrap().drain_steps = 2;
     let t = Trainer::new(drained).unwrap();
-    assert_eq!(t.net.config.drain_steps, 2);
+    assert_eq!(t.net.config.drain_steps(), 2);
     assert!(t.net.params == twin.net.params);
     // ... and signed neurons, when its `net` has them.
     let mut signed = c.clone();
-    signed.net.reset = Reset::Signed;
+    signed.net.spiking_mut().unwrap().lif.reset = Reset::Signed;
     let t = Trainer::new(signed).unwrap();
-    assert_eq!(t.net.config.reset, Reset::Signed);
+    assert_eq!(lif(&t.net.config).reset, Reset::Signed);
     assert!(t.net.params == twin.net.params);
     // An analog run may start from the twin as it is.
     let again = Trainer::new(TrainConfig {
@@ -332,7 +322,7 @@ fn a_run_starts_from_a_converted_spike_count_twin_when_init_names_one() {
     // A `net` that is not the checkpoint's is refused, naming the checkpoint; so is a
     // missing one.
     let mut other = c.clone();
-    other.net.tau = 0.5;
+    other.net.spiking_mut().unwrap().lif.tau = 0.5;
     let e = Trainer::new(other).err().unwrap().to_string();
     assert!(e.contains("checkpoint") && e.contains("converted"), "{e}");
     let missing = TrainConfig {
@@ -349,7 +339,7 @@ fn a_spike_count_twin_run_converts_to_a_spiking_run_that_saves_and_resumes() {
     let mut twin = Trainer::new(twin_train_config()).unwrap();
     twin.epoch = 3;
     let run = twin.to_integrate_and_fire(2, false).unwrap();
-    assert_eq!(run.net.config.drain_steps, 2);
+    assert_eq!(run.net.config.drain_steps(), 2);
     // The weights, epoch and log are the twin's; `net` is the converted network, in the
     // training configuration too, so that a resumed run trains the spiking network.
     assert!(run.net.params == twin.net.params);
@@ -358,7 +348,7 @@ fn a_spike_count_twin_run_converts_to_a_spiking_run_that_saves_and_resumes() {
         twin.net.to_integrate_and_fire(2, false).unwrap().config
     );
     assert_eq!(run.config.net, run.net.config);
-    assert_eq!(run.net.config.kind, Kind::Spiking);
+    assert_eq!(run.net.config.kind(), Kind::Spiking);
     assert_eq!(run.epoch, 3);
     let stem = d.path().join("if");
     run.save(&stem).unwrap();

@@ -36,12 +36,12 @@ pub fn on_grid(net: FlowNet) -> FlowNet {
 
 pub fn tiny_net(kind: Kind) -> NetConfig {
     NetConfig {
-        kind,
         widths: [4, 6, 8, 8],
         height: 32,
         width: 32,
         ..NetConfig::small()
     }
+    .with_kind(kind)
 }
 
 pub fn recording(seed: u64, secs: f64) -> Recording {
@@ -51,7 +51,7 @@ pub fn recording(seed: u64, secs: f64) -> Recording {
 
 pub fn train_config() -> TrainConfig {
     let mut c = TrainConfig::new(tiny_net(Kind::Spiking));
-    c.net.v_th = 0.5;
+    c.net.spiking_mut().unwrap().lif.v_th = 0.5;
     c.epochs = 2;
     c.batch = 2;
     c.batches_per_epoch = Some(3);
@@ -88,8 +88,25 @@ pub fn two_single_slice_items(seq: &Sequence, view: View) -> Vec<flow_net::data:
 /// [`train_config`] for the spike-count twin.
 pub fn twin_train_config() -> TrainConfig {
     let mut c = train_config();
-    c.net.kind = Kind::Analog;
-    c.net.twin_activation = flow_net::TwinActivation::SpikeCount;
+    c.net = c.net.clone().with_twin(flow_net::Activation::SpikeCount {
+        v_th: 0.5,
+        max_spikes: None,
+        levels: 1,
+    });
     c.net.init_gain = 1.0;
     c
+}
+
+/// The spike-count twin's activation.
+pub fn counts(v_th: f32, max_spikes: Option<u32>, levels: u32) -> flow_net::Activation {
+    flow_net::Activation::SpikeCount {
+        v_th,
+        max_spikes,
+        levels,
+    }
+}
+
+/// A spiking network's LIF neurons (panics on the twin).
+pub fn lif(c: &NetConfig) -> lif_core::Lif {
+    c.spiking().expect("a spiking network").lif
 }
