@@ -2,7 +2,7 @@
 //! by HTTP Range, size and sha256 checks where known, atomic rename on completion.
 
 use anyhow::{Context, Result, bail};
-use flow_net::datasets::{FileEntry, Manifest};
+use flow_datasets::{FileEntry, Manifest};
 use sha2::{Digest, Sha256};
 use std::fs::{File, OpenOptions};
 use std::io::{Read, Write};

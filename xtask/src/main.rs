@@ -1,17 +1,25 @@
-//! `cargo xtask`: project automation. Each subcommand is a function.
+//! `cargo xtask`: project automation. This binary holds what needs no ML crates —
+//! `fetch`, `suite` and `datasets` — so that downloading MVSEC or simulating a suite
+//! does not build the network; every other command (regress, train-default,
+//! reproduce-table1, ablation-slicing, torch-parity, baselines, ...) is in `xtask-lab`
+//! (xtask/lab), which it builds and runs with the same arguments.
 
-mod ablation;
 mod fetch;
-mod parity;
-mod regress;
-mod repro;
 
-use anyhow::Result;
+use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
+use flow_datasets::Manifest;
 use std::path::{Path, PathBuf};
 
 #[derive(Parser)]
-#[command(name = "xtask")]
+#[command(
+    name = "cargo xtask",
+    bin_name = "cargo xtask",
+    after_help = "Reproduction, training and regression commands (baselines, regress, \
+                  train-default, train-converted, reproduce-table1, ablation-slicing, \
+                  torch-parity) run in xtask-lab, built on first use: \
+                  `cargo xtask lab --help` lists them."
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -31,73 +39,6 @@ enum Cmd {
         #[arg(long)]
         dir: Option<PathBuf>,
     },
-    /// Zero flow and HPF + Lucas-Kanade on every frame pair of the named suites.
-    Baselines {
-        #[arg(required = true)]
-        names: Vec<String>,
-    },
-    /// Fixed-seed quick runs against tests/baselines/regress.json; --bless rewrites it.
-    Regress {
-        #[arg(long)]
-        bless: bool,
-    },
-    /// Train the shipped default network (configs/default.toml) into weights/default.*.
-    TrainDefault,
-    /// Train the 4-level spike-count twin (configs/twin-count-levels.toml) and ship it
-    /// converted to signed spiking neurons with the event gate 4:15 as weights/converted.*.
-    TrainConverted,
-    /// The SNN paper's Table 1 (and Table 2) on MVSEC if fetched, else on the simulator.
-    ReproduceTable1 {
-        /// A few minutes instead of the full budget.
-        #[arg(long)]
-        quick: bool,
-        /// Evaluate this checkpoint as the adaptive-slice SNN instead of training one.
-        #[arg(long)]
-        checkpoint: Option<PathBuf>,
-        #[arg(long, default_value = "target/reproduce-table1")]
-        out: PathBuf,
-    },
-    /// The slicing ablation: slice quality (slicing paper) and the network trained on
-    /// constant-time vs adaptive slices (SNN paper Table 3), one report.
-    AblationSlicing {
-        /// Only the slice-quality half.
-        #[arg(long)]
-        quality: bool,
-        /// Only the network half.
-        #[arg(long)]
-        network: bool,
-        /// One simulated second per recording instead of three.
-        #[arg(long)]
-        quick: bool,
-        /// The network half's training recipe.
-        #[arg(long, value_enum, default_value = "shipped")]
-        recipe: repro::Recipe,
-        /// The network half's epochs (default: the recipe's own; `--quick`: 3).
-        #[arg(long)]
-        epochs: Option<usize>,
-        /// The network half's slicings (per-frame, adaptive, motion), comma-separated.
-        #[arg(
-            long,
-            value_delimiter = ',',
-            default_value = "per-frame,adaptive,motion"
-        )]
-        slicings: Vec<String>,
-        #[arg(long, default_value = "target/ablation-slicing")]
-        out: PathBuf,
-    },
-    /// Our STBP trainer beside a PyTorch one (xtask/torch_parity.py) on the same weights
-    /// and batches: step-0 gradients and the loss curve must agree. Skipped without torch
-    /// (the Python in TORCH_PYTHON, else python3).
-    TorchParity {
-        #[arg(long, default_value_t = 100)]
-        steps: usize,
-        #[arg(long, default_value = "target/torch-parity")]
-        out: PathBuf,
-        /// Only this preset (small, wide, shipped, shipped-trained or blurred-trained); all
-        /// when absent.
-        #[arg(long)]
-        preset: Option<String>,
-    },
     /// Download datasets listed in datasets.toml (resumable, verified).
     Fetch {
         /// Dataset names from datasets.toml, e.g. indoor_flying1 outdoor_day2.
@@ -107,123 +48,132 @@ enum Cmd {
         #[arg(long)]
         dir: Option<PathBuf>,
     },
-}
-
-fn absolute(root: &Path, p: PathBuf) -> PathBuf {
-    if p.is_absolute() { p } else { root.join(p) }
+    /// A command of xtask-lab (`lab --help` lists them), built and run with these
+    /// arguments.
+    #[command(external_subcommand)]
+    Lab(Vec<String>),
 }
 
 fn repo_root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
+/// The repository's datasets.toml and the data folder (`dir`, else its default).
+fn manifest(dir: Option<PathBuf>) -> Result<(Manifest, PathBuf)> {
+    let root = repo_root();
+    let m = Manifest::load(&root.join("datasets.toml"))?;
+    let dir = dir.unwrap_or_else(|| root.join(m.defaults.dir.as_deref().unwrap_or("data")));
+    Ok((m, dir))
+}
+
+fn list(m: &Manifest, dir: &Path) {
+    let root = repo_root();
+    for d in &m.datasets {
+        let place = match &d.path {
+            Some(p) if root.join(p).exists() => format!("local {p}"),
+            Some(p) => format!("missing {p}"),
+            None => {
+                let have = d
+                    .files
+                    .iter()
+                    .filter(|f| dir.join(&f.name).exists())
+                    .count();
+                format!("{have}/{} files in {}", d.files.len(), dir.display())
+            }
+        };
+        let range = d
+            .gt_range
+            .map_or(String::new(), |[a, b]| format!(" GT [{a}, {b})"));
+        let rows = d
+            .score_rows
+            .map_or(String::new(), |r| format!(" top {r} rows"));
+        println!(
+            "{:<24} {:<8} {:<6} {place}{range}{rows}",
+            d.name,
+            d.kind,
+            d.role.as_deref().unwrap_or("-")
+        );
+    }
+}
+
+/// Runs `xtask-lab ARGS` through cargo, release, with this binary's `hdf5` feature, and
+/// fails as it fails. `lab` as the first argument is dropped (`cargo xtask lab --help`).
+fn lab(mut args: Vec<String>) -> Result<()> {
+    if args.first().is_some_and(|a| a == "lab") {
+        args.remove(0);
+    }
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let mut cmd = std::process::Command::new(cargo);
+    cmd.args(["run", "--release", "-q", "-p", "xtask-lab"]);
+    if cfg!(feature = "hdf5") {
+        cmd.args(["--features", "hdf5"]);
+    }
+    let status = cmd
+        .arg("--")
+        .args(&args)
+        .current_dir(repo_root())
+        .status()
+        .context("running cargo for xtask-lab")?;
+    if !status.success() {
+        match status.code() {
+            Some(code) => std::process::exit(code),
+            None => bail!("xtask-lab was stopped by a signal"),
+        }
+    }
+    Ok(())
+}
+
 fn main() -> Result<()> {
     match Cli::parse().cmd {
         Cmd::Datasets { dir } => {
-            let root = repo_root();
-            let m = flow_net::datasets::Manifest::load(&root.join("datasets.toml"))?;
-            let dir = dir.unwrap_or_else(|| root.join(m.defaults.dir.as_deref().unwrap_or("data")));
-            for d in &m.datasets {
-                let place = match &d.path {
-                    Some(p) if root.join(p).exists() => format!("local {p}"),
-                    Some(p) => format!("missing {p}"),
-                    None => {
-                        let have = d
-                            .files
-                            .iter()
-                            .filter(|f| dir.join(&f.name).exists())
-                            .count();
-                        format!("{have}/{} files in {}", d.files.len(), dir.display())
-                    }
-                };
-                let range = d
-                    .gt_range
-                    .map_or(String::new(), |[a, b]| format!(" GT [{a}, {b})"));
-                let rows = d
-                    .score_rows
-                    .map_or(String::new(), |r| format!(" top {r} rows"));
-                println!(
-                    "{:<24} {:<8} {:<6} {place}{range}{rows}",
-                    d.name,
-                    d.kind,
-                    d.role.as_deref().unwrap_or("-")
-                );
-            }
+            let (m, dir) = manifest(dir)?;
+            list(&m, &dir);
             Ok(())
         }
         Cmd::Suite { names, dir } => {
-            let root = repo_root();
-            let m = flow_net::datasets::Manifest::load(&root.join("datasets.toml"))?;
-            let dir = dir.unwrap_or_else(|| root.join(m.defaults.dir.as_deref().unwrap_or("data")));
+            let (m, dir) = manifest(dir)?;
             for n in &names {
-                let p = flow_net::datasets::generate(m.get(n)?, &dir, &flow_net::progress::Lines)?;
+                let p = flow_datasets::generate(m.get(n)?, &dir, &flow_datasets::progress::Lines)?;
                 println!("{n}: {}", p.display());
             }
             Ok(())
         }
-        Cmd::Baselines { names } => repro::baselines(&repo_root(), &names),
-        Cmd::TrainDefault => repro::train_default(&repo_root()),
-        Cmd::TrainConverted => repro::train_converted(&repo_root()),
-        Cmd::Regress { bless } => regress::run(&repo_root(), bless),
-        Cmd::TorchParity { steps, out, preset } => {
-            let root = repo_root();
-            let python = std::env::var("TORCH_PYTHON").unwrap_or_else(|_| "python3".into());
-            parity::run(
-                &root,
-                steps,
-                &absolute(&root, out),
-                &python,
-                preset.as_deref(),
-            )
-        }
-        Cmd::ReproduceTable1 {
-            quick,
-            checkpoint,
-            out,
-        } => {
-            let root = repo_root();
-            repro::reproduce_table1(&root, &absolute(&root, out), quick, checkpoint).map(|_| ())
-        }
-        Cmd::AblationSlicing {
-            quality,
-            network,
-            quick,
-            recipe,
-            epochs,
-            slicings,
-            out,
-        } => {
-            let root = repo_root();
-            let out = absolute(&root, out);
-            let (q, n) = if quality || network {
-                (quality, network)
-            } else {
-                (true, true)
-            };
-            let mut parts = Vec::new();
-            if q {
-                parts.push(ablation::run(&root, &out, quick)?);
-            }
-            if n {
-                parts.push(repro::ablation_network(
-                    &root, &out, quick, recipe, epochs, &slicings,
-                )?);
-            }
-            let mut report = String::from("# Slicing ablation\n\n");
-            for p in &parts {
-                report += &std::fs::read_to_string(p)?;
-                report += "\n";
-            }
-            let p = out.join("ablation.md");
-            dvs_events::write_file(&p, |w| std::io::Write::write_all(w, report.as_bytes()))?;
-            println!("report: {}", p.display());
-            Ok(())
-        }
         Cmd::Fetch { names, dir } => {
-            let root = repo_root();
-            let m = flow_net::datasets::Manifest::load(&root.join("datasets.toml"))?;
-            let dir = dir.unwrap_or_else(|| root.join(m.defaults.dir.as_deref().unwrap_or("data")));
+            let (m, dir) = manifest(dir)?;
             fetch::fetch(&m, &names, &dir)
+        }
+        Cmd::Lab(args) => lab(args),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    /// `cargo xtask fetch` must not build the network: none of the ML crates is in this
+    /// binary's dependency tree.
+    #[test]
+    fn the_light_binary_depends_on_no_ml_crate() {
+        let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+        let out = std::process::Command::new(cargo)
+            .args(["tree", "-p", "xtask", "-e", "normal", "--prefix", "none"])
+            .args(["--offline", "--manifest-path"])
+            .arg(super::repo_root().join("Cargo.toml"))
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let tree = String::from_utf8_lossy(&out.stdout);
+        assert!(tree.contains("flow-datasets"), "{tree}");
+        for ml in [
+            "flow-net ",
+            "stbp-autograd",
+            "lif-core",
+            "flow-losses",
+            "flow-eval",
+        ] {
+            assert!(!tree.contains(ml), "xtask depends on {ml}:\n{tree}");
         }
     }
 }

@@ -15,6 +15,8 @@ pub enum Error {
     #[error(transparent)]
     Sim(#[from] dvs_sim::Error),
     #[error(transparent)]
+    Datasets(#[from] flow_datasets::Error),
+    #[error(transparent)]
     Eval(#[from] flow_eval::Error),
     #[error(transparent)]
     Lif(#[from] lif_core::Error),

@@ -28,10 +28,11 @@ pub mod eval;
 pub mod event;
 pub mod model;
 pub mod plot;
-pub mod progress;
 pub mod stream;
 pub mod topology;
 pub mod train;
+
+pub use flow_datasets::progress;
 
 pub use config::{Activation, Kind, NetConfig, Neurons, Spiking, Twin, TwinActivation};
 pub use error::{Error, Result};

@@ -173,7 +173,7 @@ pub fn train_or_load(
     println!(
         "{}: {:?} network, {} slicing, {} epochs in {:.0} s",
         dir.display(),
-        cfg.net.kind,
+        cfg.net.kind(),
         cfg.data.slicing.name(),
         cfg.epochs,
         start.elapsed().as_secs_f64()
@@ -288,7 +288,7 @@ pub fn eval_net(
 ) -> Result<Vec<SeqReport>> {
     let mut data = cfg.data;
     data.slicing = slicing;
-    let engine = if net.config.kind == Kind::Spiking {
+    let engine = if net.config.runs_event_driven() {
         Engine::EventDriven
     } else {
         Engine::Dense
@@ -331,7 +331,7 @@ impl Budget {
 /// The variants of the default configuration a reproduction trains.
 pub fn variant(base: &TrainConfig, kind: Kind, slicing: Slicing, b: &Budget) -> TrainConfig {
     let mut c = base.clone();
-    c.net.kind = kind;
+    c.net = c.net.with_kind(kind);
     c.data.slicing = slicing;
     c.epochs = b.epochs;
     c.batches_per_epoch = Some(b.batches);
