@@ -177,6 +177,32 @@ fn upsample_indices(spikes: &[u32], h: usize, w: usize, out: &mut Vec<u32>) {
     }
 }
 
+/// How a layer whose input is `(h, w)` reads its source, given the layers built so far
+/// and the index of each spiking layer by name.
+fn wire_of(
+    source: Source,
+    layers: &[SpikingConv],
+    index: &dyn Fn(&str) -> Result<usize>,
+    (h, w): (usize, usize),
+) -> Result<Wire> {
+    Ok(match source {
+        Source::Input => Wire::Input,
+        Source::Layer(from) => Wire::Layer(index(from)?),
+        Source::UpSkip { from, skip } => {
+            let from = index(from)?;
+            let c = layers.get(from).map_or(0, |l| l.conv.shape.c_out);
+            let (hs, ws) = (h / 2, w / 2);
+            Wire::UpSkip {
+                from,
+                skip: index(skip)?,
+                h: hs,
+                w: ws,
+                offset: (c * 4 * hs * ws) as u32,
+            }
+        }
+    })
+}
+
 impl EventNet {
     /// Prepares `net` (spiking) for `h` x `w` inputs (multiples of 8).
     pub fn new(net: &FlowNet, h: usize, w: usize) -> Result<Self> {
@@ -224,24 +250,7 @@ impl EventNet {
                 .params
                 .get(net.params.lookup(&l.weight_name(), &l.weight_shape())?)
                 .data();
-            let wire = match l.source {
-                Source::Input => Wire::Input,
-                Source::Layer(from) => Wire::Layer(index(from)?),
-                Source::UpSkip { from, skip } => {
-                    let from = index(from)?;
-                    let c = layers
-                        .get(from)
-                        .map_or(0, |l: &SpikingConv| l.conv.shape.c_out);
-                    let (hs, ws) = (h / in_scale / 2, w / in_scale / 2);
-                    Wire::UpSkip {
-                        from,
-                        skip: index(skip)?,
-                        h: hs,
-                        w: ws,
-                        offset: (c * 4 * hs * ws) as u32,
-                    }
-                }
-            };
+            let wire = wire_of(l.source, &layers, &index, (h / in_scale, w / in_scale))?;
             if l.role == Role::Head {
                 let Wire::Layer(source) = wire else {
                     return Err(Error::Config("the head must read one layer".into()));

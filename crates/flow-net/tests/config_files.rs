@@ -78,3 +78,26 @@ fn a_malformed_config_names_the_file_and_the_line() {
     let err = TrainConfig::from_file(&bad).unwrap_err().to_string();
     assert!(err.contains("bad.toml") && err.contains("line 2"), "{err}");
 }
+
+/// Every config that ships and every experiment's overlay reads as a training
+/// configuration, its `base` chain included.
+#[test]
+fn every_shipped_and_experiment_config_reads() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let mut read = 0;
+    for dir in ["configs", "experiments"] {
+        let mut stack = vec![root.join(dir)];
+        while let Some(d) = stack.pop() {
+            for e in std::fs::read_dir(&d).unwrap() {
+                let p = e.unwrap().path();
+                if p.is_dir() {
+                    stack.push(p);
+                } else if p.extension().is_some_and(|x| x == "toml") {
+                    TrainConfig::from_file(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+                    read += 1;
+                }
+            }
+        }
+    }
+    assert!(read > 100, "{read} configs");
+}
