@@ -95,14 +95,11 @@ pub fn run(out: &Path, seed: u64, train: bool) -> Result<()> {
     let wdir = out.join("weights");
     let (net, cfg) = load_network(out, &wdir, seed, train, t0)?;
     let conv = unpack(&wdir, &CONVERTED, "converted")?;
+    let gate = conv.net.config.event_gate;
+    let gate = gate.map_or("none".into(), |g| format!("{}:{}", g.radius, g.events));
+    let (epochs, slicing) = (conv.epoch, conv.config.data.slicing.name());
     println!(
-        "      beside it, the converted network ({} epochs of its twin, {}, signed neurons, event gate {})",
-        conv.epoch,
-        conv.config.data.slicing.name(),
-        conv.net
-            .config
-            .event_gate
-            .map_or("none".into(), |g| format!("{}:{}", g.radius, g.events))
+        "      beside it, the converted network ({epochs} epochs of its twin, {slicing}, signed neurons, event gate {gate})"
     );
 
     println!("[3/6] slicing ({})", cfg.data.slicing.name());
@@ -123,27 +120,7 @@ pub fn run(out: &Path, seed: u64, train: bool) -> Result<()> {
     )?;
 
     println!("[4/6] event-driven inference and evaluation against the ground truth");
-    let protocol = eval::protocol_for("synthetic", "demo", 1);
-    let report = eval::evaluate(
-        &net,
-        &seq,
-        Engine::EventDriven,
-        &protocol,
-        None,
-        &Bars::default(),
-    )?;
-    let conv_report = eval::evaluate(
-        &conv.net,
-        &conv_seq,
-        Engine::EventDriven,
-        &protocol,
-        None,
-        &Bars::default(),
-    )?;
-    let mut lk = HpfLk::new(&seq, LkConfig::default());
-    let lk_scores = eval::score(&seq, &protocol, &eval::chosen(&seq, None), &Quiet, |s| {
-        lk.predict(&seq, s)
-    })?;
+    let (report, conv_report, lk_scores) = evaluate(&seq, &net, &conv_seq, &conv.net)?;
 
     println!("[5/6] pictures");
     let k = pictures(out, &rec, (&seq, &net), (&conv_seq, &conv.net))?;
@@ -213,6 +190,33 @@ pub fn run(out: &Path, seed: u64, train: bool) -> Result<()> {
         t0.elapsed().as_secs_f64()
     );
     Ok(())
+}
+
+/// The SNN and the converted network, event-driven, each on its own slicing of the demo
+/// sequence, and HPF + Lucas-Kanade on the SNN's.
+fn evaluate(
+    seq: &Sequence,
+    net: &FlowNet,
+    conv_seq: &Sequence,
+    conv: &FlowNet,
+) -> Result<(eval::SeqReport, eval::SeqReport, eval::Scores)> {
+    let protocol = eval::protocol_for("synthetic", "demo", 1);
+    let run = |net, seq| {
+        eval::evaluate(
+            net,
+            seq,
+            Engine::EventDriven,
+            &protocol,
+            None,
+            &Bars::default(),
+        )
+    };
+    let (report, conv_report) = (run(net, seq)?, run(conv, conv_seq)?);
+    let mut lk = HpfLk::new(seq, LkConfig::default());
+    let lk_scores = eval::score(seq, &protocol, &eval::chosen(seq, None), &Quiet, |s| {
+        lk.predict(seq, s)
+    })?;
+    Ok((report, conv_report, lk_scores))
 }
 
 /// The network the demo runs: trained here for 3 x 8 batches (`train`), or the shipped
