@@ -13,13 +13,14 @@
 //!   eq. 21, energy at 0.9 / 4.6 pJ);
 //! - [`warp`]: flow quality without ground truth, FWL (Stoffregen et al. 2020) and RSAT
 //!   (Hagenaars et al. 2021), from the window's events warped by the flow;
-//! - [`colour`]: flow and error pictures.
+//! - [`colour`]: flow and error pictures; [`plot`]: line plots (training curves).
 
 pub mod colour;
 pub mod energy;
 mod error;
 pub mod gt;
 pub mod metrics;
+pub mod plot;
 pub mod protocol;
 pub mod warp;
 

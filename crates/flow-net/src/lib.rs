@@ -27,7 +27,6 @@ mod error;
 pub mod eval;
 pub mod event;
 pub mod model;
-pub mod plot;
 pub mod stream;
 pub mod topology;
 pub mod train;

@@ -1520,10 +1520,10 @@ impl Trainer {
         crate::write_bytes(&p, &json)?;
         let train: Vec<f64> = self.log.iter().map(|l| l.train_loss).collect();
         let val: Vec<f64> = self.log.iter().map(|l| l.val_loss).collect();
-        crate::plot::curves(
+        Ok(flow_eval::plot::curves(
             &dir.join("loss.png"),
             &[(&train, [200, 60, 40]), (&val, [40, 90, 200])],
-        )
+        )?)
     }
 }
 

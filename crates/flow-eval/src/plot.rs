@@ -2,7 +2,7 @@
 //! over a light grid. Hand-written because a plotting crate (plotters) would bring font
 //! and drawing backends for two polylines.
 
-use crate::error::Result;
+use crate::Result;
 use std::path::Path;
 
 const W: usize = 480;
