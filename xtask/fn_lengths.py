@@ -2,7 +2,7 @@
 
 `python3 xtask/fn_lengths.py [N] [--over L]`: the N longest (default 15), or every one
 over L lines. Library crates are `crates/*/src` but `flow-cli`; the binaries
-(`flow-cli`, `xtask`) are listed apart. A function ends at the first line holding only
+(`flow-cli`, `xtask`, `xtask/lab`) are listed apart. A function ends at the first line holding only
 `}` at its own indentation (rustfmt's layout).
 """
 import glob
@@ -39,7 +39,7 @@ def main():
         over = int(args[args.index("--over") + 1])
         del args[args.index("--over"):args.index("--over") + 2]
     top = int(args[0]) if args else 15
-    files = glob.glob("crates/*/src/**/*.rs", recursive=True) + glob.glob("xtask/src/**/*.rs", recursive=True)
+    files = glob.glob("crates/*/src/**/*.rs", recursive=True) + glob.glob("xtask/**/src/**/*.rs", recursive=True)
     found = sorted((f for p in files for f in lengths(p)), reverse=True)
     binary = lambda p: p.startswith(("crates/flow-cli/", "xtask/"))
     for title, keep in [("library", lambda p: not binary(p)), ("binaries", binary)]:

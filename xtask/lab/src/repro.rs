@@ -407,30 +407,74 @@ pub fn reproduce_table1(
         }
         None => {
             let c = variant(&base, Kind::Spiking, Slicing::Adaptive, &budget);
-            (
-                train_or_load(&c, &runs.join("snn-adaptive"), &dir, &m)?.net,
-                "trained here".into(),
-            )
+            let net = train_or_load(&c, &runs.join("snn-adaptive"), &dir, &m)?.net;
+            (net, "trained here".into())
         }
     };
-    let ad_reports = eval_net(
-        &snn_ad,
-        Slicing::Adaptive,
-        &base,
-        &tests,
-        &m,
-        &dir,
-        budget.max_eval,
-    )?;
+    let (adaptive, max) = (Slicing::Adaptive, budget.max_eval);
+    let ad_reports = eval_net(&snn_ad, adaptive, &base, &tests, &m, &dir, max)?;
     for r in &ad_reports {
         rows.push(row("SNN, adaptive slices (configs/paper.toml)", r));
     }
     notes.push(format!("SNN adaptive: {ad_label}"));
-    // The recipes of configs/default.toml trained here at this budget: its photometric
-    // loss, and contrast maximisation (event_flow's loss) over four frame intervals, one
-    // pass per frame interval, the four flows composed (docs/experiments.md: over one
-    // frame interval the loss prefers zero flow on these worlds).
     let default = default_config(root)?;
+    for (c, run, label) in default_recipes(&default, &base, real, &budget) {
+        rows.extend(per_frame_rows(&c, &default, run, label)?);
+    }
+    rows.extend(shipped_rows(root, &tests, &m, &dir, budget.max_eval)?);
+    std::fs::create_dir_all(out)?;
+    let label = if real {
+        "MVSEC"
+    } else {
+        "SYNTHETIC (simulator suites; not MVSEC)"
+    };
+    let mut md = format!(
+        "# Table 1 — {label}\n\nCommit {}, {} mode, seed {}, wall time {:.0} s. Trained on `{train_name}`; \
+         evaluated at dt = 1 frame on {}. Training: {} epochs of {} batches of {} (configs/paper.toml otherwise; the one-pass rows configs/default.toml). \
+         Protocol: {}. {}\n\n",
+        commit(root),
+        if quick { "quick" } else { "full" },
+        base.seed,
+        start.elapsed().as_secs_f64(),
+        tests.join(", "),
+        budget.epochs,
+        budget.batches,
+        base.batch,
+        ad_reports
+            .first()
+            .map_or(String::new(), |r| r.protocol.clone()),
+        notes.join("; "),
+    );
+    md += &rows_markdown(&rows, &tests);
+    md += &published_markdown(real);
+    md += &table2_markdown(&snn_ad, &ad_reports)?;
+    let md_path = out.join("table1.md");
+    dvs_events::write_file(&md_path, |w| std::io::Write::write_all(w, md.as_bytes()))?;
+    let json = serde_json::to_string_pretty(&serde_json::json!({
+        "dataset": label, "commit": commit(root), "quick": quick, "seed": base.seed,
+        "wall_time_s": start.elapsed().as_secs_f64(), "train": train_name, "tests": tests,
+        "config": base, "budget": {"epochs": budget.epochs, "batches_per_epoch": budget.batches},
+        "rows": rows, "snn_adaptive": ad_reports,
+    }))?;
+    dvs_events::write_file(&out.join("table1.json"), |w| {
+        std::io::Write::write_all(w, json.as_bytes())
+    })?;
+    print!("{md}");
+    Ok(md_path)
+}
+
+/// The recipes of configs/default.toml trained at the table's budget: its photometric
+/// loss, and contrast maximisation (event_flow's loss) over four frame intervals, one
+/// pass per frame interval, the four flows composed (docs/experiments.md: over one frame
+/// interval the loss prefers zero flow on these worlds). On MVSEC they train on the
+/// paper's sequence; each with its run folder and row label.
+fn default_recipes(
+    default: &TrainConfig,
+    base: &TrainConfig,
+    real: bool,
+    budget: &Budget,
+) -> Vec<(TrainConfig, &'static str, &'static str)> {
+    let mut out = Vec::new();
     for (run, label, contrast) in [
         (
             "one-pass",
@@ -456,63 +500,47 @@ pub fn reproduce_table1(
             c.lambda = 0.5;
             c.data.dt_frames = 4;
         }
-        rows.extend(per_frame_rows(&c, &default, run, label)?);
+        out.push((c, run, label));
     }
-    // The shipped network (configs/default.toml), on its own slicing, as shipped.
+    out
+}
+
+/// The shipped network's rows (weights/default, on its own slicing, as shipped).
+fn shipped_rows(
+    root: &Path,
+    tests: &[String],
+    m: &Manifest,
+    dir: &Path,
+    max: Option<usize>,
+) -> Result<Vec<Row>> {
     let shipped =
         Trainer::resume(&root.join("weights/default")).context("loading weights/default")?;
-    for r in eval_net(
-        &shipped.net,
-        shipped.config.data.slicing,
-        &shipped.config,
-        &tests,
-        &m,
-        &dir,
-        budget.max_eval,
-    )? {
-        rows.push(row(
-            "SNN, one pass per frame (shipped, weights/default)",
-            &r,
-        ));
-    }
-    std::fs::create_dir_all(out)?;
-    let label = if real {
-        "MVSEC"
-    } else {
-        "SYNTHETIC (simulator suites; not MVSEC)"
-    };
-    let mut md = format!(
-        "# Table 1 — {label}\n\nCommit {}, {} mode, seed {}, wall time {:.0} s. Trained on `{train_name}`; \
-         evaluated at dt = 1 frame on {}. Training: {} epochs of {} batches of {} (configs/paper.toml otherwise; the one-pass rows configs/default.toml). \
-         Protocol: {}. {}\n\n| method | {} |\n|---|{}\n",
-        commit(root),
-        if quick { "quick" } else { "full" },
-        base.seed,
-        start.elapsed().as_secs_f64(),
-        tests.join(", "),
-        budget.epochs,
-        budget.batches,
-        base.batch,
-        ad_reports
-            .first()
-            .map_or(String::new(), |r| r.protocol.clone()),
-        notes.join("; "),
-        tests
-            .iter()
-            .map(|t| format!("{t} AEE (outliers %)"))
-            .collect::<Vec<_>>()
-            .join(" | "),
-        "---|".repeat(tests.len())
-    );
-    let mut methods: Vec<String> = Vec::new();
-    for r in &rows {
-        if !methods.contains(&r.method) {
-            methods.push(r.method.clone());
+    let slicing = shipped.config.data.slicing;
+    let reports = eval_net(&shipped.net, slicing, &shipped.config, tests, m, dir, max)?;
+    let label = "SNN, one pass per frame (shipped, weights/default)";
+    Ok(reports.iter().map(|r| row(label, r)).collect())
+}
+
+/// Table 1's rows as Markdown: one line per method, its AEE (outliers %) per test.
+fn rows_markdown(rows: &[Row], tests: &[String]) -> String {
+    let mut methods: Vec<&String> = Vec::new();
+    for r in rows {
+        if !methods.contains(&&r.method) {
+            methods.push(&r.method);
         }
     }
-    for meth in &methods {
+    let columns: Vec<String> = tests
+        .iter()
+        .map(|t| format!("{t} AEE (outliers %)"))
+        .collect();
+    let mut md = format!(
+        "| method | {} |\n|---|{}\n",
+        columns.join(" | "),
+        "---|".repeat(tests.len())
+    );
+    for meth in methods {
         md += &format!("| {meth} |");
-        for t in &tests {
+        for t in tests {
             let r = rows.iter().find(|r| &r.method == meth && &r.sequence == t);
             md += &format!(
                 " {} ({}) |",
@@ -522,7 +550,29 @@ pub fn reproduce_table1(
         }
         md += "\n";
     }
+    md
+}
+
+/// Table 2 for the adaptive SNN, with the dense cost per step of it and of the `paper`
+/// preset.
+fn table2_markdown(snn: &FlowNet, reports: &[SeqReport]) -> Result<String> {
+    let mut md = String::from("\n## Table 2 — energy (SNN, adaptive slices)\n\n");
+    md += &eval::table2_markdown(reports);
     md += &format!(
+        "\nDense cost per step of this network (widths {:?}) at 256 x 256: {:.2e} MACs; of the `paper` preset: {:.2e} (the paper: 7.89e9); of this network at the evaluated size: {:.2e}.\n",
+        snn.config.widths,
+        snn.dense_macs(256, 256) as f64,
+        FlowNet::new(flow_net::NetConfig::paper(), 0)?.dense_macs(256, 256) as f64,
+        reports
+            .first()
+            .map_or(0.0, |r| r.energy.map_or(0.0, |e| e.cnn_ops)),
+    );
+    Ok(md)
+}
+
+/// The SNN paper's published Table 1 rows, said comparable or not.
+fn published_markdown(real: bool) -> String {
+    let mut md = format!(
         "\nPublished (SNN paper Table 1, MVSEC, dt = 1, AEE; {}):\n\n| method | indoor_flying1 | indoor_flying2 | indoor_flying3 | outdoor_day1 |\n|---|---|---|---|---|\n",
         if real {
             "same sequences as above"
@@ -533,30 +583,7 @@ pub fn reproduce_table1(
     for (name, v) in PUBLISHED {
         md += &format!("| {name} | {} | {} | {} | {} |\n", v[0], v[1], v[2], v[3]);
     }
-    md += "\n## Table 2 — energy (SNN, adaptive slices)\n\n";
-    md += &eval::table2_markdown(&ad_reports);
-    md += &format!(
-        "\nDense cost per step of this network (widths {:?}) at 256 x 256: {:.2e} MACs; of the `paper` preset: {:.2e} (the paper: 7.89e9); of this network at the evaluated size: {:.2e}.\n",
-        snn_ad.config.widths,
-        snn_ad.dense_macs(256, 256) as f64,
-        FlowNet::new(flow_net::NetConfig::paper(), 0)?.dense_macs(256, 256) as f64,
-        ad_reports
-            .first()
-            .map_or(0.0, |r| r.energy.map_or(0.0, |e| e.cnn_ops)),
-    );
-    let md_path = out.join("table1.md");
-    dvs_events::write_file(&md_path, |w| std::io::Write::write_all(w, md.as_bytes()))?;
-    let json = serde_json::to_string_pretty(&serde_json::json!({
-        "dataset": label, "commit": commit(root), "quick": quick, "seed": base.seed,
-        "wall_time_s": start.elapsed().as_secs_f64(), "train": train_name, "tests": tests,
-        "config": base, "budget": {"epochs": budget.epochs, "batches_per_epoch": budget.batches},
-        "rows": rows, "snn_adaptive": ad_reports,
-    }))?;
-    dvs_events::write_file(&out.join("table1.json"), |w| {
-        std::io::Write::write_all(w, json.as_bytes())
-    })?;
-    print!("{md}");
-    Ok(md_path)
+    md
 }
 
 /// The slicings Table 3 can train on, by their names in `--slicings`.
