@@ -62,6 +62,9 @@ pub struct TrainArgs {
     /// A datasets.toml of your own, for the names in --data, --val and the config.
     #[arg(long)]
     datasets: Option<PathBuf>,
+    /// The network's kind, same layers: `analog` gives a spiking config's network the
+    /// leaky-ReLU twin's neurons, `spiking` a twin's the paper's LIF neurons; a network
+    /// already of that kind is kept as configured.
     #[arg(long, value_enum)]
     kind: Option<KindArg>,
     #[arg(long, value_enum)]
