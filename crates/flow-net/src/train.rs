@@ -111,7 +111,9 @@ pub struct TrainConfig {
     /// the network spends more and lowered while it spends less, where a fixed weight
     /// lets the activity drift as training goes on. The activity is measured on the
     /// training crops, whose borders fire less than whole frames do (64 x 64 crops of the
-    /// 3-D rooms: about 0.8 x the figure on their whole 128 x 128 frames). Each epoch's
+    /// 3-D rooms: about 0.8 x the figure on their whole 128 x 128 frames, and from 0.7 to
+    /// 1.0 x between runs of one recipe; the validation worlds' whole frames predict a
+    /// test suite's no better, docs/experiments.md, 2026-12-22 afternoon). Each epoch's
     /// weight and activity are in the log, from which `--resume` takes them up. `None`
     /// (the default): `activity` throughout.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -374,6 +376,10 @@ pub struct EpochLog {
     /// The activity regulariser's weight in this epoch (steered with an activity budget).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub activity_weight: Option<f64>,
+    /// The spike activity on the validation worlds' whole frames, as `spikeflow energy`
+    /// figures it (spiking networks with `select = "val-aee"`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub val_activity: Option<f64>,
 }
 
 impl EpochLog {
@@ -388,6 +394,10 @@ impl EpochLog {
             .map_or(String::new(), |(a, w)| {
                 format!(", activity {:.2} % at weight {w:.3}", 100.0 * a)
             });
+        let activity = match self.val_activity {
+            Some(v) => format!("{activity}, validation activity {:.2} %", 100.0 * v),
+            None => activity,
+        };
         format!(
             "epoch {}: train loss {:.4} (photometric {:.4}, smoothness {:.4}), validation {:.4}{aee}, {:.2} samples/s{activity}",
             self.epoch,
@@ -1269,6 +1279,17 @@ impl Trainer {
     /// AEE over (at most `val_samples` evenly spread) frame pairs of each validation
     /// sequence, whole frames, with its protocol; `None` when none has ground truth.
     pub fn validate_aee(&self, seqs: &[(Sequence, EvalConfig)]) -> Result<Option<f64>> {
+        Ok(self.validate_scores(seqs)?.0)
+    }
+
+    /// [`Trainer::validate_aee`], and the spike activity of the same pass, spikes over
+    /// neurons across the sequences as `spikeflow energy` figures them (`None` for the
+    /// twin).
+    pub fn validate_scores(
+        &self,
+        seqs: &[(Sequence, EvalConfig)],
+    ) -> Result<(Option<f64>, Option<f64>)> {
+        let (mut active, mut steps) = (0.0, 0.0);
         let (mut sum, mut n) = (0.0, 0usize);
         for (seq, protocol) in seqs {
             let r = crate::eval::evaluate(
@@ -1283,8 +1304,14 @@ impl Trainer {
                 sum += m.aee * m.windows as f64;
                 n += m.windows;
             }
+            if let Some(e) = r.energy {
+                let run = r.slices as f64 * r.mean_steps;
+                active += e.spike_activity * run;
+                steps += run;
+            }
         }
-        Ok((n > 0).then(|| sum / n as f64))
+        let activity = (steps > 0.0).then(|| active / steps);
+        Ok(((n > 0).then(|| sum / n as f64), activity))
     }
 
     /// The `select` score of a log line.
@@ -1320,9 +1347,9 @@ impl Trainer {
             let train_secs = start.elapsed().as_secs_f64();
             self.swap_average();
             let val_loss = self.validate(val)?;
-            let val_aee = match self.config.select {
-                Select::ValAee => self.validate_aee(val)?,
-                _ => None,
+            let (val_aee, val_activity) = match self.config.select {
+                Select::ValAee => self.validate_scores(val)?,
+                _ => (None, None),
             };
             let n = sums.samples;
             let d = n.max(1) as f64;
@@ -1340,6 +1367,7 @@ impl Trainer {
                 train_activity: (sums.activity_batches > 0)
                     .then(|| sums.activity / sums.activity_batches as f64),
                 activity_weight: (weight > 0.0).then_some(f64::from(weight)),
+                val_activity,
             };
             progress.note(&line.summary());
             self.log_epoch(line, dir, progress)?;
@@ -1494,12 +1522,12 @@ impl Trainer {
     /// `train_log.csv`, `train_log.json` and the loss curve `loss.png`, atomically.
     pub fn write_log(&self, dir: &Path) -> Result<()> {
         let mut csv = String::from(
-            "epoch,train_loss,train_photometric,train_smoothness,val_loss,val_aee,samples,samples_per_s,seconds,train_activity,activity_weight\n",
+            "epoch,train_loss,train_photometric,train_smoothness,val_loss,val_aee,samples,samples_per_s,seconds,train_activity,activity_weight,val_activity\n",
         );
         let opt = |v: Option<f64>| v.map_or(String::new(), |a| a.to_string());
         for l in &self.log {
             csv += &format!(
-                "{},{},{},{},{},{},{},{},{},{},{}\n",
+                "{},{},{},{},{},{},{},{},{},{},{},{}\n",
                 l.epoch,
                 l.train_loss,
                 l.train_photometric,
@@ -1510,7 +1538,8 @@ impl Trainer {
                 l.samples_per_s,
                 l.seconds,
                 opt(l.train_activity),
-                opt(l.activity_weight)
+                opt(l.activity_weight),
+                opt(l.val_activity)
             );
         }
         let p = dir.join("train_log.csv");

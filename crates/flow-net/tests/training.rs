@@ -5,7 +5,7 @@
 
 use common::spikes;
 use flow_net::data::{BatchItem, DataConfig, Sequence, View};
-use flow_net::eval::protocol_for;
+use flow_net::eval::{self, Engine, protocol_for};
 use flow_net::train::{Select, SelfSupervision, Supervision, TrainConfig, Trainer, best_stem};
 use flow_net::{FlowNet, Kind};
 
@@ -542,7 +542,7 @@ fn an_activity_budget_steers_the_regulariser_weight_epoch_by_epoch() {
         csv.lines()
             .next()
             .unwrap()
-            .ends_with("train_activity,activity_weight"),
+            .ends_with("train_activity,activity_weight,val_activity"),
         "{csv}"
     );
     // Resumed after two epochs, the third runs at the same weight.
@@ -573,6 +573,49 @@ fn an_activity_budget_steers_the_regulariser_weight_epoch_by_epoch() {
     );
     refuse(&|b| b.activity_target = 0.01, "activity_target");
     refuse(&|b| b.activity_budget_gain = 0.0, "gain");
+}
+
+/// With `select = "val-aee"`, the whole-frame pass that scores the validation AEE also
+/// gives the spike activity on those frames, logged each epoch as `val_activity`: the
+/// figure `spikeflow energy` reports on the same frame pairs.
+#[test]
+fn the_validation_pass_logs_the_activity_energy_reports_on_its_frames() {
+    let (seq, _) = per_frame_sequence(17);
+    let val = [(seq.clone(), protocol_for("synthetic", "t", 1))];
+    let mut c = train_config();
+    (c.epochs, c.activity, c.activity_from) = (2, 0.5, 1);
+    c.select = Select::ValAee;
+    let d = tempfile::tempdir().unwrap();
+    let mut t = Trainer::new(c.clone()).unwrap();
+    t.train(&[seq], &val, d.path(), &flow_net::progress::Quiet)
+        .unwrap();
+    let scored = t.validate_scores(&val).unwrap().1.unwrap();
+    let report = eval::evaluate(
+        &t.net,
+        &val[0].0,
+        Engine::Dense,
+        &val[0].1,
+        Some(c.val_samples),
+        &flow_net::progress::Quiet,
+    )
+    .unwrap();
+    assert!((scored - report.energy.unwrap().spike_activity).abs() < 1e-12);
+    assert!(scored > 0.0);
+    assert_eq!(t.log[1].val_activity, Some(scored));
+    assert!(
+        t.log[0].val_activity.is_some(),
+        "logged before the regulariser starts"
+    );
+    let twin = Trainer::new(TrainConfig {
+        net: c.net.clone().with_kind(Kind::Analog),
+        ..c
+    })
+    .unwrap();
+    assert_eq!(
+        twin.validate_scores(&val).unwrap().1,
+        None,
+        "the twin fires no spikes"
+    );
 }
 
 /// With `weight_average`, the trainer keeps a moving average of the weights: validation
