@@ -846,7 +846,7 @@ pub fn temporal_channels(data: &[f32], steps: usize, lengths: &[usize], bins: us
 }
 
 /// The spiking network's input with its slice's steps grouped into `groups` network steps
-/// (`NetConfig::slice_steps`), from a time-major spike tensor `[steps N, 2, h, w]` whose
+/// (`Spiking::slice_steps`), from a time-major spike tensor `[steps N, 2, h, w]` whose
 /// sample `i` fills the last `lengths[i]` steps: `[groups N, 2 bins, h, w]`, 1 in channel
 /// `polarity * bins + b` of network step `g` where the pixel fired in a step of its
 /// sample's own slice whose [`step_bin`] is `g` among `groups` and `b` among `bins`

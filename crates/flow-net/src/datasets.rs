@@ -18,7 +18,7 @@ pub fn sequence(
 }
 
 /// [`sequence`], or with `mirrored` the dataset seen in a mirror
-/// ([`Recording::mirrored`]: left and right swapped, the horizontal flow negated), named
+/// ([`dvs_events::Recording::mirrored`]: left and right swapped, the horizontal flow negated), named
 /// `NAME (mirrored)`: a check that a network reads motion from the events rather than
 /// predicting its training worlds' prevailing motion, which scores well on a suite that
 /// moves mostly one way and badly on its mirror image.

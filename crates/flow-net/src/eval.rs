@@ -107,7 +107,8 @@ impl<'a> Predictor<'a> {
         self.slices += 1;
         // The network's steps with `slice_steps` (as the event-driven engine counts them),
         // else the spike tensor's.
-        let run = self.net.config.network_steps(steps);
+        let slice_steps = self.net.config.spiking().and_then(|s| s.slice_steps);
+        let run = slice_steps.unwrap_or(steps);
         self.steps += (run + self.net.config.drain_steps()) as u64;
         self.slice_duration_us += duration_us;
         Ok(flow)

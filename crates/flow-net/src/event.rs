@@ -32,7 +32,7 @@ pub struct EventNet {
     bins: usize,
     /// Empty steps after each slice (`NetConfig::drain_steps`).
     drain: usize,
-    /// Network steps per slice (`NetConfig::slice_steps`; `None`: one per input step).
+    /// Network steps per slice (`Spiking::slice_steps`; `None`: one per input step).
     slice_steps: Option<usize>,
     gain: f32,
     /// `NetConfig::event_gate`, applied by [`EventNet::run`].

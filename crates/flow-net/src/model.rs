@@ -20,7 +20,7 @@ use stbp_autograd::{Conv2dSpec, Init, Params, Tape, Var};
 
 pub use crate::topology::{LAYER_NAMES, LayerSpec, SIDE_NAMES};
 
-/// The name of layer `layer`'s learnt thresholds (`NetConfig::learn_threshold`).
+/// The name of layer `layer`'s learnt thresholds (`Spiking::learn_threshold`).
 pub fn threshold_name(layer: &str) -> String {
     format!("{layer}.threshold")
 }
@@ -121,7 +121,7 @@ impl FlowNet {
         Ok(FlowNet { config, params })
     }
 
-    /// The layers with a learnt threshold per channel (`NetConfig::learn_threshold`):
+    /// The layers with a learnt threshold per channel (`Spiking::learn_threshold`):
     /// every spiking layer, or none.
     fn threshold_layers(config: &NetConfig) -> Vec<LayerSpec> {
         if !config.learns_thresholds() {

@@ -471,7 +471,7 @@ pub struct Objective {
     pub activity_weighting: ActivityWeighting,
     /// The rate below which the activity term is zero ([`TrainConfig::activity_target`]).
     pub activity_target: f32,
-    /// Each spiking layer's factor in the activity term ([`TrainConfig::activity_scales`]).
+    /// Each spiking layer's factor in the activity term (`TrainConfig::activity_scales`).
     pub activity_scales: [f32; 8],
     pub supervision: Supervision,
     pub self_supervision: SelfSupervision,

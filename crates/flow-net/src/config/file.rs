@@ -155,6 +155,13 @@ pub struct NetFile {
 impl TryFrom<NetFile> for NetConfig {
     type Error = Error;
     fn try_from(f: NetFile) -> Result<Self> {
+        // Checked whatever the kind, as they were when every network carried them.
+        if !(f.v_th > 0.0 && f.tau > 0.0 && f.surrogate_width > 0.0) {
+            return refuse(format!(
+                "v_th {}, tau {} and surrogate_width {} must be > 0",
+                f.v_th, f.tau, f.surrogate_width
+            ));
+        }
         let neurons = match f.kind {
             Kind::Spiking => Neurons::Spiking(spiking(&f)?),
             Kind::Analog => Neurons::Twin(twin(&f)?),
@@ -273,10 +280,7 @@ fn twin(f: &NetFile) -> Result<Twin> {
 
 impl From<NetConfig> for NetFile {
     fn from(c: NetConfig) -> Self {
-        let defaults = NetConfig::paper();
-        let Neurons::Spiking(paper) = defaults.neurons else {
-            unreachable!("the paper preset is spiking")
-        };
+        let paper = Spiking::paper();
         let mut f = NetFile {
             kind: Kind::Spiking,
             widths: c.widths,

@@ -45,10 +45,10 @@ pub enum TwinActivation {
     /// spike's binary forward costs from what its saturating, thresholded shape costs.
     Sigmoid,
 }
-/// The lowest learnt threshold, as a share of `v_th` (`NetConfig::learn_threshold`).
+/// The lowest learnt threshold, as a share of `v_th` (`Spiking::learn_threshold`).
 pub const MIN_THRESHOLD: f32 = 0.05;
 
-/// The analog twin's input (`NetConfig::twin_input`).
+/// The analog twin's input (`Twin::input`; `[net] twin_input`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum TwinInput {
@@ -122,7 +122,7 @@ impl Neurons {
 /// layers at 1/8, 1/4, 1/2, 1 (nearest x2 upsampling, concatenated skip, conv), and a 1x1
 /// flow head with 2 channels at full resolution that integrates over time (no spikes).
 /// No biases anywhere, so empty time steps change nothing. Read from and written to the
-/// flat `[net]` table, whose keys [`file::NetFile`] documents.
+/// flat `[net]` table, whose keys `config/file.rs` (`NetFile`) documents.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(try_from = "file::NetFile", into = "file::NetFile")]
 pub struct NetConfig {
@@ -236,18 +236,7 @@ impl NetConfig {
             kernel: 3,
             height: 256,
             width: 256,
-            neurons: Neurons::Spiking(Spiking {
-                lif: Lif {
-                    v_th: 0.75,
-                    tau: 0.5,
-                    reset: Reset::Paper,
-                    surrogate: Surrogate::Rectangle { width: 1.0 },
-                    max_spikes: None,
-                },
-                slice_steps: None,
-                drain_steps: 0,
-                learn_threshold: false,
-            }),
+            neurons: Neurons::Spiking(Spiking::paper()),
             flow_gain: 1.0,
             init_gain: 2.0,
             head_decay: None,
@@ -299,7 +288,7 @@ impl NetConfig {
     pub fn with_kind(self, kind: Kind) -> Self {
         match (kind, self.neurons) {
             (Kind::Spiking, Neurons::Twin(_)) => NetConfig {
-                neurons: NetConfig::paper().neurons,
+                neurons: Neurons::Spiking(Spiking::paper()),
                 ..self
             },
             (Kind::Analog, Neurons::Spiking(_)) => self.leaky_relu_twin(),
@@ -410,6 +399,22 @@ impl NetConfig {
 }
 
 impl Spiking {
+    /// The SNN paper's neurons (eq. 8-9: V_th 0.75, τ 0.5, its reset, the rectangle
+    /// surrogate of width 1) stepped once per spike-tensor step.
+    pub fn paper() -> Self {
+        Spiking {
+            lif: Lif {
+                v_th: 0.75,
+                tau: 0.5,
+                reset: Reset::Paper,
+                surrogate: Surrogate::Rectangle { width: 1.0 },
+                max_spikes: None,
+            },
+            slice_steps: None,
+            drain_steps: 0,
+            learn_threshold: false,
+        }
+    }
     fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::Config(m));
         let Lif {
@@ -578,7 +583,7 @@ mod tests {
             max_spikes: None,
             levels: 1,
         });
-        let refused: [(&NetConfig, &str, toml::Value); 10] = [
+        let refused: [(&NetConfig, &str, toml::Value); 11] = [
             (&spiking, "max_spikes", 34.into()),
             (&spiking, "count_levels", 2.into()),
             (&spiking, "twin_activation", "sigmoid".into()),
@@ -589,6 +594,7 @@ mod tests {
             (&twin, "slice_steps", 1.into()),
             (&twin, "max_spikes", 34.into()),
             (&counts, "count_levels", 0.into()),
+            (&twin, "tau", (-1.0).into()),
         ];
         for (c, key, v) in refused {
             let e = parsed(c, set(key, v.clone())).unwrap_err().to_string();
@@ -641,14 +647,11 @@ mod tests {
         assert!(!twin.runs_event_driven());
         assert_eq!(twin.clone().with_kind(Kind::Spiking), c);
         assert_eq!(c.network_steps(33), 33);
-        assert_eq!(
-            NetConfig {
-                widths: [1; 4],
-                ..twin
-            }
-            .widths,
-            [1; 4]
-        );
+        // A network already of the kind keeps its own neurons.
+        let mut custom = c.clone();
+        custom.spiking_mut().unwrap().lif.v_th = 0.4;
+        assert_eq!(custom.clone().with_kind(Kind::Spiking), custom);
+        assert_eq!(twin.clone().with_kind(Kind::Analog), twin);
     }
 
     #[test]
