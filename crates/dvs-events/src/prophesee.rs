@@ -175,9 +175,11 @@ pub struct RawReader {
     file: std::fs::File,
     encoding: Encoding,
     resolution: Resolution,
-    /// Bytes read but not yet decoded (a partial word at the end of a chunk).
-    pending: Vec<u8>,
-    /// File offset of `pending[0]`.
+    /// The read buffer, allocated once: its first `pending` bytes are read but not yet
+    /// decoded (a partial word at the end of the last chunk).
+    bytes: Vec<u8>,
+    pending: usize,
+    /// File offset of `bytes[0]`.
     offset: u64,
     chunk_bytes: usize,
     clock: Clock,
@@ -188,9 +190,58 @@ pub struct RawReader {
     vector_on: bool,
     skipped: u64,
     done: bool,
-    /// Slots to prepare for the next run of plain EVT 3.0 words.
-    run_hint: usize,
+    slots: RunSlots,
 }
+
+/// The most words [`RawReader::evt3_plain_run`] decodes in one run.
+const RUN: usize = 4096;
+
+/// Scratch slots of one run of plain EVT 3.0 words, reused from run to run. A slot packs
+/// the decoder's state after one word: x in bits 0-10, polarity in 11, y in 12-22 and time
+/// low in 23-34, so that each word costs one store; the slots of x address words are
+/// unpacked into the buffer once the run ends.
+#[derive(Debug)]
+struct RunSlots(Box<[u64; RUN]>);
+
+impl RunSlots {
+    fn new() -> Self {
+        RunSlots(Box::new([0; RUN]))
+    }
+}
+
+/// What a plain EVT 3.0 word does to a run slot: `state & clear | (word & keep) * place`,
+/// with `place` a power of two, and `event` 1 for the word that makes an event.
+#[derive(Debug, Clone, Copy)]
+struct PlainField {
+    keep: u64,
+    place: u64,
+    clear: u64,
+    event: usize,
+}
+
+/// The plain words by kind: 0 (y address), 2 (x address with polarity) and 6 (time
+/// low); `place` 0 marks the kinds a run stops at.
+const PLAIN_FIELDS: [PlainField; 16] = {
+    const fn field(keep: u64, shift: u32, event: usize) -> PlainField {
+        PlainField {
+            keep,
+            place: 1 << shift,
+            clear: !(keep << shift),
+            event,
+        }
+    }
+    let stop = PlainField {
+        keep: 0,
+        place: 0,
+        clear: !0,
+        event: 0,
+    };
+    let mut t = [stop; 16];
+    t[0] = field(0x7FF, 12, 0);
+    t[2] = field(0xFFF, 0, 1);
+    t[6] = field(0xFFF, 23, 0);
+    t
+};
 
 impl RawReader {
     pub fn open(path: &Path) -> Result<Self> {
@@ -215,7 +266,8 @@ impl RawReader {
             file,
             encoding,
             resolution,
-            pending: Vec::new(),
+            bytes: Vec::new(),
+            pending: 0,
             offset: h.len as u64,
             chunk_bytes: 1 << 20,
             clock: Clock::default(),
@@ -225,7 +277,7 @@ impl RawReader {
             vector_on: false,
             skipped: 0,
             done: false,
-            run_hint: 64,
+            slots: RunSlots::new(),
         })
     }
 
@@ -331,71 +383,72 @@ impl RawReader {
         Ok(())
     }
 
-    /// Decodes the run at the start of `bytes` (at most 4096 words) made of the three
+    /// Decodes the run at the start of `bytes` (at most [`RUN`] words) made of the three
     /// commonest EVT 3.0 words alone, y address, x address and time low, once the clock
     /// runs, without a branch per word kind: each word writes an event slot that only an
     /// x address keeps. Returns the words decoded; 0 when the first word is another kind,
     /// or when an event of the run lies off the sensor (which the word-by-word path then
     /// reports with its offset).
     fn evt3_plain_run(&mut self, bytes: &[u8], buf: &mut EventBuffer) -> usize {
-        const RUN: usize = 4096;
         let Some(high) = self.clock.high else {
             return 0;
         };
-        let room = (bytes.len() / 2).min(self.run_hint.clamp(64, RUN));
-        let (width, height) = (self.resolution.width, self.resolution.height);
-        let top = ((self.clock.periods << 24) | (high << 12)) as i64;
-        let base = buf.len();
-        buf.t.resize(base + room, 0);
-        buf.x.resize(base + room, 0);
-        buf.y.resize(base + room, 0);
-        buf.on.resize(base + room, false);
-        let (ts, xs) = (&mut buf.t[base..], &mut buf.x[base..]);
-        let (ys, ons) = (&mut buf.y[base..], &mut buf.on[base..]);
-        let (mut y, mut low, mut n, mut off) = (self.y, self.clock.low as i64, 0usize, false);
-        let mut k = 0;
+        let room = (bytes.len() / 2).min(RUN);
+        let slots = &mut self.slots.0;
+        let mut state = (u64::from(self.y) << 12) | (self.clock.low << 23);
+        let (mut n, mut k) = (0usize, 0usize);
         for c in bytes[..2 * room].chunks_exact(2) {
-            let w = u16::from_le_bytes([c[0], c[1]]);
-            let (kind, payload) = (w >> 12, w & 0x0FFF);
-            if !matches!(kind, 0 | 2 | 6) {
+            let w = u64::from(u16::from_le_bytes([c[0], c[1]]));
+            let f = PLAIN_FIELDS[(w >> 12) as usize & 15];
+            if f.place == 0 {
                 break;
             }
+            state = (state & f.clear) | ((w & f.keep) * f.place);
+            // n < k <= RUN, so the mask never wraps; it lets the compiler drop the check.
+            slots[n & (RUN - 1)] = state;
+            n += f.event;
             k += 1;
-            // Selects by masks, not branches: the word kinds alternate unpredictably.
-            let is_y = u16::from(kind == 0).wrapping_neg();
-            y = (y & !is_y) | (payload & 0x7FF & is_y);
-            let is_low = i64::from(kind == 6).wrapping_neg();
-            low = (low & !is_low) | (i64::from(payload) & is_low);
-            let address = kind == 2;
-            let x = payload & 0x7FF;
-            if let (Some(t), Some(xv), Some(yv), Some(o)) =
-                (ts.get_mut(n), xs.get_mut(n), ys.get_mut(n), ons.get_mut(n))
-            {
-                *t = top | low;
-                *xv = x;
-                *yv = y;
-                *o = payload & 0x800 != 0;
-            }
-            off |= address & (x >= width || y >= height);
-            n += usize::from(address);
         }
-        // The next run's slots: twice this one's when it filled them, else as long.
-        self.run_hint = if k == room { 2 * room } else { k.max(64) };
-        if k == 0 || off {
+        if k == 0 {
+            return 0;
+        }
+        let events = &slots[..n];
+        let base = buf.len();
+        let top = ((self.clock.periods << 24) | (high << 12)) as i64;
+        buf.t
+            .extend(events.iter().map(|&s| top | ((s >> 23) & 0xFFF) as i64));
+        buf.x.extend(events.iter().map(|&s| (s & 0x7FF) as u16));
+        buf.y
+            .extend(events.iter().map(|&s| ((s >> 12) & 0x7FF) as u16));
+        buf.on.extend(events.iter().map(|&s| s & 0x800 != 0));
+        let max = |v: &[u16]| v.iter().copied().max().unwrap_or(0);
+        if max(&buf.x[base..]) >= self.resolution.width
+            || max(&buf.y[base..]) >= self.resolution.height
+        {
             buf.t.truncate(base);
             buf.x.truncate(base);
             buf.y.truncate(base);
             buf.on.truncate(base);
             return 0;
         }
-        buf.t.truncate(base + n);
-        buf.x.truncate(base + n);
-        buf.y.truncate(base + n);
-        buf.on.truncate(base + n);
-        self.y = y;
-        self.clock.low = low as u64;
+        self.y = ((state >> 12) & 0x7FF) as u16;
+        self.clock.low = (state >> 23) & 0xFFF;
         self.retime(12, 24);
         k
+    }
+
+    /// Decodes whole words starting at `self.offset`.
+    fn decode(&mut self, bytes: &[u8], buf: &mut EventBuffer) -> Result<()> {
+        match self.encoding {
+            Encoding::Evt2 => {
+                for (i, c) in bytes.chunks_exact(4).enumerate() {
+                    let at = self.offset + (i * 4) as u64;
+                    self.evt2_word(at, u32::from_le_bytes([c[0], c[1], c[2], c[3]]), buf)?
+                }
+                Ok(())
+            }
+            Encoding::Evt3 => self.evt3_words(bytes, buf),
+        }
     }
 
     fn evt3_word(&mut self, at: u64, w: u16, buf: &mut EventBuffer) -> Result<()> {
@@ -449,44 +502,40 @@ impl EventSource for RawReader {
         buf.clear();
         let word = self.encoding.word_bytes();
         while buf.is_empty() && !self.done {
-            let have = self.pending.len();
-            self.pending.resize(have + self.chunk_bytes, 0);
+            let have = self.pending;
+            let want = have + self.chunk_bytes;
+            if self.bytes.len() < want {
+                self.bytes.resize(want, 0);
+            }
             let n = self
                 .file
-                .read(&mut self.pending[have..])
+                .read(&mut self.bytes[have..want])
                 .map_err(|e| Error::io(&self.path, e))?;
-            self.pending.truncate(have + n);
             if n == 0 {
                 self.done = true;
-                if !self.pending.is_empty() {
+                if have > 0 {
                     return Err(corrupt(
                         &self.path,
                         self.offset as usize,
-                        &format!(
-                            "{} trailing bytes, not a whole {word}-byte word",
-                            self.pending.len()
-                        ),
+                        &format!("{have} trailing bytes, not a whole {word}-byte word"),
                     ));
                 }
                 break;
             }
-            let whole = self.pending.len() / word * word;
-            let bytes = std::mem::take(&mut self.pending);
+            let end = have + n;
+            let whole = end / word * word;
             buf.t.reserve(whole / word);
             buf.x.reserve(whole / word);
             buf.y.reserve(whole / word);
             buf.on.reserve(whole / word);
-            match self.encoding {
-                Encoding::Evt2 => {
-                    for (i, c) in bytes[..whole].chunks_exact(word).enumerate() {
-                        let at = self.offset + (i * word) as u64;
-                        self.evt2_word(at, u32::from_le_bytes([c[0], c[1], c[2], c[3]]), buf)?
-                    }
-                }
-                Encoding::Evt3 => self.evt3_words(&bytes[..whole], buf)?,
-            }
+            // Taken for the decoders, which borrow the reader, and put back whatever they give.
+            let bytes = std::mem::take(&mut self.bytes);
+            let decoded = self.decode(&bytes[..whole], buf);
+            self.bytes = bytes;
+            decoded?;
             self.offset += whole as u64;
-            self.pending = bytes[whole..].to_vec();
+            self.bytes.copy_within(whole..end, 0);
+            self.pending = end - whole;
         }
         Ok(buf.len())
     }

@@ -78,6 +78,13 @@ fn raw_and_dat_round_trip_exactly() {
     // Reading in small chunks splits words across reads: the same events.
     let mut r = RawReader::open(&p3).unwrap().with_chunk_bytes(7);
     assert_eq!(r.read_all().unwrap(), ev);
+    // 20,000 events within one time high period: runs of plain words longer than the
+    // decoder's run of slots, cut by chunks too.
+    let ev = events(4, 20_000, 4000);
+    write_raw(&p3, Encoding::Evt3, RES, ev.as_slice()).unwrap();
+    assert_eq!(read(&p3).1, ev);
+    let mut r = RawReader::open(&p3).unwrap().with_chunk_bytes(7);
+    assert_eq!(r.read_all().unwrap(), ev);
     let dat = d.path().join("c.dat");
     let ev = events(3, 20_000, i64::from(u32::MAX));
     write_dat(&dat, RES, ev.as_slice()).unwrap();
@@ -174,6 +181,8 @@ fn reserved_words_off_sensor_events_and_truncations_name_the_byte_offset() {
     let e = case("reserved.raw", &[0x8000, 0x6000, 0x0001, 0xB000]);
     assert!(e.contains(&at(3)) && e.contains("reserved"), "{e}");
     let e = case("off.raw", &[0x8000, 0x6000, 0x0001, 0x2000 | 700]);
+    assert!(e.contains(&at(3)) && e.contains("outside"), "{e}");
+    let e = case("off-y.raw", &[0x8000, 0x6000, 500, 0x2001]);
     assert!(e.contains(&at(3)) && e.contains("outside"), "{e}");
     let p = d.path().join("odd.raw");
     let mut b = head.to_vec();
