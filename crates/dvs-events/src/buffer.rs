@@ -57,6 +57,10 @@ impl EventBuffer {
         }
         Ok(EventBuffer { t, x, y, on })
     }
+    /// The parallel arrays `(t, x, y, polarity)`, moved out without a copy.
+    pub fn into_arrays(self) -> (Vec<i64>, Vec<u16>, Vec<u16>, Vec<bool>) {
+        (self.t, self.x, self.y, self.on)
+    }
     #[inline]
     pub fn push(&mut self, e: Event) {
         self.t.push(e.t);

@@ -158,6 +158,32 @@ pub fn count_image(events: EventSlice<'_>, res: Resolution) -> Result<Array3<f32
     Ok(out)
 }
 
+/// Events per pixel of each slice `ranges[k]` of `events` (indices into it): `[n, 2, H, W]`,
+/// ON then OFF, as [`count_image`] of each slice, written in place into one tensor.
+pub fn count_images(
+    events: EventSlice<'_>,
+    res: Resolution,
+    ranges: &[std::ops::Range<usize>],
+) -> Result<Array4<f32>> {
+    let plane = res.pixels();
+    let mut out = vec![0f32; ranges.len() * 2 * plane];
+    for (r, o) in ranges.iter().zip(out.chunks_exact_mut(2 * plane)) {
+        let part = events.get_range(r.clone()).ok_or_else(|| {
+            Error::InvalidArgument(format!(
+                "slice {r:?} is not a range of the {} events",
+                events.len()
+            ))
+        })?;
+        for i in 0..part.len() {
+            let px = pixel(&part, i, res)?;
+            o[usize::from(!part.on[i]) * plane + px] += 1.0;
+        }
+    }
+    let (w, h) = (res.width as usize, res.height as usize);
+    Array4::from_shape_vec((ranges.len(), 2, h, w), out)
+        .map_err(|e| Error::InvalidArgument(e.to_string()))
+}
+
 /// Latest-event time per pixel and polarity, `(t - t0) / (t1 - t0)`, 0 where no event.
 pub fn timestamp_image(
     events: EventSlice<'_>,
@@ -206,6 +232,9 @@ pub enum VoxelTime {
     EventSpan,
     /// The window `[t0, t1]` to `[0, B - 1]`, so grids of adjacent windows line up.
     Window { t0: i64, t1: i64 },
+    /// First event to 0, last event to B, as tonic's `ToVoxelGrid` scales it: the last
+    /// event then lies past the last bin and adds nothing.
+    EventSpanToBins,
 }
 
 /// Voxel grid `[bins, H, W]` (thesis eq. 2.6): `V(x, y, b) = Σ p_i max(0, 1 - |b - t*_i|)`,
@@ -227,18 +256,25 @@ pub fn voxel_grid(
     let plane = w * h;
     let mut out = vec![0f32; bins * plane];
     let (ta, tb) = match time {
-        VoxelTime::EventSpan => events.time_span().unwrap_or((0, 0)),
+        VoxelTime::EventSpan | VoxelTime::EventSpanToBins => events.time_span().unwrap_or((0, 0)),
         VoxelTime::Window { t0, t1 } => (t0, t1),
     };
+    let last = match time {
+        VoxelTime::EventSpanToBins => bins,
+        _ => bins - 1,
+    };
     let scale = if tb > ta {
-        (bins - 1) as f64 / (tb - ta) as f64
+        last as f64 / (tb - ta) as f64
     } else {
         0.0
     };
     for i in 0..events.len() {
         let px = pixel(&events, i, res)?;
-        let ts = ((events.t[i] - ta) as f64 * scale).clamp(0.0, (bins - 1) as f64);
+        let ts = ((events.t[i] - ta) as f64 * scale).clamp(0.0, last as f64);
         let lo = ts as usize; // ts >= 0: truncation is floor, without a libm call
+        if lo >= bins {
+            continue;
+        }
         let frac = (ts - lo as f64) as f32;
         let p = if events.on[i] { 1.0 } else { -1.0 };
         out[lo * plane + px] += p * (1.0 - frac);
@@ -414,6 +450,19 @@ mod tests {
         assert_eq!(v[[2, 1, 2]], 1.0);
         // Every event's weights sum to its polarity.
         assert!((v.sum() - 2.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn tonic_scaling_maps_the_span_to_b_and_drops_the_last_event() {
+        // Span 0..400 over B = 4 bins as tonic scales it: t* = 4 t / 400.
+        let b = buf(&[(0, 0, 0, true), (150, 1, 0, false), (400, 2, 1, true)]);
+        let v = voxel_grid(b.as_slice(), R, 4, VoxelTime::EventSpanToBins).unwrap();
+        assert_eq!(v[[0, 0, 0]], 1.0);
+        // t* = 1.5 (OFF): -0.5 to bins 1 and 2.
+        assert!((v[[1, 0, 1]] + 0.5).abs() < 1e-6 && (v[[2, 0, 1]] + 0.5).abs() < 1e-6);
+        // t* = 4 lies past bin 3: the last event adds nothing.
+        assert_eq!(v.index_axis(ndarray::Axis(2), 2).sum(), 0.0);
+        assert!((v.sum() - 0.0).abs() < 1e-6);
     }
 
     #[test]

@@ -27,33 +27,7 @@ use std::time::Instant;
 /// scored the shipped networks anywhere from 0.46 to 1.17 x zero flow over seeds 1-5.
 const DEMO_SECS: f64 = 5.0;
 
-const WEIGHTS: &[u8] = include_bytes!("../../../weights/default.safetensors");
-const OPTIM: &[u8] = include_bytes!("../../../weights/default.optim.safetensors");
-const CONFIG: &[u8] = include_bytes!("../../../weights/default.toml");
 const TRAIN_CONFIG: &str = include_str!("../../../configs/default.toml");
-const CONVERTED: [(&str, &[u8]); 3] = [
-    (
-        "converted.safetensors",
-        include_bytes!("../../../weights/converted.safetensors"),
-    ),
-    (
-        "converted.optim.safetensors",
-        include_bytes!("../../../weights/converted.optim.safetensors"),
-    ),
-    (
-        "converted.toml",
-        include_bytes!("../../../weights/converted.toml"),
-    ),
-];
-
-/// Writes embedded checkpoint files into `dir` and loads the checkpoint `stem` from them.
-fn unpack(dir: &Path, files: &[(&str, &[u8])], stem: &str) -> Result<Trainer> {
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    for (name, bytes) in files {
-        dvs_events::write_file(&dir.join(name), |w| std::io::Write::write_all(w, bytes))?;
-    }
-    Trainer::resume(&dir.join(stem)).with_context(|| format!("loading the shipped {stem} weights"))
-}
 
 fn simulate(preset: &str, size: u16, seed: u64, secs: f64, name: &str) -> Result<Recording> {
     let bar = indicatif::ProgressBar::new(1000);
@@ -94,7 +68,9 @@ pub fn run(out: &Path, seed: u64, train: bool) -> Result<()> {
     println!("[2/6] loading the network");
     let wdir = out.join("weights");
     let (net, cfg) = load_network(out, &wdir, seed, train, t0)?;
-    let conv = unpack(&wdir, &CONVERTED, "converted")?;
+    let conv = flow_net::shipped::CONVERTED
+        .unpack(&wdir)
+        .context("loading the shipped converted weights")?;
     let gate = conv.net.config.event_gate;
     let gate = gate.map_or("none".into(), |g| format!("{}:{}", g.radius, g.events));
     let (epochs, slicing) = (conv.epoch, conv.config.data.slicing.name());
@@ -249,12 +225,9 @@ fn load_network(
         );
         (t.net, cfg)
     } else {
-        let files = [
-            ("default.safetensors", WEIGHTS),
-            ("default.optim.safetensors", OPTIM),
-            ("default.toml", CONFIG),
-        ];
-        let t = unpack(wdir, &files, "default")?;
+        let t = flow_net::shipped::DEFAULT
+            .unpack(wdir)
+            .context("loading the shipped default weights")?;
         println!(
             "      shipped weights (trained by STBP from fresh weights, self-supervised; epoch {} kept \
              on validation, `cargo xtask train-default`), {:?} network, widths {:?}",

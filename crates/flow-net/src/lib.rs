@@ -16,6 +16,7 @@
 //! - [`eval`]: AEE / outliers / n-px accuracy (Table 1) and the energy analysis (Table 2);
 //! - [`stream`]: inference over a stream of events in bounded memory, any slicer, FWL and
 //!   RSAT per slice;
+//! - [`shipped`]: the shipped checkpoints, compiled in;
 //! - [`datasets`]: datasets.toml (the repository's or a user's) and recordings by path;
 //! - [`progress`]: the callback long calls report through (the binaries draw it).
 
@@ -27,6 +28,7 @@ mod error;
 pub mod eval;
 pub mod event;
 pub mod model;
+pub mod shipped;
 pub mod stream;
 pub mod topology;
 pub mod train;
