@@ -159,14 +159,39 @@ pub fn count_image(events: EventSlice<'_>, res: Resolution) -> Result<Array3<f32
 }
 
 /// Events per pixel of each slice `ranges[k]` of `events` (indices into it): `[n, 2, H, W]`,
-/// ON then OFF, as [`count_image`] of each slice, written in place into one tensor.
+/// ON then OFF, as [`count_image`] of each slice, in one tensor.
 pub fn count_images(
     events: EventSlice<'_>,
     res: Resolution,
     ranges: &[std::ops::Range<usize>],
 ) -> Result<Array4<f32>> {
+    let mut out = vec![0f32; ranges.len() * 2 * res.pixels()];
+    count_images_into(&mut out, events, res, ranges)?;
+    let (w, h) = (res.width as usize, res.height as usize);
+    Array4::from_shape_vec((ranges.len(), 2, h, w), out)
+        .map_err(|e| Error::InvalidArgument(e.to_string()))
+}
+
+/// [`count_images`] into `out` (`n * 2 * H * W` cells, zero). Cells an event reaches
+/// are written once each, nothing else is touched: a fresh allocation's pages are then
+/// faulted once, on that write, where counting in place faults them twice (a read, then
+/// a write), and on large tensors the page faults cost more than the counting.
+pub fn count_images_into(
+    out: &mut [f32],
+    events: EventSlice<'_>,
+    res: Resolution,
+    ranges: &[std::ops::Range<usize>],
+) -> Result<()> {
     let plane = res.pixels();
-    let mut out = vec![0f32; ranges.len() * 2 * plane];
+    if out.len() != ranges.len() * 2 * plane {
+        return Err(Error::InvalidArgument(format!(
+            "count images: {} cells for {} slices of 2 x {plane} pixels",
+            out.len(),
+            ranges.len()
+        )));
+    }
+    let mut counts = vec![0f32; 2 * plane];
+    let mut touched = Vec::new();
     for (r, o) in ranges.iter().zip(out.chunks_exact_mut(2 * plane)) {
         let part = events.get_range(r.clone()).ok_or_else(|| {
             Error::InvalidArgument(format!(
@@ -175,13 +200,19 @@ pub fn count_images(
             ))
         })?;
         for i in 0..part.len() {
-            let px = pixel(&part, i, res)?;
-            o[usize::from(!part.on[i]) * plane + px] += 1.0;
+            let k = usize::from(!part.on[i]) * plane + pixel(&part, i, res)?;
+            if counts[k] == 0.0 {
+                touched.push(k);
+            }
+            counts[k] += 1.0;
         }
+        for &k in &touched {
+            o[k] = counts[k];
+            counts[k] = 0.0;
+        }
+        touched.clear();
     }
-    let (w, h) = (res.width as usize, res.height as usize);
-    Array4::from_shape_vec((ranges.len(), 2, h, w), out)
-        .map_err(|e| Error::InvalidArgument(e.to_string()))
+    Ok(())
 }
 
 /// Latest-event time per pixel and polarity, `(t - t0) / (t1 - t0)`, 0 where no event.
@@ -450,6 +481,27 @@ mod tests {
         assert_eq!(v[[2, 1, 2]], 1.0);
         // Every event's weights sum to its polarity.
         assert!((v.sum() - 2.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn count_images_are_each_slice_s_count_image() {
+        let b = buf(&[
+            (0, 0, 0, true),
+            (10, 1, 0, false),
+            (20, 0, 0, true),
+            (30, 2, 1, true),
+            (40, 0, 0, true),
+        ]);
+        let ranges = [0..3, 3..3, 2..5];
+        let all = count_images(b.as_slice(), R, &ranges).unwrap();
+        for (k, r) in ranges.iter().enumerate() {
+            let one = count_image(b.as_slice().get_range(r.clone()).unwrap(), R).unwrap();
+            assert_eq!(all.index_axis(ndarray::Axis(0), k), one);
+        }
+        assert_eq!(all[[0, 0, 0, 0]], 2.0);
+        assert!(count_images(b.as_slice(), R, &[4..6]).is_err());
+        let mut short = vec![0f32; 3];
+        assert!(count_images_into(&mut short, b.as_slice(), R, &[0..1]).is_err());
     }
 
     #[test]

@@ -291,10 +291,17 @@ fn count_images<'py>(
         .chunks_exact(2)
         .map(|b| range_of(ev.len(), b[0], b[1]))
         .collect::<PyResult<Vec<_>>>()?;
-    let images = py
-        .detach(|| repr::count_images(ev, res, &ranges))
-        .map_err(err)?;
-    Ok(images.into_pyarray(py))
+    // NumPy allocates the tensor (large arrays get huge pages there, so far fewer page
+    // faults than a Rust allocation of the same size); the core fills it.
+    let (w, h) = (usize::from(res.width), usize::from(res.height));
+    let images = PyArray4::<f32>::zeros(py, [ranges.len(), 2, h, w], false);
+    {
+        let mut rw = images.readwrite();
+        let out = rw.as_slice_mut().map_err(err)?;
+        py.detach(|| repr::count_images_into(out, ev, res, &ranges))
+            .map_err(err)?;
+    }
+    Ok(images)
 }
 
 fn range_of(n: usize, start: i64, end: i64) -> PyResult<std::ops::Range<usize>> {
