@@ -499,9 +499,9 @@ mod tests {
             assert_eq!(all.index_axis(ndarray::Axis(0), k), one);
         }
         assert_eq!(all[[0, 0, 0, 0]], 2.0);
-        assert!(count_images(b.as_slice(), R, &[4..6]).is_err());
+        assert!(count_images(b.as_slice(), R, &[0..1, 4..6]).is_err());
         let mut short = vec![0f32; 3];
-        assert!(count_images_into(&mut short, b.as_slice(), R, &[0..1]).is_err());
+        assert!(count_images_into(&mut short, b.as_slice(), R, &[0..1, 1..2]).is_err());
     }
 
     #[test]
