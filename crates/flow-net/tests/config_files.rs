@@ -80,7 +80,8 @@ fn a_malformed_config_names_the_file_and_the_line() {
 }
 
 /// Every config that ships and every experiment's overlay reads as a training
-/// configuration, its `base` chain included.
+/// configuration, its `base` chain included; an experiment's `datasets.toml` (a user's
+/// datasets file, for `--datasets`) reads as one.
 #[test]
 fn every_shipped_and_experiment_config_reads() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
@@ -92,6 +93,10 @@ fn every_shipped_and_experiment_config_reads() {
                 let p = e.unwrap().path();
                 if p.is_dir() {
                     stack.push(p);
+                } else if p.file_name().is_some_and(|n| n == "datasets.toml") {
+                    let m = flow_net::datasets::Manifest::load(&p)
+                        .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+                    assert!(!m.datasets.is_empty(), "{}", p.display());
                 } else if p.extension().is_some_and(|x| x == "toml") {
                     TrainConfig::from_file(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
                     read += 1;
