@@ -24,6 +24,9 @@ enum Cmd {
     Baselines {
         #[arg(required = true)]
         names: Vec<String>,
+        /// A datasets.toml of your own for the names (as `spikeflow eval --datasets`).
+        #[arg(long)]
+        datasets: Option<PathBuf>,
     },
     /// Fixed-seed quick runs against tests/baselines/regress.json; --bless rewrites it.
     Regress {
@@ -99,7 +102,9 @@ fn repo_root() -> PathBuf {
 
 fn main() -> Result<()> {
     match Cli::parse().cmd {
-        Cmd::Baselines { names } => repro::baselines(&repo_root(), &names),
+        Cmd::Baselines { names, datasets } => {
+            repro::baselines(&repo_root(), &names, datasets.as_deref())
+        }
         Cmd::TrainDefault => repro::train_default(&repo_root()),
         Cmd::TrainConverted => repro::train_converted(&repo_root()),
         Cmd::Regress { bless } => regress::run(&repo_root(), bless),

@@ -254,8 +254,11 @@ pub fn baseline_rows(
 
 /// `cargo xtask baselines NAMES...`: zero flow and HPF + Lucas-Kanade on every frame pair
 /// of each suite, as a Markdown table.
-pub fn baselines(root: &Path, names: &[String]) -> Result<()> {
-    let m = Manifest::repository()?;
+pub fn baselines(root: &Path, names: &[String], datasets: Option<&Path>) -> Result<()> {
+    let m = match datasets {
+        Some(p) => Manifest::load(p)?,
+        None => Manifest::repository()?,
+    };
     let dir = m.data_dir(None);
     let cfg = default_config(root)?;
     let rows = baseline_rows(&m, &dir, names, &cfg, None)?;
