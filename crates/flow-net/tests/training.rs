@@ -690,7 +690,10 @@ fn every_committed_training_config_parses_and_builds_its_network() {
         .flat_map(|d| std::fs::read_dir(d).unwrap());
     for entry in files {
         let path = entry.unwrap().path();
-        if path.extension().is_none_or(|e| e != "toml") {
+        // An experiment's datasets.toml is a datasets file (config_files.rs reads it).
+        if path.extension().is_none_or(|e| e != "toml")
+            || path.file_name().is_some_and(|n| n == "datasets.toml")
+        {
             continue;
         }
         let cfg = TrainConfig::from_file(&path).unwrap_or_else(|e| panic!("{e}"));
