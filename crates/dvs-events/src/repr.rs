@@ -172,12 +172,30 @@ pub fn count_images(
         .map_err(|e| Error::InvalidArgument(e.to_string()))
 }
 
+/// A cell type count images are written in: `f32`, the network's input, or `i16`, as
+/// tonic's frames (counts past `i16::MAX` saturate).
+pub trait CountCell: Copy {
+    fn from_count(n: u32) -> Self;
+}
+
+impl CountCell for f32 {
+    fn from_count(n: u32) -> Self {
+        n as f32
+    }
+}
+
+impl CountCell for i16 {
+    fn from_count(n: u32) -> Self {
+        i16::try_from(n).unwrap_or(i16::MAX)
+    }
+}
+
 /// [`count_images`] into `out` (`n * 2 * H * W` cells, zero). Cells an event reaches
 /// are written once each, nothing else is touched: a fresh allocation's pages are then
 /// faulted once, on that write, where counting in place faults them twice (a read, then
 /// a write), and on large tensors the page faults cost more than the counting.
-pub fn count_images_into(
-    out: &mut [f32],
+pub fn count_images_into<T: CountCell>(
+    out: &mut [T],
     events: EventSlice<'_>,
     res: Resolution,
     ranges: &[std::ops::Range<usize>],
@@ -190,7 +208,7 @@ pub fn count_images_into(
             ranges.len()
         )));
     }
-    let mut counts = vec![0f32; 2 * plane];
+    let mut counts = vec![0u32; 2 * plane];
     let mut touched = Vec::new();
     for (r, o) in ranges.iter().zip(out.chunks_exact_mut(2 * plane)) {
         let part = events.get_range(r.clone()).ok_or_else(|| {
@@ -201,14 +219,14 @@ pub fn count_images_into(
         })?;
         for i in 0..part.len() {
             let k = usize::from(!part.on[i]) * plane + pixel(&part, i, res)?;
-            if counts[k] == 0.0 {
+            if counts[k] == 0 {
                 touched.push(k);
             }
-            counts[k] += 1.0;
+            counts[k] += 1;
         }
         for &k in &touched {
-            o[k] = counts[k];
-            counts[k] = 0.0;
+            o[k] = T::from_count(counts[k]);
+            counts[k] = 0;
         }
         touched.clear();
     }
@@ -502,6 +520,14 @@ mod tests {
         assert!(count_images(b.as_slice(), R, &[0..1, 4..6]).is_err());
         let mut short = vec![0f32; 3];
         assert!(count_images_into(&mut short, b.as_slice(), R, &[0..1, 1..2]).is_err());
+        let mut frames = vec![0i16; all.len()];
+        count_images_into(&mut frames, b.as_slice(), R, &ranges).unwrap();
+        assert!(
+            frames
+                .iter()
+                .zip(all.iter())
+                .all(|(&a, &b)| f32::from(a) == b)
+        );
     }
 
     #[test]

@@ -266,15 +266,17 @@ fn slices<'py>(
     array2(py, rows, (cut.len(), 4))
 }
 
-/// Events per pixel and polarity of each slice `[start, end)`: `(n, 2, H, W)` float32,
-/// channel 0 ON, 1 OFF.
+/// Events per pixel and polarity of each slice `[start, end)`: `(n, 2, H, W)` of
+/// `dtype` ("float32" or "int16"), channel 0 ON, 1 OFF.
 #[pyfunction]
+#[pyo3(signature = (events, size, ranges, dtype="float32"))]
 fn count_images<'py>(
     py: Python<'py>,
     events: EventArrays<'py>,
     size: (u32, u32),
     ranges: PyReadonlyArray1<'py, i64>,
-) -> PyResult<Bound<'py, PyArray4<f32>>> {
+    dtype: &str,
+) -> PyResult<Bound<'py, PyAny>> {
     let events = Events::new(events);
     let ev = events.slice()?;
     let res = resolution(size)?;
@@ -294,14 +296,43 @@ fn count_images<'py>(
     // NumPy allocates the tensor (large arrays get huge pages there, so far fewer page
     // faults than a Rust allocation of the same size); the core fills it.
     let (w, h) = (usize::from(res.width), usize::from(res.height));
-    let images = PyArray4::<f32>::zeros(py, [ranges.len(), 2, h, w], false);
+    let shape = [ranges.len(), 2, h, w];
+    match dtype {
+        "float32" => fill(
+            py,
+            PyArray4::<f32>::zeros(py, shape, false),
+            ev,
+            res,
+            &ranges,
+        ),
+        "int16" => fill(
+            py,
+            PyArray4::<i16>::zeros(py, shape, false),
+            ev,
+            res,
+            &ranges,
+        ),
+        other => Err(err(format!(
+            "count images come as float32 or int16, not {other}"
+        ))),
+    }
+}
+
+/// Counts the events of each range into a zeroed NumPy tensor.
+fn fill<'py, T: repr::CountCell + numpy::Element>(
+    py: Python<'py>,
+    images: Bound<'py, PyArray4<T>>,
+    ev: EventSlice<'_>,
+    res: Resolution,
+    ranges: &[std::ops::Range<usize>],
+) -> PyResult<Bound<'py, PyAny>> {
     {
         let mut rw = images.readwrite();
         let out = rw.as_slice_mut().map_err(err)?;
-        py.detach(|| repr::count_images_into(out, ev, res, &ranges))
+        py.detach(|| repr::count_images_into(out, ev, res, ranges))
             .map_err(err)?;
     }
-    Ok(images)
+    Ok(images.into_any())
 }
 
 fn range_of(n: usize, start: i64, end: i64) -> PyResult<std::ops::Range<usize>> {

@@ -68,8 +68,10 @@ def test_count_images_equal_tonic_to_frame():
     common = k < len(frames)
     assert common.sum() >= len(frames) - 1 and common.sum() > 50
     # tonic orders the channels by polarity value (OFF, ON), ours ON, OFF.
-    theirs = frames[k[common]][:, ::-1].astype(np.float32)
-    assert np.array_equal(ours[common], theirs)
+    theirs = frames[k[common]][:, ::-1]
+    assert np.array_equal(ours[common], theirs.astype(np.float32))
+    as_tonic = spikeflow.count_images(ev, rec.size, cut, dtype=np.int16)
+    assert as_tonic.dtype == np.int16 and np.array_equal(as_tonic[common], theirs)
 
 
 def test_voxel_grids_equal_tonic_to_voxel_grid():

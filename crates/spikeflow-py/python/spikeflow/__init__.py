@@ -155,12 +155,13 @@ def slices(events, size: Size, method: str = "adaptive", **options) -> np.ndarra
     return _core.slices(_fields(events), size, method, **options)
 
 
-def count_images(events, size: Size, ranges) -> np.ndarray:
-    """Events per pixel and polarity of each slice: ``(n, 2, H, W)`` float32, channel 0
-    ON, 1 OFF. ``ranges`` is ``(n, 2)`` event index ranges ``[start, end)``, or the rows
-    of ``slices``. (tonic's ``ToFrame`` orders the channels OFF, ON.)"""
+def count_images(events, size: Size, ranges, dtype=np.float32) -> np.ndarray:
+    """Events per pixel and polarity of each slice: ``(n, 2, H, W)``, channel 0 ON, 1
+    OFF. ``ranges`` is ``(n, 2)`` event index ranges ``[start, end)``, or the rows of
+    ``slices``. ``dtype`` is float32 (the network's input) or int16 (tonic's ``ToFrame``
+    type, half the memory; counts saturate at 32767). tonic orders the channels OFF, ON."""
     r = np.ascontiguousarray(np.asarray(ranges, dtype=np.int64)[:, :2])
-    return _core.count_images(_fields(events), size, r.ravel())
+    return _core.count_images(_fields(events), size, r.ravel(), np.dtype(dtype).name)
 
 
 def timestamp_image(events, size: Size, t0: int, t1: int) -> np.ndarray:

@@ -72,14 +72,16 @@ def rows(name, ev, repeats):
     tw, bins = 10_000, 5
     n = len(ev)
 
-    def ours_frames():
+    def ours_frames(dtype=np.float32):
         cut = spikeflow.slices(ev, SIZE, "constant-time", interval_us=tw)
-        return spikeflow.count_images(ev, SIZE, cut)
+        return spikeflow.count_images(ev, SIZE, cut, dtype=dtype)
 
+    to_frame = tonic and (lambda te=tonic_events(ev): tonic.transforms.ToFrame(
+        sensor_size=(*SIZE, 2), time_window=tw, include_incomplete=True)(te))
     cases = [
-        ("frames, 10 ms windows", ours_frames, lambda: numpy_frames(ev, tw),
-         tonic and (lambda te=tonic_events(ev): tonic.transforms.ToFrame(
-             sensor_size=(*SIZE, 2), time_window=tw, include_incomplete=True)(te))),
+        ("frames, 10 ms, float32", ours_frames, lambda: numpy_frames(ev, tw), to_frame),
+        ("frames, 10 ms, int16", lambda: ours_frames(np.int16), lambda: numpy_frames(ev, tw),
+         to_frame),
         ("voxel grid, 5 bins", lambda: spikeflow.voxel_grid(ev, SIZE, bins, time="tonic"),
          lambda: numpy_voxel(ev, bins),
          tonic and (lambda te=tonic_events(ev): tonic.transforms.ToVoxelGrid(
