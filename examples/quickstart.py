@@ -53,11 +53,14 @@ def main():
     net = spikeflow.FlowNet.shipped("default")
     flows = net.predict(rec.events, rec.size, frame_times=rec.frame_times)
 
-    # 4. Evaluate: AEE against the exact flow of each frame interval, beside zero flow.
+    # 4. Evaluate: AEE against the exact flow of each frame interval at its event pixels,
+    #    as spikeflow eval scores it, beside zero flow.
     ours, zero = [], []
     for f, truth in zip(flows, rec.flow):
-        ours.append(spikeflow.flow_metrics(f["flow"], truth)["aee"])
-        zero.append(spikeflow.flow_metrics(np.zeros_like(truth), truth)["aee"])
+        w = rec.events[(rec.events["t"] >= f["t0"]) & (rec.events["t"] < f["t1"])]
+        mask = spikeflow.event_pixels(w, rec.size)
+        ours.append(spikeflow.flow_metrics(f["flow"], truth, mask)["aee"])
+        zero.append(spikeflow.flow_metrics(np.zeros_like(truth), truth, mask)["aee"])
     print(f"AEE over {len(ours)} frame pairs: shipped SNN {np.mean(ours):.3f}, "
           f"zero flow {np.mean(zero):.3f}")
 

@@ -32,6 +32,16 @@ pub struct HashConfig {
     pub grid: Option<u16>,
 }
 
+impl HashConfig {
+    /// Classic pHash: the lowest frequencies of a 32 x 32 grid.
+    pub fn phash() -> Self {
+        HashConfig {
+            block: Block::Lowest,
+            grid: Some(32),
+        }
+    }
+}
+
 /// For each pixel coordinate `x` of a side of `n` pixels: the basis values
 /// `c(u) cos((X + 0.5) π u / m)` of its cell `X` (of `m` cells) for the block's 8 frequencies.
 fn basis(n: usize, m: usize, block: Block) -> Vec<[f32; BLOCK]> {

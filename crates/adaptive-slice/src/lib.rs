@@ -15,6 +15,8 @@
 //! - [`Motion`] (ours): slices as long as the median edge takes to move a set number of
 //!   pixels, read from Algorithm 1's plane fits, where the paper's similarity signal does
 //!   not follow the motion;
+//! - [`Method`] and [`SlicerOptions`]: every slicer by name, with the command line's
+//!   defaults;
 //! - [`quality`]: the paper's entropy-difference metric against APS frames, and
 //!   precision / recall / F1 against a simulator's edge map.
 //!
@@ -33,12 +35,14 @@ mod basic;
 pub mod dct;
 mod error;
 mod motion;
+mod named;
 pub mod quality;
 
 pub use adaptive::{Adaptive, AdaptiveConfig, Atsltd, AtsltdConfig, ZValue};
 pub use basic::{AreaEventNumber, AtTimes, ConstantCount, ConstantTime};
 pub use error::{Error, Result};
 pub use motion::{Motion, MotionConfig};
+pub use named::{Method, SlicerOptions};
 
 use dvs_events::EventSlice;
 

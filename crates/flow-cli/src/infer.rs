@@ -87,14 +87,8 @@ pub fn infer(a: InferArgs) -> Result<()> {
         (None, None, None) => bail!("{}: no events", a.recording.display()),
     };
     let crop = cfg.data.crop.unwrap_or_else(|| Crop::centred(res));
-    if crop.r1 > res.height as usize || crop.c1 > res.width as usize || crop.height() == 0 {
-        bail!(
-            "{}: the network's crop {crop:?} does not fit the {}x{} sensor",
-            a.recording.display(),
-            res.width,
-            res.height
-        );
-    }
+    crop.check_fits(res)
+        .with_context(|| a.recording.display().to_string())?;
     let (h, w) = (crop.height(), crop.width());
     let (method, interval, note) =
         choose_slicing(&a.slicer, cfg.data.slicing, info.frame_times.len());

@@ -198,7 +198,9 @@ fn slice(args: SliceArgs) -> Result<()> {
         slicer.method.unwrap_or(slicing::SliceMethod::Adaptive),
         res,
         &frame_times,
-        slicer.interval_us.unwrap_or(10_000),
+        slicer
+            .interval_us
+            .unwrap_or(adaptive_slice::SlicerOptions::default().interval_us),
     )?;
     let t0 = Instant::now();
     let slices = asl::slice_all(slicer.as_mut(), rec.events.as_slice())?;

@@ -37,9 +37,10 @@ pub enum EngineArg {
 /// network (the analog twin).
 pub fn engine_for(arg: EngineArg, net: &FlowNet) -> Engine {
     match arg {
-        EngineArg::EventDriven if net.config.runs_event_driven() => Engine::EventDriven,
-        _ => Engine::Dense,
+        EngineArg::EventDriven => Engine::EventDriven,
+        EngineArg::Dense => Engine::Dense,
     }
+    .for_network(net)
 }
 
 #[derive(Args)]

@@ -37,15 +37,15 @@ pub struct SlicerArgs {
     #[arg(long)]
     pub interval_us: Option<i64>,
     /// constant-count: events per slice.
-    #[arg(long, default_value_t = 5_000)]
+    #[arg(long, default_value_t = asl::SlicerOptions::default().count)]
     pub count: usize,
     /// area-event-number: block side and events per block.
-    #[arg(long, default_value_t = 32)]
+    #[arg(long, default_value_t = asl::SlicerOptions::default().area)]
     pub area: usize,
-    #[arg(long, default_value_t = 700)]
+    #[arg(long, default_value_t = asl::SlicerOptions::default().area_k)]
     pub area_k: u32,
     /// adaptive / atsltd: similarity samples per confidence interval.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = asl::SlicerOptions::default().samples)]
     pub samples: usize,
     /// adaptive: the hash reading.
     #[arg(long, value_enum, default_value = "paper")]
@@ -65,7 +65,7 @@ impl SlicerArgs {
         frame_times: &[i64],
         interval_us: i64,
     ) -> Result<Box<dyn asl::Slicer>> {
-        Ok(match method {
+        let method = match method {
             SliceMethod::PerFrame => {
                 if frame_times.len() < 2 {
                     bail!(
@@ -74,44 +74,29 @@ impl SlicerArgs {
                         frame_times.len()
                     );
                 }
-                Box::new(asl::AtTimes::new(frame_times.to_vec())?)
+                asl::Method::AtTimes
             }
-            SliceMethod::ConstantTime => Box::new(asl::ConstantTime::new(interval_us)?),
-            SliceMethod::Motion => Box::new(asl::Motion::new(
-                res,
-                asl::MotionConfig {
-                    displacement_px: self.displacement_px.unwrap_or(1.0),
-                    ..Default::default()
-                },
-            )?),
-            SliceMethod::ConstantCount => Box::new(asl::ConstantCount::new(self.count)?),
-            SliceMethod::AreaEventNumber => {
-                Box::new(asl::AreaEventNumber::new(res, self.area, self.area_k)?)
-            }
-            SliceMethod::Atsltd => Box::new(asl::Atsltd::new(
-                res,
-                asl::AtsltdConfig {
-                    samples: self.samples,
-                    ..Default::default()
-                },
-            )?),
-            SliceMethod::Adaptive => {
-                let hash = match self.hash {
-                    HashChoice::Paper => asl::dct::HashConfig::default(),
-                    HashChoice::Phash => asl::dct::HashConfig {
-                        block: asl::dct::Block::Lowest,
-                        grid: Some(32),
-                    },
-                };
-                Box::new(asl::Adaptive::new(
-                    res,
-                    asl::AdaptiveConfig {
-                        samples: self.samples,
-                        hash,
-                        ..Default::default()
-                    },
-                )?)
-            }
-        })
+            SliceMethod::ConstantTime => asl::Method::ConstantTime,
+            SliceMethod::Motion => asl::Method::Motion,
+            SliceMethod::ConstantCount => asl::Method::ConstantCount,
+            SliceMethod::AreaEventNumber => asl::Method::AreaEventNumber,
+            SliceMethod::Atsltd => asl::Method::Atsltd,
+            SliceMethod::Adaptive => asl::Method::Adaptive,
+        };
+        let defaults = asl::SlicerOptions::default();
+        let options = asl::SlicerOptions {
+            interval_us,
+            count: self.count,
+            area: self.area,
+            area_k: self.area_k,
+            samples: self.samples,
+            hash: match self.hash {
+                HashChoice::Paper => asl::dct::HashConfig::default(),
+                HashChoice::Phash => asl::dct::HashConfig::phash(),
+            },
+            displacement_px: self.displacement_px.unwrap_or(defaults.displacement_px),
+            times: frame_times.to_vec(),
+        };
+        Ok(options.build(method, res)?)
     }
 }

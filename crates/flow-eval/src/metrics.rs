@@ -1,7 +1,9 @@
 //! Per-window flow metrics (SNN paper eq. 18 and the tables' outlier share; thesis
 //! section 4.4's n-px accuracies) and their aggregation as the mean over windows.
 
+use ndarray::ArrayView2;
 use serde::Serialize;
+use std::ops::Range;
 
 /// Metrics of one window over its masked pixels.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -57,6 +59,34 @@ impl WindowAccumulator {
     }
 }
 
+/// The metrics of one window over the pixels the protocol scores, within rows `rows` and
+/// columns `cols`: `mask` true (every pixel without one), the truth finite and not zero
+/// in both components (MVSEC marks pixels without truth by zero flow). `pred` and
+/// `truth` are `(u, v)`; `None` when no pixel is scored.
+pub fn score_window(
+    pred: [ArrayView2<'_, f32>; 2],
+    truth: [ArrayView2<'_, f32>; 2],
+    mask: Option<ArrayView2<'_, bool>>,
+    rows: Range<usize>,
+    cols: Range<usize>,
+) -> Option<WindowMetrics> {
+    let mut acc = WindowAccumulator::default();
+    for y in rows {
+        for x in cols.clone() {
+            let (a, b) = (truth[0][[y, x]], truth[1][[y, x]]);
+            if mask.as_ref().is_some_and(|m| !m[[y, x]])
+                || !a.is_finite()
+                || !b.is_finite()
+                || (a == 0.0 && b == 0.0)
+            {
+                continue;
+            }
+            acc.add(pred[0][[y, x]], pred[1][[y, x]], a, b);
+        }
+    }
+    acc.finish()
+}
+
 /// Mean over windows (the reported figure: every window weighs the same).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Aggregate {
@@ -82,4 +112,29 @@ pub fn aggregate(w: &[WindowMetrics]) -> Option<Aggregate> {
         acc5: mean(|m| m.acc5),
         windows: w.len(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::{Array2, array};
+
+    fn views(a: &[Array2<f32>; 2]) -> [ArrayView2<'_, f32>; 2] {
+        [a[0].view(), a[1].view()]
+    }
+
+    #[test]
+    fn a_window_scores_masked_pixels_with_nonzero_finite_truth() {
+        let pred = [Array2::<f32>::zeros((2, 2)), Array2::<f32>::zeros((2, 2))];
+        let gu = array![[3.0f32, 0.0], [f32::NAN, 4.0]];
+        let gv = array![[4.0f32, 0.0], [1.0, 0.0]];
+        let truth = [gu, gv];
+        // (0, 1) has zero truth, (1, 0) a NaN: two pixels of EE 5 and 4.
+        let all = score_window(views(&pred), views(&truth), None, 0..2, 0..2).unwrap();
+        assert_eq!((all.pixels, all.aee), (2, 4.5));
+        let mask = array![[false, true], [true, true]];
+        let m = score_window(views(&pred), views(&truth), Some(mask.view()), 0..2, 0..2);
+        assert_eq!(m.map(|m| (m.pixels, m.aee)), Some((1, 4.0)));
+        assert!(score_window(views(&pred), views(&truth), None, 0..1, 1..2).is_none());
+    }
 }

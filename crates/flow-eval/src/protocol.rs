@@ -6,7 +6,7 @@
 
 use crate::error::{Error, Result};
 use crate::gt::{NoGt, gt_for_window};
-use crate::metrics::{Aggregate, WindowAccumulator, WindowMetrics, aggregate};
+use crate::metrics::{Aggregate, WindowMetrics, aggregate, score_window};
 use dvs_events::{EventSlice, FlowField};
 use ndarray::Array2;
 use serde::Serialize;
@@ -123,11 +123,7 @@ impl Evaluator {
                 got: pred.u.dim(),
             });
         }
-        let has_event = if self.config.event_mask {
-            event_pixels(events, h, w)
-        } else {
-            Array2::from_elem((h, w), true)
-        };
+        let has_event = self.config.event_mask.then(|| event_pixels(events, h, w));
         let c = self.config.crop.unwrap_or(Crop {
             rows: (0, h),
             cols: (0, w),
@@ -141,18 +137,13 @@ impl Evaluator {
             .config
             .top_rows
             .map_or(c.rows.1, |r| (c.rows.0 + r).min(c.rows.1));
-        let mut acc = WindowAccumulator::default();
-        for y in c.rows.0..r_end {
-            for x in c.cols.0..c.cols.1 {
-                let (a, b) = (gu[[y, x]], gv[[y, x]]);
-                if !has_event[[y, x]] || !a.is_finite() || !b.is_finite() || (a == 0.0 && b == 0.0)
-                {
-                    continue;
-                }
-                acc.add(pred.u[[y, x]], pred.v[[y, x]], a, b);
-            }
-        }
-        let m = acc.finish();
+        let m = score_window(
+            [pred.u.view(), pred.v.view()],
+            [gu.view(), gv.view()],
+            has_event.as_ref().map(|m| m.view()),
+            c.rows.0..r_end,
+            c.cols.0..c.cols.1,
+        );
         match m {
             Some(m) => self.windows.push(m),
             None => self.skipped_other += 1,

@@ -56,11 +56,7 @@ fn main() {
     }
     let m = Manifest::repository().unwrap();
     let (seq, cfg) = sequence(&m, name, &m.data_dir(None), run.config.data).unwrap();
-    let engine = if run.net.config.runs_event_driven() {
-        Engine::EventDriven
-    } else {
-        Engine::Dense
-    };
+    let engine = Engine::EventDriven.for_network(&run.net);
     let mut pred = Predictor::new(&run.net, engine, seq.height, seq.width).unwrap();
     let picked = chosen(&seq, max);
     let hw = seq.height * seq.width;

@@ -72,6 +72,17 @@ pub struct Crop {
 }
 
 impl Crop {
+    /// Refuses a crop that does not lie within a sensor of `res`, or that is empty.
+    pub fn check_fits(&self, res: Resolution) -> Result<()> {
+        if self.r1 > res.height as usize || self.c1 > res.width as usize || self.height() == 0 {
+            return Err(Error::Config(format!(
+                "the network's crop {self:?} does not fit the {}x{} sensor",
+                res.width, res.height
+            )));
+        }
+        Ok(())
+    }
+
     /// The largest centred crop with both sides multiples of 8.
     pub fn centred(res: Resolution) -> Self {
         let (h, w) = (res.height as usize, res.width as usize);

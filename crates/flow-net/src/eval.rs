@@ -32,6 +32,17 @@ pub enum Engine {
     Dense,
 }
 
+impl Engine {
+    /// This engine where it can run `net`, else the dense one (the analog twin has no
+    /// event-driven path).
+    pub fn for_network(self, net: &FlowNet) -> Engine {
+        match self {
+            Engine::EventDriven if net.config.runs_event_driven() => Engine::EventDriven,
+            _ => Engine::Dense,
+        }
+    }
+}
+
 /// Predicts composed flows for samples of one sequence size.
 #[derive(Debug)]
 pub struct Predictor<'a> {

@@ -53,43 +53,30 @@ pub(crate) type EventArrays<'py> = (
     PyReadonlyArray1<'py, bool>,
 );
 
-/// The event arrays of one call.
-pub(crate) struct Events<'py> {
-    t: PyReadonlyArray1<'py, i64>,
-    x: PyReadonlyArray1<'py, u16>,
-    y: PyReadonlyArray1<'py, u16>,
-    p: PyReadonlyArray1<'py, bool>,
-}
-
-impl<'py> Events<'py> {
-    pub(crate) fn new((t, x, y, p): EventArrays<'py>) -> Self {
-        Events { t, x, y, p }
+/// The events as the core's slice, read in place: the arrays must be contiguous and of
+/// one length.
+pub(crate) fn event_slice<'a>(events: &'a EventArrays<'_>) -> PyResult<EventSlice<'a>> {
+    let contiguous = |name: &str| err(format!("event array `{name}` is not contiguous"));
+    let t = events.0.as_slice().map_err(|_| contiguous("t"))?;
+    let x = events.1.as_slice().map_err(|_| contiguous("x"))?;
+    let y = events.2.as_slice().map_err(|_| contiguous("y"))?;
+    let on = events.3.as_slice().map_err(|_| contiguous("p"))?;
+    if x.len() != t.len() || y.len() != t.len() || on.len() != t.len() {
+        return Err(err(format!(
+            "event arrays differ in length: t {}, x {}, y {}, p {}",
+            t.len(),
+            x.len(),
+            y.len(),
+            on.len()
+        )));
     }
-
-    /// The events as the core's slice: the arrays must be contiguous and of one length.
-    pub(crate) fn slice(&self) -> PyResult<EventSlice<'_>> {
-        let contiguous = |name: &str| err(format!("event array `{name}` is not contiguous"));
-        let t = self.t.as_slice().map_err(|_| contiguous("t"))?;
-        let x = self.x.as_slice().map_err(|_| contiguous("x"))?;
-        let y = self.y.as_slice().map_err(|_| contiguous("y"))?;
-        let on = self.p.as_slice().map_err(|_| contiguous("p"))?;
-        if x.len() != t.len() || y.len() != t.len() || on.len() != t.len() {
-            return Err(err(format!(
-                "event arrays differ in length: t {}, x {}, y {}, p {}",
-                t.len(),
-                x.len(),
-                y.len(),
-                on.len()
-            )));
-        }
-        Ok(EventSlice {
-            t,
-            x,
-            y,
-            on,
-            start: 0,
-        })
-    }
+    Ok(EventSlice {
+        t,
+        x,
+        y,
+        on,
+        start: 0,
+    })
 }
 
 /// Moves a buffer's events into a dict of NumPy arrays `t`, `x`, `y`, `p`.
@@ -253,8 +240,7 @@ fn slices<'py>(
     method: &str,
     options: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyArray2<i64>>> {
-    let events = Events::new(events);
-    let ev = events.slice()?;
+    let ev = event_slice(&events)?;
     let mut slicer = slicers::build(method, resolution(size)?, options)?;
     let cut: Vec<Slice> = py
         .detach(|| adaptive_slice::slice_all(slicer.as_mut(), ev))
@@ -277,8 +263,7 @@ fn count_images<'py>(
     ranges: PyReadonlyArray1<'py, i64>,
     dtype: &str,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let events = Events::new(events);
-    let ev = events.slice()?;
+    let ev = event_slice(&events)?;
     let res = resolution(size)?;
     let bounds = ranges
         .as_slice()
@@ -358,8 +343,8 @@ fn timestamp_image<'py>(
     t0: i64,
     t1: i64,
 ) -> PyResult<Bound<'py, PyArray3<f32>>> {
-    let events = Events::new(events);
-    let img = repr::timestamp_image(events.slice()?, resolution(size)?, t0, t1).map_err(err)?;
+    let img =
+        repr::timestamp_image(event_slice(&events)?, resolution(size)?, t0, t1).map_err(err)?;
     Ok(img.into_pyarray(py))
 }
 
@@ -387,8 +372,7 @@ fn voxel_grid<'py>(
             }
         }
     };
-    let events = Events::new(events);
-    let ev = events.slice()?;
+    let ev = event_slice(&events)?;
     let res = resolution(size)?;
     let grid = py
         .detach(|| repr::voxel_grid(ev, res, bins, time))
@@ -414,9 +398,15 @@ fn spike_tensor<'py>(
     } else {
         SpikeMode::Binary
     };
-    let events = Events::new(events);
-    let st = repr::spike_tensor(events.slice()?, resolution(size)?, t0, bins, bin_us, mode)
-        .map_err(err)?;
+    let st = repr::spike_tensor(
+        event_slice(&events)?,
+        resolution(size)?,
+        t0,
+        bins,
+        bin_us,
+        mode,
+    )
+    .map_err(err)?;
     Ok(st.into_pyarray(py))
 }
 
@@ -434,8 +424,7 @@ fn high_pass<'py>(
     if !(alpha.is_finite() && alpha >= 0.0) {
         return Err(err(format!("alpha must be finite and >= 0, got {alpha}")));
     }
-    let events = Events::new(events);
-    let ev = events.slice()?;
+    let ev = event_slice(&events)?;
     let start = ev.t.first().copied().unwrap_or(at);
     let mut f = repr::HighPassFilter::new(resolution(size)?, alpha, start);
     f.contrast = contrast;
@@ -451,9 +440,8 @@ fn leaky<'py>(
     size: (u32, u32),
     beta: f32,
 ) -> PyResult<Bound<'py, PyArray2<f32>>> {
-    let events = Events::new(events);
     let mut f = repr::LeakyIntegrator::new(resolution(size)?, beta).map_err(err)?;
-    f.update(events.slice()?).map_err(err)?;
+    f.update(event_slice(&events)?).map_err(err)?;
     Ok(f.image().into_pyarray(py))
 }
 
@@ -479,7 +467,8 @@ fn simulate<'py>(
 }
 
 /// AEE, outlier share and 1 / 3 / 5 px accuracies of a flow `(2, H, W)` against the
-/// ground truth, over pixels where the truth is finite and `mask` (if given) is true.
+/// ground truth over the pixels `spikeflow eval` scores (`flow_eval::metrics::score_window`):
+/// the truth finite and not zero, and `mask` (if given) true.
 #[pyfunction]
 #[pyo3(signature = (flow, truth, mask=None))]
 fn flow_metrics<'py>(
@@ -496,25 +485,24 @@ fn flow_metrics<'py>(
             g.shape()
         )));
     }
-    let mask = mask.map(|m| m.as_array().to_owned());
+    let (h, w) = (f.shape()[1], f.shape()[2]);
+    let mask = mask.as_ref().map(|m| m.as_array());
     if let Some(m) = &mask
-        && m.shape() != &f.shape()[1..]
+        && m.dim() != (h, w)
     {
         return Err(err(format!(
-            "mask {:?} does not match the flow's (H, W) {:?}",
-            m.shape(),
-            &f.shape()[1..]
+            "mask {:?} does not match the flow's (H, W) ({h}, {w})",
+            m.shape()
         )));
     }
-    let mut acc = flow_eval::metrics::WindowAccumulator::default();
-    for ((r, c), _) in f.index_axis(ndarray::Axis(0), 0).indexed_iter() {
-        let (gu, gv) = (g[[0, r, c]], g[[1, r, c]]);
-        if !(gu.is_finite() && gv.is_finite()) || mask.as_ref().is_some_and(|m| !m[[r, c]]) {
-            continue;
-        }
-        acc.add(f[[0, r, c]], f[[1, r, c]], gu, gv);
-    }
-    let Some(m) = acc.finish() else {
+    let plane = ndarray::Axis(0);
+    let Some(m) = flow_eval::metrics::score_window(
+        [f.index_axis(plane, 0), f.index_axis(plane, 1)],
+        [g.index_axis(plane, 0), g.index_axis(plane, 1)],
+        mask,
+        0..h,
+        0..w,
+    ) else {
         return Ok(None);
     };
     let d = PyDict::new(py);
@@ -525,6 +513,20 @@ fn flow_metrics<'py>(
     d.set_item("acc5", m.acc5)?;
     d.set_item("pixels", m.pixels)?;
     Ok(Some(d))
+}
+
+/// The pixels of a sensor of `size` with at least one of the events: the event mask
+/// `spikeflow eval` scores flow over, `(H, W)` bool.
+#[pyfunction]
+fn event_pixels<'py>(
+    py: Python<'py>,
+    events: EventArrays<'py>,
+    size: (u32, u32),
+) -> PyResult<Bound<'py, numpy::PyArray2<bool>>> {
+    let res = resolution(size)?;
+    let (h, w) = (usize::from(res.height), usize::from(res.width));
+    let m = flow_eval::protocol::event_pixels(event_slice(&events)?, h, w);
+    Ok(m.into_pyarray(py))
 }
 
 /// The flow warp loss and RSAT of a flow `(2, H, W)` over a window's events `[t0, t1]`
@@ -546,8 +548,7 @@ fn warp_quality<'py>(
         u: f.index_axis(ndarray::Axis(0), 0).to_owned(),
         v: f.index_axis(ndarray::Axis(0), 1).to_owned(),
     };
-    let events = Events::new(events);
-    let q = flow_eval::warp::warp_quality(&field, events.slice()?).map_err(err)?;
+    let q = flow_eval::warp::warp_quality(&field, event_slice(&events)?).map_err(err)?;
     Ok(q.map(|q| (q.fwl, q.rsat)))
 }
 
@@ -573,6 +574,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
         wrap_pyfunction!(leaky, m)?,
         wrap_pyfunction!(simulate, m)?,
         wrap_pyfunction!(flow_metrics, m)?,
+        wrap_pyfunction!(event_pixels, m)?,
         wrap_pyfunction!(warp_quality, m)?,
         wrap_pyfunction!(version, m)?,
     ] {

@@ -2,7 +2,7 @@
 //! of each slice of an event stream as `spikeflow infer` does
 //! (`flow_net::stream::StreamInference`: crop, slicing, event gate and engine alike).
 
-use crate::{EventArrays, Events, array3, err, resolution, slicers};
+use crate::{EventArrays, array3, err, event_slice, resolution, slicers};
 use adaptive_slice::Slicer;
 use dvs_events::Resolution;
 use flow_net::config::EventGate;
@@ -13,7 +13,8 @@ use flow_net::train::{Trainer, resolve_checkpoint};
 use numpy::PyReadonlyArray1;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
-use std::path::{Path, PathBuf};
+use std::borrow::Cow;
+use std::path::PathBuf;
 
 /// A trained flow network.
 #[pyclass(module = "spikeflow")]
@@ -25,13 +26,12 @@ pub struct FlowNet {
 }
 
 impl FlowNet {
-    fn from_stem(stem: &Path, source: String) -> PyResult<Self> {
-        let t = Trainer::resume(stem).map_err(err)?;
-        Ok(FlowNet {
+    fn from_trainer(t: Trainer, source: String) -> Self {
+        FlowNet {
             net: t.net,
             data: t.config.data,
             source,
-        })
+        }
     }
 
     /// The slicer `predict` uses: `method` with `options` if given, else the network's
@@ -69,7 +69,8 @@ impl FlowNet {
     #[staticmethod]
     fn load(path: PathBuf) -> PyResult<Self> {
         let stem = resolve_checkpoint(&path);
-        Self::from_stem(&stem, stem.display().to_string())
+        let t = Trainer::resume(&stem).map_err(err)?;
+        Ok(Self::from_trainer(t, stem.display().to_string()))
     }
 
     /// A network shipped with spikeflow: "default" (STBP from fresh weights) or
@@ -79,11 +80,7 @@ impl FlowNet {
         let shipped = flow_net::shipped::by_name(name).map_err(err)?;
         let dir = tempfile::tempdir().map_err(err)?;
         let t = shipped.unpack(dir.path()).map_err(err)?;
-        Ok(FlowNet {
-            net: t.net,
-            data: t.config.data,
-            source: format!("shipped:{name}"),
-        })
+        Ok(Self::from_trainer(t, format!("shipped:{name}")))
     }
 
     /// Where the network came from.
@@ -125,31 +122,28 @@ impl FlowNet {
         options: Option<&Bound<'py, PyDict>>,
     ) -> PyResult<Bound<'py, PyList>> {
         let res = resolution(size)?;
-        let events = Events::new(events);
-        let ev = events.slice()?;
+        let ev = event_slice(&events)?;
         let crop = self.data.crop.unwrap_or_else(|| Crop::centred(res));
-        if crop.r1 > usize::from(res.height)
-            || crop.c1 > usize::from(res.width)
-            || crop.height() == 0
-        {
-            return Err(err(format!(
-                "the network's crop {crop:?} does not fit the {}x{} sensor",
-                res.width, res.height
-            )));
-        }
-        let mut net = self.net.clone();
-        if let Some(g) = event_gate {
-            net.config.event_gate = EventGate::parse(g).map_err(err)?;
-        }
+        crop.check_fits(res).map_err(err)?;
+        // The network is copied only to give it another event gate.
+        let net = match event_gate {
+            None => Cow::Borrowed(&self.net),
+            Some(g) => {
+                let mut net = self.net.clone();
+                net.config.event_gate = EventGate::parse(g).map_err(err)?;
+                Cow::Owned(net)
+            }
+        };
         let engine = match engine {
-            "event-driven" if net.config.runs_event_driven() => Engine::EventDriven,
-            "event-driven" | "dense" => Engine::Dense,
+            "event-driven" => Engine::EventDriven,
+            "dense" => Engine::Dense,
             other => {
                 return Err(err(format!(
                     "engine {other:?}: expected \"event-driven\" or \"dense\""
                 )));
             }
-        };
+        }
+        .for_network(&net);
         let times = frame_times
             .as_ref()
             .map(|f| {

@@ -1,30 +1,18 @@
-//! Slicers by name, with the options and defaults of `spikeflow slice`.
+//! Slicers by name (`adaptive_slice::Method`), their options taken from Python keyword
+//! arguments over `adaptive_slice::SlicerOptions`' defaults, as `spikeflow slice` has them.
 
 use crate::err;
-use adaptive_slice as asl;
+use adaptive_slice::{Method, Slicer, SlicerOptions, dct::HashConfig};
 use dvs_events::Resolution;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-/// The options each method takes, for the message that refuses an unknown one.
-const OPTIONS: &[(&str, &[&str])] = &[
-    ("constant-time", &["interval_us"]),
-    ("constant-count", &["count"]),
-    ("area-event-number", &["area", "area_k"]),
-    ("adaptive", &["samples", "hash"]),
-    ("atsltd", &["samples"]),
-    ("motion", &["displacement_px"]),
-    ("at-times", &["times"]),
-];
-
-fn option<'py, T>(options: Option<&Bound<'py, PyDict>>, key: &str, default: T) -> PyResult<T>
+/// The keyword argument `key`'s value, with the option named in the message of a bad one.
+fn value<'py, T>(v: &Bound<'py, PyAny>, key: &str) -> PyResult<T>
 where
     T: FromPyObjectOwned<'py>,
     for<'a> <T as FromPyObject<'a, 'py>>::Error: Into<PyErr>,
 {
-    let Some(v) = options.map(|o| o.get_item(key)).transpose()?.flatten() else {
-        return Ok(default);
-    };
     match v.extract::<T>() {
         Ok(x) => Ok(x),
         Err(e) => {
@@ -34,87 +22,45 @@ where
     }
 }
 
-/// The slicer `method` names, for a sensor of `res`.
+/// The slicer `method` names, for a sensor of `res`; `options` may hold only the keys
+/// the method reads.
 pub fn build(
     method: &str,
     res: Resolution,
     options: Option<&Bound<'_, PyDict>>,
-) -> PyResult<Box<dyn asl::Slicer + Send>> {
-    let known = OPTIONS
-        .iter()
-        .find(|(m, _)| *m == method)
-        .ok_or_else(|| {
-            let names: Vec<&str> = OPTIONS.iter().map(|(m, _)| *m).collect();
-            err(format!(
-                "unknown slicing method {method:?}; expected one of {}",
-                names.join(", ")
-            ))
-        })?
-        .1;
-    if let Some(o) = options {
-        for k in o.keys() {
-            let k: String = k.extract()?;
-            if !known.contains(&k.as_str()) {
-                return Err(err(format!(
-                    "{method} takes no option {k:?} (it takes {})",
-                    known.join(", ")
-                )));
+) -> PyResult<Box<dyn Slicer + Send>> {
+    let method = Method::parse(method).map_err(err)?;
+    let mut o = SlicerOptions::default();
+    for (k, v) in options.into_iter().flat_map(|d| d.iter()) {
+        let key: String = k.extract()?;
+        if !method.options().contains(&key.as_str()) {
+            return Err(err(format!(
+                "{} takes no option {key:?} (it takes {})",
+                method.name(),
+                method.options().join(", ")
+            )));
+        }
+        match key.as_str() {
+            "interval_us" => o.interval_us = value(&v, &key)?,
+            "count" => o.count = value(&v, &key)?,
+            "area" => o.area = value(&v, &key)?,
+            "area_k" => o.area_k = value(&v, &key)?,
+            "samples" => o.samples = value(&v, &key)?,
+            "displacement_px" => o.displacement_px = value(&v, &key)?,
+            "times" => o.times = value(&v, &key)?,
+            "hash" => {
+                o.hash = match value::<String>(&v, &key)?.as_str() {
+                    "paper" => HashConfig::default(),
+                    "phash" => HashConfig::phash(),
+                    other => {
+                        return Err(err(format!(
+                            "hash {other:?}: expected \"paper\" or \"phash\""
+                        )));
+                    }
+                }
             }
+            _ => {} // a key the method does not read was refused above
         }
     }
-    let s: Box<dyn asl::Slicer + Send> = match method {
-        "constant-time" => Box::new(
-            asl::ConstantTime::new(option(options, "interval_us", 10_000i64)?).map_err(err)?,
-        ),
-        "constant-count" => {
-            Box::new(asl::ConstantCount::new(option(options, "count", 5_000usize)?).map_err(err)?)
-        }
-        "area-event-number" => Box::new(
-            asl::AreaEventNumber::new(
-                res,
-                option(options, "area", 32usize)?,
-                option(options, "area_k", 700u32)?,
-            )
-            .map_err(err)?,
-        ),
-        "adaptive" => {
-            let hash = match option(options, "hash", "paper".to_string())?.as_str() {
-                "paper" => asl::dct::HashConfig::default(),
-                "phash" => asl::dct::HashConfig {
-                    block: asl::dct::Block::Lowest,
-                    grid: Some(32),
-                },
-                other => {
-                    return Err(err(format!(
-                        "hash {other:?}: expected \"paper\" or \"phash\""
-                    )));
-                }
-            };
-            let cfg = asl::AdaptiveConfig {
-                samples: option(options, "samples", 10usize)?,
-                hash,
-                ..Default::default()
-            };
-            Box::new(asl::Adaptive::new(res, cfg).map_err(err)?)
-        }
-        "atsltd" => {
-            let cfg = asl::AtsltdConfig {
-                samples: option(options, "samples", 10usize)?,
-                ..Default::default()
-            };
-            Box::new(asl::Atsltd::new(res, cfg).map_err(err)?)
-        }
-        "motion" => {
-            let cfg = asl::MotionConfig {
-                displacement_px: option(options, "displacement_px", 1.0f64)?,
-                ..Default::default()
-            };
-            Box::new(asl::Motion::new(res, cfg).map_err(err)?)
-        }
-        _ => {
-            let times: Vec<i64> = option(options, "times", Vec::new())?;
-            Box::new(asl::AtTimes::new(times).map_err(err)?)
-        }
-    };
-    Ok(s)
+    o.build(method, res).map_err(err)
 }

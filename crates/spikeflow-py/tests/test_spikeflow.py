@@ -136,6 +136,15 @@ def test_simulate_gives_exact_truth_that_beats_zero_flow():
     exact = spikeflow.flow_metrics(truth, truth)
     zero = spikeflow.flow_metrics(np.zeros_like(truth), truth)
     assert exact["aee"] == 0 and exact["acc1"] == 1 and zero["aee"] > 0.1
+    # The pixels eval scores: event pixels (the mask), and truth that is not zero flow.
+    early = rec.events[rec.events["t"] < rec.flow_t[3][1]]
+    mask = spikeflow.event_pixels(early, rec.size)
+    yx = set(zip(early["y"].tolist(), early["x"].tolist()))
+    assert mask.shape == (64, 64) and mask.sum() == len(yx) < 64 * 64
+    masked = spikeflow.flow_metrics(np.zeros_like(truth), truth, mask)
+    assert masked["pixels"] <= mask.sum() and masked["pixels"] < zero["pixels"]
+    assert spikeflow.flow_metrics(truth, truth, np.zeros((64, 64), bool)) is None
+    assert spikeflow.flow_metrics(truth, np.zeros_like(truth)) is None
     t0, t1 = rec.flow_t[3]
     window = rec.events[(rec.events["t"] >= t0) & (rec.events["t"] < t1)]
     fwl_exact, _ = spikeflow.warp_quality(window, np.nan_to_num(truth), t0, t1)

@@ -291,11 +291,7 @@ pub fn eval_net(
 ) -> Result<Vec<SeqReport>> {
     let mut data = cfg.data;
     data.slicing = slicing;
-    let engine = if net.config.runs_event_driven() {
-        Engine::EventDriven
-    } else {
-        Engine::Dense
-    };
+    let engine = Engine::EventDriven.for_network(net);
     tests
         .iter()
         .map(|n| {

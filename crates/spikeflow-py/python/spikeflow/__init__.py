@@ -11,7 +11,8 @@ two libraries as they are. Sensor sizes are ``(width, height)``.
   ``leaky``: the representations of the thesis and the SNN paper.
 - ``simulate(preset, ...)``: simulator recordings with exact ground truth.
 - ``FlowNet.load(checkpoint)`` / ``FlowNet.shipped("default")`` and ``.predict(events, size)``.
-- ``flow_metrics`` (AEE, outliers, n-px accuracies) and ``warp_quality`` (FWL, RSAT).
+- ``flow_metrics`` (AEE, outliers, n-px accuracies; ``event_pixels`` for eval's mask)
+  and ``warp_quality`` (FWL, RSAT).
 
 Every error of the Rust core is raised as ``SpikeflowError`` (a ``ValueError``) with the
 core's message; a missing file raises ``FileNotFoundError``.
@@ -34,6 +35,7 @@ __all__ = [
     "Recording",
     "SpikeflowError",
     "count_images",
+    "event_pixels",
     "events_from_arrays",
     "flow_metrics",
     "high_pass",
@@ -274,14 +276,21 @@ class FlowNet:
 
 def flow_metrics(flow, truth, mask=None) -> Optional[dict]:
     """AEE, outlier share (EE > 3 px and > 5 % of the truth) and 1 / 3 / 5 px accuracies
-    of a flow ``(2, H, W)`` against the truth, over pixels where the truth is finite and
-    ``mask`` is true; ``None`` when no pixel is scored."""
+    of a flow ``(2, H, W)`` against the truth, over the pixels ``spikeflow eval`` scores:
+    the truth finite and not zero (MVSEC marks missing truth by zero flow), and ``mask``
+    true (``event_pixels`` gives eval's event mask); ``None`` when no pixel is scored."""
     m = None if mask is None else np.ascontiguousarray(mask, dtype=bool)
     return _core.flow_metrics(
         np.ascontiguousarray(flow, dtype=np.float32),
         np.ascontiguousarray(truth, dtype=np.float32),
         m,
     )
+
+
+def event_pixels(events, size: Size) -> np.ndarray:
+    """The pixels with at least one of the events, ``(H, W)`` bool: the mask ``spikeflow
+    eval`` scores a window's flow over (events off the sensor are ignored)."""
+    return _core.event_pixels(_fields(events), size)
 
 
 def warp_quality(events, flow, t0: int, t1: int) -> Optional[Tuple[float, float]]:
