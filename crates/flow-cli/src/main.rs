@@ -4,6 +4,8 @@
 mod bars;
 mod demo;
 mod infer;
+#[cfg(feature = "mpi")]
+mod mpi_world;
 mod net;
 mod slicing;
 
@@ -156,7 +158,10 @@ struct SimulateArgs {
 
 fn main() -> Result<()> {
     match Cli::parse().cmd {
-        Cmd::Train(a) => net::train(a)?,
+        #[cfg(feature = "mpi")]
+        Cmd::Train(a) => mpi_world::train(a)?,
+        #[cfg(not(feature = "mpi"))]
+        Cmd::Train(a) => net::train(a, &flow_net::parallel::OneProcess)?,
         Cmd::Eval(a) => net::eval_cmd(a)?,
         Cmd::Energy(a) => net::energy_cmd(a)?,
         Cmd::Infer(a) => infer::infer(a)?,

@@ -7,6 +7,8 @@ use flow_net::config::EventGate;
 use flow_net::data::{DataConfig, Sequence, Slicing};
 use flow_net::datasets::{self, Manifest};
 use flow_net::eval::{self, Engine, SeqReport};
+use flow_net::parallel::{self, Collective, Shard};
+use flow_net::progress::Quiet;
 use flow_net::train::{TrainConfig, Trainer, checkpoint_stem, resolve_checkpoint};
 use flow_net::{FlowNet, Kind, NetConfig};
 use std::path::{Path, PathBuf};
@@ -102,7 +104,13 @@ pub struct TrainArgs {
     /// Also transpose half the training views: with the flips, the 90° rotations.
     #[arg(long)]
     rotations: bool,
-    /// Continue from the checkpoint in --out.
+    /// Data-parallel shards of every batch (must divide --batch; part of the recipe: the
+    /// same shards give the same weights on any number of processes). Under `mpirun -np
+    /// N` a fresh run takes at least N.
+    #[arg(long)]
+    shards: Option<usize>,
+    /// Continue from the checkpoint in --out (on any number of processes up to its
+    /// shards).
     #[arg(long)]
     resume: bool,
     /// Where datasets live (default: datasets.toml's).
@@ -192,7 +200,11 @@ fn cut(
     Ok(s)
 }
 
-pub fn train(a: TrainArgs) -> Result<()> {
+/// `spikeflow train` as rank `comm.rank()` of `comm.ranks()` processes: every rank
+/// reads only the training recordings of its shards; rank 0 alone reads the validation
+/// recordings, reports and writes.
+pub fn train(a: TrainArgs, comm: &dyn Collective) -> Result<()> {
+    let root = comm.rank() == 0;
     let m = manifest(a.datasets.as_deref())?;
     let dir = m.data_dir(a.data_dir.as_deref());
     let mut trainer = if a.resume {
@@ -202,54 +214,134 @@ pub fn train(a: TrainArgs) -> Result<()> {
         if let Some(e) = a.epochs {
             t.config.epochs = e;
         }
-        eprintln!("resuming after epoch {} of {}", t.epoch, t.config.epochs);
+        if root {
+            eprintln!("resuming after epoch {} of {}", t.epoch, t.config.epochs);
+        }
         t
     } else {
-        let mut c = match &a.config {
-            Some(p) => TrainConfig::from_file(p)?,
-            None => TrainConfig::new(NetConfig::preset(&a.preset)?),
-        };
-        if !a.data.is_empty() {
-            c.train = a.data.clone();
-        }
-        if !a.val.is_empty() {
-            c.val = a.val.clone();
-        }
-        if let Some(k) = a.kind {
-            c.net = c.net.with_kind(match k {
-                KindArg::Spiking => Kind::Spiking,
-                KindArg::Analog => Kind::Analog,
-            });
-        }
-        if let Some(s) = a.slicing {
-            c.data.slicing = slicing(s, a.slice_ms);
-        }
-        c.epochs = a.epochs.unwrap_or(c.epochs);
-        c.batches_per_epoch = a.batches_per_epoch.or(c.batches_per_epoch);
-        c.batch = a.batch.unwrap_or(c.batch);
-        c.lr = a.lr.unwrap_or(c.lr);
-        c.lr_milestones = a.lr_milestones.clone().unwrap_or(c.lr_milestones);
-        c.lr_gamma = a.lr_gamma.unwrap_or(c.lr_gamma);
-        c.seed = a.seed.unwrap_or(c.seed);
-        c.threads = a.threads.unwrap_or(c.threads);
-        c.photometric_mean |= a.photometric_mean;
-        c.rotations |= a.rotations;
-        c.activity = a.activity.unwrap_or(c.activity);
-        c.lambda = a.lambda.unwrap_or(c.lambda);
-        if let Some(init) = &c.init {
-            eprintln!("starting from the weights of {}", init.display());
-        }
-        Trainer::new(c)?
+        Trainer::new(fresh_config(&a, comm.ranks())?)?
     };
     let c = trainer.config.clone();
-    let train: Vec<Sequence> = load(&m, &c.train, &dir, c.data)?
-        .into_iter()
-        .map(|s| s.0)
+    parallel::check_ranks(c.shards, comm.ranks())?;
+    let owned = parallel::owned(comm.rank(), comm.ranks(), c.shards);
+    let train = load_shards(&m, &c, &dir, &owned)?;
+    let val = if root {
+        load(&m, &c.val, &dir, c.data)?
+    } else {
+        Vec::new()
+    };
+    let shards: Vec<Shard<'_>> = owned
+        .iter()
+        .map(|&index| Shard {
+            index,
+            seqs: train
+                .iter()
+                .filter(|(k, _)| *k == index)
+                .map(|(_, s)| s)
+                .collect(),
+        })
         .collect();
-    let val = load(&m, &c.val, &dir, c.data)?;
-    let net = &trainer.net;
+    if root {
+        describe_run(&trainer, comm.ranks());
+    }
+    let t = Instant::now();
+    let progress: &dyn flow_net::progress::Progress = if root { &Bars::default() } else { &Quiet };
+    trainer.train_shards(&shards, &val, &a.out, progress, comm)?;
+    if root {
+        report_run(&trainer, comm.ranks());
+        eprintln!(
+            "trained to epoch {} in {:.1} s; checkpoint {}",
+            trainer.epoch,
+            t.elapsed().as_secs_f64(),
+            checkpoint_stem(&a.out).display()
+        );
+    }
+    Ok(())
+}
+
+/// A fresh run's configuration: the config file or preset, with the flags over it; under
+/// `ranks` processes at least `ranks` shards.
+fn fresh_config(a: &TrainArgs, ranks: usize) -> Result<TrainConfig> {
+    let mut c = match &a.config {
+        Some(p) => TrainConfig::from_file(p)?,
+        None => TrainConfig::new(NetConfig::preset(&a.preset)?),
+    };
+    if !a.data.is_empty() {
+        c.train = a.data.clone();
+    }
+    if !a.val.is_empty() {
+        c.val = a.val.clone();
+    }
+    if let Some(k) = a.kind {
+        c.net = c.net.with_kind(match k {
+            KindArg::Spiking => Kind::Spiking,
+            KindArg::Analog => Kind::Analog,
+        });
+    }
+    if let Some(s) = a.slicing {
+        c.data.slicing = slicing(s, a.slice_ms);
+    }
+    c.epochs = a.epochs.unwrap_or(c.epochs);
+    c.batches_per_epoch = a.batches_per_epoch.or(c.batches_per_epoch);
+    c.batch = a.batch.unwrap_or(c.batch);
+    c.lr = a.lr.unwrap_or(c.lr);
+    c.lr_milestones = a.lr_milestones.clone().unwrap_or(c.lr_milestones);
+    c.lr_gamma = a.lr_gamma.unwrap_or(c.lr_gamma);
+    c.seed = a.seed.unwrap_or(c.seed);
+    c.threads = a.threads.unwrap_or(c.threads);
+    c.photometric_mean |= a.photometric_mean;
+    c.rotations |= a.rotations;
+    c.activity = a.activity.unwrap_or(c.activity);
+    c.lambda = a.lambda.unwrap_or(c.lambda);
+    if let Some(k) = a.shards {
+        c.shards = k;
+    } else if c.shards < ranks {
+        if ranks == 0 || !c.batch.is_multiple_of(ranks) {
+            bail!(
+                "{ranks} processes need at least {ranks} shards, which must divide batch = {}",
+                c.batch
+            );
+        }
+        eprintln!("shards = {ranks}, one per process (give --shards to choose)");
+        c.shards = ranks;
+    }
+    if let Some(init) = &c.init {
+        eprintln!("starting from the weights of {}", init.display());
+    }
+    Ok(c)
+}
+
+/// The training recordings of the shards `owned`, each with its shard: the configuration's
+/// recordings are dealt to `shards` by [`parallel::source_shards`], and only the owned
+/// ones are read.
+fn load_shards(
+    m: &Manifest,
+    c: &TrainConfig,
+    dir: &Path,
+    owned: &[usize],
+) -> Result<Vec<(usize, Sequence)>> {
+    let mut sources = Vec::new();
+    for item in &c.train {
+        sources.extend(m.resolve(item)?);
+    }
+    let of = parallel::source_shards(sources.len(), c.shards, c.seed)?;
+    sources
+        .iter()
+        .zip(of)
+        .filter(|(_, k)| owned.contains(k))
+        .map(|(s, k)| {
+            let o = datasets::open_source(m, s, dir, None)
+                .with_context(|| format!("loading {}", s.label()))?;
+            Ok((k, cut(&o, c.data, false)?.0))
+        })
+        .collect()
+}
+
+/// What is about to train, for the user.
+fn describe_run(trainer: &Trainer, ranks: usize) {
+    let (c, net) = (&trainer.config, &trainer.net);
     eprintln!(
-        "{:?} network, widths {:?}, {} weights, {:.3e} dense MACs per step at {}x{}; training {} epochs, batch {}, lr {}, loss: {}",
+        "{:?} network, widths {:?}, {} weights, {:.3e} dense MACs per step at {}x{}; training {} epochs, batch {}{}, lr {}, loss: {}",
         c.net.kind(),
         c.net.widths,
         net.params.count(),
@@ -258,20 +350,44 @@ pub fn train(a: TrainArgs) -> Result<()> {
         c.net.height,
         c.epochs,
         c.batch,
+        if c.shards > 1 {
+            format!(" in {} shards on {ranks} process(es)", c.shards)
+        } else {
+            String::new()
+        },
         c.lr,
-        match (c.supervision, c.self_supervision) {
-            (flow_net::train::Supervision::Off, flow_net::train::SelfSupervision::Photometric) =>
-                "photometric + smoothness (self-supervised)",
-            (flow_net::train::Supervision::Off, _) =>
-                "contrast maximisation of the events + smoothness (self-supervised)",
-            (flow_net::train::Supervision::AllPixels, _) =>
-                "L1 to the ground-truth flow at every pixel (supervised)",
-            (flow_net::train::Supervision::EventPixels, _) =>
-                "L1 to the ground-truth flow at the event pixels (supervised)",
-        }
+        loss_name(c),
     );
-    let t = Instant::now();
-    trainer.train(&train, &val, &a.out, &Bars::default())?;
+    if ranks > 1 {
+        let p = &net.params;
+        eprintln!(
+            "each step's gradient exchange brings {} bytes into each of the {ranks} processes",
+            parallel::bytes_received_per_step(p.count(), p.len(), c.shards, ranks)
+        );
+    }
+}
+
+/// The objective in words.
+fn loss_name(c: &TrainConfig) -> &'static str {
+    match (c.supervision, c.self_supervision) {
+        (flow_net::train::Supervision::Off, flow_net::train::SelfSupervision::Photometric) => {
+            "photometric + smoothness (self-supervised)"
+        }
+        (flow_net::train::Supervision::Off, _) => {
+            "contrast maximisation of the events + smoothness (self-supervised)"
+        }
+        (flow_net::train::Supervision::AllPixels, _) => {
+            "L1 to the ground-truth flow at every pixel (supervised)"
+        }
+        (flow_net::train::Supervision::EventPixels, _) => {
+            "L1 to the ground-truth flow at the event pixels (supervised)"
+        }
+    }
+}
+
+/// Where the training steps spent their time: per op on the tape and, across processes,
+/// in the gradient exchange.
+fn report_run(trainer: &Trainer, ranks: usize) {
     let total = trainer.profile.total();
     if total > 0.0 {
         eprintln!("time per op over the training steps ({total:.1} s on the tape):");
@@ -282,13 +398,16 @@ pub fn train(a: TrainArgs) -> Result<()> {
             );
         }
     }
-    eprintln!(
-        "trained to epoch {} in {:.1} s; checkpoint {}",
-        trainer.epoch,
-        t.elapsed().as_secs_f64(),
-        checkpoint_stem(&a.out).display()
-    );
-    Ok(())
+    let x = trainer.exchange;
+    if ranks > 1 && x.steps > 0 {
+        eprintln!(
+            "gradient exchange on rank 0: {:.2} s of {:.2} s in {} steps ({:.1} %)",
+            x.exchange_seconds,
+            x.step_seconds,
+            x.steps,
+            100.0 * x.exchange_seconds / x.step_seconds.max(1e-9),
+        );
+    }
 }
 
 #[derive(Args)]

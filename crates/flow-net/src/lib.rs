@@ -13,6 +13,8 @@
 //!   recording, sliced adaptively (slicing paper) or at constant time;
 //! - [`train`]: self-supervised training, eq. (10)-(13), with Adam, augmentation,
 //!   validation, checkpoints and exact resume;
+//! - [`parallel`]: data-parallel training, the shards of every batch spread over
+//!   processes (MPI in `spikeflow train`), the same weights on any number of them;
 //! - [`eval`]: AEE / outliers / n-px accuracy (Table 1) and the energy analysis (Table 2);
 //! - [`stream`]: inference over a stream of events in bounded memory, any slicer, FWL and
 //!   RSAT per slice;
@@ -28,6 +30,7 @@ mod error;
 pub mod eval;
 pub mod event;
 pub mod model;
+pub mod parallel;
 pub mod shipped;
 pub mod stream;
 pub mod topology;

@@ -140,6 +140,13 @@ pub struct TrainConfig {
     /// At most this many validation samples (per validation sequence for `val-aee`).
     pub val_samples: usize,
     pub threads: usize,
+    /// Data-parallel shards of every batch ([`crate::parallel`]): `batch / shards` samples
+    /// of each step come from each shard's share of the training recordings, and the
+    /// step's gradient is the mean of the shards' gradients. Part of the recipe: the same
+    /// value gives the same weights on any number of processes up to it. 1 (the default)
+    /// is one batch over all recordings.
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub shards: usize,
     /// Which epoch's weights the `best` checkpoint keeps, beside the last epoch's.
     #[serde(default)]
     pub select: Select,
@@ -185,6 +192,14 @@ pub enum Select {
     /// dense engine, the evaluation protocol of `spikeflow eval`). The validation worlds
     /// must not be test suites, or the test score picks the network.
     ValAee,
+}
+
+fn one() -> usize {
+    1
+}
+
+fn is_one(n: &usize) -> bool {
+    *n == 1
 }
 
 fn default_gamma() -> f32 {
@@ -248,6 +263,7 @@ impl TrainConfig {
             batches_per_epoch: None,
             val_samples: 64,
             threads: 2,
+            shards: 1,
             select: Select::Last,
             init: None,
         }
@@ -424,6 +440,8 @@ pub struct Trainer {
     pub average: Option<stbp_autograd::Params>,
     /// Time per op over the training steps of this process (not saved).
     pub profile: stbp_autograd::Profile,
+    /// Time in steps and in the gradient exchange of this process (not saved).
+    pub exchange: crate::parallel::ExchangeStats,
 }
 
 /// Training on the ground-truth flow: the loss is the mean L1 distance of the composed
@@ -977,6 +995,12 @@ impl Trainer {
                 "batches_per_epoch = 0 trains nothing: give at least 1, or leave it out for every sample".into(),
             ));
         }
+        if config.shards == 0 || !config.batch.is_multiple_of(config.shards) {
+            return Err(Error::Config(format!(
+                "shards = {} must be at least 1 and divide batch = {}",
+                config.shards, config.batch
+            )));
+        }
         if !(1..=MAX_THREADS).contains(&config.threads) {
             return Err(Error::Config(format!(
                 "threads = {} must lie in 1..={MAX_THREADS}",
@@ -1069,6 +1093,7 @@ impl Trainer {
             epoch: 0,
             log: Vec::new(),
             profile: Default::default(),
+            exchange: Default::default(),
         })
     }
 
@@ -1109,6 +1134,7 @@ impl Trainer {
             log,
             average,
             profile: Default::default(),
+            exchange: Default::default(),
         })
     }
 
@@ -1130,6 +1156,7 @@ impl Trainer {
             epoch: self.epoch,
             log: self.log.clone(),
             profile: Default::default(),
+            exchange: Default::default(),
         })
     }
 
@@ -1175,7 +1202,7 @@ impl Trainer {
 
     /// One optimisation step on `items`.
     pub fn step(&mut self, items: &[BatchItem<'_>]) -> Result<Option<BatchLoss>> {
-        Ok(self.descend(items)?.map(|(loss, _, _)| loss))
+        Ok(self.step_with_gradients(items)?.map(|(loss, _)| loss))
     }
 
     /// [`Trainer::step`], also returning each parameter's gradient before the update (in
@@ -1185,17 +1212,19 @@ impl Trainer {
         &mut self,
         items: &[BatchItem<'_>],
     ) -> Result<Option<(BatchLoss, Vec<Option<Tensor>>)>> {
-        Ok(self.descend(items)?.map(|(loss, vars, grads)| {
-            let gradients = vars.iter().map(|v| grads.get(*v).cloned()).collect();
-            (loss, gradients)
-        }))
+        let Some((loss, gradients)) = self.gradient(items)? else {
+            return Ok(None);
+        };
+        self.apply(&gradients)?;
+        Ok(Some((loss, gradients)))
     }
 
-    /// The step itself: the loss, the parameters' tape variables and their gradients.
-    fn descend(
+    /// The loss on `items` and each parameter's gradient (in the order of `net.params`),
+    /// the weights unchanged; `None` when no sample has a slice.
+    pub fn gradient(
         &mut self,
         items: &[BatchItem<'_>],
-    ) -> Result<Option<(BatchLoss, Vec<Var>, stbp_autograd::Grads)>> {
+    ) -> Result<Option<(BatchLoss, Vec<Option<Tensor>>)>> {
         let mut tape = Tape::new().with_threads(self.config.threads).with_profile();
         let vars = self.net.params.bind(&mut tape);
         let Some(terms) = batch_loss(&self.net, &mut tape, &vars, items, &self.objective())? else {
@@ -1212,11 +1241,20 @@ impl Trainer {
         if let Some(p) = tape.profile() {
             self.profile.merge(p);
         }
-        self.adam.update(&mut self.net.params, &vars, &grads)?;
+        Ok(Some((
+            out,
+            vars.iter().map(|v| grads.get(*v).cloned()).collect(),
+        )))
+    }
+
+    /// The Adam step from `gradients` (a parameter without one is left as it is), and the
+    /// moving average after it.
+    fn apply(&mut self, gradients: &[Option<Tensor>]) -> Result<()> {
+        self.adam.update_from(&mut self.net.params, gradients)?;
         if let (Some(avg), Some(d)) = (&mut self.average, self.config.weight_average) {
             avg.average_toward(&self.net.params, d)?;
         }
-        Ok(Some((out, vars, grads)))
+        Ok(())
     }
 
     /// The objective of the next epoch: [`TrainConfig::objective_at`], its activity
@@ -1326,7 +1364,9 @@ impl Trainer {
 
     /// Trains up to `config.epochs`, checkpointing into `dir` after each epoch and
     /// writing `train_log.csv`, `train_log.json` and `loss.png` there; with `select`,
-    /// also `best.*` whenever an epoch beats the earlier ones on validation.
+    /// also `best.*` whenever an epoch beats the earlier ones on validation. In one
+    /// process, over all of `train` (cut into `config.shards` by
+    /// [`crate::parallel::split`]).
     pub fn train(
         &mut self,
         train: &[Sequence],
@@ -1334,22 +1374,63 @@ impl Trainer {
         dir: &Path,
         progress: &dyn Progress,
     ) -> Result<()> {
-        let idx = usable(train.iter());
-        if idx.is_empty() {
-            return Err(Error::Data("no training sample has events".into()));
+        let shards = crate::parallel::split(train, self.config.shards, self.config.seed)?;
+        self.train_shards(&shards, val, dir, progress, &crate::parallel::OneProcess)
+    }
+
+    /// [`Trainer::train`] as rank `comm.rank()` of a data-parallel run: `shards` are the
+    /// shards this rank owns ([`crate::parallel::owned`]). Every rank takes the same
+    /// steps; rank 0 alone validates (`val` is read there only), reports to `progress`
+    /// and writes the checkpoints and logs.
+    pub fn train_shards(
+        &mut self,
+        shards: &[crate::parallel::Shard<'_>],
+        val: &[(Sequence, EvalConfig)],
+        dir: &Path,
+        progress: &dyn Progress,
+        comm: &dyn crate::parallel::Collective,
+    ) -> Result<()> {
+        let root = comm.rank() == 0;
+        crate::parallel::check_ranks(self.config.shards, comm.ranks())?;
+        let want = crate::parallel::owned(comm.rank(), comm.ranks(), self.config.shards);
+        if shards.iter().map(|s| s.index).ne(want.iter().copied()) {
+            return Err(Error::Config(format!(
+                "rank {} of {} computes shards {want:?} of {}, and was given {:?}",
+                comm.rank(),
+                comm.ranks(),
+                self.config.shards,
+                shards.iter().map(|s| s.index).collect::<Vec<_>>()
+            )));
         }
-        self.check_data(train, val)?;
+        let idx: Vec<Vec<(usize, usize)>> = shards
+            .iter()
+            .map(|s| usable(s.seqs.iter().copied()))
+            .collect();
+        if let Some((s, _)) = shards.iter().zip(&idx).find(|(_, i)| i.is_empty()) {
+            return Err(Error::Data(format!(
+                "no training sample of shard {} has events",
+                s.index
+            )));
+        }
+        let mine: Vec<&Sequence> = shards.iter().flat_map(|s| s.seqs.iter().copied()).collect();
+        self.check_data(&mine, if root { val } else { &[] }, root)?;
+        let steps = self.steps_per_epoch(&idx, comm)?;
         while self.epoch < self.config.epochs {
             self.adam.set_lr(self.config.lr_at(self.epoch));
             let start = Instant::now();
             let weight = self.objective().activity;
-            let sums = self.run_epoch(train, &idx, progress)?;
+            let sums = self.run_epoch(shards, &idx, steps, comm, progress)?;
             let train_secs = start.elapsed().as_secs_f64();
             self.swap_average();
-            let val_loss = self.validate(val)?;
-            let (val_aee, val_activity) = match self.config.select {
-                Select::ValAee => self.validate_scores(val)?,
-                _ => (None, None),
+            let (val_loss, val_aee, val_activity) = if root {
+                let loss = self.validate(val)?;
+                let (aee, activity) = match self.config.select {
+                    Select::ValAee => self.validate_scores(val)?,
+                    _ => (None, None),
+                };
+                (loss, aee, activity)
+            } else {
+                (f64::NAN, None, None)
             };
             let n = sums.samples;
             let d = n.max(1) as f64;
@@ -1369,19 +1450,57 @@ impl Trainer {
                 activity_weight: (weight > 0.0).then_some(f64::from(weight)),
                 val_activity,
             };
-            progress.note(&line.summary());
-            self.log_epoch(line, dir, progress)?;
+            if root {
+                progress.note(&line.summary());
+                self.log_epoch(line, dir, progress)?;
+            } else {
+                self.log.push(line);
+                self.swap_average();
+            }
         }
         Ok(())
+    }
+
+    /// The steps of an epoch: as many as the shard with the fewest batches of
+    /// `batch / shards` samples has (every shard's sample count gathered from the rank
+    /// that owns it), at most `batches_per_epoch`.
+    fn steps_per_epoch(
+        &self,
+        idx: &[Vec<(usize, usize)>],
+        comm: &dyn crate::parallel::Collective,
+    ) -> Result<usize> {
+        let k = self.config.shards;
+        let counts: Vec<usize> = (0..comm.ranks())
+            .map(|r| crate::parallel::owned(r, comm.ranks(), k).len())
+            .collect();
+        let mine: Vec<f64> = idx.iter().map(|i| i.len() as f64).collect();
+        let all = comm.all_gather_f64(&mine, &counts)?;
+        let per = self.config.batch / k;
+        let steps = all
+            .iter()
+            .map(|&n| (n as usize).div_ceil(per))
+            .min()
+            .unwrap_or(0);
+        Ok(self
+            .config
+            .batches_per_epoch
+            .map_or(steps, |m| steps.min(m)))
     }
 
     /// Refuses data the configured objective cannot train or select on: supervision
     /// without ground truth, the photometric loss without frames, `val-aee` without
     /// validation ground truth.
-    fn check_data(&self, train: &[Sequence], val: &[(Sequence, EvalConfig)]) -> Result<()> {
+    /// (`validates`: whether this process validates, and so reads `val`.)
+    fn check_data(
+        &self,
+        train: &[&Sequence],
+        val: &[(Sequence, EvalConfig)],
+        validates: bool,
+    ) -> Result<()> {
         if self.config.supervision != Supervision::Off {
             let missing: Vec<&str> = train
                 .iter()
+                .copied()
                 .chain(val.iter().map(|(s, _)| s))
                 .filter(|s| s.gt.is_empty())
                 .map(|s| s.name.as_str())
@@ -1410,7 +1529,10 @@ impl Trainer {
                 )));
             }
         }
-        if self.config.select == Select::ValAee && !val.iter().any(|(s, _)| !s.gt.is_empty()) {
+        if validates
+            && self.config.select == Select::ValAee
+            && !val.iter().any(|(s, _)| !s.gt.is_empty())
+        {
             let names: Vec<&str> = val.iter().map(|(s, _)| s.name.as_str()).collect();
             return Err(Error::Config(format!(
                 "select = \"val-aee\" needs validation sequences with ground truth; {names:?} have none"
@@ -1419,62 +1541,123 @@ impl Trainer {
         Ok(())
     }
 
-    /// One epoch's steps over the usable samples `idx` of `train`, shuffled by the
-    /// epoch's seed; the sample-weighted sums of their losses.
+    /// One epoch's `steps` over the usable samples `idx` of this rank's `shards`: each
+    /// shard's shuffled by the epoch's and the shard's seed and cut into batches of
+    /// `batch / shards`, whose parts the ranks exchange; the sample-weighted sums of the
+    /// losses of all shards.
     fn run_epoch(
         &mut self,
-        train: &[Sequence],
-        idx: &[(usize, usize)],
+        shards: &[crate::parallel::Shard<'_>],
+        idx: &[Vec<(usize, usize)>],
+        steps: usize,
+        comm: &dyn crate::parallel::Collective,
         progress: &dyn Progress,
     ) -> Result<EpochSums> {
         let start = Instant::now();
-        let mut rng = ChaCha8Rng::seed_from_u64(
-            self.config.seed ^ (self.epoch as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
-        );
-        let mut order = idx.to_vec();
-        order.shuffle(&mut rng);
-        let mut batches: Vec<&[(usize, usize)]> = order.chunks(self.config.batch).collect();
-        if let Some(m) = self.config.batches_per_epoch {
-            batches.truncate(m);
-        }
+        let per = self.config.batch / self.config.shards;
+        let mut plans: Vec<(ChaCha8Rng, Vec<(usize, usize)>)> = shards
+            .iter()
+            .zip(idx)
+            .map(|(s, i)| {
+                let mut rng = self.epoch_rng(s.index);
+                let mut order = i.clone();
+                order.shuffle(&mut rng);
+                (rng, order)
+            })
+            .collect();
+        let shapes: Vec<Vec<usize>> = (0..self.net.params.len())
+            .map(|i| self.net.params.get(i).shape().to_vec())
+            .collect();
         let what = format!("epoch {}/{}", self.epoch + 1, self.config.epochs);
-        progress.begin(&what, batches.len() as u64);
+        progress.begin(&what, steps as u64);
         let mut sums = EpochSums::default();
-        for (done, chunk) in batches.into_iter().enumerate() {
-            let views: Vec<View> = chunk
-                .iter()
-                .map(|&(i, _)| random_view(&train[i], &self.config, &mut rng))
-                .collect();
-            let items: Vec<_> = chunk
-                .iter()
-                .zip(&views)
-                .map(|(&(i, j), &view)| BatchItem {
-                    seq: &train[i],
-                    sample: &train[i].samples[j],
-                    view,
-                })
-                .collect();
-            if let Some(l) = self.step(&items)? {
-                let k = items.len() as f64;
+        for step in 0..steps {
+            let t = Instant::now();
+            let mut mine = Vec::with_capacity(shards.len());
+            for (shard, (rng, order)) in shards.iter().zip(&mut plans) {
+                let lo = (step * per).min(order.len());
+                let chunk = &order[lo..(lo + per).min(order.len())];
+                mine.push(self.part(&shard.seqs, chunk, rng)?);
+            }
+            let x = Instant::now();
+            let parts = crate::parallel::exchange(comm, self.config.shards, mine, &shapes)?;
+            self.exchange.exchange_seconds += x.elapsed().as_secs_f64();
+            for l in parts.iter().filter_map(|p| p.loss) {
+                let k = l.samples as f64;
                 sums.total += l.total * k;
                 sums.photometric += l.photometric * k;
                 sums.smoothness += l.smoothness * k;
-                sums.samples += items.len();
+                sums.samples += l.samples;
                 if let Some(a) = l.activity {
                     sums.activity += a;
                     sums.activity_batches += 1;
                 }
             }
+            if let Some(g) = crate::parallel::combine(&parts, shapes.len())? {
+                self.apply(&g)?;
+            }
+            self.exchange.steps += 1;
+            self.exchange.step_seconds += t.elapsed().as_secs_f64();
             let secs = start.elapsed().as_secs_f64();
             let status = format!(
                 "loss {:.4}, {:.2} samples/s",
                 sums.total / sums.samples.max(1) as f64,
                 sums.samples as f64 / secs.max(1e-9)
             );
-            progress.at(done as u64 + 1, &status);
+            progress.at(step as u64 + 1, &status);
         }
         progress.end();
         Ok(sums)
+    }
+
+    /// The random stream of shard `shard` in this epoch: from `seed`, the epoch and the
+    /// shard alone (shard 0's is the one-batch run's), so that resume and any number of
+    /// ranks draw the same shuffles and views.
+    fn epoch_rng(&self, shard: usize) -> ChaCha8Rng {
+        ChaCha8Rng::seed_from_u64(
+            self.config.seed
+                ^ (self.epoch as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                ^ (shard as u64).wrapping_mul(0xD1B5_4A32_D192_ED03),
+        )
+    }
+
+    /// One shard's part of a step: the gradient on the samples `chunk` of `seqs`, their
+    /// views drawn from `rng`.
+    fn part(
+        &mut self,
+        seqs: &[&Sequence],
+        chunk: &[(usize, usize)],
+        rng: &mut ChaCha8Rng,
+    ) -> Result<crate::parallel::Part> {
+        let views: Vec<View> = chunk
+            .iter()
+            .map(|&(i, _)| random_view(seqs[i], &self.config, rng))
+            .collect();
+        let items: Vec<_> = chunk
+            .iter()
+            .zip(&views)
+            .map(|(&(i, j), &view)| BatchItem {
+                seq: seqs[i],
+                sample: &seqs[i].samples[j],
+                view,
+            })
+            .collect();
+        Ok(match self.gradient(&items)? {
+            None => crate::parallel::Part {
+                loss: None,
+                grads: vec![None; self.net.params.len()],
+            },
+            Some((l, grads)) => crate::parallel::Part {
+                loss: Some(crate::parallel::PartLoss {
+                    total: l.total,
+                    photometric: l.photometric,
+                    smoothness: l.smoothness,
+                    activity: l.activity,
+                    samples: items.len(),
+                }),
+                grads,
+            },
+        })
     }
 
     /// Logs a finished epoch (validated on the averaged weights, which are swapped in):

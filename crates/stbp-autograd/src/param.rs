@@ -179,18 +179,38 @@ impl Adam {
     /// One update of every parameter from its gradient (parameters bound as `vars`;
     /// a parameter without a gradient is left as it is).
     pub fn update(&mut self, params: &mut Params, vars: &[Var], grads: &Grads) -> Result<()> {
-        if vars.len() != params.len() || self.m.len() != params.len() {
+        self.check_count(params, vars.len())?;
+        self.update_by(params, |i| grads.get(vars[i]))
+    }
+
+    /// [`Adam::update`] from gradients in the order of `params` (`None`: left as it is),
+    /// as data-parallel training combines them.
+    pub fn update_from(&mut self, params: &mut Params, gradients: &[Option<Tensor>]) -> Result<()> {
+        self.check_count(params, gradients.len())?;
+        self.update_by(params, |i| gradients[i].as_ref())
+    }
+
+    fn check_count(&self, params: &Params, given: usize) -> Result<()> {
+        if given != params.len() || self.m.len() != params.len() {
             return Err(Error::ShapeMismatch {
                 op: "adam",
                 expected: format!("{} parameters", params.len()),
-                got: vec![vars.len()],
+                got: vec![given],
             });
         }
+        Ok(())
+    }
+
+    fn update_by<'g>(
+        &mut self,
+        params: &mut Params,
+        grad: impl Fn(usize) -> Option<&'g Tensor>,
+    ) -> Result<()> {
         self.step += 1;
         let t = self.step as i32;
         let (bc1, bc2) = (1.0 - self.beta1.powi(t), 1.0 - self.beta2.powi(t));
-        for (i, v) in vars.iter().enumerate() {
-            let Some(g) = grads.get(*v) else { continue };
+        for i in 0..params.len() {
+            let Some(g) = grad(i) else { continue };
             if g.shape() != params.values[i].shape() {
                 return Err(Error::ShapeMismatch {
                     op: "adam",
