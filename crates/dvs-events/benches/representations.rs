@@ -52,6 +52,12 @@ fn main() {
         timed(7, windows, voxel),
         Some(r),
     );
+    // One grid over the whole stream: the accumulation itself, without a fresh grid's
+    // page faults every 50 ms.
+    let whole = median_s(7, || {
+        repr::voxel_grid(ev.as_slice(), res, 5, VoxelTime::EventSpan).map_or(0.0, |t| t[[0, 0, 0]])
+    });
+    report("voxel grid [5, 260, 346], whole stream", n, whole, Some(r));
     let counts = |a, b| repr::count_image(ev.time_range(a, b), res).map_or(0.0, |t| t[[0, 0, 0]]);
     report(
         "count image [2, 260, 346] per window",

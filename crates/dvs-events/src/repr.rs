@@ -317,21 +317,109 @@ pub fn voxel_grid(
     } else {
         0.0
     };
-    for i in 0..events.len() {
-        let px = pixel(&events, i, res)?;
-        let ts = ((events.t[i] - ta) as f64 * scale).clamp(0.0, last as f64);
-        let lo = ts as usize; // ts >= 0: truncation is floor, without a libm call
-        if lo >= bins {
-            continue;
+    let mut block = VoxelBlock::default();
+    let mut start = 0;
+    while start < events.len() {
+        let end = (start + VOXEL_BLOCK).min(events.len());
+        block.weigh(&events, start..end, res, (ta, scale, last))?;
+        for k in 0..end - start {
+            // A cell past the grid is an event in bin `bins` (the last one, "tonic").
+            let c = block.cell[k] as usize;
+            if let Some(v) = out.get_mut(c) {
+                *v += block.left[k];
+            }
+            if block.right[k] != 0.0
+                && let Some(v) = out.get_mut(c.saturating_add(plane))
+            {
+                *v += block.right[k];
+            }
         }
-        let frac = (ts - lo as f64) as f32;
-        let p = if events.on[i] { 1.0 } else { -1.0 };
-        out[lo * plane + px] += p * (1.0 - frac);
-        if frac > 0.0 && lo + 1 < bins {
-            out[(lo + 1) * plane + px] += p * frac;
-        }
+        start = end;
     }
     Array3::from_shape_vec((bins, h, w), out).map_err(|e| Error::InvalidArgument(e.to_string()))
+}
+
+/// Events per block of [`voxel_grid`]'s two passes: the first weighs each event (its
+/// cell and the shares of its two bins, without branches, so that it compiles to packed
+/// arithmetic), the second adds the shares.
+const VOXEL_BLOCK: usize = 512;
+
+/// One block's cells (bin `lo` x plane + pixel) and the shares of bins `lo` and `lo + 1`.
+#[derive(Debug)]
+struct VoxelBlock {
+    cell: [u64; VOXEL_BLOCK],
+    left: [f32; VOXEL_BLOCK],
+    right: [f32; VOXEL_BLOCK],
+}
+
+impl Default for VoxelBlock {
+    fn default() -> Self {
+        VoxelBlock {
+            cell: [0; VOXEL_BLOCK],
+            left: [0.0; VOXEL_BLOCK],
+            right: [0.0; VOXEL_BLOCK],
+        }
+    }
+}
+
+impl VoxelBlock {
+    /// Weighs events `range` of `ev`: time `t` maps to `ts = (t - ta) x scale` clamped to
+    /// `[0, last]`, bin `lo = floor(ts)` gets `p (1 - frac)` and `lo + 1` gets `p frac`.
+    /// Blocks whose times lie within 2^31 µs after `ta`, in a grid of at most 2^32 cells,
+    /// take 32-bit integers to and from the f64 (packed on any x86-64), others 64-bit;
+    /// both give the same values.
+    fn weigh(
+        &mut self,
+        ev: &EventSlice<'_>,
+        range: std::ops::Range<usize>,
+        res: Resolution,
+        (ta, scale, last): (i64, f64, usize),
+    ) -> Result<()> {
+        let (t, x, y, on) = (
+            &ev.t[range.clone()],
+            &ev.x[range.clone()],
+            &ev.y[range.clone()],
+            &ev.on[range.clone()],
+        );
+        // Reductions without early exits, which compile to packed compares.
+        let off = x.iter().zip(y).fold(false, |b, (&x, &y)| {
+            b | (x >= res.width) | (y >= res.height)
+        });
+        if off && let Some(k) = (0..t.len()).find(|&k| x[k] >= res.width || y[k] >= res.height) {
+            return Err(off_sensor(ev, range.start + k, res));
+        }
+        let (w, lastf) = (u64::from(res.width), last as f64);
+        let plane = w * u64::from(res.height);
+        let narrow = (last as u64 + 1) * plane <= u64::from(u32::MAX)
+            && t.iter().fold(true, |b, &v| {
+                b & (v >= ta) & (v.wrapping_sub(ta) <= i64::from(i32::MAX))
+            });
+        let polarity = |on: bool| f32::from(i8::from(on) * 2 - 1);
+        if narrow {
+            for k in 0..t.len() {
+                let ts = (f64::from((t[k] - ta) as i32) * scale).clamp(0.0, lastf);
+                let lo = ts as i32;
+                let frac = (ts - f64::from(lo)) as f32;
+                let p = polarity(on[k]);
+                let px = u32::from(y[k]) * w as u32 + u32::from(x[k]);
+                self.cell[k] = u64::from(lo as u32 * plane as u32 + px);
+                self.left[k] = p * (1.0 - frac);
+                self.right[k] = p * frac;
+            }
+        } else {
+            for k in 0..t.len() {
+                let ts = ((t[k] - ta) as f64 * scale).clamp(0.0, lastf);
+                let lo = ts as u64; // ts >= 0: truncation is floor
+                let frac = (ts - lo as f64) as f32;
+                let p = polarity(on[k]);
+                let px = u64::from(y[k]) * w + u64::from(x[k]);
+                self.cell[k] = lo.saturating_mul(plane).saturating_add(px);
+                self.left[k] = p * (1.0 - frac);
+                self.right[k] = p * frac;
+            }
+        }
+        Ok(())
+    }
 }
 
 /// The slicing paper's virtual frame (eq. 3 and 5): the number of events at each pixel.
@@ -499,6 +587,97 @@ mod tests {
         assert_eq!(v[[2, 1, 2]], 1.0);
         // Every event's weights sum to its polarity.
         assert!((v.sum() - 2.0).abs() < 1e-6);
+    }
+
+    /// The voxel grid's accumulation, event by event, as it read before its two-pass
+    /// blocks: the blocks must give these values bit for bit.
+    fn voxel_reference(
+        ev: &EventBuffer,
+        res: Resolution,
+        bins: usize,
+        time: VoxelTime,
+    ) -> Vec<f32> {
+        let s = ev.as_slice();
+        let plane = res.pixels();
+        let mut out = vec![0f32; bins * plane];
+        let (ta, tb) = match time {
+            VoxelTime::Window { t0, t1 } => (t0, t1),
+            _ => s.time_span().unwrap_or((0, 0)),
+        };
+        let last = if time == VoxelTime::EventSpanToBins {
+            bins
+        } else {
+            bins - 1
+        };
+        let scale = if tb > ta {
+            last as f64 / (tb - ta) as f64
+        } else {
+            0.0
+        };
+        for i in 0..s.len() {
+            let px = s.y[i] as usize * res.width as usize + s.x[i] as usize;
+            let ts = ((s.t[i] - ta) as f64 * scale).clamp(0.0, last as f64);
+            let lo = ts as usize;
+            if lo >= bins {
+                continue;
+            }
+            let frac = (ts - lo as f64) as f32;
+            let p = if s.on[i] { 1.0 } else { -1.0 };
+            out[lo * plane + px] += p * (1.0 - frac);
+            if frac > 0.0 && lo + 1 < bins {
+                out[(lo + 1) * plane + px] += p * frac;
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn voxel_blocks_equal_the_event_by_event_sum_bit_for_bit() {
+        use rand::{Rng, SeedableRng};
+        let res = Resolution::new(17, 11);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        // Sorted and unsorted times; a span within 2^31 µs and one beyond (the 64-bit
+        // path); windows that cut events off on both sides; blocks of 512 and a tail.
+        for (spread, sorted) in [(50_000i64, true), (50_000, false), (1i64 << 33, true)] {
+            let mut ev: Vec<(i64, u16, u16, bool)> = (0..1300)
+                .map(|_| {
+                    let t = rng.random_range(0..spread);
+                    (
+                        t,
+                        rng.random_range(0..17),
+                        rng.random_range(0..11),
+                        rng.random(),
+                    )
+                })
+                .collect();
+            if sorted {
+                ev.sort_by_key(|e| e.0);
+            }
+            let b = buf(&ev);
+            for time in [
+                VoxelTime::EventSpan,
+                VoxelTime::EventSpanToBins,
+                VoxelTime::Window {
+                    t0: spread / 4,
+                    t1: spread / 2,
+                },
+            ] {
+                for bins in [1, 5] {
+                    let got = voxel_grid(b.as_slice(), res, bins, time).unwrap();
+                    let want = voxel_reference(&b, res, bins, time);
+                    let same = got
+                        .iter()
+                        .zip(&want)
+                        .all(|(a, b)| a.to_bits() == b.to_bits());
+                    assert!(same, "{spread} {sorted} {time:?} {bins}");
+                }
+            }
+        }
+        // An event off the sensor in the second block is named.
+        let mut ev: Vec<_> = (0..700).map(|i| (i as i64, 1u16, 1u16, true)).collect();
+        ev[600].1 = 17;
+        let e = voxel_grid(buf(&ev).as_slice(), res, 2, VoxelTime::EventSpan).unwrap_err();
+        assert!(e.to_string().contains("event 600 at (17, 1)"), "{e}");
     }
 
     #[test]
