@@ -156,12 +156,31 @@ struct SimulateArgs {
     force: bool,
 }
 
+/// Refuses to train as one of several processes an MPI launcher started when this build
+/// cannot talk to the others: each would train alone into the same folder.
+#[cfg(not(feature = "mpi"))]
+fn refuse_launcher_without_mpi() -> Result<()> {
+    let ranks = ["OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_SIZE"]
+        .iter()
+        .find_map(|k| std::env::var(k).ok()?.parse::<usize>().ok());
+    if let Some(n) = ranks.filter(|&n| n > 1) {
+        bail!(
+            "started as one of {n} MPI processes, but this spikeflow was built without MPI: \
+             build it with `cargo build --release -p flow-cli --features mpi`"
+        );
+    }
+    Ok(())
+}
+
 fn main() -> Result<()> {
     match Cli::parse().cmd {
         #[cfg(feature = "mpi")]
         Cmd::Train(a) => mpi_world::train(a)?,
         #[cfg(not(feature = "mpi"))]
-        Cmd::Train(a) => net::train(a, &flow_net::parallel::OneProcess)?,
+        Cmd::Train(a) => {
+            refuse_launcher_without_mpi()?;
+            net::train(a, &flow_net::parallel::OneProcess)?
+        }
         Cmd::Eval(a) => net::eval_cmd(a)?,
         Cmd::Energy(a) => net::energy_cmd(a)?,
         Cmd::Infer(a) => infer::infer(a)?,

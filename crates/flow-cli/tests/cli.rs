@@ -1084,3 +1084,24 @@ fn slice_by_motion_cuts_shorter_slices_when_the_scene_speeds_up() {
     let (slow, fast) = (mean_ms(100_000, 400_000), mean_ms(450_000, 600_000));
     assert!(fast < 0.5 * slow, "fast {fast} ms, slow {slow} ms");
 }
+
+/// A build without the `mpi` feature started by an MPI launcher refuses to train (each
+/// process would train alone into the same folder) and says how to build for MPI.
+#[cfg(not(feature = "mpi"))]
+#[test]
+fn train_under_a_launcher_without_mpi_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = bin()
+        .args(["train", "--epochs", "1", "--data", "x", "--out"])
+        .arg(dir.path().join("run"))
+        .env("OMPI_COMM_WORLD_SIZE", "2")
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("one of 2 MPI processes") && err.contains("--features mpi"),
+        "{err}"
+    );
+    assert!(!dir.path().join("run").exists(), "nothing written");
+}
