@@ -219,7 +219,7 @@ pub fn train(a: TrainArgs, comm: &dyn Collective) -> Result<()> {
         }
         t
     } else {
-        Trainer::new(fresh_config(&a, comm.ranks())?)?
+        Trainer::new(fresh_config(&a, comm.ranks(), root)?)?
     };
     let c = trainer.config.clone();
     parallel::check_ranks(c.shards, comm.ranks())?;
@@ -260,8 +260,8 @@ pub fn train(a: TrainArgs, comm: &dyn Collective) -> Result<()> {
 }
 
 /// A fresh run's configuration: the config file or preset, with the flags over it; under
-/// `ranks` processes at least `ranks` shards.
-fn fresh_config(a: &TrainArgs, ranks: usize) -> Result<TrainConfig> {
+/// `ranks` processes at least `ranks` shards (`root`: this process tells the user).
+fn fresh_config(a: &TrainArgs, ranks: usize, root: bool) -> Result<TrainConfig> {
     let mut c = match &a.config {
         Some(p) => TrainConfig::from_file(p)?,
         None => TrainConfig::new(NetConfig::preset(&a.preset)?),
@@ -302,10 +302,12 @@ fn fresh_config(a: &TrainArgs, ranks: usize) -> Result<TrainConfig> {
                 c.batch
             );
         }
-        eprintln!("shards = {ranks}, one per process (give --shards to choose)");
+        if root {
+            eprintln!("shards = {ranks}, one per process (give --shards to choose)");
+        }
         c.shards = ranks;
     }
-    if let Some(init) = &c.init {
+    if let (Some(init), true) = (&c.init, root) {
         eprintln!("starting from the weights of {}", init.display());
     }
     Ok(c)
