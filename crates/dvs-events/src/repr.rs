@@ -388,37 +388,49 @@ impl VoxelBlock {
         if off && let Some(k) = (0..t.len()).find(|&k| x[k] >= res.width || y[k] >= res.height) {
             return Err(off_sensor(ev, range.start + k, res));
         }
-        let (w, lastf) = (u64::from(res.width), last as f64);
+        let w = u64::from(res.width);
         let plane = w * u64::from(res.height);
         let narrow = (last as u64 + 1) * plane <= u64::from(u32::MAX)
             && t.iter().fold(true, |b, &v| {
                 b & (v >= ta) & (v.wrapping_sub(ta) <= i64::from(i32::MAX))
             });
-        let polarity = |on: bool| f32::from(i8::from(on) * 2 - 1);
         if narrow {
-            for k in 0..t.len() {
-                let ts = (f64::from((t[k] - ta) as i32) * scale).clamp(0.0, lastf);
-                let lo = ts as i32;
-                let frac = (ts - f64::from(lo)) as f32;
-                let p = polarity(on[k]);
-                let px = u32::from(y[k]) * w as u32 + u32::from(x[k]);
-                self.cell[k] = u64::from(lo as u32 * plane as u32 + px);
-                self.left[k] = p * (1.0 - frac);
-                self.right[k] = p * frac;
-            }
+            self.fill::<true>((t, x, y, on), (ta, scale, last), w, plane);
         } else {
-            for k in 0..t.len() {
-                let ts = ((t[k] - ta) as f64 * scale).clamp(0.0, lastf);
-                let lo = ts as u64; // ts >= 0: truncation is floor
-                let frac = (ts - lo as f64) as f32;
-                let p = polarity(on[k]);
-                let px = u64::from(y[k]) * w + u64::from(x[k]);
-                self.cell[k] = lo.saturating_mul(plane).saturating_add(px);
-                self.left[k] = p * (1.0 - frac);
-                self.right[k] = p * frac;
-            }
+            self.fill::<false>((t, x, y, on), (ta, scale, last), w, plane);
         }
         Ok(())
+    }
+
+    /// The loop of [`VoxelBlock::weigh`]; `NARROW`: 32-bit time offsets and cells.
+    #[inline(always)]
+    fn fill<const NARROW: bool>(
+        &mut self,
+        (t, x, y, on): (&[i64], &[u16], &[u16], &[bool]),
+        (ta, scale, last): (i64, f64, usize),
+        w: u64,
+        plane: u64,
+    ) {
+        let lastf = last as f64;
+        for k in 0..t.len() {
+            let (cell, frac) = if NARROW {
+                let ts = (f64::from((t[k] - ta) as i32) * scale).clamp(0.0, lastf);
+                let lo = ts as i32;
+                let px = u32::from(y[k]) * w as u32 + u32::from(x[k]);
+                let cell = u64::from(lo as u32 * plane as u32 + px);
+                (cell, (ts - f64::from(lo)) as f32)
+            } else {
+                let ts = ((t[k] - ta) as f64 * scale).clamp(0.0, lastf);
+                let lo = ts as u64; // ts >= 0: truncation is floor
+                let px = u64::from(y[k]) * w + u64::from(x[k]);
+                let cell = lo.saturating_mul(plane).saturating_add(px);
+                (cell, (ts - lo as f64) as f32)
+            };
+            let p = f32::from(i8::from(on[k]) * 2 - 1);
+            self.cell[k] = cell;
+            self.left[k] = p * (1.0 - frac);
+            self.right[k] = p * frac;
+        }
     }
 }
 

@@ -7,7 +7,7 @@ use flow_net::config::EventGate;
 use flow_net::data::{DataConfig, Sequence, Slicing};
 use flow_net::datasets::{self, Manifest};
 use flow_net::eval::{self, Engine, SeqReport};
-use flow_net::parallel::{self, Collective, Shard};
+use flow_net::parallel::{self, Collective};
 use flow_net::progress::Quiet;
 use flow_net::train::{TrainConfig, Trainer, checkpoint_stem, resolve_checkpoint};
 use flow_net::{FlowNet, Kind, NetConfig};
@@ -230,17 +230,8 @@ pub fn train(a: TrainArgs, comm: &dyn Collective) -> Result<()> {
     } else {
         Vec::new()
     };
-    let shards: Vec<Shard<'_>> = owned
-        .iter()
-        .map(|&index| Shard {
-            index,
-            seqs: train
-                .iter()
-                .filter(|(k, _)| *k == index)
-                .map(|(_, s)| s)
-                .collect(),
-        })
-        .collect();
+    let tagged: Vec<_> = train.iter().map(|(k, s)| (*k, s)).collect();
+    let shards = parallel::gather(&owned, &tagged);
     if root {
         describe_run(&trainer, comm.ranks());
     }

@@ -96,17 +96,24 @@ pub fn source_shards(n: usize, shards: usize, seed: u64) -> Result<Vec<usize>> {
 /// All of `seqs` cut into `shards` by [`source_shards`], for a run in one process.
 pub fn split(seqs: &[Sequence], shards: usize, seed: u64) -> Result<Vec<Shard<'_>>> {
     let of = source_shards(seqs.len(), shards, seed)?;
-    Ok((0..shards)
-        .map(|index| Shard {
+    let tagged: Vec<_> = of.into_iter().zip(seqs).collect();
+    Ok(gather(&(0..shards).collect::<Vec<_>>(), &tagged))
+}
+
+/// The shards `owned` of recordings tagged with their shard, each recording kept in its
+/// order.
+pub fn gather<'a>(owned: &[usize], tagged: &[(usize, &'a Sequence)]) -> Vec<Shard<'a>> {
+    owned
+        .iter()
+        .map(|&index| Shard {
             index,
-            seqs: seqs
+            seqs: tagged
                 .iter()
-                .zip(&of)
-                .filter(|(_, k)| **k == index)
-                .map(|(s, _)| s)
+                .filter(|(k, _)| *k == index)
+                .map(|(_, s)| *s)
                 .collect(),
         })
-        .collect())
+        .collect()
 }
 
 /// One shard's part of a step: its loss terms and sample count (`None` when none of its

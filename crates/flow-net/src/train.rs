@@ -1237,14 +1237,11 @@ impl Trainer {
             smoothness: value(&tape, l.smoothness),
             activity: terms.activity.map(f64::from),
         };
-        let grads = tape.backward(l.total)?;
+        let mut grads = tape.backward(l.total)?;
         if let Some(p) = tape.profile() {
             self.profile.merge(p);
         }
-        Ok(Some((
-            out,
-            vars.iter().map(|v| grads.get(*v).cloned()).collect(),
-        )))
+        Ok(Some((out, vars.iter().map(|v| grads.take(*v)).collect())))
     }
 
     /// The Adam step from `gradients` (a parameter without one is left as it is), and the

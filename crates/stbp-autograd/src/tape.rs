@@ -121,6 +121,10 @@ impl Grads {
     pub fn get(&self, v: Var) -> Option<&Tensor> {
         self.0.get(v.0).and_then(|g| g.as_ref())
     }
+    /// Moves `v`'s gradient out (a second take gives `None`).
+    pub fn take(&mut self, v: Var) -> Option<Tensor> {
+        self.0.get_mut(v.0).and_then(Option::take)
+    }
 }
 
 impl Tape {

@@ -98,6 +98,13 @@ def rows(name, ev, repeats):
         else:
             line += " | tonic not installed"
         print(line)
+    # Where a voxel-grid call's time goes: NumPy's split of the structured array into
+    # contiguous fields, and the Rust core on them.
+    fields = spikeflow._fields(ev)
+    t_split = median_s(lambda: spikeflow._fields(ev), repeats)
+    t_core = median_s(lambda: spikeflow._core.voxel_grid(fields, SIZE, bins, "tonic"), repeats)
+    print(f"{name:<24} voxel grid per call: field split {t_split * 1e3:.3f} ms, "
+          f"core {t_core * 1e3:.3f} ms")
 
 
 def main():
