@@ -7,7 +7,9 @@
 //! lowest pulls a network toward short flow there, whatever the network.
 //!
 //! `cargo run --release -p flow-net --example loss_at_gt -- SEQUENCE... [max=N]
-//! [scales=0,0.5,1,1.5,2,-1] [dt=FRAMES]` from the repository root (it reads `datasets.toml`).
+//! [scales=0,0.5,1,1.5,2,-1] [dt=FRAMES] [v=FACTOR]` from the repository root (it reads
+//! `datasets.toml`); `v` scales the vertical component alone on top (0: the horizontal
+//! flow only), to tell whether the loss sees each component.
 #![allow(clippy::unwrap_used)]
 
 use flow_losses::{LossConfig, PhotometricReduction, Smoothness};
@@ -18,12 +20,14 @@ use stbp_autograd::{Tape, Tensor};
 
 fn main() {
     let mut dt = 1usize;
+    let mut v_factor = 1.0f32;
     let (mut max, mut scales, mut names) =
         (Some(40), vec![0.0f32, 0.5, 1.0, 1.5, 2.0, -1.0], vec![]);
     for a in std::env::args().skip(1) {
         match a.split_once('=') {
             Some(("max", v)) => max = v.parse().ok(),
             Some(("dt", v)) => dt = v.parse().unwrap(),
+            Some(("v", v)) => v_factor = v.parse().unwrap(),
             Some(("scales", v)) => scales = v.split(',').map(|s| s.parse().unwrap()).collect(),
             _ => names.push(a),
         }
@@ -64,7 +68,14 @@ fn main() {
             for (f, sum) in scales.iter().zip(sums.iter_mut()) {
                 let mut t = Tape::no_grad();
                 let flow = t.leaf(
-                    Tensor::new(&[1, 2, h, w], gt.iter().map(|g| g * f).collect()).unwrap(),
+                    Tensor::new(
+                        &[1, 2, h, w],
+                        gt.iter()
+                            .enumerate()
+                            .map(|(i, g)| g * f * if i < h * w { 1.0 } else { v_factor })
+                            .collect(),
+                    )
+                    .unwrap(),
                     false,
                 );
                 let i0 = t.leaf(Tensor::new(&[1, 1, h, w], s.i0.clone()).unwrap(), false);

@@ -106,3 +106,34 @@ fn every_shipped_and_experiment_config_reads() {
     }
     assert!(read > 100, "{read} configs");
 }
+
+/// The shipped one-pass SNN's config overlaid with `kind = "analog"` is its twin: one
+/// step per slice is the twin's own single pass. More steps per slice stay the spiking
+/// network's, and are refused for the twin with the key named.
+#[test]
+fn a_one_pass_config_overlaid_with_the_analog_kind_is_its_twin() {
+    let dir = tempfile::tempdir().unwrap();
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/default.toml");
+    write(
+        dir.path(),
+        "base.toml",
+        &std::fs::read_to_string(&shipped).unwrap(),
+    );
+    let twin = write(
+        dir.path(),
+        "twin.toml",
+        "base = \"base.toml\"\n[net]\nkind = \"analog\"\ntwin_input = \"presence\"\n",
+    );
+    let c = TrainConfig::from_file(&twin).unwrap();
+    assert_eq!(c.net.kind(), flow_net::Kind::Analog);
+    let base = TrainConfig::from_file(&shipped).unwrap();
+    assert_eq!(c.net.widths, base.net.widths);
+    assert_eq!(c.net.input_bins, base.net.input_bins);
+    let three = write(
+        dir.path(),
+        "three.toml",
+        "base = \"twin.toml\"\n[net]\nslice_steps = 3\n",
+    );
+    let err = TrainConfig::from_file(&three).unwrap_err().to_string();
+    assert!(err.contains("slice_steps 3"), "{err}");
+}

@@ -120,7 +120,8 @@ pub struct NetFile {
     /// spikes (floored, capped). Only for the spike-count twin.
     #[serde(default = "one_u32", skip_serializing_if = "is_one_u32")]
     pub(super) count_levels: u32,
-    /// Network time steps per slice (spiking only). `None` (the paper): one per `bin_us`
+    /// Network time steps per slice (spiking only; the twin takes `Some(1)`, its own single
+    /// pass, so one-pass configs overlay to their twin). `None` (the paper): one per `bin_us`
     /// step of the spike tensor. `Some(k)`: the slice's steps are grouped into `k` equal
     /// parts ([`crate::data::step_bin`]), each one step of the network, whose input holds
     /// per temporal channel whether the pixel fired in it (binary; [`crate::data::grouped_channels`]).
@@ -237,7 +238,9 @@ fn twin(f: &NetFile) -> Result<Twin> {
             f.drain_steps
         ));
     }
-    if let Some(k) = f.slice_steps {
+    // One step per slice is the twin's own single pass, so a spiking one-pass config
+    // overlaid with `kind = "analog"` stays valid; more steps are the spiking network's.
+    if let Some(k) = f.slice_steps.filter(|&k| k != 1) {
         return refuse(format!(
             "slice_steps {k} is for the spiking network; the analog twin runs one pass"
         ));
