@@ -591,7 +591,7 @@ mod tests {
             (&spiking, "slice_steps", 0.into()),
             (&spiking, "learn_threshold", true.into()),
             (&twin, "drain_steps", 3.into()),
-            (&twin, "slice_steps", 1.into()),
+            (&twin, "slice_steps", 2.into()),
             (&twin, "max_spikes", 34.into()),
             (&counts, "count_levels", 0.into()),
             (&twin, "tau", (-1.0).into()),
@@ -600,7 +600,8 @@ mod tests {
             let e = parsed(c, set(key, v.clone())).unwrap_err().to_string();
             assert!(e.contains(key), "{key} = {v} on {:?}: {e}", c.kind());
         }
-        // The same keys where they belong.
+        // The same keys where they belong; one step per slice is the twin's own pass.
+        assert_eq!(parsed(&twin, set("slice_steps", 1)).unwrap(), twin);
         let signed = parsed(&spiking, |t| {
             t.insert("max_spikes".into(), 34.into());
             t.insert("reset".into(), "signed".into());
