@@ -16,37 +16,23 @@ slow) and across it, by true speed; the windows' AEE over zero flow's by fifths 
 event counts; and the error at isolated event pixels (fewer than 3 others in the 5 x 5
 window).
 """
-import csv
+import os
 import sys
 
 import numpy as np
 
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "vertical"))
+from scored_windows import scored_windows  # noqa: E402
+
 
 def main(data, inf):
-    gt = np.load(f"{data}/flow_gt.npz")
-    ts = gt["timestamps"] * 1e6
-    ev = np.loadtxt(f"{data}/events.txt")
-    t_us = ev[:, 0] * 1e6
-    rows = list(csv.DictReader(open(f"{inf}/slices.csv")))
-    h, w = gt["x_flow_dist"].shape[1:]
+    h, w = np.load(f"{data}/flow_gt.npz")["x_flow_dist"].shape[1:]
     yy, xx = np.mgrid[:h, :w]
     scores = {k: [] for k in ("net", "zero", "gt-constant", "gt-affine", "net-affine")}
     speed, along, across = [], [], []
     per_window, isolated = [], []
-    for r in rows:
-        t0, t1 = int(r["t0_us"]), int(r["t1_us"])
-        k = int(np.argmin(np.abs(ts - t0)))
-        if abs(ts[k] - t0) > 2000:
-            continue
-        f = np.load(f"{inf}/{r['file']}")
-        g = np.stack([gt["x_flow_dist"][k], gt["y_flow_dist"][k]])
-        m = (t_us >= t0) & (t_us < t1)
-        hit = np.zeros((h, w), bool)
-        hit[ev[m, 2].astype(int), ev[m, 1].astype(int)] = True
-        mask = hit & np.isfinite(g).all(0) & ((g ** 2).sum(0) > 0)
-        if mask.sum() < 10:
-            continue
-        G, F = g[:, mask].T, f[:, mask].T
+    for win in scored_windows(data, inf):
+        G, F, mask, hit = win.G.T, win.F.T, win.mask, win.hit
         A = np.stack([np.ones(mask.sum()), xx[mask], yy[mask]], 1)
 
         def aee(P):
@@ -60,7 +46,7 @@ def main(data, inf):
         scores["gt-constant"].append(aee(np.median(G, 0)[None]))
         scores["gt-affine"].append(aee(affine(G)))
         scores["net-affine"].append(aee(affine(F)))
-        per_window.append((m.sum(), aee(F), aee(0 * G)))
+        per_window.append((win.events, aee(F), aee(0 * G)))
         near = np.lib.stride_tricks.sliding_window_view(np.pad(hit, 2), (5, 5)).sum((2, 3)) - 1
         isolated.append((near[mask] < 3, np.sqrt(((F - G) ** 2).sum(1)), np.sqrt((G ** 2).sum(1))))
         s = np.sqrt((G ** 2).sum(1))

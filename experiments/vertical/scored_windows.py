@@ -1,16 +1,26 @@
 """The frame intervals `spikeflow eval` scores, with the truth and a network's flow at
-their event pixels: shared by components.py and rotation_part.py."""
+their event pixels: shared by components.py here and ../floor/error_structure.py."""
 import csv
+from typing import NamedTuple
 
 import numpy as np
 
 
+class Window(NamedTuple):
+    t0: float  # start, s
+    G: np.ndarray  # the truth's flow at the scored pixels, [2, pixels]
+    F: np.ndarray  # the network's flow there, [2, pixels]
+    mask: np.ndarray  # the scored pixels, [H, W]
+    hit: np.ndarray  # every pixel with an event in the interval, [H, W]
+    flow: np.ndarray  # the network's whole flow, [2, H, W]
+    events: int  # the interval's events
+
+
 def scored_windows(data, inf):
-    """Yields (t0 in s, G, F, mask, event count) for each interval of INFER_DIR's
-    slices.csv that has a ground-truth field within 2 ms of its start and at least 10
-    scored pixels: G and F are the truth's and the network's flow `[2, pixels]` at the
-    pixels with an event in the interval where the truth is finite and not zero (the
-    AEE's protocol), `mask` those pixels `[H, W]`."""
+    """Yields a Window for each interval of INFER_DIR's slices.csv that has a
+    ground-truth field within 2 ms of its start and at least 10 scored pixels: those with
+    an event in the interval where the truth is finite and not zero (the AEE's
+    protocol)."""
     gt = np.load(f"{data}/flow_gt.npz")
     ts = gt["timestamps"] * 1e6
     ev = np.loadtxt(f"{data}/events.txt")
@@ -29,4 +39,4 @@ def scored_windows(data, inf):
         mask = hit & np.isfinite(g).all(0) & ((g ** 2).sum(0) > 0)
         if mask.sum() < 10:
             continue
-        yield t0 / 1e6, g[:, mask], f[:, mask], mask, int(m.sum())
+        yield Window(t0 / 1e6, g[:, mask], f[:, mask], mask, hit, f, int(m.sum()))
