@@ -368,3 +368,42 @@ fn a_written_3d_simulation_carries_its_depth_edges_and_scene() {
     let text = std::fs::read_to_string(out.join("scene.toml")).unwrap();
     assert!(matches!(World::from_toml(&text).unwrap(), World::Solid(_)));
 }
+
+/// The time-averaged |pitch rate| (about the camera's x axis, rad/s) and |vertical
+/// speed| (camera y, m/s) over six seeds' flights of a preset, 5 s each.
+fn flight_vertical_motion(name: &str) -> (f64, f64) {
+    let (mut pitch, mut climb, mut time) = (0.0, 0.0, 0.0);
+    for seed in 1..=6 {
+        let tr = presets::preset(name, W, H, seed).unwrap().trajectory;
+        let mut left = 5.0f64;
+        for s in &tr.segments {
+            let d = s.duration.min(left);
+            pitch += d * s.angular[0].abs();
+            climb += d * s.velocity[1].abs();
+            time += d;
+            left -= d;
+            if left <= 0.0 {
+                break;
+            }
+        }
+    }
+    (pitch / time, climb / time)
+}
+
+#[test]
+fn agile_flights_pitch_and_climb_where_level_ones_barely_do() {
+    let (level_pitch, level_climb) = flight_vertical_motion("room-flying");
+    let (agile_pitch, agile_climb) = flight_vertical_motion("room-flying-agile");
+    eprintln!(
+        "mean |pitch rate| {level_pitch:.3} vs {agile_pitch:.3} rad/s, \
+         mean |vertical speed| {level_climb:.3} vs {agile_climb:.3} m/s"
+    );
+    assert!(
+        agile_pitch > 4.0 * level_pitch,
+        "{agile_pitch} vs {level_pitch}"
+    );
+    assert!(
+        agile_climb > 2.0 * level_climb,
+        "{agile_climb} vs {level_climb}"
+    );
+}

@@ -128,6 +128,7 @@ struct ConvertArgs {
 struct SimulateArgs {
     /// 2-D: shapes, street, indoor-flying, driving, driving-foe, speed-change, random;
     /// 3-D (a pinhole camera among textured planes and boxes): room-flying,
+    /// room-flying-agile (climbs, dives and pitching; training worlds),
     /// street-driving, rotation, speed-change-3d.
     #[arg(long, default_value = "shapes")]
     preset: String,

@@ -4,6 +4,9 @@
 //! - `room-flying`: a 6 x 6 x 3 m room with posters on textured walls, a textured floor
 //!   and furniture; a drone-like flight at 0.2-1.5 m/s turning at up to 60 °/s, kept
 //!   inside the room (MVSEC's indoor_flying).
+//! - `room-flying-agile` (ours, for training): the same rooms, flown as a pilot who also
+//!   climbs, dives and pitches: vertical motion as common and as fast as the turns (the
+//!   shipped network, trained on `room-flying` alone, never learnt vertical flow).
 //! - `street-driving`: a grid of city blocks (facades, pavements, parked cars, lane
 //!   marks) driven at 5-15 m/s with 90° turns at crossings, oncoming cars, and a car hood
 //!   over the lowest rows that makes no events (MVSEC's outdoor_day).
@@ -22,8 +25,9 @@ use rand_chacha::ChaCha8Rng;
 use std::f64::consts::{FRAC_PI_2, PI};
 
 /// Names of the 3-D presets.
-pub const PRESETS: [&str; 4] = [
+pub const PRESETS: [&str; 5] = [
     "room-flying",
+    "room-flying-agile",
     "street-driving",
     "rotation",
     "speed-change-3d",
@@ -195,7 +199,7 @@ pub fn preset(name: &str, width: u16, height: u16, seed: u64) -> Result<Scene3d>
         bodies: Vec::new(),
     };
     match name {
-        "room-flying" => {
+        "room-flying" | "room-flying-agile" => {
             let (sx, sy, sz) = (6.0, 6.0, 3.0);
             scene.bodies = room(&mut rng, sx, sy, sz, 10);
             let mut furniture = Vec::new();
@@ -221,7 +225,12 @@ pub fn preset(name: &str, width: u16, height: u16, seed: u64) -> Result<Scene3d>
                     top: size[2] + 0.3,
                 });
             }
-            scene.trajectory = flight(&mut rng, [sx, sy, sz], &furniture);
+            let pilot = if name == "room-flying" {
+                Pilot::LEVEL
+            } else {
+                Pilot::AGILE
+            };
+            scene.trajectory = flight(&mut rng, [sx, sy, sz], &furniture, pilot);
         }
         "street-driving" => street(&mut rng, &mut scene),
         "rotation" => {
@@ -316,13 +325,37 @@ impl Obstacle {
     }
 }
 
+/// How a flight moves: the vertical share of a segment's direction of travel in the camera
+/// frame (its horizontal ones are up to 1), and the largest pitch, yaw and roll rates,
+/// rad/s.
+#[derive(Clone, Copy)]
+struct Pilot {
+    vertical: f64,
+    rates: V3,
+}
+
+impl Pilot {
+    /// `room-flying`: mostly level travel, turning about the vertical axis.
+    const LEVEL: Pilot = Pilot {
+        vertical: 0.3,
+        rates: [0.1, 1.05, 0.1],
+    };
+    /// `room-flying-agile`: climbs and dives as steep as level travel, pitching as fast as
+    /// turning.
+    const AGILE: Pilot = Pilot {
+        vertical: 1.0,
+        rates: [1.05, 1.05, 0.3],
+    };
+}
+
 /// A drone-like flight in a room `[0, s]`: segments of 0.3-0.8 s, speed 0.2-1.5 m/s along
-/// a random, mostly level direction of the camera frame, yaw rate up to 60 °/s and pitch
-/// and roll rates up to 6 °/s, slow values likelier than fast ones; each segment is redrawn until it ends at least 0.8 m from every
+/// a random direction of the camera frame (mostly level for [`Pilot::LEVEL`]), yaw rate up
+/// to 60 °/s and pitch and roll rates up to 6 °/s (for [`Pilot::LEVEL`]; `pilot.rates`),
+/// slow values likelier than fast ones; each segment is redrawn until it ends at least 0.8 m from every
 /// wall, 0.5 m above the floor and 0.5 m below the ceiling, looking at most 35° up or down
 /// and rolled at most 20°, its path (sampled at quarters) 0.3 m clear of the furniture,
 /// else the camera hovers and turns. The start, too, is clear of the furniture.
-fn flight(rng: &mut ChaCha8Rng, s: V3, obstacles: &[Obstacle]) -> Trajectory {
+fn flight(rng: &mut ChaCha8Rng, s: V3, obstacles: &[Obstacle], pilot: Pilot) -> Trajectory {
     let clear = |p: V3| obstacles.iter().all(|o| o.clear(p));
     let mut position = [0.0; 3];
     for _ in 0..100 {
@@ -365,7 +398,7 @@ fn flight(rng: &mut ChaCha8Rng, s: V3, obstacles: &[Obstacle]) -> Trajectory {
         for _ in 0..30 {
             let dir = [
                 rng.random_range(-1.0..1.0),
-                rng.random_range(-0.3..0.3),
+                rng.random_range(-pilot.vertical..pilot.vertical),
                 rng.random_range(-1.0..1.0),
             ];
             // Mostly slow, now and then fast: speed 0.2 + 1.3 u² m/s, yaw rate 60 u³ °/s
@@ -374,11 +407,7 @@ fn flight(rng: &mut ChaCha8Rng, s: V3, obstacles: &[Obstacle]) -> Trajectory {
             let u: f64 = rng.random_range(0.0..1.0);
             let v = scale(dir, (0.2 + 1.3 * u * u) / norm(dir).max(1e-9));
             let cube = |a: f64| a * a * a;
-            let w = [
-                0.1 * cube(rng.random_range(-1.0..1.0)),
-                1.05 * cube(rng.random_range(-1.0..1.0)),
-                0.1 * cube(rng.random_range(-1.0..1.0)),
-            ];
+            let w = pilot.rates.map(|r| r * cube(rng.random_range(-1.0..1.0)));
             let end = pose.advance(v, w, d);
             let path_clear = (1..=4).all(|k| clear(pose.advance(v, w, d * f64::from(k) / 4.0).t));
             if inside(&end) && path_clear {
