@@ -82,12 +82,12 @@ fn main() {
         let (lh, lw) = (h / scale, w / scale);
         let channels = summed.len() / (lh * lw);
         width = channels + 4;
-        let mut active = vec![false; plane];
-        for &a in &s.slices[0].active {
-            active[a as usize % plane] = true;
-        }
+        // The AEE's pixels: an event in the frame interval (not in its lookback).
+        let events = seq.events.get_range(s.events.clone()).unwrap();
+        let fired = flow_eval::protocol::event_pixels(events, h, w);
+        let fired = fired.as_slice().unwrap();
         let (gu, gv) = (gu.as_slice().unwrap(), gv.as_slice().unwrap());
-        for p in (0..plane).filter(|&p| active[p] && gu[p].is_finite() && gv[p].is_finite()) {
+        for p in (0..plane).filter(|&p| fired[p] && gu[p].is_finite() && gv[p].is_finite()) {
             let cell = (p / w / scale) * lw + (p % w) / scale;
             let mut row: Vec<f32> = (0..channels).map(|c| summed[c * lh * lw + cell]).collect();
             row.extend([gu[p], gv[p], flow[p], flow[plane + p]]);
