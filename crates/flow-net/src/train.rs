@@ -132,6 +132,13 @@ pub struct TrainConfig {
     /// Train on the ground-truth flow instead of the paper's loss (see [`Supervision`]).
     #[serde(default)]
     pub supervision: Supervision,
+    /// Ours, a diagnostic: with `supervision`, the L1 of u and of v weighted by these
+    /// (each pixel's valid entries weighted so, the sum divided by the weights' sum over
+    /// them), e.g. `[0.0, 1.0]` for v alone, to tell whether a network can learn one
+    /// component when the other does not compete for its features. Finite, >= 0, not
+    /// both 0; `[1.0, 1.0]` (the default) is the plain L1.
+    #[serde(default = "unit_pair", skip_serializing_if = "is_unit_pair")]
+    pub supervision_weights: [f32; 2],
     /// The self-supervised data term beside the smoothness (see [`SelfSupervision`]).
     #[serde(default)]
     pub self_supervision: SelfSupervision,
@@ -202,6 +209,14 @@ fn is_one(n: &usize) -> bool {
     *n == 1
 }
 
+fn unit_pair() -> [f32; 2] {
+    [1.0, 1.0]
+}
+
+fn is_unit_pair(w: &[f32; 2]) -> bool {
+    *w == unit_pair()
+}
+
 fn default_gamma() -> f32 {
     0.5
 }
@@ -259,6 +274,7 @@ impl TrainConfig {
             activity_budget_gain: default_budget_gain(),
             weight_average: None,
             supervision: Supervision::Off,
+            supervision_weights: unit_pair(),
             self_supervision: SelfSupervision::Photometric,
             batches_per_epoch: None,
             val_samples: 64,
@@ -278,6 +294,7 @@ impl TrainConfig {
             activity_target: self.activity_target,
             activity_scales: self.activity_scales(),
             supervision: self.supervision,
+            supervision_weights: self.supervision_weights,
             self_supervision: self.self_supervision,
             photometric_blurs: self.photometric_blurs.clone(),
         }
@@ -492,6 +509,8 @@ pub struct Objective {
     /// Each spiking layer's factor in the activity term (`TrainConfig::activity_scales`).
     pub activity_scales: [f32; 8],
     pub supervision: Supervision,
+    /// The weights of u and v in the supervised L1 ([`TrainConfig::supervision_weights`]).
+    pub supervision_weights: [f32; 2],
     pub self_supervision: SelfSupervision,
     /// Radii of the blurred frames' photometric terms ([`TrainConfig::photometric_blurs`]).
     pub photometric_blurs: Vec<usize>,
@@ -508,6 +527,7 @@ impl From<LossConfig> for Objective {
             activity_target: 0.0,
             activity_scales: [1.0; 8],
             supervision: Supervision::Off,
+            supervision_weights: unit_pair(),
             self_supervision: SelfSupervision::Photometric,
             photometric_blurs: Vec::new(),
         }
@@ -672,11 +692,13 @@ pub fn event_pixel_mask(items: &[BatchItem<'_>]) -> Vec<f32> {
 
 /// The ground-truth flow of a batch's samples through their views, `[B, 2, h, w]`, and
 /// its validity (1 where finite, and with `at_events` where the sample has an event; 0
-/// over a sample whose interval the ground truth does not cover), on `tape`.
+/// over a sample whose interval the ground truth does not cover; u's entries times
+/// `weights[0]`, v's times `weights[1]`), on `tape`.
 fn batch_ground_truth(
     tape: &mut Tape,
     items: &[BatchItem<'_>],
     at_events: bool,
+    weights: [f32; 2],
 ) -> Result<(Var, Var)> {
     let mut gt = Vec::new();
     let mut shape = [items.len(), 2, 0, 0];
@@ -696,6 +718,12 @@ fn batch_ground_truth(
             .iter_mut()
             .zip(event_pixel_mask(items))
             .for_each(|(v, m)| *v *= m);
+    }
+    if weights != unit_pair() {
+        let plane = shape[2] * shape[3];
+        for (i, v) in valid.iter_mut().enumerate() {
+            *v *= weights[i / plane.max(1) % 2];
+        }
     }
     gt.iter_mut()
         .filter(|g| !g.is_finite())
@@ -733,8 +761,18 @@ pub fn batch_loss(
     let loss = &objective.loss;
     let gt = match objective.supervision {
         Supervision::Off => None,
-        Supervision::AllPixels => Some(batch_ground_truth(tape, items, false)?),
-        Supervision::EventPixels => Some(batch_ground_truth(tape, items, true)?),
+        Supervision::AllPixels => Some(batch_ground_truth(
+            tape,
+            items,
+            false,
+            objective.supervision_weights,
+        )?),
+        Supervision::EventPixels => Some(batch_ground_truth(
+            tape,
+            items,
+            true,
+            objective.supervision_weights,
+        )?),
     };
     let l1 = |tape: &mut Tape, f: Var| {
         gt.map(|(g, m)| flow_losses::ground_truth_l1(tape, f, g, m))
@@ -1021,6 +1059,8 @@ impl Trainer {
             ("lambda", config.lambda),
             ("weight_decay", config.weight_decay),
             ("activity", config.activity),
+            ("supervision_weights[0]", config.supervision_weights[0]),
+            ("supervision_weights[1]", config.supervision_weights[1]),
         ] {
             if !(v >= 0.0 && v.is_finite()) {
                 return Err(Error::Config(format!(
@@ -1033,6 +1073,11 @@ impl Trainer {
                 "activity_target must lie in [0, 1), got {}",
                 config.activity_target
             )));
+        }
+        if config.supervision_weights == [0.0, 0.0] {
+            return Err(Error::Config(
+                "supervision_weights = [0, 0] leaves nothing to learn".into(),
+            ));
         }
         check_budget(&config)?;
         if !(0.0..1.0).contains(&config.event_dropout) {

@@ -201,9 +201,11 @@ fn supervised_training_scores_the_ground_truth_through_each_view_and_lowers_it()
     // through each view; the photometric term is still reported.
     // With `EventPixels`, over the pixels where the sample's slices have an event.
     let base = t.config.objective();
-    let l1_of = |net: &FlowNet, supervision: Supervision| {
+    // With `weights`, u's and v's entries weighted so, the sum over the weights' sum.
+    let weighted_l1 = |net: &FlowNet, supervision: Supervision, weights: [f32; 2]| {
         let objective = flow_net::train::Objective {
             supervision,
+            supervision_weights: weights,
             ..base.clone()
         };
         let mut tape = stbp_autograd::Tape::no_grad();
@@ -214,7 +216,7 @@ fn supervised_training_scores_the_ground_truth_through_each_view_and_lowers_it()
             .unwrap()
             .unwrap();
         let flow = tape.value(f).data().to_vec();
-        let (mut want, mut n) = (0.0f64, 0usize);
+        let (mut want, mut n, mut weight) = (0.0f64, 0usize, 0.0f64);
         for (
             b,
             &BatchItem {
@@ -236,8 +238,10 @@ fn supervised_training_scores_the_ground_truth_through_each_view_and_lowers_it()
             let p = &flow[b * g.len()..(b + 1) * g.len()];
             for (i, (a, b)) in p.iter().zip(&g).enumerate() {
                 if fired[i % plane] {
-                    want += f64::from((a - b).abs());
+                    let w = f64::from(weights[i / plane]);
+                    want += w * f64::from((a - b).abs());
                     n += 1;
+                    weight += w;
                 }
             }
         }
@@ -249,7 +253,7 @@ fn supervised_training_scores_the_ground_truth_through_each_view_and_lowers_it()
                 flow.len()
             );
         }
-        want /= n as f64;
+        want /= weight;
         let got = f64::from(tape.value(l.total).data()[0]);
         assert!(
             (got - want).abs() < 1e-4 * want,
@@ -258,8 +262,17 @@ fn supervised_training_scores_the_ground_truth_through_each_view_and_lowers_it()
         assert!(tape.value(l.photometric).data()[0] > 0.0);
         got
     };
+    let l1_of = |net: &FlowNet, supervision| weighted_l1(net, supervision, [1.0, 1.0]);
     let l1 = |net: &FlowNet| l1_of(net, Supervision::AllPixels);
-    l1_of(&t.net, Supervision::EventPixels);
+    // v alone, and u counted a quarter: each a different figure from the plain L1.
+    let plain = l1_of(&t.net, Supervision::EventPixels);
+    for weights in [[0.0, 1.0], [0.25, 1.0]] {
+        let got = weighted_l1(&t.net, Supervision::EventPixels, weights);
+        assert!(
+            (got - plain).abs() > 1e-4 * plain,
+            "{weights:?}: {got} vs {plain}"
+        );
+    }
     let first = l1(&t.net);
     let s0 = t.step(&items).unwrap().unwrap().total;
     assert!((s0 - first).abs() < 1e-6 * first, "{s0} vs {first}");
