@@ -54,6 +54,8 @@ pub struct Predictor<'a> {
     /// Per layer: spikes entering it, summed over all slices run.
     pub input_spikes: Vec<f64>,
     pub output_spikes: Vec<f64>,
+    /// Per spiking layer, per output channel: spikes emitted over all slices run.
+    pub channel_spikes: Vec<Vec<f64>>,
     pub steps: u64,
     pub slices: u64,
     pub slice_seconds: f64,
@@ -66,7 +68,13 @@ impl<'a> Predictor<'a> {
             (Kind::Spiking, Engine::EventDriven) => Some(EventNet::new(net, h, w)?),
             _ => None,
         };
-        let n = net.layers().len();
+        let layers = net.layers();
+        let n = layers.len();
+        let channel_spikes = layers
+            .iter()
+            .filter(|l| l.role == crate::topology::Role::Neurons)
+            .map(|l| vec![0.0; l.c_out])
+            .collect();
         Ok(Predictor {
             net,
             engine,
@@ -75,6 +83,7 @@ impl<'a> Predictor<'a> {
             w,
             input_spikes: vec![0.0; n],
             output_spikes: vec![0.0; n - 1],
+            channel_spikes,
             steps: 0,
             slices: 0,
             slice_seconds: 0.0,
@@ -94,6 +103,9 @@ impl<'a> Predictor<'a> {
                 for (a, b) in self.output_spikes.iter_mut().zip(&ev.output_spikes) {
                     *a += *b as f64;
                 }
+                for (a, b) in self.channel_spikes.iter_mut().zip(&ev.channel_spikes) {
+                    a.iter_mut().zip(b).for_each(|(a, b)| *a += *b as f64);
+                }
                 f
             }
             None => {
@@ -110,6 +122,9 @@ impl<'a> Predictor<'a> {
                 }
                 for (a, b) in self.output_spikes.iter_mut().zip(&out.output_spikes) {
                     *a += b;
+                }
+                for (a, b) in self.channel_spikes.iter_mut().zip(&out.channel_spikes) {
+                    a.iter_mut().zip(b).for_each(|(a, b)| *a += b);
                 }
                 out.flow
             }
@@ -151,6 +166,23 @@ impl<'a> Predictor<'a> {
             .map(|(l, s)| {
                 let neurons = l.neurons(self.h, self.w) as f64;
                 (l.name.to_string(), s / (neurons * passes))
+            })
+            .collect()
+    }
+
+    /// Per spiking layer: its name, its channels that have not fired in any slice run so
+    /// far (the analog twin: whose activation has been zero throughout), and its
+    /// channels. A channel silent over a whole recording gets no surrogate gradient
+    /// from it either: the layer works at the width of its live channels.
+    pub fn silent_channels(&self) -> Vec<(String, usize, usize)> {
+        self.net
+            .layers()
+            .iter()
+            .filter(|l| l.role == crate::topology::Role::Neurons)
+            .zip(&self.channel_spikes)
+            .map(|(l, c)| {
+                let silent = c.iter().filter(|s| **s == 0.0).count();
+                (l.name.to_string(), silent, c.len())
             })
             .collect()
     }
@@ -254,6 +286,8 @@ pub struct SeqReport {
     pub warp: Option<(f64, f64)>,
     pub warp_gt: Option<(f64, f64)>,
     pub layer_activity: Vec<(String, f64)>,
+    /// [`Predictor::silent_channels`] over the sequence.
+    pub silent_channels: Vec<(String, usize, usize)>,
     pub energy: Option<EnergyReport>,
     pub slices: u64,
     pub mean_steps: f64,
@@ -410,6 +444,7 @@ pub fn evaluate(
         warp: sc.warp,
         warp_gt: sc.warp_gt,
         layer_activity: pred.layer_activity(),
+        silent_channels: pred.silent_channels(),
         energy: pred.energy(),
         slices: pred.slices,
         mean_steps: pred.steps as f64 / pred.slices.max(1) as f64,
@@ -514,6 +549,13 @@ pub fn table2_markdown(reports: &[SeqReport]) -> String {
             .layer_activity
             .iter()
             .map(|(n, a)| format!("{n} {:.3} %", 100.0 * a))
+            .collect();
+        s += &parts.join(", ");
+        s += "\nSilent channels per layer (no spike over the first sequence): ";
+        let parts: Vec<String> = r
+            .silent_channels
+            .iter()
+            .map(|(n, silent, all)| format!("{n} {silent} of {all}"))
             .collect();
         s += &parts.join(", ");
         s += "\n";

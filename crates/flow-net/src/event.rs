@@ -44,6 +44,9 @@ pub struct EventNet {
     pub accumulates: Vec<u64>,
     /// Per spiking layer: spikes emitted.
     pub output_spikes: Vec<u64>,
+    /// Per spiking layer, per output channel: spikes emitted (a channel at 0 over a
+    /// recording is silent there).
+    pub channel_spikes: Vec<Vec<u64>>,
     /// Time steps run since the last reset.
     pub steps: u64,
 }
@@ -203,6 +206,17 @@ fn wire_of(
     })
 }
 
+/// Adds each of `o`'s spikes (flat `[C, H_out, W_out]` indices of a layer of `shape`)
+/// to its channel's count.
+fn count_channels(o: &Spikes, shape: &ConvShape, counts: &mut [u64]) {
+    let plane = (shape.h_out() * shape.w_out()).max(1);
+    for &s in o.pos.iter().chain(&o.neg) {
+        if let Some(c) = counts.get_mut(s as usize / plane) {
+            *c += 1;
+        }
+    }
+}
+
 impl EventNet {
     /// Prepares `net` (spiking) for `h` x `w` inputs (multiples of 8).
     pub fn new(net: &FlowNet, h: usize, w: usize) -> Result<Self> {
@@ -290,6 +304,7 @@ impl EventNet {
         let (head, head_source) =
             head.ok_or_else(|| Error::Config("network without a head".into()))?;
         let n = specs.len();
+        let channel_spikes = layers.iter().map(|l| vec![0; l.conv.shape.c_out]).collect();
         Ok(EventNet {
             layers,
             wiring,
@@ -308,6 +323,7 @@ impl EventNet {
             input_spikes: vec![0; n],
             accumulates: vec![0; n],
             output_spikes: vec![0; n - 1],
+            channel_spikes,
             steps: 0,
         })
     }
@@ -329,6 +345,10 @@ impl EventNet {
         ] {
             v.iter_mut().for_each(|c| *c = 0);
         }
+        self.channel_spikes
+            .iter_mut()
+            .flatten()
+            .for_each(|c| *c = 0);
         self.steps = 0;
     }
 
@@ -373,6 +393,7 @@ impl EventNet {
             };
             self.accumulates[i] += self.layers[i].ops - before;
             self.output_spikes[i] += o.len() as u64;
+            count_channels(&o, &self.layers[i].conv.shape, &mut self.channel_spikes[i]);
             // `pos` and `neg` may borrow `outs`: end that before it grows.
             drop((pos, neg));
             outs.push(o);

@@ -42,6 +42,8 @@ pub struct Output {
     pub input_spikes: Vec<f64>,
     /// Per spiking layer (all but the head): spikes it emitted, summed likewise.
     pub output_spikes: Vec<f64>,
+    /// Per spiking layer, per output channel: spikes it emitted, summed likewise.
+    pub channel_spikes: Vec<Vec<f64>>,
     /// Steps times samples the sums cover.
     pub step_samples: usize,
     /// The spiking layers' outputs on the tape (the activity regulariser's input).
@@ -63,6 +65,7 @@ pub struct DenseInference {
     /// The spike counts of [`Output`].
     pub input_spikes: Vec<f64>,
     pub output_spikes: Vec<f64>,
+    pub channel_spikes: Vec<Vec<f64>>,
 }
 
 impl FlowNet {
@@ -323,6 +326,7 @@ impl FlowNet {
         let mut outputs: Vec<Option<Var>> = vec![None; n];
         let mut input_spikes = Vec::with_capacity(n);
         let mut output_spikes = Vec::with_capacity(n - 1);
+        let mut channel_spikes = Vec::with_capacity(n - 1);
         let mut layer_outputs = Vec::with_capacity(n - 1);
         let mut layer_inputs = Vec::with_capacity(n - 1);
         let mut side_flows = Vec::new();
@@ -342,7 +346,9 @@ impl FlowNet {
                     let y = self.thresholded(tape, y, threshold)?;
                     layer_inputs.push(y);
                     let o = self.activate(tape, y, steps)?;
-                    output_spikes.push(nonzero(tape, o));
+                    let per_channel = nonzero_per_channel(tape, o);
+                    output_spikes.push(per_channel.iter().sum());
+                    channel_spikes.push(per_channel);
                     layer_outputs.push(o);
                     outputs[i] = Some(o);
                 }
@@ -373,6 +379,7 @@ impl FlowNet {
             flow,
             input_spikes,
             output_spikes,
+            channel_spikes,
             step_samples: steps * samples,
             layer_outputs,
             layer_inputs,
@@ -640,6 +647,7 @@ impl FlowNet {
             flow: tape.value(out.flow).data().to_vec(),
             input_spikes: out.input_spikes,
             output_spikes: out.output_spikes,
+            channel_spikes: out.channel_spikes,
         })
     }
 
@@ -734,6 +742,20 @@ impl FlowNet {
 /// The non-zero values of `v` (the spikes, or the twin's activations, a layer passes on).
 fn nonzero(t: &Tape, v: Var) -> f64 {
     t.value(v).data().iter().filter(|x| **x != 0.0).count() as f64
+}
+
+/// The non-zero values of `v` (`[rows, C, H, W]`) per channel.
+fn nonzero_per_channel(t: &Tape, v: Var) -> Vec<f64> {
+    let x = t.value(v);
+    let c = x.shape().get(1).copied().unwrap_or(1).max(1);
+    let plane = x.shape().iter().skip(2).product::<usize>().max(1);
+    let mut counts = vec![0.0; c];
+    for (i, a) in x.data().iter().enumerate() {
+        if *a != 0.0 {
+            counts[i / plane % c] += 1.0;
+        }
+    }
+    counts
 }
 
 /// The output of layer `name`, which must have run.

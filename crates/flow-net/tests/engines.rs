@@ -66,10 +66,30 @@ fn every_network_description_gives_the_same_flow_on_both_engines() {
             flow: dense,
             input_spikes,
             output_spikes,
+            channel_spikes,
         } = net.infer_dense(&x, steps, h, w).unwrap();
         let mut ev = EventNet::new(&net, h, w).unwrap();
         let sparse = ev.run(&active, steps).unwrap();
         assert!(dense.iter().any(|v| *v != 0.0), "{name}: no flow");
+        // Per channel too, each layer's channels adding up to its spikes.
+        let per_channel: Vec<Vec<f64>> = ev
+            .channel_spikes
+            .iter()
+            .map(|c| c.iter().map(|&n| n as f64).collect())
+            .collect();
+        assert_eq!(channel_spikes, per_channel, "{name}: spikes per channel");
+        for (c, total) in channel_spikes.iter().zip(&output_spikes) {
+            assert_eq!(c.iter().sum::<f64>(), *total, "{name}: channels' sum");
+        }
+        assert!(
+            channel_spikes
+                .iter()
+                .flatten()
+                .filter(|n| **n > 0.0)
+                .count()
+                > 1,
+            "{name}: fewer than two channels fire"
+        );
         assert_eq!(dense, sparse, "{name}: flow");
         let counted = |v: &[u64]| v.iter().map(|&c| c as f64).collect::<Vec<_>>();
         assert_eq!(
@@ -141,6 +161,7 @@ fn the_global_context_gives_the_same_flow_on_both_engines_and_moves_it() {
         flow: dense,
         input_spikes,
         output_spikes,
+        ..
     } = net.infer_dense(&x, steps, h, w).unwrap();
     let mut ev = EventNet::new(&net, h, w).unwrap();
     let sparse = ev.run(&active, steps).unwrap();
@@ -338,4 +359,49 @@ fn the_sigmoid_twin_is_the_spikes_smooth_relative_and_passes_nothing_at_rest() {
         }
     }
     assert!(at_rest > 0, "no unit at rest");
+}
+
+/// A channel whose weights are all zero never reaches threshold: the predictor counts it
+/// silent on both engines, and only the channels without a spike.
+#[test]
+fn a_channel_that_never_fires_is_counted_silent() {
+    use flow_net::eval::{Engine, Predictor};
+    let (h, w, steps) = (16, 16, 6);
+    let x = spikes(steps, h, w, 0.2, 11);
+    let active = lif_core::conv::active(&x);
+    let (_, config) = variants().swap_remove(1);
+    let fresh = on_grid(FlowNet::new(config.clone(), 7).unwrap());
+    let mut params = stbp_autograd::Params::new();
+    for i in 0..fresh.params.len() {
+        let mut t = fresh.params.get(i).clone();
+        if fresh.params.name(i) == "enc0.weight" {
+            let per = t.len() / t.shape()[0];
+            let zeroed: Vec<f32> = t
+                .data()
+                .iter()
+                .enumerate()
+                .map(|(k, v)| if k < per { 0.0 } else { *v })
+                .collect();
+            t = stbp_autograd::Tensor::new(t.shape(), zeroed).unwrap();
+        }
+        params.insert(fresh.params.name(i), t);
+    }
+    let net = FlowNet::from_params(config, params).unwrap();
+    for engine in [Engine::EventDriven, Engine::Dense] {
+        let mut pred = Predictor::new(&net, engine, h, w).unwrap();
+        pred.slice(&active, steps, 1000).unwrap();
+        let silent = pred.silent_channels();
+        assert_eq!(silent.len(), 8, "{engine:?}: one entry per spiking layer");
+        let (name, n, all) = &silent[0];
+        assert_eq!((name.as_str(), *all), ("enc0", net.config.widths[0]));
+        assert!(
+            pred.channel_spikes[0][0] == 0.0,
+            "{engine:?}: channel 0 fired"
+        );
+        let want = pred.channel_spikes[0].iter().filter(|c| **c == 0.0).count();
+        assert!(
+            *n >= 1 && *n == want && *n < *all,
+            "{engine:?}: {n} of {all} silent"
+        );
+    }
 }
