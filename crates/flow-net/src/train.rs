@@ -124,6 +124,14 @@ pub struct TrainConfig {
     /// overshoots; the default is 0.05. Finite and > 0.
     #[serde(default = "default_budget_gain")]
     pub activity_budget_gain: f32,
+    /// Ours, after the lower-bound rate regulariser of Zenke & Vogels (2021): a floor
+    /// under each channel's firing rate in the layers the activity regulariser covers,
+    /// so that the regulariser thins the channels out instead of silencing some whole
+    /// (the shipped network's dec0-dec2 fire in 49, 36 and 30 of their 64, 64 and 48
+    /// channels; `spikeflow energy` lists the silent ones). See [`ChannelFloor`].
+    /// `None` (the default): no floor.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub channel_floor: Option<ChannelFloor>,
     /// Keep an exponential moving average of the weights with this decay per step
     /// (Polyak averaging; e.g. 0.995, a horizon of about 200 steps) and validate, select
     /// and save `best` with the averaged weights. `None`: the raw weights throughout.
@@ -166,6 +174,23 @@ pub struct TrainConfig {
     /// checkpoint.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub init: Option<PathBuf>,
+}
+
+/// [`TrainConfig::channel_floor`]: `weight` times the mean, over the covered layers and
+/// their channels, of `max(0, rate - r_c)`, `r_c` channel `c`'s spikes per neuron and
+/// step over the batch. A channel under the floor is pulled up by `weight / (L C)` per
+/// unit of rate (`L` layers, `C` channels), where the activity term pulls it down by
+/// `activity` times its layer's share over `C`: a `weight` above `activity` times `L`
+/// times the largest share holds every channel at the floor. The gradient reaches a
+/// channel only through its neurons within the surrogate's window of the threshold, so
+/// the floor keeps channels from dying rather than waking dead ones.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ChannelFloor {
+    /// Spikes per neuron and step, in `(0, 1)`.
+    pub rate: f32,
+    /// Finite and > 0.
+    pub weight: f32,
 }
 
 /// How the activity regulariser averages the spiking layers' firing rates.
@@ -272,6 +297,7 @@ impl TrainConfig {
             activity_scales: Default::default(),
             activity_budget: None,
             activity_budget_gain: default_budget_gain(),
+            channel_floor: None,
             weight_average: None,
             supervision: Supervision::Off,
             supervision_weights: unit_pair(),
@@ -293,6 +319,7 @@ impl TrainConfig {
             activity_weighting: self.activity_weighting,
             activity_target: self.activity_target,
             activity_scales: self.activity_scales(),
+            channel_floor: self.channel_floor,
             supervision: self.supervision,
             supervision_weights: self.supervision_weights,
             self_supervision: self.self_supervision,
@@ -508,6 +535,8 @@ pub struct Objective {
     pub activity_target: f32,
     /// Each spiking layer's factor in the activity term (`TrainConfig::activity_scales`).
     pub activity_scales: [f32; 8],
+    /// The floor under each covered channel's rate ([`TrainConfig::channel_floor`]).
+    pub channel_floor: Option<ChannelFloor>,
     pub supervision: Supervision,
     /// The weights of u and v in the supervised L1 ([`TrainConfig::supervision_weights`]).
     pub supervision_weights: [f32; 2],
@@ -526,6 +555,7 @@ impl From<LossConfig> for Objective {
             activity_weighting: ActivityWeighting::Layers,
             activity_target: 0.0,
             activity_scales: [1.0; 8],
+            channel_floor: None,
             supervision: Supervision::Off,
             supervision_weights: unit_pair(),
             self_supervision: SelfSupervision::Photometric,
@@ -569,6 +599,8 @@ pub struct BatchFlows {
     pub neurons: Vec<f32>,
     /// The spiking layer (its index in `enc0`..`dec3`) each of `rates` belongs to.
     pub rate_layers: Vec<usize>,
+    /// The output `[T N, C, H, W]` each of `rates` averages.
+    pub rate_outputs: Vec<Var>,
     /// How often the energy analysis counts a spike of each spiking layer
     /// ([`crate::topology::Topology::spike_reads`]).
     pub layer_reads: [f32; 8],
@@ -607,6 +639,7 @@ pub fn batch_flows(
     let mut layer_rates = Vec::new();
     let mut neurons = Vec::new();
     let mut rate_layers = Vec::new();
+    let mut rate_outputs = Vec::new();
     let (mut input_neurons, mut input_spikes) = (0.0, 0.0);
     let spikes = |t: &Tensor| t.data().iter().map(|v| v.abs()).sum::<f32>();
     let layer_reads = net.topology().spike_reads();
@@ -641,6 +674,7 @@ pub fn batch_flows(
                 layer_rates.push(tape.scale(s, 1.0 / n));
                 neurons.push(n);
                 rate_layers.push(i);
+                rate_outputs.push(o);
             }
         }
         sides.resize(out.side_flows.len(), Vec::new());
@@ -664,6 +698,7 @@ pub fn batch_flows(
         rates: layer_rates,
         neurons,
         rate_layers,
+        rate_outputs,
         layer_reads,
         input_neurons,
         input_spikes,
@@ -752,7 +787,8 @@ pub fn batch_loss(
         tape,
         vars,
         items,
-        (objective.activity > 0.0).then_some(objective.activity_mask),
+        (objective.activity > 0.0 || objective.channel_floor.is_some())
+            .then_some(objective.activity_mask),
     )?
     else {
         return Ok(None);
@@ -808,6 +844,17 @@ pub fn batch_loss(
     if let Some(penalty) = activity_penalty(tape, &out, objective)? {
         terms.total = tape.add(terms.total, penalty)?;
     }
+    if let Some(floor) = objective.channel_floor {
+        let layers: Vec<(usize, Var)> = out
+            .rate_layers
+            .iter()
+            .copied()
+            .zip(out.rate_outputs.iter().copied())
+            .collect();
+        if let Some(penalty) = channel_floor_penalty(tape, &layers, floor)? {
+            terms.total = tape.add(terms.total, penalty)?;
+        }
+    }
     let activity = (!out.rates.is_empty()).then(|| out.input_spikes / out.input_neurons.max(1.0));
     Ok(Some(BatchTerms {
         loss: terms,
@@ -847,7 +894,7 @@ fn activity_penalty(
         .map(|(&r, &w)| tape.value(r).data()[0] * w)
         .sum();
     let target = objective.activity_target;
-    if out.rates.is_empty() || (target > 0.0 && rate <= target) {
+    if out.rates.is_empty() || objective.activity == 0.0 || (target > 0.0 && rate <= target) {
         return Ok(None);
     }
     let mut sum = tape.leaf(Tensor::scalar(-objective.activity * target), false);
@@ -894,6 +941,69 @@ struct EpochSums {
 
 /// Refuses an activity budget outside (0, 1), without a regulariser to steer, or over
 /// another figure than the energy one it is stated in.
+/// [`ChannelFloor`]'s term over `layers` (each a spiking layer's index and its output
+/// `[T N, C, H, W]` on one slot; a layer's slots pooled), `None` when every channel is at
+/// or above the floor. Built as `sum(o * g)` with `g` the hinge's gradient with respect to
+/// each spike (`-weight / (L C n_c)` in a channel under the floor, `n_c` its neurons over
+/// the slots; 0 elsewhere), plus a constant that makes its value the hinge's: the exact
+/// gradient of the term at these spikes.
+fn channel_floor_penalty(
+    tape: &mut Tape,
+    layers: &[(usize, Var)],
+    floor: ChannelFloor,
+) -> Result<Option<Var>> {
+    let mut by_layer: std::collections::BTreeMap<usize, Vec<Var>> = Default::default();
+    for &(i, o) in layers {
+        by_layer.entry(i).or_default().push(o);
+    }
+    let l = by_layer.len().max(1) as f32;
+    let (mut value, mut linear) = (0.0f32, None::<Var>);
+    for outputs in by_layer.values() {
+        let shape = tape.value(outputs[0]).shape().to_vec();
+        let (c, plane) = (shape[1].max(1), shape[2..].iter().product::<usize>().max(1));
+        let (mut spikes, mut neurons) = (vec![0f32; c], vec![0f32; c]);
+        for &o in outputs {
+            for (k, x) in tape.value(o).data().iter().enumerate() {
+                spikes[k / plane % c] += x.abs();
+                neurons[k / plane % c] += 1.0;
+            }
+        }
+        let scale = floor.weight / (l * c as f32);
+        let per_spike: Vec<f32> = (0..c)
+            .map(|ch| {
+                let short = floor.rate - spikes[ch] / neurons[ch].max(1.0);
+                if short > 0.0 {
+                    value += scale * short;
+                    -scale / neurons[ch].max(1.0)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        if per_spike.iter().all(|g| *g == 0.0) {
+            continue;
+        }
+        for &o in outputs {
+            let t = tape.value(o);
+            let (shape, len) = (t.shape().to_vec(), t.len());
+            let g: Vec<f32> = (0..len).map(|k| per_spike[k / plane % c]).collect();
+            let g = tape.leaf(Tensor::new(&shape, g)?, false);
+            let term = tape.mul(o, g)?;
+            let term = tape.sum(term);
+            linear = Some(match linear {
+                Some(sum) => tape.add(sum, term)?,
+                None => term,
+            });
+        }
+    }
+    let Some(linear) = linear else {
+        return Ok(None);
+    };
+    let offset = value - tape.value(linear).data()[0];
+    let offset = tape.leaf(Tensor::scalar(offset), false);
+    Ok(Some(tape.add(linear, offset)?))
+}
+
 fn check_budget(config: &TrainConfig) -> Result<()> {
     let Some(b) = config.activity_budget else {
         return Ok(());
@@ -913,6 +1023,22 @@ fn check_budget(config: &TrainConfig) -> Result<()> {
         return Ok(());
     };
     Err(Error::Config(format!("activity_budget {why}")))
+}
+
+fn check_channel_floor(config: &TrainConfig) -> Result<()> {
+    let Some(ChannelFloor { rate, weight }) = config.channel_floor else {
+        return Ok(());
+    };
+    let why = if !(rate > 0.0 && rate < 1.0) {
+        format!("rate must lie in (0, 1), got {rate}")
+    } else if !(weight > 0.0 && weight.is_finite()) {
+        format!("weight must be finite and > 0, got {weight}")
+    } else if config.net.kind() != crate::Kind::Spiking {
+        "needs a spiking network, whose channels fire".into()
+    } else {
+        return Ok(());
+    };
+    Err(Error::Config(format!("channel_floor {why}")))
 }
 
 /// The samples that have at least one slice, as (sequence, sample) indices.
@@ -1080,6 +1206,7 @@ impl Trainer {
             ));
         }
         check_budget(&config)?;
+        check_channel_floor(&config)?;
         if !(0.0..1.0).contains(&config.event_dropout) {
             return Err(Error::Config(format!(
                 "event_dropout must lie in [0, 1), got {}",
@@ -1346,6 +1473,7 @@ impl Trainer {
             let vars = self.net.params.bind(&mut tape);
             let objective = Objective {
                 activity: 0.0,
+                channel_floor: None,
                 ..self.config.objective()
             };
             if let Some(t) = batch_loss(&self.net, &mut tape, &vars, &items, &objective)? {
@@ -1798,5 +1926,53 @@ pub fn resolve_checkpoint(path: &Path) -> PathBuf {
             }
         }
         path.to_path_buf()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Channel 0 silent, 1 under the floor, 2 above it: the term's value is the hinge's
+    /// and its gradient pulls each spike of the two short channels alike, none of the
+    /// third's.
+    #[test]
+    fn the_channel_floor_pulls_the_channels_under_it_and_no_other() {
+        let mut tape = Tape::new();
+        // [rows 2, C 3, 2 x 2]: 8 neurons per channel.
+        let mut x = vec![0f32; 24];
+        x[4] = 1.0; // channel 1, row 0
+        for k in [8, 9, 20, 21] {
+            x[k] = 1.0; // channel 2, rows 0 and 1
+        }
+        let o = tape.leaf(Tensor::new(&[2, 3, 2, 2], x).unwrap(), true);
+        let floor = ChannelFloor {
+            rate: 0.25,
+            weight: 2.0,
+        };
+        let p = channel_floor_penalty(&mut tape, &[(7, o)], floor)
+            .unwrap()
+            .unwrap();
+        // 2 / 3 x ((0.25 - 0) + (0.25 - 0.125)).
+        assert!((tape.value(p).data()[0] - 0.25).abs() < 1e-6);
+        let grads = tape.backward(p).unwrap();
+        let g = grads.get(o).unwrap().data().to_vec();
+        for (k, g) in g.iter().enumerate() {
+            let want = if (k / 4) % 3 == 2 {
+                0.0
+            } else {
+                -2.0 / 3.0 / 8.0
+            };
+            assert!((g - want).abs() < 1e-7, "entry {k}: {g} vs {want}");
+        }
+        // A second layer halves each layer's share; all at the floor: no term.
+        let q = tape.leaf(Tensor::new(&[1, 3, 1, 1], vec![1.0; 3]).unwrap(), true);
+        let both = channel_floor_penalty(&mut tape, &[(0, q), (7, o)], floor).unwrap();
+        assert!((tape.value(both.unwrap()).data()[0] - 0.125).abs() < 1e-6);
+        assert!(
+            channel_floor_penalty(&mut tape, &[(0, q)], floor)
+                .unwrap()
+                .is_none()
+        );
     }
 }

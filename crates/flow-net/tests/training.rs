@@ -996,3 +996,54 @@ fn photometric_blurs_add_the_blurred_frames_photometric_term() {
         assert!(err.contains("photometric_blurs"), "{err}");
     }
 }
+
+/// The channel floor joins the loss as its hinge (every channel is under a floor of 0.9)
+/// beside the same loss without it, and bad floors are refused by name.
+#[test]
+fn the_channel_floor_adds_its_hinge_to_the_loss_and_bad_floors_are_refused() {
+    let (seq, view) = per_frame_sequence(17);
+    let items = two_single_slice_items(&seq, view);
+    let mut c = train_config();
+    c.net.spiking_mut().unwrap().lif.v_th = 0.4;
+    let floor = flow_net::train::ChannelFloor {
+        rate: 0.9,
+        weight: 2.0,
+    };
+    let t = Trainer::new(TrainConfig {
+        channel_floor: Some(floor),
+        ..c.clone()
+    })
+    .unwrap();
+    let total = |objective: &flow_net::train::Objective| {
+        let mut tape = stbp_autograd::Tape::no_grad();
+        let vars = t.net.params.bind(&mut tape);
+        let terms = flow_net::train::batch_loss(&t.net, &mut tape, &vars, &items, objective)
+            .unwrap()
+            .unwrap();
+        f64::from(tape.value(terms.loss.total).data()[0])
+    };
+    let with = total(&t.config.objective());
+    let without = total(&flow_net::train::Objective {
+        channel_floor: None,
+        ..t.config.objective()
+    });
+    // Every channel under 0.9: the hinge is 2 (0.9 - the covered layers' mean rate),
+    // between 0 and 1.8.
+    let hinge = with - without;
+    assert!(hinge > 0.5 && hinge < 1.8, "{with} - {without}");
+    let refuse = |f: &dyn Fn(&mut TrainConfig), what: &str| {
+        let mut bad = TrainConfig {
+            channel_floor: Some(floor),
+            ..c.clone()
+        };
+        f(&mut bad);
+        let e = Trainer::new(bad).unwrap_err().to_string();
+        assert!(e.contains("channel_floor") && e.contains(what), "{e}");
+    };
+    refuse(&|b| b.channel_floor.as_mut().unwrap().rate = 1.0, "(0, 1)");
+    refuse(&|b| b.channel_floor.as_mut().unwrap().weight = 0.0, "> 0");
+    refuse(
+        &|b| b.net = b.net.clone().with_kind(Kind::Analog),
+        "spiking",
+    );
+}
