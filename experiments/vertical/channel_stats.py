@@ -15,10 +15,12 @@ import sys
 
 import numpy as np
 
+from head_probe import load
+
 
 def stats(path):
-    rows, width = map(int, open(path[: -len(".f32")] + ".shape").read().split())
-    x = np.fromfile(path, dtype="<f4").reshape(rows, width)[:, :-4].astype(np.float64)
+    x = load(path)[:, :-4].astype(np.float64)
+    rows = len(x)
     firing = (x != 0).mean(0)
     ev = np.clip(np.linalg.eigvalsh(np.cov(x.T))[::-1], 0, None)
     pr = ev.sum() ** 2 / max((ev**2).sum(), 1e-30)

@@ -8,7 +8,8 @@ Usage: python3 head_probe.py FIT.f32 [TEST.f32 ...]
 Fits u and v by least squares on [channels, 1] of FIT (what a 1x1 head could at best
 read from these decoder spikes; a small ridge keeps dead channels harmless) and prints,
 on FIT and on each TEST, the mean |error| of u and v of the network's head, of the fit,
-and of zero flow. If the fit's v error is far below the network's, the spikes carry the
+and of zero flow, and the network's mean |u|, |v| and its v's correlation with the
+truth's. If the fit's v error is far below the network's, the spikes carry the
 vertical flow and the head has not learnt to read it; if not, the decoder does not
 carry it.
 """
@@ -35,6 +36,9 @@ def report(name, rows, coef):
     for label, p in (("network's head", f), ("best linear head", fit), ("zero flow", 0 * g)):
         eu, ev = e(p)
         print(f"  {label:17s} |error| u {eu:.3f}, v {ev:.3f}; AEE {aee(p):.3f}")
+    mu, mv = np.abs(f).mean(0)
+    corr = np.corrcoef(f[:, 1], g[:, 1])[0, 1] if f[:, 1].std() > 0 else float("nan")
+    print(f"  network's mean |u|, |v| {mu:.3f}, {mv:.3f}; its v's correlation with the truth's {corr:.3f}")
 
 
 def main(fit_path, *tests):

@@ -22,11 +22,13 @@
 //! magnitude, on the pixels with events.
 #![allow(clippy::unwrap_used)]
 
-use flow_net::data::{Slicing, View, batch, sum_over_steps};
+use flow_net::data::{View, batch, sum_over_steps};
 use flow_net::datasets::{Manifest, sequence};
 use flow_net::model::FlowNet;
-use flow_net::train::{Trainer, resolve_checkpoint};
 use stbp_autograd::Tape;
+
+mod common;
+use common::{fail, per_frame_run};
 
 /// Per layer: twin spikes, SNN spikes, sum |S - C|, SNN's own over- and under-count.
 #[derive(Default, Clone, Copy)]
@@ -41,8 +43,7 @@ struct Gap {
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let [ckpt, suites, options @ ..] = args.as_slice() else {
-        eprintln!("usage: conversion_gap CHECKPOINT SUITE,... [drain=N] [max=N] [signed]");
-        std::process::exit(2);
+        fail("usage: conversion_gap CHECKPOINT SUITE,... [drain=N] [max=N] [signed]");
     };
     let (mut drain, mut max, mut signed) = (0usize, 40usize, false);
     for o in options {
@@ -53,17 +54,10 @@ fn main() {
         match o.split_once('=') {
             Some(("drain", v)) => drain = v.parse().unwrap(),
             Some(("max", v)) => max = v.parse().unwrap(),
-            _ => {
-                eprintln!("unknown option {o}");
-                std::process::exit(2);
-            }
+            _ => fail(format!("unknown option {o}")),
         }
     }
-    let run = Trainer::resume(&resolve_checkpoint(std::path::Path::new(ckpt))).unwrap();
-    if run.config.data.slicing != Slicing::PerFrame {
-        eprintln!("conversion_gap compares one slice per frame interval: {ckpt} is not per-frame");
-        std::process::exit(2);
-    }
+    let run = per_frame_run("conversion_gap", ckpt);
     let twin = run.net.clone();
     let snn = twin.to_integrate_and_fire(drain, signed).unwrap();
     // A twin with `count_levels` L passes on its counts divided by L; a neuron at its

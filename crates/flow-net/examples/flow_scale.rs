@@ -27,11 +27,13 @@ use flow_net::datasets::{Manifest, sequence};
 use flow_net::eval::{Engine, Predictor, chosen, score};
 use flow_net::train::{Trainer, resolve_checkpoint};
 
+mod common;
+use common::fail;
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let [ckpt, name, options @ ..] = args.as_slice() else {
-        eprintln!("usage: flow_scale CHECKPOINT SEQUENCE [max=N] [scales=A,B,...] [frames]");
-        std::process::exit(2);
+        fail("usage: flow_scale CHECKPOINT SEQUENCE [max=N] [scales=A,B,...] [frames]");
     };
     let (mut max, mut frames, mut gate) = (None, false, None);
     let mut scales = vec![-1.0f32, 0.0, 0.25, 0.5, 0.75, 1.0, 1.5];
@@ -44,10 +46,7 @@ fn main() {
             Some(("max", v)) => max = Some(v.parse().unwrap()),
             Some(("scales", v)) => scales = v.split(',').map(|s| s.parse().unwrap()).collect(),
             Some(("gate", v)) => gate = Some(EventGate::parse(v).unwrap()),
-            _ => {
-                eprintln!("unknown option {o}");
-                std::process::exit(2);
-            }
+            _ => fail(format!("unknown option {o}")),
         }
     }
     let mut run = Trainer::resume(&resolve_checkpoint(std::path::Path::new(ckpt))).unwrap();

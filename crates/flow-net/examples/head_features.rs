@@ -14,17 +14,18 @@
 //! and `OUT.shape`, the row count and width.
 #![allow(clippy::unwrap_used)]
 
-use flow_net::data::{BatchItem, Slicing, View, batch, sum_over_steps};
+use flow_net::data::{BatchItem, View, batch, sum_over_steps};
 use flow_net::datasets::{Manifest, sequence};
-use flow_net::train::{Trainer, resolve_checkpoint};
 use stbp_autograd::Tape;
 use std::io::Write;
+
+mod common;
+use common::{fail, per_frame_run};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let [ckpt, suite, out, options @ ..] = args.as_slice() else {
-        eprintln!("usage: head_features CHECKPOINT SUITE OUT [max=N] [datasets=PATH] [layer=NAME]");
-        std::process::exit(2);
+        fail("usage: head_features CHECKPOINT SUITE OUT [max=N] [datasets=PATH] [layer=NAME]");
     };
     let (mut max, mut manifest, mut layer) = (149usize, None, "dec3".to_string());
     for o in options {
@@ -32,22 +33,14 @@ fn main() {
             Some(("max", v)) => max = v.parse().unwrap(),
             Some(("datasets", v)) => manifest = Some(v.to_string()),
             Some(("layer", v)) => layer = v.to_string(),
-            _ => {
-                eprintln!("unknown option {o}");
-                std::process::exit(2);
-            }
+            _ => fail(format!("unknown option {o}")),
         }
     }
-    let run = Trainer::resume(&resolve_checkpoint(std::path::Path::new(ckpt))).unwrap();
-    if run.config.data.slicing != Slicing::PerFrame {
-        eprintln!("head_features reads one slice per frame interval: {ckpt} is not per-frame");
-        std::process::exit(2);
-    }
+    let run = per_frame_run("head_features", ckpt);
     let net = run.net;
     let layers = net.layers();
     let Some(index) = layers.iter().position(|l| l.name == layer) else {
-        eprintln!("no layer {layer} in {ckpt}");
-        std::process::exit(2);
+        fail(format!("no layer {layer} in {ckpt}"));
     };
     let scale = layers[index].scale;
     let m = match manifest {
@@ -58,8 +51,7 @@ fn main() {
     let (h, w) = (seq.height, seq.width);
     let plane = h * w;
     let every = (seq.samples.len() / max.max(1)).max(1);
-    let mut file = std::io::BufWriter::new(std::fs::File::create(format!("{out}.f32")).unwrap());
-    let (mut rows, mut width) = (0usize, 0usize);
+    let (mut table, mut rows, mut width) = (Vec::<f32>::new(), 0usize, 0usize);
     for s in seq.samples.iter().step_by(every).take(max) {
         let Some((gu, gv)) = seq.ground_truth(s).unwrap() else {
             continue;
@@ -91,14 +83,19 @@ fn main() {
             let cell = (p / w / scale) * lw + (p % w) / scale;
             let mut row: Vec<f32> = (0..channels).map(|c| summed[c * lh * lw + cell]).collect();
             row.extend([gu[p], gv[p], flow[p], flow[plane + p]]);
-            for v in row {
-                file.write_all(&v.to_le_bytes()).unwrap();
-            }
+            table.extend(row);
             rows += 1;
         }
     }
-    file.flush().unwrap();
-    std::fs::write(format!("{out}.shape"), format!("{rows} {width}\n")).unwrap();
+    let write = |path: String, bytes: &[u8]| {
+        dvs_events::write_file(std::path::Path::new(&path), |f| f.write_all(bytes)).unwrap()
+    };
+    let bytes: Vec<u8> = table.iter().flat_map(|v| v.to_le_bytes()).collect();
+    write(format!("{out}.f32"), &bytes);
+    write(
+        format!("{out}.shape"),
+        format!("{rows} {width}\n").as_bytes(),
+    );
     println!(
         "{out}.f32: {rows} rows of {width} f32 ({} {layer} channels, then GT u, v, network u, v)",
         width.saturating_sub(4)

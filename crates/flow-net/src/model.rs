@@ -746,16 +746,21 @@ fn nonzero(t: &Tape, v: Var) -> f64 {
 
 /// The non-zero values of `v` (`[rows, C, H, W]`) per channel.
 fn nonzero_per_channel(t: &Tape, v: Var) -> Vec<f64> {
-    let x = t.value(v);
+    per_channel(t.value(v), |plane| {
+        plane.iter().filter(|x| **x != 0.0).count() as f64
+    })
+}
+
+/// `reduce` of each `H x W` plane of `x` (`[rows, C, H, W]`), summed per channel over
+/// the rows.
+pub(crate) fn per_channel(x: &stbp_autograd::Tensor, reduce: impl Fn(&[f32]) -> f64) -> Vec<f64> {
     let c = x.shape().get(1).copied().unwrap_or(1).max(1);
     let plane = x.shape().iter().skip(2).product::<usize>().max(1);
-    let mut counts = vec![0.0; c];
-    for (i, a) in x.data().iter().enumerate() {
-        if *a != 0.0 {
-            counts[i / plane % c] += 1.0;
-        }
+    let mut sums = vec![0.0; c];
+    for (k, p) in x.data().chunks(plane).enumerate() {
+        sums[k % c] += reduce(p);
     }
-    counts
+    sums
 }
 
 /// The output of layer `name`, which must have run.

@@ -939,8 +939,6 @@ struct EpochSums {
     activity_batches: usize,
 }
 
-/// Refuses an activity budget outside (0, 1), without a regulariser to steer, or over
-/// another figure than the energy one it is stated in.
 /// [`ChannelFloor`]'s term over `layers` (each a spiking layer's index and its output
 /// `[T N, C, H, W]` on one slot; a layer's slots pooled), `None` when every channel is at
 /// or above the floor. Built as `sum(o * g)` with `g` the hinge's gradient with respect to
@@ -961,20 +959,22 @@ fn channel_floor_penalty(
     for outputs in by_layer.values() {
         let shape = tape.value(outputs[0]).shape().to_vec();
         let (c, plane) = (shape[1].max(1), shape[2..].iter().product::<usize>().max(1));
-        let (mut spikes, mut neurons) = (vec![0f32; c], vec![0f32; c]);
+        // Each channel's spikes and neurons over the layer's slots.
+        let (mut spikes, mut neurons) = (vec![0f64; c], 0usize);
         for &o in outputs {
-            for (k, x) in tape.value(o).data().iter().enumerate() {
-                spikes[k / plane % c] += x.abs();
-                neurons[k / plane % c] += 1.0;
-            }
+            let x = tape.value(o);
+            let per = crate::model::per_channel(x, |p| p.iter().map(|v| f64::from(v.abs())).sum());
+            spikes.iter_mut().zip(per).for_each(|(a, b)| *a += b);
+            neurons += x.len() / c;
         }
+        let neurons = neurons.max(1) as f32;
         let scale = floor.weight / (l * c as f32);
         let per_spike: Vec<f32> = (0..c)
             .map(|ch| {
-                let short = floor.rate - spikes[ch] / neurons[ch].max(1.0);
+                let short = floor.rate - spikes[ch] as f32 / neurons;
                 if short > 0.0 {
                     value += scale * short;
-                    -scale / neurons[ch].max(1.0)
+                    -scale / neurons
                 } else {
                     0.0
                 }
@@ -985,8 +985,10 @@ fn channel_floor_penalty(
         }
         for &o in outputs {
             let t = tape.value(o);
-            let (shape, len) = (t.shape().to_vec(), t.len());
-            let g: Vec<f32> = (0..len).map(|k| per_spike[k / plane % c]).collect();
+            let (shape, rows) = (t.shape().to_vec(), t.len() / (c * plane));
+            let g: Vec<f32> = (0..rows * c)
+                .flat_map(|k| std::iter::repeat_n(per_spike[k % c], plane))
+                .collect();
             let g = tape.leaf(Tensor::new(&shape, g)?, false);
             let term = tape.mul(o, g)?;
             let term = tape.sum(term);
@@ -1004,6 +1006,8 @@ fn channel_floor_penalty(
     Ok(Some(tape.add(linear, offset)?))
 }
 
+/// Refuses an activity budget outside (0, 1), without a regulariser to steer, or over
+/// another figure than the energy one it is stated in.
 fn check_budget(config: &TrainConfig) -> Result<()> {
     let Some(b) = config.activity_budget else {
         return Ok(());
@@ -1025,6 +1029,8 @@ fn check_budget(config: &TrainConfig) -> Result<()> {
     Err(Error::Config(format!("activity_budget {why}")))
 }
 
+/// Refuses a channel floor outside (0, 1), without a positive weight, or on a network
+/// without spikes.
 fn check_channel_floor(config: &TrainConfig) -> Result<()> {
     let Some(ChannelFloor { rate, weight }) = config.channel_floor else {
         return Ok(());

@@ -1,0 +1,24 @@
+//! What the diagnostic examples share: failing with a message, and loading a run that
+//! sees one slice per frame interval.
+#![allow(dead_code, clippy::unwrap_used)]
+
+use flow_net::data::Slicing;
+use flow_net::train::{Trainer, resolve_checkpoint};
+
+/// Prints `msg` and exits with status 2 (bad usage or input).
+pub fn fail(msg: impl std::fmt::Display) -> ! {
+    eprintln!("{msg}");
+    std::process::exit(2)
+}
+
+/// The run at `ckpt` (a stem or a run folder), refused unless it slices per frame, the
+/// one slice per frame interval that `tool` reads.
+pub fn per_frame_run(tool: &str, ckpt: &str) -> Trainer {
+    let run = Trainer::resume(&resolve_checkpoint(std::path::Path::new(ckpt))).unwrap();
+    if run.config.data.slicing != Slicing::PerFrame {
+        fail(format!(
+            "{tool} reads one slice per frame interval: {ckpt} is not per-frame"
+        ));
+    }
+    run
+}
