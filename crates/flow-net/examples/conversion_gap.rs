@@ -22,13 +22,12 @@
 //! magnitude, on the pixels with events.
 #![allow(clippy::unwrap_used)]
 
-use flow_net::data::{View, batch, sum_over_steps};
+use flow_net::data::sum_over_steps;
 use flow_net::datasets::{Manifest, sequence};
 use flow_net::model::FlowNet;
-use stbp_autograd::Tape;
 
 mod common;
-use common::{fail, per_frame_run};
+use common::{fail, forward_whole_frame, per_frame_run};
 
 /// Per layer: twin spikes, SNN spikes, sum |S - C|, SNN's own over- and under-count.
 #[derive(Default, Clone, Copy)]
@@ -85,19 +84,9 @@ fn main() {
         let mut gaps = vec![Gap::default(); names.len() - 1];
         let (mut epe, mut mag, mut pixels) = (0f64, 0f64, 0usize);
         for s in seq.samples.iter().step_by(every).take(max) {
-            let view = View::full(&seq);
-            let slots = batch(&[flow_net::data::BatchItem::new(&seq, s, view)]).slots;
             // Per-frame slicing (checked above): one slot, one slice per sample.
-            let slot = &slots[0];
-            let (h, w) = (seq.height, seq.width);
             let run_net = |net: &FlowNet| {
-                let mut tape = Tape::no_grad();
-                let vars = net.params.bind(&mut tape);
-                let x = net
-                    .input(&slot.spikes, slot.steps, &slot.lengths, h, w)
-                    .unwrap();
-                let x = tape.leaf(x, false);
-                let out = net.forward(&mut tape, &vars, x, slot.steps).unwrap();
+                let (tape, out) = forward_whole_frame(net, &seq, s);
                 let get = |v| tape.value(v).data().to_vec();
                 let flow = get(out.flow);
                 let outs: Vec<Vec<f32>> = out.layer_outputs.iter().map(|&v| get(v)).collect();
@@ -125,7 +114,7 @@ fn main() {
                 }
             }
             // Pixels with events in the frame interval (either polarity, any step).
-            let plane = h * w;
+            let plane = seq.height * seq.width;
             let mut active = vec![false; plane];
             for &a in &s.slices[0].active {
                 active[a as usize % plane] = true;

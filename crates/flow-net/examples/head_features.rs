@@ -14,13 +14,12 @@
 //! and `OUT.shape`, the row count and width.
 #![allow(clippy::unwrap_used)]
 
-use flow_net::data::{BatchItem, View, batch, sum_over_steps};
+use flow_net::data::sum_over_steps;
 use flow_net::datasets::{Manifest, sequence};
-use stbp_autograd::Tape;
 use std::io::Write;
 
 mod common;
-use common::{fail, per_frame_run};
+use common::{fail, forward_whole_frame, per_frame_run};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -56,15 +55,7 @@ fn main() {
         let Some((gu, gv)) = seq.ground_truth(s).unwrap() else {
             continue;
         };
-        let slots = batch(&[BatchItem::new(&seq, s, View::full(&seq))]).slots;
-        let slot = &slots[0];
-        let mut tape = Tape::no_grad();
-        let vars = net.params.bind(&mut tape);
-        let x = net
-            .input(&slot.spikes, slot.steps, &slot.lengths, h, w)
-            .unwrap();
-        let x = tape.leaf(x, false);
-        let o = net.forward(&mut tape, &vars, x, slot.steps).unwrap();
+        let (tape, o) = forward_whole_frame(&net, &seq, s);
         let flow = tape.value(o.flow).data().to_vec();
         // The head reads the last decoder layer (`dec3`, full resolution); a coarser
         // layer's value at a pixel is that of the cell holding it.

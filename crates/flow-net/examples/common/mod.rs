@@ -22,3 +22,29 @@ pub fn per_frame_run(tool: &str, ckpt: &str) -> Trainer {
     }
     run
 }
+
+/// `net`'s forward pass on the whole frame of sample `s` of `seq` (per-frame slicing:
+/// one slot, one slice), on a gradient-free tape returned beside the output.
+pub fn forward_whole_frame(
+    net: &flow_net::FlowNet,
+    seq: &flow_net::data::Sequence,
+    s: &flow_net::data::Sample,
+) -> (stbp_autograd::Tape, flow_net::model::Output) {
+    use flow_net::data::{BatchItem, View, batch};
+    let slots = batch(&[BatchItem::new(seq, s, View::full(seq))]).slots;
+    let slot = &slots[0];
+    let mut tape = stbp_autograd::Tape::no_grad();
+    let vars = net.params.bind(&mut tape);
+    let x = net
+        .input(
+            &slot.spikes,
+            slot.steps,
+            &slot.lengths,
+            seq.height,
+            seq.width,
+        )
+        .unwrap();
+    let x = tape.leaf(x, false);
+    let out = net.forward(&mut tape, &vars, x, slot.steps).unwrap();
+    (tape, out)
+}
