@@ -124,6 +124,16 @@ pub struct TrainConfig {
     /// overshoots; the default is 0.05. Finite and > 0.
     #[serde(default = "default_budget_gain")]
     pub activity_budget_gain: f32,
+    /// Ours: epochs (0-based, as [`TrainConfig::lr_milestones`]) from which the activity
+    /// budget is multiplied by `activity_budget_gamma`, so that a budget can follow a
+    /// drop of the learning rate. Each epoch's activity is compared with the budget that
+    /// epoch trained under ([`TrainConfig::budget_at`]), so a run resumed at a milestone
+    /// trains as this one does. Empty (the default): one budget throughout.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub activity_budget_milestones: Vec<usize>,
+    /// The factor on the budget at each of `activity_budget_milestones`: finite, > 0.
+    #[serde(default = "default_gamma")]
+    pub activity_budget_gamma: f32,
     /// Ours, after the lower-bound rate regulariser of Zenke & Vogels (2021): a floor
     /// under each channel's firing rate in the layers the activity regulariser covers,
     /// so that the regulariser thins the channels out instead of silencing some whole
@@ -297,6 +307,8 @@ impl TrainConfig {
             activity_scales: Default::default(),
             activity_budget: None,
             activity_budget_gain: default_budget_gain(),
+            activity_budget_milestones: Vec::new(),
+            activity_budget_gamma: default_gamma(),
             channel_floor: None,
             weight_average: None,
             supervision: Supervision::Off,
@@ -354,11 +366,21 @@ impl TrainConfig {
         }
         o
     }
-    /// The regulariser's weight after an epoch at weight `weight` whose training batches
-    /// fired at `activity` ([`TrainConfig::activity_budget`]); `weight` itself without
-    /// a budget.
-    pub fn budget_step(&self, weight: f32, activity: f64) -> f32 {
-        let Some(budget) = self.activity_budget else {
+    /// The activity budget of epoch `epoch` (0-based): `activity_budget` times
+    /// `activity_budget_gamma` for each milestone at or before it.
+    pub fn budget_at(&self, epoch: usize) -> Option<f32> {
+        let passed = self
+            .activity_budget_milestones
+            .iter()
+            .filter(|&&m| m <= epoch);
+        let factor = self.activity_budget_gamma.powi(passed.count() as i32);
+        self.activity_budget.map(|b| b * factor)
+    }
+    /// The regulariser's weight after epoch `epoch` (0-based), trained at weight
+    /// `weight`, whose training batches fired at `activity`
+    /// ([`TrainConfig::activity_budget`]); `weight` itself without a budget.
+    pub fn budget_step(&self, weight: f32, activity: f64, epoch: usize) -> f32 {
+        let Some(budget) = self.budget_at(epoch) else {
             return weight;
         };
         let off = (activity / f64::from(budget) - 1.0).min(1.0);
@@ -1010,13 +1032,25 @@ fn channel_floor_penalty(
 /// another figure than the energy one it is stated in.
 fn check_budget(config: &TrainConfig) -> Result<()> {
     let Some(b) = config.activity_budget else {
-        return Ok(());
+        if config.activity_budget_milestones.is_empty() {
+            return Ok(());
+        }
+        return Err(Error::Config(
+            "activity_budget_milestones need an activity_budget to move".into(),
+        ));
     };
     let gain = config.activity_budget_gain;
+    let gamma = config.activity_budget_gamma;
+    let last = config.activity_budget_milestones.iter().max().copied();
+    let lowest = last.and_then(|e| config.budget_at(e)).unwrap_or(b);
     let why = if !(b > 0.0 && b < 1.0) {
         format!("must lie in (0, 1), got {b}")
     } else if !(gain > 0.0 && gain.is_finite()) {
         format!("needs activity_budget_gain finite and > 0, got {gain}")
+    } else if !(gamma > 0.0 && gamma.is_finite() && lowest > 0.0 && lowest < 1.0) {
+        format!(
+            "needs activity_budget_gamma finite and > 0, and every budget it sets in (0, 1), got gamma {gamma}"
+        )
     } else if config.activity <= 0.0 {
         "needs activity > 0, the weight it starts from".into()
     } else if config.activity_weighting != ActivityWeighting::Energy {
@@ -1448,8 +1482,10 @@ impl Trainer {
     pub fn activity_weight(&self) -> f32 {
         self.log
             .iter()
-            .filter_map(|l| l.train_activity)
-            .fold(self.config.activity, |w, a| self.config.budget_step(w, a))
+            .filter_map(|l| Some((l.train_activity?, l.epoch.checked_sub(1)?)))
+            .fold(self.config.activity, |w, (a, e)| {
+                self.config.budget_step(w, a, e)
+            })
     }
 
     /// Mean loss over (at most `val_samples`) centred validation views, no gradients.

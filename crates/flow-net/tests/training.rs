@@ -516,12 +516,12 @@ fn an_activity_budget_steers_the_regulariser_weight_epoch_by_epoch() {
     c.activity_budget_gain = 2.0;
     // The step: none at the budget, the exponential off it (at most e^gain up), within
     // 100 x `activity` either way.
-    assert_eq!(c.budget_step(0.5, 0.01), 0.5);
-    assert!((c.budget_step(0.5, 0.011) - 0.5 * 0.2f32.exp()).abs() < 1e-6);
-    assert!((c.budget_step(0.5, 1.0) - 0.5 * 2.0f32.exp()).abs() < 1e-5);
-    assert!((c.budget_step(0.5, 0.0) - 0.5 * (-2.0f32).exp()).abs() < 1e-6);
-    assert_eq!(c.budget_step(40.0, 1.0), 50.0);
-    assert_eq!(c.budget_step(0.006, 0.0), 0.005);
+    assert_eq!(c.budget_step(0.5, 0.01, 0), 0.5);
+    assert!((c.budget_step(0.5, 0.011, 0) - 0.5 * 0.2f32.exp()).abs() < 1e-6);
+    assert!((c.budget_step(0.5, 1.0, 0) - 0.5 * 2.0f32.exp()).abs() < 1e-5);
+    assert!((c.budget_step(0.5, 0.0, 0) - 0.5 * (-2.0f32).exp()).abs() < 1e-6);
+    assert_eq!(c.budget_step(40.0, 1.0, 0), 50.0);
+    assert_eq!(c.budget_step(0.006, 0.0, 0), 0.005);
     let d = tempfile::tempdir().unwrap();
     let mut t = Trainer::new(c.clone()).unwrap();
     t.train(&seqs, &[], d.path(), &flow_net::progress::Quiet)
@@ -543,7 +543,7 @@ fn an_activity_budget_steers_the_regulariser_weight_epoch_by_epoch() {
     let w2 = log[2].activity_weight.unwrap();
     assert_eq!(
         w2,
-        f64::from(c.budget_step(0.5, a1)),
+        f64::from(c.budget_step(0.5, a1, 1)),
         "then moves by the first epoch's activity"
     );
     assert!(
@@ -586,6 +586,59 @@ fn an_activity_budget_steers_the_regulariser_weight_epoch_by_epoch() {
     );
     refuse(&|b| b.activity_target = 0.01, "activity_target");
     refuse(&|b| b.activity_budget_gain = 0.0, "gain");
+    refuse(&|b| b.activity_budget_gamma = 0.0, "gamma");
+    refuse(
+        &|b| (b.activity_budget_milestones, b.activity_budget_gamma) = (vec![1], 200.0),
+        "(0, 1)",
+    );
+    let mut bad = c.clone();
+    (bad.activity_budget, bad.activity_budget_milestones) = (None, vec![1]);
+    let e = Trainer::new(bad).unwrap_err().to_string();
+    assert!(e.contains("activity_budget_milestones"), "{e}");
+}
+
+/// `activity_budget_milestones` lower the budget from their epochs on; each epoch's
+/// activity is compared with the budget it trained under, so the epochs before a
+/// milestone are steered as without it.
+#[test]
+fn budget_milestones_lower_the_budget_from_their_epoch_on() {
+    let (seq, _) = per_frame_sequence(17);
+    let seqs = [seq];
+    let mut c = train_config();
+    (c.epochs, c.activity, c.activity_from) = (4, 0.5, 1);
+    c.activity_weighting = flow_net::train::ActivityWeighting::Energy;
+    // Budgets high enough that the step is not at its cap for either.
+    (c.activity_budget, c.activity_budget_gain) = (Some(0.4), 2.0);
+    let mut m = c.clone();
+    (m.activity_budget_milestones, m.activity_budget_gamma) = (vec![2], 0.5);
+    assert_eq!((m.budget_at(1), m.budget_at(2)), (Some(0.4), Some(0.2)));
+    assert_eq!(m.budget_at(9), Some(0.2));
+    assert_eq!(c.budget_at(9), Some(0.4));
+    let run = |cfg: &TrainConfig| {
+        let d = tempfile::tempdir().unwrap();
+        let mut t = Trainer::new(cfg.clone()).unwrap();
+        t.train(&seqs, &[], d.path(), &flow_net::progress::Quiet)
+            .unwrap();
+        t.log
+    };
+    let (plain, moved) = (run(&c), run(&m));
+    let weight = |l: &[flow_net::train::EpochLog], i: usize| l[i].activity_weight.unwrap();
+    assert_eq!(
+        weight(&plain, 2),
+        weight(&moved, 2),
+        "steered alike before it"
+    );
+    let a2 = moved[2].train_activity.unwrap();
+    assert_eq!(
+        weight(&moved, 3),
+        f64::from(m.budget_step(weight(&moved, 2) as f32, a2, 2))
+    );
+    assert!(
+        weight(&moved, 3) > weight(&plain, 3),
+        "the lower budget raises the weight: {} against {}",
+        weight(&moved, 3),
+        weight(&plain, 3)
+    );
 }
 
 /// With `select = "val-aee"`, the whole-frame pass that scores the validation AEE also
