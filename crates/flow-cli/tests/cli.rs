@@ -1007,8 +1007,12 @@ fn eval_and_train_take_recording_paths_list_files_and_a_users_datasets_file() {
         "/../../configs/default.toml"
     ))
     .unwrap();
+    let epochs = shipped
+        .lines()
+        .find(|l| l.starts_with("epochs = "))
+        .expect("configs/default.toml sets epochs");
     let quick = shipped
-        .replace("epochs = 300", "epochs = 1")
+        .replace(&format!("{epochs}\n"), "epochs = 1\n")
         .replace("batches_per_epoch = 25", "batches_per_epoch = 1")
         .replace("batch = 8", "batch = 2")
         .replace(

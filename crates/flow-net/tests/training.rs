@@ -964,7 +964,7 @@ fn a_training_config_with_an_unknown_key_or_an_impossible_value_is_refused_by_na
     let good = parse(&text).unwrap();
     // A typo at the top level, in [net] and in [data] is an error that names it.
     for (at, key) in [
-        ("epochs = 300", "learning_rate = 0.1\nepochs = 300"),
+        ("lr = 0.001", "learning_rate = 0.1\nlr = 0.001"),
         ("[net]", "[net]\nthreshold = 1.0"),
         ("[data]", "[data]\nbins_us = 1000"),
     ] {
