@@ -1028,8 +1028,9 @@ fn channel_floor_penalty(
     Ok(Some(tape.add(linear, offset)?))
 }
 
-/// Refuses an activity budget outside (0, 1), without a regulariser to steer, or over
-/// another figure than the energy one it is stated in.
+/// Refuses an activity budget outside (0, 1) (before or after its milestones), without a
+/// regulariser to steer, or over another figure than the energy one it is stated in, and
+/// milestones without a budget.
 fn check_budget(config: &TrainConfig) -> Result<()> {
     let Some(b) = config.activity_budget else {
         if config.activity_budget_milestones.is_empty() {
@@ -1041,13 +1042,14 @@ fn check_budget(config: &TrainConfig) -> Result<()> {
     };
     let gain = config.activity_budget_gain;
     let gamma = config.activity_budget_gamma;
+    // The budget after the last milestone, the furthest the milestones move it.
     let last = config.activity_budget_milestones.iter().max().copied();
-    let lowest = last.and_then(|e| config.budget_at(e)).unwrap_or(b);
+    let last_budget = last.and_then(|e| config.budget_at(e)).unwrap_or(b);
     let why = if !(b > 0.0 && b < 1.0) {
         format!("must lie in (0, 1), got {b}")
     } else if !(gain > 0.0 && gain.is_finite()) {
         format!("needs activity_budget_gain finite and > 0, got {gain}")
-    } else if !(gamma > 0.0 && gamma.is_finite() && lowest > 0.0 && lowest < 1.0) {
+    } else if !(gamma > 0.0 && gamma.is_finite() && last_budget > 0.0 && last_budget < 1.0) {
         format!(
             "needs activity_budget_gamma finite and > 0, and every budget it sets in (0, 1), got gamma {gamma}"
         )
