@@ -256,6 +256,13 @@ fn default_gamma() -> f32 {
     0.5
 }
 
+/// A multi-step schedule's factor at epoch `epoch` (0-based): `gamma` once for each
+/// milestone at or before it.
+fn milestone_factor(milestones: &[usize], gamma: f32, epoch: usize) -> f32 {
+    let passed = milestones.iter().filter(|&&m| m <= epoch).count();
+    gamma.powi(passed as i32)
+}
+
 fn default_budget_gain() -> f32 {
     0.05
 }
@@ -276,8 +283,7 @@ impl TrainConfig {
     /// The learning rate of epoch `epoch` (0-based): `lr` times `lr_gamma` for each
     /// milestone at or before it.
     pub fn lr_at(&self, epoch: usize) -> f32 {
-        let passed = self.lr_milestones.iter().filter(|&&m| m <= epoch).count();
-        self.lr * self.lr_gamma.powi(passed as i32)
+        self.lr * milestone_factor(&self.lr_milestones, self.lr_gamma, epoch)
     }
     /// The paper's optimisation settings around a network preset.
     pub fn new(net: NetConfig) -> Self {
@@ -369,11 +375,11 @@ impl TrainConfig {
     /// The activity budget of epoch `epoch` (0-based): `activity_budget` times
     /// `activity_budget_gamma` for each milestone at or before it.
     pub fn budget_at(&self, epoch: usize) -> Option<f32> {
-        let passed = self
-            .activity_budget_milestones
-            .iter()
-            .filter(|&&m| m <= epoch);
-        let factor = self.activity_budget_gamma.powi(passed.count() as i32);
+        let factor = milestone_factor(
+            &self.activity_budget_milestones,
+            self.activity_budget_gamma,
+            epoch,
+        );
         self.activity_budget.map(|b| b * factor)
     }
     /// The regulariser's weight after epoch `epoch` (0-based), trained at weight
