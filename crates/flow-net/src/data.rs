@@ -133,9 +133,9 @@ pub struct DataConfig {
     pub dt_frames: usize,
     /// Sensor crop; `None`: the largest centred multiple of 8.
     pub crop: Option<Crop>,
-    /// Ours, per-frame slicing only: each frame interval's slice also holds the events
-    /// of the `lookback_frames` intervals' length before it (the slice starts that much
-    /// earlier, its flow still scored over its own interval), so that the network sees
+    /// Ours: each slice (with per-frame slicing, each frame interval) also holds the
+    /// events of `lookback_frames` of its lengths before it (the slice starts that much
+    /// earlier, its flow still scored over its own span), so that the network sees
     /// an edge's motion over a longer stretch: slow edges move under a pixel per
     /// interval. The lookback is shortened where the slice would outgrow `bin_us` times
     /// `max_steps` ([`lookback_start`]). 0: none.
@@ -429,9 +429,9 @@ fn sample_times(rec: &Recording, cfg: &DataConfig, frameless: bool) -> Result<Ve
     Ok(times)
 }
 
-/// The time spans of sample `k`'s slices: per-frame, one per frame interval, each begun
-/// `lookback_frames` intervals' length early; otherwise the stream slicer's `cuts` cut
-/// again at the sample's frame times (`cut`, the first cut not before it, moves on).
+/// The time spans of sample `k`'s slices: per-frame, one per frame interval; otherwise
+/// the stream slicer's `cuts` cut again at the sample's frame times (`cut`, the first cut
+/// not before it, moves on). Each is begun `lookback_frames` of its lengths early.
 fn sample_pieces(
     times: &[i64],
     k: usize,
@@ -453,7 +453,7 @@ fn sample_pieces(
         while j < cuts.len() && cuts[j].0 < fb {
             let (a, b) = (cuts[j].0.max(fa), cuts[j].1.min(fb));
             if b > a {
-                pieces.push((a, b));
+                pieces.push((lookback_start(a, b, cfg), b));
             }
             j += 1;
         }

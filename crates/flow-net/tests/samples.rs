@@ -112,6 +112,34 @@ fn sequences_cut_slices_inside_frame_windows() {
             .iter()
             .any(|s| s.slices.first().is_some_and(|c| c.t0 > 2 * s.t0 - s.t1))
     );
+    // A stream slicer's slices get the lookback too: each begins one of its own lengths
+    // early, as streaming inference begins it.
+    let timed = |lookback_frames| {
+        Sequence::from_recording(
+            "t",
+            &rec,
+            DataConfig {
+                slicing: Slicing::ConstantTime { dt_us: 7_000 },
+                lookback_frames,
+                max_steps: 200,
+                ..DataConfig::default()
+            },
+        )
+        .unwrap()
+    };
+    let (plain, early) = (timed(0), timed(1));
+    let mut pieces = 0;
+    for (e, p) in early.samples.iter().zip(&plain.samples) {
+        assert_eq!(e.slices.len(), p.slices.len());
+        for (es, ps) in e.slices.iter().zip(&p.slices) {
+            assert_eq!((es.t0, es.t1), (2 * ps.t0 - ps.t1, ps.t1));
+            pieces += usize::from(ps.t1 - ps.t0 < 7_000);
+        }
+    }
+    assert!(
+        pieces > 0,
+        "slices cut at frame times look back their own length"
+    );
     // A view's events: the window's, mapped like the spikes, times scaled to [0, 1].
     let s = &per_frame.samples[3];
     let flipped = View {
