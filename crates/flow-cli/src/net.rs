@@ -258,7 +258,7 @@ fn fresh_config(a: &TrainArgs, ranks: usize, root: bool) -> Result<TrainConfig> 
         None => TrainConfig::new(NetConfig::preset(&a.preset)?),
     };
     if !a.data.is_empty() {
-        c.train = a.data.clone();
+        c.set_train(a.data.clone());
     }
     if !a.val.is_empty() {
         c.val = a.val.clone();
@@ -314,7 +314,7 @@ fn load_shards(
     owned: &[usize],
 ) -> Result<Vec<(usize, Sequence)>> {
     let mut sources = Vec::new();
-    for item in &c.train {
+    for item in c.train_all() {
         sources.extend(m.resolve(item)?);
     }
     let of = parallel::source_shards(sources.len(), c.shards, c.seed)?;

@@ -39,6 +39,16 @@ pub struct TrainConfig {
     /// Dataset names (datasets.toml) to train and validate on.
     pub train: Vec<String>,
     pub val: Vec<String>,
+    /// Ours: training recordings (names, as `train`) that join `train` from epoch
+    /// `train_later_from` (0-based, as [`TrainConfig::lr_milestones`]) on, so that a
+    /// network which has learnt the common motion meets the rarer one late, at a lower
+    /// learning rate. Until then each epoch draws from `train` alone, as a run without
+    /// them does, so that a run resumed at `train_later_from` with these added to its
+    /// `train` trains the same weights. Empty (the default): none.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub train_later: Vec<String>,
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub train_later_from: usize,
     pub epochs: usize,
     pub batch: usize,
     pub lr: f32,
@@ -263,6 +273,10 @@ fn milestone_factor(milestones: &[usize], gamma: f32, epoch: usize) -> f32 {
     gamma.powi(passed as i32)
 }
 
+fn is_zero(v: &usize) -> bool {
+    *v == 0
+}
+
 fn default_budget_gain() -> f32 {
     0.05
 }
@@ -280,6 +294,24 @@ impl TrainConfig {
             .map_err(|e: toml::de::Error| Error::file(path, e))
     }
 
+    /// Trains on `names` alone from the first epoch: `train` replaced, no `train_later`.
+    pub fn set_train(&mut self, names: Vec<String>) {
+        self.train = names;
+        self.train_later.clear();
+        self.train_later_from = 0;
+    }
+
+    /// Every training recording's name: `train`, then `train_later`.
+    pub fn train_all(&self) -> impl Iterator<Item = &String> {
+        self.train.iter().chain(&self.train_later)
+    }
+
+    /// Whether epoch `epoch` (0-based) draws from the recording `name`: a `train_later`
+    /// one only from `train_later_from` on.
+    pub fn trains_on(&self, name: &str, epoch: usize) -> bool {
+        epoch >= self.train_later_from || !self.train_later.iter().any(|n| n == name)
+    }
+
     /// The learning rate of epoch `epoch` (0-based): `lr` times `lr_gamma` for each
     /// milestone at or before it.
     pub fn lr_at(&self, epoch: usize) -> f32 {
@@ -295,6 +327,8 @@ impl TrainConfig {
             epochs: 100,
             batch: 8,
             lr: 1e-3,
+            train_later: Vec::new(),
+            train_later_from: 0,
             lr_milestones: Vec::new(),
             lr_gamma: default_gamma(),
             lambda: 0.5,
@@ -1071,6 +1105,27 @@ fn check_budget(config: &TrainConfig) -> Result<()> {
     Err(Error::Config(format!("activity_budget {why}")))
 }
 
+/// Refuses `train_later` recordings also in `train` or named twice, and a
+/// `train_later_from` without them.
+fn check_train_later(config: &TrainConfig) -> Result<()> {
+    let later = &config.train_later;
+    let why = if let Some(n) = later.iter().find(|n| config.train.contains(n)) {
+        format!("names {n}, which train already has")
+    } else if let Some((i, n)) = later
+        .iter()
+        .enumerate()
+        .find(|(i, n)| later[..*i].contains(n))
+        .map(|(i, n)| (i, n.clone()))
+    {
+        format!("names {n} twice (entry {})", i + 1)
+    } else if later.is_empty() && config.train_later_from > 0 {
+        "is empty, so train_later_from has nothing to add".into()
+    } else {
+        return Ok(());
+    };
+    Err(Error::Config(format!("train_later {why}")))
+}
+
 /// Refuses a channel floor outside (0, 1), without a positive weight, or on a network
 /// without spikes.
 fn check_channel_floor(config: &TrainConfig) -> Result<()> {
@@ -1255,6 +1310,7 @@ impl Trainer {
         }
         check_budget(&config)?;
         check_channel_floor(&config)?;
+        check_train_later(&config)?;
         if !(0.0..1.0).contains(&config.event_dropout) {
             return Err(Error::Config(format!(
                 "event_dropout must lie in [0, 1), got {}",
@@ -1622,24 +1678,40 @@ impl Trainer {
                 shards.iter().map(|s| s.index).collect::<Vec<_>>()
             )));
         }
-        let idx: Vec<Vec<(usize, usize)>> = shards
-            .iter()
-            .map(|s| usable(s.seqs.iter().copied()))
-            .collect();
-        if let Some((s, _)) = shards.iter().zip(&idx).find(|(_, i)| i.is_empty()) {
-            return Err(Error::Data(format!(
-                "no training sample of shard {} has events",
-                s.index
-            )));
+        // The usable samples before `train_later_from` and from it on, and the steps of
+        // an epoch over each.
+        let phases = [0, self.config.train_later_from].map(|epoch| {
+            let idx: Vec<Vec<(usize, usize)>> = shards
+                .iter()
+                .map(|s| {
+                    let mut i = usable(s.seqs.iter().copied());
+                    i.retain(|&(q, _)| self.config.trains_on(&s.seqs[q].name, epoch));
+                    i
+                })
+                .collect();
+            (epoch, idx)
+        });
+        for (epoch, idx) in &phases {
+            if let Some((s, _)) = shards.iter().zip(idx).find(|(_, i)| i.is_empty()) {
+                return Err(Error::Data(format!(
+                    "no training sample of shard {} has events (at epoch {epoch})",
+                    s.index
+                )));
+            }
         }
         let mine: Vec<&Sequence> = shards.iter().flat_map(|s| s.seqs.iter().copied()).collect();
+        self.check_train_later(&mine)?;
         self.check_data(&mine, if root { val } else { &[] }, root)?;
-        let steps = self.steps_per_epoch(&idx, comm)?;
+        let steps = [
+            self.steps_per_epoch(&phases[0].1, comm)?,
+            self.steps_per_epoch(&phases[1].1, comm)?,
+        ];
         while self.epoch < self.config.epochs {
             self.adam.set_lr(self.config.lr_at(self.epoch));
             let start = Instant::now();
             let weight = self.objective().activity;
-            let sums = self.run_epoch(shards, &idx, steps, comm, progress)?;
+            let p = usize::from(self.epoch >= self.config.train_later_from);
+            let sums = self.run_epoch(shards, &phases[p].1, steps[p], comm, progress)?;
             let train_secs = start.elapsed().as_secs_f64();
             self.swap_average();
             let (val_loss, val_aee, val_activity) = if root {
@@ -1705,6 +1777,30 @@ impl Trainer {
             .config
             .batches_per_epoch
             .map_or(steps, |m| steps.min(m)))
+    }
+
+    /// Refuses `train_later` names that no training recording of this process has (with
+    /// one process, all of them; a rank sees only its shards' recordings).
+    fn check_train_later(&self, train: &[&Sequence]) -> Result<()> {
+        if self.config.shards > 1 {
+            return Ok(());
+        }
+        match self
+            .config
+            .train_later
+            .iter()
+            .find(|n| !train.iter().any(|s| &s.name == *n))
+        {
+            Some(n) => Err(Error::Config(format!(
+                "train_later names {n}, which is not among the training recordings given ({})",
+                train
+                    .iter()
+                    .map(|s| s.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ))),
+            None => Ok(()),
+        }
     }
 
     /// Refuses data the configured objective cannot train or select on: supervision

@@ -641,6 +641,81 @@ fn budget_milestones_lower_the_budget_from_their_epoch_on() {
     );
 }
 
+/// `train_later` recordings join from `train_later_from` on: the epochs before draw from
+/// `train` alone, as a run without them does, and the run equals one resumed there with
+/// them added to `train`. Bad lists are refused by name.
+#[test]
+fn later_training_recordings_join_from_their_epoch_on() {
+    let named = |seed, name: &str| {
+        let (mut s, _) = per_frame_sequence(seed);
+        s.name = name.into();
+        s
+    };
+    let seqs = [named(17, "a"), named(18, "b")];
+    let mut only_a = train_config();
+    (only_a.epochs, only_a.train) = (3, vec!["a".into()]);
+    let mut later = only_a.clone();
+    (later.train_later, later.train_later_from) = (vec!["b".into()], 2);
+    assert!(later.trains_on("a", 0) && !later.trains_on("b", 1) && later.trains_on("b", 2));
+    assert_eq!(later.train_all().collect::<Vec<_>>(), ["a", "b"]);
+    let run = |cfg: &TrainConfig, seqs: &[Sequence], dir: &std::path::Path| {
+        let mut t = Trainer::new(cfg.clone()).unwrap();
+        t.train(seqs, &[], dir, &flow_net::progress::Quiet).unwrap();
+        t
+    };
+    let tmp = || tempfile::tempdir().unwrap();
+    let alone = run(&only_a, &seqs[..1], tmp().path());
+    let joined = run(&later, &seqs, tmp().path());
+    let losses = |t: &Trainer| t.log.iter().map(|l| l.train_loss).collect::<Vec<_>>();
+    assert_eq!(
+        losses(&joined)[..2],
+        losses(&alone)[..2],
+        "before epoch 2, as without them"
+    );
+    assert_ne!(losses(&joined)[2], losses(&alone)[2], "then b is drawn too");
+    // Resumed after epoch 2 with b in `train`: the same weights.
+    let d = tmp();
+    run(
+        &TrainConfig {
+            epochs: 2,
+            ..only_a.clone()
+        },
+        &seqs[..1],
+        d.path(),
+    );
+    let mut resumed = Trainer::resume(&flow_net::train::checkpoint_stem(d.path())).unwrap();
+    (resumed.config.epochs, resumed.config.train) = (3, vec!["a".into(), "b".into()]);
+    resumed
+        .train(&seqs, &[], d.path(), &flow_net::progress::Quiet)
+        .unwrap();
+    assert_eq!(resumed.net.params, joined.net.params);
+    // `set_train` replaces the whole list.
+    let mut replaced = later.clone();
+    replaced.set_train(vec!["c".into()]);
+    assert_eq!(replaced.train_all().collect::<Vec<_>>(), ["c"]);
+    // Refused: a name in both lists, named twice, a start without recordings, and a name
+    // no training recording has.
+    for (f, what) in [
+        (
+            &(|c: &mut TrainConfig| c.train_later = vec!["a".into()]) as &dyn Fn(&mut TrainConfig),
+            "train already has",
+        ),
+        (&|c| c.train_later = vec!["b".into(), "b".into()], "twice"),
+        (&|c| c.train_later.clear(), "nothing to add"),
+    ] {
+        let mut bad = later.clone();
+        f(&mut bad);
+        let e = Trainer::new(bad).unwrap_err().to_string();
+        assert!(e.contains("train_later") && e.contains(what), "{e}");
+    }
+    let e = Trainer::new(later)
+        .unwrap()
+        .train(&seqs[..1], &[], tmp().path(), &flow_net::progress::Quiet)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("train_later names b"), "{e}");
+}
+
 /// With `select = "val-aee"`, the whole-frame pass that scores the validation AEE also
 /// gives the spike activity on those frames, logged each epoch as `val_activity`: the
 /// figure `spikeflow energy` reports on the same frame pairs.

@@ -165,7 +165,10 @@ pub fn train_or_load(
             .map(|n| Ok(datasets::sequence(m, n, data_dir, cfg.data)?))
             .collect()
     };
-    let train: Vec<Sequence> = load(&cfg.train)?.into_iter().map(|s| s.0).collect();
+    let train: Vec<Sequence> = load(&cfg.train_all().cloned().collect::<Vec<_>>())?
+        .into_iter()
+        .map(|s| s.0)
+        .collect();
     let val = load(&cfg.val)?;
     let mut t = Trainer::new(cfg.clone())?;
     let start = Instant::now();
@@ -363,7 +366,7 @@ pub fn reproduce_table1(
     let real = mvsec_train.is_some();
     let mut base = paper_config(root)?;
     if let Some(t) = mvsec_train {
-        base.train = vec![t];
+        base.set_train(vec![t]);
     }
     let train_name = base.train.join(" + ");
     let budget = Budget::new(&base, quick);
@@ -490,7 +493,7 @@ fn default_recipes(
         c.epochs = budget.epochs;
         c.batches_per_epoch = Some(budget.batches);
         if real {
-            c.train = base.train.clone();
+            c.set_train(base.train.clone());
             c.val = base.val.clone();
             c.select = base.select;
         }
@@ -639,7 +642,7 @@ pub fn ablation_network(
         Recipe::Paper => (paper_config(root)?, "configs/paper.toml"),
     };
     if let Some(t) = mvsec_train {
-        base.train = vec![t];
+        base.set_train(vec![t]);
     }
     let train_name = base.train.join(" + ");
     let mut budget = Budget::new(&base, quick);
