@@ -678,7 +678,7 @@ pub fn ablation_network(
         };
         for r in eval_net(&net, slicing, &base, &tests, &m, &dir, budget.max_eval)? {
             md += &format!(
-                "| {name} | {} | {} | {} | {:.4} / {:.4} | {} | {:.2} |\n",
+                "| {name} | {} | {} | {} | {:.4} / {:.4} | {:.2} | {:.2} |\n",
                 r.name,
                 fmt(r.metrics.map(|a| a.aee), 3),
                 fmt(r.metrics.map(|a| 100.0 * a.outliers), 1),
