@@ -317,6 +317,18 @@ fn load_shards(
     for item in c.train_all() {
         sources.extend(m.resolve(item)?);
     }
+    // The trainer tells a `train_later` recording by its name, which a list file's
+    // entries do not carry; every rank checks here, before the recordings are dealt.
+    for item in &c.train_later {
+        let named = m.resolve(item)?;
+        if !matches!(&named[..], [s] if s.label() == *item) {
+            bail!(
+                "train_later entry {item} must name one recording (a dataset or a recording \
+                 path), not a list of {}",
+                named.len()
+            );
+        }
+    }
     let of = parallel::source_shards(sources.len(), c.shards, c.seed)?;
     sources
         .iter()

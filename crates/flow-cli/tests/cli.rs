@@ -1036,6 +1036,34 @@ fn eval_and_train_take_recording_paths_list_files_and_a_users_datasets_file() {
         .unwrap();
     assert!(String::from_utf8_lossy(&o.stderr).contains("contrast maximisation"));
     assert!(dir.path().join("contrast/checkpoint.safetensors").is_file());
+    // A recording that joins later must be named one by one: a list file's entries carry
+    // their own names, which the trainer would not know as later ones.
+    let later = dir.path().join("later.toml");
+    std::fs::write(
+        &later,
+        format!(
+            "base = \"contrast.toml\"\ntrain = [{:?}]\ntrain_later = [{:?}]\ntrain_later_from = 1\nepochs = 2\n",
+            events_only.display().to_string(),
+            list_of(&dir, &rec).display().to_string()
+        ),
+    )
+    .unwrap();
+    let o = bin()
+        .arg("train")
+        .arg("--config")
+        .arg(&later)
+        .arg("--val")
+        .arg(&rec)
+        .arg("--out")
+        .arg(dir.path().join("later"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("train_later entry") && err.contains("train.list"),
+        "{err}"
+    );
 }
 
 /// A list file naming `rec` alone, beside it.

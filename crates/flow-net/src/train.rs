@@ -1780,7 +1780,8 @@ impl Trainer {
     }
 
     /// Refuses `train_later` names that no training recording of this process has (with
-    /// one process, all of them; a rank sees only its shards' recordings).
+    /// one process, all of them; a rank sees only its shards' recordings, and
+    /// `spikeflow train` checks the names before it deals them).
     fn check_train_later(&self, train: &[&Sequence]) -> Result<()> {
         if self.config.shards > 1 {
             return Ok(());
