@@ -1,8 +1,9 @@
 //! A tiny, exact synthetic stream: bright bars sliding over a dark sensor at constant
 //! speeds, plus uniform noise events. Each bar edge crossing a pixel centre emits one event
 //! at the exact crossing time (ON at the leading edge, OFF at the trailing edge), and
-//! gray frames show the bars. It exists so that tests, benchmarks and the demo have data
-//! with no download; the full simulator is the `dvs-sim` crate's job.
+//! gray frames show the bars. It lives here so that the crates below `dvs-sim` (which
+//! depends on this one) test and bench on exact data with no download, and so that
+//! `spikeflow demo --formats` has a stream to write in every format.
 
 use crate::buffer::EventBuffer;
 use crate::types::{Event, Frame, Polarity, Resolution};

@@ -12,7 +12,6 @@ use crate::bars::Bars;
 use anyhow::{Context, Result};
 use dvs_events::{Recording, Resolution, png, repr};
 use flow_eval::colour::{error_to_gray, flow_to_rgb};
-use flow_net::baseline::{HpfLk, LkConfig};
 use flow_net::data::Sequence;
 use flow_net::eval::{self, Engine};
 use flow_net::model::FlowNet;
@@ -102,16 +101,7 @@ pub fn run(out: &Path, seed: u64, train: bool) -> Result<()> {
     let k = pictures(out, &rec, (&seq, &net), (&conv_seq, &conv.net))?;
 
     println!("[6/6] report");
-    let fmt = |a: Option<flow_eval::metrics::Aggregate>| {
-        a.map_or("-".into(), |m| {
-            format!(
-                "{:.3} | {:.1} | {:.1}",
-                m.aee,
-                100.0 * m.outliers,
-                100.0 * m.acc1
-            )
-        })
-    };
+    let fmt = row_cells;
     let mut md = format!(
         "# spikeflow demo\n\nA {DEMO_SECS} s simulated 3-D room-flying sequence (128 x 128, seed {seed}), {} events, {} frame pairs; \
          {} slicing: {per:.1} slices per frame pair, mean slice {ms:.2} ms. SNN: {}. Wall time {:.1} s.\n\n\
@@ -168,6 +158,18 @@ pub fn run(out: &Path, seed: u64, train: bool) -> Result<()> {
     Ok(())
 }
 
+/// A report row's AEE, outliers and 1-px accuracy cells, `-` without a score.
+fn row_cells(a: Option<flow_eval::metrics::Aggregate>) -> String {
+    a.map_or("-".into(), |m| {
+        format!(
+            "{:.3} | {:.1} | {:.1}",
+            m.aee,
+            100.0 * m.outliers,
+            100.0 * m.acc1
+        )
+    })
+}
+
 /// The SNN and the converted network, event-driven, each on its own slicing of the demo
 /// sequence, and HPF + Lucas-Kanade on the SNN's.
 fn evaluate(
@@ -188,10 +190,7 @@ fn evaluate(
         )
     };
     let (report, conv_report) = (run(net, seq)?, run(conv, conv_seq)?);
-    let mut lk = HpfLk::new(seq, LkConfig::default());
-    let lk_scores = eval::score(seq, &protocol, &eval::chosen(seq, None), &Quiet, |s| {
-        lk.predict(seq, s)
-    })?;
+    let lk_scores = eval::score_lucas_kanade(seq, &protocol, &eval::chosen(seq, None), &Quiet)?;
     Ok((report, conv_report, lk_scores))
 }
 

@@ -588,9 +588,8 @@ fn write_prophesee(rec: &Recording, to: OutFormat, out: &Path, gt: Option<PathBu
     Ok(())
 }
 
-/// The data-layer demo: a synthetic stream written in every format, read back and
-/// checked, summarised, and drawn in each representation.
-/// The data-layer tour (`demo --formats`).
+/// The data-layer tour (`demo --formats`): a synthetic stream written in every format,
+/// read back and checked, summarised, and drawn in each representation.
 fn demo(out: &Path, seed: u64) -> Result<()> {
     let t0 = Instant::now();
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;

@@ -13,8 +13,11 @@
 //!   eq. 21, energy at 0.9 / 4.6 pJ);
 //! - [`warp`]: flow quality without ground truth, FWL (Stoffregen et al. 2020) and RSAT
 //!   (Hagenaars et al. 2021), from the window's events warped by the flow;
+//! - [`baseline`]: the classical baseline of Table 1, Lucas-Kanade between high-pass
+//!   reconstructions of the events;
 //! - [`colour`]: flow and error pictures; [`plot`]: line plots (training curves).
 
+pub mod baseline;
 pub mod colour;
 pub mod energy;
 mod error;

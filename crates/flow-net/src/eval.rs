@@ -13,6 +13,7 @@ use crate::event::EventNet;
 use crate::model::FlowNet;
 use crate::progress::Progress;
 use dvs_events::FlowField;
+use flow_eval::baseline::{HpfLk, LkConfig};
 use flow_eval::energy::EnergyReport;
 use flow_eval::metrics::Aggregate;
 use flow_eval::protocol::{EvalConfig, Evaluator};
@@ -319,6 +320,22 @@ pub fn chosen(seq: &Sequence, max: Option<usize>) -> Vec<usize> {
     let total = seq.samples.len();
     let take = max.unwrap_or(total).min(total);
     (0..take).map(|i| i * total / take.max(1)).collect()
+}
+
+/// Scores the classical baseline, HPF + Lucas-Kanade ([`flow_eval::baseline`]), with
+/// its default settings on the samples `chosen` of `seq`, as [`score`] scores a network.
+pub fn score_lucas_kanade(
+    seq: &Sequence,
+    cfg: &EvalConfig,
+    chosen: &[usize],
+    progress: &dyn Progress,
+) -> Result<Scores> {
+    let res = dvs_events::Resolution::new(seq.width as u16, seq.height as u16);
+    let t_start = seq.events.timestamps().first().copied().unwrap_or(0);
+    let mut lk = HpfLk::new(res, t_start, LkConfig::default());
+    score(seq, cfg, chosen, progress, |s| {
+        Ok(lk.predict(seq.events.as_slice(), s.t0, s.t1)?)
+    })
 }
 
 /// Scores `predict` (a flow `[2, H, W]` per sample, called in time order) on the

@@ -22,7 +22,6 @@
 //! - [`datasets`]: datasets.toml (the repository's or a user's) and recordings by path;
 //! - [`progress`]: the callback long calls report through (the binaries draw it).
 
-pub mod baseline;
 pub mod config;
 pub mod data;
 pub mod datasets;

@@ -1246,117 +1246,135 @@ fn initial_network(path: &Path, want: &NetConfig) -> Result<FlowNet> {
     Ok(net)
 }
 
+/// Refuses a training config no run can use, naming the key: sizes, rates and
+/// weights, the budget, the channel floor, the later recordings, and the options.
+fn check_config(config: &TrainConfig) -> Result<()> {
+    check_sizes_and_rates(config)?;
+    check_budget(config)?;
+    check_channel_floor(config)?;
+    check_train_later(config)?;
+    check_options(config)
+}
+
+/// Batch, epochs, shards, threads, learning rate and the loss weights.
+fn check_sizes_and_rates(config: &TrainConfig) -> Result<()> {
+    if config.batch == 0 || config.epochs == 0 {
+        return Err(Error::Config("batch and epochs must be > 0".into()));
+    }
+    if config.epochs > MAX_EPOCHS {
+        return Err(Error::Config(format!(
+            "epochs = {} is more than {MAX_EPOCHS}",
+            config.epochs
+        )));
+    }
+    if config.batches_per_epoch == Some(0) {
+        return Err(Error::Config(
+            "batches_per_epoch = 0 trains nothing: give at least 1, or leave it out for every sample".into(),
+        ));
+    }
+    if config.shards == 0 || !config.batch.is_multiple_of(config.shards) {
+        return Err(Error::Config(format!(
+            "shards = {} must be at least 1 and divide batch = {}",
+            config.shards, config.batch
+        )));
+    }
+    if !(1..=MAX_THREADS).contains(&config.threads) {
+        return Err(Error::Config(format!(
+            "threads = {} must lie in 1..={MAX_THREADS}",
+            config.threads
+        )));
+    }
+    if !(config.lr > 0.0
+        && config.lr.is_finite()
+        && config.lr_gamma > 0.0
+        && config.lr_gamma.is_finite())
+    {
+        return Err(Error::Config(format!(
+            "lr and lr_gamma must be > 0, got {} and {}",
+            config.lr, config.lr_gamma
+        )));
+    }
+    for (key, v) in [
+        ("lambda", config.lambda),
+        ("weight_decay", config.weight_decay),
+        ("activity", config.activity),
+        ("supervision_weights[0]", config.supervision_weights[0]),
+        ("supervision_weights[1]", config.supervision_weights[1]),
+    ] {
+        if !(v >= 0.0 && v.is_finite()) {
+            return Err(Error::Config(format!(
+                "{key} must be finite and >= 0, got {v}"
+            )));
+        }
+    }
+    if !(0.0..1.0).contains(&config.activity_target) {
+        return Err(Error::Config(format!(
+            "activity_target must lie in [0, 1), got {}",
+            config.activity_target
+        )));
+    }
+    if config.supervision_weights == [0.0, 0.0] {
+        return Err(Error::Config(
+            "supervision_weights = [0, 0] leaves nothing to learn".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// The activity layers and scales, event dropout, side heads, blurs and averaging.
+fn check_options(config: &TrainConfig) -> Result<()> {
+    if !(0.0..1.0).contains(&config.event_dropout) {
+        return Err(Error::Config(format!(
+            "event_dropout must lie in [0, 1), got {}",
+            config.event_dropout
+        )));
+    }
+    let spiking = &crate::topology::LAYER_NAMES[..crate::topology::LAYER_NAMES.len() - 1];
+    if let Some(bad) = config
+        .activity_layers
+        .iter()
+        .flatten()
+        .chain(config.activity_scales.keys())
+        .find(|n| !spiking.contains(&n.as_str()))
+    {
+        return Err(Error::Config(format!(
+            "activity_layers / activity_scales: no spiking layer `{bad}` (enc0..enc3, dec0..dec3)"
+        )));
+    }
+    if let Some((name, s)) = config
+        .activity_scales
+        .iter()
+        .find(|(_, s)| !(s.is_finite() && **s >= 0.0))
+    {
+        return Err(Error::Config(format!(
+            "activity_scales: `{name}` must be finite and >= 0, got {s}"
+        )));
+    }
+    if config.self_supervision == SelfSupervision::ContrastMaximisation
+        && config.net.side_heads.is_some()
+    {
+        return Err(Error::Config(
+            "self_supervision = \"contrast-maximisation\" scores the full-resolution flow only: side_heads must be off".into(),
+        ));
+    }
+    if let Some(r) = config.photometric_blurs.iter().find(|&&r| r == 0 || r > 32) {
+        return Err(Error::Config(format!(
+            "photometric_blurs: radius {r} must lie in 1..=32 px"
+        )));
+    }
+    if let Some(d) = config.weight_average
+        && !(d > 0.0 && d < 1.0)
+    {
+        return Err(Error::Config(format!(
+            "weight_average = {d}: the decay per step must lie in (0, 1)"
+        )));
+    }
+    Ok(())
+}
+
 impl Trainer {
     pub fn new(config: TrainConfig) -> Result<Self> {
-        if config.batch == 0 || config.epochs == 0 {
-            return Err(Error::Config("batch and epochs must be > 0".into()));
-        }
-        if config.epochs > MAX_EPOCHS {
-            return Err(Error::Config(format!(
-                "epochs = {} is more than {MAX_EPOCHS}",
-                config.epochs
-            )));
-        }
-        if config.batches_per_epoch == Some(0) {
-            return Err(Error::Config(
-                "batches_per_epoch = 0 trains nothing: give at least 1, or leave it out for every sample".into(),
-            ));
-        }
-        if config.shards == 0 || !config.batch.is_multiple_of(config.shards) {
-            return Err(Error::Config(format!(
-                "shards = {} must be at least 1 and divide batch = {}",
-                config.shards, config.batch
-            )));
-        }
-        if !(1..=MAX_THREADS).contains(&config.threads) {
-            return Err(Error::Config(format!(
-                "threads = {} must lie in 1..={MAX_THREADS}",
-                config.threads
-            )));
-        }
-        if !(config.lr > 0.0
-            && config.lr.is_finite()
-            && config.lr_gamma > 0.0
-            && config.lr_gamma.is_finite())
-        {
-            return Err(Error::Config(format!(
-                "lr and lr_gamma must be > 0, got {} and {}",
-                config.lr, config.lr_gamma
-            )));
-        }
-        for (key, v) in [
-            ("lambda", config.lambda),
-            ("weight_decay", config.weight_decay),
-            ("activity", config.activity),
-            ("supervision_weights[0]", config.supervision_weights[0]),
-            ("supervision_weights[1]", config.supervision_weights[1]),
-        ] {
-            if !(v >= 0.0 && v.is_finite()) {
-                return Err(Error::Config(format!(
-                    "{key} must be finite and >= 0, got {v}"
-                )));
-            }
-        }
-        if !(0.0..1.0).contains(&config.activity_target) {
-            return Err(Error::Config(format!(
-                "activity_target must lie in [0, 1), got {}",
-                config.activity_target
-            )));
-        }
-        if config.supervision_weights == [0.0, 0.0] {
-            return Err(Error::Config(
-                "supervision_weights = [0, 0] leaves nothing to learn".into(),
-            ));
-        }
-        check_budget(&config)?;
-        check_channel_floor(&config)?;
-        check_train_later(&config)?;
-        if !(0.0..1.0).contains(&config.event_dropout) {
-            return Err(Error::Config(format!(
-                "event_dropout must lie in [0, 1), got {}",
-                config.event_dropout
-            )));
-        }
-        let spiking = &crate::topology::LAYER_NAMES[..crate::topology::LAYER_NAMES.len() - 1];
-        if let Some(bad) = config
-            .activity_layers
-            .iter()
-            .flatten()
-            .chain(config.activity_scales.keys())
-            .find(|n| !spiking.contains(&n.as_str()))
-        {
-            return Err(Error::Config(format!(
-                "activity_layers / activity_scales: no spiking layer `{bad}` (enc0..enc3, dec0..dec3)"
-            )));
-        }
-        if let Some((name, s)) = config
-            .activity_scales
-            .iter()
-            .find(|(_, s)| !(s.is_finite() && **s >= 0.0))
-        {
-            return Err(Error::Config(format!(
-                "activity_scales: `{name}` must be finite and >= 0, got {s}"
-            )));
-        }
-        if config.self_supervision == SelfSupervision::ContrastMaximisation
-            && config.net.side_heads.is_some()
-        {
-            return Err(Error::Config(
-                "self_supervision = \"contrast-maximisation\" scores the full-resolution flow only: side_heads must be off".into(),
-            ));
-        }
-        if let Some(r) = config.photometric_blurs.iter().find(|&&r| r == 0 || r > 32) {
-            return Err(Error::Config(format!(
-                "photometric_blurs: radius {r} must lie in 1..=32 px"
-            )));
-        }
-        if let Some(d) = config.weight_average
-            && !(d > 0.0 && d < 1.0)
-        {
-            return Err(Error::Config(format!(
-                "weight_average = {d}: the decay per step must lie in (0, 1)"
-            )));
-        }
+        check_config(&config)?;
         let net = match &config.init {
             None => FlowNet::new(config.net.clone(), config.seed)?,
             Some(path) => initial_network(path, &config.net)?,

@@ -4,7 +4,6 @@
 
 use anyhow::{Context, Result};
 use flow_eval::metrics::Aggregate;
-use flow_net::baseline::{HpfLk, LkConfig};
 use flow_net::data::{Sequence, Slicing};
 use flow_net::datasets::{self, Manifest};
 use flow_net::eval::{self, Engine, SeqReport};
@@ -242,8 +241,7 @@ pub fn baseline_rows(
     for n in tests {
         let (seq, protocol) = datasets::sequence(m, n, dir, cfg.data)?;
         let chosen = eval::chosen(&seq, max_eval);
-        let mut lk = HpfLk::new(&seq, LkConfig::default());
-        let sc = eval::score(&seq, &protocol, &chosen, &Lines, |s| lk.predict(&seq, s))?;
+        let sc = eval::score_lucas_kanade(&seq, &protocol, &chosen, &Lines)?;
         rows.push(Row::new("zero flow", n, sc.zero_flow, sc.photometric_zero));
         rows.push(Row::new(
             "HPF + Lucas-Kanade",

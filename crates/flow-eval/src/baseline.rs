@@ -5,11 +5,9 @@
 //! `iterations` warps of the second image, and is zero where the structure tensor's
 //! smaller eigenvalue is below `min_eig` (no texture: the aperture problem).
 
-use crate::data::{Sample, Sequence};
-use crate::error::Result;
-use dvs_events::Resolution;
+use crate::{Error, Result};
 use dvs_events::repr::HighPassFilter;
-use stbp_autograd::{Tape, Tensor};
+use dvs_events::{EventSlice, Resolution};
 
 /// Lucas-Kanade settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -49,8 +47,47 @@ fn box3(img: &[f32], h: usize, w: usize) -> Vec<f32> {
     out
 }
 
+/// `img` (`h x w`) sampled at `(x + u, y + v)` for the flow `[2, h, w]`, bilinear between
+/// the four neighbours, and whether all four lie inside the image (0 where not). The
+/// same sampling, float for float, as the photometric loss's warp
+/// (`stbp_autograd::Tape::warp` and `warp_mask`); flow-net's tests hold the two equal.
+pub fn warp(img: &[f32], flow: &[f32], h: usize, w: usize) -> (Vec<f32>, Vec<bool>) {
+    let mut out = vec![0f32; h * w];
+    let mut inside = vec![false; h * w];
+    for y in 0..h {
+        for x in 0..w {
+            let k = y * w + x;
+            let (sx, sy) = (x as f32 + flow[k], y as f32 + flow[h * w + k]);
+            if !(sx >= 0.0 && sy >= 0.0 && sx <= (w - 1) as f32 && sy <= (h - 1) as f32) {
+                continue;
+            }
+            let (x0, y0) = (
+                (sx as usize).min(w.saturating_sub(2)),
+                (sy as usize).min(h.saturating_sub(2)),
+            );
+            let (ax, ay) = (sx - x0 as f32, sy - y0 as f32);
+            let top = img[y0 * w + x0] * (1.0 - ax) + img[y0 * w + x0 + 1] * ax;
+            let bot = img[(y0 + 1) * w + x0] * (1.0 - ax) + img[(y0 + 1) * w + x0 + 1] * ax;
+            out[k] = top * (1.0 - ay) + bot * ay;
+            inside[k] = true;
+        }
+    }
+    (out, inside)
+}
+
 /// Dense Lucas-Kanade flow `[2, H, W]` from image `a` to image `b`.
 pub fn lucas_kanade(a: &[f32], b: &[f32], h: usize, w: usize, cfg: &LkConfig) -> Result<Vec<f32>> {
+    for (what, img) in [
+        ("Lucas-Kanade's first image", a),
+        ("Lucas-Kanade's second image", b),
+    ] {
+        if img.len() != h * w || h < 2 || w < 2 {
+            return Err(Error::Invalid(format!(
+                "{what}: {} values for a {h} x {w} image (at least 2 x 2)",
+                img.len()
+            )));
+        }
+    }
     let (a, b) = (box3(a, h, w), box3(b, h, w));
     let grad = |img: &[f32], y: usize, x: usize| -> (f32, f32) {
         let at = |yy: usize, xx: usize| img[yy * w + xx];
@@ -61,13 +98,8 @@ pub fn lucas_kanade(a: &[f32], b: &[f32], h: usize, w: usize, cfg: &LkConfig) ->
     let mut flow = vec![0f32; 2 * h * w];
     let r = cfg.radius as isize;
     for _ in 0..cfg.iterations.max(1) {
-        // b warped by the current flow, through the same bilinear sampler as the loss.
-        let mut tape = Tape::no_grad();
-        let bi = tape.leaf(Tensor::new(&[1, 1, h, w], b.clone())?, false);
-        let fi = tape.leaf(Tensor::new(&[1, 2, h, w], flow.clone())?, false);
-        let wv = tape.warp(bi, fi)?;
-        let warped = tape.value(wv).data().to_vec();
-        let mask = tape.warp_mask(fi)?;
+        // b warped by the current flow, bilinear as the loss's warp samples it.
+        let (warped, inside) = warp(&b, &flow, h, w);
         let mut next = flow.clone();
         for y in 0..h {
             for x in 0..w {
@@ -80,7 +112,7 @@ pub fn lucas_kanade(a: &[f32], b: &[f32], h: usize, w: usize, cfg: &LkConfig) ->
                         }
                         let (yy, xx) = (yy as usize, xx as usize);
                         let k = yy * w + xx;
-                        if mask.data()[k] == 0.0 {
+                        if !inside[k] {
                             continue;
                         }
                         let (gx, gy) = grad(&a, yy, xx);
@@ -110,42 +142,47 @@ pub fn lucas_kanade(a: &[f32], b: &[f32], h: usize, w: usize, cfg: &LkConfig) ->
     Ok(flow)
 }
 
-/// Runs the high-pass filter over a sequence's events and predicts each sample's flow.
+/// Runs the high-pass filter over a recording's events and predicts each frame
+/// interval's flow.
 #[derive(Debug)]
 pub struct HpfLk {
     filter: HighPassFilter,
     fed: usize,
+    height: usize,
+    width: usize,
     pub config: LkConfig,
 }
 
 impl HpfLk {
-    pub fn new(seq: &Sequence, config: LkConfig) -> Self {
-        let res = Resolution::new(seq.width as u16, seq.height as u16);
-        let t0 = seq.events.timestamps().first().copied().unwrap_or(0);
+    /// For a recording on `res` whose events begin at `t_start` (µs).
+    pub fn new(res: Resolution, t_start: i64, config: LkConfig) -> Self {
         HpfLk {
-            filter: HighPassFilter::new(res, config.alpha, t0),
+            filter: HighPassFilter::new(res, config.alpha, t_start),
             fed: 0,
+            height: usize::from(res.height),
+            width: usize::from(res.width),
             config,
         }
     }
-    /// Flow `[2, H, W]` over `sample`'s window; samples must come in time order.
-    pub fn predict(&mut self, seq: &Sequence, sample: &Sample) -> Result<Vec<f32>> {
-        let ev = seq.events.as_slice();
-        let upto = |t: i64| ev.t.partition_point(|&x| x < t);
+    /// Flow `[2, H, W]` from `t0` to `t1` (µs); `events` is the whole recording, the
+    /// same slice at every call, and the intervals come in time order.
+    pub fn predict(&mut self, events: EventSlice<'_>, t0: i64, t1: i64) -> Result<Vec<f32>> {
+        let upto = |t: i64| events.t.partition_point(|&x| x < t);
         let mut image_at = |t: i64| -> Result<Vec<f32>> {
             let end = upto(t);
             if end > self.fed {
                 self.filter.update(
-                    ev.get_range(self.fed..end)
-                        .unwrap_or_else(|| dvs_events::EventSlice::empty()),
+                    events
+                        .get_range(self.fed..end)
+                        .unwrap_or_else(|| EventSlice::empty()),
                 )?;
                 self.fed = end;
             }
             Ok(self.filter.image_at(t).iter().copied().collect())
         };
-        let a = image_at(sample.t0)?;
-        let b = image_at(sample.t1)?;
-        lucas_kanade(&a, &b, seq.height, seq.width, &self.config)
+        let a = image_at(t0)?;
+        let b = image_at(t1)?;
+        lucas_kanade(&a, &b, self.height, self.width, &self.config)
     }
 }
 
