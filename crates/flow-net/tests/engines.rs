@@ -47,6 +47,14 @@ fn variants() -> Vec<(String, NetConfig)> {
                 events: 2.0,
             })
         }),
+        with("ternary neurons", &|c| {
+            c.spiking_mut().unwrap().lif.reset = Reset::Ternary;
+        }),
+        with("ternary neurons, one pass", &|c| {
+            c.input_bins = 4;
+            c.spiking_mut().unwrap().lif.reset = Reset::Ternary;
+            c.spiking_mut().unwrap().slice_steps = Some(1);
+        }),
         with("signed neurons, drain steps", &|c| {
             c.spiking_mut().unwrap().lif.reset = Reset::Signed;
             c.spiking_mut().unwrap().lif.tau = 1.0;
@@ -91,6 +99,14 @@ fn every_network_description_gives_the_same_flow_on_both_engines() {
             "{name}: fewer than two channels fire"
         );
         assert_eq!(dense, sparse, "{name}: flow");
+        // Ternary neurons fire -1 here: the same network with the soft reset alone,
+        // which differs from them only by those spikes, gives another flow.
+        if net.config.spiking().unwrap().lif.reset == Reset::Ternary {
+            let mut soft = net.clone();
+            soft.config.spiking_mut().unwrap().lif.reset = Reset::Soft;
+            let other = soft.infer_dense(&x, steps, h, w).unwrap().flow;
+            assert_ne!(dense, other, "{name}: no -1 spike changed the flow");
+        }
         let counted = |v: &[u64]| v.iter().map(|&c| c as f64).collect::<Vec<_>>();
         assert_eq!(
             input_spikes,

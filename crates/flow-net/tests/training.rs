@@ -331,13 +331,7 @@ fn the_activity_regulariser_adds_the_mean_firing_rate_and_training_lowers_it() {
             flow_net::train::batch_loss(net, &mut tape, &vars, &items, &loss.into())
                 .unwrap()
                 .unwrap();
-        let slots = flow_net::data::batch(&items).slots;
-        let x = tape.leaf(
-            stbp_autograd::Tensor::new(&[slots[0].steps * 2, 2, 32, 40], slots[0].spikes.clone())
-                .unwrap(),
-            false,
-        );
-        let out = net.forward(&mut tape, &vars, x, slots[0].steps).unwrap();
+        let out = first_slot_forward(net, &mut tape, &vars, &items);
         let rates: Vec<f64> = out
             .layer_outputs
             .iter()
@@ -393,13 +387,7 @@ fn the_activity_regulariser_adds_the_mean_firing_rate_and_training_lowers_it() {
     let gap = penalty(&only);
     let mut tape = stbp_autograd::Tape::no_grad();
     let vars = t.net.params.bind(&mut tape);
-    let slots = flow_net::data::batch(&items).slots;
-    let x = tape.leaf(
-        stbp_autograd::Tensor::new(&[slots[0].steps * 2, 2, 32, 40], slots[0].spikes.clone())
-            .unwrap(),
-        false,
-    );
-    let out = t.net.forward(&mut tape, &vars, x, slots[0].steps).unwrap();
+    let out = first_slot_forward(&t.net, &mut tape, &vars, &items);
     let rate = |i: usize| {
         let v = tape.value(out.layer_outputs[i]);
         v.data().iter().map(|&s| s as f64).sum::<f64>() / v.len() as f64
@@ -465,7 +453,7 @@ fn the_activity_regulariser_adds_the_mean_firing_rate_and_training_lowers_it() {
     only.activity_layers = None;
     only.activity_weighting = flow_net::train::ActivityWeighting::Energy;
     let gap = penalty(&only);
-    let rows = tape.value(x).shape()[0] as f64;
+    let rows = (flow_net::data::batch(&items).slots[0].steps * 2) as f64;
     let inputs: f64 = t
         .net
         .energy_layers(32, 40)
@@ -503,6 +491,48 @@ fn the_activity_regulariser_adds_the_mean_firing_rate_and_training_lowers_it() {
 /// With `activity_budget`, the regulariser's weight moves by `exp(gain (a / B - 1))`
 /// after each epoch, from what that epoch's batches fired; the log holds both, a resumed
 /// run takes the weight up from it, and a budget it cannot serve is refused.
+/// Ternary neurons' `-1` spikes cost as `+1` spikes do: the regulariser's rate is the
+/// mean of `|o|`, not of the net count, which they would lower.
+#[test]
+fn the_activity_regulariser_counts_ternary_neurons_negative_spikes() {
+    let (seq, view) = per_frame_sequence(17);
+    let items = two_single_slice_items(&seq, view);
+    let mut c = train_config();
+    c.net.spiking_mut().unwrap().lif.v_th = 0.4;
+    c.net.spiking_mut().unwrap().lif.reset = lif_core::Reset::Ternary;
+    c.photometric_mean = true;
+    let t = Trainer::new(c).unwrap();
+    let loss = t.config.loss();
+    let mut tape = stbp_autograd::Tape::no_grad();
+    let vars = t.net.params.bind(&mut tape);
+    let total = |tape: &mut stbp_autograd::Tape, activity: f32| {
+        let o = flow_net::train::Objective {
+            activity,
+            ..loss.into()
+        };
+        let flow_net::train::BatchTerms { loss: l, .. } =
+            flow_net::train::batch_loss(&t.net, tape, &vars, &items, &o)
+                .unwrap()
+                .unwrap();
+        f64::from(tape.value(l.total).data()[0])
+    };
+    let gap = total(&mut tape, 1.0) - total(&mut tape, 0.0);
+    let out = first_slot_forward(&t.net, &mut tape, &vars, &items);
+    let (mut abs, mut net, mut negative) = (0.0, 0.0, 0usize);
+    for &o in &out.layer_outputs {
+        let v = tape.value(o);
+        let n = v.len() as f64;
+        abs += v.data().iter().map(|s| f64::from(s.abs())).sum::<f64>() / n;
+        net += v.data().iter().map(|&s| f64::from(s)).sum::<f64>() / n;
+        negative += v.data().iter().filter(|s| **s < 0.0).count();
+    }
+    let layers = out.layer_outputs.len() as f64;
+    let (abs, net) = (abs / layers, net / layers);
+    assert!(negative > 0, "no -1 spike to count");
+    assert!((gap - abs).abs() < 1e-5, "penalty {gap} vs mean |o| {abs}");
+    assert!((gap - net).abs() > 1e-3, "penalty {gap} vs net rate {net}");
+}
+
 #[test]
 fn an_activity_budget_steers_the_regulariser_weight_epoch_by_epoch() {
     let (seq, _) = per_frame_sequence(17);
@@ -1174,4 +1204,20 @@ fn the_channel_floor_adds_its_hinge_to_the_loss_and_bad_floors_are_refused() {
         &|b| b.net = b.net.clone().with_kind(Kind::Analog),
         "spiking",
     );
+}
+
+/// The network's forward pass on the first slot of `items`' batch (two 32 x 40 views).
+fn first_slot_forward(
+    net: &FlowNet,
+    tape: &mut stbp_autograd::Tape,
+    vars: &[stbp_autograd::Var],
+    items: &[BatchItem<'_>],
+) -> flow_net::model::Output {
+    let slots = flow_net::data::batch(items).slots;
+    let x = tape.leaf(
+        stbp_autograd::Tensor::new(&[slots[0].steps * 2, 2, 32, 40], slots[0].spikes.clone())
+            .unwrap(),
+        false,
+    );
+    net.forward(tape, vars, x, slots[0].steps).unwrap()
 }

@@ -265,8 +265,9 @@ fn update(u: &mut [f32], o: &mut [f32], x: &mut [f32], v_th: f32, carry: impl Ca
     }
 }
 
-/// One step of signed neurons (`Lif::step` with the soft reset and the net counts
-/// `fired`, which it advances); the input is consumed.
+/// One step of signed or ternary neurons (`Lif::step` with the soft reset and the net
+/// counts `fired`, which it advances; ternary neurons do not read them); the input is
+/// consumed.
 fn update_signed(u: &mut [f32], o: &mut [f32], x: &mut [f32], fired: &mut [f32], lif: &crate::Lif) {
     for (((u, o), x), n) in u.iter_mut().zip(o.iter_mut()).zip(x.iter_mut()).zip(fired) {
         (*u, *o) = lif.step(*u, *o, *n, *x);
@@ -276,7 +277,7 @@ fn update_signed(u: &mut [f32], o: &mut [f32], x: &mut [f32], fired: &mut [f32],
 }
 
 /// The spikes of one step, as sorted flat indices: `+1` spikes, and `-1` spikes (signed
-/// neurons only; empty for the others).
+/// and ternary neurons only; empty for the others).
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Spikes {
     pub pos: Vec<u32>,
@@ -398,20 +399,20 @@ impl SpikingConv {
         self.now = 0;
     }
     /// One time step: input spikes (flat `[C_in, H, W]`) to output spikes (flat
-    /// `[C_out, H_out, W_out]`, sorted). Signed neurons, which also fire `-1`, take
-    /// [`SpikingConv::step_signed`].
+    /// `[C_out, H_out, W_out]`, sorted). Signed and ternary neurons, which also fire
+    /// `-1`, take [`SpikingConv::step_signed`].
     pub fn step(&mut self, spikes: &[u32]) -> Result<Vec<u32>> {
-        if self.lif.reset == crate::Reset::Signed {
-            return Err(Error::Unsupported(
-                "signed neurons (Reset::Signed) also fire -1 spikes: step them with step_signed"
-                    .into(),
-            ));
+        if self.lif.fires_negative() {
+            return Err(Error::Unsupported(format!(
+                "{:?} neurons also fire -1 spikes: step them with step_signed",
+                self.lif.reset
+            )));
         }
         Ok(self.step_signed(spikes, &[])?.pos)
     }
     /// One time step with `+1` input spikes `pos` and `-1` input spikes `neg` (flat
     /// `[C_in, H, W]`), to the output's spikes (flat `[C_out, H_out, W_out]`): every
-    /// reset form; only signed neurons fire `-1`.
+    /// reset form; only signed and ternary neurons fire `-1`.
     pub fn step_signed(&mut self, pos: &[u32], neg: &[u32]) -> Result<Spikes> {
         self.step_inner(pos, neg, None)
     }
@@ -441,7 +442,7 @@ impl SpikingConv {
             crate::Reset::Paper => update(u, o, x, v_th, paper),
             crate::Reset::Hard => update(u, o, x, v_th, HardCarry { tau }),
             crate::Reset::Soft => update(u, o, x, v_th, lif.soft_carry()),
-            crate::Reset::Signed => update_signed(u, o, x, fired, &lif),
+            crate::Reset::Signed | crate::Reset::Ternary => update_signed(u, o, x, fired, &lif),
         };
         let lazy_ok = tau > 0.0 && tau <= 1.0 && v_th > 0.0;
         // Fewer pixels reached (at most K² per spike) than the layer has: update those and

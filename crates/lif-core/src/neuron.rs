@@ -12,9 +12,14 @@
 //!   less what one spike per step could not fire yet, whatever the order of its input:
 //!   ANN-to-SNN conversion does not over-count charge that a later input takes back.
 //!   With [`Lif::max_spikes`] its net count stops at a cap, as a capped spike-count twin's.
+//! - [`Reset::Ternary`] (ours, after the ternary spikes of Guo et al., AAAI 2024): the soft
+//!   reset, and a neuron sends `o_t = -1` when its membrane falls below `-V_th` (which then
+//!   gets `V_th` back), whatever it fired before: a membrane's sign reaches the next layer,
+//!   each spike of either sign one accumulate there.
 //!
-//! In every form `o_t = 1[u_t > V_th]` (V_th = 0.75 in the paper), and for the signed
-//! neuron also `o_t = -1` if `u_t < 0` and `n_{t-1} > 0`.
+//! In every form `o_t = 1[u_t > V_th]` (V_th = 0.75 in the paper), for the signed
+//! neuron also `o_t = -1` if `u_t < 0` and `n_{t-1} > 0`, and for the ternary one
+//! `o_t = -1` if `u_t < -V_th`.
 //!
 //! Surrogates for `∂o/∂u` (eq. 16-17): the paper's rectangle `(1/a) 1[|u - V_th| < a/2]`
 //! (STBP code: height 1, width 2·lens with lens = 0.5, i.e. `a = 1`), or a fast sigmoid
@@ -31,6 +36,7 @@ pub enum Reset {
     Hard,
     Soft,
     Signed,
+    Ternary,
 }
 
 /// Surrogate of the spike function's derivative.
@@ -164,7 +170,7 @@ impl Carry for HardCarry {
     }
 }
 
-/// [`Reset::Soft`] and [`Reset::Signed`]: `g = τ (u - V_th o)`.
+/// [`Reset::Soft`], [`Reset::Signed`] and [`Reset::Ternary`]: `g = τ (u - V_th o)`.
 #[derive(Debug, Clone, Copy)]
 pub struct SoftCarry {
     pub tau: f32,
@@ -189,7 +195,7 @@ impl Lif {
         match self.reset {
             Reset::Paper => PaperCarry::new(self.tau).carry(u_prev, o_prev),
             Reset::Hard => HardCarry { tau: self.tau }.carry(u_prev, o_prev),
-            Reset::Soft | Reset::Signed => self.soft_carry().carry(u_prev, o_prev),
+            Reset::Soft | Reset::Signed | Reset::Ternary => self.soft_carry().carry(u_prev, o_prev),
         }
     }
     /// The soft reset's carry with this neuron's decay and threshold.
@@ -214,11 +220,17 @@ impl Lif {
     pub fn fire(&self, u: f32, fired: f32) -> f32 {
         if u > self.v_th && self.below_cap(fired) {
             1.0
-        } else if self.reset == Reset::Signed && u < 0.0 && fired > 0.0 {
+        } else if (self.reset == Reset::Signed && u < 0.0 && fired > 0.0)
+            || (self.reset == Reset::Ternary && u < -self.v_th)
+        {
             -1.0
         } else {
             0.0
         }
+    }
+    /// Whether these neurons also fire `-1` spikes (signed and ternary neurons).
+    pub fn fires_negative(&self) -> bool {
+        matches!(self.reset, Reset::Signed | Reset::Ternary)
     }
     /// One step: new membrane and spike, for a neuron that has fired a net `fired`
     /// spikes before.

@@ -208,7 +208,7 @@ fn event_driven_against_dense(
     let wts: Vec<f32> = (0..8 * 2 * 9).map(|_| gain * lcg(&mut sd)).collect();
     let mut layer = SpikingConv::new(SparseConv::new(s, &wts).unwrap(), lif);
     let n = 8 * s.h_out() * s.w_out();
-    let signed = lif.reset == Reset::Signed;
+    let signed = lif.fires_negative();
     let mut some = |d: f32| -> Vec<u32> {
         let x = (0..2 * 32 * 32).map(|_| ((lcg(&mut sd) + 1.0) / 2.0 < d) as u8 as f32);
         active(&x.collect::<Vec<_>>())
@@ -283,8 +283,9 @@ fn event_driven_against_dense(
 
 #[test]
 fn event_driven_layer_matches_dense_dynamics_over_time() {
-    // Both strides (stride 1 takes the contiguous-row path), all four resets (signed
-    // neurons at τ = 1, as converted networks run them).
+    // Both strides (stride 1 takes the contiguous-row path), every reset (signed
+    // neurons at τ = 1, as converted networks run them; the count returned is then of
+    // -1 spikes, for signed and ternary neurons alike).
     for (stride, reset) in [
         (2, Reset::Paper),
         (1, Reset::Paper),
@@ -292,6 +293,8 @@ fn event_driven_layer_matches_dense_dynamics_over_time() {
         (2, Reset::Soft),
         (1, Reset::Signed),
         (2, Reset::Signed),
+        (1, Reset::Ternary),
+        (2, Reset::Ternary),
     ] {
         let tau = if reset == Reset::Signed { 1.0 } else { 0.5 };
         let lif = Lif {
@@ -320,6 +323,7 @@ fn event_driven_layer_is_exact_on_sparse_input_and_strong_weights() {
             (Reset::Soft, None),
             (Reset::Signed, None),
             (Reset::Signed, Some(2)),
+            (Reset::Ternary, None),
         ] {
             let lif = Lif {
                 reset,
@@ -466,6 +470,7 @@ fn each_reset_forms_partials_are_its_carrys_derivatives() {
             (Reset::Hard, hard.carry(u, o)),
             (Reset::Soft, soft.carry(u, o)),
             (Reset::Signed, soft.carry(u, o)),
+            (Reset::Ternary, soft.carry(u, o)),
         ];
         for (reset, want) in want {
             let lif = Lif {
@@ -481,4 +486,44 @@ fn each_reset_forms_partials_are_its_carrys_derivatives() {
             );
         }
     }
+}
+
+#[test]
+fn ternary_neurons_fire_minus_one_below_minus_threshold_whatever_they_fired() {
+    let ternary = Lif {
+        reset: Reset::Ternary,
+        ..Lif::default()
+    };
+    let signed = Lif {
+        reset: Reset::Signed,
+        ..Lif::default()
+    };
+    // (membrane, net count so far): the ternary spike, the signed one.
+    for (u, fired, t, s) in [
+        (0.8f32, 0.0f32, 1.0f32, 1.0f32),
+        (0.5, 0.0, 0.0, 0.0),
+        (-0.5, 1.0, 0.0, -1.0),
+        (-0.8, 0.0, -1.0, 0.0),
+        (-0.8, 2.0, -1.0, -1.0),
+    ] {
+        assert_eq!(ternary.fire(u, fired), t, "ternary at {u}, {fired}");
+        assert_eq!(signed.fire(u, fired), s, "signed at {u}, {fired}");
+    }
+    // A -1 spike gives V_th back: from -1.0 with x = 0, tau 0.5: 0.5 (-1.0 + 0.75).
+    let (u, o) = ternary.step(-1.0, -1.0, 0.0, 0.0);
+    assert_eq!((u, o), (-0.125, 0.0));
+    assert!(ternary.fires_negative() && signed.fires_negative());
+    assert!(!Lif::default().fires_negative());
+    // The layer refuses to drop them.
+    let s = ConvShape {
+        c_in: 1,
+        c_out: 1,
+        k: 1,
+        stride: 1,
+        pad: 0,
+        h_in: 2,
+        w_in: 2,
+    };
+    let mut layer = SpikingConv::new(SparseConv::new(s, &[1.0]).unwrap(), ternary);
+    assert!(layer.step(&[0]).is_err());
 }

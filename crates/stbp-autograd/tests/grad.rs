@@ -155,6 +155,25 @@ fn lif_forward_is_lif_core_and_backward_is_stbp_by_hand() {
         (gx[0] - 1.25).abs() < 1e-6 && (gx[1] - 1.0).abs() < 1e-6,
         "signed: {gx:?}"
     );
+    // Ternary, τ = 0.5, x = [-1.0, 0.2]: u1 = -1.0 < -V_th fires -1 (nothing fired
+    // before); u2 = 0.5 (-1.0 + 0.75) + 0.2 = 0.075 stays silent. σ'(u1) = 0 + 1 (the
+    // rectangle at -V_th), σ'(u2) = 0: ∂L/∂x2 = 0, ∂L/∂u1 = 1 · 1 + 0 = 1.
+    let lif = Lif {
+        reset: Reset::Ternary,
+        tau: 0.5,
+        ..lif
+    };
+    let mut tape = Tape::new();
+    let x = tape.leaf(Tensor::new(&[2, 1], vec![-1.0, 0.2]).unwrap(), true);
+    let o = tape.lif(x, lif).unwrap();
+    assert_eq!(tape.value(o).data(), &[-1.0, 0.0]);
+    let l = tape.sum(o);
+    let g = tape.backward(l).unwrap();
+    let gx = g.get(x).unwrap().data();
+    assert!(
+        (gx[0] - 1.0).abs() < 1e-6 && gx[1].abs() < 1e-6,
+        "ternary: {gx:?}"
+    );
     // Far from the threshold the rectangle is 0: no gradient through the spike.
     let lif = Lif {
         surrogate: Surrogate::Rectangle { width: 0.2 },
@@ -204,7 +223,7 @@ fn stbp_by_neuron(lif: Lif, x: &[f32], c: &[f32], n: usize) -> Vec<f32> {
                     (lif.tau * e, -u[s] * e)
                 }
                 Reset::Hard => (lif.tau * (1.0 - o[s]), -lif.tau * u[s]),
-                Reset::Soft | Reset::Signed => (lif.tau, -lif.tau * lif.v_th),
+                Reset::Soft | Reset::Signed | Reset::Ternary => (lif.tau, -lif.tau * lif.v_th),
             };
             // A signed neuron at its cap cannot fire at V_th.
             let capped =
@@ -216,6 +235,9 @@ fn stbp_by_neuron(lif: Lif, x: &[f32], c: &[f32], n: usize) -> Vec<f32> {
             };
             if lif.reset == Reset::Signed && fired[s] > 0.0 {
                 sg += lif.surrogate.grad(u[s], 0.0);
+            }
+            if lif.reset == Reset::Ternary {
+                sg += lif.surrogate.grad(u[s], -lif.v_th);
             }
             let g = (c[s * n + i] + next * dg_do) * sg + next * dg_du;
             gx[s * n + i] = g;
@@ -232,7 +254,13 @@ fn lif_over_rows_of_several_blocks_on_threads_is_the_per_neuron_recursion() {
     let mut s = 77;
     let x: Vec<f32> = rand_vec(t * n, &mut s).iter().map(|v| v + 0.4).collect();
     let c = rand_vec(t * n, &mut s);
-    let resets = [Reset::Paper, Reset::Hard, Reset::Soft, Reset::Signed];
+    let resets = [
+        Reset::Paper,
+        Reset::Hard,
+        Reset::Soft,
+        Reset::Signed,
+        Reset::Ternary,
+    ];
     let capped = Lif {
         reset: Reset::Signed,
         max_spikes: Some(1),
@@ -245,7 +273,7 @@ fn lif_over_rows_of_several_blocks_on_threads_is_the_per_neuron_recursion() {
     for lif in lifs.into_iter().chain([capped]) {
         let reset = lif.reset;
         let (want_u, want_o) = lif.run(&x, n);
-        if reset == Reset::Signed {
+        if lif.fires_negative() {
             assert!(want_o.iter().any(|v| *v < 0.0), "no negative spike to test");
         }
         if lif.max_spikes.is_some() {

@@ -24,7 +24,8 @@ pub struct NetFile {
     /// Training input size (random crops), multiples of 8.
     pub(super) height: usize,
     pub(super) width: usize,
-    /// Neuron threshold, decay and reset (SNN paper eq. 8-9).
+    /// Neuron threshold, decay and reset (SNN paper eq. 8-9); `reset` is `paper`, `hard`,
+    /// `soft`, `signed` or `ternary` (`lif_core::Reset`).
     pub(super) v_th: f32,
     pub(super) tau: f32,
     pub(super) reset: Reset,

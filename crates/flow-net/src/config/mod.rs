@@ -565,7 +565,9 @@ mod tests {
         if let Neurons::Twin(t) = &mut presence.neurons {
             t.input = TwinInput::Presence;
         }
-        for c in [small, signed, one_pass, counts, sigmoid, presence] {
+        let mut ternary = one_pass.clone();
+        ternary.spiking_mut().unwrap().lif.reset = Reset::Ternary;
+        for c in [small, signed, one_pass, counts, sigmoid, presence, ternary] {
             c.validate().unwrap();
             let text = toml::to_string(&c).unwrap();
             assert!(!text.contains("bin_us") && !text.contains("max_steps"));

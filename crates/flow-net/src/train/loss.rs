@@ -157,7 +157,11 @@ pub fn batch_flows(
                 .into_iter()
                 .enumerate()
                 .filter(|(i, _)| mask & (1 << i) != 0);
+            // Signed and ternary neurons' -1 spikes are spikes too: the rates count |o|
+            // (whose gradient, 0 at o = 0, reaches the neurons that fired alone).
+            let negative = net.config.spiking().is_some_and(|s| s.lif.fires_negative());
             for (i, o) in covered {
+                let o = if negative { tape.abs(o) } else { o };
                 let n = tape.value(o).len().max(1) as f32;
                 let s = tape.sum(o);
                 layer_rates.push(tape.scale(s, 1.0 / n));

@@ -10,8 +10,9 @@
 //! with `σ'` the surrogate of eq. (16)-(17). The reset path is not detached (as in the
 //! STBP code). Signed neurons ([`Reset::Signed`]) also fire `-1` below 0 once their net
 //! count is positive; their `σ'` adds the same surrogate centred at 0 there (and, at their
-//! `max_spikes`, loses the one at `V_th`, where they cannot fire). Saved for
-//! backward: the membranes; the spikes are the op's output.
+//! `max_spikes`, loses the one at `V_th`, where they cannot fire). Ternary neurons
+//! ([`Reset::Ternary`]) also fire `-1` below `-V_th`; their `σ'` adds the surrogate
+//! centred there. Saved for backward: the membranes; the spikes are the op's output.
 
 use super::Op;
 use crate::error::{Error, Result};
@@ -106,7 +107,7 @@ fn forward(lif: &Lif, x: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
         Reset::Paper => forward_with(x, n, v_th, PaperCarry::new(tau)),
         Reset::Hard => forward_with(x, n, v_th, HardCarry { tau }),
         Reset::Soft => forward_with(x, n, v_th, lif.soft_carry()),
-        Reset::Signed => forward_signed(lif, x, n),
+        Reset::Signed | Reset::Ternary => forward_signed(lif, x, n),
     }
 }
 
@@ -136,7 +137,8 @@ type Blocks<'a> = (usize, ((&'a mut [f32], &'a mut [f32]), &'a mut [f32]));
 
 /// Signed neurons: `Lif::step` with each neuron's net count so far, which decides
 /// whether it may fire a `-1` (and, with `max_spikes`, a `+1`); one time step at a time
-/// over blocks of neurons and their counts.
+/// over blocks of neurons and their counts. Ternary neurons run here too (`Lif::step`
+/// fires their `-1`s; they ignore the counts).
 fn forward_signed(lif: &Lif, x: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
     use rayon::prelude::*;
     let mut u = vec![0f32; x.len()];
@@ -241,6 +243,11 @@ pub(super) fn backward(s: &Saved, g: &Tensor, out: &Tensor) -> Result<Vec<Option
                 let pos = if lif.below_cap(fired[i]) { sg(i) } else { 0.0 };
                 pos + neg
             };
+            backward_with(s, grad, spikes, sg_at, lif.soft_carry())
+        }
+        Reset::Ternary => {
+            // A second rectangle at -V_th, where the neuron fires -1.
+            let sg_at = |i: usize| sg(i) + lif.surrogate.grad(s.u[i], -v_th);
             backward_with(s, grad, spikes, sg_at, lif.soft_carry())
         }
     };
