@@ -42,7 +42,7 @@ fn key_ops_match_pytorch() {
     .unwrap();
     let doc: Value = serde_json::from_str(&text).unwrap();
     let cases = doc["cases"].as_array().unwrap();
-    assert_eq!(cases.len(), 12);
+    assert_eq!(cases.len(), 13);
     for case in cases {
         let name = case["name"].as_str().unwrap();
         let p = &case["params"];
@@ -77,6 +77,7 @@ fn key_ops_match_pytorch() {
             let reset = match p["reset"].as_str().unwrap() {
                 "paper" => Reset::Paper,
                 "hard" => Reset::Hard,
+                "ternary" => Reset::Ternary,
                 _ => Reset::Soft,
             };
             let lif = Lif {

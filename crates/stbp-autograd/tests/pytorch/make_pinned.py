@@ -10,7 +10,8 @@ torch is the independent implementation: convolutions by `F.conv2d` and
 `F.conv_transpose2d`, upsampling by `F.interpolate`, the warp by `F.grid_sample`
 (align_corners=True, flows kept inside the image, where our warp and grid_sample agree)
 and the LIF neuron unrolled in time from elementary torch ops with a rectangle surrogate
-as a custom autograd function, the STBP reference code's way.
+as a custom autograd function, the STBP reference code's way (a ternary neuron's -1 as
+the same function of -u).
 """
 
 import json
@@ -69,6 +70,9 @@ def lif(x, reset, tau, v_th, a):
             carry = tau * (u - v_th * o)
         u = carry + x[t]
         o = Spike.apply(u, v_th, a)
+        if reset == "ternary":
+            # -1 below -V_th: the same Heaviside on -u, its surrogate by autograd.
+            o = o - Spike.apply(-u, v_th, a)
         out.append(o)
     return torch.stack(out)
 
@@ -130,6 +134,18 @@ for reset in ["paper", "hard", "soft"]:
             {"reset": reset, "tau": tau, "v_th": v_th, "width": a},
         )
     )
+
+# Ternary neurons (soft reset, -1 below -V_th) on signed input; drawn after the cases
+# above, which keep their values.
+x = torch.rand(6, 10) * 2.4 - 1.2
+cases.append(
+    case(
+        "lif_ternary",
+        {"x": x},
+        lambda x: lif(x, "ternary", 0.5, 0.75, 1.0),
+        {"reset": "ternary", "tau": 0.5, "v_th": 0.75, "width": 1.0},
+    )
+)
 
 with open("pinned.json", "w") as fh:
     json.dump({"torch": torch.__version__, "cases": cases}, fh, indent=None)
