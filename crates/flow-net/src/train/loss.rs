@@ -2,7 +2,7 @@
 //! smoothness loss (eq. 10-13), contrast maximisation or supervision, plus the activity
 //! regulariser and the channel floor.
 
-use super::config::*;
+use super::config::{ActivityWeighting, ChannelFloor, SelfSupervision, Supervision, unit_pair};
 use crate::config::{Activation, Neurons, Twin};
 use crate::data::{BatchItem, batch};
 use crate::error::Result;
