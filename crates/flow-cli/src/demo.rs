@@ -101,7 +101,6 @@ pub fn run(out: &Path, seed: u64, train: bool) -> Result<()> {
     let k = pictures(out, &rec, (&seq, &net), (&conv_seq, &conv.net))?;
 
     println!("[6/6] report");
-    let fmt = row_cells;
     let mut md = format!(
         "# spikeflow demo\n\nA {DEMO_SECS} s simulated 3-D room-flying sequence (128 x 128, seed {seed}), {} events, {} frame pairs; \
          {} slicing: {per:.1} slices per frame pair, mean slice {ms:.2} ms. SNN: {}. Wall time {:.1} s.\n\n\
@@ -126,11 +125,11 @@ pub fn run(out: &Path, seed: u64, train: bool) -> Result<()> {
              (configs/default.toml)"
         },
         t0.elapsed().as_secs_f64(),
-        fmt(report.zero_flow),
-        fmt(lk_scores.metrics),
-        fmt(report.metrics),
+        row_cells(report.zero_flow),
+        row_cells(lk_scores.metrics),
+        row_cells(report.metrics),
         conv_report.slicing,
-        fmt(conv_report.metrics),
+        row_cells(conv_report.metrics),
         conv_report.mean_steps,
         report.photometric,
         report.photometric_zero,

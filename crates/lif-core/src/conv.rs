@@ -257,17 +257,22 @@ impl SparseConv {
 
 /// One LIF step of neurons: `u = carry(u, o) + x`, `o = 1[u > V_th]`; the input is
 /// consumed (cleared for the next step).
-fn update(u: &mut [f32], o: &mut [f32], x: &mut [f32], v_th: f32, carry: impl Carry) {
+fn update(
+    u: &mut [f32],
+    o: &mut [f32],
+    x: &mut [f32],
+    carry: impl Carry,
+    fire: impl Fn(f32) -> f32,
+) {
     for ((u, o), x) in u.iter_mut().zip(o.iter_mut()).zip(x.iter_mut()) {
         *u = carry.carry(*u, *o) + *x;
-        *o = if *u > v_th { 1.0 } else { 0.0 };
+        *o = fire(*u);
         *x = 0.0;
     }
 }
 
-/// One step of signed or ternary neurons (`Lif::step` with the soft reset and the net
-/// counts `fired`, which it advances; ternary neurons do not read them); the input is
-/// consumed.
+/// One step of signed neurons (`Lif::step` with the soft reset and the net counts
+/// `fired`, which it advances); the input is consumed.
 fn update_signed(u: &mut [f32], o: &mut [f32], x: &mut [f32], fired: &mut [f32], lif: &crate::Lif) {
     for (((u, o), x), n) in u.iter_mut().zip(o.iter_mut()).zip(x.iter_mut()).zip(fired) {
         (*u, *o) = lif.step(*u, *o, *n, *x);
@@ -437,12 +442,14 @@ impl SpikingConv {
         let lif = self.lif;
         let (tau, v_th) = (lif.tau, lif.v_th);
         let paper = PaperCarry::new(tau);
+        let binary = |u: f32| if u > v_th { 1.0 } else { 0.0 };
         // The carry of `Lif::carry`, bit for bit, one branch-free pass per reset form.
         let run = |u: &mut [f32], o: &mut [f32], x: &mut [f32], fired: &mut [f32]| match lif.reset {
-            crate::Reset::Paper => update(u, o, x, v_th, paper),
-            crate::Reset::Hard => update(u, o, x, v_th, HardCarry { tau }),
-            crate::Reset::Soft => update(u, o, x, v_th, lif.soft_carry()),
-            crate::Reset::Signed | crate::Reset::Ternary => update_signed(u, o, x, fired, &lif),
+            crate::Reset::Paper => update(u, o, x, paper, binary),
+            crate::Reset::Hard => update(u, o, x, HardCarry { tau }, binary),
+            crate::Reset::Soft => update(u, o, x, lif.soft_carry(), binary),
+            crate::Reset::Ternary => update(u, o, x, lif.soft_carry(), |u| lif.fire(u, 0.0)),
+            crate::Reset::Signed => update_signed(u, o, x, fired, &lif),
         };
         let lazy_ok = tau > 0.0 && tau <= 1.0 && v_th > 0.0;
         // Fewer pixels reached (at most K² per spike) than the layer has: update those and

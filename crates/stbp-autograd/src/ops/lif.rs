@@ -103,11 +103,14 @@ fn blocks1(a: &mut [f32], f: impl Fn(usize, &mut [f32]) + Sync + Send) {
 /// or 1, so the paper's reset factor `τ e^{-o/τ}` takes one of two precomputed values.
 fn forward(lif: &Lif, x: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
     let (tau, v_th) = (lif.tau, lif.v_th);
+    let binary = |u: f32| if u > v_th { 1.0 } else { 0.0 };
     match lif.reset {
-        Reset::Paper => forward_with(x, n, v_th, PaperCarry::new(tau)),
-        Reset::Hard => forward_with(x, n, v_th, HardCarry { tau }),
-        Reset::Soft => forward_with(x, n, v_th, lif.soft_carry()),
-        Reset::Signed | Reset::Ternary => forward_signed(lif, x, n),
+        Reset::Paper => forward_with(x, n, PaperCarry::new(tau), binary),
+        Reset::Hard => forward_with(x, n, HardCarry { tau }, binary),
+        Reset::Soft => forward_with(x, n, lif.soft_carry(), binary),
+        // No count decides a ternary neuron's spike: its `Lif::fire`, count-free.
+        Reset::Ternary => forward_with(x, n, lif.soft_carry(), |u| lif.fire(u, 0.0)),
+        Reset::Signed => forward_signed(lif, x, n),
     }
 }
 
@@ -137,8 +140,7 @@ type Blocks<'a> = (usize, ((&'a mut [f32], &'a mut [f32]), &'a mut [f32]));
 
 /// Signed neurons: `Lif::step` with each neuron's net count so far, which decides
 /// whether it may fire a `-1` (and, with `max_spikes`, a `+1`); one time step at a time
-/// over blocks of neurons and their counts. Ternary neurons run here too (`Lif::step`
-/// fires their `-1`s; they ignore the counts).
+/// over blocks of neurons and their counts.
 fn forward_signed(lif: &Lif, x: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
     use rayon::prelude::*;
     let mut u = vec![0f32; x.len()];
@@ -186,7 +188,13 @@ fn forward_signed(lif: &Lif, x: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
     (u, o)
 }
 
-fn forward_with(x: &[f32], n: usize, v_th: f32, carry: impl Carry) -> (Vec<f32>, Vec<f32>) {
+/// `fire` gives a neuron's spike from its membrane (no count reaches it).
+fn forward_with(
+    x: &[f32],
+    n: usize,
+    carry: impl Carry,
+    fire: impl Fn(f32) -> f32 + Sync + Send,
+) -> (Vec<f32>, Vec<f32>) {
     let mut u = vec![0f32; x.len()];
     let mut o = vec![0f32; x.len()];
     let steps = x.len().checked_div(n).unwrap_or(0);
@@ -204,7 +212,7 @@ fn forward_with(x: &[f32], n: usize, v_th: f32, carry: impl Carry) -> (Vec<f32>,
                 None => ub.copy_from_slice(xb),
             }
             for (o, u) in ob.iter_mut().zip(ub.iter()) {
-                *o = if *u > v_th { 1.0 } else { 0.0 };
+                *o = fire(*u);
             }
         });
     }
