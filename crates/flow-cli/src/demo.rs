@@ -261,7 +261,7 @@ fn pictures(
         png::save_magnitude_gray(&out.join(format!("slice-{i}.png")), vf.view())?;
     }
     let mut pred = eval::Predictor::new(net, Engine::EventDriven, h, w)?;
-    let f = pred.sample(s)?;
+    let f = pred.sample_in(seq, s)?;
     let (pu, pv) = (plane(&f, 0, h, w)?, plane(&f, 1, h, w)?);
     let (gu, gv) = flow_eval::gt::gt_for_window(&seq.gt, s.t0, s.t1)?
         .map_err(|e| anyhow::anyhow!("no ground truth for the pictured window: {e:?}"))?;

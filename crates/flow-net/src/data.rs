@@ -211,6 +211,25 @@ pub struct Sequence {
 pub const FRAMELESS_SLICE_US: i64 = 33_333;
 
 impl Sequence {
+    /// The indices of the (at most `m`) samples just before `s` in time, oldest first,
+    /// each ending where the next begins: the frame intervals whose state a network that
+    /// carries its membranes starts `s` from (`Spiking::carry_intervals`).
+    pub fn preceding(&self, s: &Sample, m: usize) -> Vec<usize> {
+        let mut out = Vec::with_capacity(m);
+        let mut t0 = s.t0;
+        let mut k = self.samples.partition_point(|x| x.t0 < t0);
+        while out.len() < m && k > 0 {
+            let before = &self.samples[k - 1];
+            if before.t1 != t0 {
+                break;
+            }
+            out.push(k - 1);
+            (t0, k) = (before.t0, k - 1);
+        }
+        out.reverse();
+        out
+    }
+
     /// The ground-truth displacement over sample `s`'s frame interval, `(u, v)` each
     /// `height x width` (`flow_eval::gt::gt_for_window`); `None` when the ground truth
     /// does not cover the interval (as the evaluation skips such a window), an error
@@ -692,41 +711,8 @@ pub struct Batch {
 /// leaves the composition unchanged), and the frames `[B, 1, h, w]`.
 pub fn batch(items: &[BatchItem<'_>]) -> Batch {
     let b = items.len();
-    let k = items
-        .iter()
-        .map(|x| x.sample.slices.len())
-        .max()
-        .unwrap_or(0);
     let (h, w) = items.first().map_or((0, 0), |x| (x.view.h, x.view.w));
-    let plane = 2 * h * w;
-    let mut slots = Vec::with_capacity(k);
-    for j in 0..k {
-        let steps = items
-            .iter()
-            .filter_map(|x| x.sample.slices.get(j).map(|c| c.steps))
-            .max()
-            .unwrap_or(1);
-        let mut data = vec![0f32; steps * b * plane];
-        for (bi, x) in items.iter().enumerate() {
-            let Some(c) = x.sample.slices.get(j) else {
-                continue;
-            };
-            for a in x.view.spikes(c, x.seq.height, x.seq.width, steps - c.steps) {
-                let a = a as usize;
-                let (t, rest) = (a / plane, a % plane);
-                data[(t * b + bi) * plane + rest] = 1.0;
-            }
-        }
-        let lengths = items
-            .iter()
-            .map(|x| x.sample.slices.get(j).map_or(0, |c| c.steps))
-            .collect();
-        slots.push(SlotInput {
-            steps,
-            spikes: data,
-            lengths,
-        });
-    }
+    let slots = batch_slots(&items.iter().map(|&x| Some(x)).collect::<Vec<_>>());
     let mut first_frames = Vec::with_capacity(b * h * w);
     let mut second_frames = Vec::with_capacity(b * h * w);
     for x in items {
@@ -738,6 +724,52 @@ pub fn batch(items: &[BatchItem<'_>]) -> Batch {
         first_frames,
         second_frames,
     }
+}
+
+/// [`batch`]'s spike tensors alone, of items some of which may be missing (`None`: an
+/// empty slice in every slot, as a sample with fewer slices gets). The items present
+/// share one view size.
+pub fn batch_slots(items: &[Option<BatchItem<'_>>]) -> Vec<SlotInput> {
+    let b = items.len();
+    fn slices<'a>(x: &Option<BatchItem<'a>>) -> &'a [SliceSpikes] {
+        x.map_or(&[][..], |x| &x.sample.slices[..])
+    }
+    let k = items.iter().map(|x| slices(x).len()).max().unwrap_or(0);
+    let (h, w) = items
+        .iter()
+        .flatten()
+        .next()
+        .map_or((0, 0), |x| (x.view.h, x.view.w));
+    let plane = 2 * h * w;
+    let mut slots = Vec::with_capacity(k);
+    for j in 0..k {
+        let steps = items
+            .iter()
+            .filter_map(|x| slices(x).get(j).map(|c| c.steps))
+            .max()
+            .unwrap_or(1);
+        let mut data = vec![0f32; steps * b * plane];
+        for (bi, x) in items.iter().enumerate() {
+            let (Some(x), Some(c)) = (x, slices(x).get(j)) else {
+                continue;
+            };
+            for a in x.view.spikes(c, x.seq.height, x.seq.width, steps - c.steps) {
+                let a = a as usize;
+                let (t, rest) = (a / plane, a % plane);
+                data[(t * b + bi) * plane + rest] = 1.0;
+            }
+        }
+        let lengths = items
+            .iter()
+            .map(|x| slices(x).get(j).map_or(0, |c| c.steps))
+            .collect();
+        slots.push(SlotInput {
+            steps,
+            spikes: data,
+            lengths,
+        });
+    }
+    slots
 }
 
 /// The analog twin's input from a time-major spike tensor `[steps N, 2, h, w]` whose

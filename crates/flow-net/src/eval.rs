@@ -61,6 +61,12 @@ pub struct Predictor<'a> {
     pub slices: u64,
     pub slice_seconds: f64,
     pub slice_duration_us: i64,
+    /// A network that carries its state (`Spiking::carry_intervals`): the dense path's
+    /// state after the last slice run (the event-driven engine keeps its own).
+    carried: Option<crate::model::Membranes>,
+    /// The end of the last sample [`Predictor::sample_of`] ran: a sample that begins
+    /// there continues from its state.
+    carried_to: Option<i64>,
 }
 
 impl<'a> Predictor<'a> {
@@ -89,10 +95,23 @@ impl<'a> Predictor<'a> {
             slices: 0,
             slice_seconds: 0.0,
             slice_duration_us: 0,
+            carried: None,
+            carried_to: None,
         })
     }
 
-    /// Flow `[2, H, W]` of one slice (flat `[steps, 2, H, W]` spike indices).
+    /// Back to rest, for a network that carries its state from slice to slice (a no-op
+    /// for the others, which start every slice from rest).
+    pub fn reset_state(&mut self) {
+        self.carried = None;
+        self.carried_to = None;
+        if let Some(ev) = &mut self.event {
+            ev.reset();
+        }
+    }
+
+    /// Flow `[2, H, W]` of one slice (flat `[steps, 2, H, W]` spike indices). A network
+    /// that carries its state starts from where the last slice run ended.
     pub fn slice(&mut self, active: &[u32], steps: usize, duration_us: i64) -> Result<Vec<f32>> {
         let start = Instant::now();
         let flow = match &mut self.event {
@@ -117,7 +136,13 @@ impl<'a> Predictor<'a> {
                         *c = 1.0;
                     }
                 }
-                let out = self.net.infer_dense(&dense, steps, h, w)?;
+                let from = self.carried.take();
+                let out = self
+                    .net
+                    .infer_dense_from(&dense, steps, h, w, from.as_ref())?;
+                if self.net.config.carry_intervals().is_some() {
+                    self.carried = Some(out.membranes);
+                }
                 for (a, b) in self.input_spikes.iter_mut().zip(&out.input_spikes) {
                     *a += b;
                 }
@@ -139,6 +164,53 @@ impl<'a> Predictor<'a> {
         self.steps += (run + self.net.config.drain_steps()) as u64;
         self.slice_duration_us += duration_us;
         Ok(flow)
+    }
+
+    /// `seq`'s sample `s` ([`Predictor::sample`]). A network that carries its state
+    /// continues from the last sample run when that one ended where `s` begins; else it
+    /// starts from rest and first runs (without counting them in its figures) the
+    /// `carry_intervals` samples before `s`, as training does.
+    pub fn sample_in(&mut self, seq: &Sequence, s: &Sample) -> Result<Vec<f32>> {
+        if let Some(m) = self.net.config.carry_intervals()
+            && self.carried_to != Some(s.t0)
+        {
+            self.reset_state();
+            let figures = self.figures();
+            for j in seq.preceding(s, m) {
+                self.sample(&seq.samples[j])?;
+            }
+            self.restore(figures);
+        }
+        let flow = self.sample(s)?;
+        self.carried_to = Some(s.t1);
+        Ok(flow)
+    }
+
+    /// The figures [`Predictor::slice`] adds to, to be put back by [`Predictor::restore`].
+    fn figures(&self) -> Figures {
+        Figures {
+            input_spikes: self.input_spikes.clone(),
+            output_spikes: self.output_spikes.clone(),
+            channel_spikes: self.channel_spikes.clone(),
+            counters: (
+                self.steps,
+                self.slices,
+                self.slice_seconds,
+                self.slice_duration_us,
+            ),
+        }
+    }
+
+    fn restore(&mut self, f: Figures) {
+        self.input_spikes = f.input_spikes;
+        self.output_spikes = f.output_spikes;
+        self.channel_spikes = f.channel_spikes;
+        (
+            self.steps,
+            self.slices,
+            self.slice_seconds,
+            self.slice_duration_us,
+        ) = f.counters;
     }
 
     /// The sample's slices' flows composed over its window, `[2, H, W]`.
@@ -203,6 +275,15 @@ impl<'a> Predictor<'a> {
             &per_step,
         ))
     }
+}
+
+/// A [`Predictor`]'s figures at one moment.
+#[derive(Debug)]
+struct Figures {
+    input_spikes: Vec<f64>,
+    output_spikes: Vec<f64>,
+    channel_spikes: Vec<Vec<f64>>,
+    counters: (u64, u64, f64, i64),
 }
 
 /// `f = f_1 + f_2 ∘ (id + f_1) + ...` of `[2, H, W]` flows (no gradient).
@@ -434,7 +515,7 @@ pub fn evaluate(
     let start = Instant::now();
     let mut pred = Predictor::new(net, engine, seq.height, seq.width)?;
     let sc = score(seq, cfg, &chosen(seq, max_samples), progress, |s| {
-        pred.sample(s)
+        pred.sample_in(seq, s)
     })?;
     Ok(SeqReport {
         name: seq.name.clone(),

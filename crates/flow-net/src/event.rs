@@ -37,6 +37,10 @@ pub struct EventNet {
     gain: f32,
     /// `NetConfig::event_gate`, applied by [`EventNet::run`].
     gate: Option<crate::config::EventGate>,
+    /// Membranes carried from each slice into the next (`Spiking::carry_intervals`):
+    /// [`EventNet::run`] then starts where the last slice ended; [`EventNet::reset`]
+    /// returns to rest.
+    carry: bool,
     /// Integrated head current, channel-last `[H, W, 2]`.
     acc: Vec<f32>,
     /// Per layer (enc0..dec3, head): spikes received and accumulates performed.
@@ -224,6 +228,7 @@ impl EventNet {
             lif,
             drain_steps,
             slice_steps,
+            carry_intervals,
             ..
         }) = net.config.spiking()
         else {
@@ -319,6 +324,7 @@ impl EventNet {
             slice_steps,
             gain: net.config.flow_gain,
             gate: net.config.event_gate,
+            carry: carry_intervals.is_some(),
             acc: vec![0.0; h * w * 2],
             input_spikes: vec![0; n],
             accumulates: vec![0; n],
@@ -330,10 +336,13 @@ impl EventNet {
 
     /// Back to rest: membranes, integrated flow and counters cleared.
     pub fn reset(&mut self) {
-        self.layers.iter_mut().for_each(|l| {
-            l.reset();
-            l.ops = 0;
-        });
+        self.layers.iter_mut().for_each(|l| l.reset());
+        self.new_slice();
+    }
+
+    /// A slice's start: integrated flow and counters cleared, membranes kept.
+    fn new_slice(&mut self) {
+        self.layers.iter_mut().for_each(|l| l.ops = 0);
         self.acc.iter_mut().for_each(|v| *v = 0.0);
         if let Some(l) = &mut self.leaky_head {
             l.acc.iter_mut().for_each(|v| *v = 0.0);
@@ -414,10 +423,15 @@ impl EventNet {
     /// Runs a slice's spikes: `active` are flat `[T, 2, H, W]` indices of `steps` steps
     /// (any order), routed to their temporal channels with `input_bins` (and grouped into
     /// `slice_steps` network steps, several spikes of a pixel and channel there one), then
-    /// `drain_steps` empty steps. Resets first; returns the flow `[2, H, W]`, times the
-    /// event gate's factors if the network has one.
+    /// `drain_steps` empty steps. Resets first (a network that carries its state keeps
+    /// its membranes from the last slice); returns the flow `[2, H, W]`, times the event
+    /// gate's factors if the network has one.
     pub fn run(&mut self, active: &[u32], steps: usize) -> Result<Vec<f32>> {
-        self.reset();
+        if self.carry {
+            self.new_slice();
+        } else {
+            self.reset();
+        }
         let plane = (self.h * self.w) as u32;
         let per = 2 * plane;
         let groups = self.slice_steps.unwrap_or(steps);

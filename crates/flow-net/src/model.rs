@@ -55,7 +55,15 @@ pub struct Output {
     /// With side heads: their flows `[N, 2, H, W]` from `dec0`, `dec1`, `dec2` (coarse
     /// to fine), upsampled to full resolution, in full-resolution pixels; else empty.
     pub side_flows: Vec<Var>,
+    /// Each spiking layer's state after the slice's last step (empty for the twin), for
+    /// a network that carries it into the next slice ([`FlowNet::forward_from`]).
+    pub membranes: Membranes,
 }
+
+/// Each spiking layer's membranes and spikes at one time step (`[N, C, H, W]` flat per
+/// layer, in the order of [`FlowNet::layers`]): where a slice ended, for the next to
+/// start from when the network carries its state (`Spiking::carry_intervals`).
+pub type Membranes = Vec<stbp_autograd::LifState>;
 
 /// One slice through the dense path ([`FlowNet::infer_dense`]).
 #[derive(Debug, Clone, PartialEq)]
@@ -66,6 +74,8 @@ pub struct DenseInference {
     pub input_spikes: Vec<f64>,
     pub output_spikes: Vec<f64>,
     pub channel_spikes: Vec<Vec<f64>>,
+    /// The state the slice ended in ([`Output::membranes`]).
+    pub membranes: Membranes,
 }
 
 impl FlowNet {
@@ -214,6 +224,7 @@ impl FlowNet {
                 slice_steps: None,
                 drain_steps,
                 learn_threshold: false,
+                carry_intervals: None,
             }),
             ..self.config.clone()
         };
@@ -311,6 +322,20 @@ impl FlowNet {
         input: Var,
         steps: usize,
     ) -> Result<Output> {
+        self.forward_from(tape, vars, input, steps, None)
+    }
+
+    /// [`FlowNet::forward`] with each spiking layer starting from `from` (the state a
+    /// previous slice of the same samples ended in, [`Output::membranes`]; a constant,
+    /// so no gradient crosses into the previous slice) instead of rest.
+    pub fn forward_from(
+        &self,
+        tape: &mut Tape,
+        vars: &[Var],
+        input: Var,
+        steps: usize,
+        from: Option<&Membranes>,
+    ) -> Result<Output> {
         let (samples, steps) = self.check_input(tape, vars, input, steps)?;
         // `drain_steps` empty steps after the slice, so the membranes fire what they hold.
         let drain = self.config.drain_steps();
@@ -322,6 +347,15 @@ impl FlowNet {
         };
         let topology = self.topology();
         let layers = topology.layers();
+        let spiking = layers.iter().filter(|l| l.role == Role::Neurons).count();
+        if let Some(m) = from
+            && m.len() != spiking
+        {
+            return Err(Error::Config(format!(
+                "a carried state of {} layers for a network of {spiking} spiking layers",
+                m.len()
+            )));
+        }
         let n = layers.len();
         let mut outputs: Vec<Option<Var>> = vec![None; n];
         let mut input_spikes = Vec::with_capacity(n);
@@ -330,6 +364,7 @@ impl FlowNet {
         let mut layer_outputs = Vec::with_capacity(n - 1);
         let mut layer_inputs = Vec::with_capacity(n - 1);
         let mut side_flows = Vec::new();
+        let mut membranes = Vec::new();
         let mut head = None;
         for (i, l) in layers.iter().enumerate() {
             let w = vars[self.params.lookup(&l.weight_name(), &l.weight_shape())?];
@@ -345,7 +380,9 @@ impl FlowNet {
                     let threshold = self.threshold_index(l.name).map(|k| vars[k]);
                     let y = self.thresholded(tape, y, threshold)?;
                     layer_inputs.push(y);
-                    let o = self.activate(tape, y, steps)?;
+                    let start = from.and_then(|m| m.get(layer_outputs.len()));
+                    let (o, end) = self.activate(tape, y, steps, start)?;
+                    membranes.extend(end);
                     let per_channel = nonzero_per_channel(tape, o);
                     output_spikes.push(per_channel.iter().sum());
                     channel_spikes.push(per_channel);
@@ -384,6 +421,7 @@ impl FlowNet {
             layer_outputs,
             layer_inputs,
             side_flows,
+            membranes,
         })
     }
 
@@ -514,13 +552,27 @@ impl FlowNet {
         })
     }
 
-    /// A layer's neurons on their input current `y`: LIF over `steps` (eq. 8-9), or the
-    /// twin's activation.
-    fn activate(&self, t: &mut Tape, y: Var, steps: usize) -> Result<Var> {
+    /// A layer's neurons on their input current `y`: LIF over `steps` (eq. 8-9) from rest
+    /// or from `from`, with the state they end in; or the twin's activation (no state).
+    fn activate(
+        &self,
+        t: &mut Tape,
+        y: Var,
+        steps: usize,
+        from: Option<&stbp_autograd::LifState>,
+    ) -> Result<(Var, Option<stbp_autograd::LifState>)> {
         let activation = match self.config.neurons {
-            Neurons::Spiking(s) => return Ok(t.lif_steps(y, s.lif, steps)?),
+            Neurons::Spiking(s) => {
+                let (o, end) = t.lif_steps_from(y, s.lif, steps, from)?;
+                return Ok((o, Some(end)));
+            }
             Neurons::Twin(twin) => twin.activation,
         };
+        Ok((self.twin_activation(t, y, activation)?, None))
+    }
+
+    /// The twin's activation of its pre-activation `y`.
+    fn twin_activation(&self, t: &mut Tape, y: Var, activation: Activation) -> Result<Var> {
         Ok(match activation {
             Activation::LeakyRelu { slope } => t.leaky_relu(y, slope),
             Activation::Sigmoid { v_th, width } => {
@@ -639,15 +691,29 @@ impl FlowNet {
         h: usize,
         w: usize,
     ) -> Result<DenseInference> {
+        self.infer_dense_from(spikes, steps, h, w, None)
+    }
+
+    /// [`FlowNet::infer_dense`] from the state a previous slice ended in
+    /// ([`DenseInference::membranes`]) instead of rest.
+    pub fn infer_dense_from(
+        &self,
+        spikes: &[f32],
+        steps: usize,
+        h: usize,
+        w: usize,
+        from: Option<&Membranes>,
+    ) -> Result<DenseInference> {
         let mut tape = Tape::no_grad();
         let vars = self.params.bind(&mut tape);
         let x = tape.leaf(self.input(spikes, steps, &[steps], h, w)?, false);
-        let out = self.forward(&mut tape, &vars, x, steps)?;
+        let out = self.forward_from(&mut tape, &vars, x, steps, from)?;
         Ok(DenseInference {
             flow: tape.value(out.flow).data().to_vec(),
             input_spikes: out.input_spikes,
             output_spikes: out.output_spikes,
             channel_spikes: out.channel_spikes,
+            membranes: out.membranes,
         })
     }
 

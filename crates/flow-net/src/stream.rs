@@ -5,11 +5,13 @@
 //! and its flow comes out with its FWL and RSAT (`flow_eval::warp`), which need no
 //! ground truth. Memory holds the events of the slice being cut, not the recording.
 //!
-//! The network starts each slice from rest, as it was trained (eq. 8 per slice): no
-//! shipped recipe carries membrane state across slices, so carrying it would run the
-//! network outside what it learnt. A network trained with `lookback_frames` gets each
-//! slice's input begun that many of its lengths early, as [`crate::data::Sequence`] cuts
-//! it; memory then also holds the events of the longest slice's span before the last.
+//! The network starts each slice from rest, as it was trained (eq. 8 per slice), unless
+//! it carries its state (`Spiking::carry_intervals`): then each slice continues from
+//! where the last ended, over the whole stream, as event_flow's stateful networks run
+//! (training warms each sample up on the intervals before it). A network trained with
+//! `lookback_frames` gets each slice's input begun that many of its lengths early, as
+//! [`crate::data::Sequence`] cuts it; memory then also holds the events of the longest
+//! slice's span before the last.
 
 use crate::data::{Crop, DataConfig, lookback_start, slice_spikes};
 use crate::error::{Error, Result};

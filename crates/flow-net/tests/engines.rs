@@ -75,6 +75,7 @@ fn every_network_description_gives_the_same_flow_on_both_engines() {
             input_spikes,
             output_spikes,
             channel_spikes,
+            ..
         } = net.infer_dense(&x, steps, h, w).unwrap();
         let mut ev = EventNet::new(&net, h, w).unwrap();
         let sparse = ev.run(&active, steps).unwrap();

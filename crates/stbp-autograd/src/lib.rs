@@ -30,7 +30,7 @@ mod tape;
 mod tensor;
 
 pub use error::{Error, Result};
-pub use ops::{Conv2dSpec, ConvTransposeSpec, WarpEvent};
+pub use ops::{Conv2dSpec, ConvTransposeSpec, LifState, WarpEvent};
 pub use param::{Adam, Init, Params, load_checkpoint, load_params, save_checkpoint, save_params};
 pub use tape::{Grads, Profile, Tape, Var};
 pub use tensor::Tensor;

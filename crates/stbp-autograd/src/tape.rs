@@ -174,6 +174,10 @@ impl Tape {
             None => f(),
         }
     }
+    /// The threads this tape's ops run on ([`Tape::with_threads`]; 1 without a pool).
+    pub fn threads(&self) -> usize {
+        self.pool.as_ref().map_or(1, |p| p.current_num_threads())
+    }
     pub(crate) fn parallel(&self) -> bool {
         self.pool
             .as_ref()

@@ -1066,3 +1066,75 @@ fn plane_mean_and_plane_offset_values_and_gradients() {
         t.sum(q)
     });
 }
+
+/// A run continued from the state where another ended is the two runs as one: the same
+/// spikes, and on its own steps the same gradient (the temporal path into the state is
+/// cut, and no later step flows back into it), for every reset that carries a state.
+#[test]
+fn lif_steps_from_a_state_continues_the_run() {
+    let mut s = 29u64;
+    let (n, t1, t2) = (24usize, 3usize, 2usize);
+    let x: Vec<f32> = rand_vec(n * (t1 + t2), &mut s)
+        .iter()
+        .map(|v| 0.9 * v + 0.5)
+        .collect();
+    let r: Vec<f32> = rand_vec(n * t2, &mut s);
+    for reset in [Reset::Paper, Reset::Hard, Reset::Soft, Reset::Ternary] {
+        let lif = Lif {
+            reset,
+            ..Lif::default()
+        };
+        // Both runs at once; the loss on the last t2 steps only.
+        let mut a = Tape::new();
+        let xa = a.leaf(Tensor::new(&[t1 + t2, n], x.clone()).unwrap(), true);
+        let (oa, end) = a.lif_steps_from(xa, lif, t1 + t2, None).unwrap();
+        let mut weights = vec![0f32; n * t1];
+        weights.extend(&r);
+        let wa = a.leaf(Tensor::new(&[t1 + t2, n], weights).unwrap(), false);
+        let la = a.mul(oa, wa).unwrap();
+        let la = a.sum(la);
+        let ga = a.backward(la).unwrap();
+        // The first t1 steps, then the rest from their state.
+        let mut b = Tape::new();
+        let x1 = b.leaf(Tensor::new(&[t1, n], x[..n * t1].to_vec()).unwrap(), false);
+        let (_, mid) = b.lif_steps_from(x1, lif, t1, None).unwrap();
+        let x2 = b.leaf(Tensor::new(&[t2, n], x[n * t1..].to_vec()).unwrap(), true);
+        let (o2, end2) = b.lif_steps_from(x2, lif, t2, Some(&mid)).unwrap();
+        let w2 = b.leaf(Tensor::new(&[t2, n], r.clone()).unwrap(), false);
+        let lb = b.mul(o2, w2).unwrap();
+        let lb = b.sum(lb);
+        let gb = b.backward(lb).unwrap();
+        assert_eq!(
+            &a.value(oa).data()[n * t1..],
+            b.value(o2).data(),
+            "{reset:?}"
+        );
+        assert_eq!(end, end2, "{reset:?}");
+        let (g_all, g_cont) = (ga.get(xa).unwrap().data(), gb.get(x2).unwrap().data());
+        for (i, (p, q)) in g_all[n * t1..].iter().zip(g_cont).enumerate() {
+            assert!(
+                (p - q).abs() < 1e-6,
+                "{reset:?} step-neuron {i}: {p} vs {q}"
+            );
+        }
+        // The state matters: from rest the same input fires otherwise.
+        let (o_rest, _) = b.lif_steps_from(x2, lif, t2, None).unwrap();
+        assert_ne!(b.value(o_rest).data(), b.value(o2).data(), "{reset:?}");
+        assert!(mid.o.contains(&1.0), "{reset:?}");
+    }
+    // A state of the wrong size, and a state for signed neurons, are refused.
+    let mut c = Tape::new();
+    let x = c.leaf(Tensor::new(&[2, n], vec![0.5; 2 * n]).unwrap(), false);
+    let short = stbp_autograd::LifState::rest(n - 1);
+    assert!(
+        c.lif_steps_from(x, Lif::default(), 2, Some(&short))
+            .is_err()
+    );
+    let signed = Lif {
+        reset: Reset::Signed,
+        ..Lif::default()
+    };
+    let rest = stbp_autograd::LifState::rest(n);
+    assert!(c.lif_steps_from(x, signed, 2, Some(&rest)).is_err());
+    assert!(c.lif_steps_from(x, signed, 2, None).is_ok());
+}

@@ -145,6 +145,11 @@ pub struct NetFile {
     /// (the paper): `v_th` everywhere.
     #[serde(default, skip_serializing_if = "is_false")]
     pub(super) learn_threshold: bool,
+    /// Membranes carried across slices, training from the state of this many frame
+    /// intervals before each sample ([`crate::config::Spiking::carry_intervals`];
+    /// spiking only). Absent (the paper): every slice starts from rest.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub(super) carry_intervals: Option<usize>,
     /// The analog twin's input: `voxel` (the default), the slice's events in
     /// `input_bins` bins per polarity with the bilinear kernel in time; `presence`, the
     /// spiking network's one-pass input (1 where a pixel fired in the bin, else 0;
@@ -228,6 +233,7 @@ fn spiking(f: &NetFile) -> Result<Spiking> {
         slice_steps: f.slice_steps,
         drain_steps: f.drain_steps,
         learn_threshold: f.learn_threshold,
+        carry_intervals: f.carry_intervals,
     })
 }
 
@@ -250,6 +256,11 @@ fn twin(f: &NetFile) -> Result<Twin> {
         return refuse(
             "learn_threshold is for a spiking network of one step per slice (slice_steps = 1, no drain steps), not the analog twin".into(),
         );
+    }
+    if let Some(m) = f.carry_intervals {
+        return refuse(format!(
+            "carry_intervals {m} is for the spiking network; the analog twin has no membranes to carry"
+        ));
     }
     let counts = f.twin_activation == TwinActivation::SpikeCount;
     if let (Some(m), false) = (f.max_spikes, counts) {
@@ -312,6 +323,7 @@ impl From<NetConfig> for NetFile {
             slice_steps: None,
             event_gate: c.event_gate,
             learn_threshold: false,
+            carry_intervals: None,
             twin_input: TwinInput::Voxel,
         };
         match c.neurons {
@@ -327,6 +339,7 @@ impl From<NetConfig> for NetFile {
                 f.slice_steps = s.slice_steps;
                 f.drain_steps = s.drain_steps;
                 f.learn_threshold = s.learn_threshold;
+                f.carry_intervals = s.carry_intervals;
             }
             Neurons::Twin(t) => {
                 f.kind = Kind::Analog;

@@ -78,6 +78,14 @@ pub struct Spiking {
     pub drain_steps: usize,
     /// A learnt threshold per channel (`[net] learn_threshold`; one step per slice).
     pub learn_threshold: bool,
+    /// Membranes carried from each slice into the next (`[net] carry_intervals`, after
+    /// tudelft/event_flow's stateful LIF layers): `Some(m)`, and training starts each
+    /// sample from the state the `m` frame intervals before it leave (run without
+    /// gradient from rest: truncated BPTT), as does evaluation at a frame whose
+    /// predecessors it did not run; inference otherwise carries the state over the
+    /// whole stream. Needs `slice_steps`. `None` (the paper): every slice starts from
+    /// rest.
+    pub carry_intervals: Option<usize>,
 }
 
 /// The non-spiking twin: the same layers with an activation, in one pass.
@@ -337,6 +345,11 @@ impl NetConfig {
             })
         )
     }
+    /// `Spiking::carry_intervals`: `Some(m)` for a spiking network that carries its
+    /// membranes from slice to slice.
+    pub fn carry_intervals(&self) -> Option<usize> {
+        self.spiking().and_then(|s| s.carry_intervals)
+    }
     /// Whether the event-driven engine runs this network: any spiking one (signed
     /// neurons included), not the analog twin.
     pub fn runs_event_driven(&self) -> bool {
@@ -413,6 +426,7 @@ impl Spiking {
             slice_steps: None,
             drain_steps: 0,
             learn_threshold: false,
+            carry_intervals: None,
         }
     }
     fn validate(&self) -> Result<()> {
@@ -450,6 +464,24 @@ impl Spiking {
                 "learn_threshold is for a spiking network of one step per slice (slice_steps = 1, no drain steps), not one with slice_steps {:?} and {} drain steps",
                 self.slice_steps, self.drain_steps
             ));
+        }
+        if let Some(m) = self.carry_intervals {
+            if m == 0 {
+                return bad(
+                    "carry_intervals must be > 0 (leave it out to start every slice from rest)"
+                        .into(),
+                );
+            }
+            if self.slice_steps.is_none() {
+                return bad(format!(
+                    "carry_intervals {m} needs slice_steps (a fixed number of network steps per slice): batched training pads a shorter slice with empty steps, which would leak the state it carries"
+                ));
+            }
+            if reset == Reset::Signed || self.learn_threshold {
+                return bad(format!(
+                    "carry_intervals {m} needs neurons whose state is their membrane alone: not signed neurons (their spikes depend on their count since rest) nor learnt thresholds (set for one step from rest)"
+                ));
+            }
         }
         Ok(())
     }

@@ -4,9 +4,9 @@
 
 use super::config::{ActivityWeighting, ChannelFloor, SelfSupervision, Supervision, unit_pair};
 use crate::config::{Activation, Neurons, Twin};
-use crate::data::{BatchItem, batch};
+use crate::data::{BatchItem, batch, batch_slots};
 use crate::error::Result;
-use crate::model::FlowNet;
+use crate::model::{FlowNet, Membranes};
 use flow_losses::LossConfig;
 use stbp_autograd::{Tape, Tensor, Var};
 
@@ -123,6 +123,8 @@ pub fn batch_flows(
         return Ok(None);
     };
     let (h, w) = (v0.h, v0.w);
+    let carry = net.config.carry_intervals().is_some();
+    let mut state = warm_state(net, tape.threads(), items)?;
     let mut flows = Vec::with_capacity(slots.len());
     let mut sides: Vec<Vec<Var>> = Vec::new();
     let mut layer_rates = Vec::new();
@@ -135,7 +137,10 @@ pub fn batch_flows(
     for slot in &slots {
         let input = net.input(&slot.spikes, slot.steps, &slot.lengths, h, w)?;
         let x = tape.leaf(input, false);
-        let out = net.forward(tape, vars, x, slot.steps)?;
+        let mut out = net.forward_from(tape, vars, x, slot.steps, state.as_ref())?;
+        if carry {
+            state = Some(std::mem::take(&mut out.membranes));
+        }
         // The spiking layers' firing rates, and the sigmoid twin's mean activations.
         let bounded = matches!(
             net.config.neurons,
@@ -197,6 +202,74 @@ pub fn batch_flows(
         input_spikes,
         frames: (a, c),
     }))
+}
+
+/// The state each item's sample starts from when the network carries its state
+/// (`Spiking::carry_intervals = m`): the state after running the (at most `m`) samples
+/// just before it in its sequence ([`crate::data::Sequence::preceding`]), through the same view, from
+/// rest and without gradient, as the evaluation does ([`crate::eval::Predictor::sample_in`]);
+/// `None` (rest) for a network that does not carry, or when no item has a predecessor.
+/// Predecessors are aligned on their last: an item with fewer, or with a predecessor of
+/// fewer slices, keeps its state over the slots it lacks.
+pub fn warm_state(
+    net: &FlowNet,
+    threads: usize,
+    items: &[BatchItem<'_>],
+) -> Result<Option<Membranes>> {
+    let Some(m) = net.config.carry_intervals() else {
+        return Ok(None);
+    };
+    let before: Vec<Vec<usize>> = items.iter().map(|x| x.seq.preceding(x.sample, m)).collect();
+    let Some(depth) = before.iter().map(Vec::len).max().filter(|&d| d > 0) else {
+        return Ok(None);
+    };
+    let Some(v0) = items.first().map(|x| x.view) else {
+        return Ok(None);
+    };
+    let mut tape = Tape::no_grad().with_threads(threads);
+    let vars = net.params.bind(&mut tape);
+    let mut state: Option<Membranes> = None;
+    for k in 0..depth {
+        let warm: Vec<Option<BatchItem<'_>>> = items
+            .iter()
+            .zip(&before)
+            .map(|(x, p)| {
+                let j = (k + p.len()).checked_sub(depth)?;
+                Some(BatchItem::new(x.seq, &x.seq.samples[p[j]], x.view))
+            })
+            .collect();
+        for slot in batch_slots(&warm) {
+            let input = net.input(&slot.spikes, slot.steps, &slot.lengths, v0.h, v0.w)?;
+            let x = tape.leaf(input, false);
+            let out = net.forward_from(&mut tape, &vars, x, slot.steps, state.as_ref())?;
+            let mut next = out.membranes;
+            keep_where_idle(&mut next, state.as_ref(), &slot.lengths);
+            state = Some(next);
+        }
+    }
+    Ok(state)
+}
+
+/// Puts back, in `next`, the state of each sample that had no slice in the slot
+/// (`lengths[i] = 0`): its `prev` segment, or rest before any.
+fn keep_where_idle(next: &mut Membranes, prev: Option<&Membranes>, lengths: &[usize]) {
+    let b = lengths.len().max(1);
+    for (l, layer) in next.iter_mut().enumerate() {
+        let per = layer.u.len() / b;
+        for (i, _) in lengths.iter().enumerate().filter(|(_, n)| **n == 0) {
+            let seg = i * per..(i + 1) * per;
+            match prev.and_then(|p| p.get(l)) {
+                Some(p) => {
+                    layer.u[seg.clone()].copy_from_slice(&p.u[seg.clone()]);
+                    layer.o[seg.clone()].copy_from_slice(&p.o[seg]);
+                }
+                None => {
+                    layer.u[seg.clone()].fill(0.0);
+                    layer.o[seg].fill(0.0);
+                }
+            }
+        }
+    }
 }
 
 /// 1 where a batch's sample has an event in its view (any slice, after any dropout),

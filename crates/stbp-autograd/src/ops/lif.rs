@@ -46,6 +46,20 @@ impl Tape {
     /// outermost (`[T N, C, H, W]` as conv layers see it, time folded into the batch).
     /// The output keeps `x`'s shape; nothing is copied to unfold time.
     pub fn lif_steps(&mut self, x: Var, lif: Lif, steps: usize) -> Result<Var> {
+        Ok(self.lif_steps_from(x, lif, steps, None)?.0)
+    }
+
+    /// [`Tape::lif_steps`] from the state `from` (a previous run's last step, as a
+    /// constant: no gradient reaches it, truncated BPTT) instead of rest; also returns
+    /// the last step's state, for the next slice. Signed neurons, whose spikes depend on
+    /// their count since rest, run from rest only.
+    pub fn lif_steps_from(
+        &mut self,
+        x: Var,
+        lif: Lif,
+        steps: usize,
+        from: Option<&LifState>,
+    ) -> Result<(Var, LifState)> {
         let xt = self.value(x);
         let lead = xt.shape().first().copied().unwrap_or(0);
         if steps == 0 || lead % steps != 0 {
@@ -57,10 +71,51 @@ impl Tape {
         }
         let t = steps;
         let n = xt.len() / t;
+        if let Some(s) = from {
+            if s.u.len() != n || s.o.len() != n {
+                return Err(Error::ShapeMismatch {
+                    op: "lif",
+                    expected: format!("a state of {n} neurons (one time step of the input)"),
+                    got: vec![s.u.len(), s.o.len()],
+                });
+            }
+            if matches!(lif.reset, Reset::Signed) {
+                return Err(Error::Domain {
+                    op: "lif",
+                    reason: "signed neurons run from rest only (their spikes depend on their count since rest)".into(),
+                });
+            }
+        }
         let par = self.parallel();
-        let (u, o) = self.run(|| super::with_parallel(par, || forward(&lif, xt.data(), n)));
+        let (u, o) = self.run(|| super::with_parallel(par, || forward(&lif, xt.data(), n, from)));
+        let last = (t - 1) * n..t * n;
+        let state = LifState {
+            u: u[last.clone()].to_vec(),
+            o: o[last].to_vec(),
+        };
         let out = Tensor::new(xt.shape(), o)?;
-        Ok(self.push(out, Op::Lif(Saved { lif, u, t }), vec![x.0]))
+        Ok((
+            self.push(out, Op::Lif(Saved { lif, u, t }), vec![x.0]),
+            state,
+        ))
+    }
+}
+
+/// LIF neurons' membranes and spikes at one time step (one row of `n` neurons): where a
+/// run ended, for the next to start from ([`Tape::lif_steps_from`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LifState {
+    pub u: Vec<f32>,
+    pub o: Vec<f32>,
+}
+
+impl LifState {
+    /// `n` neurons at rest.
+    pub fn rest(n: usize) -> Self {
+        LifState {
+            u: vec![0.0; n],
+            o: vec![0.0; n],
+        }
     }
 }
 
@@ -98,18 +153,19 @@ fn blocks1(a: &mut [f32], f: impl Fn(usize, &mut [f32]) + Sync + Send) {
     }
 }
 
-/// Membranes and spikes of `n` neurons over the time-major input `x`, from rest: lif-core's
-/// `Lif::run` (bit for bit), one time step at a time over blocks of neurons. Spikes are 0
-/// or 1, so the paper's reset factor `τ e^{-o/τ}` takes one of two precomputed values.
-fn forward(lif: &Lif, x: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
+/// Membranes and spikes of `n` neurons over the time-major input `x`, from rest (or from
+/// `from`, not for signed neurons): lif-core's `Lif::run` (bit for bit), one time step at
+/// a time over blocks of neurons. Spikes are 0 or 1, so the paper's reset factor
+/// `τ e^{-o/τ}` takes one of two precomputed values.
+fn forward(lif: &Lif, x: &[f32], n: usize, from: Option<&LifState>) -> (Vec<f32>, Vec<f32>) {
     let (tau, v_th) = (lif.tau, lif.v_th);
     let binary = |u: f32| if u > v_th { 1.0 } else { 0.0 };
     match lif.reset {
-        Reset::Paper => forward_with(x, n, PaperCarry::new(tau), binary),
-        Reset::Hard => forward_with(x, n, HardCarry { tau }, binary),
-        Reset::Soft => forward_with(x, n, lif.soft_carry(), binary),
+        Reset::Paper => forward_with(x, n, from, PaperCarry::new(tau), binary),
+        Reset::Hard => forward_with(x, n, from, HardCarry { tau }, binary),
+        Reset::Soft => forward_with(x, n, from, lif.soft_carry(), binary),
         // No count decides a ternary neuron's spike: its `Lif::fire`, count-free.
-        Reset::Ternary => forward_with(x, n, lif.soft_carry(), |u| lif.fire(u, 0.0)),
+        Reset::Ternary => forward_with(x, n, from, lif.soft_carry(), |u| lif.fire(u, 0.0)),
         Reset::Signed => forward_signed(lif, x, n),
     }
 }
@@ -192,6 +248,7 @@ fn forward_signed(lif: &Lif, x: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
 fn forward_with(
     x: &[f32],
     n: usize,
+    from: Option<&LifState>,
     carry: impl Carry,
     fire: impl Fn(f32) -> f32 + Sync + Send,
 ) -> (Vec<f32>, Vec<f32>) {
@@ -200,6 +257,7 @@ fn forward_with(
     let steps = x.len().checked_div(n).unwrap_or(0);
     for t in 0..steps {
         let (u_row, o_row, x_row, prev) = step_rows(&mut u, &mut o, x, n, t);
+        let prev = prev.or_else(|| from.map(|s| (&s.u[..], &s.o[..])));
         blocks2(u_row, o_row, |lo, ub, ob| {
             let xb = &x_row[lo..lo + ub.len()];
             match prev {

@@ -14,6 +14,7 @@ mod warp;
 pub use conv_transpose2d::ConvTransposeSpec;
 pub use conv2d::Conv2dSpec;
 pub use event_warp::WarpEvent;
+pub use lif::LifState;
 
 use crate::error::Result;
 use crate::tensor::Tensor;
