@@ -495,11 +495,30 @@ fn the_activity_regulariser_adds_the_mean_firing_rate_and_training_lowers_it() {
 /// mean of `|o|`, not of the net count, which they would lower.
 #[test]
 fn the_activity_regulariser_counts_ternary_neurons_negative_spikes() {
-    let (seq, view) = per_frame_sequence(17);
-    let items = two_single_slice_items(&seq, view);
     let mut c = train_config();
     c.net.spiking_mut().unwrap().lif.v_th = 0.4;
     c.net.spiking_mut().unwrap().lif.reset = lif_core::Reset::Ternary;
+    the_activity_regulariser_counts_negative_outputs(c);
+}
+
+/// The sigmoid twin's units below rest are negative (its activation less its value at
+/// rest): they cost too, or the regulariser would pay the twin to push every unit below
+/// rest (a run with an activity budget did so, its loss falling below zero).
+#[test]
+fn the_activity_regulariser_counts_the_sigmoid_twins_units_below_rest() {
+    let mut c = train_config();
+    c.net = c.net.clone().with_twin(flow_net::Activation::Sigmoid {
+        v_th: 0.4,
+        width: 1.0,
+    });
+    the_activity_regulariser_counts_negative_outputs(c);
+}
+
+/// The penalty at weight 1 is the layers' mean `|o|` on the first slot, not their mean
+/// `o`, and some `o` are negative.
+fn the_activity_regulariser_counts_negative_outputs(mut c: TrainConfig) {
+    let (seq, view) = per_frame_sequence(17);
+    let items = two_single_slice_items(&seq, view);
     c.photometric_mean = true;
     let t = Trainer::new(c).unwrap();
     let loss = t.config.loss();
@@ -528,7 +547,7 @@ fn the_activity_regulariser_counts_ternary_neurons_negative_spikes() {
     }
     let layers = out.layer_outputs.len() as f64;
     let (abs, net) = (abs / layers, net / layers);
-    assert!(negative > 0, "no -1 spike to count");
+    assert!(negative > 0, "no negative output to count");
     assert!((gap - abs).abs() < 1e-5, "penalty {gap} vs mean |o| {abs}");
     assert!((gap - net).abs() > 1e-3, "penalty {gap} vs net rate {net}");
 }
@@ -1214,10 +1233,9 @@ fn first_slot_forward(
     items: &[BatchItem<'_>],
 ) -> flow_net::model::Output {
     let slots = flow_net::data::batch(items).slots;
-    let x = tape.leaf(
-        stbp_autograd::Tensor::new(&[slots[0].steps * 2, 2, 32, 40], slots[0].spikes.clone())
-            .unwrap(),
-        false,
-    );
-    net.forward(tape, vars, x, slots[0].steps).unwrap()
+    let (h, w) = (items[0].view.h, items[0].view.w);
+    let s = &slots[0];
+    let input = net.input(&s.spikes, s.steps, &s.lengths, h, w).unwrap();
+    let x = tape.leaf(input, false);
+    net.forward(tape, vars, x, s.steps).unwrap()
 }

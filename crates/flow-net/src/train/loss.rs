@@ -162,9 +162,14 @@ pub fn batch_flows(
                 .into_iter()
                 .enumerate()
                 .filter(|(i, _)| mask & (1 << i) != 0);
-            // Signed and ternary neurons' -1 spikes are spikes too: the rates count |o|
-            // (whose gradient, 0 at o = 0, reaches the neurons that fired alone).
-            let negative = net.config.spiking().is_some_and(|s| s.lif.fires_negative());
+            // Signed and ternary neurons' -1 spikes are spikes too, and the sigmoid
+            // twin's units below rest go negative: the rates count |o| (whose gradient,
+            // 0 at o = 0, reaches the neurons that fired alone), the figure the energy
+            // analysis and the budget count, so that no rate is lowered by going negative.
+            let negative = match net.config.spiking() {
+                Some(s) => s.lif.fires_negative(),
+                None => true,
+            };
             for (i, o) in covered {
                 let o = if negative { tape.abs(o) } else { o };
                 let n = tape.value(o).len().max(1) as f32;
