@@ -64,7 +64,7 @@ pub struct Predictor<'a> {
     /// A network that carries its state (`Spiking::carry_intervals`): the dense path's
     /// state after the last slice run (the event-driven engine keeps its own).
     carried: Option<crate::model::Membranes>,
-    /// The end of the last sample [`Predictor::sample_of`] ran: a sample that begins
+    /// The end of the last sample [`Predictor::sample_in`] ran: a sample that begins
     /// there continues from its state.
     carried_to: Option<i64>,
 }

@@ -55,8 +55,9 @@ pub struct Output {
     /// With side heads: their flows `[N, 2, H, W]` from `dec0`, `dec1`, `dec2` (coarse
     /// to fine), upsampled to full resolution, in full-resolution pixels; else empty.
     pub side_flows: Vec<Var>,
-    /// Each spiking layer's state after the slice's last step (empty for the twin), for
-    /// a network that carries it into the next slice ([`FlowNet::forward_from`]).
+    /// Each spiking layer's state after the slice's last step, for a network that
+    /// carries it into the next slice ([`FlowNet::forward_from`]); empty for the others
+    /// (started from rest) and for the twin.
     pub membranes: Membranes,
 }
 
@@ -553,7 +554,8 @@ impl FlowNet {
     }
 
     /// A layer's neurons on their input current `y`: LIF over `steps` (eq. 8-9) from rest
-    /// or from `from`, with the state they end in; or the twin's activation (no state).
+    /// or from `from`, with the state they end in where the network carries it; or the
+    /// twin's activation (no state).
     fn activate(
         &self,
         t: &mut Tape,
@@ -562,10 +564,11 @@ impl FlowNet {
         from: Option<&stbp_autograd::LifState>,
     ) -> Result<(Var, Option<stbp_autograd::LifState>)> {
         let activation = match self.config.neurons {
-            Neurons::Spiking(s) => {
+            Neurons::Spiking(s) if s.carry_intervals.is_some() || from.is_some() => {
                 let (o, end) = t.lif_steps_from(y, s.lif, steps, from)?;
                 return Ok((o, Some(end)));
             }
+            Neurons::Spiking(s) => return Ok((t.lif_steps(y, s.lif, steps)?, None)),
             Neurons::Twin(twin) => twin.activation,
         };
         Ok((self.twin_activation(t, y, activation)?, None))

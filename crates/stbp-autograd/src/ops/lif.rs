@@ -46,7 +46,7 @@ impl Tape {
     /// outermost (`[T N, C, H, W]` as conv layers see it, time folded into the batch).
     /// The output keeps `x`'s shape; nothing is copied to unfold time.
     pub fn lif_steps(&mut self, x: Var, lif: Lif, steps: usize) -> Result<Var> {
-        Ok(self.lif_steps_from(x, lif, steps, None)?.0)
+        Ok(self.lif_run(x, lif, steps, None, false)?.0)
     }
 
     /// [`Tape::lif_steps`] from the state `from` (a previous run's last step, as a
@@ -59,6 +59,19 @@ impl Tape {
         lif: Lif,
         steps: usize,
         from: Option<&LifState>,
+    ) -> Result<(Var, LifState)> {
+        self.lif_run(x, lif, steps, from, true)
+    }
+
+    /// The fused LIF op from rest or `from`, and the last step's state: copied out with
+    /// `keep`, else empty (so a network that does not carry its state pays no copy).
+    fn lif_run(
+        &mut self,
+        x: Var,
+        lif: Lif,
+        steps: usize,
+        from: Option<&LifState>,
+        keep: bool,
     ) -> Result<(Var, LifState)> {
         let xt = self.value(x);
         let lead = xt.shape().first().copied().unwrap_or(0);
@@ -89,9 +102,12 @@ impl Tape {
         let par = self.parallel();
         let (u, o) = self.run(|| super::with_parallel(par, || forward(&lif, xt.data(), n, from)));
         let last = (t - 1) * n..t * n;
-        let state = LifState {
-            u: u[last.clone()].to_vec(),
-            o: o[last].to_vec(),
+        let state = match keep {
+            true => LifState {
+                u: u[last.clone()].to_vec(),
+                o: o[last].to_vec(),
+            },
+            false => LifState::rest(0),
         };
         let out = Tensor::new(xt.shape(), o)?;
         Ok((
