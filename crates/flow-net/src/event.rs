@@ -236,6 +236,11 @@ impl EventNet {
                 "event-driven inference needs a spiking network".into(),
             ));
         };
+        if net.config.analog_readout() {
+            return Err(Error::Config(
+                "event-driven inference of an analog readout (`analog_readout`) is not built: use the dense engine (--engine dense)".into(),
+            ));
+        }
         if h == 0 || w == 0 || !h.is_multiple_of(8) || !w.is_multiple_of(8) {
             return Err(Error::Config(format!(
                 "input {h}x{w} must be non-empty multiples of 8"

@@ -226,6 +226,7 @@ impl FlowNet {
                 drain_steps,
                 learn_threshold: false,
                 carry_intervals: None,
+                analog_readout: false,
             }),
             ..self.config.clone()
         };
@@ -367,6 +368,9 @@ impl FlowNet {
         let mut side_flows = Vec::new();
         let mut membranes = Vec::new();
         let mut head = None;
+        let readout = topology
+            .head_source()
+            .filter(|_| self.config.analog_readout());
         for (i, l) in layers.iter().enumerate() {
             let w = vars[self.params.lookup(&l.weight_name(), &l.weight_shape())?];
             let spec = Conv2dSpec {
@@ -378,6 +382,12 @@ impl FlowNet {
                     let (y, inputs) =
                         self.layer_current(tape, vars, (l, w, spec), input, layers, &outputs)?;
                     input_spikes.push(inputs);
+                    if readout == Some(l.name) {
+                        // The analog readout: its current is what the head reads; it
+                        // fires nothing, so it has no rate and no spikes to count.
+                        outputs[i] = Some(y);
+                        continue;
+                    }
                     let threshold = self.threshold_index(l.name).map(|k| vars[k]);
                     let y = self.thresholded(tape, y, threshold)?;
                     layer_inputs.push(y);

@@ -188,6 +188,14 @@ impl Topology {
             .collect()
     }
 
+    /// The layer the head reads (`dec3`), if it reads one.
+    pub fn head_source(&self) -> Option<&'static str> {
+        self.layers.iter().find_map(|l| match (l.role, l.source) {
+            (Role::Head, Source::Layer(from)) => Some(from),
+            _ => None,
+        })
+    }
+
     /// The layers whose weights the network holds, in the checkpoint's order: the
     /// inference layers, then the side heads.
     pub fn weights(&self) -> Vec<LayerSpec> {

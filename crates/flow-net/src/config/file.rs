@@ -150,6 +150,11 @@ pub struct NetFile {
     /// spiking only). Absent (the paper): every slice starts from rest.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub(super) carry_intervals: Option<usize>,
+    /// `dec3` passes its input current to the head instead of spikes
+    /// ([`crate::config::Spiking::analog_readout`]; spiking only). `false` (the paper):
+    /// it spikes.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub(super) analog_readout: bool,
     /// The analog twin's input: `voxel` (the default), the slice's events in
     /// `input_bins` bins per polarity with the bilinear kernel in time; `presence`, the
     /// spiking network's one-pass input (1 where a pixel fired in the bin, else 0;
@@ -234,6 +239,7 @@ fn spiking(f: &NetFile) -> Result<Spiking> {
         drain_steps: f.drain_steps,
         learn_threshold: f.learn_threshold,
         carry_intervals: f.carry_intervals,
+        analog_readout: f.analog_readout,
     })
 }
 
@@ -261,6 +267,12 @@ fn twin(f: &NetFile) -> Result<Twin> {
         return refuse(format!(
             "carry_intervals {m} is for the spiking network; the analog twin has no membranes to carry"
         ));
+    }
+    if f.analog_readout {
+        return refuse(
+            "analog_readout is for the spiking network; the analog twin's layers are all analog"
+                .into(),
+        );
     }
     let counts = f.twin_activation == TwinActivation::SpikeCount;
     if let (Some(m), false) = (f.max_spikes, counts) {
@@ -324,6 +336,7 @@ impl From<NetConfig> for NetFile {
             event_gate: c.event_gate,
             learn_threshold: false,
             carry_intervals: None,
+            analog_readout: false,
             twin_input: TwinInput::Voxel,
         };
         match c.neurons {
@@ -340,6 +353,7 @@ impl From<NetConfig> for NetFile {
                 f.drain_steps = s.drain_steps;
                 f.learn_threshold = s.learn_threshold;
                 f.carry_intervals = s.carry_intervals;
+                f.analog_readout = s.analog_readout;
             }
             Neurons::Twin(t) => {
                 f.kind = Kind::Analog;

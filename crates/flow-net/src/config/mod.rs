@@ -86,6 +86,13 @@ pub struct Spiking {
     /// whole stream. Needs `slice_steps`. `None` (the paper): every slice starts from
     /// rest.
     pub carry_intervals: Option<usize>,
+    /// The head's source layer (`dec3`) does not spike (`[net] analog_readout`, ours):
+    /// the head reads its input current summed over the slice, so a flow of any size is
+    /// one unit's value, where a spiking `dec3` gives the head one bit per neuron per
+    /// step. Every other layer spikes; the head's 1x1 conv and `dec3`'s conv are two
+    /// linear maps, one k x k conv of `dec3`'s input spikes. `false` (the paper): `dec3`
+    /// spikes. The tape engine only.
+    pub analog_readout: bool,
 }
 
 /// The non-spiking twin: the same layers with an activation, in one pass.
@@ -350,6 +357,10 @@ impl NetConfig {
     pub fn carry_intervals(&self) -> Option<usize> {
         self.spiking().and_then(|s| s.carry_intervals)
     }
+    /// `Spiking::analog_readout`: the head's source layer passes its current on.
+    pub fn analog_readout(&self) -> bool {
+        self.spiking().is_some_and(|s| s.analog_readout)
+    }
     /// Whether the event-driven engine runs this network: any spiking one (signed
     /// neurons included), not the analog twin.
     pub fn runs_event_driven(&self) -> bool {
@@ -427,6 +438,7 @@ impl Spiking {
             drain_steps: 0,
             learn_threshold: false,
             carry_intervals: None,
+            analog_readout: false,
         }
     }
     fn validate(&self) -> Result<()> {
@@ -463,6 +475,12 @@ impl Spiking {
             return bad(format!(
                 "learn_threshold is for a spiking network of one step per slice (slice_steps = 1, no drain steps), not one with slice_steps {:?} and {} drain steps",
                 self.slice_steps, self.drain_steps
+            ));
+        }
+        if self.analog_readout && (self.carry_intervals.is_some() || self.learn_threshold) {
+            return bad(format!(
+                "analog_readout is refused with carry_intervals ({:?}) and learn_threshold ({}): its layer has no membrane to carry and no threshold to learn",
+                self.carry_intervals, self.learn_threshold
             ));
         }
         if let Some(m) = self.carry_intervals {
