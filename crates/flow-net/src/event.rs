@@ -2,7 +2,9 @@
 //! [`lif_core::conv::SpikingConv`] that scatters only the spikes it receives (cost
 //! proportional to the spikes, one accumulate per synapse reached), upsampling and skip
 //! concatenation act on spike index lists, and the head integrates its input current over
-//! the slice (and, with `head_decay`, through a leaky integrator too). Signed neurons'
+//! the slice (and, with `head_decay`, through a leaky integrator too); an analog readout
+//! (`Spiking::analog_readout`) is folded into the head, which then integrates the
+//! readout layer's input spikes through the product of the two convs. Signed neurons'
 //! `-1` spikes travel in lists of their own and subtract their synapses' weights. Gives
 //! the same flow as the dense tape path (tested).
 
@@ -22,8 +24,9 @@ pub struct EventNet {
     /// Per layer of `layers`: the global context it reads, if any.
     contexts: Vec<Option<ContextCurrent>>,
     head: SparseConv,
-    /// The layer of `layers` whose spikes the head integrates.
-    head_source: usize,
+    /// What the head integrates: one layer's spikes, or with an analog readout the
+    /// readout layer's input spikes (the two linear maps folded into one conv).
+    head_source: Wire,
     /// With `head_decay`: the head's weights on the leaky integration.
     leaky_head: Option<LeakyHead>,
     h: usize,
@@ -210,6 +213,91 @@ fn wire_of(
     })
 }
 
+/// The `+1` and `-1` spikes a reader of `wire` receives this step, given the network's
+/// `input` and the spikes of the layers run so far.
+fn gather<'a>(
+    wire: Wire,
+    input: &'a [u32],
+    outs: &'a [Spikes],
+) -> (Cow<'a, [u32]>, Cow<'a, [u32]>) {
+    match wire {
+        Wire::Input => (Cow::Borrowed(input), Cow::Borrowed(&[])),
+        Wire::Layer(j) => (Cow::Borrowed(&outs[j].pos), Cow::Borrowed(&outs[j].neg)),
+        Wire::UpSkip {
+            from,
+            skip,
+            h,
+            w,
+            offset,
+        } => {
+            let cat = |d: &[u32], skip: &[u32]| {
+                let mut cat = Vec::with_capacity(4 * d.len() + skip.len());
+                upsample_indices(d, h, w, &mut cat);
+                cat.extend(skip.iter().map(|s| s + offset));
+                Cow::Owned(cat)
+            };
+            let (d, skip) = (&outs[from], &outs[skip]);
+            (cat(&d.pos, &skip.pos), cat(&d.neg, &skip.neg))
+        }
+    }
+}
+
+/// An analog readout (`Spiking::analog_readout`): the layer the head reads, of `shape`
+/// and `weights`, passes its current on, so the head's 1x1 conv of it and its conv are
+/// one conv of the layer's input spikes, `W_head W_layer`, which the head runs.
+struct Readout<'w> {
+    shape: ConvShape,
+    weights: &'w [f32],
+}
+
+impl Readout<'_> {
+    /// The head's convolutions (as [`head_convs`]) folded through the readout layer:
+    /// per integrator group `g`, `[2, C_in, K, K]` weights `sum_k head[c, g C + k]
+    /// layer[k, ..]`.
+    fn convs(
+        &self,
+        net: &FlowNet,
+        head: &LayerSpec,
+        head_weights: &[f32],
+        pixels: usize,
+    ) -> Result<(SparseConv, Option<LeakyHead>)> {
+        let (c, per) = (
+            self.shape.c_out,
+            self.weights.len() / self.shape.c_out.max(1),
+        );
+        let groups = net.config.head_groups();
+        if head.c_in != groups * c || head_weights.len() != 2 * head.c_in {
+            return Err(Error::Config(format!(
+                "a head of {} inputs does not read the {c} channels of its readout layer",
+                head.c_in
+            )));
+        }
+        let group = |g: usize| -> Vec<f32> {
+            let mut folded = vec![0f32; 2 * per];
+            for (o, row) in folded.chunks_mut(per).zip(head_weights.chunks(head.c_in)) {
+                for (k, &wk) in row[g * c..(g + 1) * c].iter().enumerate() {
+                    let layer = &self.weights[k * per..(k + 1) * per];
+                    o.iter_mut().zip(layer).for_each(|(o, l)| *o += wk * l);
+                }
+            }
+            folded
+        };
+        let shape = ConvShape {
+            c_out: 2,
+            ..self.shape
+        };
+        let leaky = match net.config.head_decay {
+            Some(decay) => Some(LeakyHead {
+                conv: SparseConv::new(shape, &group(1))?,
+                decay,
+                acc: vec![0.0; pixels * 2],
+            }),
+            None => None,
+        };
+        Ok((SparseConv::new(shape, &group(0))?, leaky))
+    }
+}
+
 /// Adds each of `o`'s spikes (flat `[C, H_out, W_out]` indices of a layer of `shape`)
 /// to its channel's count.
 fn count_channels(o: &Spikes, shape: &ConvShape, counts: &mut [u64]) {
@@ -236,11 +324,6 @@ impl EventNet {
                 "event-driven inference needs a spiking network".into(),
             ));
         };
-        if net.config.analog_readout() {
-            return Err(Error::Config(
-                "event-driven inference of an analog readout (`analog_readout`) is not built: use the dense engine (--engine dense)".into(),
-            ));
-        }
         if h == 0 || w == 0 || !h.is_multiple_of(8) || !w.is_multiple_of(8) {
             return Err(Error::Config(format!(
                 "input {h}x{w} must be non-empty multiples of 8"
@@ -248,9 +331,13 @@ impl EventNet {
         }
         let topology = net.topology();
         let specs = topology.inference();
+        // The analog readout's layer fires nothing: it is folded into the head.
+        let readout = topology
+            .head_source()
+            .filter(|_| net.config.analog_readout());
         let spiking: Vec<&str> = specs
             .iter()
-            .filter(|l| l.role == Role::Neurons)
+            .filter(|l| l.role == Role::Neurons && Some(l.name) != readout)
             .map(|l| l.name)
             .collect();
         let index = |name: &str| spiking_index(&spiking, name);
@@ -259,6 +346,7 @@ impl EventNet {
         let mut contexts = Vec::new();
         let mut head = None;
         let mut leaky_head = None;
+        let mut folded = None;
         for l in &specs {
             let in_scale = topology.input_scale(l);
             let shape = ConvShape {
@@ -274,12 +362,29 @@ impl EventNet {
                 .params
                 .get(net.params.lookup(&l.weight_name(), &l.weight_shape())?)
                 .data();
-            let wire = wire_of(l.source, &layers, &index, (h / in_scale, w / in_scale))?;
+            let wire = || wire_of(l.source, &layers, &index, (h / in_scale, w / in_scale));
+            if Some(l.name) == readout {
+                folded = Some((shape, weights, wire()?));
+                continue;
+            }
             if l.role == Role::Head {
-                let Wire::Layer(source) = wire else {
-                    return Err(Error::Config("the head must read one layer".into()));
+                let (conv, leaky, source) = match (folded.take(), l.source) {
+                    (Some((dec3, dec3_weights, source)), _) => {
+                        let head = Readout {
+                            shape: dec3,
+                            weights: dec3_weights,
+                        };
+                        let (conv, leaky) = head.convs(net, l, weights, h * w)?;
+                        (conv, leaky, source)
+                    }
+                    (None, Source::Layer(_)) => {
+                        let (conv, leaky) = head_convs(net, l, shape, weights, h * w)?;
+                        (conv, leaky, wire()?)
+                    }
+                    (None, _) => {
+                        return Err(Error::Config("the head must read one layer".into()));
+                    }
                 };
-                let (conv, leaky) = head_convs(net, l, shape, weights, h * w)?;
                 head = Some((conv, source));
                 leaky_head = leaky;
                 continue;
@@ -304,11 +409,11 @@ impl EventNet {
                 }
                 _ => None,
             };
+            wiring.push(wire()?);
             layers.push(SpikingConv::new(
                 SparseConv::new(shape, &per_threshold(weights))?,
                 lif,
             ));
-            wiring.push(wire);
             contexts.push(context);
         }
         let (head, head_source) =
@@ -373,26 +478,7 @@ impl EventNet {
     pub fn step(&mut self, input: &[u32]) -> Result<()> {
         let mut outs: Vec<Spikes> = Vec::with_capacity(self.layers.len());
         for i in 0..self.layers.len() {
-            let (pos, neg): (Cow<'_, [u32]>, Cow<'_, [u32]>) = match self.wiring[i] {
-                Wire::Input => (Cow::Borrowed(input), Cow::Borrowed(&[])),
-                Wire::Layer(j) => (Cow::Borrowed(&outs[j].pos), Cow::Borrowed(&outs[j].neg)),
-                Wire::UpSkip {
-                    from,
-                    skip,
-                    h,
-                    w,
-                    offset,
-                } => {
-                    let cat = |d: &[u32], skip: &[u32]| {
-                        let mut cat = Vec::with_capacity(4 * d.len() + skip.len());
-                        upsample_indices(d, h, w, &mut cat);
-                        cat.extend(skip.iter().map(|s| s + offset));
-                        Cow::Owned(cat)
-                    };
-                    let (d, skip) = (&outs[from], &outs[skip]);
-                    (cat(&d.pos, &skip.pos), cat(&d.neg, &skip.neg))
-                }
-            };
+            let (pos, neg) = gather(self.wiring[i], input, &outs);
             self.input_spikes[i] += (pos.len() + neg.len()) as u64;
             let before = self.layers[i].ops;
             let o = match &self.contexts[i] {
@@ -412,14 +498,14 @@ impl EventNet {
             drop((pos, neg));
             outs.push(o);
         }
-        let d = &outs[self.head_source];
+        let (pos, neg) = gather(self.head_source, input, &outs);
         let last = self.input_spikes.len() - 1;
-        self.input_spikes[last] += d.len() as u64;
-        self.accumulates[last] += self.head.scatter_signed(&d.pos, &d.neg, &mut self.acc)?;
+        self.input_spikes[last] += (pos.len() + neg.len()) as u64;
+        self.accumulates[last] += self.head.scatter_signed(&pos, &neg, &mut self.acc)?;
         if let Some(l) = &mut self.leaky_head {
             let decay = l.decay;
             l.acc.iter_mut().for_each(|v| *v *= decay);
-            self.accumulates[last] += l.conv.scatter_signed(&d.pos, &d.neg, &mut l.acc)?;
+            self.accumulates[last] += l.conv.scatter_signed(&pos, &neg, &mut l.acc)?;
         }
         self.steps += 1;
         Ok(())

@@ -295,17 +295,38 @@ impl FlowNet {
     }
 
     /// The layers' shapes for the energy analysis at an `h` x `w` input.
+    /// With an analog readout its layer has none (it fires nothing) and the head is the
+    /// conv inference runs, the two folded: the readout's input, its kernel, two outputs
+    /// per integrator group.
     pub fn energy_layers(&self, h: usize, w: usize) -> Vec<flow_eval::energy::Layer> {
-        self.layers()
+        let layers = self.layers();
+        let topology = self.topology();
+        let readout = topology
+            .head_source()
+            .filter(|_| self.config.analog_readout())
+            .and_then(|name| layers.iter().find(|l| l.name == name).copied());
+        let shape = |l: &LayerSpec| flow_eval::energy::Layer {
+            c_in: l.c_in,
+            c_out: l.c_out,
+            k_h: l.k,
+            k_w: l.k,
+            stride: l.stride,
+            h_out: h / l.scale,
+            w_out: w / l.scale,
+        };
+        layers
             .iter()
-            .map(|l| flow_eval::energy::Layer {
-                c_in: l.c_in,
-                c_out: l.c_out,
-                k_h: l.k,
-                k_w: l.k,
-                stride: l.stride,
-                h_out: h / l.scale,
-                w_out: w / l.scale,
+            .map(|l| match readout {
+                Some(r) if r.name == l.name => flow_eval::energy::Layer {
+                    c_in: 0,
+                    c_out: 0,
+                    ..shape(l)
+                },
+                Some(r) if l.role == Role::Head => flow_eval::energy::Layer {
+                    c_out: 2 * self.config.head_groups(),
+                    ..shape(&r)
+                },
+                _ => shape(l),
             })
             .collect()
     }
@@ -371,6 +392,7 @@ impl FlowNet {
         let readout = topology
             .head_source()
             .filter(|_| self.config.analog_readout());
+        let mut readout_inputs = None;
         for (i, l) in layers.iter().enumerate() {
             let w = vars[self.params.lookup(&l.weight_name(), &l.weight_shape())?];
             let spec = Conv2dSpec {
@@ -381,13 +403,16 @@ impl FlowNet {
                 Role::Neurons => {
                     let (y, inputs) =
                         self.layer_current(tape, vars, (l, w, spec), input, layers, &outputs)?;
-                    input_spikes.push(inputs);
                     if readout == Some(l.name) {
                         // The analog readout: its current is what the head reads; it
-                        // fires nothing, so it has no rate and no spikes to count.
+                        // fires nothing, so it has no rate and no spikes to count. Its
+                        // input spikes are the head's, as inference folds the two.
+                        input_spikes.push(0.0);
+                        readout_inputs = Some(inputs);
                         outputs[i] = Some(y);
                         continue;
                     }
+                    input_spikes.push(inputs);
                     let threshold = self.threshold_index(l.name).map(|k| vars[k]);
                     let y = self.thresholded(tape, y, threshold)?;
                     layer_inputs.push(y);
@@ -409,7 +434,7 @@ impl FlowNet {
                 }
                 Role::Head => {
                     let x = read_one(layers, &outputs, l)?;
-                    let inputs = nonzero(tape, x);
+                    let inputs = readout_inputs.unwrap_or_else(|| nonzero(tape, x));
                     let integrated = self.head_input(tape, x, steps)?;
                     let raw = tape.conv2d(integrated, w, spec)?;
                     head = Some((tape.scale(raw, self.config.flow_gain), inputs));

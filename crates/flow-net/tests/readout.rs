@@ -1,7 +1,8 @@
 //! The analog readout (`Spiking::analog_readout`): `dec3` passes its input current to
 //! the head instead of spikes, so the flow is linear in `dec3`'s weights; the layers below
-//! still spike; the gradient reaches them through the current; the event-driven engine,
-//! the twin and the carried state refuse it by name.
+//! still spike; the gradient reaches them through the current; the event-driven engine
+//! runs the readout folded into the head and agrees with the tape; the twin, the carried
+//! state and the global context refuse it by name.
 #![allow(clippy::unwrap_used)]
 
 use flow_net::{EventNet, FlowNet, Kind, NetConfig};
@@ -87,18 +88,47 @@ fn the_gradient_reaches_the_spiking_layers_through_the_readout() {
 }
 
 #[test]
-fn the_analog_readout_is_refused_where_it_is_not_built() {
+fn both_engines_give_the_readouts_flow_and_count_the_same_spikes() {
+    let (h, w, steps) = (32, 32, 5);
+    for decay in [None, Some(0.8)] {
+        let mut c = readout(true);
+        c.head_decay = decay;
+        let net = FlowNet::new(c, 4).unwrap();
+        let x = spikes(steps, h, w, 0.3, 13);
+        let dense = net.infer_dense(&x, steps, h, w).unwrap();
+        let mut ev = EventNet::new(&net, h, w).unwrap();
+        let sparse = ev.run(&lif_core::conv::active(&x), steps).unwrap();
+        let scale = dense.flow.iter().fold(0f32, |m, v| m.max(v.abs()));
+        assert!(scale > 1e-4, "no flow");
+        for (a, b) in dense.flow.iter().zip(&sparse) {
+            assert!((a - b).abs() <= 1e-5 * scale, "{a} {b} ({decay:?})");
+        }
+        // The readout's input spikes are the head's, in both engines; it fires none.
+        let ev_inputs: Vec<f64> = ev.input_spikes.iter().map(|&s| s as f64).collect();
+        assert_eq!(dense.input_spikes, ev_inputs);
+        assert_eq!(dense.input_spikes[7], 0.0);
+        assert!(dense.input_spikes[8] > 0.0);
+        assert_eq!(ev.output_spikes[7], 0);
+        // The energy analysis sees the folded head: two outputs per group of the
+        // readout's input, nothing at the readout.
+        let layers = net.energy_layers(h, w);
+        assert_eq!(layers[7].fan_out(), 0.0);
+        let groups = if decay.is_some() { 2 } else { 1 };
+        assert_eq!(layers[8].c_in, net.layers()[7].c_in);
+        assert_eq!(layers[8].fan_out(), (2 * groups * 9) as f64);
+    }
+}
+
+#[test]
+fn the_analog_readout_round_trips_and_is_refused_where_it_cannot_work() {
     let net = FlowNet::new(readout(true), 3).unwrap();
-    let e = EventNet::new(&net, 32, 32).unwrap_err().to_string();
-    assert!(e.contains("analog_readout") && e.contains("dense"), "{e}");
-    // It round-trips through the configuration's text, and absent it reads as false.
     let text = toml::to_string(&net.config).unwrap();
     assert!(text.contains("analog_readout = true"), "{text}");
     let back: NetConfig = toml::from_str(&text).unwrap();
     assert!(back.analog_readout());
     let plain = toml::to_string(&readout(false)).unwrap();
     assert!(!plain.contains("analog_readout"));
-    // The twin and a carried state refuse it.
+    // The twin, a carried state and the global context refuse it.
     let twin = text.replace("kind = \"spiking\"", "kind = \"analog\"");
     let e = toml::from_str::<NetConfig>(&twin).unwrap_err().to_string();
     assert!(e.contains("analog_readout"), "{e}");
@@ -107,4 +137,8 @@ fn the_analog_readout_is_refused_where_it_is_not_built() {
     (s.carry_intervals, s.slice_steps) = (Some(1), Some(1));
     let e = carried.validate().unwrap_err().to_string();
     assert!(e.contains("analog_readout"), "{e}");
+    let mut context = readout(true);
+    context.global_context = true;
+    let e = context.validate().unwrap_err().to_string();
+    assert!(e.contains("global_context"), "{e}");
 }

@@ -90,8 +90,8 @@ pub struct Spiking {
     /// the head reads its input current summed over the slice, so a flow of any size is
     /// one unit's value, where a spiking `dec3` gives the head one bit per neuron per
     /// step. Every other layer spikes; the head's 1x1 conv and `dec3`'s conv are two
-    /// linear maps, one k x k conv of `dec3`'s input spikes. `false` (the paper): `dec3`
-    /// spikes. The tape engine only.
+    /// linear maps, one k x k conv of `dec3`'s input spikes, which the event-driven
+    /// engine runs (and the energy analysis counts). `false` (the paper): `dec3` spikes.
     pub analog_readout: bool,
 }
 
@@ -414,6 +414,11 @@ impl NetConfig {
         }
         if let Some(g) = self.event_gate {
             g.check()?;
+        }
+        if self.analog_readout() && self.global_context {
+            return Err(Error::Config(
+                "analog_readout is refused with global_context: inference folds the readout into the head, without the context's current".into(),
+            ));
         }
         match self.neurons {
             Neurons::Spiking(s) => s.validate(),
