@@ -223,7 +223,8 @@ impl<'a> Predictor<'a> {
         compose(&flows, h, w)
     }
 
-    /// Spike activity per spiking layer: spikes per neuron per time step. For the analog
+    /// Spike activity per spiking layer (an analog readout's layer, which fires nothing,
+    /// left out): spikes per neuron per time step. For the analog
     /// twin, which runs once per slice: the share of non-zero activations per slice.
     pub fn layer_activity(&self) -> Vec<(String, f64)> {
         let passes = if self.net.config.kind() == Kind::Spiking {
@@ -232,10 +233,12 @@ impl<'a> Predictor<'a> {
             self.slices
         };
         let passes = passes.max(1) as f64;
+        let readout = self.net.readout_layer();
         self.net
             .layers()
             .iter()
             .zip(&self.output_spikes)
+            .filter(|(l, _)| Some(l.name) != readout)
             .map(|(l, s)| {
                 let neurons = l.neurons(self.h, self.w) as f64;
                 (l.name.to_string(), s / (neurons * passes))
@@ -253,6 +256,7 @@ impl<'a> Predictor<'a> {
             .iter()
             .filter(|l| l.role == crate::topology::Role::Neurons)
             .zip(&self.channel_spikes)
+            .filter(|(l, _)| Some(l.name) != self.net.readout_layer())
             .map(|(l, c)| {
                 let silent = c.iter().filter(|s| **s == 0.0).count();
                 (l.name.to_string(), silent, c.len())

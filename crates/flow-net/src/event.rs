@@ -332,9 +332,7 @@ impl EventNet {
         let topology = net.topology();
         let specs = topology.inference();
         // The analog readout's layer fires nothing: it is folded into the head.
-        let readout = topology
-            .head_source()
-            .filter(|_| net.config.analog_readout());
+        let readout = net.readout_layer();
         let spiking: Vec<&str> = specs
             .iter()
             .filter(|l| l.role == Role::Neurons && Some(l.name) != readout)

@@ -294,16 +294,21 @@ impl FlowNet {
         self.topology().inference()
     }
 
+    /// The layer that passes its current to the head (`Spiking::analog_readout`), if any.
+    pub fn readout_layer(&self) -> Option<&'static str> {
+        self.topology()
+            .head_source()
+            .filter(|_| self.config.analog_readout())
+    }
+
     /// The layers' shapes for the energy analysis at an `h` x `w` input.
     /// With an analog readout its layer has none (it fires nothing) and the head is the
     /// conv inference runs, the two folded: the readout's input, its kernel, two outputs
     /// per integrator group.
     pub fn energy_layers(&self, h: usize, w: usize) -> Vec<flow_eval::energy::Layer> {
         let layers = self.layers();
-        let topology = self.topology();
-        let readout = topology
-            .head_source()
-            .filter(|_| self.config.analog_readout())
+        let readout = self
+            .readout_layer()
             .and_then(|name| layers.iter().find(|l| l.name == name).copied());
         let shape = |l: &LayerSpec| flow_eval::energy::Layer {
             c_in: l.c_in,
@@ -389,9 +394,7 @@ impl FlowNet {
         let mut side_flows = Vec::new();
         let mut membranes = Vec::new();
         let mut head = None;
-        let readout = topology
-            .head_source()
-            .filter(|_| self.config.analog_readout());
+        let readout = self.readout_layer();
         let mut readout_inputs = None;
         for (i, l) in layers.iter().enumerate() {
             let w = vars[self.params.lookup(&l.weight_name(), &l.weight_shape())?];
