@@ -122,6 +122,9 @@ def forward(w, x, steps, net, rates):
         if context is not None:
             # `global_context`: a 1x1 conv of the context's channel means, at every pixel.
             y = y + F.conv2d(context.mean(dim=(2, 3), keepdim=True), w[name + ".context"])
+        if name == "dec3" and net.get("analog_readout", False):
+            # `analog_readout`: dec3 passes its current to the head; it has no rate.
+            return y
         o = lif(y, steps, net)
         rates.append((o.sum(), o.numel(), name))
         return o

@@ -184,11 +184,15 @@ fn carrying_is_refused_where_there_is_no_membrane_to_carry() {
         std::fs::write(&p, format!("base = {shipped:?}\n[net]\n{text}")).unwrap();
         TrainConfig::from_file(&p)
     };
-    let ok = overlay("ok.toml", "carry_intervals = 2\n").unwrap();
+    // The shipped analog readout is refused with carried membranes (tests/readout.rs).
+    let ok = overlay("ok.toml", "analog_readout = false\ncarry_intervals = 2\n").unwrap();
     assert_eq!(ok.net.carry_intervals(), Some(2));
-    let err = overlay("twin.toml", "kind = \"analog\"\ncarry_intervals = 2\n")
-        .unwrap_err()
-        .to_string();
+    let err = overlay(
+        "twin.toml",
+        "kind = \"analog\"\nanalog_readout = false\ncarry_intervals = 2\n",
+    )
+    .unwrap_err()
+    .to_string();
     assert!(
         err.contains("twin.toml") && err.contains("carry_intervals"),
         "{err}"

@@ -108,7 +108,8 @@ fn every_shipped_and_experiment_config_reads() {
 }
 
 /// The shipped one-pass SNN's config overlaid with `kind = "analog"` is its twin: one
-/// step per slice is the twin's own single pass. More steps per slice stay the spiking
+/// step per slice is the twin's own single pass (the shipped analog readout is the
+/// spiking network's, and is turned off). More steps per slice stay the spiking
 /// network's, and are refused for the twin with the key named.
 #[test]
 fn a_one_pass_config_overlaid_with_the_analog_kind_is_its_twin() {
@@ -122,7 +123,7 @@ fn a_one_pass_config_overlaid_with_the_analog_kind_is_its_twin() {
     let twin = write(
         dir.path(),
         "twin.toml",
-        "base = \"base.toml\"\n[net]\nkind = \"analog\"\ntwin_input = \"presence\"\n",
+        "base = \"base.toml\"\n[net]\nkind = \"analog\"\ntwin_input = \"presence\"\nanalog_readout = false\n",
     );
     let c = TrainConfig::from_file(&twin).unwrap();
     assert_eq!(c.net.kind(), flow_net::Kind::Analog);
