@@ -251,12 +251,13 @@ impl<'a> Predictor<'a> {
     /// channels. A channel silent over a whole recording gets no surrogate gradient
     /// from it either: the layer works at the width of its live channels.
     pub fn silent_channels(&self) -> Vec<(String, usize, usize)> {
+        let readout = self.net.readout_layer();
         self.net
             .layers()
             .iter()
             .filter(|l| l.role == crate::topology::Role::Neurons)
             .zip(&self.channel_spikes)
-            .filter(|(l, _)| Some(l.name) != self.net.readout_layer())
+            .filter(|(l, _)| Some(l.name) != readout)
             .map(|(l, c)| {
                 let silent = c.iter().filter(|s| **s == 0.0).count();
                 (l.name.to_string(), silent, c.len())

@@ -124,16 +124,26 @@ fn head_convs(
             .flat_map(|row| row[g * c..(g + 1) * c].iter().copied())
             .collect()
     };
-    let one = ConvShape { c_in: c, ..shape };
+    grouped_head(net, ConvShape { c_in: c, ..shape }, group, pixels)
+}
+
+/// The head's plain integrator's conv, of `shape` with group 0's weights, and with
+/// `head_decay` the leaky integrator's, with group 1's (over `pixels` pixels).
+fn grouped_head(
+    net: &FlowNet,
+    shape: ConvShape,
+    group: impl Fn(usize) -> Vec<f32>,
+    pixels: usize,
+) -> Result<(SparseConv, Option<LeakyHead>)> {
     let leaky = match net.config.head_decay {
         Some(decay) => Some(LeakyHead {
-            conv: SparseConv::new(one, &group(1))?,
+            conv: SparseConv::new(shape, &group(1))?,
             decay,
             acc: vec![0.0; pixels * 2],
         }),
         None => None,
     };
-    Ok((SparseConv::new(one, &group(0))?, leaky))
+    Ok((SparseConv::new(shape, &group(0))?, leaky))
 }
 
 /// `weights` (`C_out` rows) with row `c` times `v_th / thresholds[c]`: learnt thresholds
@@ -286,15 +296,7 @@ impl Readout<'_> {
             c_out: 2,
             ..self.shape
         };
-        let leaky = match net.config.head_decay {
-            Some(decay) => Some(LeakyHead {
-                conv: SparseConv::new(shape, &group(1))?,
-                decay,
-                acc: vec![0.0; pixels * 2],
-            }),
-            None => None,
-        };
-        Ok((SparseConv::new(shape, &group(0))?, leaky))
+        grouped_head(net, shape, group, pixels)
     }
 }
 

@@ -43,8 +43,9 @@ fn the_analog_readout_passes_dec3s_current_to_the_head() {
     for (a, b) in one.flow.iter().zip(&two.flow) {
         assert!((2.0 * a - b).abs() <= 1e-5 * (1.0 + b.abs()), "{a} {b}");
     }
-    // dec3 fires nothing; the layers below it fire.
-    assert_eq!(one.output_spikes.get(7).copied().unwrap_or(0.0), 0.0);
+    // dec3 fires nothing (the tape counts no spikes for it; a spiking dec3's are the
+    // eighth entry, below); the layers below it fire.
+    assert_eq!(one.output_spikes.len(), 7, "{:?}", one.output_spikes);
     assert!(
         one.output_spikes.iter().take(7).all(|s| *s > 0.0),
         "{:?}",
