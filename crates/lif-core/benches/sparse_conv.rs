@@ -1,12 +1,12 @@
 //! The event-driven convolution against dense convolution (single thread, median of runs),
-//! on layer shapes of the SNN paper's encoder at 256 x 256, at 0.5 %, 2 % and 10 % input
-//! spike density (the paper reports 0.4-0.75 % activity). The dense reference is im2col
-//! plus a faer matrix product — the way the autograd's dense path computes a convolution;
-//! the crate's direct loop (`dense_conv`, the test oracle) is shown for scale.
+//! on the `paper` preset's layer shapes at 256 x 256, at 0.5-20 % input spike density
+//! (the paper reports 0.4-0.75 % activity): synaptic accumulates per second, the speed
+//! against dense, and the density where the two cross. The dense reference is im2col plus
+//! a faer matrix product, the way the autograd's dense path computes a convolution.
 //!
-//! `cargo bench -p lif-core --bench sparse_conv`
+//! `cargo bench -p lif-core --bench sparse_conv [-- --quick]`
 
-use lif_core::conv::{ConvShape, SparseConv, active, dense_conv};
+use lif_core::conv::{ConvShape, SparseConv, active};
 use std::time::Instant;
 
 fn median(runs: usize, mut f: impl FnMut()) -> f64 {
@@ -55,45 +55,33 @@ fn gemm_conv(s: &ConvShape, w: &[f32], x: &[f32], cols: &mut [f32], out: &mut [f
     faer::linalg::matmul::matmul(c, faer::Accum::Replace, a, b, 1.0f32, faer::Par::Seq);
 }
 
+/// The `paper` preset's layers at 256 x 256 (widths 32-64-128-256, `flow_net::Topology`),
+/// each as the plain convolution of its input resolution (a decoder layer reads its
+/// source upsampled beside the skip).
+fn paper_layers() -> Vec<(&'static str, ConvShape)> {
+    let conv = |c_in, c_out, stride, h| ConvShape {
+        c_in,
+        c_out,
+        k: 3,
+        stride,
+        pad: 1,
+        h_in: h,
+        w_in: h,
+    };
+    vec![
+        ("enc0  2->32,  s1, 256", conv(2, 32, 1, 256)),
+        ("enc1  32->64, s2, 256", conv(32, 64, 2, 256)),
+        ("enc2  64->128, s2, 128", conv(64, 128, 2, 128)),
+        ("enc3  128->256, s2, 64", conv(128, 256, 2, 64)),
+        ("dec0  256->256, s1, 32", conv(256, 256, 1, 32)),
+        ("dec1  384->128, s1, 64", conv(384, 128, 1, 64)),
+        ("dec2  192->64, s1, 128", conv(192, 64, 1, 128)),
+        ("dec3  96->32,  s1, 256", conv(96, 32, 1, 256)),
+    ]
+}
+
 fn main() {
-    let shapes = [
-        (
-            "2->32, 3x3, stride 1, 256x256",
-            ConvShape {
-                c_in: 2,
-                c_out: 32,
-                k: 3,
-                stride: 1,
-                pad: 1,
-                h_in: 256,
-                w_in: 256,
-            },
-        ),
-        (
-            "32->64, 3x3, stride 2, 256->128",
-            ConvShape {
-                c_in: 32,
-                c_out: 64,
-                k: 3,
-                stride: 2,
-                pad: 1,
-                h_in: 256,
-                w_in: 256,
-            },
-        ),
-        (
-            "64->128, 3x3, stride 2, 128->64",
-            ConvShape {
-                c_in: 64,
-                c_out: 128,
-                k: 3,
-                stride: 2,
-                pad: 1,
-                h_in: 128,
-                w_in: 128,
-            },
-        ),
-    ];
+    let quick = std::env::args().any(|a| a == "--quick");
     let mut seed = 1u64;
     let mut rnd = move || {
         seed = seed
@@ -101,42 +89,86 @@ fn main() {
             .wrapping_add(1442695040888963407);
         (seed >> 40) as f32 / (1u64 << 24) as f32
     };
-    for (name, s) in shapes {
+    let densities = [0.005f32, 0.01, 0.02, 0.05, 0.1, 0.2];
+    println!(
+        "one thread; G AC/s = 1e9 synaptic accumulates per second (event-driven), GMAC/s (dense)"
+    );
+    let mut at_1pc = Vec::new();
+    for (name, s) in paper_layers() {
         let w: Vec<f32> = (0..s.c_out * s.c_in * s.k * s.k)
             .map(|_| rnd() - 0.5)
             .collect();
         let sc = SparseConv::new(s, &w).expect("shape");
         let (ho, wo) = (s.h_out(), s.w_out());
         let macs = (s.c_out * s.c_in * s.k * s.k * ho * wo) as f64;
-        for density in [0.005f32, 0.02, 0.10] {
-            let x: Vec<f32> = (0..s.c_in * s.h_in * s.w_in)
-                .map(|_| if rnd() < density { 1.0 } else { 0.0 })
+        let x0: Vec<f32> = (0..s.c_in * s.h_in * s.w_in).map(|_| rnd()).collect();
+        let mut cols = vec![0f32; s.c_in * s.k * s.k * ho * wo];
+        let mut dense_out = vec![0f32; s.c_out * ho * wo];
+        let td = median(if quick { 3 } else { 5 }, || {
+            gemm_conv(&s, &w, &x0, &mut cols, &mut dense_out)
+        });
+        println!(
+            "{name:<24} dense im2col+GEMM {:>8.3} ms ({:.1} GMAC/s)",
+            td * 1e3,
+            macs / td / 1e9
+        );
+        let mut ratios = Vec::new();
+        for &density in &densities {
+            let x: Vec<f32> = x0
+                .iter()
+                .map(|&v| if v < density { 1.0 } else { 0.0 })
                 .collect();
             let spikes = active(&x);
-            let mut out = vec![0f32; s.c_out * ho * wo];
-            let tdirect = median(3, || dense_conv(&s, &w, &x, &mut out).expect("dense"));
-            let mut cols = vec![0f32; s.c_in * s.k * s.k * ho * wo];
-            let mut out2 = vec![0f32; s.c_out * ho * wo];
-            let td = median(5, || gemm_conv(&s, &w, &x, &mut cols, &mut out2));
-            let err = out
-                .iter()
-                .zip(&out2)
-                .fold(0f32, |m, (a, b)| m.max((a - b).abs()));
-            assert!(err < 1e-3, "GEMM and direct convolutions disagree by {err}");
+            gemm_conv(&s, &w, &x, &mut cols, &mut dense_out);
             let mut hwc = vec![0f32; ho * wo * s.c_out];
-            let ts = median(7, || {
+            let ops = sc.scatter(&spikes, &mut hwc).expect("sparse");
+            let err = (0..s.c_out * ho * wo).fold(0f32, |m, i| {
+                let (c, p) = (i / (ho * wo), i % (ho * wo));
+                m.max((dense_out[i] - hwc[p * s.c_out + c]).abs())
+            });
+            assert!(
+                err < 1e-3,
+                "event-driven and GEMM convolutions disagree by {err}"
+            );
+            let ts = median(if quick { 5 } else { 9 }, || {
                 hwc.iter_mut().for_each(|v| *v = 0.0);
                 sc.scatter(&spikes, &mut hwc).expect("sparse");
             });
+            let acs = ops as f64 / ts / 1e9;
+            if density == 0.01 {
+                at_1pc.push(acs);
+            }
+            ratios.push(td / ts);
             println!(
-                "{name:<34} density {:>4.1} %: dense im2col+GEMM {:>7.2} ms ({:.1} GMAC/s; direct loop {:.0} ms), event-driven {:>7.3} ms: {:>6.1}x faster than GEMM",
+                "  density {:>4.1} %: event-driven {:>8.3} ms, {:>5.2} G AC/s, {:>6.2}x GEMM's speed",
                 100.0 * density,
-                td * 1e3,
-                macs / td / 1e9,
-                tdirect * 1e3,
                 ts * 1e3,
+                acs,
                 td / ts
             );
         }
+        // Where the event-driven speed falls to the dense speed (log-linear between the
+        // two densities around it).
+        let cross = ratios
+            .windows(2)
+            .zip(densities.windows(2))
+            .find_map(|(r, d)| {
+                (r[0] >= 1.0 && r[1] < 1.0).then(|| {
+                    let f = r[0].ln() / (r[0].ln() - r[1].ln());
+                    d[0] * (d[1] / d[0]).powf(f as f32)
+                })
+            });
+        match cross {
+            Some(d) => println!("  crossover with dense at about {:.1} % density", 100.0 * d),
+            None if ratios[0] < 1.0 => println!("  dense is faster at every density measured"),
+            None => println!("  event-driven is faster at every density measured (to 20 %)"),
+        }
     }
+    at_1pc.sort_by(f64::total_cmp);
+    println!(
+        "at 1 % density: {:.2} G AC/s median over the layers ({:.2}-{:.2})",
+        at_1pc[at_1pc.len() / 2],
+        at_1pc[0],
+        at_1pc[at_1pc.len() - 1]
+    );
 }

@@ -137,7 +137,7 @@ impl SparseConv {
     /// Adds the contributions of the binary input spikes `spikes` (flat `[C_in, H, W]`
     /// indices) to `out` (`[H_out, W_out, C_out]`, not cleared). Returns the accumulates done.
     pub fn scatter(&self, spikes: &[u32], out: &mut [f32]) -> Result<u64> {
-        self.scatter_with::<false>(spikes, out, |_, _| {})
+        self.scatter_merged(spikes, &[], out, &mut |_, _| {})
     }
 
     /// [`SparseConv::scatter`] of `+1` spikes `pos` and `-1` spikes `neg` (whose
@@ -147,8 +147,9 @@ impl SparseConv {
         self.scatter_merged(pos, neg, out, &mut |_, _| {})
     }
 
-    /// [`SparseConv::scatter_signed`] through [`SparseConv::scatter_with`]: runs of
-    /// either sign in index order.
+    /// [`SparseConv::scatter_signed`], telling `reached(first, n)` each run of output
+    /// pixels `first..first + n` (flat `H_out W_out` indices) that a spike adds to.
+    /// Every index is checked before any is scattered.
     fn scatter_merged(
         &self,
         pos: &[u32],
@@ -156,6 +157,27 @@ impl SparseConv {
         out: &mut [f32],
         reached: &mut impl FnMut(usize, usize),
     ) -> Result<u64> {
+        let s = &self.shape;
+        check_len("output", out.len(), s.h_out() * s.w_out() * s.c_out)?;
+        let n = s.c_in * s.h_in * s.w_in;
+        if let Some(&idx) = pos.iter().chain(neg).find(|&&i| i as usize >= n) {
+            return Err(Error::Shape(format!(
+                "spike index {idx} outside [{}, {}, {}]",
+                s.c_in, s.h_in, s.w_in
+            )));
+        }
+        Ok(self.scatter_runs(pos, neg, out, reached))
+    }
+
+    /// The contributions of `pos` and `neg` (checked indices): runs of either sign in
+    /// index order.
+    fn scatter_runs(
+        &self,
+        pos: &[u32],
+        neg: &[u32],
+        out: &mut [f32],
+        reached: &mut impl FnMut(usize, usize),
+    ) -> u64 {
         let (mut i, mut j, mut ops) = (0, 0, 0);
         while i < pos.len() || j < neg.len() {
             if j == neg.len() || (i < pos.len() && pos[i] < neg[j]) {
@@ -164,95 +186,217 @@ impl SparseConv {
                     Some(&q) => i + pos[i..].partition_point(|&p| p < q).max(1),
                     None => pos.len(),
                 };
-                ops += self.scatter_with::<false>(&pos[i..end], out, &mut *reached)?;
+                ops += self.scatter_with::<false>(&pos[i..end], out, &mut *reached);
                 i = end;
             } else {
                 let end = match pos.get(i) {
                     Some(&p) => j + neg[j..].partition_point(|&q| q <= p).max(1),
                     None => neg.len(),
                 };
-                ops += self.scatter_with::<true>(&neg[j..end], out, &mut *reached)?;
+                ops += self.scatter_with::<true>(&neg[j..end], out, &mut *reached);
                 j = end;
             }
         }
-        Ok(ops)
+        ops
     }
 
-    /// [`SparseConv::scatter`] (`NEG`: of `-1` spikes), telling `reached(first, n)` each
-    /// run of output pixels `first..first + n` (flat `H_out W_out` indices) that a spike
-    /// adds to.
-    #[inline(never)]
+    /// The contributions of `spikes` (`NEG`: of `-1` spikes), through the body built for
+    /// the layer's stride.
     fn scatter_with<const NEG: bool>(
         &self,
         spikes: &[u32],
         out: &mut [f32],
+        reached: impl FnMut(usize, usize),
+    ) -> u64 {
+        match self.shape.stride {
+            1 => self.scatter_simd::<NEG, 1>(spikes, out, reached),
+            2 => self.scatter_simd::<NEG, 2>(spikes, out, reached),
+            _ => self.scatter_simd::<NEG, 0>(spikes, out, reached),
+        }
+    }
+
+    /// [`SparseConv::scatter_body`] compiled for the widest vector unit the CPU has
+    /// (detected once): the sums are the same, element by element, at any width.
+    #[allow(unsafe_code)]
+    fn scatter_simd<const NEG: bool, const S: usize>(
+        &self,
+        spikes: &[u32],
+        out: &mut [f32],
+        reached: impl FnMut(usize, usize),
+    ) -> u64 {
+        #[cfg(target_arch = "x86_64")]
+        match simd_level() {
+            // SAFETY: the CPU reported the features these builds were compiled for.
+            Simd::Avx512 => return unsafe { self.scatter_avx512::<NEG, S>(spikes, out, reached) },
+            Simd::Avx2 => return unsafe { self.scatter_avx2::<NEG, S>(spikes, out, reached) },
+            Simd::Baseline => {}
+        }
+        self.scatter_body::<NEG, S>(spikes, out, reached)
+    }
+
+    /// [`SparseConv::scatter_body`] with AVX-512 (16 lanes).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn scatter_avx512<const NEG: bool, const S: usize>(
+        &self,
+        spikes: &[u32],
+        out: &mut [f32],
+        reached: impl FnMut(usize, usize),
+    ) -> u64 {
+        self.scatter_body::<NEG, S>(spikes, out, reached)
+    }
+
+    /// [`SparseConv::scatter_body`] with AVX2 (8 lanes).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn scatter_avx2<const NEG: bool, const S: usize>(
+        &self,
+        spikes: &[u32],
+        out: &mut [f32],
+        reached: impl FnMut(usize, usize),
+    ) -> u64 {
+        self.scatter_body::<NEG, S>(spikes, out, reached)
+    }
+
+    /// The scatter of checked spike indices with stride `S` (0: the shape's), returning
+    /// the accumulates done.
+    #[inline(always)]
+    fn scatter_body<const NEG: bool, const S: usize>(
+        &self,
+        spikes: &[u32],
+        out: &mut [f32],
         mut reached: impl FnMut(usize, usize),
-    ) -> Result<u64> {
+    ) -> u64 {
         let s = &self.shape;
-        let (ho, wo, co) = (s.h_out(), s.w_out(), s.c_out);
-        check_len("output", out.len(), ho * wo * co)?;
-        let plane = s.h_in * s.w_in;
+        let stride = if S == 0 { s.stride } else { S };
+        let (ho, wo, co, k) = (s.h_out(), s.w_out(), s.c_out, s.k);
+        let mut at = Cursor::new(s);
         let mut ops = 0u64;
         for &idx in spikes {
-            let idx = idx as usize;
-            if idx >= s.c_in * plane {
-                return Err(Error::Shape(format!(
-                    "spike index {idx} outside [{}, {}, {}]",
-                    s.c_in, s.h_in, s.w_in
-                )));
-            }
-            let (c, y, x) = (idx / plane, (idx % plane) / s.w_in, idx % s.w_in);
+            let (c, y, x) = at.locate(idx as usize);
             // Output columns reached, as reversed kernel columns `r = K - 1 - kx`: column
             // `x + pad - (K - 1) + r` (stride 1).
-            let first = (x + s.pad) as isize - (s.k - 1) as isize;
+            let first = (x + s.pad) as isize - (k - 1) as isize;
             let (r_lo, r_hi) = (
                 (-first).max(0) as usize,
-                ((wo as isize - first).max(0) as usize).min(s.k),
+                ((wo as isize - first).max(0) as usize).min(k),
             );
-            for ky in 0..s.k {
+            for ky in 0..k {
                 let ny = (y + s.pad) as isize - ky as isize;
-                if ny < 0 || !(ny as usize).is_multiple_of(s.stride) {
+                if ny < 0 || !(ny as usize).is_multiple_of(stride) {
                     continue;
                 }
-                let oy = ny as usize / s.stride;
+                let oy = ny as usize / stride;
                 if oy >= ho {
                     continue;
                 }
-                let wrow = &self.wt[(c * s.k + ky) * s.k * co..][..s.k * co];
-                if s.stride == 1 {
+                let wrow = &self.wt[(c * k + ky) * k * co..][..k * co];
+                if stride == 1 {
                     if r_lo < r_hi {
                         let ox = (first + r_lo as isize) as usize;
                         let n = (r_hi - r_lo) * co;
-                        let o = &mut out[(oy * wo + ox) * co..][..n];
-                        for (a, b) in o.iter_mut().zip(&wrow[r_lo * co..][..n]) {
-                            if NEG { *a -= *b } else { *a += *b }
-                        }
+                        accumulate::<NEG>(
+                            &mut out[(oy * wo + ox) * co..][..n],
+                            &wrow[r_lo * co..][..n],
+                        );
                         reached(oy * wo + ox, r_hi - r_lo);
                         ops += n as u64;
                     }
                     continue;
                 }
-                for kx in 0..s.k {
+                for kx in 0..k {
                     let nx = (x + s.pad) as isize - kx as isize;
-                    if nx < 0 || !(nx as usize).is_multiple_of(s.stride) {
+                    if nx < 0 || !(nx as usize).is_multiple_of(stride) {
                         continue;
                     }
-                    let ox = nx as usize / s.stride;
+                    let ox = nx as usize / stride;
                     if ox >= wo {
                         continue;
                     }
-                    let wcol = &wrow[(s.k - 1 - kx) * co..][..co];
-                    let o = &mut out[(oy * wo + ox) * co..][..co];
-                    for (a, b) in o.iter_mut().zip(wcol) {
-                        if NEG { *a -= *b } else { *a += *b }
-                    }
+                    let wcol = &wrow[(k - 1 - kx) * co..][..co];
+                    accumulate::<NEG>(&mut out[(oy * wo + ox) * co..][..co], wcol);
                     reached(oy * wo + ox, 1);
                     ops += co as u64;
                 }
             }
         }
-        Ok(ops)
+        ops
     }
+}
+
+/// `o += w` (`NEG`: `o -= w`), element by element.
+#[inline(always)]
+fn accumulate<const NEG: bool>(o: &mut [f32], w: &[f32]) {
+    for (a, b) in o.iter_mut().zip(w) {
+        if NEG { *a -= *b } else { *a += *b }
+    }
+}
+
+/// A spike index's channel, row and column, found by stepping from the previous one's
+/// row when it is at most a few rows on (spike lists come sorted), else by division.
+struct Cursor {
+    plane: usize,
+    w: usize,
+    h: usize,
+    /// Index of the current row's first pixel, its channel and row.
+    row: usize,
+    c: usize,
+    y: usize,
+}
+
+impl Cursor {
+    fn new(s: &ConvShape) -> Self {
+        Cursor {
+            plane: s.h_in * s.w_in,
+            w: s.w_in,
+            h: s.h_in,
+            row: 0,
+            c: 0,
+            y: 0,
+        }
+    }
+
+    #[inline(always)]
+    fn locate(&mut self, idx: usize) -> (usize, usize, usize) {
+        if idx < self.row || idx >= self.row + 4 * self.w {
+            self.c = idx / self.plane;
+            self.y = (idx - self.c * self.plane) / self.w;
+            self.row = self.c * self.plane + self.y * self.w;
+        } else {
+            while idx >= self.row + self.w {
+                self.row += self.w;
+                self.y += 1;
+                if self.y == self.h {
+                    self.y = 0;
+                    self.c += 1;
+                }
+            }
+        }
+        (self.c, self.y, idx - self.row)
+    }
+}
+
+/// The vector units the scatter can use.
+#[cfg(target_arch = "x86_64")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Simd {
+    Avx512,
+    Avx2,
+    Baseline,
+}
+
+#[cfg(target_arch = "x86_64")]
+fn simd_level() -> Simd {
+    static LEVEL: std::sync::OnceLock<Simd> = std::sync::OnceLock::new();
+    *LEVEL.get_or_init(|| {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            Simd::Avx512
+        } else if std::arch::is_x86_feature_detected!("avx2") {
+            Simd::Avx2
+        } else {
+            Simd::Baseline
+        }
+    })
 }
 
 /// One LIF step of neurons: `u = carry(u, o) + x`, `o = 1[u > V_th]`; the input is
