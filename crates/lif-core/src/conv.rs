@@ -525,8 +525,17 @@ impl SpikingConv {
     /// state took a tenth of event-driven inference).
     pub fn reset(&mut self) {
         if self.all_dirty {
-            for v in [&mut self.u, &mut self.o, &mut self.x, &mut self.fired] {
+            // Every step consumes its input current, and a scatter checks its spikes
+            // before it adds any, so `x` is already zero; only signed neurons count
+            // `fired`. A slice's layers are reset at its end, and clearing all four
+            // arrays of a full-resolution layer was a tenth of streaming inference.
+            debug_assert!(self.x.iter().all(|v| *v == 0.0));
+            let signed = self.lif.reset == crate::Reset::Signed;
+            for v in [&mut self.u, &mut self.o] {
                 v.iter_mut().for_each(|v| *v = 0.0);
+            }
+            if signed {
+                self.fired.iter_mut().for_each(|v| *v = 0.0);
             }
             for v in [&mut self.stamp, &mut self.mark] {
                 v.iter_mut().for_each(|v| *v = 0);
