@@ -605,10 +605,13 @@ impl SpikingConv {
             crate::Reset::Signed => update_signed(u, o, x, fired, &lif),
         };
         let lazy_ok = tau > 0.0 && tau <= 1.0 && v_th > 0.0;
-        // Fewer pixels reached (at most K² per spike) than the layer has: update those and
-        // last step's spiking pixels only.
-        let sparse =
-            lazy_ok && bias.is_none() && (pos.len() + neg.len()).saturating_mul(s.k * s.k) < hw;
+        // Fewer pixels reached (at most K² per spike) than the layer has, or a layer at
+        // rest (its first step since a reset: no pixel but those reached can change):
+        // update those and last step's spiking pixels only.
+        let at_rest = now == 1 && !self.all_dirty;
+        let sparse = lazy_ok
+            && bias.is_none()
+            && (at_rest || (pos.len() + neg.len()).saturating_mul(s.k * s.k) < hw);
         // Spikes found, channel-first `c * hw + p`.
         let (mut up, mut down) = (Vec::new(), Vec::new());
         let spiked = std::mem::take(&mut self.spiked);
