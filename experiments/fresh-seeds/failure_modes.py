@@ -12,27 +12,25 @@ For each suite, from `spikeflow infer`'s per-frame flow:
     python3 experiments/fresh-seeds/failure_modes.py data/SUITE_ OUT/ 1 2 ... 20
 """
 
-import glob
+import importlib.util
+import pathlib
 import sys
 
 import numpy as np
 
+# The frames at the AEE's pixels, as `direction_errors.py` reads them.
+_spec = importlib.util.spec_from_file_location(
+    "direction_errors",
+    pathlib.Path(__file__).parent.parent / "motion-coverage" / "direction_errors.py",
+)
+direction_errors = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(direction_errors)
+
 
 def frames(suite, out):
     """(events in the interval, predicted (2, n), GT (2, n)) per frame with valid pixels."""
-    gt = np.load(f"{suite}/flow_gt.npz")
-    ev = np.loadtxt(f"{suite}/events.txt", ndmin=2)
-    u, v = gt["x_flow_dist"], gt["y_flow_dist"]
-    h, w = u.shape[1:]
-    files = sorted(glob.glob(f"{out}/flow_*.npy"))
-    for i, f in enumerate(files[: len(gt["timestamps"])]):
-        t = (ev[:, 0] >= gt["timestamps"][i]) & (ev[:, 0] < gt["end_timestamps"][i])
-        mask = np.zeros((h, w), bool)
-        mask[ev[t, 2].astype(int), ev[t, 1].astype(int)] = True
-        g = np.stack([u[i], v[i]])
-        valid = mask & np.isfinite(g).all(0) & (np.abs(g).sum(0) > 0)
-        if valid.any():
-            yield int(t.sum()), np.load(f)[:, valid], g[:, valid]
+    for _, p, g, _, n in direction_errors.frames(suite, out):
+        yield n, p, g
 
 
 def main():

@@ -37,7 +37,7 @@ def frames(suite, out):
             # The flow averaged over the event pixels of a 15 x 15 window.
             n = box_sum(mask.astype(float), 15) + 1e-9
             smooth = np.stack([box_sum(flow[c] * mask, 15) / n for c in range(2)])
-            yield i, flow[:, valid], g[:, valid], smooth[:, valid]
+            yield i, flow[:, valid], g[:, valid], smooth[:, valid], int(t.sum())
 
 
 def angle(p, g):
@@ -49,14 +49,14 @@ def main():
     suite, out = sys.argv[1], sys.argv[2]
     every = int(sys.argv[3].split("=")[1]) if len(sys.argv) > 3 else 6
     rows = list(frames(suite, out))
-    aee = lambda s: np.mean([np.linalg.norm(s * p - g, axis=0).mean() for _, p, g, _ in rows])
-    smoothed = np.mean([np.linalg.norm(q - g, axis=0).mean() for _, _, g, q in rows])
+    aee = lambda s: np.mean([np.linalg.norm(s * p - g, axis=0).mean() for _, p, g, _, _ in rows])
+    smoothed = np.mean([np.linalg.norm(q - g, axis=0).mean() for _, _, g, q, _ in rows])
     p = np.concatenate([r[1] for r in rows], 1)
     g = np.concatenate([r[2] for r in rows], 1)
     print(f"{suite}: {len(rows)} frames, AEE {aee(1.0):.3f}, scaled x1.2 / 1.4 / 1.6: "
           f"{aee(1.2):.3f} / {aee(1.4):.3f} / {aee(1.6):.3f}, averaged 15 x 15: {smoothed:.3f}, median angular error "
           f"{angle(p, g):.1f} deg, |pred| / |GT| {np.linalg.norm(p, axis=0).mean() / np.linalg.norm(g, axis=0).mean():.2f}")
-    for i, p, g, _ in rows[::every]:
+    for i, p, g, _, _ in rows[::every]:
         gm, pm = g.mean(1), p.mean(1)
         print(f"  frame {i:3d}: AEE {np.linalg.norm(p - g, axis=0).mean():.2f}, angle {angle(p, g):5.1f} deg, "
               f"GT ({gm[0]:+.2f}, {gm[1]:+.2f}), predicted ({pm[0]:+.2f}, {pm[1]:+.2f})")

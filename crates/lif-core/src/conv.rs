@@ -104,6 +104,23 @@ pub fn active(x: &[f32]) -> Vec<u32> {
         .collect()
 }
 
+/// [`SparseConv::scatter_body`] built for one x86-64 target feature, `$feature`.
+macro_rules! scatter_for {
+    ($name:ident, $feature:literal, $doc:literal) => {
+        #[doc = $doc]
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = $feature)]
+        fn $name<const NEG: bool, const S: usize>(
+            &self,
+            spikes: &[u32],
+            out: &mut [f32],
+            reached: impl FnMut(usize, usize),
+        ) -> u64 {
+            self.scatter_body::<NEG, S>(spikes, out, reached)
+        }
+    };
+}
+
 /// The event-driven convolution with its weights stored `[C_in, K, K, C_out]`, the kernel
 /// columns reversed (`kx` runs `K - 1` down to 0): a spike at input column `x` reaches the
 /// output columns `x + pad - kx`, so with stride 1 the outputs of one kernel row are
@@ -234,29 +251,16 @@ impl SparseConv {
         self.scatter_body::<NEG, S>(spikes, out, reached)
     }
 
-    /// [`SparseConv::scatter_body`] with AVX-512 (16 lanes).
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f")]
-    fn scatter_avx512<const NEG: bool, const S: usize>(
-        &self,
-        spikes: &[u32],
-        out: &mut [f32],
-        reached: impl FnMut(usize, usize),
-    ) -> u64 {
-        self.scatter_body::<NEG, S>(spikes, out, reached)
-    }
-
-    /// [`SparseConv::scatter_body`] with AVX2 (8 lanes).
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn scatter_avx2<const NEG: bool, const S: usize>(
-        &self,
-        spikes: &[u32],
-        out: &mut [f32],
-        reached: impl FnMut(usize, usize),
-    ) -> u64 {
-        self.scatter_body::<NEG, S>(spikes, out, reached)
-    }
+    scatter_for!(
+        scatter_avx512,
+        "avx512f",
+        "[`SparseConv::scatter_body`] with AVX-512 (16 lanes)."
+    );
+    scatter_for!(
+        scatter_avx2,
+        "avx2",
+        "[`SparseConv::scatter_body`] with AVX2 (8 lanes)."
+    );
 
     /// The scatter of checked spike indices with stride `S` (0: the shape's), returning
     /// the accumulates done.
@@ -713,5 +717,72 @@ impl SpikingConv {
             }
         }
         m
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every build of the scatter (plain, AVX2, AVX-512, whichever the CPU runs) gives
+    /// the dispatched one's sums bit for bit, on sorted and unsorted spike lists.
+    #[test]
+    #[allow(unsafe_code)]
+    fn every_vector_build_sums_alike() {
+        let mut seed = 5u64;
+        let mut rnd = move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 40) as f32 / (1u64 << 24) as f32
+        };
+        for stride in [1, 2, 3] {
+            let s = ConvShape {
+                c_in: 5,
+                c_out: 24,
+                k: 3,
+                stride,
+                pad: 1,
+                h_in: 19,
+                w_in: 23,
+            };
+            let w: Vec<f32> = (0..s.weights()).map(|_| rnd() - 0.5).collect();
+            let sc = SparseConv::new(s, &w).expect("shape");
+            let mut spikes: Vec<u32> = (0..(s.c_in * s.h_in * s.w_in) as u32)
+                .filter(|_| rnd() < 0.1)
+                .collect();
+            for sorted in [true, false] {
+                if !sorted {
+                    spikes.reverse();
+                }
+                let n = s.h_out() * s.w_out() * s.c_out;
+                let mut want = vec![0f32; n];
+                sc.scatter(&spikes, &mut want).expect("scatter");
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                let mut plain = vec![0f32; n];
+                let ops = match stride {
+                    1 => sc.scatter_body::<false, 1>(&spikes, &mut plain, |_, _| {}),
+                    2 => sc.scatter_body::<false, 2>(&spikes, &mut plain, |_, _| {}),
+                    _ => sc.scatter_body::<false, 0>(&spikes, &mut plain, |_, _| {}),
+                };
+                assert!(ops > 0);
+                assert_eq!(
+                    bits(&plain),
+                    bits(&want),
+                    "stride {stride}, sorted {sorted}"
+                );
+                #[cfg(target_arch = "x86_64")]
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    let mut v = vec![0f32; n];
+                    // SAFETY: the CPU has AVX2.
+                    unsafe { sc.scatter_avx2::<false, 0>(&spikes, &mut v, |_, _| {}) };
+                    assert_eq!(
+                        bits(&v),
+                        bits(&want),
+                        "AVX2, stride {stride}, sorted {sorted}"
+                    );
+                }
+            }
+        }
     }
 }
