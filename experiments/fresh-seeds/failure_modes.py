@@ -43,6 +43,12 @@ def main():
     edges = np.quantile(counts, [0.25, 0.5, 0.75])
     print(f"{len(rows)} frames of {len(ids)} suites; events per frame interval: quartiles "
           f"{edges[0]:.0f} / {edges[1]:.0f} / {edges[2]:.0f}")
+    err = sum(np.linalg.norm(p - g, axis=0).sum() for _, _, p, g in rows)
+    norm = sum(np.linalg.norm(g, axis=0).sum() for _, _, _, g in rows)
+    still = sum((np.abs(p).sum(0) == 0).sum() for _, _, p, _ in rows)
+    total = sum(p.shape[1] for _, _, p, _ in rows)
+    print(f"all frames, pooled over pixels: AEE / zero flow's {err / norm:.3f}, "
+          f"{100 * still / total:.1f} % of event pixels at zero flow")
     print("| events in the interval | frames | AEE / zero flow's | event pixels at zero flow |")
     print("|---|---|---|---|")
     bins = np.digitize(counts, edges)
