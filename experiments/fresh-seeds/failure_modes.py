@@ -29,7 +29,7 @@ _spec.loader.exec_module(direction_errors)
 
 def frames(suite, out):
     """(events in the interval, predicted (2, n), GT (2, n)) per frame with valid pixels."""
-    for _, p, g, _, n in direction_errors.frames(suite, out):
+    for _, p, g, _, n in direction_errors.frames(suite, out, smooth=False):
         yield n, p, g
 
 

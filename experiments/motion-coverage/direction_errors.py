@@ -20,7 +20,7 @@ def box_sum(a, k):
     return sliding_window_view(np.pad(a, p), (k, k)).sum((2, 3))
 
 
-def frames(suite, out):
+def frames(suite, out, smooth=True):
     gt = np.load(f"{suite}/flow_gt.npz")
     ev = np.loadtxt(f"{suite}/events.txt", ndmin=2)
     u, v = gt["x_flow_dist"], gt["y_flow_dist"]
@@ -34,10 +34,13 @@ def frames(suite, out):
         valid = mask & np.isfinite(g).all(0) & (np.abs(g).sum(0) > 0)
         if valid.any():
             flow = np.load(f)
-            # The flow averaged over the event pixels of a 15 x 15 window.
-            n = box_sum(mask.astype(float), 15) + 1e-9
-            smooth = np.stack([box_sum(flow[c] * mask, 15) / n for c in range(2)])
-            yield i, flow[:, valid], g[:, valid], smooth[:, valid], int(t.sum())
+            averaged = None
+            if smooth:
+                # The flow averaged over the event pixels of a 15 x 15 window.
+                n = box_sum(mask.astype(float), 15) + 1e-9
+                box = np.stack([box_sum(flow[c] * mask, 15) / n for c in range(2)])
+                averaged = box[:, valid]
+            yield i, flow[:, valid], g[:, valid], averaged, int(t.sum())
 
 
 def angle(p, g):

@@ -612,7 +612,7 @@ impl SpikingConv {
         // Fewer pixels reached (at most K² per spike) than the layer has, or a layer at
         // rest (its first step since a reset: no pixel but those reached can change):
         // update those and last step's spiking pixels only.
-        let at_rest = now == 1 && !self.all_dirty;
+        let at_rest = now == 1;
         let sparse = lazy_ok
             && bias.is_none()
             && (at_rest || (pos.len() + neg.len()).saturating_mul(s.k * s.k) < hw);
@@ -633,8 +633,8 @@ impl SpikingConv {
             }
         };
         if sparse {
-            // Until the step completes: a scatter stopped by a bad index leaves input
-            // current at pixels not yet listed as dirty.
+            // Until the step completes: a scatter stopped by a bad index adds nothing, but
+            // the step's bookkeeping (marks, last step's spiking pixels) is part way.
             let was_dirty = std::mem::replace(&mut self.all_dirty, true);
             let mut active = spiked;
             let mark = &mut self.mark;
